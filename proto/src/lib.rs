@@ -1,0 +1,21 @@
+//! `proto`: the wire types every vibrobot component shares — the actuator command and
+//! sensor sample that flow between the controller and a backend (simulator or serial
+//! board), the Zenoh key expressions, and the one `encode`/`decode` pair.
+//!
+//! This crate is pure data: it depends only on serde, postcard and thiserror, never on
+//! tokio, zenoh or anything that does I/O, so firmware and tests can use it as is.
+//!
+//! Field order is wire format: new fields and enum variants are only ever appended.
+
+mod actuator;
+mod codec;
+pub mod keys;
+mod sensor;
+
+pub use actuator::{ActuatorCommand, ClutchMode};
+pub use codec::{decode, encode, DecodeError, EncodeError};
+pub use sensor::SensorSample;
+
+/// Version of the message layouts in this crate. Bumped whenever a change is not
+/// append-only compatible; peers compare it during their handshake.
+pub const PROTOCOL_VERSION: u16 = 1;

@@ -1,0 +1,109 @@
+//! Golden bytes pin the wire format; property tests pin the round trip.
+
+use proptest::prelude::*;
+use proto::{decode, encode, ActuatorCommand, ClutchMode, DecodeError, SensorSample};
+
+#[test]
+fn actuator_command_golden_bytes() {
+    let cmd = ActuatorCommand {
+        rotor_speed_hz: 12.5,
+        clutch: ClutchMode::Reverse,
+    };
+    // f32 12.5 little-endian is 00 00 48 41; the clutch enum is varint index 1.
+    let bytes = encode(&cmd).unwrap();
+    assert_eq!(bytes, [0x00, 0x00, 0x48, 0x41, 0x01]);
+    assert_eq!(decode::<ActuatorCommand>(&bytes).unwrap(), cmd);
+}
+
+#[test]
+fn sensor_sample_golden_bytes() {
+    let sample = SensorSample {
+        t_ns: 300,
+        rotor_angle_rad: 1.0,
+        rotor_speed_hz: 2.0,
+        stroke_m: -0.5,
+        chassis_accel_m_s2: 0.0,
+        wheel_encoder_count: -2,
+        idler_velocity_m_s: 0.25,
+        motor_current_a: 4.0,
+    };
+    let bytes = encode(&sample).unwrap();
+    #[rustfmt::skip]
+    let expected = [
+        0xAC, 0x02,             // t_ns 300 as varint
+        0x00, 0x00, 0x80, 0x3F, // 1.0
+        0x00, 0x00, 0x00, 0x40, // 2.0
+        0x00, 0x00, 0x00, 0xBF, // -0.5
+        0x00, 0x00, 0x00, 0x00, // 0.0
+        0x03,                   // -2 zigzag
+        0x00, 0x00, 0x80, 0x3E, // 0.25
+        0x00, 0x00, 0x80, 0x40, // 4.0
+    ];
+    assert_eq!(bytes, expected);
+    assert_eq!(decode::<SensorSample>(&bytes).unwrap(), sample);
+}
+
+#[test]
+fn trailing_bytes_are_rejected() {
+    let mut bytes = encode(&ActuatorCommand::default()).unwrap();
+    bytes.push(0);
+    assert_eq!(
+        decode::<ActuatorCommand>(&bytes),
+        Err(DecodeError::TrailingBytes(1))
+    );
+}
+
+#[test]
+fn truncated_and_unknown_variants_are_rejected() {
+    let bytes = encode(&ActuatorCommand::default()).unwrap();
+    assert!(matches!(
+        decode::<ActuatorCommand>(&bytes[..3]),
+        Err(DecodeError::Malformed(_))
+    ));
+    assert!(matches!(
+        decode::<ActuatorCommand>(&[0, 0, 0, 0, 9]),
+        Err(DecodeError::Malformed(_))
+    ));
+}
+
+fn clutch() -> impl Strategy<Value = ClutchMode> {
+    prop_oneof![
+        Just(ClutchMode::Forward),
+        Just(ClutchMode::Reverse),
+        Just(ClutchMode::Free),
+        Just(ClutchMode::Locked),
+    ]
+}
+
+proptest! {
+    #[test]
+    fn actuator_command_round_trips(speed in -1e6f32..1e6, clutch in clutch()) {
+        let cmd = ActuatorCommand { rotor_speed_hz: speed, clutch };
+        prop_assert_eq!(decode::<ActuatorCommand>(&encode(&cmd).unwrap()).unwrap(), cmd);
+    }
+
+    #[test]
+    fn sensor_sample_round_trips(
+        t_ns in any::<u64>(),
+        floats in proptest::array::uniform6(-1e9f32..1e9),
+        count in any::<i32>(),
+    ) {
+        let sample = SensorSample {
+            t_ns,
+            rotor_angle_rad: floats[0],
+            rotor_speed_hz: floats[1],
+            stroke_m: floats[2],
+            chassis_accel_m_s2: floats[3],
+            wheel_encoder_count: count,
+            idler_velocity_m_s: floats[4],
+            motor_current_a: floats[5],
+        };
+        prop_assert_eq!(decode::<SensorSample>(&encode(&sample).unwrap()).unwrap(), sample);
+    }
+
+    #[test]
+    fn decoding_arbitrary_bytes_never_panics(bytes in proptest::collection::vec(any::<u8>(), 0..64)) {
+        let _ = decode::<SensorSample>(&bytes);
+        let _ = decode::<ActuatorCommand>(&bytes);
+    }
+}

@@ -1,0 +1,11 @@
+//! The paper's closed forms and the measurements taken on the simulator: periodic steady
+//! states, towing force, sweeps and free decay.
+
+pub mod closed_form;
+pub mod decay;
+pub mod steady;
+pub mod sweep;
+
+pub use decay::{fit_log_decrement, free_decay, DecayFit};
+pub use steady::{response, tow, MeasureOptions, Response, Tow};
+pub use sweep::{sweep, Quantity, SweepPoint};

@@ -1,0 +1,252 @@
+//! `vibrosim`: the offline simulator's command line. See `vibrosim --help`.
+
+mod cli;
+mod plot;
+
+use clap::Parser;
+use cli::{Cli, Command, SweepArgs};
+use indicatif::{ProgressBar, ProgressStyle};
+use sim_backend::analysis::sweep::frequency_grid;
+use sim_backend::analysis::{response, sweep, tow, MeasureOptions, Quantity, SweepPoint};
+use sim_backend::{table1, MotorKind, RobotFile, SimConfig};
+use std::io::Write;
+use std::process::ExitCode;
+
+/// A failure, with the exit code it maps to.
+enum Failure {
+    /// The user's input cannot work (exit 2).
+    Input(String),
+    /// Something else went wrong, e.g. an output file (exit 1).
+    Runtime(String),
+}
+
+fn input<E: std::fmt::Display>(e: E) -> Failure {
+    Failure::Input(e.to_string())
+}
+
+fn main() -> ExitCode {
+    let mut cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) if !e.use_stderr() => {
+            // --help and --version.
+            let _ = e.print();
+            return ExitCode::SUCCESS;
+        }
+        Err(e) => {
+            let rendered = e.render().to_string();
+            let first = rendered.lines().next().unwrap_or("invalid arguments");
+            let first = first.strip_prefix("error: ").unwrap_or(first);
+            eprintln!("vibrosim: error: {first} (see vibrosim --help)");
+            return ExitCode::from(2);
+        }
+    };
+    match run(&mut cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure::Input(message)) => {
+            eprintln!("vibrosim: error: {message}");
+            ExitCode::from(2)
+        }
+        Err(Failure::Runtime(message)) => {
+            eprintln!("vibrosim: error: {message}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn run(cli: &mut Cli) -> Result<(), Failure> {
+    cli.merge_config().map_err(Failure::Input)?;
+    let config = sim_config(cli)?;
+    let json = cli.common.json;
+    let options = MeasureOptions::default();
+    match &cli.command {
+        Command::Response(args) => {
+            let freq = required(args.freq_hz, "--freq-hz")?;
+            let r = response(&config, freq, args.hold_chassis, &options).map_err(input)?;
+            if json {
+                print_json(&r)
+            } else {
+                println!(
+                    "drive frequency      {:.4} Hz (ratio {:.4} to f_n = {:.4} Hz)",
+                    r.freq_hz,
+                    r.freq_ratio,
+                    config.robot.natural_freq_hz()
+                );
+                println!("stroke amplitude     {:.6} m", r.relative_amplitude_m);
+                println!(
+                    "phase lag            {:.4} rad ({:.1}°)",
+                    r.phase_lag_rad,
+                    r.phase_lag_rad.to_degrees()
+                );
+                println!("transmitted force    {:.4} N", r.transmitted_force_n);
+                println!("mean speed           {:.5} m/s", r.mean_speed_m_s);
+                Ok(())
+            }
+        }
+        Command::Tow(args) => {
+            let freq = required(args.freq_hz, "--freq-hz")?;
+            let t = tow(&config, freq, &options).map_err(input)?;
+            if json {
+                print_json(&t)
+            } else {
+                println!(
+                    "towing force {:.4} N at {:.4} Hz",
+                    t.towing_force_n, t.freq_hz
+                );
+                Ok(())
+            }
+        }
+        Command::Sweep(args) => run_sweep(&config, args, json, &options),
+        Command::Table1 => run_table1(json),
+    }
+}
+
+fn required(value: Option<f64>, flag: &str) -> Result<f64, Failure> {
+    value.ok_or_else(|| {
+        Failure::Input(format!(
+            "{flag} is required (or {} in the --config file)",
+            flag.trim_start_matches("--").replace('-', "_")
+        ))
+    })
+}
+
+/// Robot file, surface preset and motor choice made into one simulation setup.
+fn sim_config(cli: &Cli) -> Result<SimConfig, Failure> {
+    let file = match &cli.common.robot {
+        Some(path) => RobotFile::load(path).map_err(input)?,
+        None => RobotFile::default(),
+    };
+    file.validate(cli.common.surface.as_deref())
+        .map_err(input)?;
+    let config = SimConfig {
+        robot: file.robot,
+        motor: file.motor,
+        surface: file.surface(cli.common.surface.as_deref()).map_err(input)?,
+        motor_kind: cli
+            .common
+            .motor
+            .map(MotorKind::from)
+            .unwrap_or(MotorKind::Ideal),
+        sensors: file.sensors,
+        max_step_s: cli
+            .common
+            .max_step_s
+            .unwrap_or(sim_backend::sim::DEFAULT_MAX_STEP_S),
+        ..SimConfig::default()
+    };
+    config.validate().map_err(input)?;
+    Ok(config)
+}
+
+fn run_sweep(
+    config: &SimConfig,
+    args: &SweepArgs,
+    json: bool,
+    options: &MeasureOptions,
+) -> Result<(), Failure> {
+    let from = required(args.from_hz, "--from-hz")?;
+    let to = required(args.to_hz, "--to-hz")?;
+    let step = required(args.step_hz, "--step-hz")?;
+    let quantity: Quantity = args
+        .quantity
+        .ok_or_else(|| Failure::Input("--quantity is required: tow, speed or amplitude".into()))?
+        .into();
+    let freqs = frequency_grid(from, to, step).map_err(input)?;
+    let bar = if freqs.len() >= 20 {
+        let bar = ProgressBar::new(freqs.len() as u64);
+        if let Ok(style) =
+            ProgressStyle::with_template("{bar:40} {pos}/{len} frequencies, {eta} left")
+        {
+            bar.set_style(style);
+        }
+        Some(bar)
+    } else {
+        None
+    };
+    let mut progress = |done: usize, _total: usize| {
+        if let Some(bar) = &bar {
+            bar.set_position(done as u64);
+        }
+    };
+    let points = sweep(
+        config,
+        &freqs,
+        quantity,
+        args.hold_chassis,
+        options,
+        &mut progress,
+    )
+    .map_err(input)?;
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    if let Some(path) = &args.csv {
+        write_csv(path, quantity, &points)?;
+    }
+    if let Some(path) = &args.plot {
+        let xy: Vec<(f64, f64)> = points.iter().map(|p| (p.freq_hz, p.value)).collect();
+        let title = format!("{} vs drive frequency", quantity.column());
+        plot::line_plot(
+            path,
+            &title,
+            "drive frequency [Hz]",
+            &format!("{} [{}]", quantity.column(), quantity.unit()),
+            &xy,
+        )
+        .map_err(Failure::Runtime)?;
+    }
+    if json {
+        print_json(
+            &serde_json::json!({ "quantity": quantity, "unit": quantity.unit(), "points": points }),
+        )
+    } else {
+        println!("freq_hz,{}", quantity.column());
+        for p in &points {
+            println!("{:.4},{:.6e}", p.freq_hz, p.value);
+        }
+        Ok(())
+    }
+}
+
+fn write_csv(
+    path: &std::path::Path,
+    quantity: Quantity,
+    points: &[SweepPoint],
+) -> Result<(), Failure> {
+    let mut text = format!("freq_hz,{}\n", quantity.column());
+    for p in points {
+        text.push_str(&format!("{},{}\n", p.freq_hz, p.value));
+    }
+    std::fs::write(path, text)
+        .map_err(|e| Failure::Runtime(format!("cannot write {}: {e}", path.display())))
+}
+
+fn run_table1(json: bool) -> Result<(), Failure> {
+    let rows = table1::compare().map_err(input)?;
+    let rms = table1::rms_error(&rows);
+    if json {
+        return print_json(&serde_json::json!({ "rows": rows, "rms_error_ratio": rms }));
+    }
+    println!(
+        "{:<8} {:>6} {:>8} {:>11} {:>12} {:>8}",
+        "surface", "config", "freq_hz", "measured_n", "simulated_n", "error"
+    );
+    for r in &rows {
+        println!(
+            "{:<8} {:>6} {:>8.2} {:>11.2} {:>12.2} {:>7.1}%",
+            r.surface,
+            format!("{:?}", r.configuration),
+            r.freq_hz,
+            r.measured_n,
+            r.simulated_n,
+            100.0 * r.error_ratio
+        );
+    }
+    println!("RMS error {:.1}%", 100.0 * rms);
+    Ok(())
+}
+
+fn print_json<T: serde::Serialize>(value: &T) -> Result<(), Failure> {
+    let text = serde_json::to_string(value).map_err(|e| Failure::Runtime(e.to_string()))?;
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "{text}").map_err(|e| Failure::Runtime(format!("cannot write output: {e}")))
+}

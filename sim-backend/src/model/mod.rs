@@ -1,0 +1,341 @@
+//! The equations of motion and their integration with exactly located contact switches.
+//!
+//! Inner frame (absolute acceleration a_f = ẍ + ẍ_r):
+//!   M·a_f = m·e·(ω²·sin θ − ω̇·cos θ) − k·x_r − c·ẋ_r − M·g·sin α
+//! Rotor (Lagrange; J includes m·e²):
+//!   J·ω̇ = τ − b·ω − m·e·a_f·cos θ
+//! Chassis, with F = k·x_r + c·ẋ_r + load − M_c·g·sin α the force the ground must answer:
+//!   stuck: ẍ = 0 while −limit_back ≤ F ≤ limit_fwd
+//!   rolling: (M_c + J_w)·ẍ = F ∓ μr·N;  skidding: M_c·ẍ = F ∓ μk·N
+//! The chassis equation does not involve ẍ_r or ω̇, so each mode only changes ẍ.
+
+mod contact;
+mod load;
+mod motor;
+mod state;
+
+pub(crate) use contact::ContactLimits;
+pub use contact::ContactMode;
+pub use load::Load;
+pub(crate) use motor::DcDrive;
+pub use motor::MotorKind;
+pub use state::State;
+
+use crate::params::{MotorParams, RobotParams, SurfaceParams, GRAVITY_M_S2};
+use proto::ClutchMode;
+
+/// Contact switches handled within one integration step before the rest of the step is
+/// taken without looking (only reached by chattering at a friction limit).
+const MAX_EVENTS_PER_STEP: usize = 16;
+/// Event times are located to this many seconds.
+const EVENT_TIME_TOLERANCE_S: f64 = 1e-11;
+
+/// Everything the equations of motion need, precomputed from the parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Model {
+    unbalance: f64,
+    frame_mass: f64,
+    chassis_mass: f64,
+    rolling_mass: f64,
+    stiffness: f64,
+    damping: f64,
+    frame_gravity: f64,
+    chassis_gravity: f64,
+    rolling_resistance: f64,
+    kinetic_friction: f64,
+    limits: ContactLimits,
+    load: Load,
+    drive: Drive,
+    hold_chassis: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Drive {
+    Ideal,
+    Dc(DcDrive),
+}
+
+/// Quantities derived from a state that the sensors and analyses report.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Derived {
+    /// k·x_r + c·ẋ_r: pushed from the inner frame into the chassis.
+    pub transmitted_force_n: f64,
+    /// The net force the ground has to answer (transmitted + load + slope).
+    pub ground_demand_n: f64,
+    pub chassis_accel_m_s2: f64,
+    /// Torque on the rotor shaft from the motor (for the ideal drive: what it would take).
+    pub motor_torque_nm: f64,
+}
+
+/// The environment a model is built for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct ModelInputs<'a> {
+    pub robot: &'a RobotParams,
+    pub motor: &'a MotorParams,
+    pub surface: &'a SurfaceParams,
+    pub motor_kind: MotorKind,
+    pub clutch: ClutchMode,
+    pub load: Load,
+    pub slope_rad: f64,
+    pub hold_chassis: bool,
+}
+
+impl Model {
+    pub fn new(inputs: ModelInputs<'_>) -> Self {
+        let r = inputs.robot;
+        let normal = r.total_mass_kg() * GRAVITY_M_S2 * inputs.slope_rad.cos();
+        let (sin_slope, _) = inputs.slope_rad.sin_cos();
+        let drive = match inputs.motor_kind {
+            MotorKind::Ideal => Drive::Ideal,
+            MotorKind::Dc => Drive::Dc(DcDrive::new(
+                inputs.motor,
+                r.eccentric_mass_kg * r.eccentricity_m.powi(2),
+            )),
+        };
+        Model {
+            unbalance: r.unbalance_kg_m(),
+            frame_mass: r.oscillating_mass_kg,
+            chassis_mass: r.chassis_mass_kg,
+            rolling_mass: r.chassis_mass_kg + r.wheel_inertia_kg,
+            stiffness: r.spring_stiffness_n_m,
+            damping: r.damping_n_s_m(),
+            frame_gravity: -r.oscillating_mass_kg * GRAVITY_M_S2 * sin_slope,
+            chassis_gravity: -r.chassis_mass_kg * GRAVITY_M_S2 * sin_slope,
+            rolling_resistance: inputs.surface.mu_rolling * normal,
+            kinetic_friction: inputs.surface.mu_kinetic * normal,
+            limits: ContactLimits::new(
+                inputs.clutch,
+                normal,
+                inputs.surface.mu_static,
+                inputs.surface.mu_rolling,
+            ),
+            load: inputs.load,
+            drive,
+            hold_chassis: inputs.hold_chassis,
+        }
+    }
+
+    pub fn clamp_setpoint(&self, setpoint: f64) -> f64 {
+        match self.drive {
+            Drive::Ideal => setpoint.max(0.0),
+            Drive::Dc(dc) => dc.clamp_setpoint(setpoint),
+        }
+    }
+
+    pub fn is_ideal_drive(&self) -> bool {
+        matches!(self.drive, Drive::Ideal)
+    }
+
+    #[inline(always)]
+    fn transmitted_force(&self, y: &State) -> f64 {
+        self.stiffness * y.xr + self.damping * y.vr
+    }
+
+    #[inline(always)]
+    fn ground_demand(&self, y: &State, transmitted: f64) -> f64 {
+        transmitted + self.load.force(y.x, y.v) + self.chassis_gravity
+    }
+
+    #[inline(always)]
+    fn chassis_accel(&self, mode: ContactMode, demand: f64) -> f64 {
+        match mode {
+            ContactMode::Stuck => 0.0,
+            ContactMode::RollForward => (demand - self.rolling_resistance) / self.rolling_mass,
+            ContactMode::RollBackward => (demand + self.rolling_resistance) / self.rolling_mass,
+            ContactMode::SlideForward => (demand - self.kinetic_friction) / self.chassis_mass,
+            ContactMode::SlideBackward => (demand + self.kinetic_friction) / self.chassis_mass,
+        }
+    }
+
+    /// Time derivative of the state in `mode` with the rotor set-point `setpoint` (rad/s).
+    #[inline(always)]
+    fn rate(&self, y: &State, mode: ContactMode, setpoint: f64) -> State {
+        let (sin_t, cos_t) = y.theta.sin_cos();
+        let transmitted = self.transmitted_force(y);
+        let demand = self.ground_demand(y, transmitted);
+        let accel = self.chassis_accel(mode, demand);
+        let frame_force =
+            self.unbalance * y.omega * y.omega * sin_t - transmitted + self.frame_gravity;
+        let (frame_accel, omega_rate, torque_rate) = match self.drive {
+            Drive::Ideal => (frame_force / self.frame_mass, 0.0, 0.0),
+            Drive::Dc(dc) => {
+                let coupling = self.unbalance * cos_t;
+                let shaft = y.torque - dc.friction * y.omega;
+                let det = self.frame_mass * dc.inertia - coupling * coupling;
+                let frame_accel = (frame_force * dc.inertia - coupling * shaft) / det;
+                let omega_rate = (self.frame_mass * shaft - coupling * frame_force) / det;
+                let torque_rate =
+                    (dc.torque_demand(setpoint, y.omega) - y.torque) * dc.inv_time_constant;
+                (frame_accel, omega_rate, torque_rate)
+            }
+        };
+        let speed = y.v.abs();
+        State {
+            x: y.v,
+            v: accel,
+            xr: y.vr,
+            vr: frame_accel - accel,
+            theta: y.omega,
+            omega: omega_rate,
+            torque: torque_rate,
+            wheel_travel: if mode.is_rolling() { y.v } else { 0.0 },
+            skid_travel: if mode.is_sliding() { speed } else { 0.0 },
+        }
+    }
+
+    /// Reported quantities at `y` (one extra evaluation; not on the integration path).
+    pub fn derived(&self, y: &State, mode: ContactMode, setpoint: f64) -> Derived {
+        let rate = self.rate(y, mode, setpoint);
+        let transmitted = self.transmitted_force(y);
+        let motor_torque = match self.drive {
+            Drive::Dc(_) => y.torque,
+            Drive::Ideal => {
+                // Holding ω constant takes exactly the eccentric reaction torque.
+                let frame_accel = rate.v + rate.vr;
+                self.unbalance * frame_accel * y.theta.cos()
+            }
+        };
+        Derived {
+            transmitted_force_n: transmitted,
+            ground_demand_n: self.ground_demand(y, transmitted),
+            chassis_accel_m_s2: rate.v,
+            motor_torque_nm: motor_torque,
+        }
+    }
+
+    #[inline(always)]
+    fn rk4(&self, y: &State, mode: ContactMode, setpoint: f64, h: f64) -> State {
+        let k1 = self.rate(y, mode, setpoint);
+        let k2 = self.rate(&y.add_scaled(&k1, 0.5 * h), mode, setpoint);
+        let k3 = self.rate(&y.add_scaled(&k2, 0.5 * h), mode, setpoint);
+        let k4 = self.rate(&y.add_scaled(&k3, h), mode, setpoint);
+        y.rk4_combine([&k1, &k2, &k3, &k4], h)
+    }
+
+    /// How far `y` is from leaving `mode`: positive inside, negative once it has left.
+    #[inline(always)]
+    fn margin(&self, y: &State, mode: ContactMode) -> f64 {
+        if self.hold_chassis {
+            return f64::INFINITY;
+        }
+        match mode {
+            ContactMode::Stuck => {
+                let demand = self.ground_demand(y, self.transmitted_force(y));
+                (self.limits.breakaway_forward - demand)
+                    .min(demand + self.limits.breakaway_backward)
+            }
+            moving => moving.direction() * y.v,
+        }
+    }
+
+    /// The contact mode that follows `mode` at an event, with `y` made exact (a chassis
+    /// that has come to rest has zero velocity).
+    fn next_mode(&self, y: &mut State, mode: ContactMode) -> ContactMode {
+        let demand = self.ground_demand(y, self.transmitted_force(y));
+        match mode {
+            ContactMode::Stuck => {
+                if demand >= 0.0 {
+                    self.limits.forward_mode
+                } else {
+                    self.limits.backward_mode
+                }
+            }
+            moving => {
+                y.v = 0.0;
+                match self.limits.mode_at_rest(demand) {
+                    same if same == moving => ContactMode::Stuck,
+                    next => next,
+                }
+            }
+        }
+    }
+
+    /// The mode a chassis in `y` settles into when nothing is known about its history.
+    pub fn initial_mode(&self, y: &State) -> ContactMode {
+        if self.hold_chassis {
+            return ContactMode::Stuck;
+        }
+        if y.v > 0.0 {
+            self.limits.forward_mode
+        } else if y.v < 0.0 {
+            self.limits.backward_mode
+        } else {
+            self.limits
+                .mode_at_rest(self.ground_demand(y, self.transmitted_force(y)))
+        }
+    }
+
+    /// Whether the chassis may be in `mode` under this model's clutch (a clutch switch can
+    /// leave the chassis in a mode the new clutch does not allow, e.g. rolling backward).
+    pub fn allows(&self, mode: ContactMode) -> bool {
+        mode == ContactMode::Stuck
+            || !self.hold_chassis
+                && (mode == self.limits.forward_mode || mode == self.limits.backward_mode)
+    }
+
+    /// Advances `y` by `h` seconds, switching contact modes exactly where they change.
+    pub fn advance(&self, y: &mut State, mode: &mut ContactMode, setpoint: f64, h: f64) -> usize {
+        let mut remaining = h;
+        let mut events = 0;
+        while events < MAX_EVENTS_PER_STEP {
+            let end = self.rk4(y, *mode, setpoint, remaining);
+            let end_margin = self.margin(&end, *mode);
+            if end_margin >= 0.0 {
+                *y = end;
+                return events;
+            }
+            let at = self.locate_event(y, *mode, setpoint, remaining, end_margin);
+            *y = self.rk4(y, *mode, setpoint, at);
+            *mode = self.next_mode(y, *mode);
+            events += 1;
+            remaining -= at;
+            if remaining <= EVENT_TIME_TOLERANCE_S {
+                return events;
+            }
+        }
+        *y = self.rk4(y, *mode, setpoint, remaining);
+        events
+    }
+
+    /// The time within `(0, h]` at which the margin crosses zero, located by the Illinois
+    /// variant of regula falsi on RK4 sub-steps from `y`. Returns the side just past the
+    /// crossing so that the next mode starts where it is valid.
+    fn locate_event(
+        &self,
+        y: &State,
+        mode: ContactMode,
+        setpoint: f64,
+        h: f64,
+        end_margin: f64,
+    ) -> f64 {
+        let (mut lo, mut g_lo) = (0.0, self.margin(y, mode).max(f64::MIN_POSITIVE));
+        let (mut hi, mut g_hi) = (h, end_margin);
+        let mut last_side = 0i8;
+        for _ in 0..100 {
+            if hi - lo <= EVENT_TIME_TOLERANCE_S {
+                break;
+            }
+            let mut s = (lo * g_hi - hi * g_lo) / (g_hi - g_lo);
+            if !(s > lo && s < hi) {
+                s = 0.5 * (lo + hi);
+            }
+            let g = self.margin(&self.rk4(y, mode, setpoint, s), mode);
+            if g < 0.0 {
+                hi = s;
+                g_hi = g;
+                if last_side == -1 {
+                    g_lo *= 0.5;
+                }
+                last_side = -1;
+            } else {
+                lo = s;
+                g_lo = g.max(f64::MIN_POSITIVE);
+                if last_side == 1 {
+                    g_hi *= 0.5;
+                }
+                last_side = 1;
+            }
+        }
+        hi
+    }
+}
