@@ -1,4 +1,5 @@
 //! Golden bytes pin the wire format; property tests pin the round trip.
+#![allow(clippy::unwrap_used)]
 
 use proptest::prelude::*;
 use proto::{decode, encode, ActuatorCommand, ClutchMode, DecodeError, SensorSample};

@@ -217,14 +217,21 @@ impl Simulator {
         }
         let steps = (dt_s / self.config.max_step_s).ceil().max(1.0);
         let h = dt_s / steps;
-        for _ in 0..steps as u64 {
-            self.contact_events +=
-                self.model
-                    .advance(&mut self.state, &mut self.mode, self.setpoint, h)
-                    as u64;
-            if self.pending_clutch.is_some() {
+        let steps = steps as usize;
+        if self.pending_clutch.is_some() {
+            // Step by step, so that the clutch engages at the first standstill.
+            for _ in 0..steps {
+                self.contact_events +=
+                    self.model
+                        .advance(&mut self.state, &mut self.mode, self.setpoint, h, 1)
+                        as u64;
                 self.try_engage_pending_clutch();
             }
+        } else {
+            self.contact_events +=
+                self.model
+                    .advance(&mut self.state, &mut self.mode, self.setpoint, h, steps)
+                    as u64;
         }
         self.state.theta = self.state.theta.rem_euclid(TAU);
         self.time_s += dt_s;

@@ -28,15 +28,16 @@ use proto::ClutchMode;
 /// taken without looking (only reached by chattering at a friction limit).
 const MAX_EVENTS_PER_STEP: usize = 16;
 /// Event times are located to this many seconds.
-const EVENT_TIME_TOLERANCE_S: f64 = 1e-11;
+const EVENT_TIME_TOLERANCE_S: f64 = 1e-9;
 
 /// Everything the equations of motion need, precomputed from the parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Model {
     unbalance: f64,
     frame_mass: f64,
-    chassis_mass: f64,
-    rolling_mass: f64,
+    inv_chassis_mass: f64,
+    inv_rolling_mass: f64,
+    inv_frame_mass: f64,
     stiffness: f64,
     damping: f64,
     frame_gravity: f64,
@@ -44,7 +45,10 @@ pub(crate) struct Model {
     rolling_resistance: f64,
     kinetic_friction: f64,
     limits: ContactLimits,
-    load: Load,
+    /// The load as `offset − stiffness·x − damping·v` (every `Load` is linear).
+    load_offset: f64,
+    load_stiffness: f64,
+    load_damping: f64,
     drive: Drive,
     hold_chassis: bool,
 }
@@ -53,6 +57,68 @@ pub(crate) struct Model {
 enum Drive {
     Ideal,
     Dc(DcDrive),
+}
+
+/// The chassis equation in one contact mode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct ChassisLaw {
+    /// Ground friction opposing the motion (signed), N.
+    friction: f64,
+    /// 1 / moving mass; 0 while stuck.
+    inv_mass: f64,
+}
+
+/// sin θ and cos θ.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Trig {
+    sin: f64,
+    cos: f64,
+}
+
+impl Trig {
+    #[inline(always)]
+    fn of(theta: f64) -> Trig {
+        let (sin, cos) = theta.sin_cos();
+        Trig { sin, cos }
+    }
+
+    /// sin and cos of θ + δ by the addition theorem, with sin δ and cos δ from their
+    /// Taylor series (error below 1e-13 for |δ| ≤ 0.25 rad, i.e. 40 Hz at a 1 ms step).
+    #[inline(always)]
+    fn advanced(self, delta: f64) -> Trig {
+        if delta.abs() > 0.25 {
+            return Trig::of(delta).rotate(self);
+        }
+        // Horner form with constant reciprocals: divisions would dominate the step.
+        let d2 = delta * delta;
+        let sin_d = delta
+            * (1.0
+                - d2 * (1.0 / 6.0)
+                    * (1.0
+                        - d2 * (1.0 / 20.0)
+                            * (1.0 - d2 * (1.0 / 42.0) * (1.0 - d2 * (1.0 / 72.0)))));
+        let cos_d = 1.0
+            - d2 * 0.5
+                * (1.0
+                    - d2 * (1.0 / 12.0)
+                        * (1.0
+                            - d2 * (1.0 / 30.0)
+                                * (1.0 - d2 * (1.0 / 56.0) * (1.0 - d2 * (1.0 / 90.0)))));
+        Trig {
+            sin: sin_d,
+            cos: cos_d,
+        }
+        .rotate(self)
+    }
+
+    /// The angle sum: self is δ, `base` is θ.
+    #[inline(always)]
+    fn rotate(self, base: Trig) -> Trig {
+        Trig {
+            sin: base.sin * self.cos + base.cos * self.sin,
+            cos: base.cos * self.cos - base.sin * self.sin,
+        }
+    }
 }
 
 /// Quantities derived from a state that the sensors and analyses report.
@@ -85,6 +151,15 @@ impl Model {
         let r = inputs.robot;
         let normal = r.total_mass_kg() * GRAVITY_M_S2 * inputs.slope_rad.cos();
         let (sin_slope, _) = inputs.slope_rad.sin_cos();
+        let (load_offset, load_stiffness, load_damping) = match inputs.load {
+            Load::None => (0.0, 0.0, 0.0),
+            Load::Constant { force_n } => (force_n, 0.0, 0.0),
+            Load::Dynamometer {
+                stiffness_n_m,
+                damping_n_s_m,
+                anchor_m,
+            } => (stiffness_n_m * anchor_m, stiffness_n_m, damping_n_s_m),
+        };
         let drive = match inputs.motor_kind {
             MotorKind::Ideal => Drive::Ideal,
             MotorKind::Dc => Drive::Dc(DcDrive::new(
@@ -95,8 +170,9 @@ impl Model {
         Model {
             unbalance: r.unbalance_kg_m(),
             frame_mass: r.oscillating_mass_kg,
-            chassis_mass: r.chassis_mass_kg,
-            rolling_mass: r.chassis_mass_kg + r.wheel_inertia_kg,
+            inv_chassis_mass: 1.0 / r.chassis_mass_kg,
+            inv_rolling_mass: 1.0 / (r.chassis_mass_kg + r.wheel_inertia_kg),
+            inv_frame_mass: 1.0 / r.oscillating_mass_kg,
             stiffness: r.spring_stiffness_n_m,
             damping: r.damping_n_s_m(),
             frame_gravity: -r.oscillating_mass_kg * GRAVITY_M_S2 * sin_slope,
@@ -109,7 +185,9 @@ impl Model {
                 inputs.surface.mu_static,
                 inputs.surface.mu_rolling,
             ),
-            load: inputs.load,
+            load_offset,
+            load_stiffness,
+            load_damping,
             drive,
             hold_chassis: inputs.hold_chassis,
         }
@@ -133,43 +211,50 @@ impl Model {
 
     #[inline(always)]
     fn ground_demand(&self, y: &State, transmitted: f64) -> f64 {
-        transmitted + self.load.force(y.x, y.v) + self.chassis_gravity
+        transmitted + self.load_offset - self.load_stiffness * y.x - self.load_damping * y.v
+            + self.chassis_gravity
     }
 
+    /// The chassis equation of `mode` as ẍ = (demand − friction)·(1/mass); chosen once
+    /// per step so that the stages do not branch.
     #[inline(always)]
-    fn chassis_accel(&self, mode: ContactMode, demand: f64) -> f64 {
-        match mode {
-            ContactMode::Stuck => 0.0,
-            ContactMode::RollForward => (demand - self.rolling_resistance) / self.rolling_mass,
-            ContactMode::RollBackward => (demand + self.rolling_resistance) / self.rolling_mass,
-            ContactMode::SlideForward => (demand - self.kinetic_friction) / self.chassis_mass,
-            ContactMode::SlideBackward => (demand + self.kinetic_friction) / self.chassis_mass,
-        }
+    fn chassis_law(&self, mode: ContactMode) -> ChassisLaw {
+        let (friction, inv_mass) = match mode {
+            ContactMode::Stuck => (0.0, 0.0),
+            ContactMode::RollForward => (self.rolling_resistance, self.inv_rolling_mass),
+            ContactMode::RollBackward => (-self.rolling_resistance, self.inv_rolling_mass),
+            ContactMode::SlideForward => (self.kinetic_friction, self.inv_chassis_mass),
+            ContactMode::SlideBackward => (-self.kinetic_friction, self.inv_chassis_mass),
+        };
+        ChassisLaw { friction, inv_mass }
     }
 
-    /// Time derivative of the state in `mode` with the rotor set-point `setpoint` (rad/s).
+    /// Time derivative of the state under `law` with the rotor set-point `setpoint` (rad/s).
     #[inline(always)]
-    fn rate(&self, y: &State, mode: ContactMode, setpoint: f64) -> State {
-        let (sin_t, cos_t) = y.theta.sin_cos();
+    fn rate(&self, y: &State, law: ChassisLaw, setpoint: f64, trig: Trig) -> State {
+        let Trig {
+            sin: sin_t,
+            cos: cos_t,
+        } = trig;
         let transmitted = self.transmitted_force(y);
         let demand = self.ground_demand(y, transmitted);
-        let accel = self.chassis_accel(mode, demand);
+        let accel = (demand - law.friction) * law.inv_mass;
         let frame_force =
             self.unbalance * y.omega * y.omega * sin_t - transmitted + self.frame_gravity;
         let (frame_accel, omega_rate, torque_rate) = match self.drive {
-            Drive::Ideal => (frame_force / self.frame_mass, 0.0, 0.0),
+            Drive::Ideal => (frame_force * self.inv_frame_mass, 0.0, 0.0),
             Drive::Dc(dc) => {
+                let power_limited = dc.power_limited_torque(y.omega);
                 let coupling = self.unbalance * cos_t;
-                let shaft = y.torque - dc.friction * y.omega;
-                let det = self.frame_mass * dc.inertia - coupling * coupling;
-                let frame_accel = (frame_force * dc.inertia - coupling * shaft) / det;
-                let omega_rate = (self.frame_mass * shaft - coupling * frame_force) / det;
-                let torque_rate =
-                    (dc.torque_demand(setpoint, y.omega) - y.torque) * dc.inv_time_constant;
+                let shaft = dc.shaft_torque(y.torque, power_limited) - dc.friction * y.omega;
+                let inv_det = 1.0 / (self.frame_mass * dc.inertia - coupling * coupling);
+                let frame_accel = (frame_force * dc.inertia - coupling * shaft) * inv_det;
+                let omega_rate = (self.frame_mass * shaft - coupling * frame_force) * inv_det;
+                let torque_rate = (dc.torque_demand(setpoint, y.omega, power_limited) - y.torque)
+                    * dc.inv_time_constant;
                 (frame_accel, omega_rate, torque_rate)
             }
         };
-        let speed = y.v.abs();
         State {
             x: y.v,
             v: accel,
@@ -178,17 +263,17 @@ impl Model {
             theta: y.omega,
             omega: omega_rate,
             torque: torque_rate,
-            wheel_travel: if mode.is_rolling() { y.v } else { 0.0 },
-            skid_travel: if mode.is_sliding() { speed } else { 0.0 },
+            wheel_travel: 0.0,
+            skid_travel: 0.0,
         }
     }
 
     /// Reported quantities at `y` (one extra evaluation; not on the integration path).
     pub fn derived(&self, y: &State, mode: ContactMode, setpoint: f64) -> Derived {
-        let rate = self.rate(y, mode, setpoint);
+        let rate = self.rate(y, self.chassis_law(mode), setpoint, Trig::of(y.theta));
         let transmitted = self.transmitted_force(y);
         let motor_torque = match self.drive {
-            Drive::Dc(_) => y.torque,
+            Drive::Dc(dc) => dc.shaft_torque(y.torque, dc.power_limited_torque(y.omega)),
             Drive::Ideal => {
                 // Holding ω constant takes exactly the eccentric reaction torque.
                 let frame_accel = rate.v + rate.vr;
@@ -203,13 +288,39 @@ impl Model {
         }
     }
 
+    /// One classic RK4 step. `trig` is sin/cos of `y.theta`; the stages' angles differ
+    /// from it by a small δ, so no stage calls libm.
     #[inline(always)]
-    fn rk4(&self, y: &State, mode: ContactMode, setpoint: f64, h: f64) -> State {
-        let k1 = self.rate(y, mode, setpoint);
-        let k2 = self.rate(&y.add_scaled(&k1, 0.5 * h), mode, setpoint);
-        let k3 = self.rate(&y.add_scaled(&k2, 0.5 * h), mode, setpoint);
-        let k4 = self.rate(&y.add_scaled(&k3, h), mode, setpoint);
+    fn rk4(&self, y: &State, trig: Trig, mode: ContactMode, setpoint: f64, h: f64) -> State {
+        let law = self.chassis_law(mode);
+        let k1 = self.rate(y, law, setpoint, trig);
+        let y2 = y.add_scaled(&k1, 0.5 * h);
+        let k2 = self.rate(&y2, law, setpoint, trig.advanced(y2.theta - y.theta));
+        let y3 = y.add_scaled(&k2, 0.5 * h);
+        let k3 = self.rate(&y3, law, setpoint, trig.advanced(y3.theta - y.theta));
+        let y4 = y.add_scaled(&k3, h);
+        let k4 = self.rate(&y4, law, setpoint, trig.advanced(y4.theta - y.theta));
         y.rk4_combine([&k1, &k2, &k3, &k4], h)
+    }
+
+    /// One RK4 step within `mode`, with the wheel and skid distances tallied.
+    #[inline(always)]
+    fn step_in_mode(
+        &self,
+        y: &State,
+        trig: Trig,
+        mode: ContactMode,
+        setpoint: f64,
+        h: f64,
+    ) -> State {
+        let mut end = self.rk4(y, trig, mode, setpoint, h);
+        let travel = end.x - y.x;
+        if mode.is_rolling() {
+            end.wheel_travel += travel;
+        } else if mode.is_sliding() {
+            end.skid_travel += travel.abs();
+        }
+        end
     }
 
     /// How far `y` is from leaving `mode`: positive inside, negative once it has left.
@@ -273,19 +384,47 @@ impl Model {
                 && (mode == self.limits.forward_mode || mode == self.limits.backward_mode)
     }
 
-    /// Advances `y` by `h` seconds, switching contact modes exactly where they change.
-    pub fn advance(&self, y: &mut State, mode: &mut ContactMode, setpoint: f64, h: f64) -> usize {
+    /// Advances `y` by `steps` steps of `h` seconds, switching contact modes exactly
+    /// where they change. Returns the number of switches.
+    pub fn advance(
+        &self,
+        y: &mut State,
+        mode: &mut ContactMode,
+        setpoint: f64,
+        h: f64,
+        steps: usize,
+    ) -> usize {
+        // sin/cos of θ is carried from step to step (one libm call per `advance`).
+        let mut trig = Trig::of(y.theta);
+        let mut events = 0;
+        for _ in 0..steps {
+            events += self.advance_one(y, &mut trig, mode, setpoint, h);
+        }
+        events
+    }
+
+    fn advance_one(
+        &self,
+        y: &mut State,
+        trig: &mut Trig,
+        mode: &mut ContactMode,
+        setpoint: f64,
+        h: f64,
+    ) -> usize {
         let mut remaining = h;
         let mut events = 0;
         while events < MAX_EVENTS_PER_STEP {
-            let end = self.rk4(y, *mode, setpoint, remaining);
+            let end = self.step_in_mode(y, *trig, *mode, setpoint, remaining);
             let end_margin = self.margin(&end, *mode);
             if end_margin >= 0.0 {
+                *trig = trig.advanced(end.theta - y.theta);
                 *y = end;
                 return events;
             }
-            let at = self.locate_event(y, *mode, setpoint, remaining, end_margin);
-            *y = self.rk4(y, *mode, setpoint, at);
+            let at = self.locate_event(y, *trig, *mode, setpoint, remaining, end_margin);
+            let before = y.theta;
+            *y = self.step_in_mode(y, *trig, *mode, setpoint, at);
+            *trig = trig.advanced(y.theta - before);
             *mode = self.next_mode(y, *mode);
             events += 1;
             remaining -= at;
@@ -293,7 +432,9 @@ impl Model {
                 return events;
             }
         }
-        *y = self.rk4(y, *mode, setpoint, remaining);
+        let end = self.step_in_mode(y, *trig, *mode, setpoint, remaining);
+        *trig = trig.advanced(end.theta - y.theta);
+        *y = end;
         events
     }
 
@@ -303,6 +444,7 @@ impl Model {
     fn locate_event(
         &self,
         y: &State,
+        trig: Trig,
         mode: ContactMode,
         setpoint: f64,
         h: f64,
@@ -319,7 +461,7 @@ impl Model {
             if !(s > lo && s < hi) {
                 s = 0.5 * (lo + hi);
             }
-            let g = self.margin(&self.rk4(y, mode, setpoint, s), mode);
+            let g = self.margin(&self.rk4(y, trig, mode, setpoint, s), mode);
             if g < 0.0 {
                 hi = s;
                 g_hi = g;

@@ -42,12 +42,24 @@ impl DcDrive {
         }
     }
 
+    /// The largest torque the power limit allows at `omega`.
+    #[inline(always)]
+    pub fn power_limited_torque(&self, omega: f64) -> f64 {
+        self.max_power / omega.abs().max(1e-9)
+    }
+
     /// The torque the speed controller asks for, within the torque and power limits.
     #[inline(always)]
-    pub fn torque_demand(&self, setpoint: f64, omega: f64) -> f64 {
-        let power_limited = self.max_power / omega.abs().max(1e-9);
+    pub fn torque_demand(&self, setpoint: f64, omega: f64, power_limited: f64) -> f64 {
         let limit = self.max_torque.min(power_limited);
         (self.gain * (setpoint - omega)).clamp(-limit, limit)
+    }
+
+    /// The torque reaching the shaft: the lagged drive torque, cut to the power limit at
+    /// the present speed (the lag must not let the motor exceed its power).
+    #[inline(always)]
+    pub fn shaft_torque(&self, drive_torque: f64, power_limited: f64) -> f64 {
+        drive_torque.clamp(-power_limited, power_limited)
     }
 
     /// Set-points beyond the motor's speed range are clamped to it.

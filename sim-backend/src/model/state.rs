@@ -15,9 +15,11 @@ pub struct State {
     pub theta: f64,
     /// Rotor angular speed [ω], rad/s.
     pub omega: f64,
-    /// Torque the DC motor delivers (lags its controller's demand).
+    /// Drive torque of the DC motor: its controller's demand, lagged; the power limit cuts
+    /// it further at the shaft.
     pub torque: f64,
-    /// Distance the wheels have rolled (what a wheel encoder counts), signed.
+    /// Distance the wheels have rolled (what a wheel encoder counts), signed. This and
+    /// `skid_travel` are tallied from Δx after each step, not integrated.
     pub wheel_travel: f64,
     /// Distance skidded with the wheels locked by a clutch, always growing: with a
     /// one-way clutch this is the back-slip.
@@ -36,8 +38,8 @@ impl State {
             theta: self.theta + h * rate.theta,
             omega: self.omega + h * rate.omega,
             torque: self.torque + h * rate.torque,
-            wheel_travel: self.wheel_travel + h * rate.wheel_travel,
-            skid_travel: self.skid_travel + h * rate.skid_travel,
+            wheel_travel: self.wheel_travel,
+            skid_travel: self.skid_travel,
         }
     }
 
@@ -55,20 +57,8 @@ impl State {
             theta: self.theta + f(k1.theta, k2.theta, k3.theta, k4.theta),
             omega: self.omega + f(k1.omega, k2.omega, k3.omega, k4.omega),
             torque: self.torque + f(k1.torque, k2.torque, k3.torque, k4.torque),
-            wheel_travel: self.wheel_travel
-                + f(
-                    k1.wheel_travel,
-                    k2.wheel_travel,
-                    k3.wheel_travel,
-                    k4.wheel_travel,
-                ),
-            skid_travel: self.skid_travel
-                + f(
-                    k1.skid_travel,
-                    k2.skid_travel,
-                    k3.skid_travel,
-                    k4.skid_travel,
-                ),
+            wheel_travel: self.wheel_travel,
+            skid_travel: self.skid_travel,
         }
     }
 }
