@@ -1,0 +1,223 @@
+//! `vibrosim` as a user runs it: real processes, real files.
+#![allow(clippy::unwrap_used)]
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn vibrosim(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_vibrosim"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn json(output: &Output) -> serde_json::Value {
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    serde_json::from_slice(&output.stdout).unwrap()
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("vibrosim-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+#[test]
+fn response_prints_the_contract_fields() {
+    let v = json(&vibrosim(&[
+        "response",
+        "--freq-hz",
+        "13.5",
+        "--hold-chassis",
+        "--json",
+    ]));
+    for key in [
+        "freq_hz",
+        "freq_ratio",
+        "relative_amplitude_m",
+        "phase_lag_rad",
+        "transmitted_force_n",
+        "mean_speed_m_s",
+    ] {
+        assert!(v[key].is_number(), "{key} missing in {v}");
+    }
+    assert!((v["phase_lag_rad"].as_f64().unwrap() - std::f64::consts::FRAC_PI_2).abs() < 0.01);
+    assert_eq!(v["mean_speed_m_s"].as_f64().unwrap(), 0.0);
+}
+
+#[test]
+fn tow_and_table1_print_json() {
+    let v = json(&vibrosim(&[
+        "tow",
+        "--freq-hz",
+        "12.5",
+        "--surface",
+        "pv",
+        "--json",
+    ]));
+    let tow = v["towing_force_n"].as_f64().unwrap();
+    assert!(tow > 4.0 && tow < 5.5, "{tow}");
+    let v = json(&vibrosim(&["table1", "--json"]));
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 7);
+    for row in rows {
+        for key in [
+            "surface",
+            "freq_hz",
+            "measured_n",
+            "simulated_n",
+            "error_ratio",
+        ] {
+            assert!(!row[key].is_null(), "{key} missing in {row}");
+        }
+    }
+}
+
+#[test]
+fn sweep_writes_csv_and_png() {
+    let (csv, png) = (scratch("sweep.csv"), scratch("sweep.png"));
+    let out = vibrosim(&[
+        "sweep",
+        "--from-hz",
+        "10",
+        "--to-hz",
+        "12",
+        "--step-hz",
+        "0.5",
+        "--quantity",
+        "amplitude",
+        "--hold-chassis",
+        "--csv",
+        csv.to_str().unwrap(),
+        "--plot",
+        png.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines[0], "freq_hz,relative_amplitude_m");
+    assert_eq!(lines.len(), 6);
+    let amplitudes: Vec<f64> = lines[1..]
+        .iter()
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert!(
+        amplitudes.windows(2).all(|w| w[1] > w[0]),
+        "rising towards 13.5 Hz: {amplitudes:?}"
+    );
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[1..4], b"PNG");
+}
+
+#[test]
+fn a_config_file_supplies_flags() {
+    let robot = scratch("robot.toml");
+    std::fs::write(
+        &robot,
+        "[robot]\noscillating_mass_kg = 1.6\nchassis_mass_kg = 1.52\n",
+    )
+    .unwrap();
+    let config = scratch("vibrosim.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "robot = {:?}\njson = true\n[response]\nfreq_hz = 10.67\nhold_chassis = true\n",
+            robot
+        ),
+    )
+    .unwrap();
+    let v = json(&vibrosim(&[
+        "response",
+        "--config",
+        config.to_str().unwrap(),
+    ]));
+    // With M = 1.6 kg the springs resonate at 10.67 Hz: a quarter-turn lag.
+    assert!(
+        (v["phase_lag_rad"].as_f64().unwrap() - std::f64::consts::FRAC_PI_2).abs() < 0.01,
+        "{v}"
+    );
+}
+
+#[test]
+fn bad_input_is_one_line_and_exit_code_2() {
+    let bad_robot = scratch("bad.toml");
+    std::fs::write(&bad_robot, "[robot]\noscillating_mass_kg = -1.0\n").unwrap();
+    let bad_surface = scratch("slippery.toml");
+    std::fs::write(&bad_surface, "[surface]\nmu_kinetic = 0.9\n").unwrap();
+    let cases: [(Vec<&str>, &str); 6] = [
+        (
+            vec![
+                "tow",
+                "--freq-hz",
+                "5",
+                "--robot",
+                bad_robot.to_str().unwrap(),
+            ],
+            "oscillating_mass_kg",
+        ),
+        (
+            vec![
+                "tow",
+                "--freq-hz",
+                "5",
+                "--robot",
+                bad_surface.to_str().unwrap(),
+            ],
+            "mu_kinetic",
+        ),
+        (
+            vec!["tow", "--freq-hz", "5", "--surface", "ice"],
+            "unknown surface",
+        ),
+        (vec!["response", "--freq-hz", "-3"], "positive"),
+        (vec!["response"], "--freq-hz"),
+        (
+            vec![
+                "sweep",
+                "--from-hz",
+                "5",
+                "--to-hz",
+                "4",
+                "--step-hz",
+                "1",
+                "--quantity",
+                "tow",
+            ],
+            "--to-hz",
+        ),
+    ];
+    for (args, needle) in cases {
+        let out = vibrosim(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: {stderr}");
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"));
+    }
+    let out = vibrosim(&["--frobnicate"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(
+        String::from_utf8_lossy(&out.stderr)
+            .trim_end()
+            .lines()
+            .count(),
+        1
+    );
+}
+
+#[test]
+fn help_and_version_succeed() {
+    for flag in ["--help", "--version"] {
+        let out = vibrosim(&[flag]);
+        assert!(out.status.success());
+        assert!(!out.stdout.is_empty());
+    }
+}
