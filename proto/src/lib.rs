@@ -1,6 +1,7 @@
 //! `proto`: the wire types every vibrobot component shares — the actuator command and
 //! sensor sample that flow between the controller and a backend (simulator or serial
-//! board), the Zenoh key expressions, and the one `encode`/`decode` pair.
+//! board), the state, events, commands, acks and heartbeats that flow over Zenoh, the key
+//! expressions, and the one `encode`/`decode` pair.
 //!
 //! This crate is pure data: it depends only on serde, postcard and thiserror, never on
 //! tokio, zenoh or anything that does I/O, so firmware and tests can use it as is.
@@ -11,10 +12,15 @@ mod actuator;
 mod codec;
 pub mod keys;
 mod sensor;
+mod telemetry;
 
 pub use actuator::{ActuatorCommand, ClutchMode};
 pub use codec::{decode, encode, DecodeError, EncodeError};
 pub use sensor::SensorSample;
+pub use telemetry::{
+    Ack, AckResult, BackendKind, Command, CommandKind, Direction, Event, EventKind, Heartbeat,
+    Level, Mode, State,
+};
 
 /// Version of the message layouts in this crate. Bumped whenever a change is not
 /// append-only compatible; peers compare it during their handshake.

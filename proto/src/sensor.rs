@@ -1,3 +1,4 @@
+use crate::ClutchMode;
 use serde::{Deserialize, Serialize};
 
 /// One sample of every sensor on the motor board, as measured (noise and quantisation
@@ -21,4 +22,6 @@ pub struct SensorSample {
     pub idler_velocity_m_s: f32,
     /// Motor current in amperes.
     pub motor_current_a: f32,
+    /// The clutch setting actually engaged (a requested switch waits for standstill).
+    pub clutch: ClutchMode,
 }

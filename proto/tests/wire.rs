@@ -27,6 +27,7 @@ fn sensor_sample_golden_bytes() {
         wheel_encoder_count: -2,
         idler_velocity_m_s: 0.25,
         motor_current_a: 4.0,
+        clutch: ClutchMode::Locked,
     };
     let bytes = encode(&sample).unwrap();
     #[rustfmt::skip]
@@ -39,6 +40,7 @@ fn sensor_sample_golden_bytes() {
         0x03,                   // -2 zigzag
         0x00, 0x00, 0x80, 0x3E, // 0.25
         0x00, 0x00, 0x80, 0x40, // 4.0
+        0x03,                   // ClutchMode::Locked
     ];
     assert_eq!(bytes, expected);
     assert_eq!(decode::<SensorSample>(&bytes).unwrap(), sample);
@@ -88,6 +90,7 @@ proptest! {
         t_ns in any::<u64>(),
         floats in proptest::array::uniform6(-1e9f32..1e9),
         count in any::<i32>(),
+        clutch in clutch(),
     ) {
         let sample = SensorSample {
             t_ns,
@@ -98,6 +101,7 @@ proptest! {
             wheel_encoder_count: count,
             idler_velocity_m_s: floats[4],
             motor_current_a: floats[5],
+            clutch,
         };
         prop_assert_eq!(decode::<SensorSample>(&encode(&sample).unwrap()).unwrap(), sample);
     }

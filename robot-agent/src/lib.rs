@@ -1,5 +1,10 @@
-//! `robot-agent`: runs on the robot computer — the resonance controller over a pluggable
-//! backend (simulator or serial motor board) and the Zenoh link.
+//! `robot-agent`: what runs on the robot computer. A [`control::Controller`] drives the
+//! eccentric masses just left of resonance through a [`backend::Backend`] (the simulator
+//! in process, or a serial motor board), and the link publishes its state over Zenoh.
 //!
-//! Not built yet: the controller, backends and Zenoh link are the next issue's work. It
-//! will depend on `proto` and `sim-backend`, never on the ground station.
+//! The controller and backends are plain synchronous code fed with `now`, so tests run
+//! them on a virtual clock. Depends on `proto` and `sim-backend`; never on the ground
+//! station.
+
+pub mod backend;
+pub mod control;

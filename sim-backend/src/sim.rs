@@ -274,6 +274,7 @@ impl Simulator {
                 c.motor_current_noise_a,
                 c.motor_current_resolution_a,
             ) as f32,
+            clutch: self.clutch,
         }
     }
 

@@ -1,0 +1,149 @@
+//! What travels over Zenoh between robot agents and ground stations (contract section 3).
+
+use serde::{Deserialize, Serialize};
+
+/// The controller's mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// Motor stopped (or stopping), waiting for a command.
+    #[default]
+    Idle,
+    /// Driving while the resonance estimate settles (after a start or a change).
+    Identifying,
+    /// Driving at the commanded operating point.
+    Tracking,
+    /// Driving, held back by the back-slip guard or a motor limit.
+    Limiting,
+    /// Motor stopped because the commanding station went silent.
+    Failsafe,
+    /// Motor stopped because the backend failed.
+    Fault,
+}
+
+/// Direction of travel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Direction {
+    Forward,
+    Reverse,
+    #[default]
+    None,
+}
+
+/// Which backend drives the robot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum BackendKind {
+    #[default]
+    Sim,
+    Serial,
+}
+
+/// The agent's periodic state, published at `--telemetry-hz`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct State {
+    /// Robot time in nanoseconds since the agent started.
+    pub t_ns: u64,
+    /// Increments by one per published state.
+    pub seq: u64,
+    pub mode: Mode,
+    pub direction: Direction,
+    /// The operator's speed request, 0..1.
+    pub speed_setpoint: f64,
+    /// Rotor frequency commanded to the motor.
+    pub drive_freq_hz: f64,
+    /// Current estimate of the effective resonance.
+    pub natural_freq_hz: f64,
+    pub damping_ratio: f64,
+    /// Measured lag of the stroke behind the excitation.
+    pub phase_lag_rad: f64,
+    pub stroke_amplitude_m: f64,
+    /// Amplitude of the force the springs push into the chassis.
+    pub transmitted_force_n: f64,
+    pub chassis_velocity_m_s: f64,
+    /// Ground distance travelled since start, signed (forward positive).
+    pub odometry_m: f64,
+    /// Backward slip per distance rolled, over the last second.
+    pub backslip_ratio: f64,
+    pub backend: BackendKind,
+}
+
+/// What an event is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EventKind {
+    ModeChanged,
+    BackSlip,
+    ClutchSwitched,
+    ResonanceMoved,
+    Failsafe,
+    Fault,
+    CommandAccepted,
+    CommandRejected,
+}
+
+/// Severity, as foxglove.Log levels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Level {
+    Info,
+    Warning,
+    Error,
+}
+
+/// Something that happened, published when it happens.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Event {
+    pub t_ns: u64,
+    pub kind: EventKind,
+    pub level: Level,
+    /// The mode after the event.
+    pub mode: Mode,
+    pub message: String,
+}
+
+/// What an operator asks of a robot.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum CommandKind {
+    /// Drive in `direction` (forward or reverse) at `speed` in 0..1; 0 stops.
+    Drive { direction: Direction, speed: f64 },
+    /// Stop the motor; always accepted by a live robot.
+    Stop,
+}
+
+/// A command as sent in a query to `NS/robots/{id}/cmd`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Command {
+    /// Chosen by the station; echoed in the ack.
+    pub command_id: u64,
+    /// The sender: the robot then obeys this station and watches its heartbeat.
+    pub station_id: String,
+    pub kind: CommandKind,
+}
+
+/// Whether the robot took a command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AckResult {
+    Accepted,
+    Rejected,
+}
+
+/// The reply to a command query.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Ack {
+    pub command_id: u64,
+    pub result: AckResult,
+    /// Why a command was rejected, in words a person understands.
+    pub reason: Option<String>,
+}
+
+/// A station's 10 Hz sign of life.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Heartbeat {
+    pub station_id: String,
+    pub seq: u64,
+    /// Station time in nanoseconds since the Unix epoch.
+    pub t_ns: u64,
+}

@@ -1,0 +1,568 @@
+//! The resonance controller: drives the eccentric masses just left of the effective
+//! resonance, as hard as the ground allows, in the direction and at the speed asked.
+//!
+//! - The operating point is a target phase: the stroke's lag behind the rotor angle,
+//!   measured by lock-in. Speed 1.0 asks for `full_speed_phase_rad` (a little below π/2),
+//!   `knee_speed` for `knee_phase_rad`, linearly between; the lag grows monotonically with
+//!   frequency through resonance, so the phase loop never has to guess which side it is
+//!   on. Below the knee the lag hardly changes with frequency (stick-slip), so there the
+//!   speed maps linearly onto frequency, from `min_drive_hz` up to the knee frequency.
+//! - The effective resonance (held, rolling, loaded, heavier) is identified continuously
+//!   from the readings (see `identify`); it schedules the loop gain and is published.
+//! - The back-slip guard lowers the target phase while the idler sees the chassis slide
+//!   back more than `backslip_limit` of what the wheels roll.
+//! - Reversing stops the rotor, waits for standstill, switches the clutches, restarts.
+//! - Set-points stay within the motor's speed limit, ramp at `ramp_hz_per_s`, and stop
+//!   rising while the motor lags or runs at its power limit.
+
+mod config;
+mod identify;
+mod lockin;
+mod slip;
+
+pub use config::ControllerConfig;
+pub use identify::{Identifier, Resonance};
+pub use lockin::LockIn;
+pub use slip::SlipMonitor;
+
+use crate::backend::Backend;
+use proto::{
+    ActuatorCommand, ClutchMode, CommandKind, Direction, Event, EventKind, Level, Mode,
+    SensorSample, State,
+};
+use std::f64::consts::TAU;
+use std::time::Duration;
+
+const LOCKIN_TIME_CONSTANT_S: f64 = 0.06;
+const IDENTIFY_WINDOW_S: f64 = 3.0;
+const IDENTIFY_INTERVAL_S: f64 = 0.05;
+/// The estimate counts as settled after staying within this for `SETTLE_S`.
+const SETTLE_TOLERANCE: f64 = 0.015;
+const SETTLE_S: f64 = 1.0;
+/// A settled estimate that moves by more than this means the resonance moved.
+const MOVED_TOLERANCE: f64 = 0.04;
+/// How fast the guard probes above the last slip level.
+const PROBE_RATE_PER_S: f64 = 0.03;
+const STANDSTILL_ROTOR_HZ: f64 = 0.5;
+const STANDSTILL_SPEED_M_S: f64 = 0.01;
+
+/// Why the motor is held stopped regardless of the operator's target.
+#[derive(Debug, Clone, PartialEq)]
+enum Hold {
+    Failsafe(String),
+    Fault(String),
+}
+
+/// Filtered measurements.
+#[derive(Debug, Clone, Default)]
+struct Measured {
+    last_t_ns: Option<u64>,
+    rotor_hz: f64,
+    chassis_velocity_m_s: f64,
+    odometry_m: f64,
+    power_w: f64,
+    clutch: ClutchMode,
+    t_ns: u64,
+}
+
+/// Tracks whether the resonance estimate is settled, and notices when it moves.
+#[derive(Debug, Clone, Default)]
+struct Settling {
+    candidate_hz: f64,
+    candidate_since_s: f64,
+    reference_hz: Option<f64>,
+}
+
+/// The controller with its backend.
+pub struct Controller {
+    backend: Box<dyn Backend>,
+    config: ControllerConfig,
+    samples: Vec<SensorSample>,
+    lockin: LockIn,
+    identifier: Identifier,
+    slip: SlipMonitor,
+    measured: Measured,
+    resonance: Option<Resonance>,
+    settling: Settling,
+    next_identify_s: f64,
+    direction: Direction,
+    speed: f64,
+    drive_hz: f64,
+    clutch_request: ClutchMode,
+    slip_scale: f64,
+    /// Drive scale at which the ground last gave way.
+    slip_level: f64,
+    learned_knee_hz: Option<f64>,
+    slipping: bool,
+    limited: bool,
+    hold: Option<Hold>,
+    mode: Mode,
+    now_s: f64,
+    events: Vec<Event>,
+}
+
+impl std::fmt::Debug for Controller {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Controller")
+            .field("backend", &self.backend.kind())
+            .field("mode", &self.mode)
+            .field("direction", &self.direction)
+            .field("speed", &self.speed)
+            .field("drive_hz", &self.drive_hz)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Controller {
+    pub fn new(backend: Box<dyn Backend>, config: ControllerConfig) -> Self {
+        Controller {
+            backend,
+            lockin: LockIn::new(LOCKIN_TIME_CONSTANT_S),
+            identifier: Identifier::new(
+                config.unbalance_kg_m,
+                config.oscillating_mass_kg,
+                IDENTIFY_WINDOW_S,
+            ),
+            slip: SlipMonitor::new(config.encoder_counts_per_m),
+            config,
+            samples: Vec::with_capacity(64),
+            measured: Measured::default(),
+            resonance: None,
+            settling: Settling::default(),
+            next_identify_s: 0.0,
+            direction: Direction::None,
+            speed: 0.0,
+            drive_hz: 0.0,
+            clutch_request: ClutchMode::Forward,
+            slip_scale: 1.0,
+            slip_level: 1.0,
+            learned_knee_hz: None,
+            slipping: false,
+            limited: false,
+            hold: None,
+            mode: Mode::Idle,
+            now_s: 0.0,
+            events: Vec::new(),
+        }
+    }
+
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// The rotor set-point being commanded.
+    pub fn drive_hz(&self) -> f64 {
+        self.drive_hz
+    }
+
+    pub fn resonance(&self) -> Option<Resonance> {
+        self.resonance
+    }
+
+    pub fn backslip_ratio(&self) -> f64 {
+        self.slip.ratio()
+    }
+
+    pub fn backend_health(&self) -> crate::backend::Health {
+        self.backend.health()
+    }
+
+    /// Takes an operator's command, or says in words why not.
+    pub fn command(&mut self, kind: &CommandKind) -> Result<(), String> {
+        match *kind {
+            CommandKind::Stop => {
+                self.speed = 0.0;
+                self.direction = Direction::None;
+                Ok(())
+            }
+            CommandKind::Drive { direction, speed } => {
+                if let Some(Hold::Fault(reason)) = &self.hold {
+                    return Err(format!("the robot has a fault and cannot drive: {reason}"));
+                }
+                if !(speed.is_finite() && (0.0..=1.0).contains(&speed)) {
+                    return Err(format!("speed must be between 0.0 and 1.0, got {speed}"));
+                }
+                if direction == Direction::None && speed > 0.0 {
+                    return Err("direction must be forward or reverse to drive".into());
+                }
+                self.speed = speed;
+                self.direction = if speed == 0.0 {
+                    Direction::None
+                } else {
+                    direction
+                };
+                Ok(())
+            }
+        }
+    }
+
+    /// Stops the motor until `clear_failsafe` (the commanding station went silent).
+    pub fn enter_failsafe(&mut self, reason: impl Into<String>) {
+        if !matches!(self.hold, Some(Hold::Fault(_))) {
+            self.hold = Some(Hold::Failsafe(reason.into()));
+            self.speed = 0.0;
+            self.direction = Direction::None;
+        }
+    }
+
+    pub fn clear_failsafe(&mut self) {
+        if matches!(self.hold, Some(Hold::Failsafe(_))) {
+            self.hold = None;
+        }
+    }
+
+    /// Events since the last call, oldest first.
+    pub fn drain_events(&mut self) -> Vec<Event> {
+        std::mem::take(&mut self.events)
+    }
+
+    /// One control period: read the samples up to `now`, update, command the backend.
+    pub fn tick(&mut self, now: Duration) {
+        let dt = (now.as_secs_f64() - self.now_s).max(0.0);
+        self.now_s = now.as_secs_f64();
+        let mut samples = std::mem::take(&mut self.samples);
+        samples.clear();
+        match self.backend.read(now, &mut samples) {
+            Ok(()) => {
+                for sample in &samples {
+                    self.absorb(sample);
+                }
+                self.identify();
+            }
+            Err(e) => self.fault(e.to_string()),
+        }
+        self.samples = samples;
+        self.steer(dt);
+        let command = ActuatorCommand {
+            rotor_speed_hz: self.drive_hz as f32,
+            clutch: self.clutch_request,
+        };
+        if let Err(e) = self.backend.apply(&command) {
+            self.fault(e.to_string());
+            self.drive_hz = 0.0;
+        }
+    }
+
+    fn fault(&mut self, reason: String) {
+        if !matches!(&self.hold, Some(Hold::Fault(r)) if *r == reason) {
+            self.push_event(EventKind::Fault, Level::Error, reason.clone());
+        }
+        self.hold = Some(Hold::Fault(reason));
+        self.speed = 0.0;
+        self.direction = Direction::None;
+    }
+
+    /// Clears a backend fault once the backend is healthy again.
+    pub fn clear_fault(&mut self) {
+        if matches!(self.hold, Some(Hold::Fault(_))) && self.backend.health().connected {
+            self.hold = None;
+        }
+    }
+
+    fn absorb(&mut self, s: &SensorSample) {
+        let dt = match self.measured.last_t_ns.replace(s.t_ns) {
+            Some(last) => s.t_ns.saturating_sub(last) as f64 * 1e-9,
+            None => 0.0,
+        };
+        let m = &mut self.measured;
+        m.t_ns = s.t_ns;
+        m.clutch = s.clutch;
+        let ema = |value: &mut f64, sample: f64, tau: f64| {
+            *value += (dt / tau).min(1.0) * (sample - *value)
+        };
+        ema(&mut m.rotor_hz, f64::from(s.rotor_speed_hz), 0.02);
+        ema(
+            &mut m.chassis_velocity_m_s,
+            f64::from(s.idler_velocity_m_s),
+            0.25,
+        );
+        let power = self.config.torque_constant_nm_a
+            * f64::from(s.motor_current_a)
+            * f64::from(s.rotor_speed_hz)
+            * TAU;
+        ema(&mut m.power_w, power, 0.1);
+        m.odometry_m += f64::from(s.idler_velocity_m_s) * dt;
+        let direction = match s.clutch {
+            ClutchMode::Reverse => -1.0,
+            _ => 1.0,
+        };
+        self.slip.update(
+            s.wheel_encoder_count,
+            f64::from(s.idler_velocity_m_s),
+            dt,
+            direction,
+        );
+        if m.rotor_hz > 1.0 {
+            self.lockin
+                .update(f64::from(s.stroke_m), f64::from(s.rotor_angle_rad), dt);
+        } else {
+            self.lockin.reset();
+        }
+    }
+
+    fn identify(&mut self) {
+        if self.now_s < self.next_identify_s {
+            return;
+        }
+        self.next_identify_s = self.now_s + IDENTIFY_INTERVAL_S;
+        let amplitude = self.lockin.amplitude_m();
+        if !(self.lockin.settled() && self.measured.rotor_hz > 4.0 && amplitude > 2e-5) {
+            return;
+        }
+        self.identifier.add(
+            self.now_s,
+            TAU * self.measured.rotor_hz,
+            amplitude,
+            self.lockin.phase_lag_rad(),
+        );
+        let Some(estimate) = self.identifier.estimate() else {
+            return;
+        };
+        self.resonance = Some(estimate);
+        let f = estimate.natural_freq_hz;
+        let s = &mut self.settling;
+        if (f - s.candidate_hz).abs() > SETTLE_TOLERANCE * s.candidate_hz {
+            s.candidate_hz = f;
+            s.candidate_since_s = self.now_s;
+        }
+        match s.reference_hz {
+            Some(reference) if (f - reference).abs() > MOVED_TOLERANCE * reference => {
+                s.reference_hz = None;
+                self.learned_knee_hz = None;
+                let message = format!("resonance moved from {reference:.2} Hz towards {f:.2} Hz");
+                self.push_event(EventKind::ResonanceMoved, Level::Info, message);
+            }
+            None if self.now_s - s.candidate_since_s >= SETTLE_S => {
+                s.reference_hz = Some(s.candidate_hz);
+            }
+            _ => {}
+        }
+    }
+
+    fn requested_clutch(&self) -> ClutchMode {
+        match self.direction {
+            Direction::Forward => ClutchMode::Forward,
+            Direction::Reverse => ClutchMode::Reverse,
+            Direction::None => self.clutch_request,
+        }
+    }
+
+    /// The frequency loop and the mode.
+    fn steer(&mut self, dt: f64) {
+        self.limited = false;
+        let mode = if let Some(hold) = &self.hold {
+            self.drive_hz = 0.0;
+            match hold {
+                Hold::Failsafe(_) => Mode::Failsafe,
+                Hold::Fault(_) => Mode::Fault,
+            }
+        } else if self.speed == 0.0 {
+            self.drive_hz = 0.0;
+            Mode::Idle
+        } else if self.measured.clutch != self.requested_clutch() {
+            self.switch_clutch();
+            Mode::Idle
+        } else {
+            self.drive(dt);
+            self.guard_backslip(dt);
+            if self.settling.reference_hz.is_none() {
+                Mode::Identifying
+            } else if self.limited || self.slip_scale < 0.98 {
+                Mode::Limiting
+            } else {
+                Mode::Tracking
+            }
+        };
+        if mode != self.mode {
+            let message = format!("mode {:?} -> {:?}", self.mode, mode).to_lowercase();
+            self.mode = mode;
+            let level = match mode {
+                Mode::Failsafe | Mode::Fault => Level::Error,
+                Mode::Limiting => Level::Warning,
+                _ => Level::Info,
+            };
+            self.push_event(EventKind::ModeChanged, level, message);
+        }
+    }
+
+    /// Stop, wait for standstill, then switch the clutches; the backend engages them.
+    fn switch_clutch(&mut self) {
+        self.drive_hz = 0.0;
+        self.lockin.reset();
+        self.identifier.clear();
+        self.slip.reset();
+        self.settling.reference_hz = None;
+        self.learned_knee_hz = None;
+        let at_rest = self.measured.rotor_hz.abs() < STANDSTILL_ROTOR_HZ
+            && self.measured.chassis_velocity_m_s.abs() < STANDSTILL_SPEED_M_S;
+        let wanted = self.requested_clutch();
+        if at_rest && self.clutch_request != wanted {
+            self.clutch_request = wanted;
+            let message = format!("clutches switched to {wanted:?}").to_lowercase();
+            self.push_event(EventKind::ClutchSwitched, Level::Info, message);
+        }
+    }
+
+    fn drive(&mut self, dt: f64) {
+        let c = self.config.clone();
+        let ramp = c.ramp_hz_per_s * dt;
+        if self.drive_hz < c.min_drive_hz {
+            self.drive_hz = c.min_drive_hz;
+        }
+        let scaled = self.speed * self.slip_scale;
+        let settled = self.lockin.settled();
+        let phase = self.lockin.phase_lag_rad();
+        let mut step = if scaled >= c.knee_speed {
+            if settled {
+                let share = (scaled - c.knee_speed) / (1.0 - c.knee_speed);
+                let target = c.knee_phase_rad + share * (c.full_speed_phase_rad - c.knee_phase_rad);
+                let slope = self.phase_slope_rad_per_hz();
+                self.learn_knee(phase, slope);
+                (c.phase_gain_per_s * (target - phase) / slope * dt).clamp(-ramp, ramp)
+            } else {
+                // No phase yet: spin up.
+                ramp
+            }
+        } else {
+            let target_hz =
+                c.min_drive_hz + scaled / c.knee_speed * (self.knee_hz() - c.min_drive_hz);
+            (target_hz - self.drive_hz).clamp(-ramp, ramp)
+        };
+        if step > 0.0 {
+            // The motor cannot follow (Sommerfeld) or runs at its power limit: hold.
+            let lagging = self.drive_hz > self.measured.rotor_hz + 1.0;
+            let at_power = self.measured.power_w > 0.95 * c.max_power_w;
+            if lagging || at_power {
+                step = 0.0;
+                self.limited = true;
+            }
+        }
+        let next = self.drive_hz + step;
+        if next > c.max_speed_hz {
+            self.limited = true;
+        }
+        self.drive_hz = next.clamp(c.min_drive_hz, c.max_speed_hz);
+    }
+
+    /// Where the stroke lags by `knee_phase_rad`: learned while tracking near it,
+    /// otherwise predicted from the identified resonance.
+    fn knee_hz(&self) -> f64 {
+        let c = &self.config;
+        let predicted = self.resonance.map(|r| {
+            r.natural_freq_hz
+                * sim_backend::analysis::closed_form::freq_ratio_for_phase(
+                    r.damping_ratio.clamp(0.03, 0.5),
+                    c.knee_phase_rad,
+                )
+        });
+        self.learned_knee_hz
+            .or(predicted)
+            .unwrap_or(c.default_knee_hz)
+            .clamp(c.min_drive_hz + 1.0, c.max_speed_hz)
+    }
+
+    fn learn_knee(&mut self, phase: f64, slope: f64) {
+        let c = &self.config;
+        if (phase - c.knee_phase_rad).abs() < 0.1 {
+            let estimate = self.measured.rotor_hz + (c.knee_phase_rad - phase) / slope;
+            let knee = self.learned_knee_hz.get_or_insert(estimate);
+            *knee += 0.05 * (estimate - *knee);
+        }
+    }
+
+    /// dψ/df at the current drive frequency from the identified resonance (SDOF form).
+    fn phase_slope_rad_per_hz(&self) -> f64 {
+        let (fn_hz, zeta) = self
+            .resonance
+            .map(|r| (r.natural_freq_hz, r.damping_ratio.clamp(0.03, 0.5)))
+            .unwrap_or((15.0, 0.1));
+        let r = self.drive_hz / fn_hz;
+        let slope_r =
+            2.0 * zeta * (1.0 + r * r) / ((1.0 - r * r).powi(2) + (2.0 * zeta * r).powi(2));
+        (slope_r / fn_hz).clamp(0.03, 1.5)
+    }
+
+    /// The back-slip guard. Slip sets in sharply above some drive level and the slip
+    /// window lags, so a plain integral loop either cycles or crawls. Instead the guard
+    /// remembers the level at which the ground gave way, cuts below it at once, returns
+    /// quickly to just under it, and probes above it slowly (the ground may have
+    /// improved).
+    fn guard_backslip(&mut self, dt: f64) {
+        let ratio = self.slip.ratio();
+        let recent = self.slip.recent_ratio();
+        let limit = self.config.backslip_limit;
+        if !self.slipping && ratio > limit {
+            self.slipping = true;
+            self.slip_level = self.slip_scale.min(self.slip_level);
+            self.slip_scale = 0.8 * self.slip_level;
+            let message = format!(
+                "back-slip {:.1} % of distance rolled: backing off",
+                100.0 * ratio
+            );
+            self.push_event(EventKind::BackSlip, Level::Warning, message);
+            return;
+        }
+        if self.slipping {
+            if recent > limit {
+                // Still giving way after the cut: keep backing off.
+                self.slip_scale = (self.slip_scale - 0.3 * dt).max(0.2);
+                self.slip_level = self.slip_level.min(self.slip_scale / 0.8);
+                return;
+            }
+            if ratio > 0.5 * limit {
+                return;
+            }
+            self.slipping = false;
+        }
+        let below = 0.95 * self.slip_level;
+        if self.slip_scale < below {
+            self.slip_scale = (self.slip_scale + 0.3 * dt).min(below);
+        } else {
+            self.slip_level = (self.slip_level + PROBE_RATE_PER_S * dt).min(1.0);
+            self.slip_scale = (self.slip_scale + PROBE_RATE_PER_S * dt).min(1.0);
+        }
+    }
+
+    fn push_event(&mut self, kind: EventKind, level: Level, message: String) {
+        self.events.push(Event {
+            t_ns: (self.now_s * 1e9) as u64,
+            kind,
+            level,
+            mode: self.mode,
+            message,
+        });
+    }
+
+    /// The state as published; `seq` is the publisher's counter.
+    pub fn state(&self, seq: u64) -> State {
+        let omega = TAU * self.measured.rotor_hz;
+        let amplitude = if self.lockin.settled() {
+            self.lockin.amplitude_m()
+        } else {
+            0.0
+        };
+        let c = &self.config;
+        State {
+            t_ns: (self.now_s * 1e9) as u64,
+            seq,
+            mode: self.mode,
+            direction: self.direction,
+            speed_setpoint: self.speed,
+            drive_freq_hz: self.drive_hz,
+            natural_freq_hz: self.resonance.map_or(0.0, |r| r.natural_freq_hz),
+            damping_ratio: self.resonance.map_or(0.0, |r| r.damping_ratio),
+            phase_lag_rad: if self.lockin.settled() {
+                self.lockin.phase_lag_rad()
+            } else {
+                0.0
+            },
+            stroke_amplitude_m: amplitude,
+            transmitted_force_n: amplitude
+                * c.spring_stiffness_n_m.hypot(c.spring_damping_n_s_m * omega),
+            chassis_velocity_m_s: self.measured.chassis_velocity_m_s,
+            odometry_m: self.measured.odometry_m,
+            backslip_ratio: self.slip.ratio(),
+            backend: self.backend.kind(),
+        }
+    }
+}
