@@ -8,3 +8,4 @@
 
 pub mod backend;
 pub mod control;
+pub mod link;

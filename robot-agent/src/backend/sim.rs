@@ -29,7 +29,6 @@ impl SimHandle {
 #[derive(Debug)]
 pub struct SimBackend {
     sim: SimHandle,
-    command: ActuatorCommand,
     samples_sent: u64,
     commands_received: u64,
 }
@@ -38,7 +37,6 @@ impl SimBackend {
     pub fn new(sim: Simulator) -> Self {
         SimBackend {
             sim: SimHandle(Arc::new(Mutex::new(sim))),
-            command: ActuatorCommand::default(),
             samples_sent: 0,
             commands_received: 0,
         }
@@ -55,15 +53,14 @@ impl Backend for SimBackend {
     }
 
     fn apply(&mut self, command: &ActuatorCommand) -> Result<(), BackendError> {
-        self.command = *command;
         self.commands_received += 1;
+        self.sim.lock().apply(command);
         Ok(())
     }
 
     fn read(&mut self, now: Duration, out: &mut Vec<SensorSample>) -> Result<(), BackendError> {
         let period = SAMPLE_PERIOD.as_secs_f64();
         let mut sim = self.sim.lock();
-        sim.apply(&self.command);
         // Sample instants are multiples of the period; never run ahead of `now`.
         while sim.time_s() + period <= now.as_secs_f64() + 1e-9 {
             sim.advance(period);

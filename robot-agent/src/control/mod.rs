@@ -198,8 +198,10 @@ impl Controller {
 
     /// Stops the motor until `clear_failsafe` (the commanding station went silent).
     pub fn enter_failsafe(&mut self, reason: impl Into<String>) {
-        if !matches!(self.hold, Some(Hold::Fault(_))) {
-            self.hold = Some(Hold::Failsafe(reason.into()));
+        if self.hold.is_none() {
+            let reason = reason.into();
+            self.push_event(EventKind::Failsafe, Level::Error, reason.clone());
+            self.hold = Some(Hold::Failsafe(reason));
             self.speed = 0.0;
             self.direction = Direction::None;
         }

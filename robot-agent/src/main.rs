@@ -1,0 +1,260 @@
+//! `robot-agent`: the resonance controller, a backend and the Zenoh link, on the robot
+//! computer. See `robot-agent --help`.
+
+use anyhow::{bail, Context};
+use clap::{Parser, ValueEnum};
+use robot_agent::backend::SimBackend;
+use robot_agent::control::{Controller, ControllerConfig};
+use robot_agent::link::{self, AgentOptions, ZenohArgs};
+use serde::Deserialize;
+use sim_backend::{RobotFile, SimConfig, Simulator};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+use tracing::info;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Deserialize)]
+#[serde(rename_all = "snake_case")]
+enum BackendArg {
+    /// The simulator, in real time, in this process
+    Sim,
+    /// A motor board on a serial line
+    Serial,
+}
+
+#[derive(Debug, Parser, Default, Deserialize)]
+#[command(
+    name = "robot-agent",
+    version,
+    about = "Runs the resonance controller of a vibration-propelled robot and links it to ground stations over Zenoh",
+    after_help = "Example:\n  robot-agent --id r1 --backend sim --surface tarmac --listen tcp/0.0.0.0:7447"
+)]
+#[serde(default, deny_unknown_fields)]
+struct Cli {
+    /// Robot id, unique in the fleet (letters, digits, '-', '_', '.')
+    #[arg(long)]
+    id: Option<String>,
+    /// Where commands go and samples come from
+    #[arg(long, value_enum)]
+    backend: Option<BackendArg>,
+    /// Robot, motor, surface and sensor parameters (robot.toml)
+    #[arg(long, value_name = "FILE")]
+    robot: Option<PathBuf>,
+    /// Ground the simulated robot stands on: pv, tarmac or cement
+    #[arg(long, value_name = "NAME")]
+    surface: Option<String>,
+    /// Serial device of the motor board (--backend serial)
+    #[arg(long, value_name = "DEV")]
+    device: Option<PathBuf>,
+    /// Serial baud rate (--backend serial)
+    #[arg(long, value_name = "N")]
+    baud: Option<u32>,
+    /// Stop the motor when the commanding station is silent this long [default: 500]
+    #[arg(long, value_name = "N")]
+    failsafe_timeout_ms: Option<u64>,
+    /// State messages per second [default: 50]
+    #[arg(long, value_name = "N")]
+    telemetry_hz: Option<f64>,
+    #[command(flatten)]
+    #[serde(flatten)]
+    zenoh: ZenohArgs,
+    /// TOML file whose keys mirror these flags
+    #[arg(long, value_name = "FILE.toml")]
+    #[serde(skip)]
+    config: Option<PathBuf>,
+}
+
+impl Cli {
+    fn merged(self) -> anyhow::Result<Cli> {
+        let Some(path) = self.config.clone() else {
+            return Ok(self);
+        };
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let file: Cli = toml::from_str(&text).map_err(|e| {
+            anyhow::anyhow!(
+                "{}: {}",
+                path.display(),
+                sim_backend::config::describe_toml_error(&text, &e)
+            )
+        })?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        let relative = |p: PathBuf| if p.is_relative() { base.join(p) } else { p };
+        Ok(Cli {
+            id: self.id.or(file.id),
+            backend: self.backend.or(file.backend),
+            robot: self.robot.or(file.robot.map(relative)),
+            surface: self.surface.or(file.surface),
+            device: self.device.or(file.device),
+            baud: self.baud.or(file.baud),
+            failsafe_timeout_ms: self.failsafe_timeout_ms.or(file.failsafe_timeout_ms),
+            telemetry_hz: self.telemetry_hz.or(file.telemetry_hz),
+            zenoh: self.zenoh.or(file.zenoh),
+            config: self.config,
+        })
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) if !e.use_stderr() => {
+            let _ = e.print();
+            return ExitCode::SUCCESS;
+        }
+        Err(e) => {
+            let rendered = e.render().to_string();
+            let first = rendered.lines().next().unwrap_or("invalid arguments");
+            eprintln!(
+                "robot-agent: error: {} (see robot-agent --help)",
+                first.strip_prefix("error: ").unwrap_or(first)
+            );
+            return ExitCode::from(2);
+        }
+    };
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let setup = match cli.merged().and_then(Setup::from_cli) {
+        Ok(setup) => setup,
+        Err(e) => {
+            eprintln!("robot-agent: error: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(runtime) => runtime,
+        Err(e) => {
+            eprintln!("robot-agent: error: cannot start the async runtime: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    match runtime.block_on(setup.run()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("robot-agent: error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// Everything checked before anything starts.
+struct Setup {
+    options: AgentOptions,
+    /// Where the session listens and connects, for the start-up log.
+    endpoints: String,
+    zenoh: zenoh::Config,
+    controller: Controller,
+}
+
+impl Setup {
+    fn from_cli(cli: Cli) -> anyhow::Result<Setup> {
+        let Some(id) = cli.id.clone() else {
+            bail!("--id is required (the robot's name in the fleet, e.g. --id r1)");
+        };
+        if !proto::keys::is_valid_id(&id) {
+            bail!("--id {id:?} may only contain letters, digits, '-', '_' and '.'");
+        }
+        let file = match &cli.robot {
+            Some(path) => RobotFile::load(path)?,
+            None => RobotFile::default(),
+        };
+        file.validate(cli.surface.as_deref())?;
+        let controller_config =
+            ControllerConfig::for_robot(&file.robot, &file.motor, &file.sensors);
+        let backend = match cli.backend {
+            None => bail!("--backend is required: sim or serial"),
+            Some(BackendArg::Serial) => {
+                bail!("--backend serial is not available in this build yet; use --backend sim")
+            }
+            Some(BackendArg::Sim) => {
+                let config = SimConfig {
+                    robot: file.robot,
+                    motor: file.motor,
+                    surface: file.surface(cli.surface.as_deref())?,
+                    sensors: file.sensors,
+                    ..SimConfig::default()
+                };
+                SimBackend::new(Simulator::new(config)?)
+            }
+        };
+        let telemetry_hz = cli.telemetry_hz.unwrap_or(50.0);
+        if !(telemetry_hz.is_finite() && telemetry_hz > 0.0 && telemetry_hz <= 1000.0) {
+            bail!("--telemetry-hz must be between 0 and 1000, got {telemetry_hz}");
+        }
+        let failsafe_ms = cli.failsafe_timeout_ms.unwrap_or(500);
+        if failsafe_ms < 20 {
+            bail!("--failsafe-timeout-ms must be at least 20 (two control periods), got {failsafe_ms}");
+        }
+        let options = AgentOptions {
+            namespace: cli.zenoh.namespace()?,
+            telemetry_hz,
+            failsafe_timeout: Duration::from_millis(failsafe_ms),
+            ..AgentOptions::new(id)
+        };
+        let zenoh = cli.zenoh.to_config()?;
+        Ok(Setup {
+            options,
+            endpoints: link::describe_endpoints(&zenoh),
+            zenoh,
+            controller: Controller::new(Box::new(backend), controller_config),
+        })
+    }
+
+    async fn run(self) -> anyhow::Result<()> {
+        let session = zenoh::open(self.zenoh)
+            .await
+            .map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))?;
+        info!(
+            robot = %self.options.robot_id,
+            backend = "sim",
+            namespace = %self.options.namespace,
+            zid = %session.zid(),
+            "robot agent up; {}",
+            self.endpoints
+        );
+        link::run(
+            session.clone(),
+            self.controller,
+            self.options,
+            shutdown_signal(),
+        )
+        .await?;
+        session
+            .close()
+            .await
+            .map_err(|e| anyhow::anyhow!("closing the Zenoh session: {e}"))?;
+        Ok(())
+    }
+}
+
+/// Resolves on SIGINT or SIGTERM.
+async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = ctrl_c => {}
+                    _ = term.recv() => {}
+                }
+            }
+            Err(_) => {
+                let _ = ctrl_c.await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = ctrl_c.await;
+    }
+    info!("shutdown requested");
+}
