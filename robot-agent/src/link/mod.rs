@@ -1,7 +1,6 @@
 //! The agent's Zenoh link (contract section 3): state at `telemetry_hz`, events as they
 //! happen, the command queryable answering an `Ack`, the liveliness token, and the
-//! heartbeat watchdog. The controller runs in the same task as the link's timer, so a
-//! command is applied before its ack leaves.
+//! heartbeat watchdog. Commands are applied by the control loop before their ack leaves.
 
 mod watchdog;
 mod zenoh_args;
@@ -12,9 +11,12 @@ pub use zenoh_args::{describe_endpoints, ZenohArgs, ZenohConfigError, ZenohMode}
 use crate::control::Controller;
 use proto::{keys, Ack, AckResult, Command, CommandKind, Event, EventKind, Heartbeat, Level, Mode};
 use std::future::Future;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use tokio::sync::{mpsc, oneshot};
+use tokio::sync::oneshot;
 use tracing::{debug, info, warn};
+use zenoh::Wait;
 
 /// How the agent runs.
 #[derive(Debug, Clone)]
@@ -66,9 +68,13 @@ struct CommandRequest {
 
 /// Runs the agent on `session` until `shutdown` resolves; then stops the motor, publishes
 /// a last state and withdraws the liveliness token.
+///
+/// The controller runs on a dedicated thread with its own deadline clock (tokio's timer
+/// has a 1 ms grain, too coarse for the control period); Zenoh callbacks and the
+/// queryable task reach it through channels.
 pub async fn run(
     session: zenoh::Session,
-    mut controller: Controller,
+    controller: Controller,
     options: AgentOptions,
     shutdown: impl Future<Output = ()>,
 ) -> Result<LoopStats, LinkError> {
@@ -82,8 +88,17 @@ pub async fn run(
         .declare_publisher(keys::robot_events(ns, id))
         .await
         .map_err(zenoh_error)?;
+    let start = Instant::now();
+    let watchdog = Arc::new(Mutex::new(Watchdog::new(options.failsafe_timeout)));
+    let heard = watchdog.clone();
     let heartbeats = session
         .declare_subscriber(keys::station_heartbeat(ns, "*"))
+        .callback(
+            move |sample| match proto::decode::<Heartbeat>(&sample.payload().to_bytes()) {
+                Ok(beat) => lock(&heard).heard(&beat.station_id, start.elapsed()),
+                Err(e) => debug!(key = %sample.key_expr(), "ignoring malformed heartbeat: {e}"),
+            },
+        )
         .await
         .map_err(zenoh_error)?;
     let queryable = session
@@ -96,83 +111,148 @@ pub async fn run(
         .await
         .map_err(zenoh_error)?;
 
-    let (command_tx, mut command_rx) = mpsc::channel::<CommandRequest>(32);
+    let (command_tx, command_rx) = std::sync::mpsc::channel::<CommandRequest>();
     let queries = tokio::spawn(serve_commands(queryable, command_tx));
-
-    let start = Instant::now();
-    let mut watchdog = Watchdog::new(options.failsafe_timeout);
-    let mut interval = tokio::time::interval(options.control_period);
-    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let telemetry_period = Duration::from_secs_f64(1.0 / options.telemetry_hz.max(0.1));
-    let mut next_state = Duration::ZERO;
-    let mut stats = LoopStats::default();
-    let mut seq = 0u64;
-    tokio::pin!(shutdown);
-    loop {
-        tokio::select! {
-            biased;
-            () = &mut shutdown => break,
-            Some(request) = command_rx.recv() => {
-                let now = start.elapsed();
-                let ack = apply_command(&mut controller, &mut watchdog, &request.command, now);
-                // The queryable side may have given up; nothing to do then.
-                let _ = request.reply.send(ack);
-            }
-            Ok(sample) = heartbeats.recv_async() => {
-                match proto::decode::<Heartbeat>(&sample.payload().to_bytes()) {
-                    Ok(beat) => watchdog.heard(&beat.station_id, start.elapsed()),
-                    Err(e) => debug!(key = %sample.key_expr(), "ignoring malformed heartbeat: {e}"),
-                }
-            }
-            scheduled = interval.tick() => {
-                let lateness = scheduled.elapsed();
-                if stats.lateness_us.len() < 1_000_000 {
-                    stats.lateness_us.push(lateness.as_micros().min(u128::from(u32::MAX)) as u32);
-                }
-                stats.ticks += 1;
-                let now = start.elapsed();
-                controller.tick(now);
-                if controller.mode() != Mode::Idle && controller.mode() != Mode::Failsafe {
-                    if let Some((station, silence)) = watchdog.silent_commander(now) {
-                        let reason = format!(
-                            "station {station} silent for {} ms (failsafe after {} ms)",
-                            silence.as_millis(),
-                            options.failsafe_timeout.as_millis()
-                        );
-                        warn!(robot = %id, "{reason}: stopping the motor");
-                        controller.enter_failsafe(reason);
-                        controller.tick(now);
-                    }
-                }
-                publish_events(&event_pub, controller.drain_events()).await;
-                if now >= next_state {
-                    // A fixed schedule, so that the rate does not drift down to the
-                    // control period's multiples; after a stall, start afresh.
-                    next_state += telemetry_period;
-                    if next_state < now {
-                        next_state = now + telemetry_period;
-                    }
-                    let state = controller.state(seq);
-                    seq += 1;
-                    publish(&state_pub, &state).await;
-                    stats.states_published += 1;
-                }
-            }
-        }
-    }
-    // Motor first, then the goodbye.
-    let now = start.elapsed();
-    // Stop is always accepted.
-    let _ = controller.command(&CommandKind::Stop);
-    controller.tick(now);
-    publish_events(&event_pub, controller.drain_events()).await;
-    publish(&state_pub, &controller.state(seq)).await;
+    let stop = Arc::new(AtomicBool::new(false));
+    let control = ControlLoop {
+        controller,
+        watchdog,
+        commands: command_rx,
+        state_pub,
+        event_pub,
+        options: options.clone(),
+        start,
+        stop: stop.clone(),
+    };
+    let thread = std::thread::Builder::new()
+        .name(format!("control-{id}"))
+        .spawn(move || control.run())
+        .map_err(|e| LinkError::Zenoh(format!("cannot start the control thread: {e}")))?;
+    shutdown.await;
+    stop.store(true, Ordering::SeqCst);
+    let stats = tokio::task::spawn_blocking(move || thread.join())
+        .await
+        .map_err(|e| LinkError::Zenoh(format!("control thread lost: {e}")))?
+        .map_err(|_| LinkError::Zenoh("the control thread panicked".into()))?;
     queries.abort();
+    drop(heartbeats);
     if let Err(e) = token.undeclare().await {
         warn!("could not withdraw the liveliness token: {e}");
     }
     info!(robot = %id, "motor stopped, agent exiting");
     Ok(stats)
+}
+
+/// Sleeps until shortly before `deadline`, then spins: a plain sleep wakes 50–150 µs
+/// late (timer slack), which would be most of the jitter budget.
+fn wait_until(deadline: Instant) {
+    const SPIN: Duration = Duration::from_micros(200);
+    let now = Instant::now();
+    if deadline > now + SPIN {
+        std::thread::sleep(deadline - now - SPIN);
+    }
+    while Instant::now() < deadline {
+        std::hint::spin_loop();
+    }
+}
+
+fn lock(watchdog: &Mutex<Watchdog>) -> std::sync::MutexGuard<'_, Watchdog> {
+    watchdog
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// The control thread's state.
+struct ControlLoop {
+    controller: Controller,
+    watchdog: Arc<Mutex<Watchdog>>,
+    commands: std::sync::mpsc::Receiver<CommandRequest>,
+    state_pub: zenoh::pubsub::Publisher<'static>,
+    event_pub: zenoh::pubsub::Publisher<'static>,
+    options: AgentOptions,
+    start: Instant,
+    stop: Arc<AtomicBool>,
+}
+
+impl ControlLoop {
+    fn run(mut self) -> LoopStats {
+        let period = self.options.control_period;
+        let telemetry_period = Duration::from_secs_f64(1.0 / self.options.telemetry_hz.max(0.1));
+        let mut next_tick = self.start + period;
+        let mut next_state = Duration::ZERO;
+        let mut stats = LoopStats::default();
+        let mut seq = 0u64;
+        while !self.stop.load(Ordering::SeqCst) {
+            wait_until(next_tick);
+            let lateness = next_tick.elapsed();
+            if stats.lateness_us.len() < 1_000_000 {
+                stats
+                    .lateness_us
+                    .push(lateness.as_micros().min(u128::from(u32::MAX)) as u32);
+            }
+            // Skip missed periods rather than bursting to catch up.
+            next_tick += period;
+            while next_tick < Instant::now() {
+                next_tick += period;
+            }
+            stats.ticks += 1;
+            let now = self.start.elapsed();
+            while let Ok(request) = self.commands.try_recv() {
+                let ack = apply_command(
+                    &mut self.controller,
+                    &mut lock(&self.watchdog),
+                    &request.command,
+                    now,
+                );
+                // The queryable side may have given up; nothing to do then.
+                let _ = request.reply.send(ack);
+            }
+            self.controller.tick(now);
+            self.watch(now);
+            publish_events(&self.event_pub, self.controller.drain_events());
+            if now >= next_state {
+                // A fixed schedule, so that the rate does not drift down to the control
+                // period's multiples; after a stall, start afresh.
+                next_state += telemetry_period;
+                if next_state < now {
+                    next_state = now + telemetry_period;
+                }
+                publish(&self.state_pub, &self.controller.state(seq));
+                seq += 1;
+                stats.states_published += 1;
+            }
+        }
+        // Motor first, then the goodbye. Stop is always accepted.
+        let now = self.start.elapsed();
+        let _ = self.controller.command(&CommandKind::Stop);
+        self.controller.tick(now);
+        publish_events(&self.event_pub, self.controller.drain_events());
+        publish(&self.state_pub, &self.controller.state(seq));
+        stats
+    }
+
+    /// Failsafe when the commanding station has gone silent while the robot drives.
+    fn watch(&mut self, now: Duration) {
+        if matches!(
+            self.controller.mode(),
+            Mode::Idle | Mode::Failsafe | Mode::Fault
+        ) {
+            return;
+        }
+        let silent = lock(&self.watchdog)
+            .silent_commander(now)
+            .map(|(station, silence)| (station.to_owned(), silence));
+        if let Some((station, silence)) = silent {
+            let reason = format!(
+                "station {station} silent for {} ms (failsafe after {} ms)",
+                silence.as_millis(),
+                self.options.failsafe_timeout.as_millis()
+            );
+            warn!(robot = %self.options.robot_id, "{reason}: stopping the motor");
+            self.controller.enter_failsafe(reason);
+            self.controller.tick(now);
+        }
+    }
 }
 
 fn apply_command(
@@ -207,7 +287,7 @@ fn apply_command(
 /// Answers every command query with an ack from the control loop.
 async fn serve_commands(
     queryable: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>,
-    control: mpsc::Sender<CommandRequest>,
+    control: std::sync::mpsc::Sender<CommandRequest>,
 ) {
     while let Ok(query) = queryable.recv_async().await {
         let bytes = query
@@ -228,11 +308,7 @@ async fn serve_commands(
                     result: AckResult::Rejected,
                     reason: Some(reason.to_owned()),
                 };
-                if control
-                    .send(CommandRequest { command, reply })
-                    .await
-                    .is_err()
-                {
+                if control.send(CommandRequest { command, reply }).is_err() {
                     rejected("the agent is shutting down")
                 } else {
                     match tokio::time::timeout(Duration::from_secs(1), answer).await {
@@ -253,10 +329,10 @@ async fn serve_commands(
     }
 }
 
-async fn publish<T: serde::Serialize>(publisher: &zenoh::pubsub::Publisher<'_>, message: &T) {
+fn publish<T: serde::Serialize>(publisher: &zenoh::pubsub::Publisher<'_>, message: &T) {
     match proto::encode(message) {
         Ok(bytes) => {
-            if let Err(e) = publisher.put(bytes).await {
+            if let Err(e) = publisher.put(bytes).wait() {
                 warn!("publish failed: {e}");
             }
         }
@@ -264,13 +340,13 @@ async fn publish<T: serde::Serialize>(publisher: &zenoh::pubsub::Publisher<'_>, 
     }
 }
 
-async fn publish_events(publisher: &zenoh::pubsub::Publisher<'_>, events: Vec<Event>) {
+fn publish_events(publisher: &zenoh::pubsub::Publisher<'_>, events: Vec<Event>) {
     for event in events {
         match event.level {
             Level::Error => warn!(kind = ?event.kind, "{}", event.message),
             _ => info!(kind = ?event.kind, "{}", event.message),
         }
-        publish(publisher, &event).await;
+        publish(publisher, &event);
     }
 }
 

@@ -1,0 +1,154 @@
+//! Agent cost: `cargo bench -p robot-agent --bench agent_loop`.
+//!
+//! One simulated robot in real time with the default 10 ms control period and 50 Hz
+//! telemetry over a real Zenoh session, driven by a station that beats at 10 Hz.
+//! Reports process CPU (target under 5 % of one core) and the control period's lateness
+//! p50/p99/max (target p99 under 200 µs).
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a failing setup is a bug in the bench
+
+use proto::{keys, Command, CommandKind, Direction, Heartbeat};
+use robot_agent::backend::SimBackend;
+use robot_agent::control::{Controller, ControllerConfig};
+use robot_agent::link::{self, AgentOptions, ZenohArgs, ZenohMode};
+use sim_backend::{SimConfig, Simulator};
+use std::time::{Duration, Instant};
+
+/// CPU seconds used by this process so far (Linux: utime + stime from /proc).
+fn process_cpu_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let after_name = &stat[stat.rfind(')')? + 2..];
+    let fields: Vec<&str> = after_name.split_whitespace().collect();
+    // Fields 14 and 15 of stat(5), counted from the state field (3) here.
+    let utime: f64 = fields.get(11)?.parse().ok()?;
+    let stime: f64 = fields.get(12)?.parse().ok()?;
+    // USER_HZ is 100 on every mainstream Linux.
+    Some((utime + stime) / 100.0)
+}
+
+fn percentile(sorted: &[u32], p: f64) -> u32 {
+    if sorted.is_empty() {
+        return 0;
+    }
+    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
+}
+
+fn main() {
+    let quick = std::env::args().any(|a| a == "--test");
+    let seconds = if quick { 1.0 } else { 20.0 };
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    runtime.block_on(async move {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let open = |listen: Vec<String>, connect: Vec<String>| {
+            let args = ZenohArgs {
+                mode: Some(ZenohMode::Peer),
+                listen,
+                connect,
+                no_multicast_scouting: true,
+                ..ZenohArgs::default()
+            };
+            zenoh::open(args.to_config().unwrap())
+        };
+        let agent_session = open(vec![endpoint.clone()], vec![]).await.unwrap();
+        let station = open(vec![], vec![endpoint]).await.unwrap();
+
+        let config = SimConfig::default();
+        let controller_config =
+            ControllerConfig::for_robot(&config.robot, &config.motor, &config.sensors);
+        let controller = Controller::new(
+            Box::new(SimBackend::new(Simulator::new(config).unwrap())),
+            controller_config,
+        );
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let agent = tokio::spawn(link::run(
+            agent_session,
+            controller,
+            AgentOptions::new("bench"),
+            async {
+                let _ = stopped.await;
+            },
+        ));
+
+        let ns = keys::DEFAULT_NAMESPACE;
+        let beats = station
+            .declare_publisher(keys::station_heartbeat(ns, "bench-gs"))
+            .await
+            .unwrap();
+        let command = Command {
+            command_id: 1,
+            station_id: "bench-gs".into(),
+            kind: CommandKind::Drive {
+                direction: Direction::Forward,
+                speed: 1.0,
+            },
+        };
+        // Retry until the agent's queryable is reachable.
+        loop {
+            let replies = station
+                .get(keys::robot_command(ns, "bench"))
+                .payload(proto::encode(&command).unwrap())
+                .timeout(Duration::from_millis(500))
+                .await
+                .unwrap();
+            if replies.recv_async().await.is_ok() {
+                break;
+            }
+        }
+        let cpu_start = process_cpu_s();
+        let wall_start = Instant::now();
+        let mut seq = 0;
+        while wall_start.elapsed().as_secs_f64() < seconds {
+            let beat = Heartbeat {
+                station_id: "bench-gs".into(),
+                seq,
+                t_ns: 0,
+            };
+            beats.put(proto::encode(&beat).unwrap()).await.unwrap();
+            seq += 1;
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        let wall = wall_start.elapsed().as_secs_f64();
+        let cpu = process_cpu_s()
+            .zip(cpu_start)
+            .map(|(end, start)| end - start);
+        let _ = stop.send(());
+        let stats = agent.await.unwrap().unwrap();
+        let mut lateness = stats.lateness_us.clone();
+        // Skip the start-up second.
+        let skip = lateness.len().min(100);
+        lateness.drain(..skip);
+        lateness.sort_unstable();
+        println!("robot-agent loop, one simulated robot in real time, {seconds:.0} s");
+        println!(
+            "  control ticks             {:>10} ({:.1} Hz)",
+            stats.ticks,
+            stats.ticks as f64 / wall
+        );
+        println!(
+            "  states published          {:>10} ({:.1} Hz)",
+            stats.states_published,
+            stats.states_published as f64 / wall
+        );
+        match cpu {
+            Some(cpu) => println!(
+                "  process CPU (agent + station + zenoh) {:>6.2} % of one core",
+                100.0 * cpu / wall
+            ),
+            None => println!("  process CPU                unavailable (no /proc)"),
+        }
+        println!(
+            "  tick lateness p50 / p99 / max  {} / {} / {} µs",
+            percentile(&lateness, 0.5),
+            percentile(&lateness, 0.99),
+            lateness.last().copied().unwrap_or(0)
+        );
+    });
+}

@@ -1,0 +1,152 @@
+//! The `robot-agent` program as a user runs it.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use common::{free_port, Station, WAIT};
+use proto::{keys, AckResult, CommandKind, Direction, Mode, State};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+use tokio::time::timeout;
+
+fn agent_command() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_robot-agent"))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn sigterm_stops_the_motor_before_the_agent_exits() {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut child = agent_command()
+        .args([
+            "--id",
+            "bin1",
+            "--backend",
+            "sim",
+            "--surface",
+            "tarmac",
+            "--namespace",
+            "t-bin",
+        ])
+        .args(["--listen", &endpoint, "--no-multicast-scouting"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut station = Station::connect_to(&endpoint, "t-bin", "gs").await;
+    let states = station
+        .session
+        .declare_subscriber(keys::robot_state("t-bin", "bin1"))
+        .await
+        .unwrap();
+    let drive = CommandKind::Drive {
+        direction: Direction::Forward,
+        speed: 1.0,
+    };
+    assert_eq!(
+        station.command_when_ready("bin1", drive).await.result,
+        AckResult::Accepted
+    );
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let sample = timeout(WAIT, states.recv_async()).await.unwrap().unwrap();
+        let state: State = proto::decode(&sample.payload().to_bytes()).unwrap();
+        if state.drive_freq_hz > 10.0 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "never drove");
+    }
+    let status = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    // The last state says the motor was stopped.
+    let mut last = None;
+    while let Ok(Ok(sample)) = timeout(Duration::from_secs(3), states.recv_async()).await {
+        last = Some(proto::decode::<State>(&sample.payload().to_bytes()).unwrap());
+    }
+    let last = last.unwrap();
+    assert_eq!(last.drive_freq_hz, 0.0, "{last:?}");
+    assert_eq!(last.mode, Mode::Idle);
+    let exit = child.wait().unwrap();
+    assert!(exit.success(), "{exit:?}");
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    assert!(
+        stderr.contains("bin1") && stderr.contains("tcp/127.0.0.1"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("motor stopped"), "{stderr}");
+}
+
+#[test]
+fn bad_input_is_one_line_and_exit_code_2() {
+    let dir = std::env::temp_dir().join(format!("robot-agent-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad_robot = dir.join("bad.toml");
+    std::fs::write(&bad_robot, "[robot]\nspring_stiffness_n_m = -5\n").unwrap();
+    let cases: [(&[&str], &str); 6] = [
+        (&["--backend", "sim"], "--id"),
+        (&["--id", "a/b", "--backend", "sim"], "--id"),
+        (&["--id", "r1"], "--backend"),
+        (
+            &["--id", "r1", "--backend", "sim", "--telemetry-hz", "0"],
+            "--telemetry-hz",
+        ),
+        (
+            &["--id", "r1", "--backend", "sim", "--surface", "ice"],
+            "unknown surface",
+        ),
+        (
+            &[
+                "--id",
+                "r1",
+                "--backend",
+                "sim",
+                "--robot",
+                bad_robot.to_str().unwrap(),
+            ],
+            "spring_stiffness_n_m",
+        ),
+    ];
+    for (args, needle) in cases {
+        let out = agent_command().args(args).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: {stderr}");
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+    }
+    for flag in ["--help", "--version"] {
+        assert!(agent_command().arg(flag).output().unwrap().status.success());
+    }
+}
+
+#[test]
+fn a_config_file_supplies_the_flags() {
+    let dir = std::env::temp_dir().join(format!("robot-agent-cfg-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("agent.toml");
+    // A bad namespace proves the file was read, without starting anything.
+    std::fs::write(
+        &config,
+        "id = \"cfg1\"\nbackend = \"sim\"\nnamespace = \"bad ns\"\n",
+    )
+    .unwrap();
+    let out = agent_command()
+        .args(["--config", config.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("namespace"), "{stderr}");
+    std::fs::write(
+        &config,
+        "id = \"cfg1\"\nbackend = \"sim\"\ntelemetry_hz = 5000\n",
+    )
+    .unwrap();
+    let out = agent_command()
+        .args(["--config", config.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--telemetry-hz"));
+}
