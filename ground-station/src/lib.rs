@@ -1,6 +1,12 @@
-//! `ground-station`: the operators' REST/WebSocket API, fleet view, MCAP archive, replay
-//! and reports.
+//! `ground-station`: what operators use. A REST and WebSocket API (axum) over the fleet
+//! it follows on Zenoh: presence from liveliness tokens, state and events from the
+//! robots' keys, commands as queries answered by acks, a 10 Hz heartbeat.
 //!
-//! Not built yet: this crate is filled by the ground-station issues. It will talk to robots
-//! only over Zenoh with `proto` types, never by linking the agent's internals (except the
-//! `demo` command, which runs simulated agents in process).
+//! Talks to robots only over Zenoh with `proto` types. It links `robot-agent` solely for
+//! `demo` (simulated agents in the same process) and the shared Zenoh flags.
+
+pub mod api;
+pub mod demo;
+pub mod fleet;
+pub mod link;
+pub mod server;

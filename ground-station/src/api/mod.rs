@@ -1,0 +1,64 @@
+//! The REST and WebSocket API (contract section 4), base `/api/v1`.
+
+mod auth;
+mod error;
+mod rate_limit;
+mod robots;
+mod ws;
+
+pub use auth::{constant_time_eq, read_token, station_token, TokenError};
+pub use error::ApiError;
+pub use rate_limit::RateLimiter;
+pub use robots::AckView;
+
+use crate::fleet::Fleet;
+use crate::link::StationLink;
+use axum::extract::DefaultBodyLimit;
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use std::sync::Arc;
+
+/// Largest request body accepted (commands are a few dozen bytes).
+pub const BODY_LIMIT_BYTES: usize = 4096;
+
+/// What every handler shares.
+#[derive(Clone, Debug)]
+pub struct AppState {
+    pub fleet: Arc<Fleet>,
+    pub link: Arc<StationLink>,
+    pub token: Arc<str>,
+    pub limiter: Arc<RateLimiter>,
+}
+
+async fn health() -> Json<serde_json::Value> {
+    Json(serde_json::json!({ "status": "ok", "version": env!("CARGO_PKG_VERSION") }))
+}
+
+async fn not_found() -> ApiError {
+    ApiError::new(
+        axum::http::StatusCode::NOT_FOUND,
+        "not_found",
+        "no such route",
+    )
+}
+
+pub fn router(app: AppState) -> Router {
+    let protected = Router::new()
+        .route("/robots", get(robots::list))
+        .route("/robots/{id}", get(robots::get))
+        .route("/robots/{id}/events", get(robots::events))
+        .route("/robots/{id}/command", post(robots::command))
+        .route("/robots/{id}/stop", post(robots::stop))
+        .route("/robots/{id}/ws", get(ws::robot))
+        .route("/ws", get(ws::all))
+        .route_layer(axum::middleware::from_fn_with_state(
+            app.clone(),
+            auth::require_token,
+        ));
+    let api = Router::new().route("/health", get(health)).merge(protected);
+    Router::new()
+        .nest("/api/v1", api)
+        .fallback(not_found)
+        .layer(DefaultBodyLimit::max(BODY_LIMIT_BYTES))
+        .with_state(app)
+}

@@ -1,0 +1,193 @@
+//! `/robots` routes: the fleet, one robot, its events, and commands answered after the
+//! robot's ack.
+
+use super::error::ApiError;
+use super::AppState;
+use crate::fleet::RobotView;
+use crate::link::CommandError;
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{ConnectInfo, Path, State};
+use axum::http::StatusCode;
+use axum::Json;
+use proto::{AckResult, CommandKind, Direction, Event};
+use serde::Serialize;
+use std::net::SocketAddr;
+use std::time::Instant;
+
+/// The answer to a command.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AckView {
+    pub command_id: u64,
+    pub result: AckResult,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+}
+
+pub async fn list(State(app): State<AppState>) -> Json<Vec<RobotView>> {
+    Json(app.fleet.list())
+}
+
+pub async fn get(
+    State(app): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Json<RobotView>, ApiError> {
+    app.fleet
+        .get(&id)
+        .map(Json)
+        .ok_or_else(|| ApiError::unknown_robot(&id))
+}
+
+pub async fn events(
+    State(app): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Json<Vec<Event>>, ApiError> {
+    app.fleet
+        .events(&id)
+        .map(Json)
+        .ok_or_else(|| ApiError::unknown_robot(&id))
+}
+
+pub async fn command(
+    State(app): State<AppState>,
+    Path(id): Path<String>,
+    ConnectInfo(client): ConnectInfo<SocketAddr>,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<Json<AckView>, ApiError> {
+    rate_limit(&app, client)?;
+    let body = body.map_err(body_error)?;
+    let kind = parse_drive(&body)?;
+    send(&app, &id, kind).await.map(Json)
+}
+
+pub async fn stop(
+    State(app): State<AppState>,
+    Path(id): Path<String>,
+    ConnectInfo(client): ConnectInfo<SocketAddr>,
+) -> Result<Json<AckView>, ApiError> {
+    rate_limit(&app, client)?;
+    send(&app, &id, CommandKind::Stop).await.map(Json)
+}
+
+fn rate_limit(app: &AppState, client: SocketAddr) -> Result<(), ApiError> {
+    if app.limiter.allow(client.ip(), Instant::now()) {
+        Ok(())
+    } else {
+        Err(ApiError::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            "rate_limited",
+            "too many commands from this client; slow down",
+        ))
+    }
+}
+
+fn body_error(rejection: BytesRejection) -> ApiError {
+    if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
+        ApiError::new(
+            StatusCode::PAYLOAD_TOO_LARGE,
+            "body_too_large",
+            "the request body is too large",
+        )
+    } else {
+        ApiError::malformed(rejection.body_text())
+    }
+}
+
+/// `{"direction":"forward"|"reverse","speed":0.0..1.0}`: malformed JSON or missing or
+/// mistyped fields are 400; values out of range are 422 naming the field.
+pub fn parse_drive(body: &[u8]) -> Result<CommandKind, ApiError> {
+    let value: serde_json::Value = serde_json::from_slice(body)
+        .map_err(|e| ApiError::malformed(format!("the body is not JSON: {e}")))?;
+    parse_drive_value(&value)
+}
+
+pub fn parse_drive_value(value: &serde_json::Value) -> Result<CommandKind, ApiError> {
+    let object = value
+        .as_object()
+        .ok_or_else(|| ApiError::malformed("the body must be a JSON object"))?;
+    let direction = object
+        .get("direction")
+        .ok_or_else(|| ApiError::malformed("missing field \"direction\""))?
+        .as_str()
+        .ok_or_else(|| ApiError::malformed("\"direction\" must be a string"))?;
+    let direction = match direction {
+        "forward" => Direction::Forward,
+        "reverse" => Direction::Reverse,
+        other => {
+            return Err(ApiError::out_of_range(
+                "direction",
+                format!("must be \"forward\" or \"reverse\", got {other:?}"),
+            ))
+        }
+    };
+    let speed = object
+        .get("speed")
+        .ok_or_else(|| ApiError::malformed("missing field \"speed\""))?
+        .as_f64()
+        .ok_or_else(|| ApiError::malformed("\"speed\" must be a number"))?;
+    if !(0.0..=1.0).contains(&speed) {
+        return Err(ApiError::out_of_range(
+            "speed",
+            format!("must be between 0.0 and 1.0, got {speed}"),
+        ));
+    }
+    Ok(CommandKind::Drive { direction, speed })
+}
+
+/// Sends `kind` to robot `id` and waits for its ack.
+pub async fn send(app: &AppState, id: &str, kind: CommandKind) -> Result<AckView, ApiError> {
+    match app.fleet.online(id) {
+        None => return Err(ApiError::unknown_robot(id)),
+        Some(false) => return Err(ApiError::robot_offline(id)),
+        Some(true) => {}
+    }
+    match app.link.command(id, kind).await {
+        Ok(ack) => Ok(AckView {
+            command_id: ack.command_id,
+            result: ack.result,
+            reason: ack.reason,
+        }),
+        Err(e @ CommandError::NoAck(..)) => Err(ApiError::new(
+            StatusCode::GATEWAY_TIMEOUT,
+            "no_ack",
+            e.to_string(),
+        )),
+        Err(e) => Err(ApiError::new(
+            StatusCode::BAD_GATEWAY,
+            "link_error",
+            e.to_string(),
+        )),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bodies_map_to_the_contract_statuses() {
+        let status = |body: &str| {
+            parse_drive(body.as_bytes())
+                .map(|_| ())
+                .map_err(|e| (e.status, e.message))
+        };
+        assert!(status(r#"{"direction":"forward","speed":0.5}"#).is_ok());
+        assert_eq!(status("{nope").unwrap_err().0, StatusCode::BAD_REQUEST);
+        assert_eq!(
+            status(r#"{"speed":0.5}"#).unwrap_err().0,
+            StatusCode::BAD_REQUEST
+        );
+        assert_eq!(
+            status(r#"{"direction":"forward","speed":"fast"}"#)
+                .unwrap_err()
+                .0,
+            StatusCode::BAD_REQUEST
+        );
+        let (code, message) = status(r#"{"direction":"forward","speed":1.5}"#).unwrap_err();
+        assert_eq!(code, StatusCode::UNPROCESSABLE_ENTITY);
+        assert!(message.starts_with("speed:"), "{message}");
+        let (code, message) = status(r#"{"direction":"sideways","speed":0.5}"#).unwrap_err();
+        assert_eq!(code, StatusCode::UNPROCESSABLE_ENTITY);
+        assert!(message.starts_with("direction:"), "{message}");
+    }
+}

@@ -1,0 +1,99 @@
+//! `demo`: simulated robot agents in this process, linked to the station over loopback
+//! Zenoh (a hub session listens, the agents connect), so one command shows the system.
+
+use robot_agent::backend::{SimBackend, SimHandle};
+use robot_agent::control::{Controller, ControllerConfig};
+use robot_agent::link::{self, AgentOptions, LinkError, ZenohArgs, ZenohMode};
+use sim_backend::{SimConfig, Simulator};
+use tokio::sync::oneshot;
+use tokio::task::JoinHandle;
+
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    #[error(transparent)]
+    Param(#[from] sim_backend::ParamError),
+    #[error("no free loopback port: {0}")]
+    Port(std::io::Error),
+}
+
+/// A loopback-only, scouting-free peer session.
+pub async fn loopback_session(
+    listen: Option<&str>,
+    connect: Option<&str>,
+) -> Result<zenoh::Session, DemoError> {
+    let args = ZenohArgs {
+        mode: Some(ZenohMode::Peer),
+        listen: listen.into_iter().map(str::to_owned).collect(),
+        connect: connect.into_iter().map(str::to_owned).collect(),
+        no_multicast_scouting: true,
+        ..ZenohArgs::default()
+    };
+    let config = args
+        .to_config()
+        .map_err(|e| DemoError::Zenoh(e.to_string()))?;
+    zenoh::open(config)
+        .await
+        .map_err(|e| DemoError::Zenoh(e.to_string()))
+}
+
+/// A free TCP endpoint on loopback.
+pub fn free_loopback_endpoint() -> Result<String, DemoError> {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").map_err(DemoError::Port)?;
+    let port = listener.local_addr().map_err(DemoError::Port)?.port();
+    Ok(format!("tcp/127.0.0.1:{port}"))
+}
+
+/// One simulated agent running in this process.
+#[derive(Debug)]
+pub struct SimAgent {
+    pub id: String,
+    pub sim: SimHandle,
+    stop: Option<oneshot::Sender<()>>,
+    task: JoinHandle<Result<link::LoopStats, LinkError>>,
+}
+
+impl SimAgent {
+    /// Starts agent `id` on a session connected to `endpoint`.
+    pub async fn spawn(
+        endpoint: &str,
+        namespace: &str,
+        id: &str,
+        config: SimConfig,
+    ) -> Result<SimAgent, DemoError> {
+        let session = loopback_session(None, Some(endpoint)).await?;
+        let controller_config =
+            ControllerConfig::for_robot(&config.robot, &config.motor, &config.sensors);
+        let backend = SimBackend::new(Simulator::new(config)?);
+        let sim = backend.handle();
+        let controller = Controller::new(Box::new(backend), controller_config);
+        let options = AgentOptions {
+            namespace: namespace.to_owned(),
+            ..AgentOptions::new(id)
+        };
+        let (stop, stopped) = oneshot::channel::<()>();
+        let task = tokio::spawn(async move {
+            let result = link::run(session.clone(), controller, options, async {
+                let _ = stopped.await;
+            })
+            .await;
+            let _ = session.close().await;
+            result
+        });
+        Ok(SimAgent {
+            id: id.to_owned(),
+            sim,
+            stop: Some(stop),
+            task,
+        })
+    }
+
+    /// Stops the motor and the agent.
+    pub async fn stop(mut self) {
+        if let Some(stop) = self.stop.take() {
+            let _ = stop.send(());
+        }
+        let _ = self.task.await;
+    }
+}

@@ -1,0 +1,191 @@
+//! The station's Zenoh side: follows robots' presence, state and events into the fleet,
+//! beats at 10 Hz, and turns commands into queries answered by acks.
+
+use crate::fleet::Fleet;
+use proto::{keys, Ack, Command, CommandKind, Event, Heartbeat, State};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use tokio::task::JoinHandle;
+use tracing::{debug, warn};
+use zenoh::sample::SampleKind;
+
+/// Why a command got no ack.
+#[derive(Debug, thiserror::Error)]
+pub enum CommandError {
+    #[error("robot {0} did not acknowledge within {1} ms")]
+    NoAck(String, u128),
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    #[error("robot {0} sent an unreadable ack: {1}")]
+    BadAck(String, String),
+}
+
+/// The station on Zenoh. Dropping it stops the heartbeat and the subscriptions.
+pub struct StationLink {
+    session: zenoh::Session,
+    namespace: String,
+    station_id: String,
+    ack_timeout: Duration,
+    next_command_id: AtomicU64,
+    heartbeat: JoinHandle<()>,
+    _subscriptions: Vec<zenoh::pubsub::Subscriber<()>>,
+}
+
+impl std::fmt::Debug for StationLink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("StationLink")
+            .field("namespace", &self.namespace)
+            .field("station_id", &self.station_id)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Drop for StationLink {
+    fn drop(&mut self) {
+        self.heartbeat.abort();
+    }
+}
+
+/// The robot id in `NS/robots/{id}[/...]`.
+fn robot_id<'k>(namespace: &str, key: &'k str) -> Option<&'k str> {
+    let rest = key.strip_prefix(namespace)?.strip_prefix("/robots/")?;
+    rest.split('/').next().filter(|id| !id.is_empty())
+}
+
+fn unix_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+impl StationLink {
+    pub async fn start(
+        session: zenoh::Session,
+        namespace: &str,
+        station_id: &str,
+        ack_timeout: Duration,
+        fleet: Arc<Fleet>,
+    ) -> Result<StationLink, CommandError> {
+        let z = |e: zenoh::Error| CommandError::Zenoh(e.to_string());
+        let mut subscriptions = Vec::new();
+        let (ns, f) = (namespace.to_owned(), fleet.clone());
+        subscriptions.push(
+            session
+                .declare_subscriber(format!("{namespace}/robots/*/state"))
+                .callback(move |sample| {
+                    let key = sample.key_expr().as_str();
+                    let Some(id) = robot_id(&ns, key) else { return };
+                    match proto::decode::<State>(&sample.payload().to_bytes()) {
+                        Ok(state) => f.update_state(id, state),
+                        Err(e) => debug!(%key, "ignoring malformed state: {e}"),
+                    }
+                })
+                .await
+                .map_err(z)?,
+        );
+        let (ns, f) = (namespace.to_owned(), fleet.clone());
+        subscriptions.push(
+            session
+                .declare_subscriber(format!("{namespace}/robots/*/events"))
+                .callback(move |sample| {
+                    let key = sample.key_expr().as_str();
+                    let Some(id) = robot_id(&ns, key) else { return };
+                    match proto::decode::<Event>(&sample.payload().to_bytes()) {
+                        Ok(event) => f.push_event(id, event),
+                        Err(e) => debug!(%key, "ignoring malformed event: {e}"),
+                    }
+                })
+                .await
+                .map_err(z)?,
+        );
+        let (ns, f) = (namespace.to_owned(), fleet);
+        subscriptions.push(
+            session
+                .liveliness()
+                .declare_subscriber(keys::all_robots_presence(namespace))
+                .history(true)
+                .callback(move |sample| {
+                    if let Some(id) = robot_id(&ns, sample.key_expr().as_str()) {
+                        f.set_online(id, sample.kind() == SampleKind::Put);
+                    }
+                })
+                .await
+                .map_err(z)?,
+        );
+        let publisher = session
+            .declare_publisher(keys::station_heartbeat(namespace, station_id))
+            .await
+            .map_err(z)?;
+        let id = station_id.to_owned();
+        let heartbeat = tokio::spawn(async move {
+            let mut interval = tokio::time::interval(Duration::from_millis(100));
+            let mut seq = 0;
+            loop {
+                interval.tick().await;
+                let beat = Heartbeat {
+                    station_id: id.clone(),
+                    seq,
+                    t_ns: unix_ns(),
+                };
+                seq += 1;
+                match proto::encode(&beat) {
+                    Ok(bytes) => {
+                        if let Err(e) = publisher.put(bytes).await {
+                            warn!("heartbeat not sent: {e}");
+                        }
+                    }
+                    Err(e) => warn!("heartbeat not encoded: {e}"),
+                }
+            }
+        });
+        Ok(StationLink {
+            session,
+            namespace: namespace.to_owned(),
+            station_id: station_id.to_owned(),
+            ack_timeout,
+            next_command_id: AtomicU64::new(1),
+            heartbeat,
+            _subscriptions: subscriptions,
+        })
+    }
+
+    pub fn station_id(&self) -> &str {
+        &self.station_id
+    }
+
+    /// Sends a command and waits for the robot's ack.
+    pub async fn command(&self, robot_id: &str, kind: CommandKind) -> Result<Ack, CommandError> {
+        let command = Command {
+            command_id: self.next_command_id.fetch_add(1, Ordering::Relaxed),
+            station_id: self.station_id.clone(),
+            kind,
+        };
+        let payload = proto::encode(&command).map_err(|e| CommandError::Zenoh(e.to_string()))?;
+        let replies = self
+            .session
+            .get(keys::robot_command(&self.namespace, robot_id))
+            .payload(payload)
+            .timeout(self.ack_timeout)
+            .await
+            .map_err(|e| CommandError::Zenoh(e.to_string()))?;
+        let no_ack = || CommandError::NoAck(robot_id.to_owned(), self.ack_timeout.as_millis());
+        let reply = replies.recv_async().await.map_err(|_| no_ack())?;
+        let sample = reply.result().map_err(|_| no_ack())?;
+        proto::decode::<Ack>(&sample.payload().to_bytes())
+            .map_err(|e| CommandError::BadAck(robot_id.to_owned(), e.to_string()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::robot_id;
+
+    #[test]
+    fn robot_ids_come_from_the_key() {
+        assert_eq!(robot_id("vibrobot", "vibrobot/robots/r1/state"), Some("r1"));
+        assert_eq!(robot_id("a/b", "a/b/robots/x"), Some("x"));
+        assert_eq!(robot_id("vibrobot", "other/robots/r1/state"), None);
+        assert_eq!(robot_id("vibrobot", "vibrobot/robots/"), None);
+    }
+}

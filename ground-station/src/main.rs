@@ -1,0 +1,308 @@
+//! `ground-station`: serve the fleet API, or run the demo. See `ground-station --help`.
+
+use anyhow::{bail, Context};
+use clap::{Args, Parser, Subcommand};
+use ground_station::api::{read_token, station_token};
+use ground_station::demo::{free_loopback_endpoint, loopback_session, SimAgent};
+use ground_station::server::{self, StationOptions};
+use robot_agent::link::ZenohArgs;
+use serde::Deserialize;
+use sim_backend::SimConfig;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use tracing::info;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "ground-station",
+    version,
+    about = "Teleoperation of vibration-propelled robots: REST/WebSocket API over the fleet's Zenoh network",
+    after_help = "Start here:\n  ground-station demo            # station + one simulated robot, all on this machine"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Debug, Subcommand)]
+enum Cmd {
+    /// Serve the REST/WebSocket API for the robots on the Zenoh network
+    Serve(ServeArgs),
+    /// `serve` plus N simulated robot agents in this process, all on loopback
+    Demo {
+        #[command(flatten)]
+        serve: ServeArgs,
+        /// How many simulated robots [default: 1]
+        #[arg(long, value_name = "N")]
+        robots: Option<usize>,
+    },
+    /// Republish an archived mission (needs the mission archive, not in this build)
+    Replay { file: PathBuf },
+    /// Summarise an archived mission (needs the mission archive, not in this build)
+    Report { file: PathBuf },
+    /// Repair a truncated archive (needs the mission archive, not in this build)
+    Recover { file: PathBuf },
+}
+
+#[derive(Debug, Clone, Default, Args, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+struct ServeArgs {
+    /// Address of the HTTP API [default: 127.0.0.1:8080]
+    #[arg(long, value_name = "ADDR")]
+    bind: Option<SocketAddr>,
+    /// Where missions and the generated token live [default: ./missions]
+    #[arg(long, value_name = "DIR")]
+    archive_dir: Option<PathBuf>,
+    /// File holding the API token (required when --bind is not loopback)
+    #[arg(long, value_name = "FILE")]
+    token_file: Option<PathBuf>,
+    /// This station's id on the network [default: gs-<random>]
+    #[arg(long, value_name = "ID")]
+    station_id: Option<String>,
+    #[command(flatten)]
+    #[serde(flatten)]
+    zenoh: ZenohArgs,
+    /// TOML file whose keys mirror these flags
+    #[arg(long, value_name = "FILE.toml")]
+    #[serde(skip)]
+    config: Option<PathBuf>,
+    /// (config file only) robots for `demo`
+    #[arg(skip)]
+    robots: Option<usize>,
+}
+
+impl ServeArgs {
+    fn merged(self) -> anyhow::Result<ServeArgs> {
+        let Some(path) = self.config.clone() else {
+            return Ok(self);
+        };
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let file: ServeArgs = toml::from_str(&text).map_err(|e| {
+            anyhow::anyhow!(
+                "{}: {}",
+                path.display(),
+                sim_backend::config::describe_toml_error(&text, &e)
+            )
+        })?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        let relative = |p: PathBuf| if p.is_relative() { base.join(p) } else { p };
+        Ok(ServeArgs {
+            bind: self.bind.or(file.bind),
+            archive_dir: self.archive_dir.or(file.archive_dir.map(relative)),
+            token_file: self.token_file.or(file.token_file.map(relative)),
+            station_id: self.station_id.or(file.station_id),
+            zenoh: self.zenoh.or(file.zenoh),
+            config: self.config,
+            robots: self.robots.or(file.robots),
+        })
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) if !e.use_stderr() => {
+            let _ = e.print();
+            return ExitCode::SUCCESS;
+        }
+        Err(e) => {
+            let rendered = e.render().to_string();
+            let first = rendered.lines().next().unwrap_or("invalid arguments");
+            eprintln!(
+                "ground-station: error: {} (see ground-station --help)",
+                first.strip_prefix("error: ").unwrap_or(first)
+            );
+            return ExitCode::from(2);
+        }
+    };
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let plan = match Plan::from_cli(cli) {
+        Ok(plan) => plan,
+        Err(e) => {
+            eprintln!("ground-station: error: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(runtime) => runtime,
+        Err(e) => {
+            eprintln!("ground-station: error: cannot start the async runtime: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    match runtime.block_on(plan.run()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("ground-station: error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// Everything validated before anything starts.
+struct Plan {
+    bind: SocketAddr,
+    options: StationOptions,
+    token_path: PathBuf,
+    zenoh: Option<zenoh::Config>,
+    demo_robots: Option<usize>,
+}
+
+impl Plan {
+    fn from_cli(cli: Cli) -> anyhow::Result<Plan> {
+        let (args, demo_robots) = match cli.command {
+            Cmd::Serve(args) => (args.merged()?, None),
+            Cmd::Demo { serve, robots } => {
+                let serve = serve.merged()?;
+                let robots = robots.or(serve.robots).unwrap_or(1);
+                if !(1..=1000).contains(&robots) {
+                    bail!("--robots must be between 1 and 1000, got {robots}");
+                }
+                (serve, Some(robots))
+            }
+            Cmd::Replay { .. } | Cmd::Report { .. } | Cmd::Recover { .. } => {
+                bail!("mission archives (replay, report, recover) are not in this build yet")
+            }
+        };
+        let bind = args
+            .bind
+            .unwrap_or(SocketAddr::from(([127, 0, 0, 1], 8080)));
+        let archive_dir = args
+            .archive_dir
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("missions"));
+        let (token, token_path) = match &args.token_file {
+            Some(path) => (read_token(path)?, path.clone()),
+            None if !bind.ip().is_loopback() => bail!(
+                "--bind {bind} is reachable from other machines: give the API token explicitly with --token-file"
+            ),
+            None => station_token(&archive_dir)?,
+        };
+        let station_id = args
+            .station_id
+            .clone()
+            .unwrap_or_else(|| format!("gs-{:08x}", rand::random::<u32>()));
+        if !proto::keys::is_valid_id(&station_id) {
+            bail!("--station-id {station_id:?} may only contain letters, digits, '-', '_' and '.'");
+        }
+        let options = StationOptions {
+            namespace: args.zenoh.namespace()?,
+            ..StationOptions::new(station_id, token)
+        };
+        // The demo makes its own loopback network.
+        let zenoh = match demo_robots {
+            Some(_) => None,
+            None => Some(args.zenoh.to_config()?),
+        };
+        Ok(Plan {
+            bind,
+            options,
+            token_path,
+            zenoh,
+            demo_robots,
+        })
+    }
+
+    async fn run(self) -> anyhow::Result<()> {
+        let listener = tokio::net::TcpListener::bind(self.bind)
+            .await
+            .with_context(|| format!("cannot listen on {}", self.bind))?;
+        info!("API token in {}", self.token_path.display());
+        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let mut agents = Vec::new();
+        let session = match (self.zenoh, self.demo_robots) {
+            (Some(config), _) => zenoh::open(config)
+                .await
+                .map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))?,
+            (None, robots) => {
+                let endpoint = free_loopback_endpoint()?;
+                let hub = loopback_session(Some(&endpoint), None).await?;
+                for i in 1..=robots.unwrap_or(1) {
+                    let id = format!("r{i}");
+                    agents.push(
+                        SimAgent::spawn(
+                            &endpoint,
+                            &self.options.namespace,
+                            &id,
+                            SimConfig::default(),
+                        )
+                        .await?,
+                    );
+                }
+                print_welcome(&self.bind, &self.token_path, agents.len());
+                hub
+            }
+        };
+        let station = tokio::spawn(server::run(
+            listener,
+            session.clone(),
+            self.options,
+            async {
+                let _ = stop_rx.await;
+            },
+            None,
+        ));
+        shutdown_signal().await;
+        // Motors first: the agents stop their rotors before the station goes.
+        for agent in agents {
+            agent.stop().await;
+        }
+        let _ = stop_tx.send(());
+        station.await.context("station task")??;
+        let _ = session.close().await;
+        Ok(())
+    }
+}
+
+fn print_welcome(bind: &SocketAddr, token_path: &Path, robots: usize) {
+    let base = format!("http://{bind}/api/v1");
+    let auth = format!(
+        "-H \"Authorization: Bearer $(cat {})\"",
+        token_path.display()
+    );
+    println!("vibrobot demo: ground station with {robots} simulated robot(s) r1..r{robots}");
+    println!("API token: {}", token_path.display());
+    println!();
+    println!("  curl {base}/health");
+    println!("  curl {auth} {base}/robots");
+    println!("  curl {auth} -X POST {base}/robots/r1/command -H 'Content-Type: application/json' -d '{{\"direction\":\"forward\",\"speed\":0.8}}'");
+    println!("  curl {auth} {base}/robots/r1");
+    println!("  curl {auth} -X POST {base}/robots/r1/command -H 'Content-Type: application/json' -d '{{\"direction\":\"reverse\",\"speed\":0.5}}'");
+    println!("  curl {auth} -X POST {base}/robots/r1/stop");
+    println!();
+    println!("Ctrl-C stops the robots, then the station.");
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = ctrl_c => {}
+                    _ = term.recv() => {}
+                }
+            }
+            Err(_) => {
+                let _ = ctrl_c.await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = ctrl_c.await;
+    }
+    info!("shutdown requested");
+}
