@@ -1,0 +1,290 @@
+//! The station end to end: HTTP and WebSocket in, simulated robots moving out.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod rig;
+
+use futures_util::{SinkExt, StreamExt};
+use reqwest::StatusCode;
+use rig::{get, post, Rig, TestStation, TOKEN, WAIT};
+use serde_json::Value;
+use std::time::{Duration, Instant};
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+use tokio_tungstenite::tungstenite::Message;
+
+const FORWARD: &str = r#"{"direction":"forward","speed":1.0}"#;
+const REVERSE: &str = r#"{"direction":"reverse","speed":1.0}"#;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn forward_reverse_and_stop_move_the_simulated_robot() {
+    let rig = Rig::start("t-gs-move", 1).await;
+    let sim = rig.agents[0].sim.clone();
+    let (status, ack) = post(&rig.http, &rig.url("/robots/r1/command"), FORWARD).await;
+    assert_eq!(status, StatusCode::OK, "{ack}");
+    assert_eq!(ack["result"], "accepted");
+    assert!(ack["command_id"].as_u64().is_some());
+    tokio::time::sleep(Duration::from_secs(4)).await;
+    let (_, robot) = get(&rig.http, &rig.url("/robots/r1")).await;
+    let forward_odometry = robot["state"]["odometry_m"].as_f64().unwrap();
+    assert!(forward_odometry > 0.2, "{robot}");
+    assert!(sim.lock().state().x > 0.2);
+
+    let (status, ack) = post(&rig.http, &rig.url("/robots/r1/command"), REVERSE).await;
+    assert_eq!(
+        (status, ack["result"].as_str()),
+        (StatusCode::OK, Some("accepted"))
+    );
+    tokio::time::sleep(Duration::from_secs(8)).await;
+    let (_, robot) = get(&rig.http, &rig.url("/robots/r1")).await;
+    assert_eq!(robot["state"]["direction"], "reverse");
+    let reverse_odometry = robot["state"]["odometry_m"].as_f64().unwrap();
+    assert!(
+        reverse_odometry < forward_odometry - 0.2,
+        "{forward_odometry} -> {reverse_odometry}"
+    );
+
+    let (status, ack) = post(&rig.http, &rig.url("/robots/r1/stop"), "").await;
+    assert_eq!(
+        (status, ack["result"].as_str()),
+        (StatusCode::OK, Some("accepted"))
+    );
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let (_, robot) = get(&rig.http, &rig.url("/robots/r1")).await;
+    assert_eq!(robot["state"]["mode"], "idle");
+    assert!(
+        robot["state"]["chassis_velocity_m_s"]
+            .as_f64()
+            .unwrap()
+            .abs()
+            < 0.01,
+        "{robot}"
+    );
+    assert_eq!(sim.lock().rotor_setpoint_hz(), 0.0);
+
+    let (status, events) = get(&rig.http, &rig.url("/robots/r1/events")).await;
+    assert_eq!(status, StatusCode::OK);
+    let kinds: Vec<&str> = events
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|e| e["kind"].as_str())
+        .collect();
+    assert!(
+        kinds.contains(&"clutch_switched") && kinds.contains(&"mode_changed"),
+        "{kinds:?}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn bad_requests_get_the_contract_statuses_as_json() {
+    let rig = Rig::start_with("t-gs-bad", 1, |o| o.command_burst = 8.0).await;
+    let http = &rig.http;
+    let command = rig.url("/robots/r1/command");
+
+    let health = http.get(rig.url("/health")).send().await.unwrap();
+    assert_eq!(health.status(), StatusCode::OK);
+    assert_eq!(health.json::<Value>().await.unwrap()["status"], "ok");
+
+    let anonymous = http.get(rig.url("/robots")).send().await.unwrap();
+    assert_eq!(anonymous.status(), StatusCode::UNAUTHORIZED);
+    assert_eq!(anonymous.headers()["www-authenticate"], "Bearer");
+    assert_eq!(
+        anonymous.json::<Value>().await.unwrap()["error"]["code"],
+        "unauthorized"
+    );
+    let wrong = http
+        .get(rig.url("/robots"))
+        .bearer_auth("not-the-token-at-all")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(wrong.status(), StatusCode::UNAUTHORIZED);
+
+    let (status, body) = post(http, &command, "{not json").await;
+    assert_eq!(status, StatusCode::BAD_REQUEST);
+    assert_eq!(body["error"]["code"], "malformed_body");
+    let (status, body) = post(http, &command, r#"{"direction":"forward","speed":1.7}"#).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    assert!(
+        body["error"]["message"]
+            .as_str()
+            .unwrap()
+            .starts_with("speed"),
+        "{body}"
+    );
+    let (status, body) = post(http, &command, r#"{"direction":"up","speed":0.5}"#).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    assert!(
+        body["error"]["message"]
+            .as_str()
+            .unwrap()
+            .starts_with("direction"),
+        "{body}"
+    );
+    let (status, body) = post(http, &rig.url("/robots/nobody/command"), FORWARD).await;
+    assert_eq!(status, StatusCode::NOT_FOUND);
+    assert_eq!(body["error"]["code"], "unknown_robot");
+    let (status, _) = get(http, &rig.url("/robots/nobody")).await;
+    assert_eq!(status, StatusCode::NOT_FOUND);
+    let huge = format!(
+        r#"{{"direction":"forward","speed":0.5,"pad":"{}"}}"#,
+        "x".repeat(10_000)
+    );
+    let (status, body) = post(http, &command, &huge).await;
+    assert_eq!(status, StatusCode::PAYLOAD_TOO_LARGE);
+    assert_eq!(body["error"]["code"], "body_too_large");
+
+    // The burst of 8 is used up by now (7 command-route requests above, this one too).
+    let mut statuses = Vec::new();
+    for _ in 0..4 {
+        statuses.push(post(http, &rig.url("/robots/r1/stop"), "").await.0);
+    }
+    assert!(
+        statuses.contains(&StatusCode::TOO_MANY_REQUESTS),
+        "{statuses:?}"
+    );
+    let (status, body) = post(http, &rig.url("/robots/r1/stop"), "").await;
+    if status == StatusCode::TOO_MANY_REQUESTS {
+        assert_eq!(body["error"]["code"], "rate_limited");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn an_offline_robot_is_503_and_a_silent_one_504() {
+    let mut rig = Rig::start("t-gs-off", 2).await;
+    // r2 shuts down cleanly: its liveliness token goes, the station marks it offline.
+    rig.agents.pop().unwrap().stop().await;
+    let deadline = Instant::now() + WAIT;
+    while rig.station.handle.fleet.online("r2") != Some(false) {
+        assert!(Instant::now() < deadline);
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let (status, body) = post(&rig.http, &rig.url("/robots/r2/command"), FORWARD).await;
+    assert_eq!(status, StatusCode::SERVICE_UNAVAILABLE);
+    assert_eq!(body["error"]["code"], "robot_offline");
+    let (_, robots) = get(&rig.http, &rig.url("/robots")).await;
+    let listed: Vec<(&str, bool)> = robots
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| (r["id"].as_str().unwrap(), r["online"].as_bool().unwrap()))
+        .collect();
+    assert_eq!(listed, [("r1", true), ("r2", false)]);
+
+    // A "robot" that is present but never answers commands.
+    let _ghost = rig
+        .hub
+        .liveliness()
+        .declare_token(format!("{}/robots/ghost", rig.ns))
+        .await
+        .unwrap();
+    rig.station.wait_online("ghost").await;
+    let (status, body) = post(&rig.http, &rig.url("/robots/ghost/command"), FORWARD).await;
+    assert_eq!(status, StatusCode::GATEWAY_TIMEOUT, "{body}");
+    assert_eq!(body["error"]["code"], "no_ack");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_websocket_client_follows_the_state_and_commands() {
+    let rig = Rig::start("t-gs-ws", 1).await;
+    let url = rig.url("/robots/r1/ws").replace("http://", "ws://");
+    let mut request = url.as_str().into_client_request().unwrap();
+    request
+        .headers_mut()
+        .insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
+    let (mut socket, _) = tokio::time::timeout(WAIT, tokio_tungstenite::connect_async(request))
+        .await
+        .unwrap()
+        .unwrap();
+
+    let command = r#"{"type":"command","direction":"forward","speed":0.6}"#;
+    socket.send(Message::Text(command.into())).await.unwrap();
+    let started = Instant::now();
+    let (mut states, mut acked, mut last_seq) = (0u32, false, None::<u64>);
+    let mut gaps = 0;
+    while started.elapsed() < Duration::from_secs(3) {
+        let message = tokio::time::timeout(WAIT, socket.next())
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap();
+        let Message::Text(text) = message else {
+            continue;
+        };
+        let frame: Value = serde_json::from_str(&text).unwrap();
+        match frame["type"].as_str().unwrap() {
+            "state" => {
+                assert_eq!(frame["robot_id"], "r1");
+                let seq = frame["seq"].as_u64().unwrap();
+                if let Some(last) = last_seq {
+                    gaps += seq.saturating_sub(last + 1);
+                }
+                last_seq = Some(seq);
+                states += 1;
+            }
+            "ack" => {
+                assert_eq!(frame["result"], "accepted", "{frame}");
+                acked = true;
+            }
+            "event" => assert_eq!(frame["robot_id"], "r1"),
+            other => panic!("unexpected frame {other}: {frame}"),
+        }
+    }
+    assert!(acked, "no ack over the socket");
+    // 50 Hz for 3 s is 150 states.
+    assert!(
+        states >= 135,
+        "{states} states in 3 s ({gaps} sequence gaps)"
+    );
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    assert!(
+        rig.agents[0].sim.lock().rotor_setpoint_hz() > 5.0,
+        "the command drove the robot"
+    );
+
+    // Without the token, no socket.
+    let refused = tokio_tungstenite::connect_async(url.as_str()).await;
+    assert!(refused.is_err());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn when_the_commanding_station_dies_the_robot_fails_safe_and_another_takes_over() {
+    let rig = Rig::start("t-gs-two", 1).await;
+    let other = TestStation::start(&rig.hub_endpoint, &rig.ns, "gs-b", |_| {}).await;
+    other.wait_online("r1").await;
+    let (status, _) = post(&rig.http, &rig.url("/robots/r1/command"), FORWARD).await;
+    assert_eq!(status, StatusCode::OK);
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let killed_at = Instant::now();
+    rig.station.kill().await;
+    let via_b = format!("{}/robots/r1", other.base);
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let (_, robot) = get(&rig.http, &via_b).await;
+        if robot["state"]["mode"] == "failsafe" {
+            break;
+        }
+        assert!(Instant::now() < deadline, "never entered failsafe: {robot}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert!(killed_at.elapsed() < Duration::from_secs(2));
+    assert_eq!(rig.agents[0].sim.lock().rotor_setpoint_hz(), 0.0);
+
+    let (status, ack) = post(
+        &rig.http,
+        &format!("{}/robots/r1/command", other.base),
+        FORWARD,
+    )
+    .await;
+    assert_eq!(
+        (status, ack["result"].as_str()),
+        (StatusCode::OK, Some("accepted")),
+        "{ack}"
+    );
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let (_, robot) = get(&rig.http, &via_b).await;
+    assert_ne!(robot["state"]["mode"], "failsafe");
+    assert!(
+        robot["state"]["drive_freq_hz"].as_f64().unwrap() > 5.0,
+        "{robot}"
+    );
+}
