@@ -81,6 +81,12 @@ pub async fn run(
     if let Some(ready) = ready {
         let _ = ready.send(StationHandle { fleet, local_addr });
     }
+    // Small WebSocket frames must not wait for Nagle's algorithm (40 ms stalls).
+    let listener = axum::serve::ListenerExt::tap_io(listener, |tcp| {
+        if let Err(e) = tcp.set_nodelay(true) {
+            tracing::debug!("cannot set TCP_NODELAY: {e}");
+        }
+    });
     axum::serve(
         listener,
         api::router(app).into_make_service_with_connect_info::<SocketAddr>(),

@@ -1,5 +1,10 @@
 //! A station and simulated robots in this process, on loopback Zenoh and HTTP.
-#![allow(dead_code, missing_debug_implementations, clippy::unwrap_used, clippy::expect_used)]
+#![allow(
+    dead_code,
+    missing_debug_implementations,
+    clippy::unwrap_used,
+    clippy::expect_used
+)]
 
 use ground_station::demo::{free_loopback_endpoint, loopback_session, SimAgent};
 use ground_station::server::{self, StationHandle, StationOptions};

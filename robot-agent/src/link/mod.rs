@@ -143,19 +143,6 @@ pub async fn run(
     Ok(stats)
 }
 
-/// Sleeps until shortly before `deadline`, then spins: a plain sleep wakes 50–150 µs
-/// late (timer slack), which would be most of the jitter budget.
-fn wait_until(deadline: Instant) {
-    const SPIN: Duration = Duration::from_micros(200);
-    let now = Instant::now();
-    if deadline > now + SPIN {
-        std::thread::sleep(deadline - now - SPIN);
-    }
-    while Instant::now() < deadline {
-        std::hint::spin_loop();
-    }
-}
-
 fn lock(watchdog: &Mutex<Watchdog>) -> std::sync::MutexGuard<'_, Watchdog> {
     watchdog
         .lock()
@@ -183,7 +170,7 @@ impl ControlLoop {
         let mut stats = LoopStats::default();
         let mut seq = 0u64;
         while !self.stop.load(Ordering::SeqCst) {
-            wait_until(next_tick);
+            self.wait_until(next_tick);
             let lateness = next_tick.elapsed();
             if stats.lateness_us.len() < 1_000_000 {
                 stats
@@ -229,6 +216,42 @@ impl ControlLoop {
         publish_events(&self.event_pub, self.controller.drain_events());
         publish(&self.state_pub, &self.controller.state(seq));
         stats
+    }
+
+    /// Waits for the next tick, answering commands the moment they arrive (an operator
+    /// should not wait for the period); sleeps until shortly before the deadline, then
+    /// spins, because a plain sleep wakes 50–150 µs late (timer slack).
+    fn wait_until(&mut self, deadline: Instant) {
+        const SPIN: Duration = Duration::from_micros(200);
+        loop {
+            let now = Instant::now();
+            if deadline <= now + SPIN {
+                break;
+            }
+            match self.commands.recv_timeout(deadline - now - SPIN) {
+                Ok(request) => self.answer(request),
+                Err(std::sync::mpsc::RecvTimeoutError::Timeout) => break,
+                Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+                    std::thread::sleep(deadline.saturating_duration_since(Instant::now() + SPIN));
+                    break;
+                }
+            }
+        }
+        while Instant::now() < deadline {
+            std::hint::spin_loop();
+        }
+    }
+
+    fn answer(&mut self, request: CommandRequest) {
+        let now = self.start.elapsed();
+        let ack = apply_command(
+            &mut self.controller,
+            &mut lock(&self.watchdog),
+            &request.command,
+            now,
+        );
+        // The queryable side may have given up; nothing to do then.
+        let _ = request.reply.send(ack);
     }
 
     /// Failsafe when the commanding station has gone silent while the robot drives.

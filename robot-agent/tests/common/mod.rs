@@ -1,6 +1,11 @@
 //! Helpers shared by the agent's Zenoh tests: loopback sessions, an agent in process,
 //! and a minimal ground station.
-#![allow(dead_code, missing_debug_implementations, clippy::unwrap_used, clippy::expect_used)]
+#![allow(
+    dead_code,
+    missing_debug_implementations,
+    clippy::unwrap_used,
+    clippy::expect_used
+)]
 
 use proto::{keys, Ack, Command, CommandKind, Heartbeat};
 use robot_agent::backend::{SimBackend, SimHandle};
