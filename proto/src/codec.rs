@@ -1,3 +1,4 @@
+use alloc::vec::Vec;
 use serde::{de::DeserializeOwned, Serialize};
 
 /// A message could not be serialised.

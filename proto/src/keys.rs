@@ -1,6 +1,9 @@
 //! Zenoh key expressions of the outside contract (section 3). `ns` is the namespace,
 //! `vibrobot` unless the user chose another.
 
+use alloc::format;
+use alloc::string::String;
+
 /// Namespace used when the user gives none.
 pub const DEFAULT_NAMESPACE: &str = "vibrobot";
 

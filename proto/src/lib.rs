@@ -7,11 +7,19 @@
 //! tokio, zenoh or anything that does I/O, so firmware and tests can use it as is.
 //!
 //! Field order is wire format: new fields and enum variants are only ever appended.
+//!
+//! `no_std` (with `alloc`), so motor-board firmware can share the serial framing.
+
+#![no_std]
+
+extern crate alloc;
 
 mod actuator;
 mod codec;
+pub mod frame;
 pub mod keys;
 mod sensor;
+pub mod serial;
 mod telemetry;
 
 pub use actuator::{ActuatorCommand, ClutchMode};

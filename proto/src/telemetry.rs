@@ -1,5 +1,6 @@
 //! What travels over Zenoh between robot agents and ground stations (contract section 3).
 
+use alloc::string::String;
 use serde::{Deserialize, Serialize};
 
 /// The controller's mode.
