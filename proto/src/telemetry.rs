@@ -68,6 +68,12 @@ pub struct State {
     /// Backward slip per distance rolled, over the last second.
     pub backslip_ratio: f64,
     pub backend: BackendKind,
+    /// Serial link: valid frames received from the board.
+    pub link_frames: u64,
+    /// Serial link: frames rejected by their CRC.
+    pub link_crc_errors: u64,
+    /// Serial link: times the decoder skipped to the next delimiter.
+    pub link_resyncs: u64,
 }
 
 /// What an event is about.
@@ -82,6 +88,8 @@ pub enum EventKind {
     Fault,
     CommandAccepted,
     CommandRejected,
+    /// The backend (motor board) is back after a fault.
+    BackendRestored,
 }
 
 /// Severity, as foxglove.Log levels.

@@ -3,7 +3,7 @@
 
 use anyhow::{bail, Context};
 use clap::{Parser, ValueEnum};
-use robot_agent::backend::SimBackend;
+use robot_agent::backend::{Backend, SerialBackend, SimBackend};
 use robot_agent::control::{Controller, ControllerConfig};
 use robot_agent::link::{self, AgentOptions, ZenohArgs};
 use serde::Deserialize;
@@ -150,6 +150,7 @@ struct Setup {
     options: AgentOptions,
     /// Where the session listens and connects, for the start-up log.
     endpoints: String,
+    backend_name: &'static str,
     zenoh: zenoh::Config,
     controller: Controller,
 }
@@ -169,10 +170,17 @@ impl Setup {
         file.validate(cli.surface.as_deref())?;
         let controller_config =
             ControllerConfig::for_robot(&file.robot, &file.motor, &file.sensors);
-        let backend = match cli.backend {
+        let backend: Box<dyn Backend> = match cli.backend {
             None => bail!("--backend is required: sim or serial"),
             Some(BackendArg::Serial) => {
-                bail!("--backend serial is not available in this build yet; use --backend sim")
+                let Some(device) = &cli.device else {
+                    bail!("--backend serial needs --device, e.g. --device /dev/ttyUSB0");
+                };
+                let baud = cli.baud.unwrap_or(921_600);
+                if baud < 460_800 {
+                    bail!("--baud {baud} is too slow for 500 samples/s; use 460800 or more");
+                }
+                Box::new(SerialBackend::open(device, baud))
             }
             Some(BackendArg::Sim) => {
                 let config = SimConfig {
@@ -182,8 +190,12 @@ impl Setup {
                     sensors: file.sensors,
                     ..SimConfig::default()
                 };
-                SimBackend::new(Simulator::new(config)?)
+                Box::new(SimBackend::new(Simulator::new(config)?))
             }
+        };
+        let backend_name = match cli.backend {
+            Some(BackendArg::Serial) => "serial",
+            _ => "sim",
         };
         let telemetry_hz = cli.telemetry_hz.unwrap_or(50.0);
         if !(telemetry_hz.is_finite() && telemetry_hz > 0.0 && telemetry_hz <= 1000.0) {
@@ -204,7 +216,8 @@ impl Setup {
             options,
             endpoints: link::describe_endpoints(&zenoh),
             zenoh,
-            controller: Controller::new(Box::new(backend), controller_config),
+            backend_name,
+            controller: Controller::new(backend, controller_config),
         })
     }
 
@@ -214,7 +227,7 @@ impl Setup {
             .map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))?;
         info!(
             robot = %self.options.robot_id,
-            backend = "sim",
+            backend = self.backend_name,
             namespace = %self.options.namespace,
             zid = %session.zid(),
             "robot agent up; {}",

@@ -8,10 +8,13 @@
 //! paper's closed forms and the steady-state measurements that `vibrosim` reports.
 //!
 //! Plain synchronous, deterministic code: time advances only by the `dt` the caller
-//! passes, noise comes from a seeded source. Depends on `proto` and never on tokio, zenoh
-//! or any I/O beyond reading a `robot.toml`.
+//! passes, noise comes from a seeded source. Depends on `proto` and never on tokio or
+//! zenoh. The only I/O is reading a `robot.toml` and the serial-board emulator
+//! ([`board`], a pseudo-terminal in real time).
 
 pub mod analysis;
+#[cfg(unix)]
+pub mod board;
 pub mod config;
 pub mod model;
 pub mod params;

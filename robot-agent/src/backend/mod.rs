@@ -1,8 +1,10 @@
 //! Backends: where actuator commands go and sensor samples come from.
 
+mod serial;
 mod sim;
 
 pub use proto::BackendKind;
+pub use serial::SerialBackend;
 pub use sim::{SimBackend, SimHandle};
 
 use proto::{ActuatorCommand, SensorSample};

@@ -226,6 +226,15 @@ impl Controller {
         samples.clear();
         match self.backend.read(now, &mut samples) {
             Ok(()) => {
+                if matches!(self.hold, Some(Hold::Fault(_))) && self.backend.health().connected {
+                    // Back, but stopped: the operator decides when to drive again.
+                    self.hold = None;
+                    self.push_event(
+                        EventKind::BackendRestored,
+                        Level::Info,
+                        "backend connected again".into(),
+                    );
+                }
                 for sample in &samples {
                     self.absorb(sample);
                 }
@@ -544,6 +553,7 @@ impl Controller {
             0.0
         };
         let c = &self.config;
+        let health = self.backend.health();
         State {
             t_ns: (self.now_s * 1e9) as u64,
             seq,
@@ -565,6 +575,9 @@ impl Controller {
             odometry_m: self.measured.odometry_m,
             backslip_ratio: self.slip.ratio(),
             backend: self.backend.kind(),
+            link_frames: health.frames_received,
+            link_crc_errors: health.crc_errors,
+            link_resyncs: health.resyncs,
         }
     }
 }

@@ -91,6 +91,34 @@ pub enum Command {
     Sweep(SweepArgs),
     /// The paper's Table 1, measured vs simulated, with errors
     Table1,
+    /// A serial motor board emulated on the simulator, in real time (DC motor unless --motor)
+    Board(BoardArgs),
+}
+
+#[derive(Debug, Args, Default)]
+#[command(group(clap::ArgGroup::new("port").required(true).args(["pty", "device"])))]
+pub struct BoardArgs {
+    /// Create a pseudo-terminal and link it at PATH (the host opens PATH)
+    #[arg(long, value_name = "PATH")]
+    pub pty: Option<PathBuf>,
+    /// Talk on an existing serial device instead
+    #[arg(long, value_name = "DEV")]
+    pub device: Option<PathBuf>,
+    /// Probability of dropping each outgoing frame
+    #[arg(long, value_name = "P", default_value_t = 0.0)]
+    pub drop_rate: f64,
+    /// Probability of flipping one bit in each outgoing frame
+    #[arg(long, value_name = "P", default_value_t = 0.0)]
+    pub corrupt_rate: f64,
+    /// Stalls (300 ms of silence) per second
+    #[arg(long, value_name = "R", default_value_t = 0.0)]
+    pub stall_rate: f64,
+    /// Disconnects (1 s unplugged) per second
+    #[arg(long, value_name = "R", default_value_t = 0.0)]
+    pub disconnect_rate: f64,
+    /// Seed of the fault injection
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub seed: u64,
 }
 
 #[derive(Debug, Args, Default, Deserialize)]
@@ -201,7 +229,7 @@ impl Cli {
                 a.plot = a.plot.take().or(f.plot);
                 a.hold_chassis |= f.hold_chassis;
             }
-            Command::Table1 => {}
+            Command::Table1 | Command::Board(_) => {}
         }
         Ok(())
     }

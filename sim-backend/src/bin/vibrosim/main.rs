@@ -97,6 +97,7 @@ fn run(cli: &mut Cli) -> Result<(), Failure> {
         }
         Command::Sweep(args) => run_sweep(&config, args, json, &options),
         Command::Table1 => run_table1(json),
+        Command::Board(args) => run_board(cli.common.motor.is_some(), config, args),
     }
 }
 
@@ -218,6 +219,58 @@ fn write_csv(
     }
     std::fs::write(path, text)
         .map_err(|e| Failure::Runtime(format!("cannot write {}: {e}", path.display())))
+}
+
+fn run_board(
+    motor_chosen: bool,
+    mut config: SimConfig,
+    args: &cli::BoardArgs,
+) -> Result<(), Failure> {
+    if !motor_chosen {
+        config.motor_kind = MotorKind::Dc;
+    }
+    for (name, p) in [
+        ("--drop-rate", args.drop_rate),
+        ("--corrupt-rate", args.corrupt_rate),
+    ] {
+        if !(0.0..=1.0).contains(&p) {
+            return Err(Failure::Input(format!(
+                "{name} must be a probability between 0 and 1, got {p}"
+            )));
+        }
+    }
+    for (name, r) in [
+        ("--stall-rate", args.stall_rate),
+        ("--disconnect-rate", args.disconnect_rate),
+    ] {
+        if !(r.is_finite() && r >= 0.0) {
+            return Err(Failure::Input(format!(
+                "{name} must be zero or a positive rate per second, got {r}"
+            )));
+        }
+    }
+    let port = match (&args.pty, &args.device) {
+        (Some(path), _) => sim_backend::board::Port::Pty(path.clone()),
+        (None, Some(device)) => sim_backend::board::Port::Device(device.clone()),
+        (None, None) => return Err(Failure::Input("give --pty PATH or --device DEV".into())),
+    };
+    let faults = sim_backend::board::Faults {
+        drop_rate: args.drop_rate,
+        corrupt_rate: args.corrupt_rate,
+        stall_rate: args.stall_rate,
+        disconnect_rate: args.disconnect_rate,
+        seed: args.seed,
+    };
+    let (control, events) = sim_backend::board::BoardControl::new();
+    // Status lines as JSON, for scripts and tests.
+    std::thread::spawn(move || {
+        for event in events {
+            let line = serde_json::json!({ "event": event.kind, "detail": event.detail });
+            println!("{line}");
+            let _ = std::io::stdout().flush();
+        }
+    });
+    sim_backend::board::run(&port, config, faults, &control).map_err(Failure::Runtime)
 }
 
 fn run_table1(json: bool) -> Result<(), Failure> {

@@ -1,0 +1,324 @@
+//! A serial motor board emulated on the simulator, in real time, speaking the serial
+//! protocol (docs/serial-protocol.md) on a pseudo-terminal or a serial device, with the
+//! board's time-to-live watchdog and fault injection. `vibrosim board` runs it; tests run
+//! it in process. This is the one part of the crate that does I/O (Unix only).
+//!
+//! What the board does is reported through the receiver [`BoardControl::new`] returns
+//! (and printed by `vibrosim board` as JSON lines).
+
+use crate::sensors::NoiseSource;
+use crate::sim::{SimConfig, Simulator};
+use proto::frame::{encode_frame, FrameDecoder, MAX_FRAME};
+use proto::serial::{BoardMessage, FaultCode, HostMessage, SERIAL_PROTOCOL_VERSION};
+use std::fs::File;
+use std::io::{ErrorKind, Read, Write};
+use std::os::fd::{AsRawFd, OwnedFd};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Mutex};
+use std::time::{Duration, Instant};
+
+/// The board's sample period (500 Hz).
+const PERIOD: Duration = Duration::from_millis(2);
+/// How long a disconnect injected by `--disconnect-rate` lasts.
+const UNPLUGGED_FOR: Duration = Duration::from_secs(1);
+/// How long a stall injected by `--stall-rate` lasts.
+const STALLED_FOR: Duration = Duration::from_millis(300);
+
+/// Fault injection, as probabilities (per frame for drop/corrupt, per second for
+/// stall/disconnect).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Faults {
+    pub drop_rate: f64,
+    pub corrupt_rate: f64,
+    pub stall_rate: f64,
+    pub disconnect_rate: f64,
+    pub seed: u64,
+}
+
+/// Where the board talks.
+#[derive(Debug, Clone)]
+pub enum Port {
+    /// Create a pseudo-terminal and link its device to this path.
+    Pty(PathBuf),
+    /// Open an existing serial device.
+    Device(PathBuf),
+}
+
+/// One open connection: the file the board reads and writes, plus what must stay
+/// open with it.
+struct Link {
+    file: File,
+    _slave: Option<OwnedFd>,
+}
+
+/// Something the board did, with a detail for people.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoardEvent {
+    pub at: Instant,
+    /// `ready`, `hello`, `motor_running`, `motor_stopped`, `watchdog`, `disconnected`,
+    /// `reconnected`, `stalled`.
+    pub kind: &'static str,
+    pub detail: String,
+}
+
+/// Steers a running board from another thread.
+#[derive(Debug)]
+pub struct BoardControl {
+    stop: AtomicBool,
+    unplug: AtomicBool,
+    events: Mutex<Option<mpsc::Sender<BoardEvent>>>,
+}
+
+impl BoardControl {
+    /// A control and the receiver of the board's events.
+    pub fn new() -> (BoardControl, mpsc::Receiver<BoardEvent>) {
+        let (tx, rx) = mpsc::channel();
+        (
+            BoardControl {
+                stop: AtomicBool::new(false),
+                unplug: AtomicBool::new(false),
+                events: Mutex::new(Some(tx)),
+            },
+            rx,
+        )
+    }
+
+    /// Ends `run`.
+    pub fn stop(&self) {
+        self.stop.store(true, Ordering::SeqCst);
+    }
+
+    /// Unplugs the board for a second (as `--disconnect-rate` does at random).
+    pub fn unplug(&self) {
+        self.unplug.store(true, Ordering::SeqCst);
+    }
+
+    fn report(&self, kind: &'static str, detail: impl Into<String>) {
+        let events = self.events.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(tx) = events.as_ref() {
+            let _ = tx.send(BoardEvent {
+                at: Instant::now(),
+                kind,
+                detail: detail.into(),
+            });
+        }
+    }
+}
+
+fn set_nonblocking(fd: &impl AsRawFd) -> Result<(), String> {
+    use nix::fcntl::{fcntl, FcntlArg, OFlag};
+    let flags = fcntl(fd.as_raw_fd(), FcntlArg::F_GETFL).map_err(|e| e.to_string())?;
+    let flags = OFlag::from_bits_truncate(flags) | OFlag::O_NONBLOCK;
+    fcntl(fd.as_raw_fd(), FcntlArg::F_SETFL(flags)).map_err(|e| e.to_string())?;
+    Ok(())
+}
+
+fn open(port: &Port) -> Result<Link, String> {
+    match port {
+        Port::Device(path) => {
+            let file = std::fs::OpenOptions::new()
+                .read(true)
+                .write(true)
+                .open(path)
+                .map_err(|e| format!("cannot open {}: {e}", path.display()))?;
+            make_raw(&file)?;
+            set_nonblocking(&file)?;
+            Ok(Link { file, _slave: None })
+        }
+        Port::Pty(link_path) => {
+            let pty = nix::pty::openpty(None, None)
+                .map_err(|e| format!("cannot create a pseudo-terminal: {e}"))?;
+            make_raw(&pty.slave)?;
+            let device = nix::unistd::ttyname(&pty.slave)
+                .map_err(|e| format!("pseudo-terminal has no name: {e}"))?;
+            relink(&device, link_path)?;
+            let file = File::from(pty.master);
+            set_nonblocking(&file)?;
+            Ok(Link {
+                file,
+                _slave: Some(pty.slave),
+            })
+        }
+    }
+}
+
+/// Raw mode: bytes pass unchanged, no echo, no line discipline.
+fn make_raw(fd: &impl std::os::fd::AsFd) -> Result<(), String> {
+    use nix::sys::termios::{cfmakeraw, tcgetattr, tcsetattr, SetArg};
+    let mut termios = tcgetattr(fd).map_err(|e| format!("cannot read terminal settings: {e}"))?;
+    cfmakeraw(&mut termios);
+    tcsetattr(fd, SetArg::TCSANOW, &termios).map_err(|e| format!("cannot set raw mode: {e}"))
+}
+
+fn relink(device: &Path, link: &Path) -> Result<(), String> {
+    if link.symlink_metadata().is_ok() {
+        std::fs::remove_file(link)
+            .map_err(|e| format!("cannot replace {}: {e}", link.display()))?;
+    }
+    std::os::unix::fs::symlink(device, link)
+        .map_err(|e| format!("cannot link {}: {e}", link.display()))
+}
+
+/// Runs the board until `control.stop()` (or the process ends).
+pub fn run(
+    port: &Port,
+    config: SimConfig,
+    faults: Faults,
+    control: &BoardControl,
+) -> Result<(), String> {
+    let mut sim = Simulator::new(config).map_err(|e| e.to_string())?;
+    let mut noise = NoiseSource::new(faults.seed);
+    let mut chance = |p: f64| {
+        let draw = (noise.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+        p > 0.0 && draw < p
+    };
+    let mut link = Some(open(port)?);
+    control.report("ready", format!("{port:?}"));
+    let mut decoder = FrameDecoder::default();
+    let mut frame = [0u8; MAX_FRAME];
+    let mut input = [0u8; 512];
+    let mut sample_seq: u32 = 0;
+    let mut command_seq: u32 = 0;
+    let mut command_expires: Option<Instant> = None;
+    let mut unplugged_until: Option<Instant> = None;
+    let mut stalled_until: Option<Instant> = None;
+    let mut next = Instant::now();
+    while !control.stop.load(Ordering::SeqCst) {
+        next += PERIOD;
+        if let Some(wait) = next.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        let now = Instant::now();
+        let per_tick = PERIOD.as_secs_f64();
+
+        // Unplugging: the device goes away for a while, then comes back (for a pty:
+        // a new one, relinked at the same path).
+        if let Some(until) = unplugged_until {
+            if now >= until {
+                unplugged_until = None;
+                link = Some(open(port)?);
+                decoder = FrameDecoder::default();
+                control.report("reconnected", "");
+            }
+        } else if control.unplug.swap(false, Ordering::SeqCst)
+            || chance(faults.disconnect_rate * per_tick)
+        {
+            link = None;
+            unplugged_until = Some(now + UNPLUGGED_FOR);
+            control.report("disconnected", "");
+        }
+        if stalled_until.is_none() && chance(faults.stall_rate * per_tick) {
+            stalled_until = Some(now + STALLED_FOR);
+            control.report("stalled", "");
+        }
+        if stalled_until.is_some_and(|until| now >= until) {
+            stalled_until = None;
+        }
+
+        let mut replies: Vec<BoardMessage> = Vec::new();
+        if let Some(l) = link.as_mut() {
+            loop {
+                match l.file.read(&mut input) {
+                    Ok(0) => break,
+                    Ok(n) => decoder.feed(&input[..n], |message: HostMessage| match message {
+                        HostMessage::Hello { protocol_version } => {
+                            if protocol_version == SERIAL_PROTOCOL_VERSION {
+                                replies.push(BoardMessage::HelloAck {
+                                    protocol_version: SERIAL_PROTOCOL_VERSION,
+                                    sample_rate_hz: 500,
+                                });
+                                control.report("hello", "");
+                            } else {
+                                replies.push(BoardMessage::Fault {
+                                    code: FaultCode::VersionMismatch,
+                                });
+                            }
+                        }
+                        HostMessage::Drive {
+                            seq,
+                            ttl_ms,
+                            command,
+                        } => {
+                            command_seq = seq;
+                            let was_running = sim.rotor_setpoint_hz() > 0.0;
+                            sim.apply(&command);
+                            command_expires = Some(now + Duration::from_millis(u64::from(ttl_ms)));
+                            if !was_running && sim.rotor_setpoint_hz() > 0.0 {
+                                control.report(
+                                    "motor_running",
+                                    format!("{:.2} Hz", sim.rotor_setpoint_hz()),
+                                );
+                            }
+                        }
+                        HostMessage::Stop { seq } => {
+                            command_seq = seq;
+                            sim.set_rotor_speed_hz(0.0);
+                            command_expires = None;
+                            control.report("motor_stopped", "stop command");
+                        }
+                    }),
+                    // Nobody on the other side yet, or nothing to read.
+                    Err(e)
+                        if e.kind() == ErrorKind::WouldBlock
+                            || e.kind() == ErrorKind::Interrupted =>
+                    {
+                        break
+                    }
+                    Err(_) => break,
+                }
+            }
+        }
+
+        // The watchdog: a command lives only for its time-to-live.
+        if command_expires.is_some_and(|expires| now >= expires) {
+            command_expires = None;
+            if sim.rotor_setpoint_hz() > 0.0 {
+                sim.set_rotor_speed_hz(0.0);
+                replies.push(BoardMessage::Fault {
+                    code: FaultCode::WatchdogExpired,
+                });
+                control.report(
+                    "watchdog",
+                    "no valid command within its time-to-live: motor stopped",
+                );
+            }
+        }
+
+        sim.advance(per_tick);
+        let sample = sim.sample();
+        replies.push(BoardMessage::Sample {
+            seq: sample_seq,
+            command_seq,
+            sample,
+        });
+        sample_seq = sample_seq.wrapping_add(1);
+
+        let Some(l) = link.as_mut() else { continue };
+        if stalled_until.is_some() {
+            continue;
+        }
+        for reply in &replies {
+            if chance(faults.drop_rate) {
+                continue;
+            }
+            let Ok(bytes) = encode_frame(reply, &mut frame) else {
+                continue;
+            };
+            let mut bytes = bytes.to_vec();
+            if chance(faults.corrupt_rate) {
+                let bit = (noise_index(sample_seq, bytes.len() * 8)) as usize;
+                bytes[bit / 8] ^= 1 << (bit % 8);
+            }
+            // A full buffer (nobody reading) drops the frame rather than stalling.
+            let _ = l.file.write(&bytes);
+        }
+    }
+    control.report("motor_stopped", "board shut down");
+    Ok(())
+}
+
+/// A cheap varying bit index for corruption.
+fn noise_index(seed: u32, bits: usize) -> u32 {
+    (seed.wrapping_mul(2_654_435_761) >> 7) % bits.max(1) as u32
+}
