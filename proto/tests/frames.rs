@@ -42,15 +42,26 @@ fn golden_frames_as_documented() {
         frame(&drive(1)),
         [0x00, 0x04, 0x01, 0x01, 0x64, 0x01, 0x03, 0x48, 0x41, 0x03, 0xFA, 0x2C, 0x00]
     );
-    assert_eq!(frame(&HostMessage::Stop { seq: 5 }), [0x00, 0x05, 0x02, 0x05, 0xC7, 0x36, 0x00]);
+    assert_eq!(
+        frame(&HostMessage::Stop { seq: 5 }),
+        [0x00, 0x05, 0x02, 0x05, 0xC7, 0x36, 0x00]
+    );
     let mut out = [0u8; MAX_FRAME];
-    let ack = BoardMessage::HelloAck { protocol_version: 1, sample_rate_hz: 500 };
+    let ack = BoardMessage::HelloAck {
+        protocol_version: 1,
+        sample_rate_hz: 500,
+    };
     assert_eq!(
         encode_frame(&ack, &mut out).unwrap(),
         [0x00, 0x01, 0x06, 0x01, 0xF4, 0x03, 0x56, 0xD8, 0x00]
     );
-    let fault = BoardMessage::Fault { code: proto::serial::FaultCode::WatchdogExpired };
-    assert_eq!(encode_frame(&fault, &mut out).unwrap(), [0x00, 0x02, 0x02, 0x03, 0x62, 0x66, 0x00]);
+    let fault = BoardMessage::Fault {
+        code: proto::serial::FaultCode::WatchdogExpired,
+    };
+    assert_eq!(
+        encode_frame(&fault, &mut out).unwrap(),
+        [0x00, 0x02, 0x02, 0x03, 0x62, 0x66, 0x00]
+    );
     let sample = BoardMessage::Sample {
         seq: 7,
         command_seq: 1,
