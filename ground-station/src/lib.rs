@@ -6,6 +6,7 @@
 //! `demo` (simulated agents in the same process) and the shared Zenoh flags.
 
 pub mod api;
+pub mod archive;
 pub mod demo;
 pub mod fleet;
 pub mod link;

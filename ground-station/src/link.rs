@@ -1,6 +1,7 @@
 //! The station's Zenoh side: follows robots' presence, state and events into the fleet,
 //! beats at 10 Hz, and turns commands into queries answered by acks.
 
+use crate::archive::{self, Archive, Topic};
 use crate::fleet::Fleet;
 use proto::{keys, Ack, Command, CommandKind, Event, Heartbeat, State};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -66,33 +67,47 @@ impl StationLink {
         station_id: &str,
         ack_timeout: Duration,
         fleet: Arc<Fleet>,
+        archive: Option<Arc<Archive>>,
     ) -> Result<StationLink, CommandError> {
         let z = |e: zenoh::Error| CommandError::Zenoh(e.to_string());
         let mut subscriptions = Vec::new();
-        let (ns, f) = (namespace.to_owned(), fleet.clone());
+        let (ns, f, a) = (namespace.to_owned(), fleet.clone(), archive.clone());
         subscriptions.push(
             session
                 .declare_subscriber(format!("{namespace}/robots/*/state"))
                 .callback(move |sample| {
+                    let received = archive::unix_ns();
                     let key = sample.key_expr().as_str();
                     let Some(id) = robot_id(&ns, key) else { return };
                     match proto::decode::<State>(&sample.payload().to_bytes()) {
-                        Ok(state) => f.update_state(id, state),
+                        Ok(state) => {
+                            if let Some(a) = &a {
+                                a.record(id, Topic::State, received, state.t_ns, &state);
+                            }
+                            f.update_state(id, state);
+                        }
                         Err(e) => debug!(%key, "ignoring malformed state: {e}"),
                     }
                 })
                 .await
                 .map_err(z)?,
         );
-        let (ns, f) = (namespace.to_owned(), fleet.clone());
+        let (ns, f, a) = (namespace.to_owned(), fleet.clone(), archive);
         subscriptions.push(
             session
                 .declare_subscriber(format!("{namespace}/robots/*/events"))
                 .callback(move |sample| {
+                    let received = archive::unix_ns();
                     let key = sample.key_expr().as_str();
                     let Some(id) = robot_id(&ns, key) else { return };
                     match proto::decode::<Event>(&sample.payload().to_bytes()) {
-                        Ok(event) => f.push_event(id, event),
+                        Ok(event) => {
+                            if let Some(a) = &a {
+                                let log = archive::schema::event_as_log(id, &event, received);
+                                a.record(id, Topic::Events, received, event.t_ns, &log);
+                            }
+                            f.push_event(id, event);
+                        }
                         Err(e) => debug!(%key, "ignoring malformed event: {e}"),
                     }
                 })

@@ -37,12 +37,17 @@ enum Cmd {
         #[arg(long, value_name = "N")]
         robots: Option<usize>,
     },
-    /// Republish an archived mission (needs the mission archive, not in this build)
+    /// Republish an archived mission (not in this build yet)
     Replay { file: PathBuf },
-    /// Summarise an archived mission (needs the mission archive, not in this build)
+    /// Summarise an archived mission (not in this build yet)
     Report { file: PathBuf },
-    /// Repair a truncated archive (needs the mission archive, not in this build)
-    Recover { file: PathBuf },
+    /// Make a truncated mission file whole and indexed (exit 0 nothing lost, 3 some lost, 1 nothing recoverable)
+    Recover {
+        file: PathBuf,
+        /// Where to write the repaired file [default: FILE.recovered.mcap]
+        #[arg(short = 'o', long = "output", value_name = "OUT.mcap")]
+        output: Option<PathBuf>,
+    },
 }
 
 #[derive(Debug, Clone, Default, Args, Deserialize)]
@@ -117,6 +122,9 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    if let Cmd::Recover { file, output } = &cli.command {
+        return recover_command(file, output.as_deref());
+    }
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -150,6 +158,44 @@ fn main() -> ExitCode {
     }
 }
 
+/// `recover` runs before logging starts and exits with `mcap recover`'s codes.
+fn recover_command(file: &Path, output: Option<&Path>) -> ExitCode {
+    let output = output
+        .map(Path::to_owned)
+        .unwrap_or_else(|| file.with_extension("recovered.mcap"));
+    match ground_station::archive::recover::recover(file, &output) {
+        Ok(r) if r.messages == 0 && r.truncated => {
+            eprintln!(
+                "ground-station: error: nothing recoverable in {}",
+                file.display()
+            );
+            ExitCode::from(1)
+        }
+        Ok(r) => {
+            println!(
+                "{} messages written to {}{}",
+                r.messages,
+                output.display(),
+                if r.truncated {
+                    " (the end of the input was lost)"
+                } else {
+                    ""
+                }
+            );
+            ExitCode::from(if r.truncated { 3 } else { 0 })
+        }
+        Err(e) => {
+            eprintln!("ground-station: error: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn unreachable_recover() -> ! {
+    // `main` handles `recover` before planning a station.
+    std::process::exit(1)
+}
+
 /// Everything validated before anything starts.
 struct Plan {
     bind: SocketAddr,
@@ -171,9 +217,10 @@ impl Plan {
                 }
                 (serve, Some(robots))
             }
-            Cmd::Replay { .. } | Cmd::Report { .. } | Cmd::Recover { .. } => {
-                bail!("mission archives (replay, report, recover) are not in this build yet")
+            Cmd::Replay { .. } | Cmd::Report { .. } => {
+                bail!("replay and report are not in this build yet")
             }
+            Cmd::Recover { .. } => unreachable_recover(),
         };
         let bind = args
             .bind
@@ -198,6 +245,7 @@ impl Plan {
         }
         let options = StationOptions {
             namespace: args.zenoh.namespace()?,
+            archive_dir: Some(archive_dir),
             ..StationOptions::new(station_id, token)
         };
         // The demo makes its own loopback network.

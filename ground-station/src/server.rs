@@ -1,6 +1,7 @@
 //! `serve`: the station's Zenoh link plus the HTTP API on a listener, until shutdown.
 
 use crate::api::{self, AppState, RateLimiter};
+use crate::archive::Archive;
 use crate::fleet::Fleet;
 use crate::link::{CommandError, StationLink};
 use std::future::Future;
@@ -19,6 +20,8 @@ pub struct StationOptions {
     /// Command routes: steady rate and burst per client.
     pub commands_per_s: f64,
     pub command_burst: f64,
+    /// Where missions are recorded; `None` records nothing.
+    pub archive_dir: Option<std::path::PathBuf>,
 }
 
 impl StationOptions {
@@ -30,6 +33,7 @@ impl StationOptions {
             ack_timeout: Duration::from_secs(1),
             commands_per_s: 20.0,
             command_burst: 40.0,
+            archive_dir: None,
         }
     }
 }
@@ -40,6 +44,8 @@ pub enum ServeError {
     Link(#[from] CommandError),
     #[error("HTTP server: {0}")]
     Http(#[from] std::io::Error),
+    #[error("mission archive: {0}")]
+    Archive(String),
 }
 
 /// A running station's shared parts, for tests and the demo.
@@ -47,6 +53,7 @@ pub enum ServeError {
 pub struct StationHandle {
     pub fleet: Arc<Fleet>,
     pub local_addr: SocketAddr,
+    pub archive: Option<Arc<Archive>>,
 }
 
 /// Runs the station on `listener` and `session` until `shutdown` resolves. `ready`
@@ -59,12 +66,21 @@ pub async fn run(
     ready: Option<tokio::sync::oneshot::Sender<StationHandle>>,
 ) -> Result<(), ServeError> {
     let fleet = Arc::new(Fleet::default());
+    let archive = match &options.archive_dir {
+        Some(dir) => {
+            let archive = Arc::new(Archive::open(dir).map_err(ServeError::Archive)?);
+            archive.start_mission().map_err(ServeError::Archive)?;
+            Some(archive)
+        }
+        None => None,
+    };
     let link = StationLink::start(
         session,
         &options.namespace,
         &options.station_id,
         options.ack_timeout,
         fleet.clone(),
+        archive.clone(),
     )
     .await?;
     let app = AppState {
@@ -75,11 +91,16 @@ pub async fn run(
             options.commands_per_s,
             options.command_burst,
         )),
+        archive: archive.clone(),
     };
     let local_addr = listener.local_addr()?;
     info!(station = %options.station_id, namespace = %options.namespace, "API on http://{local_addr}/api/v1");
     if let Some(ready) = ready {
-        let _ = ready.send(StationHandle { fleet, local_addr });
+        let _ = ready.send(StationHandle {
+            fleet,
+            local_addr,
+            archive: archive.clone(),
+        });
     }
     // Small WebSocket frames must not wait for Nagle's algorithm (40 ms stalls).
     let listener = axum::serve::ListenerExt::tap_io(listener, |tcp| {
@@ -93,6 +114,12 @@ pub async fn run(
     )
     .with_graceful_shutdown(shutdown)
     .await?;
+    // A clean stop leaves a fully indexed file.
+    if let Some(archive) = archive {
+        if let Some(name) = archive.stop_mission().map_err(ServeError::Archive)? {
+            info!(mission = %name, "mission archive closed");
+        }
+    }
     info!(station = %options.station_id, "station stopped");
     Ok(())
 }

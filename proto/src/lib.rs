@@ -8,7 +8,8 @@
 //!
 //! Field order is wire format: new fields and enum variants are only ever appended.
 //!
-//! `no_std` (with `alloc`), so motor-board firmware can share the serial framing.
+//! `no_std` (with `alloc`), so motor-board firmware can share the serial framing. The
+//! optional `schemars` feature derives JSON Schemas of the telemetry types (for archives).
 
 #![no_std]
 

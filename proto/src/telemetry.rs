@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 
 /// The controller's mode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Mode {
     /// Motor stopped (or stopping), waiting for a command.
@@ -24,6 +25,7 @@ pub enum Mode {
 
 /// Direction of travel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Direction {
     Forward,
@@ -34,6 +36,7 @@ pub enum Direction {
 
 /// Which backend drives the robot.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum BackendKind {
     #[default]
@@ -43,6 +46,7 @@ pub enum BackendKind {
 
 /// The agent's periodic state, published at `--telemetry-hz`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub struct State {
     /// Robot time in nanoseconds since the agent started.
     pub t_ns: u64,

@@ -2,6 +2,7 @@
 
 mod auth;
 mod error;
+mod missions;
 mod rate_limit;
 mod robots;
 mod ws;
@@ -11,6 +12,7 @@ pub use error::ApiError;
 pub use rate_limit::RateLimiter;
 pub use robots::AckView;
 
+use crate::archive::Archive;
 use crate::fleet::Fleet;
 use crate::link::StationLink;
 use axum::extract::DefaultBodyLimit;
@@ -28,6 +30,7 @@ pub struct AppState {
     pub link: Arc<StationLink>,
     pub token: Arc<str>,
     pub limiter: Arc<RateLimiter>,
+    pub archive: Option<Arc<Archive>>,
 }
 
 async fn health() -> Json<serde_json::Value> {
@@ -51,6 +54,10 @@ pub fn router(app: AppState) -> Router {
         .route("/robots/{id}/stop", post(robots::stop))
         .route("/robots/{id}/ws", get(ws::robot))
         .route("/ws", get(ws::all))
+        .route("/missions", get(missions::list).post(missions::start))
+        .route("/missions/current/stop", post(missions::stop))
+        .route("/missions/{name}", get(missions::summary))
+        .route("/missions/{name}/mcap", get(missions::download))
         .route_layer(axum::middleware::from_fn_with_state(
             app.clone(),
             auth::require_token,

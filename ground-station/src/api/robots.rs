@@ -3,6 +3,7 @@
 
 use super::error::ApiError;
 use super::AppState;
+use crate::archive::{unix_ns, CommandRecord, Topic};
 use crate::fleet::RobotView;
 use crate::link::CommandError;
 use axum::body::Bytes;
@@ -57,7 +58,7 @@ pub async fn command(
     rate_limit(&app, client)?;
     let body = body.map_err(body_error)?;
     let kind = parse_drive(&body)?;
-    send(&app, &id, kind).await.map(Json)
+    send(&app, &id, kind, &client.to_string()).await.map(Json)
 }
 
 pub async fn stop(
@@ -66,7 +67,9 @@ pub async fn stop(
     ConnectInfo(client): ConnectInfo<SocketAddr>,
 ) -> Result<Json<AckView>, ApiError> {
     rate_limit(&app, client)?;
-    send(&app, &id, CommandKind::Stop).await.map(Json)
+    send(&app, &id, CommandKind::Stop, &client.to_string())
+        .await
+        .map(Json)
 }
 
 fn rate_limit(app: &AppState, client: SocketAddr) -> Result<(), ApiError> {
@@ -134,14 +137,30 @@ pub fn parse_drive_value(value: &serde_json::Value) -> Result<CommandKind, ApiEr
     Ok(CommandKind::Drive { direction, speed })
 }
 
-/// Sends `kind` to robot `id` and waits for its ack.
-pub async fn send(app: &AppState, id: &str, kind: CommandKind) -> Result<AckView, ApiError> {
+/// Sends `kind` to robot `id` for `client`, waits for the ack, and archives both.
+pub async fn send(
+    app: &AppState,
+    id: &str,
+    kind: CommandKind,
+    client: &str,
+) -> Result<AckView, ApiError> {
     match app.fleet.online(id) {
         None => return Err(ApiError::unknown_robot(id)),
         Some(false) => return Err(ApiError::robot_offline(id)),
         Some(true) => {}
     }
-    match app.link.command(id, kind).await {
+    let sent = unix_ns();
+    let outcome = app.link.command(id, kind).await;
+    if let Some(archive) = &app.archive {
+        archive.record(
+            id,
+            Topic::Commands,
+            unix_ns(),
+            sent,
+            &command_record(app, kind, client, &outcome),
+        );
+    }
+    match outcome {
         Ok(ack) => Ok(AckView {
             command_id: ack.command_id,
             result: ack.result,
@@ -157,6 +176,43 @@ pub async fn send(app: &AppState, id: &str, kind: CommandKind) -> Result<AckView
             "link_error",
             e.to_string(),
         )),
+    }
+}
+
+/// The snake_case name serde gives a unit enum value.
+fn wire_name<T: Serialize>(value: T) -> Option<String> {
+    serde_json::to_value(value)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+}
+
+fn command_record(
+    app: &AppState,
+    kind: CommandKind,
+    client: &str,
+    outcome: &Result<proto::Ack, CommandError>,
+) -> CommandRecord {
+    let (command_id, result, reason) = match outcome {
+        Ok(ack) => (
+            ack.command_id,
+            wire_name(ack.result).unwrap_or_default(),
+            ack.reason.clone(),
+        ),
+        Err(e) => (0, "no_ack".to_owned(), Some(e.to_string())),
+    };
+    let (kind_name, direction, speed) = match kind {
+        CommandKind::Stop => ("stop", None, None),
+        CommandKind::Drive { direction, speed } => ("drive", wire_name(direction), Some(speed)),
+    };
+    CommandRecord {
+        command_id,
+        station_id: app.link.station_id().to_owned(),
+        client: client.to_owned(),
+        kind: kind_name.to_owned(),
+        direction,
+        speed,
+        result,
+        reason,
     }
 }
 

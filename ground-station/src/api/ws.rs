@@ -5,27 +5,33 @@
 use super::robots::{parse_drive_value, send};
 use super::AppState;
 use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
-use axum::extract::{Path, State};
+use axum::extract::{ConnectInfo, Path, State};
 use axum::response::Response;
 use futures_util::{SinkExt, StreamExt};
+use std::net::SocketAddr;
 use tokio::sync::{broadcast, mpsc};
 
-pub async fn all(State(app): State<AppState>, upgrade: WebSocketUpgrade) -> Response {
-    upgrade.on_upgrade(move |socket| serve(app, socket, None))
+pub async fn all(
+    State(app): State<AppState>,
+    ConnectInfo(client): ConnectInfo<SocketAddr>,
+    upgrade: WebSocketUpgrade,
+) -> Response {
+    upgrade.on_upgrade(move |socket| serve(app, socket, None, client))
 }
 
 pub async fn robot(
     State(app): State<AppState>,
     Path(id): Path<String>,
+    ConnectInfo(client): ConnectInfo<SocketAddr>,
     upgrade: WebSocketUpgrade,
 ) -> Result<Response, super::error::ApiError> {
     if app.fleet.online(&id).is_none() {
         return Err(super::error::ApiError::unknown_robot(&id));
     }
-    Ok(upgrade.on_upgrade(move |socket| serve(app, socket, Some(id))))
+    Ok(upgrade.on_upgrade(move |socket| serve(app, socket, Some(id), client)))
 }
 
-async fn serve(app: AppState, socket: WebSocket, only: Option<String>) {
+async fn serve(app: AppState, socket: WebSocket, only: Option<String>, client: SocketAddr) {
     let (mut sink, mut stream) = socket.split();
     let mut feed = app.fleet.subscribe();
     let (replies_tx, mut replies) = mpsc::channel::<String>(16);
@@ -60,7 +66,8 @@ async fn serve(app: AppState, socket: WebSocket, only: Option<String>) {
                     // Commands wait for an ack; do not hold up the feed meanwhile.
                     let (app, only, replies) = (app.clone(), only.clone(), replies_tx.clone());
                     tokio::spawn(async move {
-                        let reply = handle_client_message(&app, only.as_deref(), text.as_str()).await;
+                        let who = format!("ws:{client}");
+                        let reply = handle_client_message(&app, only.as_deref(), text.as_str(), &who).await;
                         let _ = replies.send(reply).await;
                     });
                 }
@@ -73,7 +80,12 @@ async fn serve(app: AppState, socket: WebSocket, only: Option<String>) {
 
 /// `{"type":"command","direction","speed"[,"robot_id"]}` → `{"type":"ack",...}` or
 /// `{"type":"error","error":{...}}`.
-async fn handle_client_message(app: &AppState, only: Option<&str>, text: &str) -> String {
+async fn handle_client_message(
+    app: &AppState,
+    only: Option<&str>,
+    text: &str,
+    client: &str,
+) -> String {
     let result = async {
         let value: serde_json::Value = serde_json::from_str(text)
             .map_err(|e| super::error::ApiError::malformed(format!("not JSON: {e}")))?;
@@ -92,7 +104,7 @@ async fn handle_client_message(app: &AppState, only: Option<&str>, text: &str) -
             }
         };
         let kind = parse_drive_value(&value)?;
-        let ack = send(app, &robot_id, kind).await?;
+        let ack = send(app, &robot_id, kind, client).await?;
         Ok((robot_id, ack))
     }
     .await;

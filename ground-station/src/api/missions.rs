@@ -1,0 +1,108 @@
+//! `/missions`: the archive over REST.
+
+use super::error::ApiError;
+use super::AppState;
+use crate::archive::{Archive, MissionSummary};
+use axum::body::Body;
+use axum::extract::{Path, State};
+use axum::http::{header, StatusCode};
+use axum::response::Response;
+use axum::Json;
+use std::sync::Arc;
+
+fn archive(app: &AppState) -> Result<&Arc<Archive>, ApiError> {
+    app.archive.as_ref().ok_or_else(|| {
+        ApiError::new(
+            StatusCode::NOT_FOUND,
+            "no_archive",
+            "this station records no missions",
+        )
+    })
+}
+
+fn unknown(name: &str) -> ApiError {
+    ApiError::new(
+        StatusCode::NOT_FOUND,
+        "unknown_mission",
+        format!("no mission {name:?}"),
+    )
+}
+
+fn failed(e: String) -> ApiError {
+    ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "archive_error", e)
+}
+
+pub async fn list(State(app): State<AppState>) -> Result<Json<Vec<MissionSummary>>, ApiError> {
+    let archive = archive(&app)?.clone();
+    let list = tokio::task::spawn_blocking(move || archive.list())
+        .await
+        .map_err(|e| failed(e.to_string()))?;
+    Ok(Json(list))
+}
+
+/// Closes the current mission (if any) and starts a new file.
+pub async fn start(
+    State(app): State<AppState>,
+) -> Result<(StatusCode, Json<MissionSummary>), ApiError> {
+    let archive = archive(&app)?.clone();
+    let summary = tokio::task::spawn_blocking(move || {
+        let name = archive.start_mission()?;
+        archive
+            .summary(&name)
+            .ok_or_else(|| "the new mission vanished".to_owned())
+    })
+    .await
+    .map_err(|e| failed(e.to_string()))?
+    .map_err(failed)?;
+    Ok((StatusCode::CREATED, Json(summary)))
+}
+
+pub async fn stop(State(app): State<AppState>) -> Result<Json<MissionSummary>, ApiError> {
+    let archive = archive(&app)?.clone();
+    let summary = tokio::task::spawn_blocking(move || {
+        let name = archive.stop_mission()?;
+        Ok::<_, String>(name.and_then(|n| archive.summary(&n)))
+    })
+    .await
+    .map_err(|e| failed(e.to_string()))?
+    .map_err(failed)?;
+    summary.map(Json).ok_or_else(|| {
+        ApiError::new(
+            StatusCode::NOT_FOUND,
+            "no_current_mission",
+            "no mission is being recorded",
+        )
+    })
+}
+
+pub async fn summary(
+    State(app): State<AppState>,
+    Path(name): Path<String>,
+) -> Result<Json<MissionSummary>, ApiError> {
+    let archive = archive(&app)?.clone();
+    let found = {
+        let name = name.clone();
+        tokio::task::spawn_blocking(move || archive.summary(&name))
+            .await
+            .map_err(|e| failed(e.to_string()))?
+    };
+    found.map(Json).ok_or_else(|| unknown(&name))
+}
+
+pub async fn download(
+    State(app): State<AppState>,
+    Path(name): Path<String>,
+) -> Result<Response, ApiError> {
+    let path = archive(&app)?.path(&name).ok_or_else(|| unknown(&name))?;
+    let bytes = tokio::fs::read(&path)
+        .await
+        .map_err(|e| failed(e.to_string()))?;
+    Response::builder()
+        .header(header::CONTENT_TYPE, "application/octet-stream")
+        .header(
+            header::CONTENT_DISPOSITION,
+            format!("attachment; filename=\"{name}\""),
+        )
+        .body(Body::from(bytes))
+        .map_err(|e| failed(e.to_string()))
+}

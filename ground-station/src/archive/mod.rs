@@ -1,0 +1,275 @@
+//! The mission archive (contract section 5): one MCAP file per mission in the archive
+//! directory, channels `/robots/{id}/state|events|commands` as `json` with `jsonschema`
+//! schemas (events as `foxglove.Log`); `log_time` is the station's receive time and
+//! `publish_time` the robot's, both in ns.
+
+mod recorder;
+pub mod recover;
+pub mod schema;
+
+pub use recorder::{Recorder, Topic, CHUNK_BYTES, FLUSH_EVERY};
+pub use schema::CommandRecord;
+
+use serde::Serialize;
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
+use std::sync::Mutex;
+use std::time::{SystemTime, UNIX_EPOCH};
+use tracing::{info, warn};
+
+pub fn unix_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// `2026-12-14T02:15:30Z` from Unix nanoseconds.
+pub fn rfc3339(unix_ns: u64) -> String {
+    let secs = unix_ns / 1_000_000_000;
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}Z",
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60
+    )
+}
+
+/// A mission as `GET /missions` lists it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MissionSummary {
+    pub name: String,
+    pub started: Option<String>,
+    pub ended: Option<String>,
+    pub size_bytes: u64,
+    pub robots: Vec<String>,
+    pub recording: bool,
+    pub messages: u64,
+    /// Messages the recorder had to drop (a full queue or a failed write).
+    pub lost_messages: u64,
+}
+
+struct Current {
+    name: String,
+    recorder: Recorder,
+    robots: BTreeSet<String>,
+}
+
+/// The archive directory and the mission being recorded, if any.
+pub struct Archive {
+    dir: PathBuf,
+    current: Mutex<Option<Current>>,
+}
+
+impl std::fmt::Debug for Archive {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Archive")
+            .field("dir", &self.dir)
+            .finish_non_exhaustive()
+    }
+}
+
+fn valid_name(name: &str) -> bool {
+    name.ends_with(".mcap")
+        && !name.starts_with('.')
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+}
+
+impl Archive {
+    /// Opens `dir` (created if missing) and makes any truncated mission whole (the
+    /// original is kept as `NAME.mcap.truncated`).
+    pub fn open(dir: &Path) -> Result<Archive, String> {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        let entries =
+            std::fs::read_dir(dir).map_err(|e| format!("cannot list {}: {e}", dir.display()))?;
+        for entry in entries.flatten() {
+            let path = entry.path();
+            if path.extension().is_some_and(|e| e == "mcap")
+                && !recover::is_complete(&path).unwrap_or(true)
+            {
+                Self::repair(&path);
+            }
+        }
+        Ok(Archive {
+            dir: dir.to_owned(),
+            current: Mutex::new(None),
+        })
+    }
+
+    fn repair(path: &Path) {
+        let fixed = path.with_extension("recovering");
+        match recover::recover(path, &fixed) {
+            Ok(r) => {
+                let kept = path.with_extension("mcap.truncated");
+                if std::fs::rename(path, &kept)
+                    .and_then(|()| std::fs::rename(&fixed, path))
+                    .is_ok()
+                {
+                    info!(file = %path.display(), messages = r.messages, "recovered a truncated mission");
+                }
+            }
+            Err(e) => warn!(file = %path.display(), "cannot recover: {e}"),
+        }
+    }
+
+    fn current(&self) -> std::sync::MutexGuard<'_, Option<Current>> {
+        self.current.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Starts a new mission file, finishing the current one. Returns its name.
+    pub fn start_mission(&self) -> Result<String, String> {
+        let mut current = self.current();
+        if let Some(old) = current.take() {
+            old.recorder.finish()?;
+        }
+        let started = unix_ns();
+        let stamp = rfc3339(started).replace([':', '-'], "");
+        let mut name = format!("mission-{stamp}.mcap");
+        let mut n = 1;
+        while self.dir.join(&name).exists() {
+            n += 1;
+            name = format!("mission-{stamp}-{n}.mcap");
+        }
+        let recorder = Recorder::create(&self.dir.join(&name), started)?;
+        info!(file = %self.dir.join(&name).display(), "recording a new mission");
+        *current = Some(Current {
+            name: name.clone(),
+            recorder,
+            robots: BTreeSet::new(),
+        });
+        Ok(name)
+    }
+
+    /// Finishes the current mission (a fully indexed file). Returns its name.
+    pub fn stop_mission(&self) -> Result<Option<String>, String> {
+        match self.current().take() {
+            Some(old) => {
+                old.recorder.finish()?;
+                Ok(Some(old.name))
+            }
+            None => Ok(None),
+        }
+    }
+
+    /// Archives one message of `robot_id`, if a mission is being recorded.
+    pub fn record<T: Serialize>(
+        &self,
+        robot_id: &str,
+        topic: Topic,
+        log_time: u64,
+        publish_time: u64,
+        message: &T,
+    ) {
+        let mut current = self.current();
+        let Some(current) = current.as_mut() else {
+            return;
+        };
+        if !current.robots.contains(robot_id) {
+            current.robots.insert(robot_id.to_owned());
+        }
+        match serde_json::to_vec(message) {
+            Ok(json) => current
+                .recorder
+                .record(robot_id, topic, log_time, publish_time, json),
+            Err(e) => warn!("cannot encode an archive message: {e}"),
+        }
+    }
+
+    pub fn path(&self, name: &str) -> Option<PathBuf> {
+        let path = self.dir.join(name);
+        (valid_name(name) && path.is_file()).then_some(path)
+    }
+
+    /// Every mission, newest first.
+    pub fn list(&self) -> Vec<MissionSummary> {
+        let mut names: Vec<String> = std::fs::read_dir(&self.dir)
+            .map(|entries| {
+                entries
+                    .flatten()
+                    .filter_map(|e| e.file_name().into_string().ok())
+                    .filter(|n| valid_name(n))
+                    .collect()
+            })
+            .unwrap_or_default();
+        // Names carry their start time, so reverse order is newest first.
+        names.sort_unstable_by(|a, b| b.cmp(a));
+        names.iter().filter_map(|n| self.summary(n)).collect()
+    }
+
+    pub fn summary(&self, name: &str) -> Option<MissionSummary> {
+        let path = self.path(name)?;
+        let size_bytes = std::fs::metadata(&path).map_or(0, |m| m.len());
+        if let Some(current) = self.current().as_ref().filter(|c| c.name == name) {
+            let stats = current.recorder.stats();
+            return Some(MissionSummary {
+                name: name.to_owned(),
+                started: Some(rfc3339(current.recorder.started_unix_ns)),
+                ended: None,
+                size_bytes,
+                robots: current.robots.iter().cloned().collect(),
+                recording: true,
+                messages: stats.written.load(Ordering::Relaxed),
+                lost_messages: stats.lost.load(Ordering::Relaxed),
+            });
+        }
+        let buf = std::fs::read(&path).ok()?;
+        let summary = mcap::Summary::read(&buf).ok().flatten();
+        let (started, ended, messages) = match summary.as_ref().and_then(|s| s.stats.as_ref()) {
+            Some(stats) => (
+                Some(rfc3339(stats.message_start_time)),
+                Some(rfc3339(stats.message_end_time)),
+                stats.message_count,
+            ),
+            None => (None, None, 0),
+        };
+        let robots: BTreeSet<String> = summary
+            .map(|s| {
+                s.channels
+                    .values()
+                    .filter_map(|c| c.metadata.get("robot_id").cloned())
+                    .collect()
+            })
+            .unwrap_or_default();
+        Some(MissionSummary {
+            name: name.to_owned(),
+            started,
+            ended,
+            size_bytes,
+            robots: robots.into_iter().collect(),
+            recording: false,
+            messages,
+            lost_messages: 0,
+        })
+    }
+
+    /// The name of the mission being recorded.
+    pub fn current_name(&self) -> Option<String> {
+        self.current().as_ref().map(|c| c.name.clone())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::rfc3339;
+
+    #[test]
+    fn dates_are_rfc3339_utc() {
+        assert_eq!(rfc3339(0), "1970-01-01T00:00:00Z");
+        assert_eq!(rfc3339(1_765_678_530_000_000_000), "2025-12-14T02:15:30Z");
+        assert_eq!(rfc3339(951_782_400_000_000_000), "2000-02-29T00:00:00Z");
+    }
+}

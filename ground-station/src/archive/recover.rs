@@ -1,0 +1,109 @@
+//! Making a truncated mission file whole: every complete message re-written with its
+//! schema and channel into a fresh, fully indexed file.
+
+use mcap::records::MessageHeader;
+use std::collections::BTreeMap;
+use std::io::BufWriter;
+use std::path::Path;
+
+/// The 8 bytes that start and end every complete MCAP file.
+pub const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+
+/// What recovery found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Recovered {
+    pub messages: u64,
+    /// The input ended in a partial record (some data lost), rather than cleanly.
+    pub truncated: bool,
+}
+
+/// Whether `path` ends like a complete MCAP file.
+pub fn is_complete(path: &Path) -> std::io::Result<bool> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut file = std::fs::File::open(path)?;
+    let len = file.metadata()?.len();
+    if len < 16 {
+        return Ok(false);
+    }
+    file.seek(SeekFrom::End(-8))?;
+    let mut tail = [0u8; 8];
+    file.read_exact(&mut tail)?;
+    Ok(&tail == MAGIC)
+}
+
+/// Copies every readable message of `input` into a new indexed `output`.
+pub fn recover(input: &Path, output: &Path) -> Result<Recovered, String> {
+    let buf = std::fs::read(input).map_err(|e| format!("cannot read {}: {e}", input.display()))?;
+    if buf.len() < MAGIC.len() || &buf[..MAGIC.len()] != MAGIC {
+        return Err(format!("{} is not an MCAP file", input.display()));
+    }
+    let stream =
+        mcap::MessageStream::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into())
+            .map_err(|e| format!("{}: {e}", input.display()))?;
+    let file = std::fs::File::create(output)
+        .map_err(|e| format!("cannot create {}: {e}", output.display()))?;
+    let mut writer = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .chunk_size(Some(super::recorder::CHUNK_BYTES))
+        .profile("vibrobot")
+        .create(BufWriter::new(file))
+        .map_err(|e| e.to_string())?;
+    let mut schemas: BTreeMap<u16, u16> = BTreeMap::new();
+    let mut channels: BTreeMap<u16, u16> = BTreeMap::new();
+    let mut recovered = Recovered {
+        messages: 0,
+        truncated: false,
+    };
+    for message in stream {
+        let message = match message {
+            Ok(message) => message,
+            Err(_) => {
+                recovered.truncated = true;
+                break;
+            }
+        };
+        let channel = &message.channel;
+        let channel_id = match channels.get(&channel.id) {
+            Some(&id) => id,
+            None => {
+                let schema_id = match &channel.schema {
+                    None => 0,
+                    Some(schema) => match schemas.get(&schema.id) {
+                        Some(&id) => id,
+                        None => {
+                            let id = writer
+                                .add_schema(&schema.name, &schema.encoding, &schema.data)
+                                .map_err(|e| e.to_string())?;
+                            schemas.insert(schema.id, id);
+                            id
+                        }
+                    },
+                };
+                let id = writer
+                    .add_channel(
+                        schema_id,
+                        &channel.topic,
+                        &channel.message_encoding,
+                        &channel.metadata,
+                    )
+                    .map_err(|e| e.to_string())?;
+                channels.insert(channel.id, id);
+                id
+            }
+        };
+        writer
+            .write_to_known_channel(
+                &MessageHeader {
+                    channel_id,
+                    sequence: message.sequence,
+                    log_time: message.log_time,
+                    publish_time: message.publish_time,
+                },
+                &message.data,
+            )
+            .map_err(|e| e.to_string())?;
+        recovered.messages += 1;
+    }
+    writer.finish().map_err(|e| e.to_string())?;
+    Ok(recovered)
+}
