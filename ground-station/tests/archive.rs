@@ -1,0 +1,291 @@
+//! The mission archive: what was published is what the MCAP file holds, crashes lose at
+//! most about a second, and standard readers (the mcap crate) open the files.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod rig;
+
+use proto::{keys, State};
+use reqwest::StatusCode;
+use rig::{get, post, Rig, WAIT};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("gs-archive-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// Messages per topic, in file order: (log_time, publish_time, JSON).
+fn read_mcap(path: &Path) -> BTreeMap<String, Vec<(u64, u64, serde_json::Value)>> {
+    let buf = std::fs::read(path).unwrap();
+    let mut topics: BTreeMap<String, Vec<_>> = BTreeMap::new();
+    for message in mcap::MessageStream::new(&buf).unwrap() {
+        let message = message.unwrap();
+        assert_eq!(message.channel.message_encoding, "json");
+        let schema = message.channel.schema.as_ref().unwrap();
+        assert_eq!(schema.encoding, "jsonschema");
+        let json: serde_json::Value = serde_json::from_slice(&message.data).unwrap();
+        topics
+            .entry(message.channel.topic.clone())
+            .or_default()
+            .push((message.log_time, message.publish_time, json));
+    }
+    topics
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_archive_holds_exactly_what_was_published() {
+    let dir = scratch("match");
+    let archive_dir = dir.clone();
+    let rig = Rig::start_with("t-arch", 1, move |o| o.archive_dir = Some(archive_dir)).await;
+    // Watch r1's states the way any Zenoh subscriber would.
+    let states = rig
+        .hub
+        .declare_subscriber(keys::robot_state(&rig.ns, "r1"))
+        .await
+        .unwrap();
+    let (status, ack) = post(
+        &rig.http,
+        &rig.url("/robots/r1/command"),
+        r#"{"direction":"forward","speed":0.7}"#,
+    )
+    .await;
+    assert_eq!(status, StatusCode::OK, "{ack}");
+    let mut seen: BTreeMap<u64, State> = BTreeMap::new();
+    let started = Instant::now();
+    while started.elapsed() < Duration::from_secs(3) {
+        let sample = tokio::time::timeout(WAIT, states.recv_async())
+            .await
+            .unwrap()
+            .unwrap();
+        let state: State = proto::decode(&sample.payload().to_bytes()).unwrap();
+        seen.insert(state.seq, state);
+    }
+    let (status, stopped) = post(&rig.http, &rig.url("/missions/current/stop"), "").await;
+    assert_eq!(status, StatusCode::OK, "{stopped}");
+    assert_eq!(stopped["recording"], false);
+    let name = stopped["name"].as_str().unwrap().to_owned();
+    assert!(stopped["robots"].as_array().unwrap().contains(&"r1".into()));
+    assert_eq!(stopped["lost_messages"], 0);
+
+    let topics = read_mcap(&dir.join(&name));
+    let recorded = &topics["/robots/r1/state"];
+    // Order: log times never go back, sequence numbers increase by one.
+    assert!(recorded.windows(2).all(|w| w[1].0 >= w[0].0));
+    let seqs: Vec<u64> = recorded
+        .iter()
+        .map(|(_, _, j)| j["seq"].as_u64().unwrap())
+        .collect();
+    assert!(
+        seqs.windows(2).all(|w| w[1] == w[0] + 1),
+        "gaps in {seqs:?}"
+    );
+    // Content: every state the subscriber saw while the file was open is in it, equal.
+    let (first, last) = (seqs[0], *seqs.last().unwrap());
+    let mut compared = 0;
+    for (_, publish_time, json) in recorded {
+        let state: State = serde_json::from_value(json.clone()).unwrap();
+        assert_eq!(*publish_time, state.t_ns);
+        if let Some(observed) = seen.get(&state.seq) {
+            assert_eq!(&state, observed);
+            compared += 1;
+        }
+    }
+    let observed_in_span = seen.keys().filter(|s| (first..=last).contains(s)).count();
+    assert_eq!(compared, observed_in_span);
+    assert!(compared >= 120, "only {compared} states compared");
+
+    // Events as foxglove.Log, and the command with its sender and ack.
+    let events = &topics["/robots/r1/events"];
+    assert!(events
+        .iter()
+        .any(|(_, _, log)| log["message"].as_str().unwrap().contains("identifying")));
+    assert!(events
+        .iter()
+        .all(|(_, _, log)| log["timestamp"]["sec"].is_u64() && log["level"].is_u64()));
+    let commands = &topics["/robots/r1/commands"];
+    assert_eq!(commands.len(), 1);
+    let command = &commands[0].2;
+    assert_eq!(
+        (command["kind"].as_str(), command["result"].as_str()),
+        (Some("drive"), Some("accepted"))
+    );
+    assert_eq!(command["station_id"], "gs-a");
+    assert_eq!(command["speed"], 0.7);
+    assert!(command["client"].as_str().unwrap().starts_with("127.0.0.1"));
+
+    // The REST view of the archive.
+    let (_, list) = get(&rig.http, &rig.url("/missions")).await;
+    assert!(list
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|m| m["name"] == name.as_str()));
+    let (status, summary) = get(&rig.http, &rig.url(&format!("/missions/{name}"))).await;
+    assert_eq!(status, StatusCode::OK);
+    assert!(summary["started"].as_str().unwrap().ends_with('Z'));
+    assert!(summary["messages"].as_u64().unwrap() >= recorded.len() as u64);
+    let download = rig
+        .http
+        .get(rig.url(&format!("/missions/{name}/mcap")))
+        .bearer_auth(rig::TOKEN)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(download.status(), StatusCode::OK);
+    assert_eq!(
+        download.bytes().await.unwrap().len() as u64,
+        std::fs::metadata(dir.join(&name)).unwrap().len()
+    );
+    let (status, _) = get(&rig.http, &rig.url("/missions/nope.mcap")).await;
+    assert_eq!(status, StatusCode::NOT_FOUND);
+    let (status, _) = get(&rig.http, &rig.url("/missions/..%2F..%2Fetc%2Fpasswd")).await;
+    assert_eq!(status, StatusCode::NOT_FOUND);
+    let (status, started) = post(&rig.http, &rig.url("/missions"), "").await;
+    assert_eq!(status, StatusCode::CREATED);
+    assert_eq!(started["recording"], true);
+}
+
+fn start_demo(dir: &Path, port: u16) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_ground-station"))
+        .args(["demo", "--bind", &format!("127.0.0.1:{port}")])
+        .arg("--archive-dir")
+        .arg(dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+async fn drive_demo(port: u16, dir: &Path) {
+    let http = reqwest::Client::new();
+    let deadline = Instant::now() + WAIT;
+    loop {
+        if let Ok(token) = std::fs::read_to_string(dir.join(".token")) {
+            let response = http
+                .post(format!("http://127.0.0.1:{port}/api/v1/robots/r1/command"))
+                .bearer_auth(token.trim())
+                .body(r#"{"direction":"forward","speed":0.5}"#)
+                .send()
+                .await;
+            if response.is_ok_and(|r| r.status() == StatusCode::OK) {
+                return;
+            }
+        }
+        assert!(Instant::now() < deadline, "demo never accepted a command");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+fn mission_file(dir: &Path) -> PathBuf {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .unwrap()
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_leaves_a_fully_indexed_file() {
+    let dir = scratch("term");
+    let port = free_port();
+    let mut station = start_demo(&dir, port);
+    drive_demo(port, &dir).await;
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    assert!(Command::new("kill")
+        .args(["-TERM", &station.id().to_string()])
+        .status()
+        .unwrap()
+        .success());
+    assert!(station.wait().unwrap().success());
+    let file = mission_file(&dir);
+    let buf = std::fs::read(&file).unwrap();
+    assert_eq!(
+        &buf[buf.len() - 8..],
+        ground_station::archive::recover::MAGIC
+    );
+    let summary = mcap::Summary::read(&buf)
+        .unwrap()
+        .expect("an indexed file has a summary");
+    assert!(summary.stats.unwrap().message_count > 50);
+    assert!(!summary.chunk_indexes.is_empty());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigkill_loses_at_most_about_a_second_and_recover_makes_it_whole() {
+    let dir = scratch("kill");
+    let port = free_port();
+    let mut station = start_demo(&dir, port);
+    drive_demo(port, &dir).await;
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let killed_at = ground_station::archive::unix_ns();
+    assert!(Command::new("kill")
+        .args(["-KILL", &station.id().to_string()])
+        .status()
+        .unwrap()
+        .success());
+    let _ = station.wait();
+    let file = mission_file(&dir);
+    assert!(
+        !ground_station::archive::recover::is_complete(&file).unwrap(),
+        "a killed station cannot finish its file"
+    );
+
+    let out = dir.join("repaired.mcap");
+    let status = Command::new(env!("CARGO_BIN_EXE_ground-station"))
+        .arg("recover")
+        .arg(&file)
+        .arg("-o")
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(matches!(status.code(), Some(0) | Some(3)), "{status:?}");
+    let topics = read_mcap(&out);
+    let states = &topics["/robots/r1/state"];
+    let last_log_time = states.last().unwrap().0;
+    let lost_s = (killed_at.saturating_sub(last_log_time)) as f64 * 1e-9;
+    eprintln!(
+        "SIGKILL: {} states recovered, the last {lost_s:.2} s before the kill lost",
+        states.len()
+    );
+    assert!(lost_s < 1.5, "lost {lost_s:.2} s");
+    assert!(states.len() > 100);
+
+    // Restarting the station on the same directory repairs the file in place.
+    let port = free_port();
+    let mut again = start_demo(&dir, port);
+    drive_demo(port, &dir).await;
+    assert!(ground_station::archive::recover::is_complete(&file).unwrap());
+    assert!(file.with_extension("mcap.truncated").exists());
+    let _ = Command::new("kill")
+        .args(["-TERM", &again.id().to_string()])
+        .status();
+    let _ = again.wait();
+}
+
+#[test]
+fn recover_reports_nothing_recoverable_with_exit_code_1() {
+    let dir = scratch("garbage");
+    std::fs::create_dir_all(&dir).unwrap();
+    let junk = dir.join("junk.mcap");
+    std::fs::write(&junk, b"not an mcap file at all").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_ground-station"))
+        .arg("recover")
+        .arg(&junk)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not an MCAP file"));
+}
