@@ -39,8 +39,19 @@ enum Cmd {
     },
     /// Republish an archived mission (not in this build yet)
     Replay { file: PathBuf },
-    /// Summarise an archived mission (not in this build yet)
-    Report { file: PathBuf },
+    /// Summarise an archived mission: distance, speeds, frequencies, force, back-slip, failsafes
+    Report {
+        file: PathBuf,
+        /// Also plot speed, drive frequency and stroke over time (first robot, or --robot)
+        #[arg(long, value_name = "OUT.png")]
+        plot: Option<PathBuf>,
+        /// Which robot to plot
+        #[arg(long, value_name = "ID")]
+        robot: Option<String>,
+        /// Print one JSON object
+        #[arg(long)]
+        json: bool,
+    },
     /// Make a truncated mission file whole and indexed (exit 0 nothing lost, 3 some lost, 1 nothing recoverable)
     Recover {
         file: PathBuf,
@@ -122,8 +133,15 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    if let Cmd::Recover { file, output } = &cli.command {
-        return recover_command(file, output.as_deref());
+    match &cli.command {
+        Cmd::Recover { file, output } => return recover_command(file, output.as_deref()),
+        Cmd::Report {
+            file,
+            plot,
+            robot,
+            json,
+        } => return report_command(file, plot.as_deref(), robot.as_deref(), *json),
+        _ => {}
     }
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -191,9 +209,69 @@ fn recover_command(file: &Path, output: Option<&Path>) -> ExitCode {
     }
 }
 
-fn unreachable_recover() -> ! {
-    // `main` handles `recover` before planning a station.
+fn unreachable_offline() -> ! {
+    // `main` handles `recover` and `report` before planning a station.
     std::process::exit(1)
+}
+
+fn report_command(file: &Path, plot: Option<&Path>, robot: Option<&str>, json: bool) -> ExitCode {
+    use ground_station::archive::report;
+    let (summary, series) = match report::report(file) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("ground-station: error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    if let Some(out) = plot {
+        let chosen = robot
+            .map(str::to_owned)
+            .or_else(|| series.keys().next().cloned());
+        let Some((id, s)) = chosen.and_then(|id| series.get(&id).map(|s| (id, s))) else {
+            eprintln!("ground-station: error: no such robot in {}", file.display());
+            return ExitCode::from(2);
+        };
+        if let Err(e) = report::plot(&id, s, out) {
+            eprintln!("ground-station: error: {e}");
+            return ExitCode::from(1);
+        }
+    }
+    if json {
+        match serde_json::to_string(&summary) {
+            Ok(text) => println!("{text}"),
+            Err(e) => {
+                eprintln!("ground-station: error: {e}");
+                return ExitCode::from(1);
+            }
+        }
+    } else {
+        println!("{}", summary.file);
+        for r in &summary.robots {
+            println!(
+                "robot {}: {} states over {:.1} s",
+                r.robot_id, r.states, r.duration_s
+            );
+            println!(
+                "  distance {:.3} m (path {:.3} m), mean speed {:.4} m/s, max {:.4} m/s",
+                r.distance_m, r.path_length_m, r.mean_speed_m_s, r.max_speed_m_s
+            );
+            println!(
+                "  drive {:.2} Hz vs natural {:.2} Hz (means while driving)",
+                r.mean_drive_freq_hz, r.mean_natural_freq_hz
+            );
+            println!(
+                "  peak transmitted force {:.2} N, back-slip mean {:.2} % max {:.2} %",
+                r.peak_transmitted_force_n,
+                100.0 * r.mean_backslip_ratio,
+                100.0 * r.max_backslip_ratio
+            );
+            println!(
+                "  {} commands, {} failsafe and {} fault events",
+                r.commands, r.failsafe_events, r.fault_events
+            );
+        }
+    }
+    ExitCode::SUCCESS
 }
 
 /// Everything validated before anything starts.
@@ -217,10 +295,8 @@ impl Plan {
                 }
                 (serve, Some(robots))
             }
-            Cmd::Replay { .. } | Cmd::Report { .. } => {
-                bail!("replay and report are not in this build yet")
-            }
-            Cmd::Recover { .. } => unreachable_recover(),
+            Cmd::Replay { .. } => bail!("replay is not in this build yet"),
+            Cmd::Recover { .. } | Cmd::Report { .. } => unreachable_offline(),
         };
         let bind = args
             .bind

@@ -289,3 +289,96 @@ fn recover_reports_nothing_recoverable_with_exit_code_1() {
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("not an MCAP file"));
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_report_matches_the_recorded_data() {
+    let dir = scratch("report");
+    let archive_dir = dir.clone();
+    let rig = Rig::start_with("t-report", 1, move |o| o.archive_dir = Some(archive_dir)).await;
+    // Another station commands and then dies: the recording station sees the failsafe.
+    let other = rig::TestStation::start(&rig.hub_endpoint, &rig.ns, "gs-b", |_| {}).await;
+    other.wait_online("r1").await;
+    let (status, _) = post(
+        &rig.http,
+        &format!("{}/robots/r1/command", other.base),
+        r#"{"direction":"forward","speed":0.8}"#,
+    )
+    .await;
+    assert_eq!(status, StatusCode::OK);
+    tokio::time::sleep(Duration::from_secs(4)).await;
+    other.kill().await;
+    let deadline = Instant::now() + WAIT;
+    while rig
+        .station
+        .handle
+        .fleet
+        .get("r1")
+        .and_then(|r| r.state)
+        .is_none_or(|s| s.mode != proto::Mode::Failsafe)
+    {
+        assert!(Instant::now() < deadline, "no failsafe");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let (_, stopped) = post(&rig.http, &rig.url("/missions/current/stop"), "").await;
+    let file = dir.join(stopped["name"].as_str().unwrap());
+
+    let png = dir.join("mission.png");
+    let out = Command::new(env!("CARGO_BIN_EXE_ground-station"))
+        .arg("report")
+        .arg(&file)
+        .arg("--json")
+        .arg("--plot")
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let r = &report["robots"][0];
+    assert_eq!(r["robot_id"], "r1");
+
+    // The same figures, straight from the file.
+    let topics = read_mcap(&file);
+    let states: Vec<State> = topics["/robots/r1/state"]
+        .iter()
+        .map(|(_, _, j)| serde_json::from_value(j.clone()).unwrap())
+        .collect();
+    let (first, last) = (&states[0], states.last().unwrap());
+    let close = |key: &str, expected: f64| {
+        let got = r[key].as_f64().unwrap();
+        assert!(
+            (got - expected).abs() <= 1e-9 * expected.abs().max(1.0),
+            "{key}: {got} vs {expected}"
+        );
+    };
+    assert_eq!(r["states"].as_u64().unwrap(), states.len() as u64);
+    close("distance_m", last.odometry_m - first.odometry_m);
+    close("duration_s", (last.t_ns - first.t_ns) as f64 * 1e-9);
+    close(
+        "max_speed_m_s",
+        states
+            .iter()
+            .map(|s| s.chassis_velocity_m_s.abs())
+            .fold(0.0, f64::max),
+    );
+    close(
+        "peak_transmitted_force_n",
+        states
+            .iter()
+            .map(|s| s.transmitted_force_n)
+            .fold(0.0, f64::max),
+    );
+    assert!(r["distance_m"].as_f64().unwrap() > 0.3);
+    assert!(r["mean_drive_freq_hz"].as_f64().unwrap() > 10.0);
+    assert!(
+        r["mean_natural_freq_hz"].as_f64().unwrap()
+            > r["mean_drive_freq_hz"].as_f64().unwrap() * 0.9
+    );
+    assert_eq!(r["failsafe_events"], 1, "{r}");
+    assert_eq!(r["fault_events"], 0);
+    assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
+}

@@ -9,8 +9,8 @@
 //!
 //! Plain synchronous, deterministic code: time advances only by the `dt` the caller
 //! passes, noise comes from a seeded source. Depends on `proto` and never on tokio or
-//! zenoh. The only I/O is reading a `robot.toml` and the serial-board emulator
-//! ([`board`], a pseudo-terminal in real time).
+//! zenoh. The only I/O is reading a `robot.toml`, the serial-board emulator ([`board`],
+//! a pseudo-terminal in real time) and PNG plots ([`plot`]).
 
 pub mod analysis;
 #[cfg(unix)]
@@ -18,6 +18,7 @@ pub mod board;
 pub mod config;
 pub mod model;
 pub mod params;
+pub mod plot;
 pub mod sensors;
 pub mod sim;
 pub mod surface;

@@ -5,6 +5,7 @@
 
 mod recorder;
 pub mod recover;
+pub mod report;
 pub mod schema;
 
 pub use recorder::{Recorder, Topic, CHUNK_BYTES, FLUSH_EVERY};

@@ -1,7 +1,6 @@
 //! `vibrosim`: the offline simulator's command line. See `vibrosim --help`.
 
 mod cli;
-mod plot;
 
 use clap::Parser;
 use cli::{Cli, Command, SweepArgs};
@@ -186,7 +185,7 @@ fn run_sweep(
     if let Some(path) = &args.plot {
         let xy: Vec<(f64, f64)> = points.iter().map(|p| (p.freq_hz, p.value)).collect();
         let title = format!("{} vs drive frequency", quantity.column());
-        plot::line_plot(
+        sim_backend::plot::line_plot(
             path,
             &title,
             "drive frequency [Hz]",

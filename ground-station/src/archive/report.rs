@@ -1,0 +1,219 @@
+//! `ground-station report`: a mission summarised in numbers and a plot.
+
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// One robot's mission.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RobotReport {
+    pub robot_id: String,
+    pub states: u64,
+    /// Robot time from the first to the last recorded state.
+    pub duration_s: f64,
+    /// Net ground distance (odometry, forward positive).
+    pub distance_m: f64,
+    /// Distance travelled either way.
+    pub path_length_m: f64,
+    pub mean_speed_m_s: f64,
+    pub max_speed_m_s: f64,
+    /// Means over the states in which the robot was driving.
+    pub mean_drive_freq_hz: f64,
+    pub mean_natural_freq_hz: f64,
+    pub peak_transmitted_force_n: f64,
+    pub mean_backslip_ratio: f64,
+    pub max_backslip_ratio: f64,
+    pub failsafe_events: u64,
+    pub fault_events: u64,
+    pub commands: u64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Report {
+    pub file: String,
+    pub robots: Vec<RobotReport>,
+}
+
+/// Time series for the plot: (mission time s, value).
+#[derive(Debug, Clone, Default)]
+pub struct Series {
+    pub speed: Vec<(f64, f64)>,
+    pub drive_freq: Vec<(f64, f64)>,
+    pub stroke: Vec<(f64, f64)>,
+}
+
+#[derive(Default)]
+struct Acc {
+    states: Vec<proto::State>,
+    failsafe: u64,
+    fault: u64,
+    commands: u64,
+}
+
+/// Reads `path` (any complete or recovered mission) and summarises every robot in it.
+pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), String> {
+    let buf = std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let stream = mcap::MessageStream::new(&buf).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut robots: BTreeMap<String, Acc> = BTreeMap::new();
+    for message in stream {
+        let message =
+            message.map_err(|e| format!("{}: {e} (try ground-station recover)", path.display()))?;
+        let topic = message.channel.topic.as_str();
+        let Some(rest) = topic.strip_prefix("/robots/") else {
+            continue;
+        };
+        let Some((robot, channel)) = rest.split_once('/') else {
+            continue;
+        };
+        let acc = robots.entry(robot.to_owned()).or_default();
+        match channel {
+            "state" => {
+                let state: proto::State = serde_json::from_slice(&message.data)
+                    .map_err(|e| format!("{topic}: unreadable state: {e}"))?;
+                acc.states.push(state);
+            }
+            "events" => {
+                let log: serde_json::Value =
+                    serde_json::from_slice(&message.data).unwrap_or_default();
+                let name = log["name"].as_str().unwrap_or_default();
+                if name.ends_with("/failsafe") {
+                    acc.failsafe += 1;
+                } else if name.ends_with("/fault") {
+                    acc.fault += 1;
+                }
+            }
+            "commands" => acc.commands += 1,
+            _ => {}
+        }
+    }
+    let mut series = BTreeMap::new();
+    let reports = robots
+        .into_iter()
+        .map(|(robot_id, acc)| {
+            let (report, s) = summarise(&robot_id, &acc);
+            series.insert(robot_id, s);
+            report
+        })
+        .collect();
+    Ok((
+        Report {
+            file: path.display().to_string(),
+            robots: reports,
+        },
+        series,
+    ))
+}
+
+fn driving(state: &proto::State) -> bool {
+    matches!(
+        state.mode,
+        proto::Mode::Identifying | proto::Mode::Tracking | proto::Mode::Limiting
+    )
+}
+
+fn mean(values: impl Iterator<Item = f64>) -> f64 {
+    let (sum, n) = values.fold((0.0, 0u64), |(s, n), v| (s + v, n + 1));
+    if n == 0 {
+        0.0
+    } else {
+        sum / n as f64
+    }
+}
+
+fn summarise(robot_id: &str, acc: &Acc) -> (RobotReport, Series) {
+    let states = &acc.states;
+    let (first, last) = match (states.first(), states.last()) {
+        (Some(f), Some(l)) => (f, l),
+        _ => {
+            let empty = RobotReport {
+                robot_id: robot_id.to_owned(),
+                states: 0,
+                duration_s: 0.0,
+                distance_m: 0.0,
+                path_length_m: 0.0,
+                mean_speed_m_s: 0.0,
+                max_speed_m_s: 0.0,
+                mean_drive_freq_hz: 0.0,
+                mean_natural_freq_hz: 0.0,
+                peak_transmitted_force_n: 0.0,
+                mean_backslip_ratio: 0.0,
+                max_backslip_ratio: 0.0,
+                failsafe_events: acc.failsafe,
+                fault_events: acc.fault,
+                commands: acc.commands,
+            };
+            return (empty, Series::default());
+        }
+    };
+    let duration_s = last.t_ns.saturating_sub(first.t_ns) as f64 * 1e-9;
+    let distance_m = last.odometry_m - first.odometry_m;
+    let path_length_m = states
+        .windows(2)
+        .map(|w| (w[1].odometry_m - w[0].odometry_m).abs())
+        .sum();
+    let active = || states.iter().filter(|s| driving(s));
+    let t = |s: &proto::State| s.t_ns.saturating_sub(first.t_ns) as f64 * 1e-9;
+    let series = Series {
+        speed: states
+            .iter()
+            .map(|s| (t(s), s.chassis_velocity_m_s))
+            .collect(),
+        drive_freq: states.iter().map(|s| (t(s), s.drive_freq_hz)).collect(),
+        stroke: states
+            .iter()
+            .map(|s| (t(s), s.stroke_amplitude_m * 1e3))
+            .collect(),
+    };
+    let report = RobotReport {
+        robot_id: robot_id.to_owned(),
+        states: states.len() as u64,
+        duration_s,
+        distance_m,
+        path_length_m,
+        mean_speed_m_s: if duration_s > 0.0 {
+            distance_m / duration_s
+        } else {
+            0.0
+        },
+        max_speed_m_s: states
+            .iter()
+            .map(|s| s.chassis_velocity_m_s.abs())
+            .fold(0.0, f64::max),
+        mean_drive_freq_hz: mean(active().map(|s| s.drive_freq_hz)),
+        mean_natural_freq_hz: mean(active().map(|s| s.natural_freq_hz).filter(|f| *f > 0.0)),
+        peak_transmitted_force_n: states
+            .iter()
+            .map(|s| s.transmitted_force_n)
+            .fold(0.0, f64::max),
+        mean_backslip_ratio: mean(active().map(|s| s.backslip_ratio)),
+        max_backslip_ratio: states.iter().map(|s| s.backslip_ratio).fold(0.0, f64::max),
+        failsafe_events: acc.failsafe,
+        fault_events: acc.fault,
+        commands: acc.commands,
+    };
+    (report, series)
+}
+
+/// Speed, drive frequency and stroke over time, one robot, into `out`.
+pub fn plot(robot_id: &str, series: &Series, out: &Path) -> Result<(), String> {
+    use sim_backend::plot::{stacked_plot, Panel};
+    stacked_plot(
+        out,
+        &format!("mission of robot {robot_id}"),
+        "mission time [s]",
+        &[
+            Panel {
+                y_label: "chassis speed [m/s]",
+                points: &series.speed,
+            },
+            Panel {
+                y_label: "drive frequency [Hz]",
+                points: &series.drive_freq,
+            },
+            Panel {
+                y_label: "stroke amplitude [mm]",
+                points: &series.stroke,
+            },
+        ],
+    )
+}
