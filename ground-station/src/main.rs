@@ -37,8 +37,8 @@ enum Cmd {
         #[arg(long, value_name = "N")]
         robots: Option<usize>,
     },
-    /// Republish an archived mission (not in this build yet)
-    Replay { file: PathBuf },
+    /// Republish an archived mission's states and events on Zenoh under NS/replay (never commandable)
+    Replay(ReplayArgs),
     /// Summarise an archived mission: distance, speeds, frequencies, force, back-slip, failsafes
     Report {
         file: PathBuf,
@@ -59,6 +59,25 @@ enum Cmd {
         #[arg(short = 'o', long = "output", value_name = "OUT.mcap")]
         output: Option<PathBuf>,
     },
+}
+
+#[derive(Debug, Clone, Args)]
+struct ReplayArgs {
+    file: PathBuf,
+    /// Playback speed: 2 is twice as fast as recorded
+    #[arg(long, value_name = "R", default_value_t = 1.0)]
+    rate: f64,
+    /// Start again at the end, until Ctrl-C
+    #[arg(long = "loop")]
+    looped: bool,
+    /// Skip this much of the mission
+    #[arg(long, value_name = "S", default_value_t = 0.0)]
+    start_offset_s: f64,
+    /// Replay only this robot
+    #[arg(long, value_name = "ID")]
+    robot: Option<String>,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
 }
 
 #[derive(Debug, Clone, Default, Args, Deserialize)]
@@ -143,6 +162,11 @@ fn main() -> ExitCode {
         } => return report_command(file, plot.as_deref(), robot.as_deref(), *json),
         _ => {}
     }
+    let replay = if let Cmd::Replay(args) = &cli.command {
+        Some(args.clone())
+    } else {
+        None
+    };
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -150,6 +174,9 @@ fn main() -> ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
+    if let Some(args) = replay {
+        return replay_command(args);
+    }
     let plan = match Plan::from_cli(cli) {
         Ok(plan) => plan,
         Err(e) => {
@@ -212,6 +239,89 @@ fn recover_command(file: &Path, output: Option<&Path>) -> ExitCode {
 fn unreachable_offline() -> ! {
     // `main` handles `recover` and `report` before planning a station.
     std::process::exit(1)
+}
+
+fn replay_command(args: ReplayArgs) -> ExitCode {
+    use ground_station::archive::replay::{self, Payload, ReplayControl, ReplayOptions};
+    let fail = |e: String, code: u8| {
+        eprintln!("ground-station: error: {e}");
+        ExitCode::from(code)
+    };
+    if !(args.rate.is_finite() && args.rate > 0.0) {
+        return fail(
+            format!("--rate must be a positive number, got {}", args.rate),
+            2,
+        );
+    }
+    if !(args.start_offset_s.is_finite() && args.start_offset_s >= 0.0) {
+        return fail(
+            format!(
+                "--start-offset-s must be zero or positive, got {}",
+                args.start_offset_s
+            ),
+            2,
+        );
+    }
+    let messages = match replay::load(&args.file, args.robot.as_deref()) {
+        Ok(m) => m,
+        Err(e) => return fail(e, 2),
+    };
+    let (ns, config) = match (args.zenoh.namespace(), args.zenoh.to_config()) {
+        (Ok(ns), Ok(config)) => (format!("{ns}/replay"), config),
+        (Err(e), _) => return fail(e.to_string(), 2),
+        (_, Err(e)) => return fail(e.to_string(), 2),
+    };
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(r) => r,
+        Err(e) => return fail(format!("cannot start the async runtime: {e}"), 1),
+    };
+    let result = runtime.block_on(async move {
+        let session = zenoh::open(config).await.map_err(|e| format!("cannot open the Zenoh session: {e}"))?;
+        let span_s = messages.last().map_or(0.0, |m| m.offset_ns as f64 * 1e-9);
+        let bar = indicatif::ProgressBar::new((span_s * 10.0).ceil() as u64);
+        if let Ok(style) = indicatif::ProgressStyle::with_template("{bar:40} {msg}") {
+            bar.set_style(style);
+        }
+        let control = std::sync::Arc::new(ReplayControl::default());
+        let stopper = control.clone();
+        tokio::spawn(async move {
+            shutdown_signal().await;
+            stopper.stop();
+        });
+        info!(namespace = %ns, rate = args.rate, "replaying {} ({} messages, {:.1} s)", args.file.display(), messages.len(), span_s);
+        let options = ReplayOptions {
+            rate: args.rate,
+            looped: args.looped,
+            start_offset: std::time::Duration::from_secs_f64(args.start_offset_s),
+        };
+        let sent = replay::play(&messages, options, &control, |m| {
+            use zenoh::Wait;
+            let (key, bytes) = match &m.payload {
+                Payload::State(state) => (proto::keys::robot_state(&ns, &m.robot_id), proto::encode(state)),
+                Payload::Event(event) => (proto::keys::robot_events(&ns, &m.robot_id), proto::encode(event)),
+            };
+            if let Ok(bytes) = bytes {
+                if let Err(e) = session.put(key, bytes).wait() {
+                    tracing::warn!("replay publish failed: {e}");
+                }
+            }
+            let at = m.offset_ns as f64 * 1e-9;
+            bar.set_position((at * 10.0) as u64);
+            bar.set_message(format!("{at:.1} / {span_s:.1} s"));
+        })
+        .await;
+        bar.finish_and_clear();
+        info!("replayed {sent} messages");
+        let _ = session.close().await;
+        Ok::<(), String>(())
+    });
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => fail(e, 1),
+    }
 }
 
 fn report_command(file: &Path, plot: Option<&Path>, robot: Option<&str>, json: bool) -> ExitCode {
@@ -295,8 +405,7 @@ impl Plan {
                 }
                 (serve, Some(robots))
             }
-            Cmd::Replay { .. } => bail!("replay is not in this build yet"),
-            Cmd::Recover { .. } | Cmd::Report { .. } => unreachable_offline(),
+            Cmd::Recover { .. } | Cmd::Report { .. } | Cmd::Replay(_) => unreachable_offline(),
         };
         let bind = args
             .bind

@@ -92,6 +92,7 @@ pub async fn run(
             options.command_burst,
         )),
         archive: archive.clone(),
+        replays: Arc::default(),
     };
     let local_addr = listener.local_addr()?;
     info!(station = %options.station_id, namespace = %options.namespace, "API on http://{local_addr}/api/v1");

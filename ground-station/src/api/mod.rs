@@ -4,12 +4,14 @@ mod auth;
 mod error;
 mod missions;
 mod rate_limit;
+mod replays;
 mod robots;
 mod ws;
 
 pub use auth::{constant_time_eq, read_token, station_token, TokenError};
 pub use error::ApiError;
 pub use rate_limit::RateLimiter;
+pub use replays::Replays;
 pub use robots::AckView;
 
 use crate::archive::Archive;
@@ -31,6 +33,7 @@ pub struct AppState {
     pub token: Arc<str>,
     pub limiter: Arc<RateLimiter>,
     pub archive: Option<Arc<Archive>>,
+    pub replays: Arc<Replays>,
 }
 
 async fn health() -> Json<serde_json::Value> {
@@ -58,6 +61,8 @@ pub fn router(app: AppState) -> Router {
         .route("/missions/current/stop", post(missions::stop))
         .route("/missions/{name}", get(missions::summary))
         .route("/missions/{name}/mcap", get(missions::download))
+        .route("/replays", get(replays::list).post(replays::start))
+        .route("/replays/{id}/{action}", post(replays::act))
         .route_layer(axum::middleware::from_fn_with_state(
             app.clone(),
             auth::require_token,

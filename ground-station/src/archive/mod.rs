@@ -5,6 +5,7 @@
 
 mod recorder;
 pub mod recover;
+pub mod replay;
 pub mod report;
 pub mod schema;
 

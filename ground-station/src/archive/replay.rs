@@ -1,0 +1,202 @@
+//! Replaying a mission: its states and events, paced by their receive times at a chosen
+//! rate, optionally looped, paused, seeked and stopped while it runs.
+
+use super::Topic;
+use proto::{Event, EventKind, Level, Mode, State};
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Mutex;
+use std::time::Duration;
+
+/// One message to replay.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Payload {
+    State(State),
+    Event(Event),
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReplayMessage {
+    /// Receive time relative to the first message of the mission.
+    pub offset_ns: u64,
+    pub robot_id: String,
+    pub payload: Payload,
+}
+
+/// The events channel holds foxglove.Log; this turns one back into an `Event`.
+fn event_from_log(log: &serde_json::Value, publish_time: u64) -> Option<Event> {
+    let name = log["name"].as_str()?;
+    let kind_name = name.rsplit('/').next()?;
+    let kind: EventKind =
+        serde_json::from_value(serde_json::Value::String(kind_name.to_owned())).ok()?;
+    let level = match log["level"].as_u64()? {
+        0..=2 => Level::Info,
+        3 => Level::Warning,
+        _ => Level::Error,
+    };
+    Some(Event {
+        t_ns: publish_time,
+        kind,
+        level,
+        mode: Mode::Idle,
+        message: log["message"].as_str().unwrap_or_default().to_owned(),
+    })
+}
+
+/// Reads the states and events of `path` (of `robot` only, if given), in time order.
+pub fn load(path: &Path, robot: Option<&str>) -> Result<Vec<ReplayMessage>, String> {
+    let buf = std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let stream = mcap::MessageStream::new(&buf).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut messages = Vec::new();
+    let mut first: Option<u64> = None;
+    for message in stream {
+        let message =
+            message.map_err(|e| format!("{}: {e} (try ground-station recover)", path.display()))?;
+        let Some(rest) = message.channel.topic.strip_prefix("/robots/") else {
+            continue;
+        };
+        let Some((robot_id, channel)) = rest.split_once('/') else {
+            continue;
+        };
+        if robot.is_some_and(|r| r != robot_id) {
+            continue;
+        }
+        let topic = match channel {
+            "state" => Topic::State,
+            "events" => Topic::Events,
+            _ => continue,
+        };
+        let payload = match topic {
+            Topic::State => match serde_json::from_slice::<State>(&message.data) {
+                Ok(state) => Payload::State(state),
+                Err(_) => continue,
+            },
+            _ => {
+                let log: serde_json::Value =
+                    serde_json::from_slice(&message.data).unwrap_or_default();
+                match event_from_log(&log, message.publish_time) {
+                    Some(event) => Payload::Event(event),
+                    None => continue,
+                }
+            }
+        };
+        let start = *first.get_or_insert(message.log_time);
+        messages.push(ReplayMessage {
+            offset_ns: message.log_time.saturating_sub(start),
+            robot_id: robot_id.to_owned(),
+            payload,
+        });
+    }
+    messages.sort_by_key(|m| m.offset_ns);
+    if messages.is_empty() {
+        return Err(format!(
+            "{} holds no states or events{}",
+            path.display(),
+            robot.map(|r| format!(" of robot {r}")).unwrap_or_default()
+        ));
+    }
+    Ok(messages)
+}
+
+/// Steers a running replay.
+#[derive(Debug, Default)]
+pub struct ReplayControl {
+    paused: AtomicBool,
+    stopped: AtomicBool,
+    seek_to_ns: Mutex<Option<u64>>,
+    position_ns: AtomicU64,
+}
+
+impl ReplayControl {
+    pub fn pause(&self) {
+        self.paused.store(true, Ordering::SeqCst);
+    }
+    pub fn resume(&self) {
+        self.paused.store(false, Ordering::SeqCst);
+    }
+    pub fn stop(&self) {
+        self.stopped.store(true, Ordering::SeqCst);
+    }
+    pub fn seek(&self, offset: Duration) {
+        *self.seek_to_ns.lock().unwrap_or_else(|p| p.into_inner()) = Some(offset.as_nanos() as u64);
+    }
+    pub fn is_paused(&self) -> bool {
+        self.paused.load(Ordering::SeqCst)
+    }
+    pub fn is_stopped(&self) -> bool {
+        self.stopped.load(Ordering::SeqCst)
+    }
+    /// Mission time of the last message sent.
+    pub fn position(&self) -> Duration {
+        Duration::from_nanos(self.position_ns.load(Ordering::SeqCst))
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct ReplayOptions {
+    pub rate: f64,
+    pub looped: bool,
+    pub start_offset: Duration,
+}
+
+/// Sends `messages` to `sink` at their pace divided by `rate` until the end (or, looped,
+/// until stopped). Returns the number of messages sent.
+pub async fn play(
+    messages: &[ReplayMessage],
+    options: ReplayOptions,
+    control: &ReplayControl,
+    mut sink: impl FnMut(&ReplayMessage),
+) -> u64 {
+    let rate = options.rate.max(1e-3);
+    let first_at = |offset_ns: u64| messages.partition_point(|m| m.offset_ns < offset_ns);
+    let start_ns = options.start_offset.as_nanos() as u64;
+    let mut index = first_at(start_ns);
+    let mut anchor = (tokio::time::Instant::now(), start_ns);
+    let mut sent = 0;
+    loop {
+        if control.is_stopped() {
+            return sent;
+        }
+        if let Some(seek) = control
+            .seek_to_ns
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .take()
+        {
+            index = first_at(seek);
+            anchor = (tokio::time::Instant::now(), seek);
+        }
+        if control.is_paused() {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            let position = control.position_ns.load(Ordering::SeqCst);
+            anchor = (tokio::time::Instant::now(), position);
+            continue;
+        }
+        let Some(message) = messages.get(index) else {
+            if options.looped {
+                index = first_at(start_ns);
+                anchor = (tokio::time::Instant::now(), start_ns);
+                continue;
+            }
+            return sent;
+        };
+        let due = anchor.0
+            + Duration::from_secs_f64(
+                message.offset_ns.saturating_sub(anchor.1) as f64 * 1e-9 / rate,
+            );
+        if due > tokio::time::Instant::now() {
+            // Wake at least every 50 ms to notice pause, seek and stop.
+            tokio::time::sleep_until(
+                due.min(tokio::time::Instant::now() + Duration::from_millis(50)),
+            )
+            .await;
+            continue;
+        }
+        sink(message);
+        control
+            .position_ns
+            .store(message.offset_ns, Ordering::SeqCst);
+        sent += 1;
+        index += 1;
+    }
+}
