@@ -191,6 +191,27 @@ impl Archive {
         }
     }
 
+    /// Archives already-encoded JSON, waiting while the writer is behind (importers and
+    /// benchmarks; the station itself never waits).
+    pub fn record_json_waiting(
+        &self,
+        robot_id: &str,
+        topic: Topic,
+        log_time: u64,
+        publish_time: u64,
+        json: Vec<u8>,
+    ) {
+        let mut current = self.current();
+        if let Some(current) = current.as_mut() {
+            if !current.robots.contains(robot_id) {
+                current.robots.insert(robot_id.to_owned());
+            }
+            current
+                .recorder
+                .record_waiting(robot_id, topic, log_time, publish_time, json);
+        }
+    }
+
     pub fn path(&self, name: &str) -> Option<PathBuf> {
         let path = self.dir.join(name);
         (valid_name(name) && path.is_file()).then_some(path)

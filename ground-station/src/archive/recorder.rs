@@ -123,6 +123,26 @@ impl Recorder {
         }
     }
 
+    /// Queues one message, waiting while the queue is full (for tools that must not
+    /// lose anything and may be slowed down, such as importers and benchmarks).
+    pub fn record_waiting(
+        &self,
+        robot_id: &str,
+        topic: Topic,
+        log_time: u64,
+        publish_time: u64,
+        json: Vec<u8>,
+    ) -> bool {
+        let job = Job::Write {
+            robot_id: robot_id.to_owned(),
+            topic,
+            log_time,
+            publish_time,
+            json,
+        };
+        self.tx.send(job).is_ok()
+    }
+
     /// Writes what is queued, the summary and the index, and closes the file.
     pub fn finish(mut self) -> Result<(), String> {
         let (done_tx, done_rx) = mpsc::channel();
@@ -145,7 +165,7 @@ fn write_loop(
     stats: &RecorderStats,
     path: &Path,
 ) {
-    let mut channels: BTreeMap<(String, Topic), u16> = BTreeMap::new();
+    let mut channels: BTreeMap<String, [Option<u16>; 3]> = BTreeMap::new();
     let mut schemas: BTreeMap<Topic, u16> = BTreeMap::new();
     let mut sequence: u32 = 0;
     let mut last_flush = Instant::now();
@@ -215,12 +235,13 @@ fn write_loop(
 
 fn channel_for(
     writer: &mut mcap::Writer<BufWriter<File>>,
-    channels: &mut BTreeMap<(String, Topic), u16>,
+    channels: &mut BTreeMap<String, [Option<u16>; 3]>,
     schemas: &mut BTreeMap<Topic, u16>,
     robot_id: &str,
     topic: Topic,
 ) -> Result<u16, String> {
-    if let Some(&id) = channels.get(&(robot_id.to_owned(), topic)) {
+    // Looked up by &str: no allocation per message.
+    if let Some(id) = channels.get(robot_id).and_then(|ids| ids[topic as usize]) {
         return Ok(id);
     }
     let schema_id = match schemas.get(&topic) {
@@ -243,6 +264,6 @@ fn channel_for(
     let id = writer
         .add_channel(schema_id, &topic.name(robot_id), "json", &metadata)
         .map_err(|e| e.to_string())?;
-    channels.insert((robot_id.to_owned(), topic), id);
+    channels.entry(robot_id.to_owned()).or_default()[topic as usize] = Some(id);
     Ok(id)
 }
