@@ -95,6 +95,12 @@ struct ServeArgs {
     /// This station's id on the network [default: gs-<random>]
     #[arg(long, value_name = "ID")]
     station_id: Option<String>,
+    /// Continue a mission in a new file after this many MB of messages
+    #[arg(long, value_name = "MB")]
+    split_size_mb: Option<f64>,
+    /// Continue a mission in a new file after this many seconds
+    #[arg(long, value_name = "S")]
+    split_duration_s: Option<f64>,
     #[command(flatten)]
     #[serde(flatten)]
     zenoh: ZenohArgs,
@@ -128,6 +134,8 @@ impl ServeArgs {
             archive_dir: self.archive_dir.or(file.archive_dir.map(relative)),
             token_file: self.token_file.or(file.token_file.map(relative)),
             station_id: self.station_id.or(file.station_id),
+            split_size_mb: self.split_size_mb.or(file.split_size_mb),
+            split_duration_s: self.split_duration_s.or(file.split_duration_s),
             zenoh: self.zenoh.or(file.zenoh),
             config: self.config,
             robots: self.robots.or(file.robots),
@@ -428,9 +436,21 @@ impl Plan {
         if !proto::keys::is_valid_id(&station_id) {
             bail!("--station-id {station_id:?} may only contain letters, digits, '-', '_' and '.'");
         }
+        let positive = |name: &str, v: Option<f64>| match v {
+            Some(v) if !(v.is_finite() && v > 0.0) => {
+                bail!("--{name} must be a positive number, got {v}")
+            }
+            _ => Ok(v),
+        };
+        let split = ground_station::archive::Split {
+            max_bytes: positive("split-size-mb", args.split_size_mb)?.map(|mb| (mb * 1e6) as u64),
+            max_duration: positive("split-duration-s", args.split_duration_s)?
+                .map(std::time::Duration::from_secs_f64),
+        };
         let options = StationOptions {
             namespace: args.zenoh.namespace()?,
             archive_dir: Some(archive_dir),
+            split,
             ..StationOptions::new(station_id, token)
         };
         // The demo makes its own loopback network.

@@ -22,6 +22,8 @@ pub struct StationOptions {
     pub command_burst: f64,
     /// Where missions are recorded; `None` records nothing.
     pub archive_dir: Option<std::path::PathBuf>,
+    /// When to continue a mission in a new file.
+    pub split: crate::archive::Split,
 }
 
 impl StationOptions {
@@ -34,6 +36,7 @@ impl StationOptions {
             commands_per_s: 20.0,
             command_burst: 40.0,
             archive_dir: None,
+            split: crate::archive::Split::default(),
         }
     }
 }
@@ -68,7 +71,11 @@ pub async fn run(
     let fleet = Arc::new(Fleet::default());
     let archive = match &options.archive_dir {
         Some(dir) => {
-            let archive = Arc::new(Archive::open(dir).map_err(ServeError::Archive)?);
+            let archive = Arc::new(
+                Archive::open(dir)
+                    .map_err(ServeError::Archive)?
+                    .with_split(options.split),
+            );
             archive.start_mission().map_err(ServeError::Archive)?;
             Some(archive)
         }

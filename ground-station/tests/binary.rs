@@ -134,7 +134,7 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
         ),
         (&["demo", "--robots", "0"], "--robots"),
         (&["serve", "--namespace", "a b"], "namespace"),
-        (&["replay", "mission.mcap"], "not in this build"),
+        (&["replay", "no-such-mission.mcap"], "cannot read"),
     ];
     for (args, needle) in cases {
         let out = station().args(args).output().unwrap();

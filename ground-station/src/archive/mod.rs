@@ -66,12 +66,23 @@ struct Current {
     name: String,
     recorder: Recorder,
     robots: BTreeSet<String>,
+    started: std::time::Instant,
+    /// JSON bytes queued so far (the file is smaller: compressed).
+    bytes: u64,
+}
+
+/// When to close a mission file and continue in a new one.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Split {
+    pub max_bytes: Option<u64>,
+    pub max_duration: Option<std::time::Duration>,
 }
 
 /// The archive directory and the mission being recorded, if any.
 pub struct Archive {
     dir: PathBuf,
     current: Mutex<Option<Current>>,
+    split: Split,
 }
 
 impl std::fmt::Debug for Archive {
@@ -109,7 +120,14 @@ impl Archive {
         Ok(Archive {
             dir: dir.to_owned(),
             current: Mutex::new(None),
+            split: Split::default(),
         })
+    }
+
+    /// Splits missions into files of at most `split` (message bytes or duration).
+    pub fn with_split(mut self, split: Split) -> Archive {
+        self.split = split;
+        self
     }
 
     fn repair(path: &Path) {
@@ -135,12 +153,18 @@ impl Archive {
     /// Starts a new mission file, finishing the current one. Returns its name.
     pub fn start_mission(&self) -> Result<String, String> {
         let mut current = self.current();
+        self.rotate(&mut current)
+    }
+
+    fn rotate(&self, current: &mut Option<Current>) -> Result<String, String> {
         if let Some(old) = current.take() {
             old.recorder.finish()?;
         }
         let started = unix_ns();
         let stamp = rfc3339(started).replace([':', '-'], "");
-        let mut name = format!("mission-{stamp}.mcap");
+        // Milliseconds too, so that names sort by start even when a split follows fast.
+        let millis = started / 1_000_000 % 1000;
+        let mut name = format!("mission-{stamp}-{millis:03}.mcap");
         let mut n = 1;
         while self.dir.join(&name).exists() {
             n += 1;
@@ -152,6 +176,8 @@ impl Archive {
             name: name.clone(),
             recorder,
             robots: BTreeSet::new(),
+            started: std::time::Instant::now(),
+            bytes: 0,
         });
         Ok(name)
     }
@@ -176,17 +202,8 @@ impl Archive {
         publish_time: u64,
         message: &T,
     ) {
-        let mut current = self.current();
-        let Some(current) = current.as_mut() else {
-            return;
-        };
-        if !current.robots.contains(robot_id) {
-            current.robots.insert(robot_id.to_owned());
-        }
         match serde_json::to_vec(message) {
-            Ok(json) => current
-                .recorder
-                .record(robot_id, topic, log_time, publish_time, json),
+            Ok(json) => self.record_json(robot_id, topic, log_time, publish_time, json, false),
             Err(e) => warn!("cannot encode an archive message: {e}"),
         }
     }
@@ -201,14 +218,44 @@ impl Archive {
         publish_time: u64,
         json: Vec<u8>,
     ) {
-        let mut current = self.current();
-        if let Some(current) = current.as_mut() {
-            if !current.robots.contains(robot_id) {
-                current.robots.insert(robot_id.to_owned());
-            }
+        self.record_json(robot_id, topic, log_time, publish_time, json, true);
+    }
+
+    fn record_json(
+        &self,
+        robot_id: &str,
+        topic: Topic,
+        log_time: u64,
+        publish_time: u64,
+        json: Vec<u8>,
+        wait: bool,
+    ) {
+        let mut guard = self.current();
+        let Some(current) = guard.as_mut() else {
+            return;
+        };
+        if !current.robots.contains(robot_id) {
+            current.robots.insert(robot_id.to_owned());
+        }
+        current.bytes += json.len() as u64;
+        if wait {
             current
                 .recorder
                 .record_waiting(robot_id, topic, log_time, publish_time, json);
+        } else {
+            current
+                .recorder
+                .record(robot_id, topic, log_time, publish_time, json);
+        }
+        let full = self.split.max_bytes.is_some_and(|max| current.bytes >= max)
+            || self
+                .split
+                .max_duration
+                .is_some_and(|max| current.started.elapsed() >= max);
+        if full {
+            if let Err(e) = self.rotate(&mut guard) {
+                warn!("cannot start the next mission file: {e}");
+            }
         }
     }
 
@@ -287,7 +334,36 @@ impl Archive {
 
 #[cfg(test)]
 mod tests {
-    use super::rfc3339;
+    use super::*;
+
+    #[test]
+    fn missions_split_by_size_into_whole_files() {
+        let dir = std::env::temp_dir().join(format!("gs-split-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let split = Split {
+            max_bytes: Some(40_000),
+            max_duration: None,
+        };
+        let archive = Archive::open(&dir).unwrap().with_split(split);
+        archive.start_mission().unwrap();
+        let state = proto::State::default();
+        for i in 0..2000u64 {
+            archive.record("r1", Topic::State, 1_000 + i, i, &state);
+        }
+        archive.stop_mission().unwrap();
+        let missions = archive.list();
+        assert!(missions.len() >= 3, "{} files", missions.len());
+        let total: u64 = missions.iter().map(|m| m.messages).sum();
+        assert_eq!(total, 2000);
+        for m in &missions {
+            assert!(
+                recover::is_complete(&dir.join(&m.name)).unwrap(),
+                "{} not indexed",
+                m.name
+            );
+            assert!(m.name.starts_with("mission-"));
+        }
+    }
 
     #[test]
     fn dates_are_rfc3339_utc() {
