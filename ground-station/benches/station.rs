@@ -10,9 +10,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a failing setup is a bug in the bench
 
 use futures_util::StreamExt;
-use ground_station::demo::{free_loopback_endpoint, loopback_session, SimAgent};
 use ground_station::server::{self, StationOptions};
 use proto::{keys, State};
+use robot_agent::sim_agent::{free_loopback_endpoint, loopback_session, SimAgent};
 use sim_backend::SimConfig;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;

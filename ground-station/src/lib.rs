@@ -3,11 +3,11 @@
 //! robots' keys, commands as queries answered by acks, a 10 Hz heartbeat.
 //!
 //! Talks to robots only over Zenoh with `proto` types. It links `robot-agent` solely for
-//! `demo` (simulated agents in the same process) and the shared Zenoh flags.
+//! `demo` (its in-process simulated agents) and what every program shares (Zenoh flags,
+//! flag parsing, logging, signals).
 
 pub mod api;
 pub mod archive;
-pub mod demo;
 pub mod fleet;
 pub mod link;
 pub mod server;

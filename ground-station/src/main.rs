@@ -3,9 +3,9 @@
 use anyhow::{bail, Context};
 use clap::{Args, Parser, Subcommand};
 use ground_station::api::{read_token, station_token};
-use ground_station::demo::{free_loopback_endpoint, loopback_session, SimAgent};
 use ground_station::server::{self, StationOptions};
 use robot_agent::link::ZenohArgs;
+use robot_agent::sim_agent::{free_loopback_endpoint, loopback_session, SimAgent};
 use serde::Deserialize;
 use sim_backend::SimConfig;
 use std::net::SocketAddr;
@@ -144,21 +144,9 @@ impl ServeArgs {
 }
 
 fn main() -> ExitCode {
-    let cli = match Cli::try_parse() {
+    let cli: Cli = match robot_agent::process::parse_or_exit("ground-station") {
         Ok(cli) => cli,
-        Err(e) if !e.use_stderr() => {
-            let _ = e.print();
-            return ExitCode::SUCCESS;
-        }
-        Err(e) => {
-            let rendered = e.render().to_string();
-            let first = rendered.lines().next().unwrap_or("invalid arguments");
-            eprintln!(
-                "ground-station: error: {} (see ground-station --help)",
-                first.strip_prefix("error: ").unwrap_or(first)
-            );
-            return ExitCode::from(2);
-        }
+        Err(code) => return code,
     };
     match &cli.command {
         Cmd::Recover { file, output } => return recover_command(file, output.as_deref()),
@@ -175,13 +163,7 @@ fn main() -> ExitCode {
     } else {
         None
     };
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    robot_agent::process::init_tracing();
     if let Some(args) = replay {
         return replay_command(args);
     }
@@ -296,7 +278,7 @@ fn replay_command(args: ReplayArgs) -> ExitCode {
         let control = std::sync::Arc::new(ReplayControl::default());
         let stopper = control.clone();
         tokio::spawn(async move {
-            shutdown_signal().await;
+            robot_agent::process::shutdown_signal().await;
             stopper.stop();
         });
         info!(namespace = %ns, rate = args.rate, "replaying {} ({} messages, {:.1} s)", args.file.display(), messages.len(), span_s);
@@ -506,7 +488,7 @@ impl Plan {
             },
             None,
         ));
-        shutdown_signal().await;
+        robot_agent::process::shutdown_signal().await;
         // Motors first: the agents stop their rotors before the station goes.
         for agent in agents {
             agent.stop().await;
@@ -535,27 +517,4 @@ fn print_welcome(bind: &SocketAddr, token_path: &Path, robots: usize) {
     println!("  curl {auth} -X POST {base}/robots/r1/stop");
     println!();
     println!("Ctrl-C stops the robots, then the station.");
-}
-
-async fn shutdown_signal() {
-    let ctrl_c = tokio::signal::ctrl_c();
-    #[cfg(unix)]
-    {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut term) => {
-                tokio::select! {
-                    _ = ctrl_c => {}
-                    _ = term.recv() => {}
-                }
-            }
-            Err(_) => {
-                let _ = ctrl_c.await;
-            }
-        }
-    }
-    #[cfg(not(unix))]
-    {
-        let _ = ctrl_c.await;
-    }
-    info!("shutdown requested");
 }

@@ -185,7 +185,8 @@ async fn a_station_replays_into_its_websocket_view_and_the_replay_is_not_command
         (status, paused["paused"].as_bool()),
         (StatusCode::OK, Some(true))
     );
-    tokio::time::sleep(Duration::from_millis(100)).await;
+    // Frames already on their way when the pause landed may still arrive; then silence.
+    let _in_flight = replay_frames(&mut socket, Duration::from_millis(300)).await;
     let while_paused = replay_frames(&mut socket, Duration::from_millis(500)).await;
     assert_eq!(while_paused, 0);
     let (status, _) = post(

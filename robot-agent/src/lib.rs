@@ -9,3 +9,5 @@
 pub mod backend;
 pub mod control;
 pub mod link;
+pub mod process;
+pub mod sim_agent;

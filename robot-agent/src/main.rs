@@ -96,29 +96,11 @@ impl Cli {
 }
 
 fn main() -> ExitCode {
-    let cli = match Cli::try_parse() {
+    let cli: Cli = match robot_agent::process::parse_or_exit("robot-agent") {
         Ok(cli) => cli,
-        Err(e) if !e.use_stderr() => {
-            let _ = e.print();
-            return ExitCode::SUCCESS;
-        }
-        Err(e) => {
-            let rendered = e.render().to_string();
-            let first = rendered.lines().next().unwrap_or("invalid arguments");
-            eprintln!(
-                "robot-agent: error: {} (see robot-agent --help)",
-                first.strip_prefix("error: ").unwrap_or(first)
-            );
-            return ExitCode::from(2);
-        }
+        Err(code) => return code,
     };
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    robot_agent::process::init_tracing();
     let setup = match cli.merged().and_then(Setup::from_cli) {
         Ok(setup) => setup,
         Err(e) => {
@@ -237,7 +219,7 @@ impl Setup {
             session.clone(),
             self.controller,
             self.options,
-            shutdown_signal(),
+            robot_agent::process::shutdown_signal(),
         )
         .await?;
         session
@@ -246,28 +228,4 @@ impl Setup {
             .map_err(|e| anyhow::anyhow!("closing the Zenoh session: {e}"))?;
         Ok(())
     }
-}
-
-/// Resolves on SIGINT or SIGTERM.
-async fn shutdown_signal() {
-    let ctrl_c = tokio::signal::ctrl_c();
-    #[cfg(unix)]
-    {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut term) => {
-                tokio::select! {
-                    _ = ctrl_c => {}
-                    _ = term.recv() => {}
-                }
-            }
-            Err(_) => {
-                let _ = ctrl_c.await;
-            }
-        }
-    }
-    #[cfg(not(unix))]
-    {
-        let _ = ctrl_c.await;
-    }
-    info!("shutdown requested");
 }

@@ -6,9 +6,9 @@
     clippy::expect_used
 )]
 
-use ground_station::demo::{free_loopback_endpoint, loopback_session, SimAgent};
 use ground_station::server::{self, StationHandle, StationOptions};
 use reqwest::StatusCode;
+use robot_agent::sim_agent::{free_loopback_endpoint, loopback_session, SimAgent};
 use serde_json::Value;
 use sim_backend::SimConfig;
 use std::time::{Duration, Instant};

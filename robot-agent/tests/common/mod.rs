@@ -8,15 +8,13 @@
 )]
 
 use proto::{keys, Ack, Command, CommandKind, Heartbeat};
-use robot_agent::backend::{SimBackend, SimHandle};
-use robot_agent::control::{Controller, ControllerConfig};
-use robot_agent::link::{self, AgentOptions, LoopStats, ZenohArgs, ZenohMode};
-use sim_backend::{SimConfig, Simulator};
+use robot_agent::backend::SimHandle;
+use robot_agent::link::{LoopStats, ZenohArgs, ZenohMode};
+use robot_agent::sim_agent::SimAgent;
+use sim_backend::SimConfig;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use tokio::sync::oneshot;
-use tokio::task::JoinHandle;
 use tokio::time::timeout;
 
 pub const WAIT: Duration = Duration::from_secs(10);
@@ -46,46 +44,24 @@ pub async fn session(listen: Option<&str>, connect: Option<&str>) -> zenoh::Sess
 pub struct Agent {
     pub endpoint: String,
     pub sim: SimHandle,
-    stop: Option<oneshot::Sender<()>>,
-    task: JoinHandle<Result<LoopStats, link::LinkError>>,
+    agent: SimAgent,
 }
 
 impl Agent {
+    /// A simulated agent whose session listens on a free loopback port.
     pub async fn start(ns: &str, id: &str) -> Agent {
         let endpoint = format!("tcp/127.0.0.1:{}", free_port());
         let session = session(Some(&endpoint), None).await;
-        let config = SimConfig::default();
-        let controller_config =
-            ControllerConfig::for_robot(&config.robot, &config.motor, &config.sensors);
-        let backend = SimBackend::new(Simulator::new(config).unwrap());
-        let sim = backend.handle();
-        let controller = Controller::new(Box::new(backend), controller_config);
-        let options = AgentOptions {
-            namespace: ns.to_owned(),
-            ..AgentOptions::new(id)
-        };
-        let (stop, stopped) = oneshot::channel::<()>();
-        let task = tokio::spawn(async move {
-            let result = link::run(session.clone(), controller, options, async {
-                let _ = stopped.await;
-            })
-            .await;
-            let _ = session.close().await;
-            result
-        });
+        let agent = SimAgent::spawn_on(session, ns, id, SimConfig::default()).unwrap();
         Agent {
             endpoint,
-            sim,
-            stop: Some(stop),
-            task,
+            sim: agent.sim.clone(),
+            agent,
         }
     }
 
-    pub async fn shut_down(mut self) -> LoopStats {
-        if let Some(stop) = self.stop.take() {
-            let _ = stop.send(());
-        }
-        timeout(WAIT, self.task).await.unwrap().unwrap().unwrap()
+    pub async fn shut_down(self) -> LoopStats {
+        timeout(WAIT, self.agent.stop()).await.unwrap().unwrap()
     }
 }
 

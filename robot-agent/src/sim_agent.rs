@@ -1,9 +1,9 @@
-//! `demo`: simulated robot agents in this process, linked to the station over loopback
-//! Zenoh (a hub session listens, the agents connect), so one command shows the system.
+//! Simulated agents running in this process on loopback Zenoh: what `ground-station
+//! demo` starts, and what tests and benchmarks drive.
 
-use robot_agent::backend::{SimBackend, SimHandle};
-use robot_agent::control::{Controller, ControllerConfig};
-use robot_agent::link::{self, AgentOptions, LinkError, ZenohArgs, ZenohMode};
+use crate::backend::{SimBackend, SimHandle};
+use crate::control::{Controller, ControllerConfig};
+use crate::link::{self, AgentOptions, LinkError, ZenohArgs, ZenohMode};
 use sim_backend::{SimConfig, Simulator};
 use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
@@ -63,6 +63,16 @@ impl SimAgent {
         config: SimConfig,
     ) -> Result<SimAgent, DemoError> {
         let session = loopback_session(None, Some(endpoint)).await?;
+        SimAgent::spawn_on(session, namespace, id, config)
+    }
+
+    /// Starts agent `id` on `session` (closed when the agent stops).
+    pub fn spawn_on(
+        session: zenoh::Session,
+        namespace: &str,
+        id: &str,
+        config: SimConfig,
+    ) -> Result<SimAgent, DemoError> {
         let controller_config =
             ControllerConfig::for_robot(&config.robot, &config.motor, &config.sensors);
         let backend = SimBackend::new(Simulator::new(config)?);
@@ -89,11 +99,11 @@ impl SimAgent {
         })
     }
 
-    /// Stops the motor and the agent.
-    pub async fn stop(mut self) {
+    /// Stops the motor and the agent; returns its loop statistics.
+    pub async fn stop(mut self) -> Option<link::LoopStats> {
         if let Some(stop) = self.stop.take() {
             let _ = stop.send(());
         }
-        let _ = self.task.await;
+        self.task.await.ok().and_then(Result::ok)
     }
 }

@@ -1,0 +1,60 @@
+//! What every vibrobot program does the same way: parse flags into a one-line error
+//! with exit code 2, log with `RUST_LOG`, and stop on SIGINT or SIGTERM.
+
+use std::process::ExitCode;
+
+/// Parses the command line; `--help`/`--version` print and exit 0, mistakes print one
+/// line and exit 2.
+pub fn parse_or_exit<T: clap::Parser>(program: &str) -> Result<T, ExitCode> {
+    match T::try_parse() {
+        Ok(cli) => Ok(cli),
+        Err(e) if !e.use_stderr() => {
+            let _ = e.print();
+            Err(ExitCode::SUCCESS)
+        }
+        Err(e) => {
+            let rendered = e.render().to_string();
+            let first = rendered.lines().next().unwrap_or("invalid arguments");
+            eprintln!(
+                "{program}: error: {} (see {program} --help)",
+                first.strip_prefix("error: ").unwrap_or(first)
+            );
+            Err(ExitCode::from(2))
+        }
+    }
+}
+
+/// Logs to stderr at `RUST_LOG` (default: info, Zenoh's own chatter at warn).
+pub fn init_tracing() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+}
+
+/// Resolves on SIGINT or SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = ctrl_c => {}
+                    _ = term.recv() => {}
+                }
+            }
+            Err(_) => {
+                let _ = ctrl_c.await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = ctrl_c.await;
+    }
+    tracing::info!("shutdown requested");
+}
