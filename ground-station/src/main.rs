@@ -118,17 +118,9 @@ impl ServeArgs {
         let Some(path) = self.config.clone() else {
             return Ok(self);
         };
-        let text = std::fs::read_to_string(&path)
-            .with_context(|| format!("cannot read {}", path.display()))?;
-        let file: ServeArgs = toml::from_str(&text).map_err(|e| {
-            anyhow::anyhow!(
-                "{}: {}",
-                path.display(),
-                sim_backend::config::describe_toml_error(&text, &e)
-            )
-        })?;
-        let base = path.parent().unwrap_or(Path::new("."));
-        let relative = |p: PathBuf| if p.is_relative() { base.join(p) } else { p };
+        let file: ServeArgs =
+            robot_agent::process::read_config(&path).map_err(anyhow::Error::msg)?;
+        let relative = |p: PathBuf| robot_agent::process::relative_to(&path, p);
         Ok(ServeArgs {
             bind: self.bind.or(file.bind),
             archive_dir: self.archive_dir.or(file.archive_dir.map(relative)),

@@ -1,14 +1,14 @@
 //! `robot-agent`: the resonance controller, a backend and the Zenoh link, on the robot
 //! computer. See `robot-agent --help`.
 
-use anyhow::{bail, Context};
+use anyhow::bail;
 use clap::{Parser, ValueEnum};
 use robot_agent::backend::{Backend, SerialBackend, SimBackend};
 use robot_agent::control::{Controller, ControllerConfig};
 use robot_agent::link::{self, AgentOptions, ZenohArgs};
 use serde::Deserialize;
 use sim_backend::{RobotFile, SimConfig, Simulator};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 use tracing::info;
@@ -69,17 +69,8 @@ impl Cli {
         let Some(path) = self.config.clone() else {
             return Ok(self);
         };
-        let text = std::fs::read_to_string(&path)
-            .with_context(|| format!("cannot read {}", path.display()))?;
-        let file: Cli = toml::from_str(&text).map_err(|e| {
-            anyhow::anyhow!(
-                "{}: {}",
-                path.display(),
-                sim_backend::config::describe_toml_error(&text, &e)
-            )
-        })?;
-        let base = path.parent().unwrap_or(Path::new("."));
-        let relative = |p: PathBuf| if p.is_relative() { base.join(p) } else { p };
+        let file: Cli = robot_agent::process::read_config(&path).map_err(anyhow::Error::msg)?;
+        let relative = |p: PathBuf| robot_agent::process::relative_to(&path, p);
         Ok(Cli {
             id: self.id.or(file.id),
             backend: self.backend.or(file.backend),

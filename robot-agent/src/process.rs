@@ -58,3 +58,29 @@ pub async fn shutdown_signal() {
     }
     tracing::info!("shutdown requested");
 }
+
+/// Reads a `--config` file: TOML whose keys mirror the long flags. The error is one line
+/// naming the file, the line and the problem.
+pub fn read_config<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Result<T, String> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    toml::from_str(&text).map_err(|e| {
+        format!(
+            "{}: {}",
+            path.display(),
+            sim_backend::config::describe_toml_error(&text, &e)
+        )
+    })
+}
+
+/// Resolves `path` from a config file relative to the file's folder.
+pub fn relative_to(config: &std::path::Path, path: std::path::PathBuf) -> std::path::PathBuf {
+    if path.is_relative() {
+        config
+            .parent()
+            .unwrap_or(std::path::Path::new("."))
+            .join(path)
+    } else {
+        path
+    }
+}
