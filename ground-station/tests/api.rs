@@ -288,3 +288,77 @@ async fn when_the_commanding_station_dies_the_robot_fails_safe_and_another_takes
         "{robot}"
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_slow_websocket_client_loses_frames_and_is_told_while_a_fast_one_gets_them_all() {
+    let rig = Rig::start("t-gs-slow", 1).await;
+    let url = rig.url("/ws").replace("http://", "ws://");
+    let connect = || async {
+        let mut request = url.as_str().into_client_request().unwrap();
+        request
+            .headers_mut()
+            .insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
+        tokio_tungstenite::connect_async(request).await.unwrap().0
+    };
+    let (mut fast, mut slow) = (connect().await, connect().await);
+    // A burst far beyond what a client that does not read can buffer.
+    let publisher = rig
+        .hub
+        .declare_publisher(proto::keys::robot_state(&rig.ns, "burst"))
+        .await
+        .unwrap();
+    let burst = 20_000u64;
+    let fast_reader = tokio::spawn(async move {
+        let mut count = 0u64;
+        while count < burst {
+            match tokio::time::timeout(Duration::from_secs(10), fast.next()).await {
+                Ok(Some(Ok(Message::Text(text)))) => {
+                    let frame: Value = serde_json::from_str(&text).unwrap();
+                    if frame["robot_id"] == "burst" && frame["type"] == "state" {
+                        count += 1;
+                    }
+                    assert_ne!(frame["type"], "dropped", "the fast client lost frames");
+                }
+                Ok(Some(Ok(_))) => {}
+                _ => break,
+            }
+        }
+        count
+    });
+    for seq in 0..burst {
+        let state = proto::State {
+            seq,
+            odometry_m: seq as f64,
+            ..proto::State::default()
+        };
+        publisher.put(proto::encode(&state).unwrap()).await.unwrap();
+        if seq % 500 == 0 {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    }
+    let fast_count = fast_reader.await.unwrap();
+    // Now the slow client reads what it was left with: a notice of the loss.
+    let mut dropped = 0u64;
+    let mut slow_states = 0u64;
+    // r1 keeps publishing, so read for a bounded time rather than until silence.
+    let until = tokio::time::Instant::now() + Duration::from_secs(3);
+    while let Ok(Some(Ok(Message::Text(text)))) = tokio::time::timeout_at(until, slow.next()).await
+    {
+        let frame: Value = serde_json::from_str(&text).unwrap();
+        match frame["type"].as_str() {
+            Some("dropped") => dropped = frame["total"].as_u64().unwrap(),
+            Some("state") if frame["robot_id"] == "burst" => slow_states += 1,
+            _ => {}
+        }
+    }
+    eprintln!("fast client {fast_count}/{burst} states; slow client {slow_states}, told {dropped} dropped");
+    assert!(
+        fast_count >= burst * 99 / 100,
+        "fast client got {fast_count} of {burst}"
+    );
+    assert!(dropped > 0, "the slow client was not told of its losses");
+    assert!(
+        slow_states + dropped >= burst * 9 / 10,
+        "{slow_states} + {dropped}"
+    );
+}
