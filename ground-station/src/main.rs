@@ -166,23 +166,7 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-    {
-        Ok(runtime) => runtime,
-        Err(e) => {
-            eprintln!("ground-station: error: cannot start the async runtime: {e}");
-            return ExitCode::from(1);
-        }
-    };
-    match runtime.block_on(plan.run()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("ground-station: error: {e:#}");
-            ExitCode::from(1)
-        }
-    }
+    robot_agent::process::run_async("ground-station", plan.run())
 }
 
 /// `recover` runs before logging starts and exits with `mcap recover`'s codes.

@@ -99,23 +99,7 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-    {
-        Ok(runtime) => runtime,
-        Err(e) => {
-            eprintln!("robot-agent: error: cannot start the async runtime: {e}");
-            return ExitCode::from(1);
-        }
-    };
-    match runtime.block_on(setup.run()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("robot-agent: error: {e:#}");
-            ExitCode::from(1)
-        }
-    }
+    robot_agent::process::run_async("robot-agent", setup.run())
 }
 
 /// Everything checked before anything starts.

@@ -84,3 +84,28 @@ pub fn relative_to(config: &std::path::Path, path: std::path::PathBuf) -> std::p
         path
     }
 }
+
+/// Runs `main` on a multi-thread tokio runtime: exit 0 on success, 1 with a one-line
+/// error otherwise.
+pub fn run_async(
+    program: &str,
+    main: impl std::future::Future<Output = anyhow::Result<()>>,
+) -> ExitCode {
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(runtime) => runtime,
+        Err(e) => {
+            eprintln!("{program}: error: cannot start the async runtime: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    match runtime.block_on(main) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{program}: error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
