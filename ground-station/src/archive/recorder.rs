@@ -49,6 +49,18 @@ enum Job {
     Finish(mpsc::Sender<Result<(), String>>),
 }
 
+impl Job {
+    fn write(robot_id: &str, topic: Topic, log_time: u64, publish_time: u64, json: Vec<u8>) -> Job {
+        Job::Write {
+            robot_id: robot_id.to_owned(),
+            topic,
+            log_time,
+            publish_time,
+            json,
+        }
+    }
+}
+
 /// Counters anyone may read.
 #[derive(Debug, Default)]
 pub struct RecorderStats {
@@ -105,13 +117,7 @@ impl Recorder {
         publish_time: u64,
         json: Vec<u8>,
     ) {
-        let job = Job::Write {
-            robot_id: robot_id.to_owned(),
-            topic,
-            log_time,
-            publish_time,
-            json,
-        };
+        let job = Job::write(robot_id, topic, log_time, publish_time, json);
         match self.tx.try_send(job) {
             Ok(()) => {}
             Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
@@ -133,13 +139,7 @@ impl Recorder {
         publish_time: u64,
         json: Vec<u8>,
     ) -> bool {
-        let job = Job::Write {
-            robot_id: robot_id.to_owned(),
-            topic,
-            log_time,
-            publish_time,
-            json,
-        };
+        let job = Job::write(robot_id, topic, log_time, publish_time, json);
         self.tx.send(job).is_ok()
     }
 

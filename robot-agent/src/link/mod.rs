@@ -9,7 +9,7 @@ pub use watchdog::Watchdog;
 pub use zenoh_args::{describe_endpoints, ZenohArgs, ZenohConfigError, ZenohMode};
 
 use crate::control::Controller;
-use proto::{keys, Ack, AckResult, Command, CommandKind, Event, EventKind, Heartbeat, Level, Mode};
+use proto::{keys, Ack, AckResult, Command, CommandKind, Event, Heartbeat, Level, Mode};
 use std::future::Future;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -185,14 +185,7 @@ impl ControlLoop {
             stats.ticks += 1;
             let now = self.start.elapsed();
             while let Ok(request) = self.commands.try_recv() {
-                let ack = apply_command(
-                    &mut self.controller,
-                    &mut lock(&self.watchdog),
-                    &request.command,
-                    now,
-                );
-                // The queryable side may have given up; nothing to do then.
-                let _ = request.reply.send(ack);
+                self.answer(request);
             }
             self.controller.tick(now);
             self.watch(now);
@@ -371,9 +364,4 @@ fn publish_events(publisher: &zenoh::pubsub::Publisher<'_>, events: Vec<Event>) 
         }
         publish(publisher, &event);
     }
-}
-
-/// Whether `event` reports the failsafe.
-pub fn is_failsafe(event: &Event) -> bool {
-    event.kind == EventKind::Failsafe
 }
