@@ -52,6 +52,16 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Run a bare Zenoh router for a site; robots and stations join it with --mode client
+    Router {
+        #[command(flatten)]
+        zenoh: ZenohArgs,
+        /// Fleet access-control file: who may command, watch, or publish as which robot
+        #[arg(long, value_name = "FLEET-ACL.toml")]
+        acl: Option<PathBuf>,
+    },
+    /// Print the Zenoh `access_control` section a fleet ACL file stands for (for zenohd)
+    Acl { file: PathBuf },
     /// Make a truncated mission file whole and indexed (exit 0 nothing lost, 3 some lost, 1 nothing recoverable)
     Recover {
         file: PathBuf,
@@ -148,6 +158,7 @@ fn main() -> ExitCode {
             robot,
             json,
         } => return report_command(file, plot.as_deref(), robot.as_deref(), *json),
+        Cmd::Acl { file } => return acl_command(file),
         _ => {}
     }
     let replay = if let Cmd::Replay(args) = &cli.command {
@@ -158,6 +169,9 @@ fn main() -> ExitCode {
     robot_agent::process::init_tracing();
     if let Some(args) = replay {
         return replay_command(args);
+    }
+    if let Cmd::Router { zenoh, acl } = cli.command {
+        return robot_agent::process::run_async("ground-station", router_command(zenoh, acl));
     }
     let plan = match Plan::from_cli(cli) {
         Ok(plan) => plan,
@@ -200,6 +214,51 @@ fn recover_command(file: &Path, output: Option<&Path>) -> ExitCode {
             ExitCode::from(1)
         }
     }
+}
+
+fn acl_command(file: &Path) -> ExitCode {
+    match robot_agent::link::FleetAcl::load(file) {
+        Ok(acl) => {
+            let section = serde_json::json!({ "access_control": acl.to_zenoh() });
+            match serde_json::to_string_pretty(&section) {
+                Ok(text) => {
+                    println!("{text}");
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("ground-station: error: {e}");
+                    ExitCode::from(1)
+                }
+            }
+        }
+        Err(e) => {
+            eprintln!("ground-station: error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+async fn router_command(zenoh: ZenohArgs, acl: Option<PathBuf>) -> anyhow::Result<()> {
+    let acl = acl
+        .map(|path| robot_agent::link::FleetAcl::load(&path))
+        .transpose()
+        .map_err(anyhow::Error::msg)?;
+    let config = robot_agent::link::router_config(&zenoh, acl.as_ref())?;
+    let described = robot_agent::link::describe_endpoints(&config);
+    let session = zenoh::open(config)
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot start the Zenoh router: {e}"))?;
+    info!(
+        zid = %session.zid(),
+        access_control = acl.is_some(),
+        "Zenoh router up: {described}"
+    );
+    robot_agent::process::shutdown_signal().await;
+    session
+        .close()
+        .await
+        .map_err(|e| anyhow::anyhow!("closing the router: {e}"))?;
+    Ok(())
 }
 
 fn unreachable_offline() -> ! {
@@ -371,7 +430,11 @@ impl Plan {
                 }
                 (serve, Some(robots))
             }
-            Cmd::Recover { .. } | Cmd::Report { .. } | Cmd::Replay(_) => unreachable_offline(),
+            Cmd::Recover { .. }
+            | Cmd::Report { .. }
+            | Cmd::Replay(_)
+            | Cmd::Router { .. }
+            | Cmd::Acl { .. } => unreachable_offline(),
         };
         let bind = args
             .bind

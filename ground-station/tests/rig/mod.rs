@@ -35,6 +35,16 @@ impl TestStation {
         tune: impl FnOnce(&mut StationOptions),
     ) -> TestStation {
         let session = loopback_session(None, Some(hub)).await.unwrap();
+        TestStation::start_on(session, ns, id, tune).await
+    }
+
+    /// A station on a session the caller opened (client mode, TLS, a login ...).
+    pub async fn start_on(
+        session: zenoh::Session,
+        ns: &str,
+        id: &str,
+        tune: impl FnOnce(&mut StationOptions),
+    ) -> TestStation {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let mut options = StationOptions {
             namespace: ns.to_owned(),
@@ -147,4 +157,45 @@ pub async fn get(http: &reqwest::Client, url: &str) -> (StatusCode, Value) {
     let response = http.get(url).bearer_auth(TOKEN).send().await.unwrap();
     let status = response.status();
     (status, response.json().await.unwrap_or(Value::Null))
+}
+
+/// A client-mode session through the router at `router`, with `tune` adding TLS or a login.
+pub async fn client_session(
+    router: &str,
+    tune: impl FnOnce(&mut robot_agent::link::ZenohArgs),
+) -> zenoh::Result<zenoh::Session> {
+    let mut args = robot_agent::link::ZenohArgs {
+        mode: Some(robot_agent::link::ZenohMode::Client),
+        connect: vec![router.to_owned()],
+        no_multicast_scouting: true,
+        ..Default::default()
+    };
+    tune(&mut args);
+    let config = args.to_config().expect("client config");
+    zenoh::open(config).await
+}
+
+/// A router on `endpoint`, optionally enforcing `acl`.
+pub async fn start_router(
+    endpoint: &str,
+    tune: impl FnOnce(&mut robot_agent::link::ZenohArgs),
+    acl: Option<&robot_agent::link::FleetAcl>,
+) -> zenoh::Session {
+    let mut args = robot_agent::link::ZenohArgs {
+        listen: vec![endpoint.to_owned()],
+        no_multicast_scouting: true,
+        ..Default::default()
+    };
+    tune(&mut args);
+    let config = robot_agent::link::router_config(&args, acl).expect("router config");
+    zenoh::open(config).await.expect("router starts")
+}
+
+/// Waits until `condition` holds, or fails naming `what`.
+pub async fn wait_until(what: &str, timeout: Duration, mut condition: impl FnMut() -> bool) {
+    let deadline = Instant::now() + timeout;
+    while !condition() {
+        assert!(Instant::now() < deadline, "timed out waiting: {what}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
 }

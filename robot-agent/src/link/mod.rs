@@ -2,11 +2,17 @@
 //! happen, the command queryable answering an `Ack`, the liveliness token, and the
 //! heartbeat watchdog. Commands are applied by the control loop before their ack leaves.
 
+pub mod acl;
+mod router;
 mod watchdog;
 mod zenoh_args;
 
+pub use acl::FleetAcl;
+pub use router::{router_config, DEFAULT_ROUTER_LISTEN};
 pub use watchdog::Watchdog;
-pub use zenoh_args::{describe_endpoints, ZenohArgs, ZenohConfigError, ZenohMode};
+pub use zenoh_args::{
+    describe_endpoints, ZenohArgs, ZenohConfigError, ZenohMode, RECONNECT_PERIOD_MAX_MS,
+};
 
 use crate::control::Controller;
 use proto::{keys, Ack, AckResult, Command, CommandKind, Event, Heartbeat, Level, Mode};

@@ -48,6 +48,27 @@ pub struct ZenohArgs {
     /// Key-expression namespace shared by a fleet [default: vibrobot]
     #[arg(long, value_name = "NS")]
     pub namespace: Option<String>,
+    /// PEM certificate of the authority that signs trusted tls/ peers
+    #[arg(long, value_name = "CA.pem", help_heading = "Zenoh security")]
+    pub zenoh_tls_ca: Option<PathBuf>,
+    /// PEM certificate (chain) this process shows on tls/ links
+    #[arg(long, value_name = "CERT.pem", help_heading = "Zenoh security")]
+    pub zenoh_tls_cert: Option<PathBuf>,
+    /// PEM private key of --zenoh-tls-cert
+    #[arg(long, value_name = "KEY.pem", help_heading = "Zenoh security")]
+    pub zenoh_tls_key: Option<PathBuf>,
+    /// Mutual TLS: both ends of a tls/ link show a certificate signed by --zenoh-tls-ca
+    #[arg(long, help_heading = "Zenoh security")]
+    pub zenoh_mtls: bool,
+    /// User name this process logs in to the Zenoh network with
+    #[arg(long, value_name = "NAME", help_heading = "Zenoh security")]
+    pub zenoh_user: Option<String>,
+    /// File holding the password of --zenoh-user (kept off the command line)
+    #[arg(long, value_name = "FILE", help_heading = "Zenoh security")]
+    pub zenoh_password_file: Option<PathBuf>,
+    /// File of `user:password` lines; processes connecting here must log in as one of them
+    #[arg(long, value_name = "FILE", help_heading = "Zenoh security")]
+    pub zenoh_users_file: Option<PathBuf>,
 }
 
 /// A Zenoh setting that cannot be used.
@@ -57,6 +78,8 @@ pub enum ZenohConfigError {
     File { path: PathBuf, message: String },
     #[error("invalid Zenoh setting {key}: {message}")]
     Setting { key: &'static str, message: String },
+    #[error("{0}")]
+    Security(String),
     #[error(
         "namespace {0:?} must be one or more /-separated words of letters, digits, '-', '_' or '.'"
     )]
@@ -76,6 +99,13 @@ impl ZenohArgs {
         self.no_multicast_scouting |= file.no_multicast_scouting;
         self.zenoh_config = self.zenoh_config.or(file.zenoh_config);
         self.namespace = self.namespace.or(file.namespace);
+        self.zenoh_tls_ca = self.zenoh_tls_ca.or(file.zenoh_tls_ca);
+        self.zenoh_tls_cert = self.zenoh_tls_cert.or(file.zenoh_tls_cert);
+        self.zenoh_tls_key = self.zenoh_tls_key.or(file.zenoh_tls_key);
+        self.zenoh_mtls |= file.zenoh_mtls;
+        self.zenoh_user = self.zenoh_user.or(file.zenoh_user);
+        self.zenoh_password_file = self.zenoh_password_file.or(file.zenoh_password_file);
+        self.zenoh_users_file = self.zenoh_users_file.or(file.zenoh_users_file);
         self
     }
 
@@ -123,8 +153,99 @@ impl ZenohArgs {
         if self.no_multicast_scouting {
             set("scouting/multicast/enabled", "false".to_owned())?;
         }
+        if self.zenoh_config.is_none() {
+            // A robot must be back on the network within seconds of its router returning,
+            // not after Zenoh's default back-off of up to 4 s per attempt.
+            set(
+                "connect/retry",
+                format!(
+                    "{{period_init_ms: 250, period_max_ms: {RECONNECT_PERIOD_MAX_MS}, period_increase_factor: 2}}"
+                ),
+            )?;
+        }
+        for (key, value) in self.security_settings()? {
+            set(key, value)?;
+        }
         Ok(config)
     }
+
+    /// The TLS and login settings these flags ask for, each checked so that a mistake is
+    /// reported here in a sentence rather than as a failed handshake later.
+    fn security_settings(&self) -> Result<Vec<(&'static str, String)>, ZenohConfigError> {
+        let fail = |message: String| Err(ZenohConfigError::Security(message));
+        let mut settings = Vec::new();
+        let readable = |flag: &str, path: &PathBuf| -> Result<String, ZenohConfigError> {
+            std::fs::metadata(path)
+                .map_err(|e| {
+                    ZenohConfigError::Security(format!("--{flag} {}: {e}", path.display()))
+                })
+                .map(|_| json_string(&path.to_string_lossy()))
+        };
+        if let Some(ca) = &self.zenoh_tls_ca {
+            settings.push((
+                "transport/link/tls/root_ca_certificate",
+                readable("zenoh-tls-ca", ca)?,
+            ));
+        }
+        match (&self.zenoh_tls_cert, &self.zenoh_tls_key) {
+            (Some(cert), Some(key)) => {
+                let cert = readable("zenoh-tls-cert", cert)?;
+                let key = readable("zenoh-tls-key", key)?;
+                settings.push(("transport/link/tls/listen_certificate", cert.clone()));
+                settings.push(("transport/link/tls/listen_private_key", key.clone()));
+                settings.push(("transport/link/tls/connect_certificate", cert));
+                settings.push(("transport/link/tls/connect_private_key", key));
+            }
+            (None, None) => {}
+            _ => return fail("--zenoh-tls-cert and --zenoh-tls-key go together".into()),
+        }
+        if self.zenoh_mtls {
+            if self.zenoh_tls_ca.is_none() || self.zenoh_tls_cert.is_none() {
+                return fail(
+                    "--zenoh-mtls needs --zenoh-tls-ca, --zenoh-tls-cert and --zenoh-tls-key"
+                        .into(),
+                );
+            }
+            settings.push(("transport/link/tls/enable_mtls", "true".into()));
+        }
+        match (&self.zenoh_user, &self.zenoh_password_file) {
+            (Some(user), Some(file)) => {
+                let password = std::fs::read_to_string(file).map_err(|e| {
+                    ZenohConfigError::Security(format!(
+                        "--zenoh-password-file {}: {e}",
+                        file.display()
+                    ))
+                })?;
+                let password = password.trim();
+                if user.is_empty() || user.contains(':') {
+                    return fail(format!(
+                        "--zenoh-user {user:?} must be non-empty, without ':'"
+                    ));
+                }
+                if password.is_empty() {
+                    return fail(format!("--zenoh-password-file {} is empty", file.display()));
+                }
+                settings.push(("transport/auth/usrpwd/user", json_string(user)));
+                settings.push(("transport/auth/usrpwd/password", json_string(password)));
+            }
+            (None, None) => {}
+            _ => return fail("--zenoh-user and --zenoh-password-file go together".into()),
+        }
+        if let Some(users) = &self.zenoh_users_file {
+            settings.push((
+                "transport/auth/usrpwd/dictionary_file",
+                readable("zenoh-users-file", users)?,
+            ));
+        }
+        Ok(settings)
+    }
+}
+
+/// Longest wait between two attempts to reach a `--connect` endpoint again.
+pub const RECONNECT_PERIOD_MAX_MS: u64 = 1000;
+
+fn json_string(text: &str) -> String {
+    serde_json::Value::String(text.to_owned()).to_string()
 }
 
 /// "mode peer, listening on [...], connecting to [...]" for start-up logs.

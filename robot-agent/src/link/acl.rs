@@ -1,0 +1,302 @@
+//! The fleet's access-control policy, as a Zenoh router enforces it: stations may command
+//! robots, viewers may only watch, and each robot may only publish its own state and
+//! events, answer its own command queries and hold its own presence token.
+//!
+//! Zenoh checks rules per link at the router, from the router's side: `ingress` is what a
+//! process sends into the router, `egress` what the router passes on to it. Identities are
+//! Zenoh user names (`--zenoh-user`) or, with mutual TLS, certificate common names.
+
+use serde::Deserialize;
+use serde_json::{json, Value};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// How the router recognises who is on the other end of a link.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum IdentifyBy {
+    /// The user name of Zenoh's user/password login.
+    #[default]
+    Username,
+    /// The common name of the certificate shown on a mutual-TLS link.
+    CertCommonName,
+}
+
+/// `fleet-acl.toml`: who may do what on the fleet's Zenoh network.
+///
+/// ```toml
+/// namespace = "vibrobot"
+/// identify_by = "username"            # or "cert_common_name"
+/// stations = ["station"]              # may command every robot
+/// viewers = ["dashboard"]             # may watch, never command
+/// [robots]                            # robot id = identity
+/// r1 = "robot-r1"
+/// ```
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FleetAcl {
+    pub namespace: Option<String>,
+    pub identify_by: IdentifyBy,
+    pub stations: Vec<String>,
+    pub viewers: Vec<String>,
+    pub robots: BTreeMap<String, String>,
+}
+
+/// Every message kind Zenoh's access control knows.
+const ALL_MESSAGES: [&str; 9] = [
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "declare_queryable",
+    "reply",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+];
+
+impl FleetAcl {
+    /// Reads and checks a fleet ACL file.
+    pub fn load(path: &Path) -> Result<FleetAcl, String> {
+        let acl: FleetAcl = crate::process::read_config(path)?;
+        acl.check()
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(acl)
+    }
+
+    /// Refuses policies that would not mean what they say.
+    pub fn check(&self) -> Result<(), String> {
+        if self.stations.is_empty() && self.robots.is_empty() && self.viewers.is_empty() {
+            return Err("names no stations, viewers or robots: everything would be denied".into());
+        }
+        let mut roles: BTreeMap<&str, String> = BTreeMap::new();
+        let named = self
+            .stations
+            .iter()
+            .map(|s| (s.as_str(), "station".to_owned()))
+            .chain(
+                self.viewers
+                    .iter()
+                    .map(|v| (v.as_str(), "viewer".to_owned())),
+            )
+            .chain(
+                self.robots
+                    .iter()
+                    .map(|(id, who)| (who.as_str(), format!("robot {id}"))),
+            );
+        for (identity, role) in named {
+            if identity.trim().is_empty() {
+                return Err(format!("the {role} has an empty identity"));
+            }
+            if let Some(earlier) = roles.insert(identity, role.clone()) {
+                return Err(format!(
+                    "identity {identity:?} is both {earlier} and {role}; give each its own"
+                ));
+            }
+        }
+        for id in self.robots.keys() {
+            if !proto::keys::is_valid_id(id) {
+                return Err(format!(
+                    "robot id {id:?} may only contain letters, digits, '-', '_' and '.'"
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    fn namespace(&self) -> &str {
+        self.namespace
+            .as_deref()
+            .unwrap_or(proto::keys::DEFAULT_NAMESPACE)
+    }
+
+    fn subject(&self, id: String, identity: &str) -> Value {
+        match self.identify_by {
+            IdentifyBy::Username => json!({"id": id, "usernames": [identity]}),
+            IdentifyBy::CertCommonName => json!({"id": id, "cert_common_names": [identity]}),
+        }
+    }
+
+    /// The `access_control` section of a router's Zenoh configuration: deny by default,
+    /// then allow each role exactly its part of the contract's key expressions.
+    pub fn to_zenoh(&self) -> Value {
+        let ns = self.namespace();
+        let rule = |id: &str, messages: &[&str], flow: &str, keys: Vec<String>| {
+            json!({
+                "id": id,
+                "messages": messages,
+                "flows": [flow],
+                "permission": "allow",
+                "key_exprs": keys,
+            })
+        };
+        let mut rules = vec![
+            // Members see the whole fleet; what they may send is what the rules below limit.
+            rule(
+                "see-fleet",
+                &ALL_MESSAGES,
+                "egress",
+                vec![format!("{ns}/**")],
+            ),
+            rule(
+                "station-watch",
+                &[
+                    "declare_subscriber",
+                    "declare_liveliness_subscriber",
+                    "liveliness_query",
+                ],
+                "ingress",
+                vec![format!("{ns}/**")],
+            ),
+            rule(
+                "station-command",
+                &["query"],
+                "ingress",
+                vec![format!("{ns}/robots/*/cmd")],
+            ),
+            rule(
+                "station-publish",
+                &["put", "liveliness_token"],
+                "ingress",
+                vec![format!("{ns}/stations/**"), format!("{ns}/replay/**")],
+            ),
+        ];
+        let mut subjects = Vec::new();
+        let mut policies = Vec::new();
+        let station_subjects: Vec<String> = (0..self.stations.len())
+            .map(|i| format!("station-{i}"))
+            .collect();
+        for (i, name) in self.stations.iter().enumerate() {
+            subjects.push(self.subject(format!("station-{i}"), name));
+        }
+        if !station_subjects.is_empty() {
+            policies.push(json!({
+                "id": "stations",
+                "rules": ["see-fleet", "station-watch", "station-command", "station-publish"],
+                "subjects": station_subjects,
+            }));
+        }
+        let viewer_subjects: Vec<String> = (0..self.viewers.len())
+            .map(|i| format!("viewer-{i}"))
+            .collect();
+        for (i, name) in self.viewers.iter().enumerate() {
+            subjects.push(self.subject(format!("viewer-{i}"), name));
+        }
+        if !viewer_subjects.is_empty() {
+            policies.push(json!({
+                "id": "viewers",
+                "rules": ["see-fleet", "station-watch"],
+                "subjects": viewer_subjects,
+            }));
+        }
+        for (id, identity) in &self.robots {
+            let own = |key: String| vec![key];
+            let rule_id = format!("robot-{id}");
+            rules.push(rule(
+                &format!("{rule_id}-publish"),
+                &["put"],
+                "ingress",
+                vec![
+                    proto::keys::robot_state(ns, id),
+                    proto::keys::robot_events(ns, id),
+                ],
+            ));
+            rules.push(rule(
+                &format!("{rule_id}-answer"),
+                &["declare_queryable", "reply"],
+                "ingress",
+                own(proto::keys::robot_command(ns, id)),
+            ));
+            rules.push(rule(
+                &format!("{rule_id}-presence"),
+                &["liveliness_token"],
+                "ingress",
+                own(proto::keys::robot_presence(ns, id)),
+            ));
+            rules.push(rule(
+                &format!("{rule_id}-heartbeats"),
+                &["declare_subscriber"],
+                "ingress",
+                own(proto::keys::station_heartbeat(ns, "*")),
+            ));
+            subjects.push(self.subject(rule_id.clone(), identity));
+            policies.push(json!({
+                "id": rule_id,
+                "rules": [
+                    "see-fleet",
+                    format!("{rule_id}-publish"),
+                    format!("{rule_id}-answer"),
+                    format!("{rule_id}-presence"),
+                    format!("{rule_id}-heartbeats"),
+                ],
+                "subjects": [rule_id],
+            }));
+        }
+        json!({
+            "enabled": true,
+            "default_permission": "deny",
+            "rules": rules,
+            "subjects": subjects,
+            "policies": policies,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fleet() -> FleetAcl {
+        FleetAcl {
+            stations: vec!["station".into()],
+            viewers: vec!["dashboard".into()],
+            robots: [("r1".to_owned(), "robot-r1".to_owned())].into(),
+            ..FleetAcl::default()
+        }
+    }
+
+    #[test]
+    fn zenoh_accepts_the_generated_policy() {
+        let mut config = zenoh::Config::default();
+        config
+            .insert_json5("access_control", &fleet().to_zenoh().to_string())
+            .unwrap();
+        assert_eq!(
+            config
+                .get_json("access_control/default_permission")
+                .unwrap(),
+            "\"deny\""
+        );
+    }
+
+    #[test]
+    fn a_robot_may_only_publish_its_own_keys() {
+        let policy = fleet().to_zenoh();
+        let rules = policy["rules"].as_array().unwrap();
+        let publish = rules
+            .iter()
+            .find(|r| r["id"] == "robot-r1-publish")
+            .unwrap();
+        assert_eq!(
+            publish["key_exprs"],
+            json!(["vibrobot/robots/r1/state", "vibrobot/robots/r1/events"])
+        );
+        assert_eq!(publish["flows"], json!(["ingress"]));
+        let command_rules: Vec<&str> = rules
+            .iter()
+            .filter(|r| r["messages"].as_array().unwrap().contains(&json!("query")))
+            .filter(|r| r["flows"] == json!(["ingress"]))
+            .map(|r| r["id"].as_str().unwrap())
+            .collect();
+        assert_eq!(command_rules, ["station-command"]);
+    }
+
+    #[test]
+    fn an_identity_in_two_roles_is_refused() {
+        let mut acl = fleet();
+        acl.viewers.push("robot-r1".into());
+        let err = acl.check().unwrap_err();
+        assert!(err.contains("both viewer and robot r1"), "{err}");
+        assert!(FleetAcl::default().check().is_err());
+    }
+}
