@@ -6,6 +6,8 @@
     clippy::expect_used
 )]
 
+pub mod pki;
+
 use ground_station::server::{self, StationHandle, StationOptions};
 use reqwest::StatusCode;
 use robot_agent::sim_agent::{free_loopback_endpoint, loopback_session, SimAgent};
