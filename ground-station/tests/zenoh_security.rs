@@ -1,6 +1,7 @@
 //! Encrypted and authenticated Zenoh links through a site router, and the fleet's access
 //! control: certificates are made per test, every refusal is checked beside an
 //! acceptance so that a dead link cannot pass for a refused one.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod rig;
 
