@@ -11,3 +11,4 @@ pub mod archive;
 pub mod fleet;
 pub mod link;
 pub mod server;
+pub mod tls;

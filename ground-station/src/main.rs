@@ -102,6 +102,15 @@ struct ServeArgs {
     /// File holding the API token (required when --bind is not loopback)
     #[arg(long, value_name = "FILE")]
     token_file: Option<PathBuf>,
+    /// Serve HTTPS with this PEM certificate (chain); needs --tls-key
+    #[arg(long, value_name = "CERT.pem")]
+    tls_cert: Option<PathBuf>,
+    /// PEM private key of --tls-cert
+    #[arg(long, value_name = "KEY.pem")]
+    tls_key: Option<PathBuf>,
+    /// Web origin, besides the station's own, whose pages may open WebSockets (repeatable)
+    #[arg(long, value_name = "ORIGIN")]
+    allow_origin: Vec<String>,
     /// This station's id on the network [default: gs-<random>]
     #[arg(long, value_name = "ID")]
     station_id: Option<String>,
@@ -135,6 +144,13 @@ impl ServeArgs {
             bind: self.bind.or(file.bind),
             archive_dir: self.archive_dir.or(file.archive_dir.map(relative)),
             token_file: self.token_file.or(file.token_file.map(relative)),
+            tls_cert: self.tls_cert.or(file.tls_cert.map(relative)),
+            tls_key: self.tls_key.or(file.tls_key.map(relative)),
+            allow_origin: if self.allow_origin.is_empty() {
+                file.allow_origin
+            } else {
+                self.allow_origin
+            },
             station_id: self.station_id.or(file.station_id),
             split_size_mb: self.split_size_mb.or(file.split_size_mb),
             split_duration_s: self.split_duration_s.or(file.split_duration_s),
@@ -468,10 +484,22 @@ impl Plan {
             max_duration: positive("split-duration-s", args.split_duration_s)?
                 .map(std::time::Duration::from_secs_f64),
         };
+        let tls = match (&args.tls_cert, &args.tls_key) {
+            (Some(cert), Some(key)) => Some(ground_station::tls::server_config(cert, key)?),
+            (None, None) => None,
+            _ => bail!("--tls-cert and --tls-key go together"),
+        };
+        for origin in &args.allow_origin {
+            if !(origin.starts_with("https://") || origin.starts_with("http://")) {
+                bail!("--allow-origin {origin:?} must look like https://host[:port]");
+            }
+        }
         let options = StationOptions {
             namespace: args.zenoh.namespace()?,
             archive_dir: Some(archive_dir),
             split,
+            tls,
+            allowed_origins: args.allow_origin.clone(),
             ..StationOptions::new(station_id, token)
         };
         // The demo makes its own loopback network.
@@ -514,7 +542,12 @@ impl Plan {
                         .await?,
                     );
                 }
-                print_welcome(&self.bind, &self.token_path, agents.len());
+                print_welcome(
+                    &self.bind,
+                    self.options.tls.is_some(),
+                    &self.token_path,
+                    agents.len(),
+                );
                 hub
             }
         };
@@ -539,8 +572,9 @@ impl Plan {
     }
 }
 
-fn print_welcome(bind: &SocketAddr, token_path: &Path, robots: usize) {
-    let base = format!("http://{bind}/api/v1");
+fn print_welcome(bind: &SocketAddr, https: bool, token_path: &Path, robots: usize) {
+    let scheme = if https { "https" } else { "http" };
+    let base = format!("{scheme}://{bind}/api/v1");
     let auth = format!(
         "-H \"Authorization: Bearer $(cat {})\"",
         token_path.display()

@@ -24,6 +24,11 @@ pub struct StationOptions {
     pub archive_dir: Option<std::path::PathBuf>,
     /// When to continue a mission in a new file.
     pub split: crate::archive::Split,
+    /// Serve HTTPS with this config instead of plain HTTP.
+    pub tls: Option<Arc<rustls::ServerConfig>>,
+    /// Browser origins (`https://ops.example.com`) allowed to open WebSockets besides
+    /// the station's own.
+    pub allowed_origins: Vec<String>,
 }
 
 impl StationOptions {
@@ -37,6 +42,8 @@ impl StationOptions {
             command_burst: 40.0,
             archive_dir: None,
             split: crate::archive::Split::default(),
+            tls: None,
+            allowed_origins: Vec::new(),
         }
     }
 }
@@ -100,9 +107,15 @@ pub async fn run(
         )),
         archive: archive.clone(),
         replays: Arc::default(),
+        allowed_origins: options.allowed_origins.clone().into(),
     };
     let local_addr = listener.local_addr()?;
-    info!(station = %options.station_id, namespace = %options.namespace, "API on http://{local_addr}/api/v1");
+    let scheme = if options.tls.is_some() {
+        "https"
+    } else {
+        "http"
+    };
+    info!(station = %options.station_id, namespace = %options.namespace, "API on {scheme}://{local_addr}/api/v1");
     if let Some(ready) = ready {
         let _ = ready.send(StationHandle {
             fleet,
@@ -110,18 +123,30 @@ pub async fn run(
             archive: archive.clone(),
         });
     }
-    // Small WebSocket frames must not wait for Nagle's algorithm (40 ms stalls).
-    let listener = axum::serve::ListenerExt::tap_io(listener, |tcp| {
-        if let Err(e) = tcp.set_nodelay(true) {
-            tracing::debug!("cannot set TCP_NODELAY: {e}");
+    let app = api::router(app).into_make_service_with_connect_info::<SocketAddr>();
+    match options.tls.clone() {
+        Some(tls) => {
+            // `tap_io` also gives the TLS listener axum's peer-address plumbing.
+            let listener = axum::serve::ListenerExt::tap_io(
+                crate::tls::TlsListener::new(listener, tls)?,
+                |_| {},
+            );
+            axum::serve(listener, app)
+                .with_graceful_shutdown(shutdown)
+                .await?;
         }
-    });
-    axum::serve(
-        listener,
-        api::router(app).into_make_service_with_connect_info::<SocketAddr>(),
-    )
-    .with_graceful_shutdown(shutdown)
-    .await?;
+        None => {
+            // Small WebSocket frames must not wait for Nagle's algorithm (40 ms stalls).
+            let listener = axum::serve::ListenerExt::tap_io(listener, |tcp| {
+                if let Err(e) = tcp.set_nodelay(true) {
+                    tracing::debug!("cannot set TCP_NODELAY: {e}");
+                }
+            });
+            axum::serve(listener, app)
+                .with_graceful_shutdown(shutdown)
+                .await?;
+        }
+    }
     // A clean stop leaves a fully indexed file.
     if let Some(archive) = archive {
         if let Some(name) = archive.stop_mission().map_err(ServeError::Archive)? {

@@ -2,11 +2,12 @@
 
 use super::error::ApiError;
 use super::AppState;
-use axum::extract::{Request, State};
-use axum::http::header;
+use axum::extract::{Query, Request, State};
+use axum::http::{header, HeaderMap, Uri};
 use axum::middleware::Next;
 use axum::response::Response;
 use rand::RngCore;
+use std::collections::HashMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -66,18 +67,95 @@ pub fn station_token(dir: &Path) -> Result<(String, PathBuf), TokenError> {
     Ok((token, path))
 }
 
-/// Rejects requests without `Authorization: Bearer <token>`.
+/// The WebSocket subprotocol clients ask for beside their token.
+pub const WS_PROTOCOL: &str = "vibrobot.v1";
+/// Prefix of the subprotocol that carries the token, for browsers, whose WebSocket API
+/// cannot set an `Authorization` header.
+pub const WS_TOKEN_PROTOCOL_PREFIX: &str = "vibrobot.bearer.";
+
+fn is_websocket_upgrade(headers: &HeaderMap) -> bool {
+    headers
+        .get(header::UPGRADE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.eq_ignore_ascii_case("websocket"))
+}
+
+/// The `vibrobot.bearer.TOKEN` entry a client offered in `Sec-WebSocket-Protocol`.
+pub fn offered_token_protocol(headers: &HeaderMap) -> Option<&str> {
+    headers
+        .get_all(header::SEC_WEBSOCKET_PROTOCOL)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(','))
+        .map(str::trim)
+        .find(|p| p.starts_with(WS_TOKEN_PROTOCOL_PREFIX))
+}
+
+fn query_token(uri: &Uri) -> Option<String> {
+    let Query(params) = Query::<HashMap<String, String>>::try_from_uri(uri).ok()?;
+    params.get("access_token").cloned()
+}
+
+/// A browser's page may open a WebSocket here only from the station's own origin or one
+/// the operator allowed: otherwise any site the operator visits could drive the robots
+/// with a token it read from the URL bar or storage. Clients without `Origin` are not
+/// browsers and are not limited.
+fn check_origin(headers: &HeaderMap, allowed: &[String]) -> Result<(), ApiError> {
+    let Some(origin) = headers.get(header::ORIGIN) else {
+        return Ok(());
+    };
+    let origin = origin.to_str().unwrap_or("(not text)");
+    let normalized = origin.trim_end_matches('/').to_ascii_lowercase();
+    let host = headers
+        .get(header::HOST)
+        .and_then(|v| v.to_str().ok())
+        .map(str::to_ascii_lowercase);
+    let same_origin = normalized
+        .split_once("://")
+        .is_some_and(|(_, authority)| Some(authority) == host.as_deref());
+    let listed = allowed
+        .iter()
+        .any(|a| a.trim_end_matches('/').eq_ignore_ascii_case(&normalized));
+    if same_origin || listed {
+        Ok(())
+    } else {
+        Err(ApiError::forbidden_origin(origin))
+    }
+}
+
+/// Rejects requests without the token. REST clients send `Authorization: Bearer`;
+/// WebSocket upgrades may instead carry it as a subprotocol or an `access_token` query
+/// parameter, and must come from an allowed origin.
 pub async fn require_token(
     State(app): State<AppState>,
     request: Request,
     next: Next,
 ) -> Result<Response, ApiError> {
-    let given = request
-        .headers()
+    let headers = request.headers();
+    let websocket = is_websocket_upgrade(headers);
+    if websocket {
+        check_origin(headers, &app.allowed_origins)?;
+    }
+    let from_header = headers
         .get(header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.strip_prefix("Bearer "))
-        .ok_or_else(|| ApiError::unauthorized("missing Authorization: Bearer token"))?;
+        .map(str::to_owned);
+    let given = match from_header {
+        Some(token) => Some(token),
+        None if websocket => offered_token_protocol(headers)
+            .and_then(|p| p.strip_prefix(WS_TOKEN_PROTOCOL_PREFIX))
+            .map(str::to_owned)
+            .or_else(|| query_token(request.uri())),
+        None => None,
+    };
+    let given = given.ok_or_else(|| {
+        ApiError::unauthorized(if websocket {
+            "missing token: send Authorization: Bearer TOKEN, the subprotocol vibrobot.bearer.TOKEN, or ?access_token=TOKEN"
+        } else {
+            "missing Authorization: Bearer token"
+        })
+    })?;
     if constant_time_eq(given.trim().as_bytes(), app.token.as_bytes()) {
         Ok(next.run(request).await)
     } else {
@@ -95,6 +173,53 @@ mod tests {
         assert!(!constant_time_eq(b"secret-tokem", b"secret-token"));
         assert!(!constant_time_eq(b"secret", b"secret-token"));
         assert!(!constant_time_eq(b"secret-token-and-more", b"secret-token"));
+    }
+
+    fn headers(pairs: &[(&str, &str)]) -> HeaderMap {
+        let mut map = HeaderMap::new();
+        for (name, value) in pairs {
+            map.append(
+                header::HeaderName::from_bytes(name.as_bytes()).unwrap(),
+                value.parse().unwrap(),
+            );
+        }
+        map
+    }
+
+    #[test]
+    fn only_the_own_and_listed_origins_may_open_websockets() {
+        let allowed = ["https://ops.example.com".to_owned()];
+        let host = ("host", "station.local:8443");
+        for ok in [
+            vec![host],
+            vec![host, ("origin", "https://station.local:8443")],
+            vec![host, ("origin", "https://OPS.example.com/")],
+        ] {
+            assert!(check_origin(&headers(&ok), &allowed).is_ok(), "{ok:?}");
+        }
+        for bad in [
+            vec![host, ("origin", "https://evil.example")],
+            vec![host, ("origin", "null")],
+            vec![host, ("origin", "https://station.local:9999")],
+        ] {
+            let err = check_origin(&headers(&bad), &allowed).unwrap_err();
+            assert_eq!(err.status, axum::http::StatusCode::FORBIDDEN, "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn the_token_subprotocol_is_found_among_others() {
+        let map = headers(&[(
+            "sec-websocket-protocol",
+            "vibrobot.v1, vibrobot.bearer.abc123",
+        )]);
+        assert_eq!(offered_token_protocol(&map), Some("vibrobot.bearer.abc123"));
+        assert_eq!(
+            offered_token_protocol(&headers(&[("sec-websocket-protocol", "chat")])),
+            None
+        );
+        let uri: Uri = "/api/v1/ws?access_token=a%2Bb%20c".parse().unwrap();
+        assert_eq!(query_token(&uri).as_deref(), Some("a+b c"));
     }
 
     #[test]

@@ -34,6 +34,8 @@ pub struct AppState {
     pub limiter: Arc<RateLimiter>,
     pub archive: Option<Arc<Archive>>,
     pub replays: Arc<Replays>,
+    /// Browser origins allowed to open WebSockets besides the station's own.
+    pub allowed_origins: Arc<[String]>,
 }
 
 async fn health() -> Json<serde_json::Value> {

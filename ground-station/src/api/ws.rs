@@ -6,6 +6,7 @@ use super::robots::{parse_drive_value, send};
 use super::AppState;
 use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
 use axum::extract::{ConnectInfo, Path, State};
+use axum::http::HeaderMap;
 use axum::response::Response;
 use futures_util::{SinkExt, StreamExt};
 use std::net::SocketAddr;
@@ -14,21 +15,32 @@ use tokio::sync::{broadcast, mpsc};
 pub async fn all(
     State(app): State<AppState>,
     ConnectInfo(client): ConnectInfo<SocketAddr>,
+    headers: HeaderMap,
     upgrade: WebSocketUpgrade,
 ) -> Response {
-    upgrade.on_upgrade(move |socket| serve(app, socket, None, client))
+    answer_protocol(upgrade, &headers).on_upgrade(move |socket| serve(app, socket, None, client))
 }
 
 pub async fn robot(
     State(app): State<AppState>,
     Path(id): Path<String>,
     ConnectInfo(client): ConnectInfo<SocketAddr>,
+    headers: HeaderMap,
     upgrade: WebSocketUpgrade,
 ) -> Result<Response, super::error::ApiError> {
     if app.fleet.online(&id).is_none() {
         return Err(super::error::ApiError::unknown_robot(&id));
     }
-    Ok(upgrade.on_upgrade(move |socket| serve(app, socket, Some(id), client)))
+    Ok(answer_protocol(upgrade, &headers)
+        .on_upgrade(move |socket| serve(app, socket, Some(id), client)))
+}
+
+/// A browser that offered subprotocols fails the connection unless the answer names one
+/// of them: `vibrobot.v1` when offered, else the token protocol it sent.
+fn answer_protocol(upgrade: WebSocketUpgrade, headers: &HeaderMap) -> WebSocketUpgrade {
+    let mut known = vec![super::auth::WS_PROTOCOL.to_owned()];
+    known.extend(super::auth::offered_token_protocol(headers).map(str::to_owned));
+    upgrade.protocols(known)
 }
 
 async fn serve(app: AppState, socket: WebSocket, only: Option<String>, client: SocketAddr) {
