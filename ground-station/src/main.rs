@@ -187,7 +187,15 @@ fn main() -> ExitCode {
         return replay_command(args);
     }
     if let Cmd::Router { zenoh, acl } = cli.command {
-        return robot_agent::process::run_async("ground-station", router_command(zenoh, acl));
+        return match router_plan(&zenoh, acl.as_deref()) {
+            Ok((config, acl)) => {
+                robot_agent::process::run_async("ground-station", run_router(config, acl))
+            }
+            Err(e) => {
+                eprintln!("ground-station: error: {e:#}");
+                ExitCode::from(2)
+            }
+        };
     }
     let plan = match Plan::from_cli(cli) {
         Ok(plan) => plan,
@@ -254,19 +262,24 @@ fn acl_command(file: &Path) -> ExitCode {
     }
 }
 
-async fn router_command(zenoh: ZenohArgs, acl: Option<PathBuf>) -> anyhow::Result<()> {
+/// The router's configuration, and whether it enforces an ACL.
+fn router_plan(zenoh: &ZenohArgs, acl: Option<&Path>) -> anyhow::Result<(zenoh::Config, bool)> {
     let acl = acl
-        .map(|path| robot_agent::link::FleetAcl::load(&path))
+        .map(robot_agent::link::FleetAcl::load)
         .transpose()
         .map_err(anyhow::Error::msg)?;
-    let config = robot_agent::link::router_config(&zenoh, acl.as_ref())?;
+    let config = robot_agent::link::router_config(zenoh, acl.as_ref())?;
+    Ok((config, acl.is_some()))
+}
+
+async fn run_router(config: zenoh::Config, acl: bool) -> anyhow::Result<()> {
     let described = robot_agent::link::describe_endpoints(&config);
     let session = zenoh::open(config)
         .await
         .map_err(|e| anyhow::anyhow!("cannot start the Zenoh router: {e}"))?;
     info!(
         zid = %session.zid(),
-        access_control = acl.is_some(),
+        access_control = acl,
         "Zenoh router up: {described}"
     );
     robot_agent::process::shutdown_signal().await;

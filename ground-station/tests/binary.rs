@@ -126,7 +126,7 @@ async fn demo_starts_serves_drives_and_stops_cleanly() {
 fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
     let port = free_port().to_string();
     let public = format!("0.0.0.0:{port}");
-    let cases: [(&[&str], &str); 5] = [
+    let cases: [(&[&str], &str); 13] = [
         (&["serve", "--bind", &public], "--token-file"),
         (
             &["serve", "--token-file", "/nonexistent/token"],
@@ -135,6 +135,44 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
         (&["demo", "--robots", "0"], "--robots"),
         (&["serve", "--namespace", "a b"], "namespace"),
         (&["replay", "no-such-mission.mcap"], "cannot read"),
+        (
+            &[
+                "serve",
+                "--tls-cert",
+                "/nonexistent.pem",
+                "--tls-key",
+                "/nonexistent.pem",
+            ],
+            "/nonexistent.pem",
+        ),
+        (&["serve", "--tls-cert", "/etc/hostname"], "--tls-key"),
+        (
+            &[
+                "serve",
+                "--tls-cert",
+                "/etc/hostname",
+                "--tls-key",
+                "/etc/hostname",
+            ],
+            "no PEM certificate",
+        ),
+        (&["serve", "--allow-origin", "evil"], "--allow-origin"),
+        (
+            &["serve", "--zenoh-tls-cert", "/etc/hostname"],
+            "go together",
+        ),
+        (
+            &[
+                "serve",
+                "--zenoh-user",
+                "station",
+                "--zenoh-password-file",
+                "/nonexistent",
+            ],
+            "/nonexistent",
+        ),
+        (&["router", "--mode", "peer"], "router mode"),
+        (&["router", "--acl", "/nonexistent-acl.toml"], "cannot read"),
     ];
     for (args, needle) in cases {
         let out = station().args(args).output().unwrap();
@@ -148,4 +186,137 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
     for flag in ["--help", "--version"] {
         assert!(station().arg(flag).output().unwrap().status.success());
     }
+}
+
+/// Kills the child when the test ends, however it ends.
+struct Reaped(std::process::Child);
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_site_router_with_logins_and_an_acl_carries_commands() {
+    let dir = std::env::temp_dir().join(format!("gs-site-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = |name: &str, text: &str| {
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        path
+    };
+    let users = file("users.txt", "station:station-pw\nrobot-r1:r1-pw\n");
+    let acl = file(
+        "fleet-acl.toml",
+        "namespace = \"site\"\nstations = [\"station\"]\n[robots]\nr1 = \"robot-r1\"\n",
+    );
+    let station_password = file("station.password", "station-pw\n");
+    let token = file("token", "site-token-0123456789abcdef\n");
+
+    // What zenohd would be given: the printed section is valid Zenoh configuration.
+    let printed = station().arg("acl").arg(&acl).output().unwrap();
+    assert!(printed.status.success());
+    let section: serde_json::Value = serde_json::from_slice(&printed.stdout).unwrap();
+    let mut config = zenoh::Config::default();
+    config
+        .insert_json5("access_control", &section["access_control"].to_string())
+        .unwrap();
+
+    let router_port = free_port();
+    let router_endpoint = format!("tcp/127.0.0.1:{router_port}");
+    let _router = Reaped(
+        station()
+            .args([
+                "router",
+                "--listen",
+                &router_endpoint,
+                "--no-multicast-scouting",
+            ])
+            .arg("--zenoh-users-file")
+            .arg(&users)
+            .arg("--acl")
+            .arg(&acl)
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while std::net::TcpStream::connect(("127.0.0.1", router_port)).is_err() {
+        assert!(Instant::now() < deadline, "router never listened");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let mut agent_args = robot_agent::link::ZenohArgs {
+        mode: Some(robot_agent::link::ZenohMode::Client),
+        connect: vec![router_endpoint.clone()],
+        no_multicast_scouting: true,
+        zenoh_user: Some("robot-r1".into()),
+        zenoh_password_file: Some(file("r1.password", "r1-pw")),
+        ..Default::default()
+    };
+    let agent_session = zenoh::open(agent_args.to_config().unwrap()).await.unwrap();
+    let agent = robot_agent::sim_agent::SimAgent::spawn_on(
+        agent_session,
+        "site",
+        "r1",
+        sim_backend::SimConfig::default(),
+    )
+    .unwrap();
+    // The same login with a wrong password is turned away.
+    agent_args.zenoh_password_file = Some(file("wrong.password", "guess"));
+    assert!(zenoh::open(agent_args.to_config().unwrap()).await.is_err());
+
+    let http_port = free_port();
+    let _station = Reaped(
+        station()
+            .args(["serve", "--bind", &format!("127.0.0.1:{http_port}")])
+            .args(["--mode", "client", "--connect", &router_endpoint])
+            .args(["--no-multicast-scouting", "--namespace", "site"])
+            .args(["--zenoh-user", "station", "--zenoh-password-file"])
+            .arg(&station_password)
+            .arg("--token-file")
+            .arg(&token)
+            .arg("--archive-dir")
+            .arg(dir.join("missions"))
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let base = format!("http://127.0.0.1:{http_port}/api/v1");
+    let http = reqwest::Client::new();
+    let online = loop {
+        if let Ok(response) = http
+            .get(format!("{base}/robots/r1"))
+            .bearer_auth("site-token-0123456789abcdef")
+            .send()
+            .await
+        {
+            let robot: serde_json::Value = response.json().await.unwrap_or_default();
+            if robot["online"] == true {
+                break robot;
+            }
+        }
+        assert!(Instant::now() < deadline, "r1 never online at the station");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert_eq!(online["state"]["backend"], "sim");
+    let ack: serde_json::Value = http
+        .post(format!("{base}/robots/r1/command"))
+        .bearer_auth("site-token-0123456789abcdef")
+        .header("content-type", "application/json")
+        .body(r#"{"direction":"forward","speed":0.7}"#)
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(ack["result"], "accepted", "{ack}");
+    while agent.sim.lock().rotor_setpoint_hz() < 5.0 {
+        assert!(Instant::now() < deadline, "r1 never drove");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    agent.stop().await;
 }

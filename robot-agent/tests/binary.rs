@@ -150,3 +150,70 @@ fn a_config_file_supplies_the_flags() {
         .unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("--telemetry-hz"));
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_agent_logs_in_to_a_site_router_as_a_client() {
+    use robot_agent::link::{router_config, FleetAcl, ZenohArgs, ZenohMode};
+    let dir = std::env::temp_dir().join(format!("agent-site-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let users = dir.join("users.txt");
+    std::fs::write(&users, "robot-site1:agent-pw\nstation:station-pw\n").unwrap();
+    let password = dir.join("agent.password");
+    std::fs::write(&password, "agent-pw\n").unwrap();
+    let station_password = dir.join("station.password");
+    std::fs::write(&station_password, "station-pw").unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let acl = FleetAcl {
+        namespace: Some("t-site".into()),
+        stations: vec!["station".into()],
+        robots: [("site1".to_owned(), "robot-site1".to_owned())].into(),
+        ..FleetAcl::default()
+    };
+    let router_args = ZenohArgs {
+        listen: vec![endpoint.clone()],
+        no_multicast_scouting: true,
+        zenoh_users_file: Some(users),
+        ..ZenohArgs::default()
+    };
+    let router = zenoh::open(router_config(&router_args, Some(&acl)).unwrap())
+        .await
+        .unwrap();
+    let mut child = agent_command()
+        .args(["--id", "site1", "--backend", "sim", "--namespace", "t-site"])
+        .args([
+            "--mode",
+            "client",
+            "--connect",
+            &endpoint,
+            "--no-multicast-scouting",
+        ])
+        .args(["--zenoh-user", "robot-site1", "--zenoh-password-file"])
+        .arg(&password)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let station_args = ZenohArgs {
+        mode: Some(ZenohMode::Client),
+        connect: vec![endpoint.clone()],
+        no_multicast_scouting: true,
+        zenoh_user: Some("station".into()),
+        zenoh_password_file: Some(station_password),
+        ..ZenohArgs::default()
+    };
+    let watcher = zenoh::open(station_args.to_config().unwrap())
+        .await
+        .unwrap();
+    let states = watcher
+        .declare_subscriber(keys::robot_state("t-site", "site1"))
+        .await
+        .unwrap();
+    let sample = timeout(WAIT, states.recv_async()).await.unwrap().unwrap();
+    let state: State = proto::decode(&sample.payload().to_bytes()).unwrap();
+    assert_eq!(state.mode, Mode::Idle);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    watcher.close().await.unwrap();
+    router.close().await.unwrap();
+}
