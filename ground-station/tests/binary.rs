@@ -320,3 +320,49 @@ async fn a_site_router_with_logins_and_an_acl_carries_commands() {
     }
     agent.stop().await;
 }
+
+/// The TOML examples of `docs/deployment.md`, found by a line each contains.
+fn deployment_example(marker: &str) -> std::path::PathBuf {
+    let doc = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../docs/deployment.md"
+    ))
+    .unwrap();
+    let block = doc
+        .split("```toml\n")
+        .skip(1)
+        .filter_map(|rest| rest.split("```").next())
+        .find(|block| block.contains(marker))
+        .unwrap_or_else(|| panic!("no TOML example with {marker:?}"));
+    let path = std::env::temp_dir().join(format!(
+        "deployment-{}-{}.toml",
+        std::process::id(),
+        marker.len()
+    ));
+    std::fs::write(&path, block).unwrap();
+    path
+}
+
+#[test]
+fn the_deployment_guide_examples_are_understood() {
+    let acl = deployment_example("identify_by");
+    let out = station().arg("acl").arg(&acl).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let printed: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(printed["access_control"]["default_permission"], "deny");
+    // Every key of the station's example is known: it gets as far as the missing files.
+    let serve = deployment_example("archive_dir");
+    let out = station()
+        .arg("serve")
+        .arg("--config")
+        .arg(&serve)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("/etc/vibrobot/"), "{stderr}");
+}

@@ -217,3 +217,25 @@ async fn the_agent_logs_in_to_a_site_router_as_a_client() {
     watcher.close().await.unwrap();
     router.close().await.unwrap();
 }
+
+#[test]
+fn the_deployment_guide_agent_config_is_understood() {
+    let doc = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../docs/deployment.md"
+    ))
+    .unwrap();
+    let block = doc
+        .split("```toml\n")
+        .skip(1)
+        .filter_map(|rest| rest.split("```").next())
+        .find(|block| block.contains("backend = \"serial\""))
+        .expect("the guide's agent.toml");
+    let path = std::env::temp_dir().join(format!("agent-guide-{}.toml", std::process::id()));
+    std::fs::write(&path, block).unwrap();
+    let out = agent_command().arg("--config").arg(&path).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    // Every key is known: it gets as far as the certificate that is not on this machine.
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("/etc/vibrobot/ca.pem"), "{stderr}");
+}
