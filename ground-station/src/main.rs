@@ -154,7 +154,7 @@ impl ServeArgs {
             station_id: self.station_id.or(file.station_id),
             split_size_mb: self.split_size_mb.or(file.split_size_mb),
             split_duration_s: self.split_duration_s.or(file.split_duration_s),
-            zenoh: self.zenoh.or(file.zenoh),
+            zenoh: self.zenoh.or(file.zenoh.paths_relative_to(&path)),
             config: self.config,
             robots: self.robots.or(file.robots),
         })

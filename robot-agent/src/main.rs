@@ -80,7 +80,7 @@ impl Cli {
             baud: self.baud.or(file.baud),
             failsafe_timeout_ms: self.failsafe_timeout_ms.or(file.failsafe_timeout_ms),
             telemetry_hz: self.telemetry_hz.or(file.telemetry_hz),
-            zenoh: self.zenoh.or(file.zenoh),
+            zenoh: self.zenoh.or(file.zenoh.paths_relative_to(&path)),
             config: self.config,
         })
     }

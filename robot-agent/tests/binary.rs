@@ -179,6 +179,14 @@ async fn the_agent_logs_in_to_a_site_router_as_a_client() {
     let router = zenoh::open(router_config(&router_args, Some(&acl)).unwrap())
         .await
         .unwrap();
+    // The login comes from a config file naming its password file relative to itself.
+    let config = dir.join("agent.toml");
+    std::fs::write(
+        &config,
+        "zenoh_user = \"robot-site1\"\nzenoh_password_file = \"agent.password\"\n",
+    )
+    .unwrap();
+    assert!(password.exists());
     let mut child = agent_command()
         .args(["--id", "site1", "--backend", "sim", "--namespace", "t-site"])
         .args([
@@ -188,8 +196,8 @@ async fn the_agent_logs_in_to_a_site_router_as_a_client() {
             &endpoint,
             "--no-multicast-scouting",
         ])
-        .args(["--zenoh-user", "robot-site1", "--zenoh-password-file"])
-        .arg(&password)
+        .arg("--config")
+        .arg(&config)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()

@@ -109,6 +109,19 @@ impl ZenohArgs {
         self
     }
 
+    /// Reads the file paths of a `--config` file relative to that file's folder, as the
+    /// other path keys are.
+    pub fn paths_relative_to(mut self, config_file: &std::path::Path) -> ZenohArgs {
+        let resolve = |p: Option<PathBuf>| p.map(|p| crate::process::relative_to(config_file, p));
+        self.zenoh_config = resolve(self.zenoh_config);
+        self.zenoh_tls_ca = resolve(self.zenoh_tls_ca);
+        self.zenoh_tls_cert = resolve(self.zenoh_tls_cert);
+        self.zenoh_tls_key = resolve(self.zenoh_tls_key);
+        self.zenoh_password_file = resolve(self.zenoh_password_file);
+        self.zenoh_users_file = resolve(self.zenoh_users_file);
+        self
+    }
+
     pub fn namespace(&self) -> Result<String, ZenohConfigError> {
         let ns = self
             .namespace
