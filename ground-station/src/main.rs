@@ -53,13 +53,7 @@ enum Cmd {
         json: bool,
     },
     /// Run a bare Zenoh router for a site; robots and stations join it with --mode client
-    Router {
-        #[command(flatten)]
-        zenoh: ZenohArgs,
-        /// Fleet access-control file: who may command, watch, or publish as which robot
-        #[arg(long, value_name = "FLEET-ACL.toml")]
-        acl: Option<PathBuf>,
-    },
+    Router(RouterArgs),
     /// Print the Zenoh `access_control` section a fleet ACL file stands for (for zenohd)
     Acl { file: PathBuf },
     /// Make a truncated mission file whole and indexed (exit 0 nothing lost, 3 some lost, 1 nothing recoverable)
@@ -69,6 +63,38 @@ enum Cmd {
         #[arg(short = 'o', long = "output", value_name = "OUT.mcap")]
         output: Option<PathBuf>,
     },
+}
+
+#[derive(Debug, Clone, Default, Args, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+struct RouterArgs {
+    /// Fleet access-control file: who may command, watch, or publish as which robot
+    #[arg(long, value_name = "FLEET-ACL.toml")]
+    acl: Option<PathBuf>,
+    #[command(flatten)]
+    #[serde(flatten)]
+    zenoh: ZenohArgs,
+    /// TOML file whose keys mirror these flags
+    #[arg(long, value_name = "FILE.toml")]
+    #[serde(skip)]
+    config: Option<PathBuf>,
+}
+
+impl RouterArgs {
+    fn merged(self) -> anyhow::Result<RouterArgs> {
+        let Some(path) = self.config.clone() else {
+            return Ok(self);
+        };
+        let file: RouterArgs =
+            robot_agent::process::read_config(&path).map_err(anyhow::Error::msg)?;
+        Ok(RouterArgs {
+            acl: self.acl.or(file
+                .acl
+                .map(|p| robot_agent::process::relative_to(&path, p))),
+            zenoh: self.zenoh.or(file.zenoh.paths_relative_to(&path)),
+            config: self.config,
+        })
+    }
 }
 
 #[derive(Debug, Clone, Args)]
@@ -186,8 +212,11 @@ fn main() -> ExitCode {
     if let Some(args) = replay {
         return replay_command(args);
     }
-    if let Cmd::Router { zenoh, acl } = cli.command {
-        return match router_plan(&zenoh, acl.as_deref()) {
+    if let Cmd::Router(args) = cli.command {
+        let plan = args
+            .merged()
+            .and_then(|args| router_plan(&args.zenoh, args.acl.as_deref()));
+        return match plan {
             Ok((config, acl)) => {
                 robot_agent::process::run_async("ground-station", run_router(config, acl))
             }
@@ -264,10 +293,16 @@ fn acl_command(file: &Path) -> ExitCode {
 
 /// The router's configuration, and whether it enforces an ACL.
 fn router_plan(zenoh: &ZenohArgs, acl: Option<&Path>) -> anyhow::Result<(zenoh::Config, bool)> {
-    let acl = acl
+    let mut acl = acl
         .map(robot_agent::link::FleetAcl::load)
         .transpose()
         .map_err(anyhow::Error::msg)?;
+    if let Some(acl) = acl.as_mut() {
+        // The fleet file's own namespace wins; else the router's --namespace.
+        if acl.namespace.is_none() {
+            acl.namespace = Some(zenoh.namespace()?);
+        }
+    }
     let config = robot_agent::link::router_config(zenoh, acl.as_ref())?;
     Ok((config, acl.is_some()))
 }
@@ -462,7 +497,7 @@ impl Plan {
             Cmd::Recover { .. }
             | Cmd::Report { .. }
             | Cmd::Replay(_)
-            | Cmd::Router { .. }
+            | Cmd::Router(_)
             | Cmd::Acl { .. } => unreachable_offline(),
         };
         let bind = args

@@ -211,7 +211,7 @@ async fn a_site_router_with_logins_and_an_acl_carries_commands() {
     let users = file("users.txt", "station:station-pw\nrobot-r1:r1-pw\n");
     let acl = file(
         "fleet-acl.toml",
-        "namespace = \"site\"\nstations = [\"station\"]\n[robots]\nr1 = \"robot-r1\"\n",
+        "stations = [\"station\"]\n[robots]\nr1 = \"robot-r1\"\n",
     );
     let station_password = file("station.password", "station-pw\n");
     let token = file("token", "site-token-0123456789abcdef\n");
@@ -227,18 +227,20 @@ async fn a_site_router_with_logins_and_an_acl_carries_commands() {
 
     let router_port = free_port();
     let router_endpoint = format!("tcp/127.0.0.1:{router_port}");
+    // The router's flags from a config file whose paths are relative to it; the fleet
+    // file names no namespace, so the router's applies.
+    let router_config = file(
+        "router.toml",
+        &format!(
+            "listen = [\"{router_endpoint}\"]\nno_multicast_scouting = true\nnamespace = \"site\"\nzenoh_users_file = \"users.txt\"\nacl = \"fleet-acl.toml\"\n"
+        ),
+    );
+    assert!(users.exists() && acl.exists());
     let _router = Reaped(
         station()
-            .args([
-                "router",
-                "--listen",
-                &router_endpoint,
-                "--no-multicast-scouting",
-            ])
-            .arg("--zenoh-users-file")
-            .arg(&users)
-            .arg("--acl")
-            .arg(&acl)
+            .arg("router")
+            .arg("--config")
+            .arg(&router_config)
             .stderr(Stdio::null())
             .spawn()
             .unwrap(),
