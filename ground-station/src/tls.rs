@@ -14,6 +14,9 @@ use tracing::debug;
 
 /// Longest a client may take to finish its handshake.
 pub const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(10);
+/// Handshakes in flight at once; more connections wait in the kernel's backlog, so a
+/// flood of half-open clients cannot exhaust memory.
+pub const MAX_PENDING_HANDSHAKES: usize = 256;
 
 /// The certificate or key cannot serve.
 #[derive(Debug, thiserror::Error)]
@@ -72,8 +75,12 @@ impl TlsListener {
         let local_addr = tcp.local_addr()?;
         let (done, ready) = mpsc::channel(64);
         let acceptor = TlsAcceptor::from(config);
+        let pending = Arc::new(tokio::sync::Semaphore::new(MAX_PENDING_HANDSHAKES));
         let acceptor_task = tokio::spawn(async move {
             loop {
+                let Ok(permit) = pending.clone().acquire_owned().await else {
+                    return;
+                };
                 let (stream, peer) = match tcp.accept().await {
                     Ok(accepted) => accepted,
                     Err(e) => {
@@ -89,7 +96,10 @@ impl TlsListener {
                 let acceptor = acceptor.clone();
                 let done = done.clone();
                 tokio::spawn(async move {
-                    match tokio::time::timeout(HANDSHAKE_TIMEOUT, acceptor.accept(stream)).await {
+                    let handshake =
+                        tokio::time::timeout(HANDSHAKE_TIMEOUT, acceptor.accept(stream)).await;
+                    drop(permit);
+                    match handshake {
                         Ok(Ok(tls)) => {
                             let _ = done.send((tls, peer)).await;
                         }

@@ -27,7 +27,7 @@ async fn reaches(
     witness: &zenoh::Session,
     tune: impl FnOnce(&mut ZenohArgs),
 ) -> bool {
-    let key = format!("probe/{}", rand_suffix());
+    let key = format!("probe/{}", probe_suffix());
     let subscriber = witness.declare_subscriber(&key).await.unwrap();
     let opened = tokio::time::timeout(Duration::from_secs(10), client_session(endpoint, tune))
         .await
@@ -47,7 +47,7 @@ async fn reaches(
     arrived
 }
 
-fn rand_suffix() -> String {
+fn probe_suffix() -> String {
     format!(
         "{:08x}",
         std::process::id() ^ Instant::now().elapsed().subsec_nanos()
