@@ -244,14 +244,13 @@ impl Model {
         let (frame_accel, omega_rate, torque_rate) = match self.drive {
             Drive::Ideal => (frame_force * self.inv_frame_mass, 0.0, 0.0),
             Drive::Dc(dc) => {
-                let power_limited = dc.power_limited_torque(y.omega);
                 let coupling = self.unbalance * cos_t;
-                let shaft = dc.shaft_torque(y.torque, power_limited) - dc.friction * y.omega;
+                let shaft = dc.shaft_torque(y.torque, y.omega) - dc.friction * y.omega;
                 let inv_det = 1.0 / (self.frame_mass * dc.inertia - coupling * coupling);
                 let frame_accel = (frame_force * dc.inertia - coupling * shaft) * inv_det;
                 let omega_rate = (self.frame_mass * shaft - coupling * frame_force) * inv_det;
-                let torque_rate = (dc.torque_demand(setpoint, y.omega, power_limited) - y.torque)
-                    * dc.inv_time_constant;
+                let torque_rate =
+                    (dc.torque_demand(setpoint, y.omega) - y.torque) * dc.inv_time_constant;
                 (frame_accel, omega_rate, torque_rate)
             }
         };
@@ -273,7 +272,7 @@ impl Model {
         let rate = self.rate(y, self.chassis_law(mode), setpoint, Trig::of(y.theta));
         let transmitted = self.transmitted_force(y);
         let motor_torque = match self.drive {
-            Drive::Dc(dc) => dc.shaft_torque(y.torque, dc.power_limited_torque(y.omega)),
+            Drive::Dc(dc) => dc.shaft_torque(y.torque, y.omega),
             Drive::Ideal => {
                 // Holding ω constant takes exactly the eccentric reaction torque.
                 let frame_accel = rate.v + rate.vr;
