@@ -1,7 +1,8 @@
-//! One mission file being written: a writer thread fed by a bounded channel, chunks of at
-//! most 256 KiB (zstd), a chunk closed at least every second so that a crash loses at most
-//! about a second, and a full index on `finish`.
+//! One mission file being written: a writer thread fed by a bounded batch queue, chunks
+//! of at most 256 KiB (zstd), a chunk closed at least every second so that a crash loses
+//! at most about a second, and a full index on `finish`.
 
+use super::queue::{BatchQueue, PushError};
 use super::schema;
 use mcap::records::MessageHeader;
 use std::collections::BTreeMap;
@@ -9,7 +10,6 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{self, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -38,20 +38,18 @@ impl Topic {
     }
 }
 
-enum Job {
-    Write {
-        robot_id: String,
-        topic: Topic,
-        log_time: u64,
-        publish_time: u64,
-        json: Vec<u8>,
-    },
-    Finish(mpsc::Sender<Result<(), String>>),
+#[derive(Debug)]
+struct Job {
+    robot_id: String,
+    topic: Topic,
+    log_time: u64,
+    publish_time: u64,
+    json: Vec<u8>,
 }
 
 impl Job {
-    fn write(robot_id: &str, topic: Topic, log_time: u64, publish_time: u64, json: Vec<u8>) -> Job {
-        Job::Write {
+    fn new(robot_id: &str, topic: Topic, log_time: u64, publish_time: u64, json: Vec<u8>) -> Job {
+        Job {
             robot_id: robot_id.to_owned(),
             topic,
             log_time,
@@ -73,9 +71,9 @@ pub struct RecorderStats {
 pub struct Recorder {
     pub path: PathBuf,
     pub started_unix_ns: u64,
-    tx: SyncSender<Job>,
+    queue: Arc<BatchQueue<Job>>,
     stats: Arc<RecorderStats>,
-    thread: Option<JoinHandle<()>>,
+    thread: Option<JoinHandle<Result<(), String>>>,
 }
 
 impl Recorder {
@@ -88,17 +86,17 @@ impl Recorder {
             .profile("vibrobot")
             .create(BufWriter::new(file))
             .map_err(|e| format!("cannot start {}: {e}", path.display()))?;
-        let (tx, rx) = mpsc::sync_channel(QUEUE);
+        let queue = Arc::new(BatchQueue::new(QUEUE));
         let stats = Arc::new(RecorderStats::default());
-        let (s, p) = (stats.clone(), path.to_owned());
+        let (q, s, p) = (queue.clone(), stats.clone(), path.to_owned());
         let thread = std::thread::Builder::new()
             .name("mcap-writer".into())
-            .spawn(move || write_loop(writer, rx, &s, &p))
+            .spawn(move || write_loop(writer, &q, &s, &p))
             .map_err(|e| format!("cannot start the writer thread: {e}"))?;
         Ok(Recorder {
             path: path.to_owned(),
             started_unix_ns,
-            tx,
+            queue,
             stats,
             thread: Some(thread),
         })
@@ -117,10 +115,10 @@ impl Recorder {
         publish_time: u64,
         json: Vec<u8>,
     ) {
-        let job = Job::write(robot_id, topic, log_time, publish_time, json);
-        match self.tx.try_send(job) {
+        let job = Job::new(robot_id, topic, log_time, publish_time, json);
+        match self.queue.push(job, false) {
             Ok(()) => {}
-            Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
+            Err(PushError::Full(_)) | Err(PushError::Closed(_)) => {
                 let lost = self.stats.lost.fetch_add(1, Ordering::Relaxed) + 1;
                 if lost == 1 || lost % 1000 == 0 {
                     warn!(file = %self.path.display(), "archive cannot keep up: {lost} message(s) lost");
@@ -139,88 +137,73 @@ impl Recorder {
         publish_time: u64,
         json: Vec<u8>,
     ) -> bool {
-        let job = Job::write(robot_id, topic, log_time, publish_time, json);
-        self.tx.send(job).is_ok()
+        let job = Job::new(robot_id, topic, log_time, publish_time, json);
+        self.queue.push(job, true).is_ok()
     }
 
     /// Writes what is queued, the summary and the index, and closes the file.
     pub fn finish(mut self) -> Result<(), String> {
-        let (done_tx, done_rx) = mpsc::channel();
-        self.tx
-            .send(Job::Finish(done_tx))
-            .map_err(|_| "the writer thread is gone".to_owned())?;
-        let result = done_rx
-            .recv()
-            .map_err(|_| "the writer thread is gone".to_owned())?;
-        if let Some(thread) = self.thread.take() {
-            let _ = thread.join();
+        self.queue.close();
+        match self.thread.take().map(JoinHandle::join) {
+            Some(Ok(result)) => result,
+            Some(Err(_)) => Err("the archive writer thread panicked".to_owned()),
+            None => Err("the archive writer thread is gone".to_owned()),
         }
-        result
+    }
+}
+
+impl Drop for Recorder {
+    /// A recorder dropped without `finish` still ends its thread, which writes what was
+    /// queued and the index.
+    fn drop(&mut self) {
+        self.queue.close();
     }
 }
 
 fn write_loop(
     mut writer: mcap::Writer<BufWriter<File>>,
-    rx: mpsc::Receiver<Job>,
+    queue: &BatchQueue<Job>,
     stats: &RecorderStats,
     path: &Path,
-) {
+) -> Result<(), String> {
     let mut channels: BTreeMap<String, [Option<u16>; 3]> = BTreeMap::new();
     let mut schemas: BTreeMap<Topic, u16> = BTreeMap::new();
     let mut sequence: u32 = 0;
     let mut last_flush = Instant::now();
     let mut failed = false;
-    loop {
-        let job = match rx.recv_timeout(FLUSH_EVERY.saturating_sub(last_flush.elapsed())) {
-            Ok(job) => Some(job),
-            Err(RecvTimeoutError::Timeout) => None,
-            Err(RecvTimeoutError::Disconnected) => return,
-        };
-        match job {
-            Some(Job::Write {
-                robot_id,
-                topic,
-                log_time,
-                publish_time,
-                json,
-            }) => {
-                if failed {
+    let mut batch = Vec::with_capacity(QUEUE);
+    while queue.take(&mut batch, FLUSH_EVERY.saturating_sub(last_flush.elapsed())) {
+        for job in batch.drain(..) {
+            if failed {
+                stats.lost.fetch_add(1, Ordering::Relaxed);
+                continue;
+            }
+            let result = channel_for(&mut writer, &mut channels, &mut schemas, &job).and_then(
+                |channel_id| {
+                    sequence = sequence.wrapping_add(1);
+                    writer
+                        .write_to_known_channel(
+                            &MessageHeader {
+                                channel_id,
+                                sequence,
+                                log_time: job.log_time,
+                                publish_time: job.publish_time,
+                            },
+                            &job.json,
+                        )
+                        .map_err(|e| e.to_string())
+                },
+            );
+            match result {
+                Ok(()) => {
+                    stats.written.fetch_add(1, Ordering::Relaxed);
+                }
+                Err(e) => {
+                    warn!(file = %path.display(), "archive write failed, recording stops: {e}");
                     stats.lost.fetch_add(1, Ordering::Relaxed);
-                    continue;
-                }
-                let result =
-                    channel_for(&mut writer, &mut channels, &mut schemas, &robot_id, topic)
-                        .and_then(|channel_id| {
-                            sequence = sequence.wrapping_add(1);
-                            writer
-                                .write_to_known_channel(
-                                    &MessageHeader {
-                                        channel_id,
-                                        sequence,
-                                        log_time,
-                                        publish_time,
-                                    },
-                                    &json,
-                                )
-                                .map_err(|e| e.to_string())
-                        });
-                match result {
-                    Ok(()) => {
-                        stats.written.fetch_add(1, Ordering::Relaxed);
-                    }
-                    Err(e) => {
-                        warn!(file = %path.display(), "archive write failed, recording stops: {e}");
-                        stats.lost.fetch_add(1, Ordering::Relaxed);
-                        failed = true;
-                    }
+                    failed = true;
                 }
             }
-            Some(Job::Finish(done)) => {
-                let result = writer.finish().map(|_| ()).map_err(|e| e.to_string());
-                let _ = done.send(result);
-                return;
-            }
-            None => {}
         }
         if last_flush.elapsed() >= FLUSH_EVERY {
             last_flush = Instant::now();
@@ -231,15 +214,16 @@ fn write_loop(
             }
         }
     }
+    writer.finish().map(|_| ()).map_err(|e| e.to_string())
 }
 
 fn channel_for(
     writer: &mut mcap::Writer<BufWriter<File>>,
     channels: &mut BTreeMap<String, [Option<u16>; 3]>,
     schemas: &mut BTreeMap<Topic, u16>,
-    robot_id: &str,
-    topic: Topic,
+    job: &Job,
 ) -> Result<u16, String> {
+    let (robot_id, topic) = (job.robot_id.as_str(), job.topic);
     // Looked up by &str: no allocation per message.
     if let Some(id) = channels.get(robot_id).and_then(|ids| ids[topic as usize]) {
         return Ok(id);
