@@ -31,12 +31,10 @@ struct Topology {
     station: zenoh::Session,
 }
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
+fn free_endpoint(scheme: &str) -> String {
+    robot_agent::sim_agent::free_loopback_endpoint()
         .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+        .replacen("tcp/", &format!("{scheme}/"), 1)
 }
 
 async fn open(args: ZenohArgs) -> zenoh::Session {
@@ -44,7 +42,7 @@ async fn open(args: ZenohArgs) -> zenoh::Session {
 }
 
 async fn peer_to_peer() -> Topology {
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let endpoint = free_endpoint("tcp");
     let base = ZenohArgs {
         mode: Some(ZenohMode::Peer),
         no_multicast_scouting: true,
@@ -98,7 +96,7 @@ fn login(dir: &Path, args: &mut ZenohArgs, user: &str, password: &str) {
 
 async fn via_router(tls: bool, locked: bool, security: &Security) -> Topology {
     let scheme = if tls { "tls" } else { "tcp" };
-    let endpoint = format!("{scheme}/127.0.0.1:{}", free_port());
+    let endpoint = free_endpoint(scheme);
     let mut router_args = ZenohArgs {
         listen: vec![endpoint.clone()],
         no_multicast_scouting: true,
@@ -111,8 +109,7 @@ async fn via_router(tls: bool, locked: bool, security: &Security) -> Topology {
         ..ZenohArgs::default()
     };
     if tls {
-        router_args.zenoh_tls_cert = Some(security.router_cert.cert_path.clone());
-        router_args.zenoh_tls_key = Some(security.router_cert.key_path.clone());
+        security.router_cert.show(&mut router_args);
         client.zenoh_tls_ca = Some(security.ca.clone());
     }
     let acl = FleetAcl {

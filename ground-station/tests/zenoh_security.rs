@@ -65,15 +65,7 @@ async fn tls_links_need_a_certificate_from_the_trusted_authority() {
     let rogue = TestCa::new(&dir, "rogue");
     let router_identity = site.issue("router");
     let endpoint = tls_endpoint();
-    let _router = start_router(
-        &endpoint,
-        |args| {
-            args.zenoh_tls_cert = Some(router_identity.cert_path.clone());
-            args.zenoh_tls_key = Some(router_identity.key_path.clone());
-        },
-        None,
-    )
-    .await;
+    let _router = start_router(&endpoint, |args| router_identity.show(args), None).await;
     let witness = client_session(&endpoint, trust(&site.cert_path))
         .await
         .unwrap();
@@ -85,15 +77,7 @@ async fn tls_links_need_a_certificate_from_the_trusted_authority() {
     // The rogue authority's own certificate does not make a router out of an impostor.
     let impostor = rogue.issue("router");
     let fake_endpoint = tls_endpoint();
-    let _fake = start_router(
-        &fake_endpoint,
-        |args| {
-            args.zenoh_tls_cert = Some(impostor.cert_path.clone());
-            args.zenoh_tls_key = Some(impostor.key_path.clone());
-        },
-        None,
-    )
-    .await;
+    let _fake = start_router(&fake_endpoint, |args| impostor.show(args), None).await;
     assert!(
         client_session(&fake_endpoint, trust(&site.cert_path))
             .await
@@ -112,9 +96,8 @@ async fn mutual_tls_refuses_clients_without_a_site_certificate() {
     let _router = start_router(
         &endpoint,
         |args| {
+            router_identity.show(args);
             args.zenoh_tls_ca = Some(site.cert_path.clone());
-            args.zenoh_tls_cert = Some(router_identity.cert_path.clone());
-            args.zenoh_tls_key = Some(router_identity.key_path.clone());
             args.zenoh_mtls = true;
         },
         None,
@@ -122,9 +105,8 @@ async fn mutual_tls_refuses_clients_without_a_site_certificate() {
     .await;
     let with_identity = |ca: PathBuf, identity: rig::pki::Identity| {
         move |args: &mut ZenohArgs| {
+            identity.show(args);
             args.zenoh_tls_ca = Some(ca);
-            args.zenoh_tls_cert = Some(identity.cert_path);
-            args.zenoh_tls_key = Some(identity.key_path);
             args.zenoh_mtls = true;
         }
     };

@@ -21,6 +21,14 @@ pub struct Identity {
     pub key_path: PathBuf,
 }
 
+impl Identity {
+    /// Makes `args` show this certificate on Zenoh TLS links.
+    pub fn show(&self, args: &mut robot_agent::link::ZenohArgs) {
+        args.zenoh_tls_cert = Some(self.cert_path.clone());
+        args.zenoh_tls_key = Some(self.key_path.clone());
+    }
+}
+
 impl TestCa {
     pub fn new(dir: &Path, name: &str) -> TestCa {
         std::fs::create_dir_all(dir).unwrap();
