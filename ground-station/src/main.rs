@@ -309,9 +309,12 @@ fn router_plan(zenoh: &ZenohArgs, acl: Option<&Path>) -> anyhow::Result<(zenoh::
 
 async fn run_router(config: zenoh::Config, acl: bool) -> anyhow::Result<()> {
     let described = robot_agent::link::describe_endpoints(&config);
-    let session = zenoh::open(config)
-        .await
-        .map_err(|e| anyhow::anyhow!("cannot start the Zenoh router: {e}"))?;
+    let session = zenoh::open(config).await.map_err(|e| {
+        anyhow::anyhow!(
+            "cannot start the Zenoh router: {}",
+            robot_agent::link::plain_zenoh_error(e)
+        )
+    })?;
     info!(
         zid = %session.zid(),
         access_control = acl,
@@ -368,7 +371,7 @@ fn replay_command(args: ReplayArgs) -> ExitCode {
         Err(e) => return fail(format!("cannot start the async runtime: {e}"), 1),
     };
     let result = runtime.block_on(async move {
-        let session = zenoh::open(config).await.map_err(|e| format!("cannot open the Zenoh session: {e}"))?;
+        let session = zenoh::open(config).await.map_err(|e| format!("cannot open the Zenoh session: {}", robot_agent::link::plain_zenoh_error(e)))?;
         let span_s = messages.last().map_or(0.0, |m| m.offset_ns as f64 * 1e-9);
         let bar = indicatif::ProgressBar::new((span_s * 10.0).ceil() as u64);
         if let Ok(style) = indicatif::ProgressStyle::with_template("{bar:40} {msg}") {
@@ -572,9 +575,12 @@ impl Plan {
         let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let mut agents = Vec::new();
         let session = match (self.zenoh, self.demo_robots) {
-            (Some(config), _) => zenoh::open(config)
-                .await
-                .map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))?,
+            (Some(config), _) => zenoh::open(config).await.map_err(|e| {
+                anyhow::anyhow!(
+                    "cannot open the Zenoh session: {}",
+                    robot_agent::link::plain_zenoh_error(e)
+                )
+            })?,
             (None, robots) => {
                 let endpoint = free_loopback_endpoint()?;
                 let hub = loopback_session(Some(&endpoint), None).await?;

@@ -126,7 +126,7 @@ async fn demo_starts_serves_drives_and_stops_cleanly() {
 fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
     let port = free_port().to_string();
     let public = format!("0.0.0.0:{port}");
-    let cases: [(&[&str], &str); 13] = [
+    let cases: [(&[&str], &str); 14] = [
         (&["serve", "--bind", &public], "--token-file"),
         (
             &["serve", "--token-file", "/nonexistent/token"],
@@ -172,6 +172,10 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
             "/nonexistent",
         ),
         (&["router", "--mode", "peer"], "router mode"),
+        (
+            &["router", "--listen", "tls/127.0.0.1:1"],
+            "needs --zenoh-tls-cert",
+        ),
         (&["router", "--acl", "/nonexistent-acl.toml"], "cannot read"),
     ];
     for (args, needle) in cases {

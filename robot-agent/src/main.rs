@@ -179,9 +179,12 @@ impl Setup {
     }
 
     async fn run(self) -> anyhow::Result<()> {
-        let session = zenoh::open(self.zenoh)
-            .await
-            .map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))?;
+        let session = zenoh::open(self.zenoh).await.map_err(|e| {
+            anyhow::anyhow!(
+                "cannot open the Zenoh session: {}",
+                link::plain_zenoh_error(e)
+            )
+        })?;
         info!(
             robot = %self.options.robot_id,
             backend = self.backend_name,

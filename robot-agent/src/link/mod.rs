@@ -11,7 +11,8 @@ pub use acl::FleetAcl;
 pub use router::{router_config, DEFAULT_ROUTER_LISTEN};
 pub use watchdog::Watchdog;
 pub use zenoh_args::{
-    describe_endpoints, ZenohArgs, ZenohConfigError, ZenohMode, RECONNECT_PERIOD_MAX_MS,
+    describe_endpoints, plain_zenoh_error, ZenohArgs, ZenohConfigError, ZenohMode,
+    RECONNECT_PERIOD_MAX_MS,
 };
 
 use crate::control::Controller;

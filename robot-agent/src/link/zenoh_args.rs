@@ -139,7 +139,7 @@ impl ZenohArgs {
         let mut config = match &self.zenoh_config {
             Some(path) => zenoh::Config::from_file(path).map_err(|e| ZenohConfigError::File {
                 path: path.clone(),
-                message: e.to_string(),
+                message: plain_zenoh_error(e),
             })?,
             None => zenoh::Config::default(),
         };
@@ -148,7 +148,7 @@ impl ZenohArgs {
                 .insert_json5(key, &value)
                 .map_err(|e| ZenohConfigError::Setting {
                     key,
-                    message: e.to_string(),
+                    message: plain_zenoh_error(e),
                 })
         };
         if let Some(mode) = self.mode {
@@ -176,10 +176,24 @@ impl ZenohArgs {
                 ),
             )?;
         }
+        self.check_tls_listeners()?;
         for (key, value) in self.security_settings()? {
             set(key, value)?;
         }
         Ok(config)
+    }
+
+    /// A `tls/` listener needs a certificate to show; say so before Zenoh fails on it.
+    fn check_tls_listeners(&self) -> Result<(), ZenohConfigError> {
+        let tls_listener = self.listen.iter().find(|e| e.starts_with("tls/"));
+        match tls_listener {
+            Some(endpoint) if self.zenoh_tls_cert.is_none() && self.zenoh_config.is_none() => {
+                Err(ZenohConfigError::Security(format!(
+                    "--listen {endpoint} needs --zenoh-tls-cert and --zenoh-tls-key"
+                )))
+            }
+            _ => Ok(()),
+        }
     }
 
     /// The TLS and login settings these flags ask for, each checked so that a mistake is
@@ -254,6 +268,33 @@ impl ZenohArgs {
     }
 }
 
+/// A Zenoh error as a sentence for users: without the ` at /path/to/file.rs:123.` source
+/// locations Zenoh appends to its messages.
+pub fn plain_zenoh_error(error: impl std::fmt::Display) -> String {
+    let text = error.to_string();
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text.as_str();
+    while let Some(at) = rest.find(" at ") {
+        out.push_str(&rest[..at]);
+        let after = &rest[at + 4..];
+        let token_end = after
+            .find(|c: char| c.is_whitespace() || c == ']')
+            .unwrap_or(after.len());
+        let token = after[..token_end].trim_end_matches('.');
+        let is_location = token
+            .rsplit_once(".rs:")
+            .is_some_and(|(_, line)| !line.is_empty() && line.bytes().all(|b| b.is_ascii_digit()));
+        if is_location {
+            rest = &after[token_end..];
+        } else {
+            out.push_str(" at ");
+            rest = after;
+        }
+    }
+    out.push_str(rest);
+    out.trim_end().to_owned()
+}
+
 /// Longest wait between two attempts to reach a `--connect` endpoint again.
 pub const RECONNECT_PERIOD_MAX_MS: u64 = 1000;
 
@@ -274,4 +315,39 @@ pub fn describe_endpoints(config: &zenoh::Config) -> String {
         get("connect/endpoints"),
         get("scouting/multicast/enabled"),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn source_locations_leave_zenoh_messages() {
+        let raw = "Can not create a new TCP listener bound to tcp/127.0.0.1:7447: [127.0.0.1:7447: \
+                   Address already in use (os error 98) at /root/.cargo/registry/src/x/zenoh-link-commons-1.10.2/src/tcp.rs:61.] \
+                   at /root/.cargo/registry/src/x/zenoh-link-tcp-1.10.2/src/unicast.rs:338.";
+        assert_eq!(
+            plain_zenoh_error(raw),
+            "Can not create a new TCP listener bound to tcp/127.0.0.1:7447: [127.0.0.1:7447: \
+             Address already in use (os error 98)]"
+        );
+        // " at " that is not a location stays.
+        assert_eq!(plain_zenoh_error("look at this"), "look at this");
+    }
+
+    #[test]
+    fn a_tls_listener_without_a_certificate_is_refused_in_a_sentence() {
+        let args = ZenohArgs {
+            listen: vec!["tls/0.0.0.0:7447".into()],
+            ..ZenohArgs::default()
+        };
+        let err = args.to_config().unwrap_err().to_string();
+        assert!(err.contains("--zenoh-tls-cert"), "{err}");
+        let args = ZenohArgs {
+            zenoh_tls_cert: Some("/nonexistent/cert.pem".into()),
+            ..ZenohArgs::default()
+        };
+        let err = args.to_config().unwrap_err().to_string();
+        assert!(err.contains("go together"), "{err}");
+    }
 }
