@@ -635,6 +635,9 @@ fn print_welcome(bind: &SocketAddr, https: bool, token_path: &Path, robots: usiz
     );
     println!("vibrobot demo: ground station with {robots} simulated robot(s) r1..r{robots}");
     println!("API token: {}", token_path.display());
+    if https {
+        println!("HTTPS: give curl the certificate's authority with --cacert CA.pem (a self-signed certificate is its own)");
+    }
     println!();
     println!("  curl {base}/health");
     println!("  curl {auth} {base}/robots");
