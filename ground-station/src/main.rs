@@ -128,6 +128,9 @@ struct ServeArgs {
     /// File holding the API token (required when --bind is not loopback)
     #[arg(long, value_name = "FILE")]
     token_file: Option<PathBuf>,
+    /// File holding a second token that may only watch: GET routes and WebSocket feeds
+    #[arg(long, value_name = "FILE")]
+    viewer_token_file: Option<PathBuf>,
     /// Serve HTTPS with this PEM certificate (chain); needs --tls-key
     #[arg(long, value_name = "CERT.pem")]
     tls_cert: Option<PathBuf>,
@@ -170,6 +173,9 @@ impl ServeArgs {
             bind: self.bind.or(file.bind),
             archive_dir: self.archive_dir.or(file.archive_dir.map(relative)),
             token_file: self.token_file.or(file.token_file.map(relative)),
+            viewer_token_file: self
+                .viewer_token_file
+                .or(file.viewer_token_file.map(relative)),
             tls_cert: self.tls_cert.or(file.tls_cert.map(relative)),
             tls_key: self.tls_key.or(file.tls_key.map(relative)),
             allow_origin: if self.allow_origin.is_empty() {
@@ -545,8 +551,19 @@ impl Plan {
                 bail!("--allow-origin {origin:?} must look like https://host[:port]");
             }
         }
+        let viewer_token = args
+            .viewer_token_file
+            .as_deref()
+            .map(read_token)
+            .transpose()?;
+        if viewer_token.as_deref() == Some(token.as_str()) {
+            bail!(
+                "--viewer-token-file holds the station's own token; give viewers a different one"
+            );
+        }
         let options = StationOptions {
             namespace: args.zenoh.namespace()?,
+            viewer_token,
             archive_dir: Some(archive_dir),
             split,
             tls,

@@ -15,6 +15,8 @@ pub struct StationOptions {
     pub namespace: String,
     pub station_id: String,
     pub token: String,
+    /// A token that may only watch (GET routes, WebSocket feeds).
+    pub viewer_token: Option<String>,
     /// How long a command waits for the robot's ack before 504.
     pub ack_timeout: Duration,
     /// Command routes: steady rate and burst per client.
@@ -37,6 +39,7 @@ impl StationOptions {
             namespace: proto::keys::DEFAULT_NAMESPACE.to_owned(),
             station_id: station_id.into(),
             token: token.into(),
+            viewer_token: None,
             ack_timeout: Duration::from_secs(1),
             commands_per_s: 20.0,
             command_burst: 40.0,
@@ -101,6 +104,7 @@ pub async fn run(
         fleet: fleet.clone(),
         link: Arc::new(link),
         token: options.token.as_str().into(),
+        viewer_token: options.viewer_token.as_deref().map(Into::into),
         limiter: Arc::new(RateLimiter::new(
             options.commands_per_s,
             options.command_burst,

@@ -362,3 +362,78 @@ async fn a_slow_websocket_client_loses_frames_and_is_told_while_a_fast_one_gets_
         "{slow_states} + {dropped}"
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_viewer_token_watches_but_never_commands() {
+    const VIEWER: &str = "viewer-token-0123456789abcdef";
+    let rig = Rig::start_with("t-gs-viewer", 1, |options| {
+        options.viewer_token = Some(VIEWER.to_owned());
+    })
+    .await;
+    let as_viewer = |request: reqwest::RequestBuilder| request.bearer_auth(VIEWER).send();
+    let response = as_viewer(rig.http.get(rig.url("/robots/r1")))
+        .await
+        .unwrap();
+    assert_eq!(response.status(), StatusCode::OK);
+    let response = as_viewer(rig.http.get(rig.url("/robots/r1/events")))
+        .await
+        .unwrap();
+    assert_eq!(response.status(), StatusCode::OK);
+    for path in ["/robots/r1/command", "/robots/r1/stop", "/missions"] {
+        let response = as_viewer(
+            rig.http
+                .post(rig.url(path))
+                .header("content-type", "application/json")
+                .body(FORWARD),
+        )
+        .await
+        .unwrap();
+        assert_eq!(response.status(), StatusCode::FORBIDDEN, "{path}");
+        let body: Value = response.json().await.unwrap();
+        assert_eq!(body["error"]["code"], "viewer_token", "{path}");
+    }
+    // The feed is open to the viewer; a command sent over it is refused in a frame.
+    let url = rig.url("/ws").replace("http://", "ws://");
+    let mut request = url.as_str().into_client_request().unwrap();
+    request
+        .headers_mut()
+        .insert("authorization", format!("Bearer {VIEWER}").parse().unwrap());
+    let (mut socket, _) = tokio::time::timeout(WAIT, tokio_tungstenite::connect_async(request))
+        .await
+        .unwrap()
+        .unwrap();
+    let command = r#"{"type":"command","robot_id":"r1","direction":"forward","speed":1.0}"#;
+    socket.send(Message::Text(command.into())).await.unwrap();
+    let (mut states, mut refused) = (0, false);
+    while !(refused && states > 5) {
+        let message = tokio::time::timeout(WAIT, socket.next())
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap();
+        let Message::Text(text) = message else {
+            continue;
+        };
+        let frame: Value = serde_json::from_str(&text).unwrap();
+        match frame["type"].as_str().unwrap() {
+            "state" => states += 1,
+            "error" => {
+                assert_eq!(frame["error"]["code"], "viewer_token", "{frame}");
+                assert_eq!(frame["error"]["status"], 403);
+                refused = true;
+            }
+            other => panic!("unexpected {other} frame: {frame}"),
+        }
+    }
+    assert_eq!(
+        rig.agents[0].sim.lock().rotor_setpoint_hz(),
+        0.0,
+        "a viewer moved the robot"
+    );
+    // The station token still commands.
+    let (status, ack) = post(&rig.http, &rig.url("/robots/r1/command"), FORWARD).await;
+    assert_eq!(
+        (status, ack["result"].as_str()),
+        (StatusCode::OK, Some("accepted"))
+    );
+}

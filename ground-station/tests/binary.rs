@@ -185,6 +185,19 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
         assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: {stderr}");
         assert!(stderr.contains(needle), "{args:?}: {stderr}");
     }
+    let same = std::env::temp_dir().join(format!("gs-same-token-{}", std::process::id()));
+    std::fs::write(&same, "one-token-for-everyone-0123\n").unwrap();
+    let out = station()
+        .arg("serve")
+        .arg("--token-file")
+        .arg(&same)
+        .arg("--viewer-token-file")
+        .arg(&same)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("different one"), "{stderr}");
     let out = station().arg("--frobnicate").output().unwrap();
     assert_eq!(out.status.code(), Some(2));
     for flag in ["--help", "--version"] {

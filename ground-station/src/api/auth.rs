@@ -3,7 +3,7 @@
 use super::error::ApiError;
 use super::AppState;
 use axum::extract::{Query, Request, State};
-use axum::http::{header, HeaderMap, Uri};
+use axum::http::{header, HeaderMap, Method, Uri};
 use axum::middleware::Next;
 use axum::response::Response;
 use rand::RngCore;
@@ -123,9 +123,18 @@ fn check_origin(headers: &HeaderMap, allowed: &[String]) -> Result<(), ApiError>
     }
 }
 
-/// Rejects requests without the token. REST clients send `Authorization: Bearer`;
+/// What the presented token allows; handlers find it in the request's extensions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Access {
+    /// The station token: everything.
+    Full,
+    /// The viewer token: reading and watching, never commanding.
+    Viewer,
+}
+
+/// Rejects requests without a token. REST clients send `Authorization: Bearer`;
 /// WebSocket upgrades may instead carry it as a subprotocol or an `access_token` query
-/// parameter, and must come from an allowed origin.
+/// parameter, and must come from an allowed origin. A viewer token may only read.
 pub async fn require_token(
     State(app): State<AppState>,
     request: Request,
@@ -156,11 +165,25 @@ pub async fn require_token(
             "missing Authorization: Bearer token"
         })
     })?;
-    if constant_time_eq(given.trim().as_bytes(), app.token.as_bytes()) {
-        Ok(next.run(request).await)
-    } else {
-        Err(ApiError::unauthorized("wrong token"))
+    let given = given.trim().as_bytes();
+    // Both comparisons always run, so timing does not tell which token was close.
+    let full = constant_time_eq(given, app.token.as_bytes());
+    let viewer = app
+        .viewer_token
+        .as_deref()
+        .is_some_and(|token| constant_time_eq(given, token.as_bytes()));
+    let access = match (full, viewer) {
+        (true, _) => Access::Full,
+        (false, true) => Access::Viewer,
+        (false, false) => return Err(ApiError::unauthorized("wrong token")),
+    };
+    let reads = matches!(*request.method(), Method::GET | Method::HEAD);
+    if access == Access::Viewer && !reads {
+        return Err(ApiError::viewer_only());
     }
+    let mut request = request;
+    request.extensions_mut().insert(access);
+    Ok(next.run(request).await)
 }
 
 #[cfg(test)]

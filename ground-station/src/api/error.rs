@@ -35,6 +35,14 @@ impl ApiError {
         )
     }
 
+    pub fn viewer_only() -> Self {
+        Self::new(
+            StatusCode::FORBIDDEN,
+            "viewer_token",
+            "this token may watch the fleet but not command it",
+        )
+    }
+
     pub fn malformed(message: impl Into<String>) -> Self {
         Self::new(StatusCode::BAD_REQUEST, "malformed_body", message)
     }

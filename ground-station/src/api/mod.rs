@@ -8,7 +8,7 @@ mod replays;
 mod robots;
 mod ws;
 
-pub use auth::{constant_time_eq, read_token, station_token, TokenError};
+pub use auth::{constant_time_eq, read_token, station_token, Access, TokenError};
 pub use error::ApiError;
 pub use rate_limit::RateLimiter;
 pub use replays::Replays;
@@ -31,6 +31,8 @@ pub struct AppState {
     pub fleet: Arc<Fleet>,
     pub link: Arc<StationLink>,
     pub token: Arc<str>,
+    /// A second token that may only watch: GET routes and WebSocket feeds.
+    pub viewer_token: Option<Arc<str>>,
     pub limiter: Arc<RateLimiter>,
     pub archive: Option<Arc<Archive>>,
     pub replays: Arc<Replays>,

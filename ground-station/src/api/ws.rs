@@ -2,12 +2,14 @@
 //! (`/ws`); clients may send commands and get acks. A client too slow to keep up loses
 //! frames (its own buffer overflows; nobody else is slowed) and is told how many.
 
+use super::auth::Access;
 use super::robots::{parse_drive_value, send};
 use super::AppState;
 use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
 use axum::extract::{ConnectInfo, Path, State};
 use axum::http::HeaderMap;
 use axum::response::Response;
+use axum::Extension;
 use futures_util::{SinkExt, StreamExt};
 use std::net::SocketAddr;
 use tokio::sync::{broadcast, mpsc};
@@ -15,16 +17,19 @@ use tokio::sync::{broadcast, mpsc};
 pub async fn all(
     State(app): State<AppState>,
     ConnectInfo(client): ConnectInfo<SocketAddr>,
+    Extension(access): Extension<Access>,
     headers: HeaderMap,
     upgrade: WebSocketUpgrade,
 ) -> Response {
-    answer_protocol(upgrade, &headers).on_upgrade(move |socket| serve(app, socket, None, client))
+    answer_protocol(upgrade, &headers)
+        .on_upgrade(move |socket| serve(app, socket, None, client, access))
 }
 
 pub async fn robot(
     State(app): State<AppState>,
     Path(id): Path<String>,
     ConnectInfo(client): ConnectInfo<SocketAddr>,
+    Extension(access): Extension<Access>,
     headers: HeaderMap,
     upgrade: WebSocketUpgrade,
 ) -> Result<Response, super::error::ApiError> {
@@ -32,7 +37,7 @@ pub async fn robot(
         return Err(super::error::ApiError::unknown_robot(&id));
     }
     Ok(answer_protocol(upgrade, &headers)
-        .on_upgrade(move |socket| serve(app, socket, Some(id), client)))
+        .on_upgrade(move |socket| serve(app, socket, Some(id), client, access)))
 }
 
 /// A browser that offered subprotocols fails the connection unless the answer names one
@@ -43,7 +48,13 @@ fn answer_protocol(upgrade: WebSocketUpgrade, headers: &HeaderMap) -> WebSocketU
     upgrade.protocols(known)
 }
 
-async fn serve(app: AppState, socket: WebSocket, only: Option<String>, client: SocketAddr) {
+async fn serve(
+    app: AppState,
+    socket: WebSocket,
+    only: Option<String>,
+    client: SocketAddr,
+    access: Access,
+) {
     let (mut sink, mut stream) = socket.split();
     let mut feed = app.fleet.subscribe();
     let (replies_tx, mut replies) = mpsc::channel::<String>(16);
@@ -79,7 +90,7 @@ async fn serve(app: AppState, socket: WebSocket, only: Option<String>, client: S
                     let (app, only, replies) = (app.clone(), only.clone(), replies_tx.clone());
                     tokio::spawn(async move {
                         let who = format!("ws:{client}");
-                        let reply = handle_client_message(&app, only.as_deref(), text.as_str(), &who).await;
+                        let reply = handle_client_message(&app, only.as_deref(), text.as_str(), &who, access).await;
                         let _ = replies.send(reply).await;
                     });
                 }
@@ -97,6 +108,7 @@ async fn handle_client_message(
     only: Option<&str>,
     text: &str,
     client: &str,
+    access: Access,
 ) -> String {
     let result = async {
         let value: serde_json::Value = serde_json::from_str(text)
@@ -116,6 +128,9 @@ async fn handle_client_message(
             }
         };
         let kind = parse_drive_value(&value)?;
+        if access == Access::Viewer {
+            return Err(super::error::ApiError::viewer_only());
+        }
         let ack = send(app, &robot_id, kind, client).await?;
         Ok((robot_id, ack))
     }
