@@ -216,6 +216,7 @@ impl ZenohArgs {
         }
         match (&self.zenoh_tls_cert, &self.zenoh_tls_key) {
             (Some(cert), Some(key)) => {
+                crate::process::warn_if_readable_by_others(key, "the Zenoh TLS key");
                 let cert = readable("zenoh-tls-cert", cert)?;
                 let key = readable("zenoh-tls-key", key)?;
                 settings.push(("transport/link/tls/listen_certificate", cert.clone()));
@@ -243,6 +244,7 @@ impl ZenohArgs {
                         file.display()
                     ))
                 })?;
+                crate::process::warn_if_readable_by_others(file, "the Zenoh password file");
                 let password = password.trim();
                 if user.is_empty() || user.contains(':') {
                     return fail(format!(
@@ -259,6 +261,7 @@ impl ZenohArgs {
             _ => return fail("--zenoh-user and --zenoh-password-file go together".into()),
         }
         if let Some(users) = &self.zenoh_users_file {
+            crate::process::warn_if_readable_by_others(users, "the Zenoh users file");
             settings.push((
                 "transport/auth/usrpwd/dictionary_file",
                 readable("zenoh-users-file", users)?,
