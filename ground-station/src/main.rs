@@ -128,6 +128,9 @@ struct ServeArgs {
     /// File holding the API token (required when --bind is not loopback)
     #[arg(long, value_name = "FILE")]
     token_file: Option<PathBuf>,
+    /// With --mode router: the fleet access-control file this station's router enforces
+    #[arg(long, value_name = "FLEET-ACL.toml")]
+    acl: Option<PathBuf>,
     /// File holding a second token that may only watch: GET routes and WebSocket feeds
     #[arg(long, value_name = "FILE")]
     viewer_token_file: Option<PathBuf>,
@@ -176,6 +179,7 @@ impl ServeArgs {
             viewer_token_file: self
                 .viewer_token_file
                 .or(file.viewer_token_file.map(relative)),
+            acl: self.acl.or(file.acl.map(relative)),
             tls_cert: self.tls_cert.or(file.tls_cert.map(relative)),
             tls_key: self.tls_key.or(file.tls_key.map(relative)),
             allow_origin: if self.allow_origin.is_empty() {
@@ -571,9 +575,16 @@ impl Plan {
             ..StationOptions::new(station_id, token)
         };
         // The demo makes its own loopback network.
-        let zenoh = match demo_robots {
-            Some(_) => None,
-            None => Some(args.zenoh.to_config()?),
+        let zenoh = match (demo_robots, &args.acl) {
+            (Some(_), None) => None,
+            (Some(_), Some(_)) => {
+                bail!("--acl is for a station that is the site's router, not the demo")
+            }
+            (None, None) => Some(args.zenoh.to_config()?),
+            (None, Some(_)) if args.zenoh.mode != Some(robot_agent::link::ZenohMode::Router) => {
+                bail!("--acl needs --mode router: the station enforces it as the site's router")
+            }
+            (None, Some(acl)) => Some(router_plan(&args.zenoh, Some(acl))?.0),
         };
         Ok(Plan {
             bind,

@@ -126,7 +126,7 @@ async fn demo_starts_serves_drives_and_stops_cleanly() {
 fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
     let port = free_port().to_string();
     let public = format!("0.0.0.0:{port}");
-    let cases: [(&[&str], &str); 14] = [
+    let cases: [(&[&str], &str); 15] = [
         (&["serve", "--bind", &public], "--token-file"),
         (
             &["serve", "--token-file", "/nonexistent/token"],
@@ -172,6 +172,7 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
             "/nonexistent",
         ),
         (&["router", "--mode", "peer"], "router mode"),
+        (&["serve", "--acl", "/etc/hostname"], "--mode router"),
         (
             &["router", "--listen", "tls/127.0.0.1:1"],
             "needs --zenoh-tls-cert",
@@ -231,7 +232,7 @@ async fn a_site_router_with_logins_and_an_acl_carries_commands() {
         "stations = [\"station\"]\n[robots]\nr1 = \"robot-r1\"\n",
     );
     let station_password = file("station.password", "station-pw\n");
-    let token = file("token", "site-token-0123456789abcdef\n");
+    let token = file("token", SITE_TOKEN);
 
     // What zenohd would be given: the printed section is valid Zenoh configuration.
     let printed = station().arg("acl").arg(&acl).output().unwrap();
@@ -267,22 +268,14 @@ async fn a_site_router_with_logins_and_an_acl_carries_commands() {
         assert!(Instant::now() < deadline, "router never listened");
         std::thread::sleep(Duration::from_millis(50));
     }
+    let agent = logged_in_agent(&router_endpoint, file("r1.password", "r1-pw"), "site").await;
     let mut agent_args = robot_agent::link::ZenohArgs {
         mode: Some(robot_agent::link::ZenohMode::Client),
         connect: vec![router_endpoint.clone()],
         no_multicast_scouting: true,
         zenoh_user: Some("robot-r1".into()),
-        zenoh_password_file: Some(file("r1.password", "r1-pw")),
         ..Default::default()
     };
-    let agent_session = zenoh::open(agent_args.to_config().unwrap()).await.unwrap();
-    let agent = robot_agent::sim_agent::SimAgent::spawn_on(
-        agent_session,
-        "site",
-        "r1",
-        sim_backend::SimConfig::default(),
-    )
-    .unwrap();
     // The same login with a wrong password is turned away.
     agent_args.zenoh_password_file = Some(file("wrong.password", "guess"));
     assert!(zenoh::open(agent_args.to_config().unwrap()).await.is_err());
@@ -303,27 +296,40 @@ async fn a_site_router_with_logins_and_an_acl_carries_commands() {
             .spawn()
             .unwrap(),
     );
+    drive_r1_through(http_port, &agent, deadline).await;
+    agent.stop().await;
+}
+
+/// Waits for r1 at the station on `http_port`, commands it over REST and sees it drive.
+async fn drive_r1_through(
+    http_port: u16,
+    agent: &robot_agent::sim_agent::SimAgent,
+    deadline: Instant,
+) {
     let base = format!("http://127.0.0.1:{http_port}/api/v1");
     let http = reqwest::Client::new();
     let online = loop {
         if let Ok(response) = http
             .get(format!("{base}/robots/r1"))
-            .bearer_auth("site-token-0123456789abcdef")
+            .bearer_auth(SITE_TOKEN)
             .send()
             .await
         {
             let robot: serde_json::Value = response.json().await.unwrap_or_default();
-            if robot["online"] == true {
+            if robot["online"] == true && !robot["state"].is_null() {
                 break robot;
             }
         }
-        assert!(Instant::now() < deadline, "r1 never online at the station");
+        assert!(
+            Instant::now() < deadline,
+            "r1's telemetry never reached the station"
+        );
         tokio::time::sleep(Duration::from_millis(100)).await;
     };
     assert_eq!(online["state"]["backend"], "sim");
     let ack: serde_json::Value = http
         .post(format!("{base}/robots/r1/command"))
-        .bearer_auth("site-token-0123456789abcdef")
+        .bearer_auth(SITE_TOKEN)
         .header("content-type", "application/json")
         .body(r#"{"direction":"forward","speed":0.7}"#)
         .send()
@@ -337,6 +343,115 @@ async fn a_site_router_with_logins_and_an_acl_carries_commands() {
         assert!(Instant::now() < deadline, "r1 never drove");
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
+}
+
+const SITE_TOKEN: &str = "site-token-0123456789abcdef";
+
+/// A robot agent in this process, logged in to the router at `endpoint`.
+async fn logged_in_agent(
+    endpoint: &str,
+    password_file: std::path::PathBuf,
+    namespace: &str,
+) -> robot_agent::sim_agent::SimAgent {
+    let args = robot_agent::link::ZenohArgs {
+        mode: Some(robot_agent::link::ZenohMode::Client),
+        connect: vec![endpoint.to_owned()],
+        no_multicast_scouting: true,
+        zenoh_user: Some("robot-r1".into()),
+        zenoh_password_file: Some(password_file),
+        ..Default::default()
+    };
+    let session = zenoh::open(args.to_config().unwrap()).await.unwrap();
+    robot_agent::sim_agent::SimAgent::spawn_on(
+        session,
+        namespace,
+        "r1",
+        sim_backend::SimConfig::default(),
+    )
+    .unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_station_can_be_the_sites_router_and_enforce_the_acl() {
+    let dir = std::env::temp_dir().join(format!("gs-own-router-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = |name: &str, text: &str| {
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        path
+    };
+    let users = file("users.txt", "robot-r1:r1-pw\nrobot-r2:r2-pw\n");
+    let acl = file(
+        "fleet-acl.toml",
+        "[robots]\nr1 = \"robot-r1\"\nr2 = \"robot-r2\"\n",
+    );
+    let token = file("token", SITE_TOKEN);
+    let zenoh_port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{zenoh_port}");
+    let http_port = free_port();
+    let _station = Reaped(
+        station()
+            .args(["serve", "--bind", &format!("127.0.0.1:{http_port}")])
+            .args([
+                "--mode",
+                "router",
+                "--listen",
+                &endpoint,
+                "--no-multicast-scouting",
+            ])
+            .arg("--zenoh-users-file")
+            .arg(&users)
+            .arg("--acl")
+            .arg(&acl)
+            .arg("--token-file")
+            .arg(&token)
+            .arg("--archive-dir")
+            .arg(dir.join("missions"))
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while std::net::TcpStream::connect(("127.0.0.1", zenoh_port)).is_err() {
+        assert!(
+            Instant::now() < deadline,
+            "the station's router never listened"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let agent = logged_in_agent(&endpoint, file("r1.password", "r1-pw"), "vibrobot").await;
+    drive_r1_through(http_port, &agent, deadline).await;
+    // Another robot's identity, on the station's router, cannot command r1.
+    let args = robot_agent::link::ZenohArgs {
+        mode: Some(robot_agent::link::ZenohMode::Client),
+        connect: vec![endpoint.clone()],
+        no_multicast_scouting: true,
+        zenoh_user: Some("robot-r2".into()),
+        zenoh_password_file: Some(file("r2.password", "r2-pw")),
+        ..Default::default()
+    };
+    let impostor = zenoh::open(args.to_config().unwrap()).await.unwrap();
+    let stop = proto::Command {
+        command_id: 7,
+        station_id: "impostor".into(),
+        kind: proto::CommandKind::Stop,
+    };
+    let replies = impostor
+        .get(proto::keys::robot_command("vibrobot", "r1"))
+        .payload(proto::encode(&stop).unwrap())
+        .timeout(Duration::from_millis(500))
+        .await
+        .unwrap();
+    assert!(
+        replies.recv_async().await.is_err(),
+        "r1 took robot-r2's stop"
+    );
+    assert!(
+        agent.sim.lock().rotor_setpoint_hz() > 5.0,
+        "r1 was stopped by robot-r2"
+    );
+    impostor.close().await.unwrap();
     agent.stop().await;
 }
 
