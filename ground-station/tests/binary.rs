@@ -206,6 +206,43 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
     }
 }
 
+/// An empty folder for one test's files.
+fn scratch_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn write_file(dir: &std::path::Path, name: &str, text: &str) -> std::path::PathBuf {
+    let path = dir.join(name);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn wait_for_port(port: u16, deadline: Instant, what: &str) {
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(Instant::now() < deadline, "{what} never listened");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Client-mode flags that log in to the router at `endpoint` as `user`.
+fn login_args(
+    endpoint: &str,
+    user: &str,
+    password_file: std::path::PathBuf,
+) -> robot_agent::link::ZenohArgs {
+    robot_agent::link::ZenohArgs {
+        mode: Some(robot_agent::link::ZenohMode::Client),
+        connect: vec![endpoint.to_owned()],
+        no_multicast_scouting: true,
+        zenoh_user: Some(user.into()),
+        zenoh_password_file: Some(password_file),
+        ..Default::default()
+    }
+}
+
 /// Kills the child when the test ends, however it ends.
 struct Reaped(std::process::Child);
 
@@ -218,14 +255,8 @@ impl Drop for Reaped {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_site_router_with_logins_and_an_acl_carries_commands() {
-    let dir = std::env::temp_dir().join(format!("gs-site-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let file = |name: &str, text: &str| {
-        let path = dir.join(name);
-        std::fs::write(&path, text).unwrap();
-        path
-    };
+    let dir = scratch_dir("gs-site");
+    let file = |name: &str, text: &str| write_file(&dir, name, text);
     let users = file("users.txt", "station:station-pw\nrobot-r1:r1-pw\n");
     let acl = file(
         "fleet-acl.toml",
@@ -264,21 +295,15 @@ async fn a_site_router_with_logins_and_an_acl_carries_commands() {
             .unwrap(),
     );
     let deadline = Instant::now() + Duration::from_secs(20);
-    while std::net::TcpStream::connect(("127.0.0.1", router_port)).is_err() {
-        assert!(Instant::now() < deadline, "router never listened");
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_for_port(router_port, deadline, "the router");
     let agent = logged_in_agent(&router_endpoint, file("r1.password", "r1-pw"), "site").await;
-    let mut agent_args = robot_agent::link::ZenohArgs {
-        mode: Some(robot_agent::link::ZenohMode::Client),
-        connect: vec![router_endpoint.clone()],
-        no_multicast_scouting: true,
-        zenoh_user: Some("robot-r1".into()),
-        ..Default::default()
-    };
     // The same login with a wrong password is turned away.
-    agent_args.zenoh_password_file = Some(file("wrong.password", "guess"));
-    assert!(zenoh::open(agent_args.to_config().unwrap()).await.is_err());
+    let wrong = login_args(
+        &router_endpoint,
+        "robot-r1",
+        file("wrong.password", "guess"),
+    );
+    assert!(zenoh::open(wrong.to_config().unwrap()).await.is_err());
 
     let http_port = free_port();
     let _station = Reaped(
@@ -353,15 +378,19 @@ async fn logged_in_agent(
     password_file: std::path::PathBuf,
     namespace: &str,
 ) -> robot_agent::sim_agent::SimAgent {
-    let args = robot_agent::link::ZenohArgs {
-        mode: Some(robot_agent::link::ZenohMode::Client),
-        connect: vec![endpoint.to_owned()],
-        no_multicast_scouting: true,
-        zenoh_user: Some("robot-r1".into()),
-        zenoh_password_file: Some(password_file),
-        ..Default::default()
+    let args = login_args(endpoint, "robot-r1", password_file);
+    // The router's port may open a moment before it takes logins.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let session = loop {
+        match zenoh::open(args.to_config().unwrap()).await {
+            Ok(session) => break session,
+            Err(e) if Instant::now() < deadline => {
+                eprintln!("login to {endpoint} failed, retrying: {e}");
+                tokio::time::sleep(Duration::from_millis(200)).await;
+            }
+            Err(e) => panic!("cannot log in to {endpoint}: {e}"),
+        }
     };
-    let session = zenoh::open(args.to_config().unwrap()).await.unwrap();
     robot_agent::sim_agent::SimAgent::spawn_on(
         session,
         namespace,
@@ -373,14 +402,8 @@ async fn logged_in_agent(
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_station_can_be_the_sites_router_and_enforce_the_acl() {
-    let dir = std::env::temp_dir().join(format!("gs-own-router-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let file = |name: &str, text: &str| {
-        let path = dir.join(name);
-        std::fs::write(&path, text).unwrap();
-        path
-    };
+    let dir = scratch_dir("gs-own-router");
+    let file = |name: &str, text: &str| write_file(&dir, name, text);
     let users = file("users.txt", "robot-r1:r1-pw\nrobot-r2:r2-pw\n");
     let acl = file(
         "fleet-acl.toml",
@@ -413,24 +436,11 @@ async fn a_station_can_be_the_sites_router_and_enforce_the_acl() {
             .unwrap(),
     );
     let deadline = Instant::now() + Duration::from_secs(20);
-    while std::net::TcpStream::connect(("127.0.0.1", zenoh_port)).is_err() {
-        assert!(
-            Instant::now() < deadline,
-            "the station's router never listened"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_for_port(zenoh_port, deadline, "the station's router");
     let agent = logged_in_agent(&endpoint, file("r1.password", "r1-pw"), "vibrobot").await;
     drive_r1_through(http_port, &agent, deadline).await;
     // Another robot's identity, on the station's router, cannot command r1.
-    let args = robot_agent::link::ZenohArgs {
-        mode: Some(robot_agent::link::ZenohMode::Client),
-        connect: vec![endpoint.clone()],
-        no_multicast_scouting: true,
-        zenoh_user: Some("robot-r2".into()),
-        zenoh_password_file: Some(file("r2.password", "r2-pw")),
-        ..Default::default()
-    };
+    let args = login_args(&endpoint, "robot-r2", file("r2.password", "r2-pw"));
     let impostor = zenoh::open(args.to_config().unwrap()).await.unwrap();
     let stop = proto::Command {
         command_id: 7,
