@@ -520,13 +520,6 @@ impl Plan {
             .archive_dir
             .clone()
             .unwrap_or_else(|| PathBuf::from("missions"));
-        let (token, token_path) = match &args.token_file {
-            Some(path) => (read_token(path)?, path.clone()),
-            None if !bind.ip().is_loopback() => bail!(
-                "--bind {bind} is reachable from other machines: give the API token explicitly with --token-file"
-            ),
-            None => station_token(&archive_dir)?,
-        };
         let station_id = args
             .station_id
             .clone()
@@ -555,25 +548,7 @@ impl Plan {
                 bail!("--allow-origin {origin:?} must look like https://host[:port]");
             }
         }
-        let viewer_token = args
-            .viewer_token_file
-            .as_deref()
-            .map(read_token)
-            .transpose()?;
-        if viewer_token.as_deref() == Some(token.as_str()) {
-            bail!(
-                "--viewer-token-file holds the station's own token; give viewers a different one"
-            );
-        }
-        let options = StationOptions {
-            namespace: args.zenoh.namespace()?,
-            viewer_token,
-            archive_dir: Some(archive_dir),
-            split,
-            tls,
-            allowed_origins: args.allow_origin.clone(),
-            ..StationOptions::new(station_id, token)
-        };
+        let namespace = args.zenoh.namespace()?;
         // The demo makes its own loopback network.
         let zenoh = match (demo_robots, &args.acl) {
             (Some(_), None) => None,
@@ -585,6 +560,33 @@ impl Plan {
                 bail!("--acl needs --mode router: the station enforces it as the site's router")
             }
             (None, Some(acl)) => Some(router_plan(&args.zenoh, Some(acl))?.0),
+        };
+        let viewer_token = args
+            .viewer_token_file
+            .as_deref()
+            .map(read_token)
+            .transpose()?;
+        // Last, as it may create the token file: bad input must leave nothing behind.
+        let (token, token_path) = match &args.token_file {
+            Some(path) => (read_token(path)?, path.clone()),
+            None if !bind.ip().is_loopback() => bail!(
+                "--bind {bind} is reachable from other machines: give the API token explicitly with --token-file"
+            ),
+            None => station_token(&archive_dir)?,
+        };
+        if viewer_token.as_deref() == Some(token.as_str()) {
+            bail!(
+                "--viewer-token-file holds the station's own token; give viewers a different one"
+            );
+        }
+        let options = StationOptions {
+            namespace,
+            viewer_token,
+            archive_dir: Some(archive_dir),
+            split,
+            tls,
+            allowed_origins: args.allow_origin.clone(),
+            ..StationOptions::new(station_id, token)
         };
         Ok(Plan {
             bind,

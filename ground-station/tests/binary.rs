@@ -186,6 +186,24 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
         assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: {stderr}");
         assert!(stderr.contains(needle), "{args:?}: {stderr}");
     }
+    // Refused input leaves nothing behind: no archive folder, no token file.
+    let untouched = std::env::temp_dir().join(format!("gs-untouched-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&untouched);
+    for bad in [["--namespace", "a b"], ["--allow-origin", "evil"]] {
+        let out = station()
+            .arg("serve")
+            .args(bad)
+            .arg("--archive-dir")
+            .arg(&untouched)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2));
+        assert!(
+            !untouched.exists(),
+            "{bad:?} created {}",
+            untouched.display()
+        );
+    }
     let same = std::env::temp_dir().join(format!("gs-same-token-{}", std::process::id()));
     std::fs::write(&same, "one-token-for-everyone-0123\n").unwrap();
     let out = station()
