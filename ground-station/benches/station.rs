@@ -6,7 +6,8 @@
 //! 2. 100 robots at 50 Hz, published from a separate process (synthetic state
 //!    publishers, not 100 controllers), followed by one WebSocket client on `/ws`:
 //!    telemetry latency publish → WebSocket receipt (target p99 ≤ 10 ms), lost states
-//!    (target zero) and the station process's CPU.
+//!    (target zero) and the station process's CPU. Twice: peer to peer, then with the
+//!    publishers and a second station as clients of a `ground-station router` process.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a failing setup is a bug in the bench
 
 use futures_util::StreamExt;
@@ -45,8 +46,12 @@ fn percentile_us(sorted: &[u64], p: f64) -> f64 {
 
 /// Child process: `robots` state publishers at 50 Hz for `seconds`, stamped with the
 /// Unix time of publication in `t_ns`. Prints how many states each sent.
-async fn publish_robots(endpoint: &str, robots: usize, seconds: f64) {
-    let session = loopback_session(None, Some(endpoint)).await.unwrap();
+async fn publish_robots(endpoint: &str, robots: usize, seconds: f64, client: bool) {
+    let session = if client {
+        open_client(endpoint).await
+    } else {
+        loopback_session(None, Some(endpoint)).await.unwrap()
+    };
     let mut publishers = Vec::new();
     for i in 0..robots {
         publishers.push(
@@ -82,80 +87,46 @@ async fn publish_robots(endpoint: &str, robots: usize, seconds: f64) {
     session.close().await.unwrap();
 }
 
-fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .unwrap();
-    if let Some(at) = args.iter().position(|a| a == "--publish-robots") {
-        let endpoint = args[at + 1].clone();
-        let robots: usize = args[at + 2].parse().unwrap();
-        let seconds: f64 = args[at + 3].parse().unwrap();
-        runtime.block_on(publish_robots(&endpoint, robots, seconds));
-        return;
-    }
-    let quick = args.iter().any(|a| a == "--test");
-    runtime.block_on(bench(quick));
-}
-
-async fn bench(quick: bool) {
-    let hub_endpoint = free_loopback_endpoint().unwrap();
-    let hub = loopback_session(Some(&hub_endpoint), None).await.unwrap();
-    let agent = SimAgent::spawn(&hub_endpoint, NS, "r1", SimConfig::default())
-        .await
-        .unwrap();
-    let station_session = loopback_session(None, Some(&hub_endpoint)).await.unwrap();
+/// A station on `session`, serving HTTP on a free loopback port.
+async fn start_station(session: zenoh::Session, id: &str) -> server::StationHandle {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let options = StationOptions {
         namespace: NS.to_owned(),
         commands_per_s: 1e9,
         command_burst: 1e9,
-        ..StationOptions::new("gs-bench", TOKEN)
+        ..StationOptions::new(id, TOKEN)
     };
     let (ready, handle) = tokio::sync::oneshot::channel();
     tokio::spawn(server::run(
         listener,
-        station_session,
+        session,
         options,
         std::future::pending(),
         Some(ready),
     ));
-    let handle = handle.await.unwrap();
-    while handle.fleet.online("r1") != Some(true) {
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    let base = format!("http://{}/api/v1", handle.local_addr);
+    handle.await.unwrap()
+}
 
-    // 1. Command round trips.
-    let http = reqwest::Client::new();
-    let commands = if quick { 50 } else { 1000 };
-    let mut round_trips = Vec::with_capacity(commands);
-    for i in 0..commands {
-        let speed = if i % 2 == 0 { 0.5 } else { 0.6 };
-        let started = Instant::now();
-        let response = http
-            .post(format!("{base}/robots/r1/command"))
-            .bearer_auth(TOKEN)
-            .body(format!(r#"{{"direction":"forward","speed":{speed}}}"#))
-            .send()
-            .await
-            .unwrap();
-        assert!(response.status().is_success());
-        response.bytes().await.unwrap();
-        round_trips.push(started.elapsed().as_nanos() as u64);
+/// A client-mode session through the router at `endpoint`, retried while it starts.
+async fn open_client(endpoint: &str) -> zenoh::Session {
+    let args = robot_agent::link::ZenohArgs {
+        mode: Some(robot_agent::link::ZenohMode::Client),
+        connect: vec![endpoint.to_owned()],
+        no_multicast_scouting: true,
+        ..Default::default()
+    };
+    for _ in 0..50 {
+        if let Ok(session) = zenoh::open(args.to_config().unwrap()).await {
+            return session;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
     }
-    round_trips.sort_unstable();
-    println!("ground station, loopback, one process");
-    println!(
-        "  HTTP command round trip ({commands}):  p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
-        percentile_us(&round_trips, 0.5) / 1000.0,
-        percentile_us(&round_trips, 0.99) / 1000.0,
-        percentile_us(&round_trips, 1.0) / 1000.0
-    );
-    agent.stop().await;
+    panic!("no router at {endpoint}");
+}
 
-    // 2. 100 robots at 50 Hz from another process, one WebSocket client.
+/// 100 robots at 50 Hz published by a child process on `endpoint` (`mode`: peer or
+/// client), followed by one WebSocket client of the station.
+async fn fleet(handle: &server::StationHandle, endpoint: &str, mode: &str, quick: bool) {
     let robots = 100;
     let seconds = if quick { 3.0 } else { 10.0 };
     let mut request = format!("ws://{}/api/v1/ws", handle.local_addr)
@@ -168,9 +139,10 @@ async fn bench(quick: bool) {
     let child = tokio::process::Command::new(std::env::current_exe().unwrap())
         .args([
             "--publish-robots",
-            &hub_endpoint,
+            endpoint,
             &robots.to_string(),
             &seconds.to_string(),
+            mode,
         ])
         .stdout(std::process::Stdio::piped())
         .spawn()
@@ -254,5 +226,86 @@ async fn bench(quick: bool) {
         percentile_us(&at_feed, 0.5) / 1000.0,
         percentile_us(&at_feed, 0.99) / 1000.0
     );
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    if let Some(at) = args.iter().position(|a| a == "--publish-robots") {
+        let endpoint = args[at + 1].clone();
+        let robots: usize = args[at + 2].parse().unwrap();
+        let seconds: f64 = args[at + 3].parse().unwrap();
+        let client = args.get(at + 4).is_some_and(|mode| mode == "client");
+        runtime.block_on(publish_robots(&endpoint, robots, seconds, client));
+        return;
+    }
+    let quick = args.iter().any(|a| a == "--test");
+    runtime.block_on(bench(quick));
+}
+
+async fn bench(quick: bool) {
+    let hub_endpoint = free_loopback_endpoint().unwrap();
+    let hub = loopback_session(Some(&hub_endpoint), None).await.unwrap();
+    let agent = SimAgent::spawn(&hub_endpoint, NS, "r1", SimConfig::default())
+        .await
+        .unwrap();
+    let station_session = loopback_session(None, Some(&hub_endpoint)).await.unwrap();
+    let handle = start_station(station_session, "gs-bench").await;
+    while handle.fleet.online("r1") != Some(true) {
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let base = format!("http://{}/api/v1", handle.local_addr);
+
+    // 1. Command round trips.
+    let http = reqwest::Client::new();
+    let commands = if quick { 50 } else { 1000 };
+    let mut round_trips = Vec::with_capacity(commands);
+    for i in 0..commands {
+        let speed = if i % 2 == 0 { 0.5 } else { 0.6 };
+        let started = Instant::now();
+        let response = http
+            .post(format!("{base}/robots/r1/command"))
+            .bearer_auth(TOKEN)
+            .body(format!(r#"{{"direction":"forward","speed":{speed}}}"#))
+            .send()
+            .await
+            .unwrap();
+        assert!(response.status().is_success());
+        response.bytes().await.unwrap();
+        round_trips.push(started.elapsed().as_nanos() as u64);
+    }
+    round_trips.sort_unstable();
+    println!("ground station, loopback, one process");
+    println!(
+        "  HTTP command round trip ({commands}):  p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+        percentile_us(&round_trips, 0.5) / 1000.0,
+        percentile_us(&round_trips, 0.99) / 1000.0,
+        percentile_us(&round_trips, 1.0) / 1000.0
+    );
+    agent.stop().await;
+
+    // 2. 100 robots at 50 Hz from another process, one WebSocket client: first peer to
+    //    peer, then all three (publishers, router, station) in their own processes.
+    println!("  peer to peer:");
+    fleet(&handle, &hub_endpoint, "peer", quick).await;
+    let router_endpoint = free_loopback_endpoint().unwrap();
+    let mut router = tokio::process::Command::new(env!("CARGO_BIN_EXE_ground-station"))
+        .args([
+            "router",
+            "--listen",
+            &router_endpoint,
+            "--no-multicast-scouting",
+        ])
+        .stderr(std::process::Stdio::null())
+        .kill_on_drop(true)
+        .spawn()
+        .unwrap();
+    let routed = start_station(open_client(&router_endpoint).await, "gs-routed").await;
+    println!("  through a router process:");
+    fleet(&routed, &router_endpoint, "client", quick).await;
+    let _ = router.kill().await;
     let _ = hub.close().await;
 }
