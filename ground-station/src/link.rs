@@ -23,6 +23,16 @@ pub enum CommandError {
 }
 
 /// The station on Zenoh. Dropping it stops the heartbeat and the subscriptions.
+/// `GET /network`.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct NetworkView {
+    pub station_id: String,
+    pub zid: String,
+    pub namespace: String,
+    pub routers: Vec<String>,
+    pub peers: Vec<String>,
+}
+
 pub struct StationLink {
     session: zenoh::Session,
     namespace: String,
@@ -167,6 +177,23 @@ impl StationLink {
 
     pub fn station_id(&self) -> &str {
         &self.station_id
+    }
+
+    /// Where this station is on the Zenoh network: its own id and the routers and peers
+    /// it has a link to now (sorted), to tell at a glance whether a site router is up.
+    pub async fn network(&self) -> NetworkView {
+        let info = self.session.info();
+        let mut routers: Vec<String> = info.routers_zid().await.map(|z| z.to_string()).collect();
+        let mut peers: Vec<String> = info.peers_zid().await.map(|z| z.to_string()).collect();
+        routers.sort();
+        peers.sort();
+        NetworkView {
+            station_id: self.station_id.clone(),
+            zid: info.zid().await.to_string(),
+            namespace: self.namespace.clone(),
+            routers,
+            peers,
+        }
     }
 
     /// Sends a command and waits for the robot's ack.

@@ -84,6 +84,16 @@ async fn the_fleet_survives_a_router_restart_without_replaying_commands() {
     })
     .await;
 
+    let (status, network) = get(&http, &format!("{}/network", station_a.base)).await;
+    assert_eq!(status, 200, "{network}");
+    let router_zid = router.zid().to_string();
+    assert_eq!(
+        network["routers"],
+        serde_json::json!([router_zid]),
+        "{network}"
+    );
+    assert_eq!(network["station_id"], "gs-a");
+
     router.close().await.unwrap();
     let lost = Instant::now();
     // No heartbeat reaches the robots: both commanded ones stop their motors on their own.
@@ -116,6 +126,8 @@ async fn the_fleet_survives_a_router_restart_without_replaying_commands() {
             .collect()
     };
     let received_before = received();
+    let (_, network) = get(&http, &format!("{}/network", station_a.base)).await;
+    assert_eq!(network["routers"], serde_json::json!([]), "{network}");
     tokio::time::sleep(Duration::from_millis(300)).await;
     assert_eq!(
         received(),
@@ -137,6 +149,12 @@ async fn the_fleet_survives_a_router_restart_without_replaying_commands() {
     )
     .await;
     let resumed_after = back.elapsed();
+    let (_, network) = get(&http, &format!("{}/network", station_b.base)).await;
+    assert_eq!(
+        network["routers"],
+        serde_json::json!([router.zid().to_string()]),
+        "{network}"
+    );
     for station in [&station_a, &station_b] {
         for id in ["r1", "r2"] {
             assert_eq!(mode_of(station, id), Some(Mode::Failsafe), "{id}");

@@ -44,6 +44,12 @@ async fn health() -> Json<serde_json::Value> {
     Json(serde_json::json!({ "status": "ok", "version": env!("CARGO_PKG_VERSION") }))
 }
 
+async fn network(
+    axum::extract::State(app): axum::extract::State<AppState>,
+) -> Json<crate::link::NetworkView> {
+    Json(app.link.network().await)
+}
+
 async fn not_found() -> ApiError {
     ApiError::new(
         axum::http::StatusCode::NOT_FOUND,
@@ -54,6 +60,7 @@ async fn not_found() -> ApiError {
 
 pub fn router(app: AppState) -> Router {
     let protected = Router::new()
+        .route("/network", get(network))
         .route("/robots", get(robots::list))
         .route("/robots/{id}", get(robots::get))
         .route("/robots/{id}/events", get(robots::events))
