@@ -1,0 +1,207 @@
+//! `replay`, `report` and `recover`: the mission archive's command-line tools.
+
+use clap::Args;
+use robot_agent::link::ZenohArgs;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use tracing::info;
+
+#[derive(Debug, Clone, Args)]
+pub struct ReplayArgs {
+    file: PathBuf,
+    /// Playback speed: 2 is twice as fast as recorded
+    #[arg(long, value_name = "R", default_value_t = 1.0)]
+    rate: f64,
+    /// Start again at the end, until Ctrl-C
+    #[arg(long = "loop")]
+    looped: bool,
+    /// Skip this much of the mission
+    #[arg(long, value_name = "S", default_value_t = 0.0)]
+    start_offset_s: f64,
+    /// Replay only this robot
+    #[arg(long, value_name = "ID")]
+    robot: Option<String>,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+/// `recover` runs before logging starts and exits with `mcap recover`'s codes.
+pub fn recover_command(file: &Path, output: Option<&Path>) -> ExitCode {
+    let output = output
+        .map(Path::to_owned)
+        .unwrap_or_else(|| file.with_extension("recovered.mcap"));
+    match ground_station::archive::recover::recover(file, &output) {
+        Ok(r) if r.messages == 0 && r.truncated => {
+            eprintln!(
+                "ground-station: error: nothing recoverable in {}",
+                file.display()
+            );
+            ExitCode::from(1)
+        }
+        Ok(r) => {
+            println!(
+                "{} messages written to {}{}",
+                r.messages,
+                output.display(),
+                if r.truncated {
+                    " (the end of the input was lost)"
+                } else {
+                    ""
+                }
+            );
+            ExitCode::from(if r.truncated { 3 } else { 0 })
+        }
+        Err(e) => {
+            eprintln!("ground-station: error: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+pub fn replay_command(args: ReplayArgs) -> ExitCode {
+    use ground_station::archive::replay::{self, Payload, ReplayControl, ReplayOptions};
+    let fail = |e: String, code: u8| {
+        eprintln!("ground-station: error: {e}");
+        ExitCode::from(code)
+    };
+    if !(args.rate.is_finite() && args.rate > 0.0) {
+        return fail(
+            format!("--rate must be a positive number, got {}", args.rate),
+            2,
+        );
+    }
+    if !(args.start_offset_s.is_finite() && args.start_offset_s >= 0.0) {
+        return fail(
+            format!(
+                "--start-offset-s must be zero or positive, got {}",
+                args.start_offset_s
+            ),
+            2,
+        );
+    }
+    let messages = match replay::load(&args.file, args.robot.as_deref()) {
+        Ok(m) => m,
+        Err(e) => return fail(e, 2),
+    };
+    let (ns, config) = match (args.zenoh.namespace(), args.zenoh.to_config()) {
+        (Ok(ns), Ok(config)) => (format!("{ns}/replay"), config),
+        (Err(e), _) => return fail(e.to_string(), 2),
+        (_, Err(e)) => return fail(e.to_string(), 2),
+    };
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(r) => r,
+        Err(e) => return fail(format!("cannot start the async runtime: {e}"), 1),
+    };
+    let result = runtime.block_on(async move {
+        let session = zenoh::open(config).await.map_err(|e| format!("cannot open the Zenoh session: {}", robot_agent::link::plain_zenoh_error(e)))?;
+        let span_s = messages.last().map_or(0.0, |m| m.offset_ns as f64 * 1e-9);
+        let bar = indicatif::ProgressBar::new((span_s * 10.0).ceil() as u64);
+        if let Ok(style) = indicatif::ProgressStyle::with_template("{bar:40} {msg}") {
+            bar.set_style(style);
+        }
+        let control = std::sync::Arc::new(ReplayControl::default());
+        let stopper = control.clone();
+        tokio::spawn(async move {
+            robot_agent::process::shutdown_signal().await;
+            stopper.stop();
+        });
+        info!(namespace = %ns, rate = args.rate, "replaying {} ({} messages, {:.1} s)", args.file.display(), messages.len(), span_s);
+        let options = ReplayOptions {
+            rate: args.rate,
+            looped: args.looped,
+            start_offset: std::time::Duration::from_secs_f64(args.start_offset_s),
+        };
+        let sent = replay::play(&messages, options, &control, |m| {
+            use zenoh::Wait;
+            let (key, bytes) = match &m.payload {
+                Payload::State(state) => (proto::keys::robot_state(&ns, &m.robot_id), proto::encode(state)),
+                Payload::Event(event) => (proto::keys::robot_events(&ns, &m.robot_id), proto::encode(event)),
+            };
+            if let Ok(bytes) = bytes {
+                if let Err(e) = session.put(key, bytes).wait() {
+                    tracing::warn!("replay publish failed: {e}");
+                }
+            }
+            let at = m.offset_ns as f64 * 1e-9;
+            bar.set_position((at * 10.0) as u64);
+            bar.set_message(format!("{at:.1} / {span_s:.1} s"));
+        })
+        .await;
+        bar.finish_and_clear();
+        info!("replayed {sent} messages");
+        let _ = session.close().await;
+        Ok::<(), String>(())
+    });
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => fail(e, 1),
+    }
+}
+
+pub fn report_command(
+    file: &Path,
+    plot: Option<&Path>,
+    robot: Option<&str>,
+    json: bool,
+) -> ExitCode {
+    use ground_station::archive::report;
+    let (summary, series) = match report::report(file) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("ground-station: error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    if let Some(out) = plot {
+        let chosen = robot
+            .map(str::to_owned)
+            .or_else(|| series.keys().next().cloned());
+        let Some((id, s)) = chosen.and_then(|id| series.get(&id).map(|s| (id, s))) else {
+            eprintln!("ground-station: error: no such robot in {}", file.display());
+            return ExitCode::from(2);
+        };
+        if let Err(e) = report::plot(&id, s, out) {
+            eprintln!("ground-station: error: {e}");
+            return ExitCode::from(1);
+        }
+    }
+    if json {
+        match serde_json::to_string(&summary) {
+            Ok(text) => println!("{text}"),
+            Err(e) => {
+                eprintln!("ground-station: error: {e}");
+                return ExitCode::from(1);
+            }
+        }
+    } else {
+        println!("{}", summary.file);
+        for r in &summary.robots {
+            println!(
+                "robot {}: {} states over {:.1} s",
+                r.robot_id, r.states, r.duration_s
+            );
+            println!(
+                "  distance {:.3} m (path {:.3} m), mean speed {:.4} m/s, max {:.4} m/s",
+                r.distance_m, r.path_length_m, r.mean_speed_m_s, r.max_speed_m_s
+            );
+            println!(
+                "  drive {:.2} Hz vs natural {:.2} Hz (means while driving)",
+                r.mean_drive_freq_hz, r.mean_natural_freq_hz
+            );
+            println!(
+                "  peak transmitted force {:.2} N, back-slip mean {:.2} % max {:.2} %",
+                r.peak_transmitted_force_n,
+                100.0 * r.mean_backslip_ratio,
+                100.0 * r.max_backslip_ratio
+            );
+            println!(
+                "  {} commands, {} failsafe and {} fault events",
+                r.commands, r.failsafe_events, r.fault_events
+            );
+        }
+    }
+    ExitCode::SUCCESS
+}

@@ -1,0 +1,297 @@
+//! `serve` and `demo`: flags, their validation into a `Plan`, and running it.
+
+use anyhow::{bail, Context};
+use clap::Args;
+use ground_station::api::{read_token, station_token};
+use ground_station::server::{self, StationOptions};
+use robot_agent::link::ZenohArgs;
+use robot_agent::sim_agent::{free_loopback_endpoint, loopback_session, SimAgent};
+use serde::Deserialize;
+use sim_backend::SimConfig;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use tracing::info;
+
+#[derive(Debug, Clone, Default, Args, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ServeArgs {
+    /// Address of the HTTP API [default: 127.0.0.1:8080]
+    #[arg(long, value_name = "ADDR")]
+    bind: Option<SocketAddr>,
+    /// Where missions and the generated token live [default: ./missions]
+    #[arg(long, value_name = "DIR")]
+    archive_dir: Option<PathBuf>,
+    /// File holding the API token (required when --bind is not loopback)
+    #[arg(long, value_name = "FILE")]
+    token_file: Option<PathBuf>,
+    /// With --mode router: the fleet access-control file this station's router enforces
+    #[arg(long, value_name = "FLEET-ACL.toml")]
+    acl: Option<PathBuf>,
+    /// File holding a second token that may only watch: GET routes and WebSocket feeds
+    #[arg(long, value_name = "FILE")]
+    viewer_token_file: Option<PathBuf>,
+    /// Serve HTTPS with this PEM certificate (chain); needs --tls-key
+    #[arg(long, value_name = "CERT.pem")]
+    tls_cert: Option<PathBuf>,
+    /// PEM private key of --tls-cert
+    #[arg(long, value_name = "KEY.pem")]
+    tls_key: Option<PathBuf>,
+    /// Web origin, besides the station's own, whose pages may open WebSockets (repeatable)
+    #[arg(long, value_name = "ORIGIN")]
+    allow_origin: Vec<String>,
+    /// This station's id on the network [default: gs-<random>]
+    #[arg(long, value_name = "ID")]
+    station_id: Option<String>,
+    /// Continue a mission in a new file after this many MB of messages
+    #[arg(long, value_name = "MB")]
+    split_size_mb: Option<f64>,
+    /// Continue a mission in a new file after this many seconds
+    #[arg(long, value_name = "S")]
+    split_duration_s: Option<f64>,
+    #[command(flatten)]
+    #[serde(flatten)]
+    zenoh: ZenohArgs,
+    /// TOML file whose keys mirror these flags
+    #[arg(long, value_name = "FILE.toml")]
+    #[serde(skip)]
+    config: Option<PathBuf>,
+    /// (config file only) robots for `demo`
+    #[arg(skip)]
+    robots: Option<usize>,
+}
+
+impl ServeArgs {
+    fn merged(self) -> anyhow::Result<ServeArgs> {
+        let Some(path) = self.config.clone() else {
+            return Ok(self);
+        };
+        let file: ServeArgs =
+            robot_agent::process::read_config(&path).map_err(anyhow::Error::msg)?;
+        let relative = |p: PathBuf| robot_agent::process::relative_to(&path, p);
+        Ok(ServeArgs {
+            bind: self.bind.or(file.bind),
+            archive_dir: self.archive_dir.or(file.archive_dir.map(relative)),
+            token_file: self.token_file.or(file.token_file.map(relative)),
+            viewer_token_file: self
+                .viewer_token_file
+                .or(file.viewer_token_file.map(relative)),
+            acl: self.acl.or(file.acl.map(relative)),
+            tls_cert: self.tls_cert.or(file.tls_cert.map(relative)),
+            tls_key: self.tls_key.or(file.tls_key.map(relative)),
+            allow_origin: if self.allow_origin.is_empty() {
+                file.allow_origin
+            } else {
+                self.allow_origin
+            },
+            station_id: self.station_id.or(file.station_id),
+            split_size_mb: self.split_size_mb.or(file.split_size_mb),
+            split_duration_s: self.split_duration_s.or(file.split_duration_s),
+            zenoh: self.zenoh.or(file.zenoh.paths_relative_to(&path)),
+            config: self.config,
+            robots: self.robots.or(file.robots),
+        })
+    }
+}
+
+/// `serve` or `demo`: validate every flag (exit 2 on a mistake), then run until SIGINT
+/// or SIGTERM.
+pub fn command(args: ServeArgs, demo: Option<Option<usize>>) -> ExitCode {
+    match Plan::new(args, demo) {
+        Ok(plan) => robot_agent::process::run_async("ground-station", plan.run()),
+        Err(e) => {
+            eprintln!("ground-station: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// Everything validated before anything starts.
+struct Plan {
+    bind: SocketAddr,
+    options: StationOptions,
+    token_path: PathBuf,
+    zenoh: Option<zenoh::Config>,
+    demo_robots: Option<usize>,
+}
+
+impl Plan {
+    /// `serve` (no `demo_robots`) or `demo` with that many robots (`None` for the
+    /// default or the config file's).
+    fn new(args: ServeArgs, demo: Option<Option<usize>>) -> anyhow::Result<Plan> {
+        let args = args.merged()?;
+        let demo_robots = match demo {
+            None => None,
+            Some(robots) => {
+                let robots = robots.or(args.robots).unwrap_or(1);
+                if !(1..=1000).contains(&robots) {
+                    bail!("--robots must be between 1 and 1000, got {robots}");
+                }
+                Some(robots)
+            }
+        };
+        let bind = args
+            .bind
+            .unwrap_or(SocketAddr::from(([127, 0, 0, 1], 8080)));
+        let archive_dir = args
+            .archive_dir
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("missions"));
+        let station_id = args
+            .station_id
+            .clone()
+            .unwrap_or_else(|| format!("gs-{:08x}", rand::random::<u32>()));
+        if !proto::keys::is_valid_id(&station_id) {
+            bail!("--station-id {station_id:?} may only contain letters, digits, '-', '_' and '.'");
+        }
+        let positive = |name: &str, v: Option<f64>| match v {
+            Some(v) if !(v.is_finite() && v > 0.0) => {
+                bail!("--{name} must be a positive number, got {v}")
+            }
+            _ => Ok(v),
+        };
+        let split = ground_station::archive::Split {
+            max_bytes: positive("split-size-mb", args.split_size_mb)?.map(|mb| (mb * 1e6) as u64),
+            max_duration: positive("split-duration-s", args.split_duration_s)?
+                .map(std::time::Duration::from_secs_f64),
+        };
+        let tls = match (&args.tls_cert, &args.tls_key) {
+            (Some(cert), Some(key)) => Some(ground_station::tls::server_config(cert, key)?),
+            (None, None) => None,
+            _ => bail!("--tls-cert and --tls-key go together"),
+        };
+        for origin in &args.allow_origin {
+            if !(origin.starts_with("https://") || origin.starts_with("http://")) {
+                bail!("--allow-origin {origin:?} must look like https://host[:port]");
+            }
+        }
+        let namespace = args.zenoh.namespace()?;
+        // The demo makes its own loopback network.
+        let zenoh = match (demo_robots, &args.acl) {
+            (Some(_), None) => None,
+            (Some(_), Some(_)) => {
+                bail!("--acl is for a station that is the site's router, not the demo")
+            }
+            (None, None) => Some(args.zenoh.to_config()?),
+            (None, Some(_)) if args.zenoh.mode != Some(robot_agent::link::ZenohMode::Router) => {
+                bail!("--acl needs --mode router: the station enforces it as the site's router")
+            }
+            (None, Some(acl)) => Some(crate::router::plan(&args.zenoh, Some(acl))?.0),
+        };
+        let viewer_token = args
+            .viewer_token_file
+            .as_deref()
+            .map(read_token)
+            .transpose()?;
+        // Last, as it may create the token file: bad input must leave nothing behind.
+        let (token, token_path) = match &args.token_file {
+            Some(path) => (read_token(path)?, path.clone()),
+            None if !bind.ip().is_loopback() => bail!(
+                "--bind {bind} is reachable from other machines: give the API token explicitly with --token-file"
+            ),
+            None => station_token(&archive_dir)?,
+        };
+        if viewer_token.as_deref() == Some(token.as_str()) {
+            bail!(
+                "--viewer-token-file holds the station's own token; give viewers a different one"
+            );
+        }
+        let options = StationOptions {
+            namespace,
+            viewer_token,
+            archive_dir: Some(archive_dir),
+            split,
+            tls,
+            allowed_origins: args.allow_origin.clone(),
+            ..StationOptions::new(station_id, token)
+        };
+        Ok(Plan {
+            bind,
+            options,
+            token_path,
+            zenoh,
+            demo_robots,
+        })
+    }
+
+    async fn run(self) -> anyhow::Result<()> {
+        let listener = tokio::net::TcpListener::bind(self.bind)
+            .await
+            .with_context(|| format!("cannot listen on {}", self.bind))?;
+        info!("API token in {}", self.token_path.display());
+        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let mut agents = Vec::new();
+        let session = match (self.zenoh, self.demo_robots) {
+            (Some(config), _) => zenoh::open(config).await.map_err(|e| {
+                anyhow::anyhow!(
+                    "cannot open the Zenoh session: {}",
+                    robot_agent::link::plain_zenoh_error(e)
+                )
+            })?,
+            (None, robots) => {
+                let endpoint = free_loopback_endpoint()?;
+                let hub = loopback_session(Some(&endpoint), None).await?;
+                for i in 1..=robots.unwrap_or(1) {
+                    let id = format!("r{i}");
+                    agents.push(
+                        SimAgent::spawn(
+                            &endpoint,
+                            &self.options.namespace,
+                            &id,
+                            SimConfig::default(),
+                        )
+                        .await?,
+                    );
+                }
+                print_welcome(
+                    &self.bind,
+                    self.options.tls.is_some(),
+                    &self.token_path,
+                    agents.len(),
+                );
+                hub
+            }
+        };
+        let station = tokio::spawn(server::run(
+            listener,
+            session.clone(),
+            self.options,
+            async {
+                let _ = stop_rx.await;
+            },
+            None,
+        ));
+        robot_agent::process::shutdown_signal().await;
+        // Motors first: the agents stop their rotors before the station goes.
+        for agent in agents {
+            agent.stop().await;
+        }
+        let _ = stop_tx.send(());
+        station.await.context("station task")??;
+        let _ = session.close().await;
+        Ok(())
+    }
+}
+
+fn print_welcome(bind: &SocketAddr, https: bool, token_path: &Path, robots: usize) {
+    let scheme = if https { "https" } else { "http" };
+    let base = format!("{scheme}://{bind}/api/v1");
+    let auth = format!(
+        "-H \"Authorization: Bearer $(cat {})\"",
+        token_path.display()
+    );
+    println!("vibrobot demo: ground station with {robots} simulated robot(s) r1..r{robots}");
+    println!("API token: {}", token_path.display());
+    if https {
+        println!("HTTPS: give curl the certificate's authority with --cacert CA.pem (a self-signed certificate is its own)");
+    }
+    println!();
+    println!("  curl {base}/health");
+    println!("  curl {auth} {base}/robots");
+    println!("  curl {auth} -X POST {base}/robots/r1/command -H 'Content-Type: application/json' -d '{{\"direction\":\"forward\",\"speed\":0.8}}'");
+    println!("  curl {auth} {base}/robots/r1");
+    println!("  curl {auth} -X POST {base}/robots/r1/command -H 'Content-Type: application/json' -d '{{\"direction\":\"reverse\",\"speed\":0.5}}'");
+    println!("  curl {auth} -X POST {base}/robots/r1/stop");
+    println!();
+    println!("Ctrl-C stops the robots, then the station.");
+}
