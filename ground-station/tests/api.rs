@@ -310,12 +310,16 @@ async fn a_slow_websocket_client_loses_frames_and_is_told_while_a_fast_one_gets_
     let burst = 20_000u64;
     let fast_reader = tokio::spawn(async move {
         let mut count = 0u64;
-        while count < burst {
+        // r1's own states keep the socket busy, so a lost burst frame must not leave this
+        // waiting forever: stop once no burst frame came for 5 s.
+        let mut last_burst = Instant::now();
+        while count < burst && last_burst.elapsed() < Duration::from_secs(5) {
             match tokio::time::timeout(Duration::from_secs(10), fast.next()).await {
                 Ok(Some(Ok(Message::Text(text)))) => {
                     let frame: Value = serde_json::from_str(&text).unwrap();
                     if frame["robot_id"] == "burst" && frame["type"] == "state" {
                         count += 1;
+                        last_burst = Instant::now();
                     }
                     assert_ne!(frame["type"], "dropped", "the fast client lost frames");
                 }
@@ -405,7 +409,12 @@ async fn a_viewer_token_watches_but_never_commands() {
     let command = r#"{"type":"command","robot_id":"r1","direction":"forward","speed":1.0}"#;
     socket.send(Message::Text(command.into())).await.unwrap();
     let (mut states, mut refused) = (0, false);
+    let deadline = Instant::now() + WAIT;
     while !(refused && states > 5) {
+        assert!(
+            Instant::now() < deadline,
+            "no refusal within {WAIT:?} ({states} states)"
+        );
         let message = tokio::time::timeout(WAIT, socket.next())
             .await
             .unwrap()
