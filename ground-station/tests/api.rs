@@ -5,7 +5,7 @@ mod rig;
 
 use futures_util::{SinkExt, StreamExt};
 use reqwest::StatusCode;
-use rig::{get, post, Rig, TestStation, TOKEN, WAIT};
+use rig::{get, next_json_frame, post, Rig, TestStation, TOKEN, WAIT};
 use serde_json::Value;
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
@@ -202,15 +202,7 @@ async fn a_websocket_client_follows_the_state_and_commands() {
     let (mut states, mut acked, mut last_seq) = (0u32, false, None::<u64>);
     let mut gaps = 0;
     while started.elapsed() < Duration::from_secs(3) {
-        let message = tokio::time::timeout(WAIT, socket.next())
-            .await
-            .unwrap()
-            .unwrap()
-            .unwrap();
-        let Message::Text(text) = message else {
-            continue;
-        };
-        let frame: Value = serde_json::from_str(&text).unwrap();
+        let frame = next_json_frame(&mut socket).await;
         match frame["type"].as_str().unwrap() {
             "state" => {
                 assert_eq!(frame["robot_id"], "r1");
@@ -415,15 +407,7 @@ async fn a_viewer_token_watches_but_never_commands() {
             Instant::now() < deadline,
             "no refusal within {WAIT:?} ({states} states)"
         );
-        let message = tokio::time::timeout(WAIT, socket.next())
-            .await
-            .unwrap()
-            .unwrap()
-            .unwrap();
-        let Message::Text(text) = message else {
-            continue;
-        };
-        let frame: Value = serde_json::from_str(&text).unwrap();
+        let frame = next_json_frame(&mut socket).await;
         match frame["type"].as_str().unwrap() {
             "state" => states += 1,
             "error" => {

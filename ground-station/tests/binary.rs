@@ -1,6 +1,9 @@
 //! The `ground-station` program as a new user runs it.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod rig;
+
+use rig::{get_as, post_as};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -58,15 +61,7 @@ async fn demo_starts_serves_drives_and_stops_cleanly() {
     }
     // Both robots appear.
     let robots = loop {
-        let robots: serde_json::Value = http
-            .get(format!("{base}/robots"))
-            .bearer_auth(&token)
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let (_, robots) = get_as(&http, &format!("{base}/robots"), &token).await;
         if robots
             .as_array()
             .unwrap()
@@ -81,27 +76,16 @@ async fn demo_starts_serves_drives_and_stops_cleanly() {
         tokio::time::sleep(Duration::from_millis(100)).await;
     };
     assert_eq!(robots[0]["id"], "r1");
-    let ack: serde_json::Value = http
-        .post(format!("{base}/robots/r2/command"))
-        .bearer_auth(&token)
-        .body(r#"{"direction":"forward","speed":0.7}"#)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let (_, ack) = post_as(
+        &http,
+        &format!("{base}/robots/r2/command"),
+        &token,
+        r#"{"direction":"forward","speed":0.7}"#,
+    )
+    .await;
     assert_eq!(ack["result"], "accepted", "{ack}");
     tokio::time::sleep(Duration::from_secs(2)).await;
-    let robot: serde_json::Value = http
-        .get(format!("{base}/robots/r2"))
-        .bearer_auth(&token)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let (_, robot) = get_as(&http, &format!("{base}/robots/r2"), &token).await;
     assert!(
         robot["state"]["odometry_m"].as_f64().unwrap() > 0.05,
         "{robot}"
@@ -351,13 +335,14 @@ async fn drive_r1_through(
 ) {
     let base = format!("http://127.0.0.1:{http_port}/api/v1");
     let http = reqwest::Client::new();
+    // The station may still be starting: connection errors count as "not yet".
     let online = loop {
-        if let Ok(response) = http
+        let response = http
             .get(format!("{base}/robots/r1"))
             .bearer_auth(SITE_TOKEN)
             .send()
-            .await
-        {
+            .await;
+        if let Ok(response) = response {
             let robot: serde_json::Value = response.json().await.unwrap_or_default();
             if robot["online"] == true && !robot["state"].is_null() {
                 break robot;
@@ -370,17 +355,13 @@ async fn drive_r1_through(
         tokio::time::sleep(Duration::from_millis(100)).await;
     };
     assert_eq!(online["state"]["backend"], "sim");
-    let ack: serde_json::Value = http
-        .post(format!("{base}/robots/r1/command"))
-        .bearer_auth(SITE_TOKEN)
-        .header("content-type", "application/json")
-        .body(r#"{"direction":"forward","speed":0.7}"#)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let (_, ack) = post_as(
+        &http,
+        &format!("{base}/robots/r1/command"),
+        SITE_TOKEN,
+        r#"{"direction":"forward","speed":0.7}"#,
+    )
+    .await;
     assert_eq!(ack["result"], "accepted", "{ack}");
     while agent.sim.lock().rotor_setpoint_hz() < 5.0 {
         assert!(Instant::now() < deadline, "r1 never drove");

@@ -166,12 +166,7 @@ async fn browsers_authenticate_websockets_by_subprotocol_or_query_from_allowed_o
     .await
     .unwrap();
     assert_eq!(response.headers()["sec-websocket-protocol"], "vibrobot.v1");
-    let frame = tokio::time::timeout(WAIT, socket.next())
-        .await
-        .unwrap()
-        .unwrap()
-        .unwrap();
-    let frame: serde_json::Value = serde_json::from_str(frame.to_text().unwrap()).unwrap();
+    let frame = next_json_frame(&mut socket).await;
     assert_eq!(frame["robot_id"], "r1");
     // Only the token protocol offered: it is echoed, as browsers require an answer.
     let (_, response) = open_wss(

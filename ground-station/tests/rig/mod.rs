@@ -143,9 +143,23 @@ impl Rig {
 
 /// `POST` with the token; returns status and JSON body.
 pub async fn post(http: &reqwest::Client, url: &str, body: &str) -> (StatusCode, Value) {
+    post_as(http, url, TOKEN, body).await
+}
+
+pub async fn get(http: &reqwest::Client, url: &str) -> (StatusCode, Value) {
+    get_as(http, url, TOKEN).await
+}
+
+/// `POST` with `token`; returns status and JSON body (`null` if not JSON).
+pub async fn post_as(
+    http: &reqwest::Client,
+    url: &str,
+    token: &str,
+    body: &str,
+) -> (StatusCode, Value) {
     let response = http
         .post(url)
-        .bearer_auth(TOKEN)
+        .bearer_auth(token)
         .header("content-type", "application/json")
         .body(body.to_owned())
         .send()
@@ -155,10 +169,34 @@ pub async fn post(http: &reqwest::Client, url: &str, body: &str) -> (StatusCode,
     (status, response.json().await.unwrap_or(Value::Null))
 }
 
-pub async fn get(http: &reqwest::Client, url: &str) -> (StatusCode, Value) {
-    let response = http.get(url).bearer_auth(TOKEN).send().await.unwrap();
+pub async fn get_as(http: &reqwest::Client, url: &str, token: &str) -> (StatusCode, Value) {
+    let response = http.get(url).bearer_auth(token).send().await.unwrap();
     let status = response.status();
     (status, response.json().await.unwrap_or(Value::Null))
+}
+
+/// The next text frame of a WebSocket as JSON, skipping pings and the like; fails after
+/// `WAIT` without one.
+pub async fn next_json_frame<S>(socket: &mut S) -> Value
+where
+    S: futures_util::Stream<
+            Item = Result<
+                tokio_tungstenite::tungstenite::Message,
+                tokio_tungstenite::tungstenite::Error,
+            >,
+        > + Unpin,
+{
+    use futures_util::StreamExt;
+    loop {
+        let message = tokio::time::timeout(WAIT, socket.next())
+            .await
+            .expect("no WebSocket frame in time")
+            .expect("the WebSocket closed")
+            .expect("WebSocket error");
+        if let tokio_tungstenite::tungstenite::Message::Text(text) = message {
+            return serde_json::from_str(&text).unwrap();
+        }
+    }
 }
 
 /// A client-mode session through the router at `router`, with `tune` adding TLS or a login.
