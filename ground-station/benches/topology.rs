@@ -9,7 +9,7 @@
 //! congestion control, so none may be dropped), messages per second received.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a failing setup is a bug in the bench
 
-#[path = "../tests/rig/pki.rs"]
+#[path = "../tests/integration/rig/pki.rs"]
 #[allow(dead_code)]
 mod pki;
 

@@ -1,13 +1,10 @@
 //! Replaying archived missions: at a rate, over Zenoh and into the station's WebSocket view.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod rig;
-
+use crate::rig::{post, Rig, TOKEN, WAIT};
 use futures_util::StreamExt;
 use ground_station::archive::replay::{self, Payload, ReplayControl, ReplayOptions};
 use proto::{keys, State};
 use reqwest::StatusCode;
-use rig::{post, Rig, TOKEN, WAIT};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;

@@ -1,12 +1,9 @@
 //! The mission archive: what was published is what the MCAP file holds, crashes lose at
 //! most about a second, and standard readers (the mcap crate) open the files.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod rig;
-
+use crate::rig::{self, get, post, Rig, WAIT};
 use proto::{keys, State};
 use reqwest::StatusCode;
-use rig::{get, post, Rig, WAIT};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};

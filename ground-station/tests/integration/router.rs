@@ -1,10 +1,8 @@
 //! A site router between the fleet and its stations: two stations and three agents in
 //! client mode; the router goes away and comes back.
 
-mod rig;
-
+use crate::rig::*;
 use proto::Mode;
-use rig::*;
 use robot_agent::sim_agent::{free_loopback_endpoint, SimAgent};
 use sim_backend::SimConfig;
 use std::time::{Duration, Instant};

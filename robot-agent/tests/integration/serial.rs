@@ -1,10 +1,6 @@
 //! The serial backend against the emulated motor board, over a real pseudo-terminal.
-#![cfg(unix)]
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
-
-use common::{free_port, Station};
+use crate::common::{free_port, Station};
 use proto::{AckResult, CommandKind, Direction, EventKind, Mode};
 use robot_agent::backend::{Backend, SerialBackend, SimBackend};
 use robot_agent::control::{Controller, ControllerConfig};

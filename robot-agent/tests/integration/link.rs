@@ -1,9 +1,6 @@
 //! The agent on real Zenoh sessions over loopback TCP, multicast scouting off.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
-
-use common::{Agent, Station, WAIT};
+use crate::common::{Agent, Station, WAIT};
 use proto::{keys, AckResult, CommandKind, Direction, Event, EventKind, Mode, State};
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};

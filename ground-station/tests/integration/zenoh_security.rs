@@ -1,13 +1,10 @@
 //! Encrypted and authenticated Zenoh links through a site router, and the fleet's access
 //! control: certificates are made per test, every refusal is checked beside an
 //! acceptance so that a dead link cannot pass for a refused one.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod rig;
-
+use crate::rig::pki::{temp_dir, TestCa};
+use crate::rig::{self, *};
 use proto::{Command, CommandKind, Direction, State};
-use rig::pki::{temp_dir, TestCa};
-use rig::*;
 use robot_agent::link::{FleetAcl, ZenohArgs};
 use robot_agent::sim_agent::{free_loopback_endpoint, SimAgent};
 use sim_backend::SimConfig;

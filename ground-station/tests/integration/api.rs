@@ -1,11 +1,8 @@
 //! The station end to end: HTTP and WebSocket in, simulated robots moving out.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod rig;
-
+use crate::rig::{get, next_json_frame, post, Rig, TestStation, TOKEN, WAIT};
 use futures_util::{SinkExt, StreamExt};
 use reqwest::StatusCode;
-use rig::{get, next_json_frame, post, Rig, TestStation, TOKEN, WAIT};
 use serde_json::Value;
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;

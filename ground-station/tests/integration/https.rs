@@ -1,12 +1,9 @@
 //! HTTPS and browser-style WebSocket authentication: a certificate made for the test,
 //! the token as a subprotocol or a query parameter, and the Origin check.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod rig;
-
+use crate::rig::pki::{temp_dir, TestCa};
+use crate::rig::*;
 use futures_util::StreamExt;
-use rig::pki::{temp_dir, TestCa};
-use rig::*;
 use robot_agent::sim_agent::{free_loopback_endpoint, loopback_session, SimAgent};
 use sim_backend::SimConfig;
 use std::sync::Arc;

@@ -1,9 +1,6 @@
 //! The `robot-agent` program as a user runs it.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
-
-use common::{free_port, Station, WAIT};
+use crate::common::{free_port, Station, WAIT};
 use proto::{keys, AckResult, CommandKind, Direction, Mode, State};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

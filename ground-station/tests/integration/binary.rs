@@ -1,9 +1,6 @@
 //! The `ground-station` program as a new user runs it.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod rig;
-
-use rig::{get_as, post_as};
+use crate::rig::{get_as, post_as};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 

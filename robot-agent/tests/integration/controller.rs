@@ -1,5 +1,4 @@
 //! The resonance controller on the simulator, on a virtual clock.
-#![allow(clippy::unwrap_used)]
 
 use proto::{CommandKind, Direction, Mode};
 use robot_agent::backend::{SimBackend, SimHandle};
