@@ -70,14 +70,14 @@ struct Security {
     ca: PathBuf,
     router_cert: pki::Identity,
     users: PathBuf,
-    dir: PathBuf,
+    dir: tempfile::TempDir,
 }
 
 fn security() -> Security {
     let dir = pki::temp_dir("bench-topology");
-    let ca = pki::TestCa::new(&dir, "site");
+    let ca = pki::TestCa::new(dir.path(), "site");
     let router_cert = ca.issue("router");
-    let users = dir.join("users.txt");
+    let users = dir.path().join("users.txt");
     std::fs::write(&users, "station:station-pw\nrobot-r1:r1-pw\n").unwrap();
     Security {
         ca: ca.cert_path.clone(),
@@ -127,8 +127,13 @@ async fn via_router(tls: bool, locked: bool, security: &Security) -> Topology {
     let mut robot_args = client.clone();
     let mut station_args = client;
     if locked {
-        login(&security.dir, &mut robot_args, "robot-r1", "r1-pw");
-        login(&security.dir, &mut station_args, "station", "station-pw");
+        login(security.dir.path(), &mut robot_args, "robot-r1", "r1-pw");
+        login(
+            security.dir.path(),
+            &mut station_args,
+            "station",
+            "station-pw",
+        );
     }
     Topology {
         name: match (tls, locked) {

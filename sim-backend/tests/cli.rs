@@ -1,7 +1,6 @@
 //! `vibrosim` as a user runs it: real processes, real files.
 #![allow(clippy::unwrap_used)]
 
-use std::path::PathBuf;
 use std::process::{Command, Output};
 
 fn vibrosim(args: &[&str]) -> Output {
@@ -20,10 +19,12 @@ fn json(output: &Output) -> serde_json::Value {
     serde_json::from_slice(&output.stdout).unwrap()
 }
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("vibrosim-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+/// A folder for one test's files, removed when dropped.
+fn scratch() -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix("vibrosim-cli-")
+        .tempdir()
+        .unwrap()
 }
 
 #[test]
@@ -79,7 +80,8 @@ fn tow_and_table1_print_json() {
 
 #[test]
 fn sweep_writes_csv_and_png() {
-    let (csv, png) = (scratch("sweep.csv"), scratch("sweep.png"));
+    let dir = scratch();
+    let (csv, png) = (dir.path().join("sweep.csv"), dir.path().join("sweep.png"));
     let out = vibrosim(&[
         "sweep",
         "--from-hz",
@@ -119,13 +121,14 @@ fn sweep_writes_csv_and_png() {
 
 #[test]
 fn a_config_file_supplies_flags() {
-    let robot = scratch("robot.toml");
+    let dir = scratch();
+    let robot = dir.path().join("robot.toml");
     std::fs::write(
         &robot,
         "[robot]\noscillating_mass_kg = 1.6\nchassis_mass_kg = 1.52\n",
     )
     .unwrap();
-    let config = scratch("vibrosim.toml");
+    let config = dir.path().join("vibrosim.toml");
     std::fs::write(
         &config,
         format!(
@@ -148,9 +151,10 @@ fn a_config_file_supplies_flags() {
 
 #[test]
 fn bad_input_is_one_line_and_exit_code_2() {
-    let bad_robot = scratch("bad.toml");
+    let dir = scratch();
+    let bad_robot = dir.path().join("bad.toml");
     std::fs::write(&bad_robot, "[robot]\noscillating_mass_kg = -1.0\n").unwrap();
-    let bad_surface = scratch("slippery.toml");
+    let bad_surface = dir.path().join("slippery.toml");
     std::fs::write(&bad_surface, "[surface]\nmu_kinetic = 0.9\n").unwrap();
     let cases: [(Vec<&str>, &str); 6] = [
         (

@@ -248,8 +248,8 @@ mod tests {
 
     #[test]
     fn the_generated_token_file_is_private_and_reused() {
-        let dir = std::env::temp_dir().join(format!("gs-token-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
+        let scratch = tempfile::tempdir().unwrap();
+        let dir = scratch.path().join("missions");
         let (token, path) = station_token(&dir).unwrap();
         assert_eq!(token.len(), 64);
         #[cfg(unix)]

@@ -339,8 +339,8 @@ mod tests {
 
     #[test]
     fn missions_split_by_size_into_whole_files() {
-        let dir = std::env::temp_dir().join(format!("gs-split-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
+        let scratch = tempfile::tempdir().unwrap();
+        let dir = scratch.path().join("missions");
         let split = Split {
             max_bytes: Some(40_000),
             max_duration: None,

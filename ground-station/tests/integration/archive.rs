@@ -9,10 +9,12 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("gs-archive-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
+/// A folder for one test's archive, removed (with the folder itself) when dropped.
+fn scratch(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("gs-archive-{name}-"))
+        .tempdir()
+        .unwrap()
 }
 
 /// Messages per topic, in file order: (log_time, publish_time, JSON).
@@ -35,7 +37,8 @@ fn read_mcap(path: &Path) -> BTreeMap<String, Vec<(u64, u64, serde_json::Value)>
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_archive_holds_exactly_what_was_published() {
-    let dir = scratch("match");
+    let folder = scratch("match");
+    let dir = folder.path().to_path_buf();
     let archive_dir = dir.clone();
     let rig = Rig::start_with("t-arch", 1, move |o| o.archive_dir = Some(archive_dir)).await;
     // Watch r1's states the way any Zenoh subscriber would.
@@ -196,7 +199,8 @@ fn free_port() -> u16 {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_leaves_a_fully_indexed_file() {
-    let dir = scratch("term");
+    let folder = scratch("term");
+    let dir = folder.path().to_path_buf();
     let port = free_port();
     let mut station = start_demo(&dir, port);
     drive_demo(port, &dir).await;
@@ -222,7 +226,8 @@ async fn sigterm_leaves_a_fully_indexed_file() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigkill_loses_at_most_about_a_second_and_recover_makes_it_whole() {
-    let dir = scratch("kill");
+    let folder = scratch("kill");
+    let dir = folder.path().to_path_buf();
     let port = free_port();
     let mut station = start_demo(&dir, port);
     drive_demo(port, &dir).await;
@@ -274,7 +279,8 @@ async fn sigkill_loses_at_most_about_a_second_and_recover_makes_it_whole() {
 
 #[test]
 fn recover_reports_nothing_recoverable_with_exit_code_1() {
-    let dir = scratch("garbage");
+    let folder = scratch("garbage");
+    let dir = folder.path().to_path_buf();
     std::fs::create_dir_all(&dir).unwrap();
     let junk = dir.join("junk.mcap");
     std::fs::write(&junk, b"not an mcap file at all").unwrap();
@@ -289,7 +295,8 @@ fn recover_reports_nothing_recoverable_with_exit_code_1() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_report_matches_the_recorded_data() {
-    let dir = scratch("report");
+    let folder = scratch("report");
+    let dir = folder.path().to_path_buf();
     let archive_dir = dir.clone();
     let rig = Rig::start_with("t-report", 1, move |o| o.archive_dir = Some(archive_dir)).await;
     // Another station commands and then dies: the recording station sees the failsafe.

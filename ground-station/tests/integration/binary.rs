@@ -18,8 +18,8 @@ fn free_port() -> u16 {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn demo_starts_serves_drives_and_stops_cleanly() {
-    let dir = std::env::temp_dir().join(format!("gs-demo-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let scratch = scratch_dir("gs-demo");
+    let dir = scratch.path().join("missions");
     let port = free_port();
     let mut child = station()
         .args([
@@ -168,8 +168,8 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
         assert!(stderr.contains(needle), "{args:?}: {stderr}");
     }
     // Refused input leaves nothing behind: no archive folder, no token file.
-    let untouched = std::env::temp_dir().join(format!("gs-untouched-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&untouched);
+    let scratch = scratch_dir("gs-untouched");
+    let untouched = scratch.path().join("missions");
     for bad in [["--namespace", "a b"], ["--allow-origin", "evil"]] {
         let out = station()
             .arg("serve")
@@ -185,7 +185,7 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
             untouched.display()
         );
     }
-    let same = std::env::temp_dir().join(format!("gs-same-token-{}", std::process::id()));
+    let same = scratch.path().join("same-token");
     std::fs::write(&same, "one-token-for-everyone-0123\n").unwrap();
     let out = station()
         .arg("serve")
@@ -205,12 +205,12 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
     }
 }
 
-/// An empty folder for one test's files.
-fn scratch_dir(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// An empty folder for one test's files, removed when dropped.
+fn scratch_dir(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("{name}-"))
+        .tempdir()
+        .unwrap()
 }
 
 fn write_file(dir: &std::path::Path, name: &str, text: &str) -> std::path::PathBuf {
@@ -254,8 +254,9 @@ impl Drop for Reaped {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_site_router_with_logins_and_an_acl_carries_commands() {
-    let dir = scratch_dir("gs-site");
-    let file = |name: &str, text: &str| write_file(&dir, name, text);
+    let scratch = scratch_dir("gs-site");
+    let dir = scratch.path();
+    let file = |name: &str, text: &str| write_file(dir, name, text);
     let users = file("users.txt", "station:station-pw\nrobot-r1:r1-pw\n");
     let acl = file(
         "fleet-acl.toml",
@@ -398,8 +399,9 @@ async fn logged_in_agent(
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_station_can_be_the_sites_router_and_enforce_the_acl() {
-    let dir = scratch_dir("gs-own-router");
-    let file = |name: &str, text: &str| write_file(&dir, name, text);
+    let scratch = scratch_dir("gs-own-router");
+    let dir = scratch.path();
+    let file = |name: &str, text: &str| write_file(dir, name, text);
     let users = file("users.txt", "robot-r1:r1-pw\nrobot-r2:r2-pw\n");
     let acl = file(
         "fleet-acl.toml",
@@ -462,7 +464,7 @@ async fn a_station_can_be_the_sites_router_and_enforce_the_acl() {
 }
 
 /// The TOML examples of `docs/deployment.md`, found by a line each contains.
-fn deployment_example(marker: &str) -> std::path::PathBuf {
+fn deployment_example(marker: &str) -> tempfile::NamedTempFile {
     let doc = std::fs::read_to_string(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../docs/deployment.md"
@@ -474,19 +476,19 @@ fn deployment_example(marker: &str) -> std::path::PathBuf {
         .filter_map(|rest| rest.split("```").next())
         .find(|block| block.contains(marker))
         .unwrap_or_else(|| panic!("no TOML example with {marker:?}"));
-    let path = std::env::temp_dir().join(format!(
-        "deployment-{}-{}.toml",
-        std::process::id(),
-        marker.len()
-    ));
-    std::fs::write(&path, block).unwrap();
-    path
+    let file = tempfile::Builder::new()
+        .prefix("deployment-")
+        .suffix(".toml")
+        .tempfile()
+        .unwrap();
+    std::fs::write(file.path(), block).unwrap();
+    file
 }
 
 #[test]
 fn the_deployment_guide_examples_are_understood() {
     let acl = deployment_example("identify_by");
-    let out = station().arg("acl").arg(&acl).output().unwrap();
+    let out = station().arg("acl").arg(acl.path()).output().unwrap();
     assert!(
         out.status.success(),
         "{}",
@@ -499,7 +501,7 @@ fn the_deployment_guide_examples_are_understood() {
     let out = station()
         .arg("serve")
         .arg("--config")
-        .arg(&serve)
+        .arg(serve.path())
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);

@@ -16,11 +16,12 @@ struct SecureStation {
     agent: SimAgent,
     ca: TestCa,
     port: u16,
+    _files: tempfile::TempDir,
 }
 
 async fn start(test: &str) -> SecureStation {
-    let dir = temp_dir(test);
-    let ca = TestCa::new(&dir, "site");
+    let files = temp_dir(test);
+    let ca = TestCa::new(files.path(), "site");
     let identity = ca.issue("station");
     let tls = ground_station::tls::server_config(&identity.cert_path, &identity.key_path).unwrap();
     let hub_endpoint = free_loopback_endpoint().unwrap();
@@ -40,6 +41,7 @@ async fn start(test: &str) -> SecureStation {
         agent,
         ca,
         port,
+        _files: files,
     }
 }
 

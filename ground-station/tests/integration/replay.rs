@@ -10,10 +10,14 @@ use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use tokio_tungstenite::tungstenite::Message;
 
-/// A rig whose station recorded `seconds` of r1 driving; returns it and the mission file.
-async fn recorded_mission(ns: &str, seconds: u64) -> (Rig, PathBuf) {
-    let dir = std::env::temp_dir().join(format!("gs-replay-{ns}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+/// A rig whose station recorded `seconds` of r1 driving; returns it, the mission file and
+/// the folder that holds it (removed when dropped).
+async fn recorded_mission(ns: &str, seconds: u64) -> (Rig, PathBuf, tempfile::TempDir) {
+    let folder = tempfile::Builder::new()
+        .prefix(&format!("gs-replay-{ns}-"))
+        .tempdir()
+        .unwrap();
+    let dir = folder.path().to_path_buf();
     let archive_dir = dir.clone();
     let rig = Rig::start_with(ns, 1, move |o| o.archive_dir = Some(archive_dir)).await;
     let (status, _) = post(
@@ -29,12 +33,12 @@ async fn recorded_mission(ns: &str, seconds: u64) -> (Rig, PathBuf) {
     // Keep recording into a new mission so that the API's archive stays usable.
     let (status, _) = post(&rig.http, &rig.url("/missions"), "").await;
     assert_eq!(status, StatusCode::CREATED);
-    (rig, file)
+    (rig, file, folder)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_replay_at_rate_4_takes_a_quarter_of_the_recorded_span() {
-    let (_rig, file) = recorded_mission("t-rate", 4).await;
+    let (_rig, file, _folder) = recorded_mission("t-rate", 4).await;
     let messages = replay::load(&file, Some("r1")).unwrap();
     let span = messages.last().unwrap().offset_ns as f64 * 1e-9;
     assert!(span > 3.0, "{span}");
@@ -73,7 +77,7 @@ async fn a_replay_at_rate_4_takes_a_quarter_of_the_recorded_span() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_replay_command_republishes_under_the_replay_namespace() {
-    let (rig, file) = recorded_mission("t-cli", 2).await;
+    let (rig, file, _folder) = recorded_mission("t-cli", 2).await;
     let recorded: Vec<State> = replay::load(&file, Some("r1"))
         .unwrap()
         .into_iter()
@@ -154,7 +158,7 @@ where
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_station_replays_into_its_websocket_view_and_the_replay_is_not_commandable() {
-    let (rig, file) = recorded_mission("t-ws", 3).await;
+    let (rig, file, _folder) = recorded_mission("t-ws", 3).await;
     let name = file.file_name().unwrap().to_str().unwrap().to_owned();
     let mut request = rig
         .url("/ws")

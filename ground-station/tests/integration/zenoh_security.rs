@@ -57,9 +57,10 @@ fn trust(ca: &Path) -> impl FnOnce(&mut ZenohArgs) + '_ {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn tls_links_need_a_certificate_from_the_trusted_authority() {
-    let dir = temp_dir("tls");
-    let site = TestCa::new(&dir, "site");
-    let rogue = TestCa::new(&dir, "rogue");
+    let scratch = temp_dir("tls");
+    let dir = scratch.path();
+    let site = TestCa::new(dir, "site");
+    let rogue = TestCa::new(dir, "rogue");
     let router_identity = site.issue("router");
     let endpoint = tls_endpoint();
     let _router = start_router(&endpoint, |args| router_identity.show(args), None).await;
@@ -85,9 +86,10 @@ async fn tls_links_need_a_certificate_from_the_trusted_authority() {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn mutual_tls_refuses_clients_without_a_site_certificate() {
-    let dir = temp_dir("mtls");
-    let site = TestCa::new(&dir, "site");
-    let rogue = TestCa::new(&dir, "rogue");
+    let scratch = temp_dir("mtls");
+    let dir = scratch.path();
+    let site = TestCa::new(dir, "site");
+    let rogue = TestCa::new(dir, "rogue");
     let router_identity = site.issue("router");
     let endpoint = tls_endpoint();
     let _router = start_router(
@@ -156,33 +158,27 @@ fn login(dir: &Path, user: &str, password: &str) -> impl FnOnce(&mut ZenohArgs) 
 
 #[tokio::test(flavor = "multi_thread")]
 async fn a_wrong_password_cannot_join() {
-    let dir = temp_dir("usrpwd");
+    let scratch = temp_dir("usrpwd");
+    let dir = scratch.path();
     let users = write_users(
-        &dir,
+        dir,
         &[("station", "correct horse"), ("robot-r1", "battery staple")],
     );
     let endpoint = free_loopback_endpoint().unwrap();
     let _router = start_router(&endpoint, |args| args.zenoh_users_file = Some(users), None).await;
-    let witness = client_session(&endpoint, login(&dir, "station", "correct horse"))
+    let witness = client_session(&endpoint, login(dir, "station", "correct horse"))
         .await
         .unwrap();
     assert!(
         reaches(
             &endpoint,
             &witness,
-            login(&dir, "robot-r1", "battery staple")
+            login(dir, "robot-r1", "battery staple")
         )
         .await
     );
-    assert!(
-        !reaches(
-            &endpoint,
-            &witness,
-            login(&dir, "robot-r1", "correct horse")
-        )
-        .await
-    );
-    assert!(!reaches(&endpoint, &witness, login(&dir, "nobody", "battery staple")).await);
+    assert!(!reaches(&endpoint, &witness, login(dir, "robot-r1", "correct horse")).await);
+    assert!(!reaches(&endpoint, &witness, login(dir, "nobody", "battery staple")).await);
     assert!(
         !reaches(&endpoint, &witness, |_| {}).await,
         "joined without a login"
@@ -192,9 +188,10 @@ async fn a_wrong_password_cannot_join() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn only_stations_command_and_robots_publish_only_themselves() {
     let ns = "acl";
-    let dir = temp_dir("acl");
+    let scratch = temp_dir("acl");
+    let dir = scratch.path();
     let users = write_users(
-        &dir,
+        dir,
         &[
             ("station", "station-pw"),
             ("dashboard", "viewer-pw"),
@@ -220,15 +217,15 @@ async fn only_stations_command_and_robots_publish_only_themselves() {
     )
     .await;
 
-    let r1_session = client_session(&endpoint, login(&dir, "robot-r1", "r1-pw"))
+    let r1_session = client_session(&endpoint, login(dir, "robot-r1", "r1-pw"))
         .await
         .unwrap();
     let r1 = SimAgent::spawn_on(r1_session, ns, "r1", SimConfig::default()).unwrap();
-    let station_session = client_session(&endpoint, login(&dir, "station", "station-pw"))
+    let station_session = client_session(&endpoint, login(dir, "station", "station-pw"))
         .await
         .unwrap();
     let station = TestStation::start_on(station_session, ns, "gs-a", |_| {}).await;
-    let viewer_session = client_session(&endpoint, login(&dir, "dashboard", "viewer-pw"))
+    let viewer_session = client_session(&endpoint, login(dir, "dashboard", "viewer-pw"))
         .await
         .unwrap();
     let viewer = TestStation::start_on(viewer_session, ns, "gs-view", |o| {
@@ -277,7 +274,7 @@ async fn only_stations_command_and_robots_publish_only_themselves() {
     assert_ne!(status, 200, "{body}");
 
     // Another robot's identity can neither command r1 nor speak for it.
-    let impostor = client_session(&endpoint, login(&dir, "robot-r2", "r2-pw"))
+    let impostor = client_session(&endpoint, login(dir, "robot-r2", "r2-pw"))
         .await
         .unwrap();
     let command = Command {
@@ -306,7 +303,7 @@ async fn only_stations_command_and_robots_publish_only_themselves() {
         seq: 7,
         ..State::default()
     };
-    let watcher = client_session(&endpoint, login(&dir, "dashboard", "viewer-pw"))
+    let watcher = client_session(&endpoint, login(dir, "dashboard", "viewer-pw"))
         .await
         .unwrap();
     let r1_states = watcher

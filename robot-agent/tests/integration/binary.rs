@@ -78,8 +78,8 @@ async fn sigterm_stops_the_motor_before_the_agent_exits() {
 
 #[test]
 fn bad_input_is_one_line_and_exit_code_2() {
-    let dir = std::env::temp_dir().join(format!("robot-agent-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let scratch = scratch_dir("robot-agent-cli");
+    let dir = scratch.path();
     let bad_robot = dir.join("bad.toml");
     std::fs::write(&bad_robot, "[robot]\nspring_stiffness_n_m = -5\n").unwrap();
     let cases: [(&[&str], &str); 6] = [
@@ -120,8 +120,8 @@ fn bad_input_is_one_line_and_exit_code_2() {
 
 #[test]
 fn a_config_file_supplies_the_flags() {
-    let dir = std::env::temp_dir().join(format!("robot-agent-cfg-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let scratch = scratch_dir("robot-agent-cfg");
+    let dir = scratch.path();
     let config = dir.join("agent.toml");
     // A bad namespace proves the file was read, without starting anything.
     std::fs::write(
@@ -151,9 +151,8 @@ fn a_config_file_supplies_the_flags() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_agent_logs_in_to_a_site_router_as_a_client() {
     use robot_agent::link::{router_config, FleetAcl, ZenohArgs, ZenohMode};
-    let dir = std::env::temp_dir().join(format!("agent-site-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let scratch = scratch_dir("agent-site");
+    let dir = scratch.path();
     let users = dir.join("users.txt");
     std::fs::write(&users, "robot-site1:agent-pw\nstation:station-pw\n").unwrap();
     let password = dir.join("agent.password");
@@ -236,11 +235,20 @@ fn the_deployment_guide_agent_config_is_understood() {
         .filter_map(|rest| rest.split("```").next())
         .find(|block| block.contains("backend = \"serial\""))
         .expect("the guide's agent.toml");
-    let path = std::env::temp_dir().join(format!("agent-guide-{}.toml", std::process::id()));
+    let scratch = scratch_dir("agent-guide");
+    let path = scratch.path().join("agent.toml");
     std::fs::write(&path, block).unwrap();
     let out = agent_command().arg("--config").arg(&path).output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     // Every key is known: it gets as far as the certificate that is not on this machine.
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("/etc/vibrobot/ca.pem"), "{stderr}");
+}
+
+/// An empty folder for one test's files, removed when dropped.
+fn scratch_dir(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("{name}-"))
+        .tempdir()
+        .unwrap()
 }

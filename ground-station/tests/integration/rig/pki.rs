@@ -77,10 +77,10 @@ impl TestCa {
     }
 }
 
-/// A fresh folder under the system temp dir for one test's files.
-pub fn temp_dir(test: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("vibrobot-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A fresh folder under the system temp dir for one test's files, removed when dropped.
+pub fn temp_dir(test: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("vibrobot-{test}-"))
+        .tempdir()
+        .unwrap()
 }
