@@ -74,7 +74,10 @@ struct Security {
 }
 
 fn security() -> Security {
-    let dir = pki::temp_dir("bench-topology");
+    let dir = tempfile::Builder::new()
+        .prefix("vibrobot-bench-topology-")
+        .tempdir()
+        .unwrap();
     let ca = pki::TestCa::new(dir.path(), "site");
     let router_cert = ca.issue("router");
     let users = dir.path().join("users.txt");

@@ -9,14 +9,6 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// A folder for one test's archive, removed (with the folder itself) when dropped.
-fn scratch(name: &str) -> tempfile::TempDir {
-    tempfile::Builder::new()
-        .prefix(&format!("gs-archive-{name}-"))
-        .tempdir()
-        .unwrap()
-}
-
 /// Messages per topic, in file order: (log_time, publish_time, JSON).
 fn read_mcap(path: &Path) -> BTreeMap<String, Vec<(u64, u64, serde_json::Value)>> {
     let buf = std::fs::read(path).unwrap();
@@ -37,7 +29,7 @@ fn read_mcap(path: &Path) -> BTreeMap<String, Vec<(u64, u64, serde_json::Value)>
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_archive_holds_exactly_what_was_published() {
-    let folder = scratch("match");
+    let folder = rig::scratch_dir("gs-archive-match");
     let dir = folder.path().to_path_buf();
     let archive_dir = dir.clone();
     let rig = Rig::start_with("t-arch", 1, move |o| o.archive_dir = Some(archive_dir)).await;
@@ -199,7 +191,7 @@ fn free_port() -> u16 {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_leaves_a_fully_indexed_file() {
-    let folder = scratch("term");
+    let folder = rig::scratch_dir("gs-archive-term");
     let dir = folder.path().to_path_buf();
     let port = free_port();
     let mut station = start_demo(&dir, port);
@@ -226,7 +218,7 @@ async fn sigterm_leaves_a_fully_indexed_file() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigkill_loses_at_most_about_a_second_and_recover_makes_it_whole() {
-    let folder = scratch("kill");
+    let folder = rig::scratch_dir("gs-archive-kill");
     let dir = folder.path().to_path_buf();
     let port = free_port();
     let mut station = start_demo(&dir, port);
@@ -279,7 +271,7 @@ async fn sigkill_loses_at_most_about_a_second_and_recover_makes_it_whole() {
 
 #[test]
 fn recover_reports_nothing_recoverable_with_exit_code_1() {
-    let folder = scratch("garbage");
+    let folder = rig::scratch_dir("gs-archive-garbage");
     let dir = folder.path().to_path_buf();
     std::fs::create_dir_all(&dir).unwrap();
     let junk = dir.join("junk.mcap");
@@ -295,7 +287,7 @@ fn recover_reports_nothing_recoverable_with_exit_code_1() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_report_matches_the_recorded_data() {
-    let folder = scratch("report");
+    let folder = rig::scratch_dir("gs-archive-report");
     let dir = folder.path().to_path_buf();
     let archive_dir = dir.clone();
     let rig = Rig::start_with("t-report", 1, move |o| o.archive_dir = Some(archive_dir)).await;

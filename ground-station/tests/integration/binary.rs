@@ -1,6 +1,6 @@
 //! The `ground-station` program as a new user runs it.
 
-use crate::rig::{get_as, post_as};
+use crate::rig::{get_as, post_as, scratch_dir};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -203,14 +203,6 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
     for flag in ["--help", "--version"] {
         assert!(station().arg(flag).output().unwrap().status.success());
     }
-}
-
-/// An empty folder for one test's files, removed when dropped.
-fn scratch_dir(name: &str) -> tempfile::TempDir {
-    tempfile::Builder::new()
-        .prefix(&format!("{name}-"))
-        .tempdir()
-        .unwrap()
 }
 
 fn write_file(dir: &std::path::Path, name: &str, text: &str) -> std::path::PathBuf {

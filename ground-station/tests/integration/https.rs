@@ -1,7 +1,7 @@
 //! HTTPS and browser-style WebSocket authentication: a certificate made for the test,
 //! the token as a subprotocol or a query parameter, and the Origin check.
 
-use crate::rig::pki::{temp_dir, TestCa};
+use crate::rig::pki::TestCa;
 use crate::rig::*;
 use futures_util::StreamExt;
 use robot_agent::sim_agent::{free_loopback_endpoint, loopback_session, SimAgent};
@@ -20,7 +20,7 @@ struct SecureStation {
 }
 
 async fn start(test: &str) -> SecureStation {
-    let files = temp_dir(test);
+    let files = scratch_dir(test);
     let ca = TestCa::new(files.path(), "site");
     let identity = ca.issue("station");
     let tls = ground_station::tls::server_config(&identity.cert_path, &identity.key_path).unwrap();

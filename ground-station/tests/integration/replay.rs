@@ -1,6 +1,6 @@
 //! Replaying archived missions: at a rate, over Zenoh and into the station's WebSocket view.
 
-use crate::rig::{post, Rig, TOKEN, WAIT};
+use crate::rig::{post, scratch_dir, Rig, TOKEN, WAIT};
 use futures_util::StreamExt;
 use ground_station::archive::replay::{self, Payload, ReplayControl, ReplayOptions};
 use proto::{keys, State};
@@ -13,10 +13,7 @@ use tokio_tungstenite::tungstenite::Message;
 /// A rig whose station recorded `seconds` of r1 driving; returns it, the mission file and
 /// the folder that holds it (removed when dropped).
 async fn recorded_mission(ns: &str, seconds: u64) -> (Rig, PathBuf, tempfile::TempDir) {
-    let folder = tempfile::Builder::new()
-        .prefix(&format!("gs-replay-{ns}-"))
-        .tempdir()
-        .unwrap();
+    let folder = scratch_dir(&format!("gs-replay-{ns}"));
     let dir = folder.path().to_path_buf();
     let archive_dir = dir.clone();
     let rig = Rig::start_with(ns, 1, move |o| o.archive_dir = Some(archive_dir)).await;

@@ -2,7 +2,7 @@
 //! control: certificates are made per test, every refusal is checked beside an
 //! acceptance so that a dead link cannot pass for a refused one.
 
-use crate::rig::pki::{temp_dir, TestCa};
+use crate::rig::pki::TestCa;
 use crate::rig::{self, *};
 use proto::{Command, CommandKind, Direction, State};
 use robot_agent::link::{FleetAcl, ZenohArgs};
@@ -57,7 +57,7 @@ fn trust(ca: &Path) -> impl FnOnce(&mut ZenohArgs) + '_ {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn tls_links_need_a_certificate_from_the_trusted_authority() {
-    let scratch = temp_dir("tls");
+    let scratch = scratch_dir("vibrobot-tls");
     let dir = scratch.path();
     let site = TestCa::new(dir, "site");
     let rogue = TestCa::new(dir, "rogue");
@@ -86,7 +86,7 @@ async fn tls_links_need_a_certificate_from_the_trusted_authority() {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn mutual_tls_refuses_clients_without_a_site_certificate() {
-    let scratch = temp_dir("mtls");
+    let scratch = scratch_dir("vibrobot-mtls");
     let dir = scratch.path();
     let site = TestCa::new(dir, "site");
     let rogue = TestCa::new(dir, "rogue");
@@ -158,7 +158,7 @@ fn login(dir: &Path, user: &str, password: &str) -> impl FnOnce(&mut ZenohArgs) 
 
 #[tokio::test(flavor = "multi_thread")]
 async fn a_wrong_password_cannot_join() {
-    let scratch = temp_dir("usrpwd");
+    let scratch = scratch_dir("vibrobot-usrpwd");
     let dir = scratch.path();
     let users = write_users(
         dir,
@@ -188,7 +188,7 @@ async fn a_wrong_password_cannot_join() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn only_stations_command_and_robots_publish_only_themselves() {
     let ns = "acl";
-    let scratch = temp_dir("acl");
+    let scratch = scratch_dir("vibrobot-acl");
     let dir = scratch.path();
     let users = write_users(
         dir,

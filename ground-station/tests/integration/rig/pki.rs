@@ -76,11 +76,3 @@ impl TestCa {
         identity
     }
 }
-
-/// A fresh folder under the system temp dir for one test's files, removed when dropped.
-pub fn temp_dir(test: &str) -> tempfile::TempDir {
-    tempfile::Builder::new()
-        .prefix(&format!("vibrobot-{test}-"))
-        .tempdir()
-        .unwrap()
-}
