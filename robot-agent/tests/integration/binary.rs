@@ -252,3 +252,46 @@ fn scratch_dir(name: &str) -> tempfile::TempDir {
         .tempdir()
         .unwrap()
 }
+
+#[test]
+fn logs_are_plain_text_off_a_terminal_and_a_bad_rust_log_is_said() {
+    use std::io::BufRead;
+    let mut child = agent_command()
+        .args(["--id", "log1", "--backend", "sim", "--namespace", "t-log"])
+        .args(["--listen", "tcp/127.0.0.1:0", "--no-multicast-scouting"])
+        .env("RUST_LOG", "info,zenoh=loud[")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = std::io::BufReader::new(child.stderr.take().unwrap());
+    let (lines_tx, lines) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in stderr.lines().map_while(Result::ok) {
+            if lines_tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let mut seen = Vec::new();
+    while !seen.iter().any(|l: &String| l.contains("robot agent up")) {
+        seen.push(
+            lines
+                .recv_timeout(WAIT)
+                .expect("the agent never said it was up"),
+        );
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    let text = seen.join("\n");
+    assert!(
+        text.contains("RUST_LOG=\"info,zenoh=loud[\" is not a log filter"),
+        "{text}"
+    );
+    // Still logging at the default level after the warning.
+    assert!(text.contains("INFO"), "{text}");
+    assert!(
+        !text.contains('\u{1b}'),
+        "terminal colour codes in a pipe: {text:?}"
+    );
+}
