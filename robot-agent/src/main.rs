@@ -55,6 +55,10 @@ struct Cli {
     /// State messages per second [default: 50]
     #[arg(long, value_name = "N")]
     telemetry_hz: Option<f64>,
+    /// Back-slip, as a share of the distance rolled, above which the controller eases the
+    /// drive; more buys speed under load at the cost of odometry and energy [default: 0.02]
+    #[arg(long, value_name = "RATIO")]
+    backslip_limit: Option<f64>,
     #[command(flatten)]
     #[serde(flatten)]
     zenoh: ZenohArgs,
@@ -80,6 +84,7 @@ impl Cli {
             baud: self.baud.or(file.baud),
             failsafe_timeout_ms: self.failsafe_timeout_ms.or(file.failsafe_timeout_ms),
             telemetry_hz: self.telemetry_hz.or(file.telemetry_hz),
+            backslip_limit: self.backslip_limit.or(file.backslip_limit),
             zenoh: self.zenoh.or(file.zenoh.paths_relative_to(&path)),
             config: self.config,
         })
@@ -125,8 +130,14 @@ impl Setup {
             None => RobotFile::default(),
         };
         file.validate(cli.surface.as_deref())?;
-        let controller_config =
+        let mut controller_config =
             ControllerConfig::for_robot(&file.robot, &file.motor, &file.sensors);
+        if let Some(limit) = cli.backslip_limit {
+            if !(limit > 0.0 && limit <= 1.0) {
+                bail!("--backslip-limit must be above 0 and at most 1 (a share of the distance rolled), got {limit}");
+            }
+            controller_config.backslip_limit = limit;
+        }
         let backend: Box<dyn Backend> = match cli.backend {
             None => bail!("--backend is required: sim or serial"),
             Some(BackendArg::Serial) => {

@@ -82,13 +82,21 @@ fn bad_input_is_one_line_and_exit_code_2() {
     let dir = scratch.path();
     let bad_robot = dir.join("bad.toml");
     std::fs::write(&bad_robot, "[robot]\nspring_stiffness_n_m = -5\n").unwrap();
-    let cases: [(&[&str], &str); 6] = [
+    let cases: [(&[&str], &str); 8] = [
         (&["--backend", "sim"], "--id"),
         (&["--id", "a/b", "--backend", "sim"], "--id"),
         (&["--id", "r1"], "--backend"),
         (
             &["--id", "r1", "--backend", "sim", "--telemetry-hz", "0"],
             "--telemetry-hz",
+        ),
+        (
+            &["--id", "r1", "--backend", "sim", "--backslip-limit", "0"],
+            "--backslip-limit",
+        ),
+        (
+            &["--id", "r1", "--backend", "sim", "--backslip-limit", "NaN"],
+            "--backslip-limit",
         ),
         (
             &["--id", "r1", "--backend", "sim", "--surface", "ice"],

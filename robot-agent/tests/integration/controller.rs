@@ -5,7 +5,7 @@ use robot_agent::backend::{SimBackend, SimHandle};
 use robot_agent::control::{Controller, ControllerConfig};
 use sim_backend::analysis::{sweep, tow, MeasureOptions, Quantity};
 use sim_backend::table1::Configuration;
-use sim_backend::{surface, Load, SimConfig, Simulator};
+use sim_backend::{surface, Load, SimConfig, Simulator, SurfaceParams};
 use std::time::Duration;
 
 const TICK: Duration = Duration::from_millis(10);
@@ -19,8 +19,14 @@ struct Rig {
 
 impl Rig {
     fn new(sim_config: SimConfig) -> Rig {
-        let config =
+        Rig::tuned(sim_config, |_| {})
+    }
+
+    /// A rig whose controller tuning `tune` changes from the robot's defaults.
+    fn tuned(sim_config: SimConfig, tune: impl FnOnce(&mut ControllerConfig)) -> Rig {
+        let mut config =
             ControllerConfig::for_robot(&sim_config.robot, &sim_config.motor, &sim_config.sensors);
+        tune(&mut config);
         let backend = SimBackend::new(Simulator::new(sim_config).unwrap());
         let sim = backend.handle();
         Rig {
@@ -340,4 +346,39 @@ fn commands_out_of_range_are_rejected_with_reasons() {
             .unwrap_err();
         assert!(err.contains(needle), "{err}");
     }
+}
+
+/// Drives at full speed against a 3.8 N tow on `ground` with the given back-slip limit;
+/// returns the mean speed and back-slip over 10 s after 15 s of settling.
+fn towing_with_backslip_limit(ground: SurfaceParams, limit: f64) -> (f64, f64) {
+    let towing = SimConfig {
+        load: Load::Constant { force_n: -3.8 },
+        surface: ground,
+        ..SimConfig::default()
+    };
+    let mut rig = Rig::tuned(towing, |config| config.backslip_limit = limit);
+    rig.drive(Direction::Forward, 1.0);
+    rig.run(15.0);
+    let before = *rig.sim.lock().state();
+    rig.run(10.0);
+    let after = *rig.sim.lock().state();
+    let speed = (after.x - before.x) / 10.0;
+    let backslip =
+        (after.skid_travel - before.skid_travel) / (after.wheel_travel - before.wheel_travel);
+    (speed, backslip)
+}
+
+#[test]
+fn a_looser_backslip_limit_trades_slip_for_speed_under_tow() {
+    let (guarded, guarded_slip) = towing_with_backslip_limit(surface::TARMAC, 0.02);
+    let (loose, loose_slip) = towing_with_backslip_limit(surface::TARMAC, 0.2);
+    eprintln!(
+        "towing 3.8 N on tarmac: limit 2 % -> {guarded:.4} m/s at {:.1} % back-slip; \
+         limit 20 % -> {loose:.4} m/s at {:.1} %",
+        100.0 * guarded_slip,
+        100.0 * loose_slip
+    );
+    assert!(guarded_slip < 0.05, "{guarded_slip}");
+    assert!(loose_slip < 0.25, "{loose_slip}");
+    assert!(loose > 2.0 * guarded, "{guarded:.4} -> {loose:.4} m/s");
 }
