@@ -8,8 +8,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use tokio::task::JoinHandle;
-use tracing::{debug, warn};
-use zenoh::sample::SampleKind;
+use tracing::{debug, error, warn};
+use zenoh::sample::{Locality, SampleKind};
 
 /// Why a command got no ack.
 #[derive(Debug, thiserror::Error)]
@@ -20,9 +20,19 @@ pub enum CommandError {
     Zenoh(String),
     #[error("robot {0} sent an unreadable ack: {1}")]
     BadAck(String, String),
+    #[error(
+        "another station on this network already beats as {0:?}; give each station its own --station-id"
+    )]
+    DuplicateStationId(String),
 }
 
-/// The station on Zenoh. Dropping it stops the heartbeat and the subscriptions.
+/// How long a starting station listens for another one beating under its id: three
+/// heartbeat periods.
+const DUPLICATE_PROBE: Duration = Duration::from_millis(300);
+
+/// Warn at most this often while another station beats under our id.
+const DUPLICATE_WARN_EVERY_NS: u64 = 10_000_000_000;
+
 /// `GET /network`.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
 pub struct NetworkView {
@@ -31,8 +41,12 @@ pub struct NetworkView {
     pub namespace: String,
     pub routers: Vec<String>,
     pub peers: Vec<String>,
+    /// Heartbeats heard under this station's id from another process: not 0 means two
+    /// stations share an id, and a robot may keep obeying the wrong one.
+    pub duplicate_id_heartbeats: u64,
 }
 
+/// The station on Zenoh. Dropping it stops the heartbeat and the subscriptions.
 pub struct StationLink {
     session: zenoh::Session,
     namespace: String,
@@ -40,6 +54,7 @@ pub struct StationLink {
     ack_timeout: Duration,
     next_command_id: AtomicU64,
     heartbeat: JoinHandle<()>,
+    duplicate_id_heartbeats: Arc<AtomicU64>,
     _subscriptions: Vec<zenoh::pubsub::Subscriber<()>>,
 }
 
@@ -70,6 +85,26 @@ fn unix_ns() -> u64 {
         .map_or(0, |d| d.as_nanos() as u64)
 }
 
+/// Robots tell stations apart by id only: a second station beating under ours would keep
+/// alive a robot whose commanding station is gone. Before a station beats, it listens for
+/// three heartbeat periods and refuses to start if someone already beats under its id.
+pub async fn refuse_duplicate_station_id(
+    session: &zenoh::Session,
+    namespace: &str,
+    station_id: &str,
+) -> Result<(), CommandError> {
+    let heard = session
+        .declare_subscriber(keys::station_heartbeat(namespace, station_id))
+        .allowed_origin(Locality::Remote)
+        .await
+        .map_err(|e| CommandError::Zenoh(e.to_string()))?;
+    tokio::time::sleep(DUPLICATE_PROBE).await;
+    match heard.try_recv() {
+        Ok(Some(_)) => Err(CommandError::DuplicateStationId(station_id.to_owned())),
+        _ => Ok(()),
+    }
+}
+
 impl StationLink {
     pub async fn start(
         session: zenoh::Session,
@@ -81,6 +116,33 @@ impl StationLink {
     ) -> Result<StationLink, CommandError> {
         let z = |e: zenoh::Error| CommandError::Zenoh(e.to_string());
         let mut subscriptions = Vec::new();
+        // Another station beating under our id after we started (a partition healed, a
+        // copied configuration): say so, loudly but not on every beat.
+        let duplicate_id_heartbeats = Arc::new(AtomicU64::new(0));
+        let (count, last_warned, id) = (
+            duplicate_id_heartbeats.clone(),
+            AtomicU64::new(0),
+            station_id.to_owned(),
+        );
+        subscriptions.push(
+            session
+                .declare_subscriber(keys::station_heartbeat(namespace, station_id))
+                .allowed_origin(Locality::Remote)
+                .callback(move |_| {
+                    count.fetch_add(1, Ordering::Relaxed);
+                    let now = unix_ns();
+                    let last = last_warned.load(Ordering::Relaxed);
+                    if now.saturating_sub(last) >= DUPLICATE_WARN_EVERY_NS
+                        && last_warned
+                            .compare_exchange(last, now, Ordering::Relaxed, Ordering::Relaxed)
+                            .is_ok()
+                    {
+                        error!(station = %id, "another station beats under this station's id: robots cannot tell the two apart; give each station its own --station-id");
+                    }
+                })
+                .await
+                .map_err(z)?,
+        );
         let (ns, f, a) = (namespace.to_owned(), fleet.clone(), archive.clone());
         subscriptions.push(
             session
@@ -171,6 +233,7 @@ impl StationLink {
             ack_timeout,
             next_command_id: AtomicU64::new(1),
             heartbeat,
+            duplicate_id_heartbeats,
             _subscriptions: subscriptions,
         })
     }
@@ -193,6 +256,7 @@ impl StationLink {
             namespace: self.namespace.clone(),
             routers,
             peers,
+            duplicate_id_heartbeats: self.duplicate_id_heartbeats.load(Ordering::Relaxed),
         }
     }
 

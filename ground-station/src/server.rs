@@ -78,6 +78,8 @@ pub async fn run(
     shutdown: impl Future<Output = ()> + Send + 'static,
     ready: Option<tokio::sync::oneshot::Sender<StationHandle>>,
 ) -> Result<(), ServeError> {
+    crate::link::refuse_duplicate_station_id(&session, &options.namespace, &options.station_id)
+        .await?;
     let fleet = Arc::new(Fleet::default());
     let archive = match &options.archive_dir {
         Some(dir) => {

@@ -427,3 +427,67 @@ async fn a_viewer_token_watches_but_never_commands() {
         (StatusCode::OK, Some("accepted"))
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_second_station_with_the_same_id_is_refused_and_a_late_one_is_reported() {
+    use ground_station::link::CommandError;
+    use ground_station::server::{self, ServeError, StationOptions};
+    let rig = Rig::start("t-gs-dup", 1).await;
+    let (_, network) = get(&rig.http, &rig.url("/network")).await;
+    assert_eq!(network["duplicate_id_heartbeats"], 0, "{network}");
+
+    // A copy of the first station's configuration on another machine.
+    let session = robot_agent::sim_agent::loopback_session(None, Some(&rig.hub_endpoint))
+        .await
+        .unwrap();
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let options = StationOptions {
+        namespace: rig.ns.clone(),
+        ..StationOptions::new("gs-a", TOKEN)
+    };
+    let refused = tokio::time::timeout(
+        WAIT,
+        server::run(
+            listener,
+            session.clone(),
+            options,
+            std::future::pending(),
+            None,
+        ),
+    )
+    .await
+    .expect("the duplicate station neither refused nor stopped");
+    match refused {
+        Err(ServeError::Link(e @ CommandError::DuplicateStationId(_))) => {
+            assert!(e.to_string().contains("\"gs-a\""), "{e}");
+        }
+        other => panic!("a second gs-a started: {other:?}"),
+    }
+    // It never beat: the first station heard nobody under its id.
+    let (_, network) = get(&rig.http, &rig.url("/network")).await;
+    assert_eq!(network["duplicate_id_heartbeats"], 0, "{network}");
+
+    // One that slipped past the check (a partition healing) is counted by the first.
+    let beat = proto::Heartbeat {
+        station_id: "gs-a".into(),
+        seq: 0,
+        t_ns: 1,
+    };
+    let key = proto::keys::station_heartbeat(&rig.ns, "gs-a");
+    for _ in 0..3 {
+        session
+            .put(&key, proto::encode(&beat).unwrap())
+            .await
+            .unwrap();
+    }
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let (_, network) = get(&rig.http, &rig.url("/network")).await;
+        if network["duplicate_id_heartbeats"] == 3 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "{network}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    session.close().await.unwrap();
+}

@@ -500,3 +500,68 @@ fn the_deployment_guide_examples_are_understood() {
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("/etc/vibrobot/"), "{stderr}");
 }
+
+#[test]
+fn a_second_station_under_the_same_id_exits_at_once_and_leaves_no_mission() {
+    let scratch = scratch_dir("gs-dup-id");
+    let zenoh_port = free_port();
+    let serve = |http_port: u16, archive: &str, zenoh: [&str; 2]| {
+        let mut command = station();
+        command
+            .args(["serve", "--station-id", "gs-ops", "--namespace", "t-dup"])
+            .args(["--bind", &format!("127.0.0.1:{http_port}")])
+            .arg("--archive-dir")
+            .arg(scratch.path().join(archive))
+            .args(zenoh)
+            .arg("--no-multicast-scouting")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+        command
+    };
+    let zenoh_endpoint = format!("tcp/127.0.0.1:{zenoh_port}");
+    let first_port = free_port();
+    let mut first = serve(first_port, "first", ["--listen", &zenoh_endpoint])
+        .spawn()
+        .unwrap();
+    wait_for_port(
+        first_port,
+        Instant::now() + Duration::from_secs(20),
+        "the first station",
+    );
+    let mut second = serve(free_port(), "second", ["--connect", &zenoh_endpoint])
+        .spawn()
+        .unwrap();
+    // It gives up by itself; it must not sit there until someone presses Ctrl-C.
+    let deadline = Instant::now() + Duration::from_secs(15);
+    let status = loop {
+        if let Some(status) = second.try_wait().unwrap() {
+            break Some(status);
+        }
+        if Instant::now() > deadline {
+            let _ = second.kill();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let _ = first.kill();
+    let _ = first.wait();
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut second.stderr.take().unwrap(), &mut stderr).unwrap();
+    let status = status.unwrap_or_else(|| panic!("the second gs-ops kept running: {stderr}"));
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("already beats as \"gs-ops\""), "{stderr}");
+    let missions: Vec<_> = std::fs::read_dir(scratch.path().join("second"))
+        .map(|entries| {
+            entries
+                .filter_map(Result::ok)
+                .map(|e| e.file_name())
+                .collect()
+        })
+        .unwrap_or_default();
+    assert!(
+        missions
+            .iter()
+            .all(|name| !name.to_string_lossy().ends_with(".mcap")),
+        "{missions:?}"
+    );
+}

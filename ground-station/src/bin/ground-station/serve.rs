@@ -252,7 +252,7 @@ impl Plan {
                 hub
             }
         };
-        let station = tokio::spawn(server::run(
+        let mut station = tokio::spawn(server::run(
             listener,
             session.clone(),
             self.options,
@@ -261,14 +261,25 @@ impl Plan {
             },
             None,
         ));
-        robot_agent::process::shutdown_signal().await;
+        // A station that cannot run (say, another one beats under its id) ends the
+        // program; it does not wait for a Ctrl-C.
+        let ended_early = tokio::select! {
+            () = robot_agent::process::shutdown_signal() => None,
+            ended = &mut station => Some(ended),
+        };
         // Motors first: the agents stop their rotors before the station goes.
         for agent in agents {
             agent.stop().await;
         }
-        let _ = stop_tx.send(());
-        station.await.context("station task")??;
+        let ended = match ended_early {
+            Some(ended) => ended,
+            None => {
+                let _ = stop_tx.send(());
+                station.await
+            }
+        };
         let _ = session.close().await;
+        ended.context("station task")??;
         Ok(())
     }
 }
