@@ -209,7 +209,8 @@ impl FleetAcl {
             ));
             rules.push(rule(
                 &format!("{rule_id}-presence"),
-                &["liveliness_token"],
+                // The query: a starting agent asks whether its id is already taken.
+                &["liveliness_token", "liveliness_query"],
                 "ingress",
                 own(proto::keys::robot_presence(ns, id)),
             ));

@@ -53,6 +53,33 @@ impl AgentOptions {
 pub enum LinkError {
     #[error("zenoh: {0}")]
     Zenoh(String),
+    #[error("another robot on this network is already {0:?} (its presence token is live); give each robot its own --id")]
+    DuplicateRobotId(String),
+}
+
+/// How long a starting agent waits for the answer to "is anyone already this robot?".
+const PRESENCE_PROBE_TIMEOUT: Duration = Duration::from_millis(500);
+
+/// Stations address robots by id alone: a second agent under the same id would answer
+/// the same commands and interleave its state with the first's. Refuse to start under an
+/// id whose presence token another process already holds.
+async fn refuse_duplicate_robot_id(
+    session: &zenoh::Session,
+    ns: &str,
+    id: &str,
+) -> Result<(), LinkError> {
+    let replies = session
+        .liveliness()
+        .get(keys::robot_presence(ns, id))
+        .timeout(PRESENCE_PROBE_TIMEOUT)
+        .await
+        .map_err(zenoh_error)?;
+    while let Ok(reply) = replies.recv_async().await {
+        if reply.result().is_ok() {
+            return Err(LinkError::DuplicateRobotId(id.to_owned()));
+        }
+    }
+    Ok(())
 }
 
 fn zenoh_error(e: impl std::fmt::Display) -> LinkError {
@@ -87,6 +114,7 @@ pub async fn run(
 ) -> Result<LoopStats, LinkError> {
     let ns = &options.namespace;
     let id = &options.robot_id;
+    refuse_duplicate_robot_id(&session, ns, id).await?;
     let state_pub = session
         .declare_publisher(keys::robot_state(ns, id))
         .await

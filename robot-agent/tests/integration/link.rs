@@ -131,3 +131,54 @@ async fn the_motor_stops_within_600_ms_of_the_last_heartbeat() {
     );
     agent.shut_down().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_second_agent_under_a_taken_id_refuses_to_start() {
+    use robot_agent::backend::SimBackend;
+    use robot_agent::control::{Controller, ControllerConfig};
+    use robot_agent::link::{self, AgentOptions, LinkError};
+    use sim_backend::{SimConfig, Simulator};
+    let first = Agent::start("t-dup-robot", "r1").await;
+    let mut station = Station::connect(&first, "t-dup-robot", "gs1").await;
+    assert_eq!(
+        station.command_when_ready("r1", drive(0.5)).await.result,
+        AckResult::Accepted
+    );
+
+    let config = SimConfig::default();
+    let tuning = ControllerConfig::for_robot(&config.robot, &config.motor, &config.sensors);
+    let backend = SimBackend::new(Simulator::new(config).unwrap());
+    let copy_sim = backend.handle();
+    let copy = crate::common::session(None, Some(&first.endpoint)).await;
+    let options = AgentOptions {
+        namespace: "t-dup-robot".into(),
+        ..AgentOptions::new("r1")
+    };
+    let outcome = timeout(
+        WAIT,
+        link::run(
+            copy.clone(),
+            Controller::new(Box::new(backend), tuning),
+            options,
+            std::future::pending(),
+        ),
+    )
+    .await
+    .expect("the second r1 neither refused nor stopped");
+    match outcome {
+        Err(e @ LinkError::DuplicateRobotId(_)) => {
+            assert!(e.to_string().contains("\"r1\""), "{e}");
+        }
+        other => panic!("a second r1 started: {other:?}"),
+    }
+    // The first r1 still answers, and only it drives.
+    assert_eq!(
+        station.command("r1", drive(0.8)).await.result,
+        AckResult::Accepted
+    );
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert!(first.sim.lock().rotor_setpoint_hz() > 0.0);
+    assert_eq!(copy_sim.lock().rotor_setpoint_hz(), 0.0);
+    copy.close().await.unwrap();
+    first.shut_down().await;
+}
