@@ -73,6 +73,38 @@ impl Rig {
         self.run(seconds);
         (self.x() - x0) / seconds
     }
+
+    /// How the chassis and the wheels moved over the next `seconds`.
+    fn stretch(&mut self, seconds: f64) -> Stretch {
+        let before = *self.sim.lock().state();
+        self.run(seconds);
+        let after = *self.sim.lock().state();
+        Stretch {
+            seconds,
+            advanced_m: after.x - before.x,
+            rolled_m: after.wheel_travel - before.wheel_travel,
+            skidded_m: after.skid_travel - before.skid_travel,
+        }
+    }
+}
+
+/// A stretch of driving: ground gained, distance the wheels rolled, and backward skid.
+struct Stretch {
+    seconds: f64,
+    advanced_m: f64,
+    rolled_m: f64,
+    skidded_m: f64,
+}
+
+impl Stretch {
+    fn speed(&self) -> f64 {
+        self.advanced_m / self.seconds
+    }
+
+    /// Backward skid as a share of the distance rolled.
+    fn backslip(&self) -> f64 {
+        self.skidded_m / self.rolled_m
+    }
 }
 
 /// The best steady speed over constant drive frequencies of the same DC motor.
@@ -170,26 +202,15 @@ fn holds_ground_against_eighty_percent_of_the_stall_force() {
     let mut rig = Rig::new(loaded);
     rig.drive(Direction::Forward, 1.0);
     rig.run(10.0);
-    let (x0, rolled0, skid0) = {
-        let sim = rig.sim.lock();
-        (
-            sim.state().x,
-            sim.state().wheel_travel,
-            sim.state().skid_travel,
-        )
-    };
-    rig.run(10.0);
-    let sim = rig.sim.lock();
-    let advanced = sim.state().x - x0;
-    let rolled = sim.state().wheel_travel - rolled0;
-    let skidded = sim.state().skid_travel - skid0;
+    let stretch = rig.stretch(10.0);
+    let advanced = stretch.advanced_m;
     assert!(
         advanced >= 0.0,
         "pushed back {advanced} m under {:.2} N",
         0.8 * stall
     );
-    assert!(rolled > 0.0);
-    let backslip = skidded / rolled;
+    assert!(stretch.rolled_m > 0.0);
+    let backslip = stretch.backslip();
     eprintln!(
         "stall {stall:.2} N; under 80 %: advanced {advanced:.3} m in 10 s, back-slip {:.2} %",
         100.0 * backslip
@@ -248,18 +269,8 @@ fn towing_on_better_ground_the_guard_lets_the_drive_climb() {
     let on_pv = rig.mean_speed(10.0);
     rig.sim.lock().set_surface(surface::TARMAC).unwrap();
     rig.run(15.0);
-    let (x0, rolled0, skid0) = {
-        let sim = rig.sim.lock();
-        (
-            sim.state().x,
-            sim.state().wheel_travel,
-            sim.state().skid_travel,
-        )
-    };
-    rig.run(10.0);
-    let sim = rig.sim.lock();
-    let on_tarmac = (sim.state().x - x0) / 10.0;
-    let backslip = (sim.state().skid_travel - skid0) / (sim.state().wheel_travel - rolled0);
+    let stretch = rig.stretch(10.0);
+    let (on_tarmac, backslip) = (stretch.speed(), stretch.backslip());
     eprintln!(
         "towing 3.8 N: {on_pv:.4} m/s on PV, {on_tarmac:.4} m/s on tarmac, back-slip {:.2} %",
         100.0 * backslip
@@ -359,13 +370,8 @@ fn towing_with_backslip_limit(ground: SurfaceParams, limit: f64) -> (f64, f64) {
     let mut rig = Rig::tuned(towing, |config| config.backslip_limit = limit);
     rig.drive(Direction::Forward, 1.0);
     rig.run(15.0);
-    let before = *rig.sim.lock().state();
-    rig.run(10.0);
-    let after = *rig.sim.lock().state();
-    let speed = (after.x - before.x) / 10.0;
-    let backslip =
-        (after.skid_travel - before.skid_travel) / (after.wheel_travel - before.wheel_travel);
-    (speed, backslip)
+    let stretch = rig.stretch(10.0);
+    (stretch.speed(), stretch.backslip())
 }
 
 #[test]
