@@ -1,19 +1,19 @@
 //! The continuous state the integrator advances.
 
-/// Everything that evolves continuously. Paper symbols in brackets.
+/// Everything that evolves continuously, with the paper's symbols.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct State {
-    /// Chassis position [x], positive forward.
+    /// Chassis position `x`, positive forward.
     pub x: f64,
-    /// Chassis velocity [ẋ].
+    /// Chassis velocity `ẋ`.
     pub v: f64,
-    /// Inner-frame stroke relative to the chassis [x_r].
+    /// Inner-frame stroke relative to the chassis `x_r`.
     pub xr: f64,
-    /// Its rate [ẋ_r].
+    /// Its rate `ẋ_r`.
     pub vr: f64,
-    /// Rotor angle [θ = ωt for a constant speed].
+    /// Rotor angle `θ` (ωt at a constant speed).
     pub theta: f64,
-    /// Rotor angular speed [ω], rad/s.
+    /// Rotor angular speed `ω`, rad/s.
     pub omega: f64,
     /// Drive torque of the DC motor: its controller's demand, lagged; the power limit cuts
     /// it further at the shaft.

@@ -27,7 +27,7 @@ pub struct CommonArgs {
     /// Robot, motor, surface and sensor parameters (robot.toml); defaults are the paper's prototype
     #[arg(long, global = true, value_name = "FILE")]
     pub robot: Option<PathBuf>,
-    /// Ground preset: pv, tarmac or cement (a [surface] table in --robot overrides it key by key)
+    /// Ground preset: pv, tarmac or cement (the surface table of the --robot file overrides it key by key)
     #[arg(long, global = true, value_name = "NAME")]
     pub surface: Option<String>,
     /// Rotor drive: ideal (exactly the given frequency) or dc (the DC-motor model with its limits)
