@@ -6,7 +6,7 @@
 //! 2. 100 robots at 50 Hz, published from a separate process (synthetic state
 //!    publishers, not 100 controllers), followed by one WebSocket client on `/ws`:
 //!    telemetry latency publish → WebSocket receipt (target p99 ≤ 10 ms), lost states
-//!    (target zero) and the station process's CPU. Twice: peer to peer, then with the
+//!    (target zero) and the station process's CPU and memory. Twice: peer to peer, then with the
 //!    publishers and a second station as clients of a `ground-station router` process.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a failing setup is a bug in the bench
 
@@ -34,6 +34,16 @@ fn process_cpu_s() -> Option<f64> {
     let fields: Vec<&str> = stat[stat.rfind(')')? + 2..].split_whitespace().collect();
     let ticks: f64 = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
     Some(ticks / 100.0)
+}
+
+/// This process's resident memory, now and at its peak so far, in MiB (Linux /proc).
+fn rss_mib() -> Option<(f64, f64)> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let field = |name: &str| -> Option<f64> {
+        let line = status.lines().find(|l| l.starts_with(name))?;
+        Some(line.split_whitespace().nth(1)?.parse::<f64>().ok()? / 1024.0)
+    };
+    Some((field("VmRSS:")?, field("VmHWM:")?))
 }
 
 fn percentile_us(sorted: &[u64], p: f64) -> f64 {
@@ -219,6 +229,9 @@ async fn fleet(handle: &server::StationHandle, endpoint: &str, mode: &str, quick
             "  station process CPU (incl. the WebSocket client) {:.1} % of one core",
             100.0 * cpu / wall
         );
+    }
+    if let Some((rss, peak)) = rss_mib() {
+        println!("  station process RSS {rss:.1} MiB, peak so far {peak:.1} MiB");
     }
     let at_feed = feed_latencies.await.unwrap();
     println!(

@@ -3,7 +3,8 @@
 //! One simulated robot in real time with the default 10 ms control period and 50 Hz
 //! telemetry over a real Zenoh session, driven by a station that beats at 10 Hz.
 //! Reports process CPU (target under 5 % of one core) and the control period's lateness
-//! p50/p99/max (target p99 under 200 µs).
+//! p50/p99/max (target p99 under 200 µs); then runs the `robot-agent` program itself in
+//! its own process, driven the same way, for its CPU and memory (RSS) on a robot computer.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a failing setup is a bug in the bench
 
 use proto::{keys, Command, CommandKind, Direction, Heartbeat};
@@ -15,7 +16,12 @@ use std::time::{Duration, Instant};
 
 /// CPU seconds used by this process so far (Linux: utime + stime from /proc).
 fn process_cpu_s() -> Option<f64> {
-    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    cpu_s_of("self")
+}
+
+/// CPU seconds used so far by process `pid` ("self" for this one), from /proc.
+fn cpu_s_of(pid: &str) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     let after_name = &stat[stat.rfind(')')? + 2..];
     let fields: Vec<&str> = after_name.split_whitespace().collect();
     // Fields 14 and 15 of stat(5), counted from the state field (3) here.
@@ -23,6 +29,14 @@ fn process_cpu_s() -> Option<f64> {
     let stime: f64 = fields.get(12)?.parse().ok()?;
     // USER_HZ is 100 on every mainstream Linux.
     Some((utime + stime) / 100.0)
+}
+
+/// A `/proc/PID/status` memory line (`VmRSS`, `VmHWM`) in MiB.
+fn memory_mib(pid: &str, field: &str) -> Option<f64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with(field))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
 }
 
 fn percentile(sorted: &[u32], p: f64) -> u32 {
@@ -150,5 +164,99 @@ fn main() {
             percentile(&lateness, 0.99),
             lateness.last().copied().unwrap_or(0)
         );
+        println!(
+            "  process peak RSS (agent + station + zenoh) {:.1} MiB",
+            memory_mib("self", "VmHWM:").unwrap_or(f64::NAN)
+        );
+        station.close().await.unwrap();
+        the_agent_program(seconds).await;
     });
+}
+
+/// The `robot-agent` program itself, in its own process, driven at full speed: what it
+/// costs on a robot computer.
+async fn the_agent_program(seconds: f64) {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let mut agent = std::process::Command::new(env!("CARGO_BIN_EXE_robot-agent"))
+        .args([
+            "--id",
+            "footprint",
+            "--backend",
+            "sim",
+            "--listen",
+            &endpoint,
+        ])
+        .arg("--no-multicast-scouting")
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let pid = agent.id().to_string();
+    let args = ZenohArgs {
+        mode: Some(ZenohMode::Peer),
+        connect: vec![endpoint],
+        no_multicast_scouting: true,
+        ..ZenohArgs::default()
+    };
+    let station = zenoh::open(args.to_config().unwrap()).await.unwrap();
+    let ns = keys::DEFAULT_NAMESPACE;
+    let beats = station
+        .declare_publisher(keys::station_heartbeat(ns, "bench-gs"))
+        .await
+        .unwrap();
+    let command = Command {
+        command_id: 1,
+        station_id: "bench-gs".into(),
+        kind: CommandKind::Drive {
+            direction: Direction::Forward,
+            speed: 1.0,
+        },
+    };
+    loop {
+        let replies = station
+            .get(keys::robot_command(ns, "footprint"))
+            .payload(proto::encode(&command).unwrap())
+            .timeout(Duration::from_millis(500))
+            .await
+            .unwrap();
+        if replies.recv_async().await.is_ok() {
+            break;
+        }
+    }
+    let cpu_start = cpu_s_of(&pid);
+    let wall_start = Instant::now();
+    let mut seq = 0;
+    while wall_start.elapsed().as_secs_f64() < seconds {
+        let beat = Heartbeat {
+            station_id: "bench-gs".into(),
+            seq,
+            t_ns: 0,
+        };
+        beats.put(proto::encode(&beat).unwrap()).await.unwrap();
+        seq += 1;
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let wall = wall_start.elapsed().as_secs_f64();
+    let cpu = cpu_s_of(&pid)
+        .zip(cpu_start)
+        .map(|(end, start)| end - start);
+    let (rss, peak) = (memory_mib(&pid, "VmRSS:"), memory_mib(&pid, "VmHWM:"));
+    let _ = std::process::Command::new("kill")
+        .args(["-TERM", &pid])
+        .status();
+    let _ = agent.wait();
+    station.close().await.unwrap();
+    println!("robot-agent program (sim backend, driving, 50 Hz telemetry), {seconds:.0} s");
+    match cpu {
+        Some(cpu) => println!("  CPU {:.2} % of one core", 100.0 * cpu / wall),
+        None => println!("  CPU unavailable (no /proc)"),
+    }
+    match rss.zip(peak) {
+        Some((rss, peak)) => println!("  RSS {rss:.1} MiB, peak {peak:.1} MiB"),
+        None => println!("  RSS unavailable (no /proc)"),
+    }
 }
