@@ -5,9 +5,11 @@
 use crate::rig::pki::TestCa;
 use crate::rig::{self, *};
 use proto::{Command, CommandKind, Direction, State};
-use robot_agent::link::{FleetAcl, ZenohArgs};
+use robot_agent::backend::SimBackend;
+use robot_agent::control::{Controller, ControllerConfig};
+use robot_agent::link::{AgentOptions, FleetAcl, LinkError, ZenohArgs};
 use robot_agent::sim_agent::{free_loopback_endpoint, SimAgent};
-use sim_backend::SimConfig;
+use sim_backend::{SimConfig, Simulator};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -354,6 +356,33 @@ async fn only_stations_command_and_robots_publish_only_themselves() {
     watcher.close().await.unwrap();
     // Through all of this r1 never moved again.
     assert_eq!(r1.sim.lock().rotor_setpoint_hz(), 0.0);
+
+    // r1's credentials copied onto a second robot: the ACL lets it ask whether r1 is
+    // present, so it refuses to start rather than answer r1's commands too.
+    let copy = client_session(&endpoint, login(dir, "robot-r1", "r1-pw"))
+        .await
+        .unwrap();
+    let config = SimConfig::default();
+    let tuning = ControllerConfig::for_robot(&config.robot, &config.motor, &config.sensors);
+    let controller = Controller::new(
+        Box::new(SimBackend::new(Simulator::new(config).unwrap())),
+        tuning,
+    );
+    let options = AgentOptions {
+        namespace: ns.to_owned(),
+        ..AgentOptions::new("r1")
+    };
+    let outcome = tokio::time::timeout(
+        WAIT,
+        robot_agent::link::run(copy.clone(), controller, options, std::future::pending()),
+    )
+    .await
+    .expect("the copied r1 neither refused nor stopped");
+    assert!(
+        matches!(outcome, Err(LinkError::DuplicateRobotId(_))),
+        "{outcome:?}"
+    );
+    copy.close().await.unwrap();
 
     impostor.close().await.unwrap();
     viewer.kill().await;
