@@ -312,17 +312,52 @@ pub fn describe_endpoints(config: &zenoh::Config) -> String {
         "null" => "peer".to_owned(),
         mode => mode.to_owned(),
     };
+    // Zenoh's defaults are per mode ({"router": [...], "peer": [...]}): show this mode's.
+    let for_mode = |key: &str| {
+        let json = get(key);
+        match serde_json::from_str::<serde_json::Value>(&json) {
+            Ok(serde_json::Value::Object(by_mode)) => by_mode
+                .get(&mode)
+                .map_or_else(|| "[]".to_owned(), ToString::to_string),
+            _ => json,
+        }
+    };
     format!(
         "mode {mode}, listening on {}, connecting to {}, multicast scouting {}",
-        get("listen/endpoints"),
-        get("connect/endpoints"),
-        get("scouting/multicast/enabled"),
+        for_mode("listen/endpoints"),
+        for_mode("connect/endpoints"),
+        // Unset means Zenoh's default: on.
+        get("scouting/multicast/enabled").replace("null", "true"),
     )
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn endpoints_are_described_for_the_session_mode() {
+        let peer = ZenohArgs {
+            no_multicast_scouting: true,
+            ..ZenohArgs::default()
+        };
+        let described = describe_endpoints(&peer.to_config().unwrap());
+        assert!(
+            described.starts_with("mode peer, listening on [\""),
+            "{described}"
+        );
+        assert!(!described.contains("router"), "{described}");
+        let router = ZenohArgs {
+            mode: Some(ZenohMode::Router),
+            listen: vec!["tcp/127.0.0.1:7450".into()],
+            connect: vec!["tcp/10.0.0.1:7447".into()],
+            ..ZenohArgs::default()
+        };
+        assert_eq!(
+            describe_endpoints(&router.to_config().unwrap()),
+            "mode router, listening on [\"tcp/127.0.0.1:7450\"], connecting to [\"tcp/10.0.0.1:7447\"], multicast scouting true"
+        );
+    }
 
     #[test]
     fn source_locations_leave_zenoh_messages() {
