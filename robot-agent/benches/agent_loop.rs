@@ -91,45 +91,9 @@ fn main() {
             },
         ));
 
-        let ns = keys::DEFAULT_NAMESPACE;
-        let beats = station
-            .declare_publisher(keys::station_heartbeat(ns, "bench-gs"))
-            .await
-            .unwrap();
-        let command = Command {
-            command_id: 1,
-            station_id: "bench-gs".into(),
-            kind: CommandKind::Drive {
-                direction: Direction::Forward,
-                speed: 1.0,
-            },
-        };
-        // Retry until the agent's queryable is reachable.
-        loop {
-            let replies = station
-                .get(keys::robot_command(ns, "bench"))
-                .payload(proto::encode(&command).unwrap())
-                .timeout(Duration::from_millis(500))
-                .await
-                .unwrap();
-            if replies.recv_async().await.is_ok() {
-                break;
-            }
-        }
+        let beats = command_full_speed(&station, "bench").await;
         let cpu_start = process_cpu_s();
-        let wall_start = Instant::now();
-        let mut seq = 0;
-        while wall_start.elapsed().as_secs_f64() < seconds {
-            let beat = Heartbeat {
-                station_id: "bench-gs".into(),
-                seq,
-                t_ns: 0,
-            };
-            beats.put(proto::encode(&beat).unwrap()).await.unwrap();
-            seq += 1;
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        }
-        let wall = wall_start.elapsed().as_secs_f64();
+        let wall = beat_for(&beats, seconds).await;
         let cpu = process_cpu_s()
             .zip(cpu_start)
             .map(|(end, start)| end - start);
@@ -203,44 +167,9 @@ async fn the_agent_program(seconds: f64) {
         ..ZenohArgs::default()
     };
     let station = zenoh::open(args.to_config().unwrap()).await.unwrap();
-    let ns = keys::DEFAULT_NAMESPACE;
-    let beats = station
-        .declare_publisher(keys::station_heartbeat(ns, "bench-gs"))
-        .await
-        .unwrap();
-    let command = Command {
-        command_id: 1,
-        station_id: "bench-gs".into(),
-        kind: CommandKind::Drive {
-            direction: Direction::Forward,
-            speed: 1.0,
-        },
-    };
-    loop {
-        let replies = station
-            .get(keys::robot_command(ns, "footprint"))
-            .payload(proto::encode(&command).unwrap())
-            .timeout(Duration::from_millis(500))
-            .await
-            .unwrap();
-        if replies.recv_async().await.is_ok() {
-            break;
-        }
-    }
+    let beats = command_full_speed(&station, "footprint").await;
     let cpu_start = cpu_s_of(&pid);
-    let wall_start = Instant::now();
-    let mut seq = 0;
-    while wall_start.elapsed().as_secs_f64() < seconds {
-        let beat = Heartbeat {
-            station_id: "bench-gs".into(),
-            seq,
-            t_ns: 0,
-        };
-        beats.put(proto::encode(&beat).unwrap()).await.unwrap();
-        seq += 1;
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-    let wall = wall_start.elapsed().as_secs_f64();
+    let wall = beat_for(&beats, seconds).await;
     let cpu = cpu_s_of(&pid)
         .zip(cpu_start)
         .map(|(end, start)| end - start);
@@ -259,4 +188,53 @@ async fn the_agent_program(seconds: f64) {
         Some((rss, peak)) => println!("  RSS {rss:.1} MiB, peak {peak:.1} MiB"),
         None => println!("  RSS unavailable (no /proc)"),
     }
+}
+
+/// Commands `robot` to full speed forward as station "bench-gs", retrying until its
+/// queryable answers; returns the station's heartbeat publisher.
+async fn command_full_speed(
+    station: &zenoh::Session,
+    robot: &str,
+) -> zenoh::pubsub::Publisher<'static> {
+    let ns = keys::DEFAULT_NAMESPACE;
+    let beats = station
+        .declare_publisher(keys::station_heartbeat(ns, "bench-gs"))
+        .await
+        .unwrap();
+    let command = Command {
+        command_id: 1,
+        station_id: "bench-gs".into(),
+        kind: CommandKind::Drive {
+            direction: Direction::Forward,
+            speed: 1.0,
+        },
+    };
+    loop {
+        let replies = station
+            .get(keys::robot_command(ns, robot))
+            .payload(proto::encode(&command).unwrap())
+            .timeout(Duration::from_millis(500))
+            .await
+            .unwrap();
+        if replies.recv_async().await.is_ok() {
+            return beats;
+        }
+    }
+}
+
+/// Beats at 10 Hz for `seconds`; returns the wall time it took.
+async fn beat_for(beats: &zenoh::pubsub::Publisher<'_>, seconds: f64) -> f64 {
+    let start = Instant::now();
+    let mut seq = 0;
+    while start.elapsed().as_secs_f64() < seconds {
+        let beat = Heartbeat {
+            station_id: "bench-gs".into(),
+            seq,
+            t_ns: 0,
+        };
+        beats.put(proto::encode(&beat).unwrap()).await.unwrap();
+        seq += 1;
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    start.elapsed().as_secs_f64()
 }
