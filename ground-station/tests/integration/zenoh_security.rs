@@ -208,6 +208,7 @@ async fn only_stations_command_and_robots_publish_only_themselves() {
         robots: [("r1", "robot-r1"), ("r2", "robot-r2")]
             .map(|(id, who)| (id.to_owned(), who.to_owned()))
             .into(),
+        station_ids: [("station".to_owned(), vec!["gs-a".to_owned()])].into(),
         ..FleetAcl::default()
     };
     acl.check().unwrap();
@@ -356,6 +357,46 @@ async fn only_stations_command_and_robots_publish_only_themselves() {
     watcher.close().await.unwrap();
     // Through all of this r1 never moved again.
     assert_eq!(r1.sim.lock().rotor_setpoint_hz(), 0.0);
+
+    // The station identity is bound to gs-a: its beats as gs-a pass, as gs-z they do not.
+    let watcher = client_session(&endpoint, login(dir, "dashboard", "viewer-pw"))
+        .await
+        .unwrap();
+    let beats = watcher
+        .declare_subscriber(proto::keys::station_heartbeat(ns, "*"))
+        .await
+        .unwrap();
+    let other_station = client_session(&endpoint, login(dir, "station", "station-pw"))
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let forged_beat = proto::Heartbeat {
+        station_id: "gs-z".into(),
+        seq: 0,
+        t_ns: 0,
+    };
+    for _ in 0..10 {
+        other_station
+            .put(
+                proto::keys::station_heartbeat(ns, "gs-z"),
+                proto::encode(&forged_beat).unwrap(),
+            )
+            .await
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let beaters: std::collections::BTreeSet<String> = beats
+        .drain()
+        .map(|s| s.key_expr().as_str().to_owned())
+        .collect();
+    assert_eq!(
+        beaters,
+        [proto::keys::station_heartbeat(ns, "gs-a")].into(),
+        "heartbeats seen"
+    );
+    other_station.close().await.unwrap();
+    watcher.close().await.unwrap();
 
     // r1's credentials copied onto a second robot: the ACL lets it ask whether r1 is
     // present, so it refuses to start rather than answer r1's commands too.

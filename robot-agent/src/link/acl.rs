@@ -31,6 +31,8 @@ pub enum IdentifyBy {
 /// viewers = ["dashboard"]             # may watch, never command
 /// [robots]                            # robot id = identity
 /// r1 = "robot-r1"
+/// [station_ids]                       # optional: the --station-id(s) each station
+/// station = ["gs-ops"]                # identity may beat as
 /// ```
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -40,6 +42,9 @@ pub struct FleetAcl {
     pub stations: Vec<String>,
     pub viewers: Vec<String>,
     pub robots: BTreeMap<String, String>,
+    /// Station identity → the station ids it may publish heartbeats as. A station
+    /// identity not named here may beat as any id.
+    pub station_ids: BTreeMap<String, Vec<String>>,
 }
 
 /// Every message kind Zenoh's access control knows.
@@ -91,6 +96,23 @@ impl FleetAcl {
             if let Some(earlier) = roles.insert(identity, role.clone()) {
                 return Err(format!(
                     "identity {identity:?} is both {earlier} and {role}; give each its own"
+                ));
+            }
+        }
+        for (identity, ids) in &self.station_ids {
+            if !self.stations.contains(identity) {
+                return Err(format!(
+                    "station_ids names {identity:?}, which is not in stations"
+                ));
+            }
+            if ids.is_empty() {
+                return Err(format!(
+                    "station_ids gives {identity:?} no id: it could not beat at all"
+                ));
+            }
+            if let Some(bad) = ids.iter().find(|id| !proto::keys::is_valid_id(id)) {
+                return Err(format!(
+                    "station id {bad:?} may only contain letters, digits, '-', '_' and '.'"
                 ));
             }
         }
@@ -163,11 +185,33 @@ impl FleetAcl {
         ];
         let mut subjects = Vec::new();
         let mut policies = Vec::new();
-        let station_subjects: Vec<String> = (0..self.stations.len())
-            .map(|i| format!("station-{i}"))
-            .collect();
+        let mut station_subjects = Vec::new();
         for (i, name) in self.stations.iter().enumerate() {
-            subjects.push(self.subject(format!("station-{i}"), name));
+            let subject = format!("station-{i}");
+            subjects.push(self.subject(subject.clone(), name));
+            let Some(ids) = self.station_ids.get(name) else {
+                station_subjects.push(subject);
+                continue;
+            };
+            // Bound to its ids: its heartbeats cannot keep alive a robot that another
+            // station commanded.
+            let publish = format!("{subject}-publish");
+            let mut keys: Vec<String> = ids
+                .iter()
+                .map(|id| format!("{ns}/stations/{id}/**"))
+                .collect();
+            keys.push(format!("{ns}/replay/**"));
+            rules.push(rule(
+                &publish,
+                &["put", "liveliness_token"],
+                "ingress",
+                keys,
+            ));
+            policies.push(json!({
+                "id": subject,
+                "rules": ["see-fleet", "station-watch", "station-command", publish],
+                "subjects": [subject],
+            }));
         }
         if !station_subjects.is_empty() {
             policies.push(json!({
@@ -290,6 +334,36 @@ mod tests {
             .map(|r| r["id"].as_str().unwrap())
             .collect();
         assert_eq!(command_rules, ["station-command"]);
+    }
+
+    #[test]
+    fn a_bound_station_may_beat_only_as_its_own_ids() {
+        let mut acl = fleet();
+        acl.stations.push("night-shift".into());
+        acl.station_ids = [("station".to_owned(), vec!["gs-ops".to_owned()])].into();
+        acl.check().unwrap();
+        let policy = acl.to_zenoh();
+        let rules = policy["rules"].as_array().unwrap();
+        let bound = rules
+            .iter()
+            .find(|r| r["id"] == "station-0-publish")
+            .unwrap();
+        assert_eq!(
+            bound["key_exprs"],
+            json!(["vibrobot/stations/gs-ops/**", "vibrobot/replay/**"])
+        );
+        let policies = policy["policies"].as_array().unwrap();
+        let own = policies.iter().find(|p| p["id"] == "station-0").unwrap();
+        assert!(!own["rules"]
+            .as_array()
+            .unwrap()
+            .contains(&json!("station-publish")));
+        // The unbound station keeps the shared rule.
+        let shared = policies.iter().find(|p| p["id"] == "stations").unwrap();
+        assert_eq!(shared["subjects"], json!(["station-1"]));
+
+        acl.station_ids = [("dashboard".to_owned(), vec!["gs-x".to_owned()])].into();
+        assert!(acl.check().unwrap_err().contains("not in stations"));
     }
 
     #[test]
