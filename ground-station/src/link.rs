@@ -11,7 +11,7 @@ use tokio::task::JoinHandle;
 use tracing::{debug, error, warn};
 use zenoh::sample::{Locality, SampleKind};
 
-/// Why a command got no ack.
+/// What goes wrong on the station's Zenoh side: at start-up, or a command without an ack.
 #[derive(Debug, thiserror::Error)]
 pub enum CommandError {
     #[error("robot {0} did not acknowledge within {1} ms")]
