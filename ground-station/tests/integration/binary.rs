@@ -9,11 +9,30 @@ fn station() -> Command {
 }
 
 fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+    free_ports::<1>()[0]
+}
+
+/// `N` distinct free ports: all held at once, so the kernel cannot hand out one twice.
+fn free_ports<const N: usize>() -> [u16; N] {
+    let listeners = [(); N].map(|()| std::net::TcpListener::bind("127.0.0.1:0").unwrap());
+    listeners.map(|l| l.local_addr().unwrap().port())
+}
+
+/// Waits until `child` listens on `port`; if it exits first, returns what it said.
+fn wait_for_child_port(child: &mut std::process::Child, port: u16) -> Result<(), String> {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        if let Some(status) = child.try_wait().unwrap() {
+            let mut stderr = String::new();
+            if let Some(mut pipe) = child.stderr.take() {
+                std::io::Read::read_to_string(&mut pipe, &mut stderr).unwrap();
+            }
+            return Err(format!("exited ({status}) before listening: {stderr}"));
+        }
+        assert!(Instant::now() < deadline, "never listened on {port}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Ok(())
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -504,7 +523,6 @@ fn the_deployment_guide_examples_are_understood() {
 #[test]
 fn a_second_station_under_the_same_id_exits_at_once_and_leaves_no_mission() {
     let scratch = scratch_dir("gs-dup-id");
-    let zenoh_port = free_port();
     let serve = |http_port: u16, archive: &str, zenoh: [&str; 2]| {
         let mut command = station();
         command
@@ -518,17 +536,22 @@ fn a_second_station_under_the_same_id_exits_at_once_and_leaves_no_mission() {
             .stderr(Stdio::piped());
         command
     };
-    let zenoh_endpoint = format!("tcp/127.0.0.1:{zenoh_port}");
-    let first_port = free_port();
-    let mut first = serve(first_port, "first", ["--listen", &zenoh_endpoint])
-        .spawn()
-        .unwrap();
-    wait_for_port(
-        first_port,
-        Instant::now() + Duration::from_secs(20),
-        "the first station",
-    );
-    let mut second = serve(free_port(), "second", ["--connect", &zenoh_endpoint])
+    // A port found free can be taken (say, as another test's outgoing local port) before
+    // the station binds it: then try other ports.
+    let mut attempts = 0;
+    let (mut first, zenoh_endpoint, second_port) = loop {
+        let [zenoh_port, first_port, second_port] = free_ports();
+        let zenoh_endpoint = format!("tcp/127.0.0.1:{zenoh_port}");
+        let mut first = serve(first_port, "first", ["--listen", &zenoh_endpoint])
+            .spawn()
+            .unwrap();
+        match wait_for_child_port(&mut first, first_port) {
+            Ok(()) => break (first, zenoh_endpoint, second_port),
+            Err(e) if e.contains("in use") && attempts < 3 => attempts += 1,
+            Err(e) => panic!("the first station {e}"),
+        }
+    };
+    let mut second = serve(second_port, "second", ["--connect", &zenoh_endpoint])
         .spawn()
         .unwrap();
     // It gives up by itself; it must not sit there until someone presses Ctrl-C.
