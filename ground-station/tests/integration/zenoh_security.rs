@@ -306,33 +306,46 @@ async fn only_stations_command_and_robots_publish_only_themselves() {
         seq: 7,
         ..State::default()
     };
+    // The station identity is bound to gs-a: its beats as gs-a pass, as gs-z they must not.
+    let forged_beat = proto::Heartbeat {
+        station_id: "gs-z".into(),
+        seq: 0,
+        t_ns: 0,
+    };
+    let other_station = client_session(&endpoint, login(dir, "station", "station-pw"))
+        .await
+        .unwrap();
     let watcher = client_session(&endpoint, login(dir, "dashboard", "viewer-pw"))
         .await
         .unwrap();
-    let r1_states = watcher
-        .declare_subscriber(proto::keys::robot_state(ns, "r1"))
-        .await
-        .unwrap();
-    let r2_states = watcher
-        .declare_subscriber(proto::keys::robot_state(ns, "r2"))
+    let subscribe = |key: String| watcher.declare_subscriber(key);
+    let r1_states = subscribe(proto::keys::robot_state(ns, "r1")).await.unwrap();
+    let r2_states = subscribe(proto::keys::robot_state(ns, "r2")).await.unwrap();
+    let beats = subscribe(proto::keys::station_heartbeat(ns, "*"))
         .await
         .unwrap();
     tokio::time::sleep(Duration::from_millis(300)).await;
+    let sends = [
+        (
+            &impostor,
+            proto::keys::robot_state(ns, "r1"),
+            proto::encode(&forged).unwrap(),
+        ),
+        (
+            &impostor,
+            proto::keys::robot_state(ns, "r2"),
+            proto::encode(&own).unwrap(),
+        ),
+        (
+            &other_station,
+            proto::keys::station_heartbeat(ns, "gs-z"),
+            proto::encode(&forged_beat).unwrap(),
+        ),
+    ];
     for _ in 0..20 {
-        impostor
-            .put(
-                proto::keys::robot_state(ns, "r1"),
-                proto::encode(&forged).unwrap(),
-            )
-            .await
-            .unwrap();
-        impostor
-            .put(
-                proto::keys::robot_state(ns, "r2"),
-                proto::encode(&own).unwrap(),
-            )
-            .await
-            .unwrap();
+        for (session, key, payload) in &sends {
+            session.put(key, payload.clone()).await.unwrap();
+        }
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
     tokio::time::sleep(Duration::from_millis(300)).await;
@@ -354,38 +367,6 @@ async fn only_stations_command_and_robots_publish_only_themselves() {
     );
     // robot-r2 is connected, and what it may publish arrives.
     assert_eq!(r2_seen, vec![7; 20]);
-    watcher.close().await.unwrap();
-    // Through all of this r1 never moved again.
-    assert_eq!(r1.sim.lock().rotor_setpoint_hz(), 0.0);
-
-    // The station identity is bound to gs-a: its beats as gs-a pass, as gs-z they do not.
-    let watcher = client_session(&endpoint, login(dir, "dashboard", "viewer-pw"))
-        .await
-        .unwrap();
-    let beats = watcher
-        .declare_subscriber(proto::keys::station_heartbeat(ns, "*"))
-        .await
-        .unwrap();
-    let other_station = client_session(&endpoint, login(dir, "station", "station-pw"))
-        .await
-        .unwrap();
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let forged_beat = proto::Heartbeat {
-        station_id: "gs-z".into(),
-        seq: 0,
-        t_ns: 0,
-    };
-    for _ in 0..10 {
-        other_station
-            .put(
-                proto::keys::station_heartbeat(ns, "gs-z"),
-                proto::encode(&forged_beat).unwrap(),
-            )
-            .await
-            .unwrap();
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    tokio::time::sleep(Duration::from_millis(300)).await;
     let beaters: std::collections::BTreeSet<String> = beats
         .drain()
         .map(|s| s.key_expr().as_str().to_owned())
@@ -397,6 +378,8 @@ async fn only_stations_command_and_robots_publish_only_themselves() {
     );
     other_station.close().await.unwrap();
     watcher.close().await.unwrap();
+    // Through all of this r1 never moved again.
+    assert_eq!(r1.sim.lock().rotor_setpoint_hz(), 0.0);
 
     // r1's credentials copied onto a second robot: the ACL lets it ask whether r1 is
     // present, so it refuses to start rather than answer r1's commands too.
