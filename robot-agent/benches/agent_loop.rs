@@ -8,10 +8,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a failing setup is a bug in the bench
 
 use proto::{keys, Command, CommandKind, Direction, Heartbeat};
-use robot_agent::backend::SimBackend;
-use robot_agent::control::{Controller, ControllerConfig};
-use robot_agent::link::{self, AgentOptions, ZenohArgs, ZenohMode};
-use sim_backend::{SimConfig, Simulator};
+use robot_agent::link::{self, AgentOptions};
+use robot_agent::sim_agent::{free_loopback_endpoint, loopback_session, sim_controller};
+use sim_backend::SimConfig;
 use std::time::{Duration, Instant};
 
 /// CPU seconds used by this process so far (Linux: utime + stime from /proc).
@@ -55,32 +54,10 @@ fn main() {
         .build()
         .unwrap();
     runtime.block_on(async move {
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
-        let endpoint = format!("tcp/127.0.0.1:{port}");
-        let open = |listen: Vec<String>, connect: Vec<String>| {
-            let args = ZenohArgs {
-                mode: Some(ZenohMode::Peer),
-                listen,
-                connect,
-                no_multicast_scouting: true,
-                ..ZenohArgs::default()
-            };
-            zenoh::open(args.to_config().unwrap())
-        };
-        let agent_session = open(vec![endpoint.clone()], vec![]).await.unwrap();
-        let station = open(vec![], vec![endpoint]).await.unwrap();
-
-        let config = SimConfig::default();
-        let controller_config =
-            ControllerConfig::for_robot(&config.robot, &config.motor, &config.sensors);
-        let controller = Controller::new(
-            Box::new(SimBackend::new(Simulator::new(config).unwrap())),
-            controller_config,
-        );
+        let endpoint = free_loopback_endpoint().unwrap();
+        let agent_session = loopback_session(Some(&endpoint), None).await.unwrap();
+        let station = loopback_session(None, Some(&endpoint)).await.unwrap();
+        let (controller, _) = sim_controller(SimConfig::default()).unwrap();
         let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
         let agent = tokio::spawn(link::run(
             agent_session,
@@ -140,12 +117,7 @@ fn main() {
 /// The `robot-agent` program itself, in its own process, driven at full speed: what it
 /// costs on a robot computer.
 async fn the_agent_program(seconds: f64) {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let endpoint = free_loopback_endpoint().unwrap();
     let mut agent = std::process::Command::new(env!("CARGO_BIN_EXE_robot-agent"))
         .args([
             "--id",
@@ -160,13 +132,7 @@ async fn the_agent_program(seconds: f64) {
         .spawn()
         .unwrap();
     let pid = agent.id().to_string();
-    let args = ZenohArgs {
-        mode: Some(ZenohMode::Peer),
-        connect: vec![endpoint],
-        no_multicast_scouting: true,
-        ..ZenohArgs::default()
-    };
-    let station = zenoh::open(args.to_config().unwrap()).await.unwrap();
+    let station = loopback_session(None, Some(&endpoint)).await.unwrap();
     let beats = command_full_speed(&station, "footprint").await;
     let cpu_start = cpu_s_of(&pid);
     let wall = beat_for(&beats, seconds).await;

@@ -54,6 +54,15 @@ pub struct SimAgent {
     task: JoinHandle<Result<link::LoopStats, LinkError>>,
 }
 
+/// The resonance controller, tuned for `config`'s robot, on a simulator of it; the handle
+/// lets a caller watch or disturb the simulated robot while the controller runs.
+pub fn sim_controller(config: SimConfig) -> Result<(Controller, SimHandle), DemoError> {
+    let tuning = ControllerConfig::for_robot(&config.robot, &config.motor, &config.sensors);
+    let backend = SimBackend::new(Simulator::new(config)?);
+    let sim = backend.handle();
+    Ok((Controller::new(Box::new(backend), tuning), sim))
+}
+
 impl SimAgent {
     /// Starts agent `id` on a session connected to `endpoint`.
     pub async fn spawn(
@@ -73,11 +82,7 @@ impl SimAgent {
         id: &str,
         config: SimConfig,
     ) -> Result<SimAgent, DemoError> {
-        let controller_config =
-            ControllerConfig::for_robot(&config.robot, &config.motor, &config.sensors);
-        let backend = SimBackend::new(Simulator::new(config)?);
-        let sim = backend.handle();
-        let controller = Controller::new(Box::new(backend), controller_config);
+        let (controller, sim) = sim_controller(config)?;
         let options = AgentOptions {
             namespace: namespace.to_owned(),
             ..AgentOptions::new(id)

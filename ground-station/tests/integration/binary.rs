@@ -230,13 +230,6 @@ fn write_file(dir: &std::path::Path, name: &str, text: &str) -> std::path::PathB
     path
 }
 
-fn wait_for_port(port: u16, deadline: Instant, what: &str) {
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(Instant::now() < deadline, "{what} never listened");
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
 /// Client-mode flags that log in to the router at `endpoint` as `user`.
 fn login_args(
     endpoint: &str,
@@ -296,7 +289,7 @@ async fn a_site_router_with_logins_and_an_acl_carries_commands() {
         ),
     );
     assert!(users.exists() && acl.exists());
-    let _router = Reaped(
+    let mut router = Reaped(
         station()
             .arg("router")
             .arg("--config")
@@ -306,7 +299,7 @@ async fn a_site_router_with_logins_and_an_acl_carries_commands() {
             .unwrap(),
     );
     let deadline = Instant::now() + Duration::from_secs(20);
-    wait_for_port(router_port, deadline, "the router");
+    wait_for_child_port(&mut router.0, router_port).unwrap_or_else(|e| panic!("the router {e}"));
     let agent = logged_in_agent(&router_endpoint, file("r1.password", "r1-pw"), "site").await;
     // The same login with a wrong password is turned away.
     let wrong = login_args(
@@ -422,7 +415,7 @@ async fn a_station_can_be_the_sites_router_and_enforce_the_acl() {
     let zenoh_port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{zenoh_port}");
     let http_port = free_port();
-    let _station = Reaped(
+    let mut own_router = Reaped(
         station()
             .args(["serve", "--bind", &format!("127.0.0.1:{http_port}")])
             .args([
@@ -445,7 +438,8 @@ async fn a_station_can_be_the_sites_router_and_enforce_the_acl() {
             .unwrap(),
     );
     let deadline = Instant::now() + Duration::from_secs(20);
-    wait_for_port(zenoh_port, deadline, "the station's router");
+    wait_for_child_port(&mut own_router.0, zenoh_port)
+        .unwrap_or_else(|e| panic!("the station's router {e}"));
     let agent = logged_in_agent(&endpoint, file("r1.password", "r1-pw"), "vibrobot").await;
     drive_r1_through(http_port, &agent, deadline).await;
     // Another robot's identity, on the station's router, cannot command r1.

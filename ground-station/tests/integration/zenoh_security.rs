@@ -5,11 +5,9 @@
 use crate::rig::pki::TestCa;
 use crate::rig::{self, *};
 use proto::{Command, CommandKind, Direction, State};
-use robot_agent::backend::SimBackend;
-use robot_agent::control::{Controller, ControllerConfig};
 use robot_agent::link::{AgentOptions, FleetAcl, LinkError, ZenohArgs};
-use robot_agent::sim_agent::{free_loopback_endpoint, SimAgent};
-use sim_backend::{SimConfig, Simulator};
+use robot_agent::sim_agent::{free_loopback_endpoint, sim_controller, SimAgent};
+use sim_backend::SimConfig;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -386,12 +384,7 @@ async fn only_stations_command_and_robots_publish_only_themselves() {
     let copy = client_session(&endpoint, login(dir, "robot-r1", "r1-pw"))
         .await
         .unwrap();
-    let config = SimConfig::default();
-    let tuning = ControllerConfig::for_robot(&config.robot, &config.motor, &config.sensors);
-    let controller = Controller::new(
-        Box::new(SimBackend::new(Simulator::new(config).unwrap())),
-        tuning,
-    );
+    let (controller, _) = sim_controller(SimConfig::default()).unwrap();
     let options = AgentOptions {
         namespace: ns.to_owned(),
         ..AgentOptions::new("r1")

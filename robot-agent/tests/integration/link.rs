@@ -134,10 +134,8 @@ async fn the_motor_stops_within_600_ms_of_the_last_heartbeat() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_second_agent_under_a_taken_id_refuses_to_start() {
-    use robot_agent::backend::SimBackend;
-    use robot_agent::control::{Controller, ControllerConfig};
     use robot_agent::link::{self, AgentOptions, LinkError};
-    use sim_backend::{SimConfig, Simulator};
+    use robot_agent::sim_agent::sim_controller;
     let first = Agent::start("t-dup-robot", "r1").await;
     let mut station = Station::connect(&first, "t-dup-robot", "gs1").await;
     assert_eq!(
@@ -145,10 +143,7 @@ async fn a_second_agent_under_a_taken_id_refuses_to_start() {
         AckResult::Accepted
     );
 
-    let config = SimConfig::default();
-    let tuning = ControllerConfig::for_robot(&config.robot, &config.motor, &config.sensors);
-    let backend = SimBackend::new(Simulator::new(config).unwrap());
-    let copy_sim = backend.handle();
+    let (controller, copy_sim) = sim_controller(Default::default()).unwrap();
     let copy = crate::common::session(None, Some(&first.endpoint)).await;
     let options = AgentOptions {
         namespace: "t-dup-robot".into(),
@@ -156,12 +151,7 @@ async fn a_second_agent_under_a_taken_id_refuses_to_start() {
     };
     let outcome = timeout(
         WAIT,
-        link::run(
-            copy.clone(),
-            Controller::new(Box::new(backend), tuning),
-            options,
-            std::future::pending(),
-        ),
+        link::run(copy.clone(), controller, options, std::future::pending()),
     )
     .await
     .expect("the second r1 neither refused nor stopped");
