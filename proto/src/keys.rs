@@ -37,13 +37,35 @@ pub fn station_heartbeat(ns: &str, station_id: &str) -> String {
     format!("{ns}/stations/{station_id}/heartbeat")
 }
 
-/// Whether `id` can be one chunk of a key expression: non-empty, and none of the
-/// characters Zenoh gives a meaning (`/`, `*`, `$`, `?`, `#`) nor whitespace.
+/// Longest robot or station id (bytes): ids are table keys everywhere, so an outsider
+/// must not be able to grow them.
+pub const MAX_ID_LEN: usize = 64;
+
+/// Whether `id` can be one chunk of a key expression: 1 to [`MAX_ID_LEN`] of ASCII
+/// letters, digits, `-`, `_` and `.`, so none of the characters Zenoh gives a meaning
+/// (`/`, `*`, `$`, `?`, `#`), no whitespace and nothing a terminal interprets.
 pub fn is_valid_id(id: &str) -> bool {
     !id.is_empty()
+        && id.len() <= MAX_ID_LEN
         && id
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.')
+            .bytes()
+            .all(|c| c.is_ascii_alphanumeric() || c == b'-' || c == b'_' || c == b'.')
+}
+
+/// The robot id in `NS/robots/{id}[/...]`, if it is a valid id.
+pub fn robot_id_in<'k>(ns: &str, key: &'k str) -> Option<&'k str> {
+    let rest = key.strip_prefix(ns)?.strip_prefix("/robots/")?;
+    rest.split('/').next().filter(|id| is_valid_id(id))
+}
+
+/// The station id in `NS/stations/{sid}/heartbeat`, if it is a valid id. The key, not
+/// the payload, says who beats: the router's access control vouches for the key only.
+pub fn station_id_in_heartbeat<'k>(ns: &str, key: &'k str) -> Option<&'k str> {
+    let id = key
+        .strip_prefix(ns)?
+        .strip_prefix("/stations/")?
+        .strip_suffix("/heartbeat")?;
+    is_valid_id(id).then_some(id)
 }
 
 #[cfg(test)]
@@ -64,8 +86,48 @@ mod tests {
     fn ids_with_key_expression_syntax_are_rejected() {
         assert!(is_valid_id("robot-1"));
         assert!(is_valid_id("r_2.a"));
-        for bad in ["", "a/b", "a*", "$x", "a b", "a?b", "a#"] {
+        for bad in [
+            "",
+            "a/b",
+            "a*",
+            "*",
+            "**",
+            "$x",
+            "a b",
+            "a?b",
+            "a#",
+            "a\nb",
+            "\u{1b}[31m",
+        ] {
             assert!(!is_valid_id(bad), "{bad:?} accepted");
         }
+        assert!(is_valid_id(&"x".repeat(MAX_ID_LEN)));
+        assert!(!is_valid_id(&"x".repeat(MAX_ID_LEN + 1)));
+    }
+
+    #[test]
+    fn ids_are_read_from_keys_and_checked() {
+        assert_eq!(
+            robot_id_in("vibrobot", "vibrobot/robots/r1/state"),
+            Some("r1")
+        );
+        assert_eq!(robot_id_in("a/b", "a/b/robots/x"), Some("x"));
+        assert_eq!(robot_id_in("vibrobot", "other/robots/r1/state"), None);
+        assert_eq!(robot_id_in("vibrobot", "vibrobot/robots/"), None);
+        let long = format!("vibrobot/robots/{}/state", "x".repeat(MAX_ID_LEN + 1));
+        assert_eq!(robot_id_in("vibrobot", &long), None);
+        assert_eq!(
+            station_id_in_heartbeat("ns", "ns/stations/gs-b/heartbeat"),
+            Some("gs-b")
+        );
+        assert_eq!(
+            station_id_in_heartbeat("ns", "ns/stations/a/b/heartbeat"),
+            None
+        );
+        assert_eq!(station_id_in_heartbeat("ns", "ns/stations/gs/other"), None);
+        assert_eq!(
+            station_id_in_heartbeat("ns", "xx/stations/gs/heartbeat"),
+            None
+        );
     }
 }

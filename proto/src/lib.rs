@@ -25,7 +25,7 @@ mod telemetry;
 
 pub use actuator::{ActuatorCommand, ClutchMode};
 pub use codec::{decode, encode, DecodeError, EncodeError};
-pub use sensor::SensorSample;
+pub use sensor::{ImplausibleSample, SensorSample};
 pub use telemetry::{
     Ack, AckResult, BackendKind, Command, CommandKind, Direction, Event, EventKind, Heartbeat,
     Level, Mode, State,

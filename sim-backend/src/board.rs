@@ -67,6 +67,8 @@ pub struct BoardEvent {
 pub struct BoardControl {
     stop: AtomicBool,
     unplug: AtomicBool,
+    /// Send samples whose stroke and idler readings are NaN (CRC-valid frames).
+    send_nan: AtomicBool,
     events: Mutex<Option<mpsc::Sender<BoardEvent>>>,
 }
 
@@ -78,6 +80,7 @@ impl BoardControl {
             BoardControl {
                 stop: AtomicBool::new(false),
                 unplug: AtomicBool::new(false),
+                send_nan: AtomicBool::new(false),
                 events: Mutex::new(Some(tx)),
             },
             rx,
@@ -92,6 +95,12 @@ impl BoardControl {
     /// Unplugs the board for a second (as `--disconnect-rate` does at random).
     pub fn unplug(&self) {
         self.unplug.store(true, Ordering::SeqCst);
+    }
+
+    /// From now on (`true`) or no longer, every sample reads NaN for the stroke and the
+    /// idler velocity, in well-formed frames: a broken sensor, not a noisy line.
+    pub fn send_nan(&self, on: bool) {
+        self.send_nan.store(on, Ordering::SeqCst);
     }
 
     fn report(&self, kind: &'static str, detail: impl Into<String>) {
@@ -286,7 +295,11 @@ pub fn run(
         }
 
         sim.advance(per_tick);
-        let sample = sim.sample();
+        let mut sample = sim.sample();
+        if control.send_nan.load(Ordering::SeqCst) {
+            sample.stroke_m = f32::NAN;
+            sample.idler_velocity_m_s = f32::NAN;
+        }
         replies.push(BoardMessage::Sample {
             seq: sample_seq,
             command_seq,

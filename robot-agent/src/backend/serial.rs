@@ -180,9 +180,16 @@ fn serve_connection(
                 let mut fault = None;
                 decoder.feed(&buf[..n], |message: BoardMessage| match message {
                     BoardMessage::HelloAck { .. } => acked = true,
-                    BoardMessage::Sample { sample, .. } => samples.push(sample),
+                    // Samples before the handshake's answer are stale: ignored.
+                    BoardMessage::Sample { sample, .. } if greeted || acked => samples.push(sample),
+                    BoardMessage::Sample { .. } => {}
                     BoardMessage::Fault { code } => fault = Some(code),
                 });
+                // A board that reports the impossible is not to be controlled on: drop
+                // the line and start afresh, as for a lost board.
+                if let Some(bad) = samples.iter().find_map(|s| s.check().err()) {
+                    return Err(format!("the board sent an {bad}"));
+                }
                 let mut s = lock(shared);
                 s.decoder = decoder.stats();
                 if acked && !greeted {

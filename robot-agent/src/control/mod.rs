@@ -224,11 +224,23 @@ impl Controller {
         self.now_s = now.as_secs_f64();
         let mut samples = std::mem::take(&mut self.samples);
         samples.clear();
-        match self.backend.read(now, &mut samples) {
+        let read = self
+            .backend
+            .read(now, &mut samples)
+            .map_err(|e| e.to_string());
+        // A reading that cannot be true is a backend fault: nothing of it may reach the
+        // filters, or one NaN would poison them for good.
+        let read = read.and_then(|()| match samples.iter().find_map(|s| s.check().err()) {
+            Some(bad) => Err(format!("the backend sent an {bad}")),
+            None => Ok(()),
+        });
+        match read {
             Ok(()) => {
                 if matches!(self.hold, Some(Hold::Fault(_))) && self.backend.health().connected {
-                    // Back, but stopped: the operator decides when to drive again.
+                    // Back, but stopped: the operator decides when to drive again, and
+                    // the estimates start afresh from the backend's new readings.
                     self.hold = None;
+                    self.forget_measurements();
                     self.push_event(
                         EventKind::BackendRestored,
                         Level::Info,
@@ -240,7 +252,7 @@ impl Controller {
                 }
                 self.identify();
             }
-            Err(e) => self.fault(e.to_string()),
+            Err(reason) => self.fault(reason),
         }
         self.samples = samples;
         self.steer(dt);
@@ -261,6 +273,26 @@ impl Controller {
         self.hold = Some(Hold::Fault(reason));
         self.speed = 0.0;
         self.direction = Direction::None;
+    }
+
+    /// Everything learnt from the backend's readings, except where the robot is: after a
+    /// fault nothing measured before it can be trusted to continue smoothly.
+    fn forget_measurements(&mut self) {
+        self.measured = Measured {
+            odometry_m: self.measured.odometry_m,
+            clutch: self.measured.clutch,
+            ..Measured::default()
+        };
+        self.lockin.reset();
+        self.identifier.clear();
+        self.slip.reset();
+        self.resonance = None;
+        self.settling = Settling::default();
+        self.learned_knee_hz = None;
+        self.slip_scale = 1.0;
+        self.slip_level = 1.0;
+        self.slipping = false;
+        self.drive_hz = 0.0;
     }
 
     /// Clears a backend fault once the backend is healthy again.

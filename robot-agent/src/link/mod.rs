@@ -126,14 +126,21 @@ pub async fn run(
     let start = Instant::now();
     let watchdog = Arc::new(Mutex::new(Watchdog::new(options.failsafe_timeout)));
     let heard = watchdog.clone();
+    let heartbeat_ns = ns.clone();
     let heartbeats = session
         .declare_subscriber(keys::station_heartbeat(ns, "*"))
-        .callback(
-            move |sample| match proto::decode::<Heartbeat>(&sample.payload().to_bytes()) {
-                Ok(beat) => lock(&heard).heard(&beat.station_id, start.elapsed()),
-                Err(e) => debug!(key = %sample.key_expr(), "ignoring malformed heartbeat: {e}"),
-            },
-        )
+        .callback(move |sample| {
+            // Who beats is the key's station id, which the router's access control
+            // vouches for; the id inside the payload is the sender's claim only.
+            let key = sample.key_expr().as_str();
+            let Some(station) = keys::station_id_in_heartbeat(&heartbeat_ns, key) else {
+                return;
+            };
+            match proto::decode::<Heartbeat>(&sample.payload().to_bytes()) {
+                Ok(_) => lock(&heard).heard(station, start.elapsed()),
+                Err(e) => debug!(station, "ignoring malformed heartbeat: {e}"),
+            }
+        })
         .await
         .map_err(zenoh_error)?;
     let queryable = session
@@ -312,6 +319,17 @@ fn apply_command(
     command: &Command,
     now: Duration,
 ) -> Ack {
+    if !keys::is_valid_id(&command.station_id) {
+        // Never logged as given: it could carry newlines or terminal escapes.
+        return Ack {
+            command_id: command.command_id,
+            result: AckResult::Rejected,
+            reason: Some(format!(
+                "the station id must be 1 to {} letters, digits, '-', '_' or '.'",
+                keys::MAX_ID_LEN
+            )),
+        };
+    }
     let result = controller.command(&command.kind);
     match result {
         Ok(()) => {

@@ -1,14 +1,16 @@
 //! The heartbeat watchdog: a robot obeys the station that sent its last accepted command
 //! and stops when that station has been silent for the failsafe timeout.
+//!
+//! Only the commanding station's beats matter, so only its are kept: however many
+//! stations (or forgers) beat, the watchdog holds one id and one time.
 
-use std::collections::HashMap;
 use std::time::Duration;
 
 #[derive(Debug, Clone)]
 pub struct Watchdog {
     timeout: Duration,
-    commander: Option<String>,
-    last_heard: HashMap<String, Duration>,
+    /// The commanding station and when it was last heard from.
+    commander: Option<(String, Duration)>,
 }
 
 impl Watchdog {
@@ -16,16 +18,14 @@ impl Watchdog {
         Watchdog {
             timeout,
             commander: None,
-            last_heard: HashMap::new(),
         }
     }
 
     /// A heartbeat from `station` arrived at `now`.
     pub fn heard(&mut self, station: &str, now: Duration) {
-        match self.last_heard.get_mut(station) {
-            Some(last) => *last = now,
-            None => {
-                self.last_heard.insert(station.to_owned(), now);
+        if let Some((commander, last)) = &mut self.commander {
+            if commander == station {
+                *last = now;
             }
         }
     }
@@ -33,20 +33,21 @@ impl Watchdog {
     /// `station` sent an accepted command: it commands from now on (a command counts
     /// as a sign of life).
     pub fn commanded_by(&mut self, station: &str, now: Duration) {
-        self.commander = Some(station.to_owned());
-        self.heard(station, now);
+        match &mut self.commander {
+            Some((commander, last)) if commander == station => *last = now,
+            _ => self.commander = Some((station.to_owned(), now)),
+        }
     }
 
     pub fn commander(&self) -> Option<&str> {
-        self.commander.as_deref()
+        self.commander.as_ref().map(|(station, _)| station.as_str())
     }
 
     /// The commanding station, if it has been silent longer than the timeout at `now`.
     pub fn silent_commander(&self, now: Duration) -> Option<(&str, Duration)> {
-        let station = self.commander.as_deref()?;
-        let last = self.last_heard.get(station).copied().unwrap_or_default();
-        let silence = now.saturating_sub(last);
-        (silence > self.timeout).then_some((station, silence))
+        let (station, last) = self.commander.as_ref()?;
+        let silence = now.saturating_sub(*last);
+        (silence > self.timeout).then_some((station.as_str(), silence))
     }
 }
 

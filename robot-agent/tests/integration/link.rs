@@ -172,3 +172,86 @@ async fn a_second_agent_under_a_taken_id_refuses_to_start() {
     copy.close().await.unwrap();
     first.shut_down().await;
 }
+
+/// A heartbeat says who beats by its key, not its payload: beats published under
+/// `stations/gs-b` that claim to be gs-ops must not keep alive a robot gs-ops commanded.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_heartbeat_claiming_another_station_in_its_payload_does_not_keep_a_robot_alive() {
+    let ns = "t-forged-beat";
+    let agent = Agent::start(ns, "r1").await;
+    let mut ops = Station::connect(&agent, ns, "gs-ops").await;
+    let events = ops
+        .session
+        .declare_subscriber(keys::robot_events(ns, "r1"))
+        .await
+        .unwrap();
+    // gs-b beats on its own key, with a payload that names gs-ops.
+    let forger = crate::common::session(None, Some(&agent.endpoint)).await;
+    let forged = forger
+        .declare_publisher(keys::station_heartbeat(ns, "gs-b"))
+        .await
+        .unwrap();
+    let beats = tokio::spawn(async move {
+        for seq in 0.. {
+            let beat = proto::Heartbeat {
+                station_id: "gs-ops".into(),
+                seq,
+                t_ns: 0,
+            };
+            forged.put(proto::encode(&beat).unwrap()).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    });
+    assert_eq!(
+        ops.command_when_ready("r1", drive(0.5)).await.result,
+        AckResult::Accepted
+    );
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    ops.beating.store(false, Ordering::SeqCst);
+    let deadline = Instant::now() + Duration::from_secs(3);
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let sample = timeout(left, events.recv_async())
+            .await
+            .expect("the robot kept driving on forged heartbeats")
+            .unwrap();
+        let event: Event = proto::decode(&sample.payload().to_bytes()).unwrap();
+        if event.kind == EventKind::Failsafe {
+            assert!(event.message.contains("gs-ops"), "{}", event.message);
+            break;
+        }
+    }
+    assert_eq!(agent.sim.lock().rotor_setpoint_hz(), 0.0);
+    beats.abort();
+    agent.shut_down().await;
+}
+
+/// Station ids in commands are ids: nothing a log line or a table could be abused with.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_command_from_a_station_id_out_of_the_character_set_is_rejected() {
+    let ns = "t-bad-station-id";
+    let agent = Agent::start(ns, "r1").await;
+    let mut station = Station::connect(&agent, ns, "gs1").await;
+    assert_eq!(
+        station
+            .command_when_ready("r1", CommandKind::Stop)
+            .await
+            .result,
+        AckResult::Accepted
+    );
+    for bad in ["gs\nFAKE LOG LINE", "\u{1b}[31mred", &"g".repeat(65), "*"] {
+        let command = proto::Command {
+            command_id: 77,
+            station_id: bad.to_owned(),
+            kind: drive(0.5),
+        };
+        let ack = station
+            .send_raw("r1", proto::encode(&command).unwrap())
+            .await;
+        assert_eq!(ack.result, AckResult::Rejected, "{bad:?}");
+        assert!(ack.reason.unwrap().contains("station id"));
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert_eq!(agent.sim.lock().rotor_setpoint_hz(), 0.0);
+    agent.shut_down().await;
+}

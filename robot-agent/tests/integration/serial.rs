@@ -171,6 +171,50 @@ fn an_unplugged_board_faults_within_300_ms_and_comes_back() {
     assert!(c.drive_hz() > 3.0, "drives again after reconnecting");
 }
 
+/// CRC-valid samples full of NaN are a fault, not readings: nothing of them reaches the
+/// filters, and once the board reads true again the robot drives as before.
+#[test]
+fn a_board_sending_nan_faults_and_a_healthy_board_drives_again() {
+    let board = Board::start("nan", Faults::default());
+    let backend = SerialBackend::open(&board.path, 921_600);
+    assert!(backend.wait_connected(Duration::from_secs(5)));
+    let mut c = controller(Box::new(backend));
+    let start = Instant::now();
+    c.command(&drive(0.8)).unwrap();
+    run_real_time(&mut c, start, 2.0);
+    board.control.send_nan(true);
+    let events = run_real_time(&mut c, start, 0.5);
+    let fault = events
+        .iter()
+        .find(|e| e.kind == EventKind::Fault)
+        .expect("no fault event for NaN readings");
+    assert!(fault.message.contains("impossible"), "{}", fault.message);
+    assert_eq!(c.mode(), Mode::Fault);
+    assert_eq!(c.drive_hz(), 0.0);
+    board.control.send_nan(false);
+    let events = run_real_time(&mut c, start, 3.0);
+    assert!(
+        events.iter().any(|e| e.kind == EventKind::BackendRestored),
+        "{events:?}"
+    );
+    let state = c.state(0);
+    assert!(state.chassis_velocity_m_s.is_finite(), "{state:?}");
+    assert!(state.odometry_m.is_finite(), "{state:?}");
+    c.command(&drive(0.8)).unwrap();
+    let odometry = c.state(0).odometry_m;
+    run_real_time(&mut c, start, 8.0);
+    let state = c.state(0);
+    assert!(
+        state.odometry_m - odometry > 0.5,
+        "after the fault the robot advanced only {} m",
+        state.odometry_m - odometry
+    );
+    assert!(
+        matches!(state.mode, Mode::Tracking | Mode::Identifying),
+        "{state:?}"
+    );
+}
+
 #[test]
 fn a_noisy_line_is_counted_and_survived() {
     let faults = Faults {
