@@ -63,7 +63,16 @@ async fn publish_robots(endpoint: &str, robots: usize, seconds: f64, client: boo
         loopback_session(None, Some(endpoint)).await.unwrap()
     };
     let mut publishers = Vec::new();
+    // A presence token each: the station takes states only from robots that have one.
+    let mut tokens = Vec::new();
     for i in 0..robots {
+        tokens.push(
+            session
+                .liveliness()
+                .declare_token(keys::robot_presence(NS, &format!("s{i:03}")))
+                .await
+                .unwrap(),
+        );
         publishers.push(
             session
                 .declare_publisher(keys::robot_state(NS, &format!("s{i:03}")))
@@ -94,6 +103,7 @@ async fn publish_robots(endpoint: &str, robots: usize, seconds: f64, client: boo
     }
     println!("{sent}");
     tokio::time::sleep(Duration::from_millis(500)).await;
+    drop(tokens);
     session.close().await.unwrap();
 }
 

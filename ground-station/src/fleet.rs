@@ -9,6 +9,11 @@ use tokio::sync::broadcast;
 
 /// Events kept per robot for `GET /robots/{id}/events`.
 const RECENT_EVENTS: usize = 200;
+/// Robots the station keeps at most (live and replayed, online or not): anyone who can
+/// publish on the fleet's keys could otherwise grow the table without end.
+pub const MAX_ROBOTS: usize = 2048;
+/// Longest event message kept (bytes); longer ones are cut, and say so.
+pub const MAX_EVENT_MESSAGE: usize = 1024;
 /// Frames buffered per WebSocket client before a slow one starts losing them.
 pub const FEED_CAPACITY: usize = 1024;
 
@@ -30,6 +35,8 @@ pub struct Frame {
 #[derive(Debug, Default)]
 struct Robot {
     online: bool,
+    /// Has held a presence token (or is replayed): only such ids enter the fleet.
+    present: bool,
     state: Option<State>,
     events: VecDeque<Event>,
     states_received: u64,
@@ -40,6 +47,8 @@ struct Robot {
 pub struct Fleet {
     robots: Mutex<BTreeMap<String, Robot>>,
     feed: broadcast::Sender<Frame>,
+    /// States and events refused: from an id with no presence token, or past the cap.
+    refused: std::sync::atomic::AtomicU64,
 }
 
 impl Default for Fleet {
@@ -47,7 +56,26 @@ impl Default for Fleet {
         Fleet {
             robots: Mutex::new(BTreeMap::new()),
             feed: broadcast::channel(FEED_CAPACITY).0,
+            refused: std::sync::atomic::AtomicU64::new(0),
         }
+    }
+}
+
+/// Makes room for one more robot in a full table: the offline robot first, else none.
+fn make_room(robots: &mut BTreeMap<String, Robot>) -> bool {
+    if robots.len() < MAX_ROBOTS {
+        return true;
+    }
+    let offline = robots
+        .iter()
+        .find(|(_, r)| !r.online)
+        .map(|(id, _)| id.clone());
+    match offline {
+        Some(id) => {
+            robots.remove(&id);
+            true
+        }
+        None => false,
     }
 }
 
@@ -58,32 +86,100 @@ impl Fleet {
             .unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 
+    /// A presence token appeared (`true`) or went away. Only valid ids get here.
     pub fn set_online(&self, robot_id: &str, online: bool) {
-        self.robots().entry(robot_id.to_owned()).or_default().online = online;
-    }
-
-    pub fn update_state(&self, robot_id: &str, state: State) {
-        let frame = frame_json("state", robot_id, &state);
-        {
-            let mut robots = self.robots();
-            let robot = robots.entry(robot_id.to_owned()).or_default();
-            robot.state = Some(state);
-            robot.states_received += 1;
+        let mut robots = self.robots();
+        if let Some(robot) = robots.get_mut(robot_id) {
+            robot.online = online;
+            robot.present = true;
+        } else if online && make_room(&mut robots) {
+            robots.insert(
+                robot_id.to_owned(),
+                Robot {
+                    online,
+                    present: true,
+                    ..Robot::default()
+                },
+            );
         }
-        self.broadcast(robot_id, frame);
     }
 
-    pub fn push_event(&self, robot_id: &str, event: Event) {
-        let frame = frame_json("event", robot_id, &event);
-        {
-            let mut robots = self.robots();
-            let events = &mut robots.entry(robot_id.to_owned()).or_default().events;
-            if events.len() == RECENT_EVENTS {
-                events.pop_front();
+    /// A replayed robot (`replay.{id}`): it has no presence on Zenoh, but the station
+    /// itself vouches for it.
+    pub fn admit_replayed(&self, robot_id: &str) -> bool {
+        let mut robots = self.robots();
+        if let Some(robot) = robots.get_mut(robot_id) {
+            robot.present = true;
+            return true;
+        }
+        let room = make_room(&mut robots);
+        if room {
+            robots.insert(
+                robot_id.to_owned(),
+                Robot {
+                    present: true,
+                    ..Robot::default()
+                },
+            );
+        }
+        room
+    }
+
+    /// Runs `update` on a robot that is in the fleet; counts the message refused if not.
+    fn with_known<R>(&self, robot_id: &str, update: impl FnOnce(&mut Robot) -> R) -> Option<R> {
+        let mut robots = self.robots();
+        match robots.get_mut(robot_id).filter(|r| r.present) {
+            Some(robot) => Some(update(robot)),
+            None => {
+                self.refused
+                    .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                None
             }
-            events.push_back(event);
         }
-        self.broadcast(robot_id, frame);
+    }
+
+    /// States and events refused since start (unknown ids, full table).
+    pub fn refused(&self) -> u64 {
+        self.refused.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// Whether messages from `robot_id` are taken (it has, or had, a presence token).
+    pub fn knows(&self, robot_id: &str) -> bool {
+        self.robots().get(robot_id).is_some_and(|r| r.present)
+    }
+
+    /// Takes a state of a known robot; false (and nothing kept) for an unknown id.
+    pub fn update_state(&self, robot_id: &str, state: State) -> bool {
+        let frame = frame_json("state", robot_id, &state);
+        let known = self
+            .with_known(robot_id, |robot| {
+                robot.state = Some(state);
+                robot.states_received += 1;
+            })
+            .is_some();
+        if known {
+            self.broadcast(robot_id, frame);
+        }
+        known
+    }
+
+    /// Takes an event of a known robot (its message cut to `MAX_EVENT_MESSAGE` bytes);
+    /// false for an unknown id.
+    pub fn push_event(&self, robot_id: &str, mut event: Event) -> bool {
+        truncate_message(&mut event.message);
+        let frame = frame_json("event", robot_id, &event);
+        let known = self
+            .with_known(robot_id, |robot| {
+                if robot.events.len() == RECENT_EVENTS {
+                    robot.events.pop_front();
+                }
+                robot.events.push_back(event);
+            })
+            .is_some();
+        if known {
+            self.broadcast(robot_id, frame);
+        }
+        known
     }
 
     fn broadcast(&self, robot_id: &str, json: Option<String>) {
@@ -137,6 +233,18 @@ impl Fleet {
     }
 }
 
+/// Cuts `message` to at most `MAX_EVENT_MESSAGE` bytes, on a character boundary.
+pub fn truncate_message(message: &mut String) {
+    if message.len() > MAX_EVENT_MESSAGE {
+        let mut end = MAX_EVENT_MESSAGE - " [cut]".len();
+        while !message.is_char_boundary(end) {
+            end -= 1;
+        }
+        message.truncate(end);
+        message.push_str(" [cut]");
+    }
+}
+
 /// `{"type": kind, "robot_id": id, ...fields of value}`.
 fn frame_json<T: Serialize>(kind: &str, robot_id: &str, value: &T) -> Option<String> {
     let mut object = match serde_json::to_value(value).ok()? {
@@ -157,7 +265,8 @@ mod tests {
         let fleet = Fleet::default();
         let mut feed = fleet.subscribe();
         fleet.set_online("r2", true);
-        fleet.update_state("r1", State::default());
+        fleet.set_online("r1", true);
+        assert!(fleet.update_state("r1", State::default()));
         fleet.set_online("r1", false);
         let ids: Vec<_> = fleet.list().into_iter().map(|r| r.id).collect();
         assert_eq!(ids, ["r1", "r2"]);
@@ -168,5 +277,44 @@ mod tests {
         assert_eq!(v["type"], "state");
         assert_eq!(v["robot_id"], "r1");
         assert_eq!(v["mode"], "idle");
+    }
+
+    fn event(message: &str) -> Event {
+        Event {
+            t_ns: 0,
+            kind: proto::EventKind::Fault,
+            level: proto::Level::Error,
+            mode: proto::Mode::Fault,
+            message: message.to_owned(),
+        }
+    }
+
+    #[test]
+    fn ids_without_presence_and_past_the_cap_stay_out() {
+        let fleet = Fleet::default();
+        assert!(!fleet.update_state("forged", State::default()));
+        assert!(!fleet.push_event("forged", event("x")));
+        assert_eq!(fleet.online("forged"), None);
+        assert_eq!(fleet.refused(), 2);
+        for i in 0..MAX_ROBOTS + 100 {
+            fleet.set_online(&format!("r{i}"), true);
+        }
+        assert_eq!(fleet.list().len(), MAX_ROBOTS);
+        // An offline robot makes room for a new one.
+        fleet.set_online("r0", false);
+        fleet.set_online("newcomer", true);
+        assert_eq!(fleet.online("newcomer"), Some(true));
+        assert_eq!(fleet.online("r0"), None);
+        assert_eq!(fleet.list().len(), MAX_ROBOTS);
+    }
+
+    #[test]
+    fn long_event_messages_are_cut() {
+        let fleet = Fleet::default();
+        fleet.set_online("r1", true);
+        assert!(fleet.push_event("r1", event(&"é".repeat(1 << 19))));
+        let kept = &fleet.events("r1").unwrap()[0].message;
+        assert!(kept.len() <= MAX_EVENT_MESSAGE, "{}", kept.len());
+        assert!(kept.ends_with("[cut]"));
     }
 }

@@ -9,6 +9,7 @@
 pub mod api;
 pub mod archive;
 pub mod fleet;
+pub mod http_server;
 pub mod link;
 pub mod server;
 pub mod tls;

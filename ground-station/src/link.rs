@@ -73,10 +73,9 @@ impl Drop for StationLink {
     }
 }
 
-/// The robot id in `NS/robots/{id}[/...]`.
+/// The robot id in `NS/robots/{id}[/...]`, if it is a valid id.
 fn robot_id<'k>(namespace: &str, key: &'k str) -> Option<&'k str> {
-    let rest = key.strip_prefix(namespace)?.strip_prefix("/robots/")?;
-    rest.split('/').next().filter(|id| !id.is_empty())
+    keys::robot_id_in(namespace, key)
 }
 
 fn unix_ns() -> u64 {
@@ -128,7 +127,11 @@ impl StationLink {
             session
                 .declare_subscriber(keys::station_heartbeat(namespace, station_id))
                 .allowed_origin(Locality::Remote)
-                .callback(move |_| {
+                .callback(move |sample| {
+                    // Garbage on our key is not a station: only a real heartbeat counts.
+                    if proto::decode::<Heartbeat>(&sample.payload().to_bytes()).is_err() {
+                        return;
+                    }
                     count.fetch_add(1, Ordering::Relaxed);
                     let now = unix_ns();
                     let last = last_warned.load(Ordering::Relaxed);
@@ -152,13 +155,18 @@ impl StationLink {
                     let key = sample.key_expr().as_str();
                     let Some(id) = robot_id(&ns, key) else { return };
                     match proto::decode::<State>(&sample.payload().to_bytes()) {
-                        Ok(state) => {
+                        // Only robots with a presence token enter the fleet and the
+                        // mission: publishing on a key is not enough.
+                        Ok(state) if f.knows(id) => {
                             if let Some(a) = &a {
                                 a.record(id, Topic::State, received, state.t_ns, &state);
                             }
                             f.update_state(id, state);
                         }
-                        Err(e) => debug!(%key, "ignoring malformed state: {e}"),
+                        Ok(state) => {
+                            f.update_state(id, state);
+                        }
+                        Err(e) => debug!(?key, "ignoring malformed state: {e}"),
                     }
                 })
                 .await
@@ -173,14 +181,18 @@ impl StationLink {
                     let key = sample.key_expr().as_str();
                     let Some(id) = robot_id(&ns, key) else { return };
                     match proto::decode::<Event>(&sample.payload().to_bytes()) {
-                        Ok(event) => {
+                        Ok(mut event) if f.knows(id) => {
+                            crate::fleet::truncate_message(&mut event.message);
                             if let Some(a) = &a {
                                 let log = archive::schema::event_as_log(id, &event, received);
                                 a.record(id, Topic::Events, received, event.t_ns, &log);
                             }
                             f.push_event(id, event);
                         }
-                        Err(e) => debug!(%key, "ignoring malformed event: {e}"),
+                        Ok(event) => {
+                            f.push_event(id, event);
+                        }
+                        Err(e) => debug!(?key, "ignoring malformed event: {e}"),
                     }
                 })
                 .await
@@ -276,10 +288,31 @@ impl StationLink {
             .await
             .map_err(|e| CommandError::Zenoh(e.to_string()))?;
         let no_ack = || CommandError::NoAck(robot_id.to_owned(), self.ack_timeout.as_millis());
-        let reply = replies.recv_async().await.map_err(|_| no_ack())?;
-        let sample = reply.result().map_err(|_| no_ack())?;
-        proto::decode::<Ack>(&sample.payload().to_bytes())
-            .map_err(|e| CommandError::BadAck(robot_id.to_owned(), e.to_string()))
+        // Any queryable on the key may answer: only an ack of this very command, from
+        // the robot's own key, counts. Others are logged and the wait goes on.
+        let expected_key = keys::robot_command(&self.namespace, robot_id);
+        let mut unreadable = None;
+        while let Ok(reply) = replies.recv_async().await {
+            let Ok(sample) = reply.result() else { continue };
+            if sample.key_expr().as_str() != expected_key {
+                warn!(robot = %robot_id, "ignoring an answer from another key");
+                continue;
+            }
+            match proto::decode::<Ack>(&sample.payload().to_bytes()) {
+                Ok(ack) if ack.command_id == command.command_id => return Ok(ack),
+                Ok(ack) => warn!(
+                    robot = %robot_id,
+                    "ignoring an ack of command {} while waiting for {}",
+                    ack.command_id,
+                    command.command_id
+                ),
+                Err(e) => unreadable = Some(e.to_string()),
+            }
+        }
+        Err(match unreadable {
+            Some(e) => CommandError::BadAck(robot_id.to_owned(), e),
+            None => no_ack(),
+        })
     }
 }
 

@@ -1,8 +1,9 @@
 //! `serve`: the station's Zenoh link plus the HTTP API on a listener, until shutdown.
 
-use crate::api::{self, AppState, RateLimiter};
+use crate::api::{self, AppState, BucketConfig, RateLimiter};
 use crate::archive::Archive;
 use crate::fleet::Fleet;
+use crate::http_server::HttpLimits;
 use crate::link::{CommandError, StationLink};
 use std::future::Future;
 use std::net::SocketAddr;
@@ -19,9 +20,14 @@ pub struct StationOptions {
     pub viewer_token: Option<String>,
     /// How long a command waits for the robot's ack before 504.
     pub ack_timeout: Duration,
-    /// Command routes: steady rate and burst per client.
+    /// Commands (stops excepted): steady rate and burst per connection ...
     pub commands_per_s: f64,
     pub command_burst: f64,
+    /// ... and for the station token over all its connections together.
+    pub token_commands_per_s: f64,
+    pub token_command_burst: f64,
+    /// Connection cap and timeouts of the API.
+    pub http: HttpLimits,
     /// Where missions are recorded; `None` records nothing.
     pub archive_dir: Option<std::path::PathBuf>,
     /// When to continue a mission in a new file.
@@ -43,6 +49,9 @@ impl StationOptions {
             ack_timeout: Duration::from_secs(1),
             commands_per_s: 20.0,
             command_burst: 40.0,
+            token_commands_per_s: 100.0,
+            token_command_burst: 200.0,
+            http: HttpLimits::default(),
             archive_dir: None,
             split: crate::archive::Split::default(),
             tls: None,
@@ -102,14 +111,21 @@ pub async fn run(
         archive.clone(),
     )
     .await?;
+    let per_connection = BucketConfig {
+        per_second: options.commands_per_s,
+        burst: options.command_burst,
+    };
     let app = AppState {
         fleet: fleet.clone(),
         link: Arc::new(link),
         token: options.token.as_str().into(),
         viewer_token: options.viewer_token.as_deref().map(Into::into),
         limiter: Arc::new(RateLimiter::new(
-            options.commands_per_s,
-            options.command_burst,
+            per_connection,
+            BucketConfig {
+                per_second: options.token_commands_per_s,
+                burst: options.token_command_burst,
+            },
         )),
         archive: archive.clone(),
         replays: Arc::default(),
@@ -129,30 +145,15 @@ pub async fn run(
             archive: archive.clone(),
         });
     }
-    let app = api::router(app).into_make_service_with_connect_info::<SocketAddr>();
-    match options.tls.clone() {
-        Some(tls) => {
-            // `tap_io` also gives the TLS listener axum's peer-address plumbing.
-            let listener = axum::serve::ListenerExt::tap_io(
-                crate::tls::TlsListener::new(listener, tls)?,
-                |_| {},
-            );
-            axum::serve(listener, app)
-                .with_graceful_shutdown(shutdown)
-                .await?;
-        }
-        None => {
-            // Small WebSocket frames must not wait for Nagle's algorithm (40 ms stalls).
-            let listener = axum::serve::ListenerExt::tap_io(listener, |tcp| {
-                if let Err(e) = tcp.set_nodelay(true) {
-                    tracing::debug!("cannot set TCP_NODELAY: {e}");
-                }
-            });
-            axum::serve(listener, app)
-                .with_graceful_shutdown(shutdown)
-                .await?;
-        }
-    }
+    crate::http_server::serve(
+        listener,
+        options.tls.clone(),
+        api::router(app),
+        options.http,
+        per_connection,
+        shutdown,
+    )
+    .await?;
     // A clean stop leaves a fully indexed file.
     if let Some(archive) = archive {
         if let Some(name) = archive.stop_mission().map_err(ServeError::Archive)? {

@@ -41,6 +41,9 @@ pub fn station_heartbeat(ns: &str, station_id: &str) -> String {
 /// must not be able to grow them.
 pub const MAX_ID_LEN: usize = 64;
 
+/// What an id may be, in words for error messages.
+pub const ID_RULE: &str = "1 to 64 ASCII letters, digits, '-', '_' or '.'";
+
 /// Whether `id` can be one chunk of a key expression: 1 to [`MAX_ID_LEN`] of ASCII
 /// letters, digits, `-`, `_` and `.`, so none of the characters Zenoh gives a meaning
 /// (`/`, `*`, `$`, `?`, `#`), no whitespace and nothing a terminal interprets.

@@ -123,7 +123,7 @@ impl Setup {
             bail!("--id is required (the robot's name in the fleet, e.g. --id r1)");
         };
         if !proto::keys::is_valid_id(&id) {
-            bail!("--id {id:?} may only contain letters, digits, '-', '_' and '.'");
+            bail!("--id {id:?} must be {}", proto::keys::ID_RULE);
         }
         let file = match &cli.robot {
             Some(path) => RobotFile::load(path)?,

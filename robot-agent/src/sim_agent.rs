@@ -18,22 +18,33 @@ pub enum DemoError {
     Port(std::io::Error),
 }
 
+/// Where a loopback session listens when it is given nowhere: a peer left to Zenoh's
+/// default would listen on every interface, and the demo's robots would be drivable
+/// from the network.
+const LOOPBACK_ANY_PORT: &str = "tcp/127.0.0.1:0";
+
+/// The configuration of a loopback-only, scouting-free peer session.
+pub fn loopback_config(
+    listen: Option<&str>,
+    connect: Option<&str>,
+) -> Result<zenoh::Config, DemoError> {
+    let args = ZenohArgs {
+        mode: Some(ZenohMode::Peer),
+        listen: vec![listen.unwrap_or(LOOPBACK_ANY_PORT).to_owned()],
+        connect: connect.into_iter().map(str::to_owned).collect(),
+        no_multicast_scouting: true,
+        ..ZenohArgs::default()
+    };
+    args.to_config()
+        .map_err(|e| DemoError::Zenoh(e.to_string()))
+}
+
 /// A loopback-only, scouting-free peer session.
 pub async fn loopback_session(
     listen: Option<&str>,
     connect: Option<&str>,
 ) -> Result<zenoh::Session, DemoError> {
-    let args = ZenohArgs {
-        mode: Some(ZenohMode::Peer),
-        listen: listen.into_iter().map(str::to_owned).collect(),
-        connect: connect.into_iter().map(str::to_owned).collect(),
-        no_multicast_scouting: true,
-        ..ZenohArgs::default()
-    };
-    let config = args
-        .to_config()
-        .map_err(|e| DemoError::Zenoh(e.to_string()))?;
-    zenoh::open(config)
+    zenoh::open(loopback_config(listen, connect)?)
         .await
         .map_err(|e| DemoError::Zenoh(e.to_string()))
 }
@@ -110,5 +121,23 @@ impl SimAgent {
             let _ = stop.send(());
         }
         self.task.await.ok().and_then(Result::ok)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn loopback_sessions_listen_on_loopback_only() {
+        for listen in [None, Some("tcp/127.0.0.1:7999")] {
+            let config = loopback_config(listen, Some("tcp/127.0.0.1:7447")).unwrap();
+            let endpoints = config.get_json("listen/endpoints").unwrap();
+            assert!(endpoints.contains("127.0.0.1"), "{endpoints}");
+            assert!(
+                !endpoints.contains("0.0.0.0") && !endpoints.contains("[::]"),
+                "{endpoints}"
+            );
+        }
     }
 }

@@ -160,7 +160,27 @@ fn make_raw(fd: &impl std::os::fd::AsFd) -> Result<(), String> {
     tcsetattr(fd, SetArg::TCSANOW, &termios).map_err(|e| format!("cannot set raw mode: {e}"))
 }
 
+/// Whether the board may put its pseudo-terminal's link at `link`: nothing is there, or a
+/// link to a pseudo-terminal (one a board made before). Anything else is the user's and
+/// is never deleted.
+pub fn check_pty_link(link: &Path) -> Result<(), String> {
+    let Ok(meta) = link.symlink_metadata() else {
+        return Ok(());
+    };
+    let ours = meta.file_type().is_symlink()
+        && std::fs::read_link(link).is_ok_and(|target| target.starts_with("/dev/pts"));
+    if ours {
+        Ok(())
+    } else {
+        Err(format!(
+            "{} exists and is not a pseudo-terminal link; give --pty a new path",
+            link.display()
+        ))
+    }
+}
+
 fn relink(device: &Path, link: &Path) -> Result<(), String> {
+    check_pty_link(link)?;
     if link.symlink_metadata().is_ok() {
         std::fs::remove_file(link)
             .map_err(|e| format!("cannot replace {}: {e}", link.display()))?;

@@ -30,10 +30,12 @@ pub struct SurfaceOverrides {
 /// A `robot.toml` or `--surface` that cannot be used, said so a person can fix it.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("cannot read {}: {source}", path.display())]
+    /// The I/O error is part of the message, not a `source`: a chain printer
+    /// (`anyhow`'s `{:#}`) would otherwise say it twice.
+    #[error("cannot read {}: {reason}", path.display())]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        reason: std::io::Error,
     },
     #[error("{}: {message}", path.display())]
     Parse { path: PathBuf, message: String },
@@ -46,9 +48,9 @@ pub enum ConfigError {
 impl RobotFile {
     /// Reads and checks a `robot.toml`.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        let text = std::fs::read_to_string(path).map_err(|reason| ConfigError::Io {
             path: path.to_owned(),
-            source,
+            reason,
         })?;
         Self::parse(&text).map_err(|message| ConfigError::Parse {
             path: path.to_owned(),
@@ -88,18 +90,62 @@ impl RobotFile {
 /// A TOML error as one line: `line N: message`.
 pub fn describe_toml_error(text: &str, error: &toml::de::Error) -> String {
     let message = error.message().replace('\n', " ");
-    match error.span() {
-        Some(span) => {
-            let line = text[..span.start.min(text.len())].matches('\n').count() + 1;
-            format!("line {line}: {message}")
-        }
+    // Through `#[serde(flatten)]` an unknown key's span is the whole table: name the
+    // line that defines the key instead.
+    let unknown_key_line = message
+        .strip_prefix("unknown field `")
+        .and_then(|rest| rest.split_once('`'))
+        .and_then(|(key, _)| line_defining(text, key));
+    let span_line = error
+        .span()
+        .map(|span| text[..span.start.min(text.len())].matches('\n').count() + 1);
+    match unknown_key_line.or(span_line) {
+        Some(line) => format!("line {line}: {message}"),
         None => message,
     }
+}
+
+/// The 1-based line on which `key = ...` is written (bare or quoted).
+fn line_defining(text: &str, key: &str) -> Option<usize> {
+    text.lines()
+        .position(|line| {
+            let line = line.trim_start();
+            let rest = line
+                .strip_prefix(key)
+                .or_else(|| line.strip_prefix(&format!("\"{key}\"")));
+            rest.is_some_and(|r| r.trim_start().starts_with('='))
+        })
+        .map(|i| i + 1)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_unknown_key_is_reported_on_its_own_line() {
+        // As the programs' config files are read: flags flattened into one table.
+        #[derive(Debug, serde::Deserialize)]
+        #[allow(dead_code)]
+        struct Inner {
+            a: Option<u8>,
+        }
+        #[derive(Debug, serde::Deserialize)]
+        #[serde(deny_unknown_fields)]
+        #[allow(dead_code)]
+        struct Outer {
+            b: Option<u8>,
+            #[serde(flatten)]
+            inner: Inner,
+        }
+        let text = "a = 1\n\n# comment\nfrobnicate = 3\n";
+        let error = toml::from_str::<Outer>(text).unwrap_err();
+        let described = describe_toml_error(text, &error);
+        assert!(
+            described.starts_with("line 4: unknown field"),
+            "{described}"
+        );
+    }
 
     #[test]
     fn empty_file_is_the_prototype_on_pv() {

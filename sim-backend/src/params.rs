@@ -197,6 +197,13 @@ pub enum ParamError {
     NotPositive { name: &'static str, value: f64 },
     #[error("{name} must be zero or positive, got {value}")]
     Negative { name: &'static str, value: f64 },
+    #[error("{name} must be between {min} and {max}, got {value}")]
+    OutOfRange {
+        name: &'static str,
+        value: f64,
+        min: f64,
+        max: f64,
+    },
     #[error("{0}")]
     Inconsistent(String),
 }

@@ -156,7 +156,16 @@ fn bad_input_is_one_line_and_exit_code_2() {
     std::fs::write(&bad_robot, "[robot]\noscillating_mass_kg = -1.0\n").unwrap();
     let bad_surface = dir.path().join("slippery.toml");
     std::fs::write(&bad_surface, "[surface]\nmu_kinetic = 0.9\n").unwrap();
-    let cases: [(Vec<&str>, &str); 6] = [
+    let precious = dir.path().join("precious.txt");
+    std::fs::write(&precious, "keep me").unwrap();
+    let cases: [(Vec<&str>, &str); 10] = [
+        (vec!["response", "--freq-hz", "1e308"], "between"),
+        (vec!["tow", "--freq-hz", "1e-300"], "between"),
+        (vec!["response", "--freq-hz", "NaN"], "between"),
+        (
+            vec!["board", "--pty", precious.to_str().unwrap()],
+            "not a pseudo-terminal link",
+        ),
         (
             vec![
                 "tow",
@@ -181,7 +190,7 @@ fn bad_input_is_one_line_and_exit_code_2() {
             vec!["tow", "--freq-hz", "5", "--surface", "ice"],
             "unknown surface",
         ),
-        (vec!["response", "--freq-hz", "-3"], "positive"),
+        (vec!["response", "--freq-hz", "-3"], "between"),
         (vec!["response"], "--freq-hz"),
         (
             vec![
@@ -206,6 +215,7 @@ fn bad_input_is_one_line_and_exit_code_2() {
         assert!(stderr.contains(needle), "{args:?}: {stderr}");
         assert!(!stderr.contains("panicked"));
     }
+    assert_eq!(std::fs::read_to_string(&precious).unwrap(), "keep me");
     let out = vibrosim(&["--frobnicate"]);
     assert_eq!(out.status.code(), Some(2));
     assert_eq!(

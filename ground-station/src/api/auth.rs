@@ -74,11 +74,23 @@ pub const WS_PROTOCOL: &str = "vibrobot.v1";
 /// cannot set an `Authorization` header.
 pub const WS_TOKEN_PROTOCOL_PREFIX: &str = "vibrobot.bearer.";
 
-fn is_websocket_upgrade(headers: &HeaderMap) -> bool {
-    headers
+/// A WebSocket handshake on a WebSocket route: the only requests that may carry the
+/// token as `?access_token=` or a subprotocol (browsers cannot set headers there). On
+/// REST routes such tokens would end up in logs and histories; they are not accepted.
+fn is_websocket_handshake(request: &Request) -> bool {
+    let upgrade = request
+        .headers()
         .get(header::UPGRADE)
         .and_then(|v| v.to_str().ok())
-        .is_some_and(|v| v.eq_ignore_ascii_case("websocket"))
+        .is_some_and(|v| v.eq_ignore_ascii_case("websocket"));
+    upgrade && request.method() == Method::GET && request.uri().path().ends_with("/ws")
+}
+
+/// The token of an `Authorization` header whose scheme is `Bearer`, in any case
+/// (RFC 9110: auth schemes are case-insensitive).
+fn bearer_token(value: &str) -> Option<&str> {
+    let (scheme, token) = value.trim_start().split_once(' ')?;
+    scheme.eq_ignore_ascii_case("bearer").then(|| token.trim())
 }
 
 /// The `vibrobot.bearer.TOKEN` entry a client offered in `Sec-WebSocket-Protocol`.
@@ -141,15 +153,15 @@ pub async fn require_token(
     request: Request,
     next: Next,
 ) -> Result<Response, ApiError> {
+    let websocket = is_websocket_handshake(&request);
     let headers = request.headers();
-    let websocket = is_websocket_upgrade(headers);
     if websocket {
         check_origin(headers, &app.allowed_origins)?;
     }
     let from_header = headers
         .get(header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.strip_prefix("Bearer "))
+        .and_then(bearer_token)
         .map(str::to_owned);
     let given = match from_header {
         Some(token) => Some(token),
@@ -229,6 +241,47 @@ mod tests {
             let err = check_origin(&headers(&bad), &allowed).unwrap_err();
             assert_eq!(err.status, axum::http::StatusCode::FORBIDDEN, "{bad:?}");
         }
+    }
+
+    #[test]
+    fn the_bearer_scheme_is_case_insensitive() {
+        assert_eq!(bearer_token("Bearer abc"), Some("abc"));
+        assert_eq!(bearer_token("bearer abc"), Some("abc"));
+        assert_eq!(bearer_token("BEARER  abc "), Some("abc"));
+        assert_eq!(bearer_token("Basic abc"), None);
+        assert_eq!(bearer_token("Bearerabc"), None);
+    }
+
+    #[test]
+    fn tokens_outside_the_header_are_for_websocket_handshakes_only() {
+        let request = |method: &str, uri: &str, upgrade: bool| {
+            let mut builder = axum::http::Request::builder().method(method).uri(uri);
+            if upgrade {
+                builder = builder.header("upgrade", "websocket");
+            }
+            builder.body(axum::body::Body::empty()).unwrap()
+        };
+        assert!(is_websocket_handshake(&request("GET", "/api/v1/ws", true)));
+        assert!(is_websocket_handshake(&request(
+            "GET",
+            "/api/v1/robots/r1/ws?access_token=x",
+            true
+        )));
+        assert!(!is_websocket_handshake(&request(
+            "GET",
+            "/api/v1/ws",
+            false
+        )));
+        assert!(!is_websocket_handshake(&request(
+            "POST",
+            "/api/v1/robots/r1/stop",
+            true
+        )));
+        assert!(!is_websocket_handshake(&request(
+            "GET",
+            "/api/v1/robots",
+            true
+        )));
     }
 
     #[test]

@@ -89,20 +89,28 @@ pub async fn summary(
     found.map(Json).ok_or_else(|| unknown(&name))
 }
 
+/// Streams the file: four parallel downloads of a 1 GB mission must not hold 4 GB.
 pub async fn download(
     State(app): State<AppState>,
     Path(name): Path<String>,
 ) -> Result<Response, ApiError> {
     let path = archive(&app)?.path(&name).ok_or_else(|| unknown(&name))?;
-    let bytes = tokio::fs::read(&path)
+    let file = tokio::fs::File::open(&path)
         .await
         .map_err(|e| failed(e.to_string()))?;
+    let length = file
+        .metadata()
+        .await
+        .map_err(|e| failed(e.to_string()))?
+        .len();
+    let body = Body::from_stream(tokio_util::io::ReaderStream::with_capacity(file, 64 * 1024));
     Response::builder()
         .header(header::CONTENT_TYPE, "application/octet-stream")
+        .header(header::CONTENT_LENGTH, length)
         .header(
             header::CONTENT_DISPOSITION,
             format!("attachment; filename=\"{name}\""),
         )
-        .body(Body::from(bytes))
+        .body(body)
         .map_err(|e| failed(e.to_string()))
 }

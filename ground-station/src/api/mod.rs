@@ -10,8 +10,8 @@ mod ws;
 
 pub use auth::{constant_time_eq, read_token, station_token, Access, TokenError};
 pub use error::ApiError;
-pub use rate_limit::RateLimiter;
-pub use replays::Replays;
+pub use rate_limit::{BucketConfig, RateLimiter, TokenBucket};
+pub use replays::{Replays, MAX_OFFSET_S as MAX_REPLAY_OFFSET_S};
 pub use robots::AckView;
 
 use crate::archive::Archive;
@@ -83,5 +83,7 @@ pub fn router(app: AppState) -> Router {
         .nest("/api/v1", api)
         .fallback(not_found)
         .layer(DefaultBodyLimit::max(BODY_LIMIT_BYTES))
+        .layer(axum::middleware::map_response(error::json_errors))
+        .layer(axum::middleware::from_fn(error::enforce_request_limits))
         .with_state(app)
 }

@@ -59,6 +59,24 @@ struct SeekBody {
     offset_s: f64,
 }
 
+/// Longest offset accepted (a year): `Duration` cannot hold every `f64`, and no mission
+/// is longer.
+pub const MAX_OFFSET_S: f64 = 366.0 * 86_400.0;
+/// Replays kept at once; finished ones make room.
+pub const MAX_REPLAYS: usize = 16;
+
+/// An offset in seconds from outside: finite, zero or more, at most `MAX_OFFSET_S`.
+fn offset(field: &str, seconds: f64) -> Result<Duration, ApiError> {
+    if seconds.is_finite() && (0.0..=MAX_OFFSET_S).contains(&seconds) {
+        Ok(Duration::from_secs_f64(seconds))
+    } else {
+        Err(ApiError::out_of_range(
+            field,
+            format!("must be between 0 and {MAX_OFFSET_S} seconds, got {seconds}"),
+        ))
+    }
+}
+
 fn view(id: u64, r: &Running) -> ReplayView {
     ReplayView {
         id,
@@ -105,12 +123,14 @@ pub async fn start(
             format!("must be above 0 and at most 1000, got {rate}"),
         ));
     }
-    let offset = body.start_offset_s.unwrap_or(0.0);
-    if !(offset.is_finite() && offset >= 0.0) {
-        return Err(ApiError::out_of_range(
-            "start_offset_s",
-            format!("must be zero or positive, got {offset}"),
-        ));
+    let start_offset = offset("start_offset_s", body.start_offset_s.unwrap_or(0.0))?;
+    if let Some(robot) = &body.robot {
+        if !proto::keys::is_valid_id(robot) {
+            return Err(ApiError::out_of_range(
+                "robot",
+                format!("must be a robot id: {}", proto::keys::ID_RULE),
+            ));
+        }
     }
     let archive = app.archive.clone().ok_or_else(|| {
         ApiError::new(
@@ -145,20 +165,34 @@ pub async fn start(
         control: control.clone(),
     };
     let shown = view(id, &entry);
-    running(&app).insert(id, entry);
+    {
+        let mut all = running(&app);
+        all.retain(|_, r| !r.control.is_stopped());
+        if all.len() >= MAX_REPLAYS {
+            return Err(ApiError::new(
+                StatusCode::TOO_MANY_REQUESTS,
+                "too_many_replays",
+                format!("{MAX_REPLAYS} replays are running; stop one first"),
+            ));
+        }
+        all.insert(id, entry);
+    }
     let options = ReplayOptions {
         rate,
         looped: body.looped,
-        start_offset: Duration::from_secs_f64(offset),
+        start_offset,
     };
     let fleet = app.fleet.clone();
     tokio::spawn(async move {
         replay::play(&messages, options, &control, |m| {
             let id = format!("replay.{}", m.robot_id);
+            if !fleet.admit_replayed(&id) {
+                return;
+            }
             match &m.payload {
                 Payload::State(state) => fleet.update_state(&id, state.clone()),
                 Payload::Event(event) => fleet.push_event(&id, event.clone()),
-            }
+            };
         })
         .await;
         control.stop();
@@ -181,13 +215,7 @@ pub async fn act(
             let seek: SeekBody = serde_json::from_slice(&body).map_err(|e| {
                 ApiError::malformed(format!("expected {{\"offset_s\": seconds}}: {e}"))
             })?;
-            if !(seek.offset_s.is_finite() && seek.offset_s >= 0.0) {
-                return Err(ApiError::out_of_range(
-                    "offset_s",
-                    format!("must be zero or positive, got {}", seek.offset_s),
-                ));
-            }
-            entry.control.seek(Duration::from_secs_f64(seek.offset_s));
+            entry.control.seek(offset("offset_s", seek.offset_s)?);
         }
         other => {
             return Err(ApiError::new(

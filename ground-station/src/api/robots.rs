@@ -5,15 +5,18 @@ use super::error::ApiError;
 use super::AppState;
 use crate::archive::{unix_ns, CommandRecord, Topic};
 use crate::fleet::RobotView;
+use crate::http_server::Connection;
 use crate::link::CommandError;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{ConnectInfo, Path, State};
 use axum::http::StatusCode;
+use axum::Extension;
 use axum::Json;
 use proto::{AckResult, CommandKind, Direction, Event};
 use serde::Serialize;
 use std::net::SocketAddr;
+use std::sync::Arc;
 use std::time::Instant;
 
 /// The answer to a command.
@@ -53,33 +56,47 @@ pub async fn command(
     State(app): State<AppState>,
     Path(id): Path<String>,
     ConnectInfo(client): ConnectInfo<SocketAddr>,
+    Extension(connection): Extension<Arc<Connection>>,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Json<AckView>, ApiError> {
-    rate_limit(&app, client)?;
     let body = body.map_err(body_error)?;
     let kind = parse_drive(&body)?;
+    rate_limit(&app, &connection, kind)?;
     send(&app, &id, kind, &client.to_string()).await.map(Json)
 }
 
+/// Never rate-limited: a teleop system's first duty is the stop.
 pub async fn stop(
     State(app): State<AppState>,
     Path(id): Path<String>,
     ConnectInfo(client): ConnectInfo<SocketAddr>,
 ) -> Result<Json<AckView>, ApiError> {
-    rate_limit(&app, client)?;
     send(&app, &id, CommandKind::Stop, &client.to_string())
         .await
         .map(Json)
 }
 
-fn rate_limit(app: &AppState, client: SocketAddr) -> Result<(), ApiError> {
-    if app.limiter.allow(client.ip(), Instant::now()) {
+/// Whether `kind` only stops the robot (`stop`, or a drive at speed 0).
+pub fn is_stop(kind: CommandKind) -> bool {
+    match kind {
+        CommandKind::Stop => true,
+        CommandKind::Drive { speed, .. } => speed == 0.0,
+    }
+}
+
+/// The connection's and the token's buckets; stops pass untouched.
+pub fn rate_limit(
+    app: &AppState,
+    connection: &Connection,
+    kind: CommandKind,
+) -> Result<(), ApiError> {
+    if is_stop(kind) || app.limiter.allow(&connection.commands, Instant::now()) {
         Ok(())
     } else {
         Err(ApiError::new(
             StatusCode::TOO_MANY_REQUESTS,
             "rate_limited",
-            "too many commands from this client; slow down",
+            "too many commands on this connection or with this token; slow down (stops are never limited)",
         ))
     }
 }

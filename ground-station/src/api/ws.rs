@@ -3,26 +3,35 @@
 //! frames (its own buffer overflows; nobody else is slowed) and is told how many.
 
 use super::auth::Access;
-use super::robots::{parse_drive_value, send};
+use super::robots::{is_stop, parse_drive_value, rate_limit, send};
 use super::AppState;
+use crate::http_server::Connection;
 use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
 use axum::extract::{ConnectInfo, Path, State};
 use axum::http::HeaderMap;
 use axum::response::Response;
 use axum::Extension;
 use futures_util::{SinkExt, StreamExt};
+use proto::CommandKind;
 use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
 use tokio::sync::{broadcast, mpsc};
 
 pub async fn all(
     State(app): State<AppState>,
     ConnectInfo(client): ConnectInfo<SocketAddr>,
     Extension(access): Extension<Access>,
+    Extension(connection): Extension<Arc<Connection>>,
     headers: HeaderMap,
     upgrade: WebSocketUpgrade,
 ) -> Response {
-    answer_protocol(upgrade, &headers)
-        .on_upgrade(move |socket| serve(app, socket, None, client, access))
+    let peer = Peer {
+        client,
+        access,
+        connection,
+    };
+    answer_protocol(upgrade, &headers).on_upgrade(move |socket| serve(app, socket, None, peer))
 }
 
 pub async fn robot(
@@ -30,15 +39,38 @@ pub async fn robot(
     Path(id): Path<String>,
     ConnectInfo(client): ConnectInfo<SocketAddr>,
     Extension(access): Extension<Access>,
+    Extension(connection): Extension<Arc<Connection>>,
     headers: HeaderMap,
     upgrade: WebSocketUpgrade,
 ) -> Result<Response, super::error::ApiError> {
     if app.fleet.online(&id).is_none() {
         return Err(super::error::ApiError::unknown_robot(&id));
     }
+    let peer = Peer {
+        client,
+        access,
+        connection,
+    };
     Ok(answer_protocol(upgrade, &headers)
-        .on_upgrade(move |socket| serve(app, socket, Some(id), client, access)))
+        .on_upgrade(move |socket| serve(app, socket, Some(id), peer)))
 }
+
+/// Who is on the other end of a WebSocket.
+#[derive(Debug, Clone)]
+struct Peer {
+    client: SocketAddr,
+    access: Access,
+    connection: Arc<Connection>,
+}
+
+/// The server pings a quiet socket this often, so that the API's idle timeout only
+/// closes sockets whose client is gone.
+const PING_EVERY: Duration = Duration::from_secs(15);
+
+/// Commands a WebSocket client may have waiting for their acks at once; more are
+/// answered with an error rather than queued.
+const COMMANDS_IN_FLIGHT: usize = 8;
+const STOPS_IN_FLIGHT: usize = 64;
 
 /// A browser that offered subprotocols fails the connection unless the answer names one
 /// of them: `vibrobot.v1` when offered, else the token protocol it sent.
@@ -48,19 +80,22 @@ fn answer_protocol(upgrade: WebSocketUpgrade, headers: &HeaderMap) -> WebSocketU
     upgrade.protocols(known)
 }
 
-async fn serve(
-    app: AppState,
-    socket: WebSocket,
-    only: Option<String>,
-    client: SocketAddr,
-    access: Access,
-) {
+async fn serve(app: AppState, socket: WebSocket, only: Option<String>, peer: Peer) {
     let (mut sink, mut stream) = socket.split();
     let mut feed = app.fleet.subscribe();
-    let (replies_tx, mut replies) = mpsc::channel::<String>(16);
+    let (replies_tx, mut replies) = mpsc::channel::<String>(COMMANDS_IN_FLIGHT);
+    let in_flight = Arc::new(tokio::sync::Semaphore::new(COMMANDS_IN_FLIGHT));
+    let stops_in_flight = Arc::new(tokio::sync::Semaphore::new(STOPS_IN_FLIGHT));
     let mut dropped: u64 = 0;
+    let mut ping = tokio::time::interval(PING_EVERY);
+    ping.tick().await;
     loop {
         tokio::select! {
+            _ = ping.tick() => {
+                if sink.send(Message::Ping(Vec::new().into())).await.is_err() {
+                    return;
+                }
+            }
             frame = feed.recv() => match frame {
                 Ok(frame) => {
                     if only.as_deref().is_some_and(|id| id != &*frame.robot_id) {
@@ -86,13 +121,39 @@ async fn serve(
             }
             message = stream.next() => match message {
                 Some(Ok(Message::Text(text))) => {
-                    // Commands wait for an ack; do not hold up the feed meanwhile.
-                    let (app, only, replies) = (app.clone(), only.clone(), replies_tx.clone());
-                    tokio::spawn(async move {
-                        let who = format!("ws:{client}");
-                        let reply = handle_client_message(&app, only.as_deref(), text.as_str(), &who, access).await;
-                        let _ = replies.send(reply).await;
+                    // Parsed, checked and rate-limited here; only the wait for the ack
+                    // runs apart, so the feed is not held up. A socket may have only so
+                    // many commands waiting (stops have their own, larger allowance).
+                    let checked = check_client_message(&app, only.as_deref(), text.as_str(), &peer);
+                    let permit = checked.and_then(|(robot_id, kind)| {
+                        let pool = if is_stop(kind) { &stops_in_flight } else { &in_flight };
+                        match pool.clone().try_acquire_owned() {
+                            Ok(permit) => Ok((robot_id, kind, permit)),
+                            Err(_) => Err(super::error::ApiError::new(
+                                axum::http::StatusCode::TOO_MANY_REQUESTS,
+                                "rate_limited",
+                                "too many commands waiting for their acks on this socket",
+                            )),
+                        }
                     });
+                    match permit {
+                        Err(e) => {
+                            if sink.send(Message::Text(error_frame(&e).into())).await.is_err() {
+                                return;
+                            }
+                        }
+                        Ok((robot_id, kind, permit)) => {
+                            let (app, replies, client) = (app.clone(), replies_tx.clone(), peer.client);
+                            tokio::spawn(async move {
+                                let reply = match send(&app, &robot_id, kind, &format!("ws:{client}")).await {
+                                    Ok(ack) => ack_frame(&robot_id, &ack),
+                                    Err(e) => error_frame(&e),
+                                };
+                                drop(permit);
+                                let _ = replies.send(reply).await;
+                            });
+                        }
+                    }
                 }
                 Some(Ok(Message::Close(_))) | None | Some(Err(_)) => return,
                 Some(Ok(_)) => {}
@@ -101,51 +162,58 @@ async fn serve(
     }
 }
 
-/// `{"type":"command","direction","speed"[,"robot_id"]}` → `{"type":"ack",...}` or
-/// `{"type":"error","error":{...}}`.
-async fn handle_client_message(
+/// `{"type":"command","direction","speed"[,"robot_id"]}` or `{"type":"stop"[,"robot_id"]}`
+/// (on `/ws` the robot id is required), checked and rate-limited: the robot and what to
+/// send it, or the error frame's error.
+fn check_client_message(
     app: &AppState,
     only: Option<&str>,
     text: &str,
-    client: &str,
-    access: Access,
-) -> String {
-    let result = async {
-        let value: serde_json::Value = serde_json::from_str(text)
-            .map_err(|e| super::error::ApiError::malformed(format!("not JSON: {e}")))?;
-        if value.get("type").and_then(|t| t.as_str()) != Some("command") {
+    peer: &Peer,
+) -> Result<(String, CommandKind), super::error::ApiError> {
+    let value: serde_json::Value = serde_json::from_str(text)
+        .map_err(|e| super::error::ApiError::malformed(format!("not JSON: {e}")))?;
+    let stop = match value.get("type").and_then(|t| t.as_str()) {
+        Some("command") => false,
+        Some("stop") => true,
+        _ => {
             return Err(super::error::ApiError::malformed(
-                "expected {\"type\":\"command\",...}",
-            ));
+                "expected {\"type\":\"command\",...} or {\"type\":\"stop\",...}",
+            ))
         }
-        let robot_id = match (only, value.get("robot_id").and_then(|v| v.as_str())) {
-            (Some(id), _) => id.to_owned(),
-            (None, Some(id)) => id.to_owned(),
-            (None, None) => {
-                return Err(super::error::ApiError::malformed(
-                    "missing field \"robot_id\"",
-                ))
-            }
-        };
-        let kind = parse_drive_value(&value)?;
-        if access == Access::Viewer {
-            return Err(super::error::ApiError::viewer_only());
+    };
+    let robot_id = match (only, value.get("robot_id").and_then(|v| v.as_str())) {
+        (Some(id), _) => id.to_owned(),
+        (None, Some(id)) => id.to_owned(),
+        (None, None) => {
+            return Err(super::error::ApiError::malformed(
+                "missing field \"robot_id\"",
+            ))
         }
-        let ack = send(app, &robot_id, kind, client).await?;
-        Ok((robot_id, ack))
+    };
+    let kind = if stop {
+        CommandKind::Stop
+    } else {
+        parse_drive_value(&value)?
+    };
+    if peer.access == Access::Viewer {
+        return Err(super::error::ApiError::viewer_only());
     }
-    .await;
-    match result {
-        Ok((robot_id, ack)) => {
-            let mut v = serde_json::to_value(&ack).unwrap_or_default();
-            v["type"] = "ack".into();
-            v["robot_id"] = robot_id.into();
-            v.to_string()
-        }
-        Err(e) => serde_json::json!({
-            "type": "error",
-            "error": { "code": e.code, "message": e.message, "status": e.status.as_u16() }
-        })
-        .to_string(),
-    }
+    rate_limit(app, &peer.connection, kind)?;
+    Ok((robot_id, kind))
+}
+
+fn ack_frame(robot_id: &str, ack: &super::robots::AckView) -> String {
+    let mut v = serde_json::to_value(ack).unwrap_or_default();
+    v["type"] = "ack".into();
+    v["robot_id"] = robot_id.into();
+    v.to_string()
+}
+
+fn error_frame(e: &super::error::ApiError) -> String {
+    serde_json::json!({
+        "type": "error",
+        "error": { "code": e.code, "message": e.message, "status": e.status.as_u16() }
+    })
+    .to_string()
 }

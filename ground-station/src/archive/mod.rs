@@ -260,9 +260,15 @@ impl Archive {
         }
     }
 
+    /// The file of mission `name`: a regular file in the archive directory itself. A
+    /// symbolic link is never followed, so nothing outside the directory is served.
     pub fn path(&self, name: &str) -> Option<PathBuf> {
+        if !valid_name(name) {
+            return None;
+        }
         let path = self.dir.join(name);
-        (valid_name(name) && path.is_file()).then_some(path)
+        let regular = std::fs::symlink_metadata(&path).is_ok_and(|m| m.file_type().is_file());
+        regular.then_some(path)
     }
 
     /// Every mission, newest first.
@@ -297,9 +303,10 @@ impl Archive {
                 lost_messages: stats.lost.load(Ordering::Relaxed),
             });
         }
-        let buf = std::fs::read(&path).ok()?;
-        let summary = mcap::Summary::read(&buf).ok().flatten();
-        let (started, ended, messages) = match summary.as_ref().and_then(|s| s.stats.as_ref()) {
+        // Only the file's summary section is read, never the whole file: listing a
+        // directory of 1 GB missions must not read gigabytes.
+        let (stats, robots) = summary_section(&path).unwrap_or_default();
+        let (started, ended, messages) = match stats {
             Some(stats) => (
                 Some(rfc3339(stats.message_start_time)),
                 Some(rfc3339(stats.message_end_time)),
@@ -307,14 +314,6 @@ impl Archive {
             ),
             None => (None, None, 0),
         };
-        let robots: BTreeSet<String> = summary
-            .map(|s| {
-                s.channels
-                    .values()
-                    .filter_map(|c| c.metadata.get("robot_id").cloned())
-                    .collect()
-            })
-            .unwrap_or_default();
         Some(MissionSummary {
             name: name.to_owned(),
             started,
@@ -331,6 +330,44 @@ impl Archive {
     pub fn current_name(&self) -> Option<String> {
         self.current().as_ref().map(|c| c.name.clone())
     }
+}
+
+/// The largest summary section read (a mission's is a few KiB per robot).
+const MAX_SUMMARY_BYTES: u64 = 16 << 20;
+
+/// Statistics and robot ids from the summary section at the end of an MCAP file: the
+/// footer (the last 37 bytes) says where the section starts; only that much is read.
+fn summary_section(path: &Path) -> Option<(Option<mcap::records::Statistics>, BTreeSet<String>)> {
+    use std::io::{Read, Seek, SeekFrom};
+    const FOOTER_AND_MAGIC: u64 = 1 + 8 + 8 + 8 + 4 + 8;
+    let mut file = std::fs::File::open(path).ok()?;
+    let len = file.metadata().ok()?.len();
+    if len < FOOTER_AND_MAGIC + 8 {
+        return None;
+    }
+    let mut footer = [0u8; FOOTER_AND_MAGIC as usize];
+    file.seek(SeekFrom::Start(len - FOOTER_AND_MAGIC)).ok()?;
+    file.read_exact(&mut footer).ok()?;
+    if footer[0] != 0x02 || &footer[29..] != mcap::MAGIC {
+        return None;
+    }
+    let summary_start = u64::from_le_bytes(footer[9..17].try_into().ok()?);
+    if summary_start == 0 || summary_start >= len || len - summary_start > MAX_SUMMARY_BYTES {
+        return None;
+    }
+    let mut tail = vec![0u8; usize::try_from(len - summary_start - 8).ok()?];
+    file.seek(SeekFrom::Start(summary_start)).ok()?;
+    file.read_exact(&mut tail).ok()?;
+    let mut stats = None;
+    let mut robots = BTreeSet::new();
+    for record in mcap::read::LinearReader::sans_magic(&tail) {
+        match record.ok()? {
+            mcap::records::Record::Statistics(s) => stats = Some(s),
+            mcap::records::Record::Channel(c) => robots.extend(c.metadata.get("robot_id").cloned()),
+            _ => {}
+        }
+    }
+    Some((stats, robots))
 }
 
 #[cfg(test)]

@@ -1,6 +1,7 @@
 //! One mission file being written: a writer thread fed by a bounded batch queue, chunks
-//! of at most 256 KiB (zstd), a chunk closed at least every second so that a crash loses
-//! at most about a second, and a full index on `finish`.
+//! of at most 256 KiB (zstd), a chunk closed and written out at least every 100 ms so
+//! that a crash (SIGKILL, power cut after the OS wrote it) loses at most about 0.1 s,
+//! and a full index on `finish`.
 
 use super::queue::{BatchQueue, PushError};
 use super::schema;
@@ -16,7 +17,7 @@ use std::time::{Duration, Instant};
 use tracing::warn;
 
 pub const CHUNK_BYTES: u64 = 256 * 1024;
-pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
+pub const FLUSH_EVERY: Duration = Duration::from_millis(100);
 /// Messages buffered between the station and the writer thread.
 pub const QUEUE: usize = 16_384;
 

@@ -58,6 +58,11 @@ pub fn load(path: &Path, robot: Option<&str>) -> Result<Vec<ReplayMessage>, Stri
         let Some((robot_id, channel)) = rest.split_once('/') else {
             continue;
         };
+        // A file can come from anywhere: an id that is not an id (a `*` would publish
+        // on every robot's key) is skipped.
+        if !proto::keys::is_valid_id(robot_id) {
+            continue;
+        }
         if robot.is_some_and(|r| r != robot_id) {
             continue;
         }

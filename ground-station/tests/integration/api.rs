@@ -130,18 +130,19 @@ async fn bad_requests_get_the_contract_statuses_as_json() {
     assert_eq!(status, StatusCode::PAYLOAD_TOO_LARGE);
     assert_eq!(body["error"]["code"], "body_too_large");
 
-    // The burst of 8 is used up by now (7 command-route requests above, this one too).
+    // A burst of 8 drives, then they are refused; stops never are.
     let mut statuses = Vec::new();
-    for _ in 0..4 {
-        statuses.push(post(http, &rig.url("/robots/r1/stop"), "").await.0);
+    for _ in 0..12 {
+        statuses.push(post(http, &command, r#"{"direction":"forward","speed":0.2}"#).await);
     }
-    assert!(
-        statuses.contains(&StatusCode::TOO_MANY_REQUESTS),
-        "{statuses:?}"
-    );
-    let (status, body) = post(http, &rig.url("/robots/r1/stop"), "").await;
-    if status == StatusCode::TOO_MANY_REQUESTS {
-        assert_eq!(body["error"]["code"], "rate_limited");
+    let limited = statuses
+        .iter()
+        .find(|(status, _)| *status == StatusCode::TOO_MANY_REQUESTS)
+        .unwrap_or_else(|| panic!("{statuses:?}"));
+    assert_eq!(limited.1["error"]["code"], "rate_limited");
+    for _ in 0..20 {
+        let (status, body) = post(http, &rig.url("/robots/r1/stop"), "").await;
+        assert_eq!(status, StatusCode::OK, "a stop was refused: {body}");
     }
 }
 
@@ -290,7 +291,15 @@ async fn a_slow_websocket_client_loses_frames_and_is_told_while_a_fast_one_gets_
         tokio_tungstenite::connect_async(request).await.unwrap().0
     };
     let (mut fast, mut slow) = (connect().await, connect().await);
-    // A burst far beyond what a client that does not read can buffer.
+    // A burst far beyond what a client that does not read can buffer, from a robot
+    // with a presence token (without one, states are refused).
+    let _presence = rig
+        .hub
+        .liveliness()
+        .declare_token(proto::keys::robot_presence(&rig.ns, "burst"))
+        .await
+        .unwrap();
+    rig.station.wait_online("burst").await;
     let publisher = rig
         .hub
         .declare_publisher(proto::keys::robot_state(&rig.ns, "burst"))

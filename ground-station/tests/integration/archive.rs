@@ -217,7 +217,7 @@ async fn sigterm_leaves_a_fully_indexed_file() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn sigkill_loses_at_most_about_a_second_and_recover_makes_it_whole() {
+async fn sigkill_loses_at_most_0_2_s_and_recover_makes_it_whole() {
     let folder = rig::scratch_dir("gs-archive-kill");
     let dir = folder.path().to_path_buf();
     let port = free_port();
@@ -254,7 +254,8 @@ async fn sigkill_loses_at_most_about_a_second_and_recover_makes_it_whole() {
         "SIGKILL: {} states recovered, the last {lost_s:.2} s before the kill lost",
         states.len()
     );
-    assert!(lost_s < 1.5, "lost {lost_s:.2} s");
+    // killed_at is taken before the kill, so this can only understate the loss.
+    assert!(lost_s <= 0.2, "lost {lost_s:.2} s");
     assert!(states.len() > 100);
 
     // Restarting the station on the same directory repairs the file in place.

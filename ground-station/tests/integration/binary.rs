@@ -126,7 +126,26 @@ async fn demo_starts_serves_drives_and_stops_cleanly() {
 fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
     let port = free_port().to_string();
     let public = format!("0.0.0.0:{port}");
-    let cases: [(&[&str], &str); 15] = [
+    let cases: [(&[&str], &str); 19] = [
+        (
+            &["serve", "--split-duration-s", "1e300"],
+            "--split-duration-s",
+        ),
+        (&["serve", "--split-size-mb", "1e300"], "--split-size-mb"),
+        (
+            &["replay", "--start-offset-s", "1e300", "no-such.mcap"],
+            "--start-offset-s",
+        ),
+        (
+            &[
+                "serve",
+                "--token-file",
+                "/etc/hostname",
+                "--archive-dir",
+                "/proc/vibrobot-missions",
+            ],
+            "--archive-dir",
+        ),
         (&["serve", "--bind", &public], "--token-file"),
         (
             &["serve", "--token-file", "/nonexistent/token"],
@@ -204,6 +223,18 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
             untouched.display()
         );
     }
+    // An archive "folder" that is a file is named as such, not as ".token: File exists".
+    let file = scratch.path().join("a-file");
+    std::fs::write(&file, "x").unwrap();
+    let out = station()
+        .arg("serve")
+        .arg("--archive-dir")
+        .arg(&file)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("is not a directory"), "{stderr}");
     let same = scratch.path().join("same-token");
     std::fs::write(&same, "one-token-for-everyone-0123\n").unwrap();
     let out = station()
@@ -581,4 +612,71 @@ fn a_second_station_under_the_same_id_exits_at_once_and_leaves_no_mission() {
             .all(|name| !name.to_string_lossy().ends_with(".mcap")),
         "{missions:?}"
     );
+}
+
+/// 240 silent sockets under a 256-descriptor limit used to leave `accept` failing (too
+/// many open files) and the stop hanging while the robot drove.
+#[cfg(unix)]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn under_a_256_descriptor_limit_silent_sockets_cannot_hold_off_a_stop() {
+    let scratch = scratch_dir("gs-fdlimit");
+    let dir = scratch.path().join("missions");
+    let port = free_port();
+    let program = env!("CARGO_BIN_EXE_ground-station");
+    let mut child = Reaped(
+        Command::new("sh")
+            .arg("-c")
+            .arg(format!(
+                "ulimit -n 256 && exec '{program}' demo --robots 1 --bind 127.0.0.1:{port} --archive-dir '{}'",
+                dir.display()
+            ))
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    wait_for_child_port(&mut child.0, port).unwrap();
+    let base = format!("http://127.0.0.1:{port}/api/v1");
+    let token = std::fs::read_to_string(dir.join(".token")).unwrap();
+    let token = token.trim();
+    let http = reqwest::Client::new();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let (_, ack) = post_as(
+            &http,
+            &format!("{base}/robots/r1/command"),
+            token,
+            r#"{"direction":"forward","speed":0.7}"#,
+        )
+        .await;
+        if ack["result"] == "accepted" {
+            break;
+        }
+        assert!(Instant::now() < deadline, "r1 never drove: {ack}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let mut silent = Vec::new();
+    for _ in 0..240 {
+        match tokio::net::TcpStream::connect(("127.0.0.1", port)).await {
+            Ok(socket) => silent.push(socket),
+            Err(e) => panic!("connect failed after {}: {e}", silent.len()),
+        }
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let operator = reqwest::Client::new();
+    let stop = tokio::time::timeout(
+        Duration::from_secs(5),
+        operator
+            .post(format!("{base}/robots/r1/stop"))
+            .bearer_auth(token)
+            .send(),
+    )
+    .await
+    .expect("POST /stop hung behind 240 silent sockets")
+    .unwrap();
+    assert_eq!(stop.status(), reqwest::StatusCode::OK);
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let (_, robot) = get_as(&http, &format!("{base}/robots/r1"), token).await;
+    assert_eq!(robot["state"]["mode"], "idle", "{robot}");
+    drop(silent);
 }

@@ -8,6 +8,7 @@ mod rig;
 mod api;
 mod archive;
 mod binary;
+mod hardening;
 mod https;
 mod replay;
 mod router;

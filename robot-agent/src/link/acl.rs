@@ -112,15 +112,14 @@ impl FleetAcl {
             }
             if let Some(bad) = ids.iter().find(|id| !proto::keys::is_valid_id(id)) {
                 return Err(format!(
-                    "station id {bad:?} may only contain letters, digits, '-', '_' and '.'"
+                    "station id {bad:?} must be {}",
+                    proto::keys::ID_RULE
                 ));
             }
         }
         for id in self.robots.keys() {
             if !proto::keys::is_valid_id(id) {
-                return Err(format!(
-                    "robot id {id:?} may only contain letters, digits, '-', '_' and '.'"
-                ));
+                return Err(format!("robot id {id:?} must be {}", proto::keys::ID_RULE));
             }
         }
         Ok(())

@@ -324,10 +324,7 @@ fn apply_command(
         return Ack {
             command_id: command.command_id,
             result: AckResult::Rejected,
-            reason: Some(format!(
-                "the station id must be 1 to {} letters, digits, '-', '_' or '.'",
-                keys::MAX_ID_LEN
-            )),
+            reason: Some(format!("the station id must be {}", keys::ID_RULE)),
         };
     }
     let result = controller.command(&command.kind);

@@ -82,8 +82,28 @@ fn bad_input_is_one_line_and_exit_code_2() {
     let dir = scratch.path();
     let bad_robot = dir.join("bad.toml");
     std::fs::write(&bad_robot, "[robot]\nspring_stiffness_n_m = -5\n").unwrap();
-    let cases: [(&[&str], &str); 8] = [
+    let missing = dir.join("missing.toml");
+    let unknown_key = dir.join("unknown-key.toml");
+    std::fs::write(&unknown_key, "id = \"r1\"\n\nfrobnicate = 3\n").unwrap();
+    let cases: [(&[&str], &str); 12] = [
         (&["--backend", "sim"], "--id"),
+        (&["--id", &"r".repeat(65), "--backend", "sim"], "--id"),
+        (&["--id", "*", "--backend", "sim"], "--id"),
+        (
+            &["--config", unknown_key.to_str().unwrap()],
+            "line 3: unknown field `frobnicate`",
+        ),
+        (
+            &[
+                "--id",
+                "r1",
+                "--backend",
+                "sim",
+                "--robot",
+                missing.to_str().unwrap(),
+            ],
+            "missing.toml",
+        ),
         (&["--id", "a/b", "--backend", "sim"], "--id"),
         (&["--id", "r1"], "--backend"),
         (
@@ -120,6 +140,9 @@ fn bad_input_is_one_line_and_exit_code_2() {
         assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
         assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: {stderr}");
         assert!(stderr.contains(needle), "{args:?}: {stderr}");
+        // Said once, not once per layer of the error chain.
+        let message = stderr.split(": ").last().unwrap_or_default().trim();
+        assert_eq!(stderr.matches(message).count(), 1, "{args:?}: {stderr}");
     }
     for flag in ["--help", "--version"] {
         assert!(agent_command().arg(flag).output().unwrap().status.success());

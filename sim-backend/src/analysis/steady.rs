@@ -91,13 +91,21 @@ fn cycle_steps(config: &SimConfig, freq_hz: f64) -> (usize, f64) {
     (steps, period / steps as f64)
 }
 
+/// Drive frequencies the analyses accept: far beyond any eccentric motor at the top, and
+/// at the bottom where one cycle still takes a bounded number of steps. (1e308 Hz made
+/// `vibrosim response` run forever.)
+pub const MIN_DRIVE_FREQ_HZ: f64 = 0.1;
+pub const MAX_DRIVE_FREQ_HZ: f64 = 500.0;
+
 fn check_frequency(freq_hz: f64) -> Result<(), ParamError> {
-    if freq_hz.is_finite() && freq_hz > 0.0 {
+    if freq_hz.is_finite() && (MIN_DRIVE_FREQ_HZ..=MAX_DRIVE_FREQ_HZ).contains(&freq_hz) {
         Ok(())
     } else {
-        Err(ParamError::NotPositive {
+        Err(ParamError::OutOfRange {
             name: "drive frequency (Hz)",
             value: freq_hz,
+            min: MIN_DRIVE_FREQ_HZ,
+            max: MAX_DRIVE_FREQ_HZ,
         })
     }
 }

@@ -70,14 +70,18 @@ pub fn replay_command(args: ReplayArgs) -> ExitCode {
             2,
         );
     }
-    if !(args.start_offset_s.is_finite() && args.start_offset_s >= 0.0) {
+    let max_offset = ground_station::api::MAX_REPLAY_OFFSET_S;
+    if !(args.start_offset_s.is_finite() && (0.0..=max_offset).contains(&args.start_offset_s)) {
         return fail(
             format!(
-                "--start-offset-s must be zero or positive, got {}",
+                "--start-offset-s must be between 0 and {max_offset} seconds, got {}",
                 args.start_offset_s
             ),
             2,
         );
+    }
+    if args.rate > 1000.0 {
+        return fail(format!("--rate must be at most 1000, got {}", args.rate), 2);
     }
     let messages = match replay::load(&args.file, args.robot.as_deref()) {
         Ok(m) => m,

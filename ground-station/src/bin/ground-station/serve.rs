@@ -94,6 +94,23 @@ impl ServeArgs {
     }
 }
 
+/// A mission file of a terabyte, or a year long, is past any use.
+const MAX_SPLIT_MB: f64 = 1e6;
+const MAX_SPLIT_S: f64 = 366.0 * 86_400.0;
+
+/// The archive directory must be a directory this process can write in; said before
+/// anything starts (Zenoh included), in one line, exit code 2.
+fn check_archive_dir(dir: &Path) -> anyhow::Result<()> {
+    if dir.exists() && !dir.is_dir() {
+        bail!("--archive-dir {} is not a directory", dir.display());
+    }
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("--archive-dir {}: cannot create it", dir.display()))?;
+    tempfile::tempfile_in(dir)
+        .with_context(|| format!("--archive-dir {}: cannot write in it", dir.display()))?;
+    Ok(())
+}
+
 /// `serve` or `demo`: validate every flag (exit 2 on a mistake), then run until SIGINT
 /// or SIGTERM.
 pub fn command(args: ServeArgs, demo: Option<Option<usize>>) -> ExitCode {
@@ -142,17 +159,22 @@ impl Plan {
             .clone()
             .unwrap_or_else(|| format!("gs-{:08x}", rand::random::<u32>()));
         if !proto::keys::is_valid_id(&station_id) {
-            bail!("--station-id {station_id:?} may only contain letters, digits, '-', '_' and '.'");
+            bail!(
+                "--station-id {station_id:?} must be {}",
+                proto::keys::ID_RULE
+            );
         }
-        let positive = |name: &str, v: Option<f64>| match v {
-            Some(v) if !(v.is_finite() && v > 0.0) => {
-                bail!("--{name} must be a positive number, got {v}")
+        // `Duration` and `u64` cannot hold every f64: bound before converting.
+        let within = |name: &str, v: Option<f64>, max: f64| match v {
+            Some(v) if !(v.is_finite() && v > 0.0 && v <= max) => {
+                bail!("--{name} must be above 0 and at most {max}, got {v}")
             }
             _ => Ok(v),
         };
         let split = ground_station::archive::Split {
-            max_bytes: positive("split-size-mb", args.split_size_mb)?.map(|mb| (mb * 1e6) as u64),
-            max_duration: positive("split-duration-s", args.split_duration_s)?
+            max_bytes: within("split-size-mb", args.split_size_mb, MAX_SPLIT_MB)?
+                .map(|mb| (mb * 1e6) as u64),
+            max_duration: within("split-duration-s", args.split_duration_s, MAX_SPLIT_S)?
                 .map(std::time::Duration::from_secs_f64),
         };
         let tls = match (&args.tls_cert, &args.tls_key) {
@@ -183,7 +205,9 @@ impl Plan {
             .as_deref()
             .map(read_token)
             .transpose()?;
-        // Last, as it may create the token file: bad input must leave nothing behind.
+        // Last, as they may create the archive folder and the token file: bad input
+        // must leave nothing behind.
+        check_archive_dir(&archive_dir)?;
         let (token, token_path) = match &args.token_file {
             Some(path) => (read_token(path)?, path.clone()),
             None if !bind.ip().is_loopback() => bail!(

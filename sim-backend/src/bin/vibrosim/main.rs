@@ -249,7 +249,10 @@ fn run_board(
         }
     }
     let port = match (&args.pty, &args.device) {
-        (Some(path), _) => sim_backend::board::Port::Pty(path.clone()),
+        (Some(path), _) => {
+            sim_backend::board::check_pty_link(path).map_err(Failure::Input)?;
+            sim_backend::board::Port::Pty(path.clone())
+        }
         (None, Some(device)) => sim_backend::board::Port::Device(device.clone()),
         (None, None) => return Err(Failure::Input("give --pty PATH or --device DEV".into())),
     };
