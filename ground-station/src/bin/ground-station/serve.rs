@@ -238,7 +238,17 @@ impl Plan {
         })
     }
 
-    async fn run(self) -> anyhow::Result<()> {
+    async fn run(mut self) -> anyhow::Result<()> {
+        // As many descriptors as allowed, and a connection cap well below them, so that
+        // Zenoh, the archive and a new client always find one.
+        if let Some(limit) = ground_station::http_server::raise_fd_limit() {
+            self.options.http.max_connections =
+                ground_station::http_server::HttpLimits::max_connections_for_fd_limit(limit);
+            info!(
+                "open-file limit {limit}: at most {} API connections",
+                self.options.http.max_connections
+            );
+        }
         let listener = tokio::net::TcpListener::bind(self.bind)
             .await
             .with_context(|| format!("cannot listen on {}", self.bind))?;
