@@ -76,7 +76,10 @@ fn audit_archive(dir: &std::path::Path) -> (BTreeMap<String, (u64, u64)>, Vec<St
                 .push(state["seq"].as_u64().unwrap());
         }
         if !complete {
-            unreadable.push(format!("{}: no summary (not closed cleanly)", path.display()));
+            unreadable.push(format!(
+                "{}: no summary (not closed cleanly)",
+                path.display()
+            ));
         }
     }
     let audit = seqs

@@ -278,6 +278,7 @@ impl StationLink {
             command_id: self.next_command_id.fetch_add(1, Ordering::Relaxed),
             station_id: self.station_id.clone(),
             kind,
+            sent_unix_ns: unix_ns(),
         };
         let payload = proto::encode(&command).map_err(|e| CommandError::Zenoh(e.to_string()))?;
         let replies = self

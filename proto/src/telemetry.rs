@@ -133,6 +133,10 @@ pub struct Command {
     /// The sender: the robot then obeys this station and watches its heartbeat.
     pub station_id: String,
     pub kind: CommandKind,
+    /// When the station sent it, station time in nanoseconds since the Unix epoch (as
+    /// `Heartbeat::t_ns`); 0 when unknown. A robot compares it with the station's
+    /// heartbeats to refuse a command that arrives after the station gave up on it.
+    pub sent_unix_ns: u64,
 }
 
 /// Whether the robot took a command.

@@ -47,6 +47,26 @@ fn sensor_sample_golden_bytes() {
 }
 
 #[test]
+fn command_golden_bytes_end_with_the_send_time() {
+    let command = proto::Command {
+        command_id: 5,
+        station_id: "gs".into(),
+        kind: proto::CommandKind::Stop,
+        sent_unix_ns: 300,
+    };
+    let bytes = encode(&command).unwrap();
+    #[rustfmt::skip]
+    let expected = [
+        0x05,             // command_id
+        0x02, b'g', b's', // station_id
+        0x01,             // CommandKind::Stop
+        0xAC, 0x02,       // sent_unix_ns 300, appended last
+    ];
+    assert_eq!(bytes, expected);
+    assert_eq!(decode::<proto::Command>(&bytes).unwrap(), command);
+}
+
+#[test]
 fn trailing_bytes_are_rejected() {
     let mut bytes = encode(&ActuatorCommand::default()).unwrap();
     bytes.push(0);

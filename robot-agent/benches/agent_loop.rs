@@ -174,6 +174,7 @@ async fn command_full_speed(
             direction: Direction::Forward,
             speed: 1.0,
         },
+        sent_unix_ns: 0,
     };
     loop {
         let replies = station

@@ -39,6 +39,33 @@ pub fn loopback_config(
         .map_err(|e| DemoError::Zenoh(e.to_string()))
 }
 
+/// A loopback-only, scouting-free session in `mode` (`Router` listens on `endpoint`,
+/// `Client` connects to it and listens nowhere): what the demo runs its fleet on, since
+/// a hundred peers would mesh into ten thousand links where clients of one router need
+/// one each.
+pub fn loopback_hub_config(mode: ZenohMode, endpoint: &str) -> Result<zenoh::Config, DemoError> {
+    let (listen, connect) = match mode {
+        ZenohMode::Router => (vec![endpoint.to_owned()], Vec::new()),
+        _ => (Vec::new(), vec![endpoint.to_owned()]),
+    };
+    let args = ZenohArgs {
+        mode: Some(mode),
+        listen,
+        connect,
+        no_multicast_scouting: true,
+        ..ZenohArgs::default()
+    };
+    let mut config = args
+        .to_config()
+        .map_err(|e| DemoError::Zenoh(e.to_string()))?;
+    if mode == ZenohMode::Client {
+        config
+            .insert_json5("listen/endpoints", "[]")
+            .map_err(|e| DemoError::Zenoh(e.to_string()))?;
+    }
+    Ok(config)
+}
+
 /// A loopback-only, scouting-free peer session.
 pub async fn loopback_session(
     listen: Option<&str>,
@@ -75,6 +102,19 @@ pub fn sim_controller(config: SimConfig) -> Result<(Controller, SimHandle), Demo
 }
 
 impl SimAgent {
+    /// Starts agent `id` as a Zenoh client of the router at `endpoint` (loopback).
+    pub async fn spawn_client(
+        endpoint: &str,
+        namespace: &str,
+        id: &str,
+        config: SimConfig,
+    ) -> Result<SimAgent, DemoError> {
+        let session = zenoh::open(loopback_hub_config(ZenohMode::Client, endpoint)?)
+            .await
+            .map_err(|e| DemoError::Zenoh(e.to_string()))?;
+        SimAgent::spawn_on(session, namespace, id, config)
+    }
+
     /// Starts agent `id` on a session connected to `endpoint`.
     pub async fn spawn(
         endpoint: &str,
@@ -127,6 +167,18 @@ impl SimAgent {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_demos_clients_listen_nowhere_and_its_router_on_loopback() {
+        let client = loopback_hub_config(ZenohMode::Client, "tcp/127.0.0.1:7447").unwrap();
+        assert_eq!(client.get_json("listen/endpoints").unwrap(), "[]");
+        let router = loopback_hub_config(ZenohMode::Router, "tcp/127.0.0.1:7447").unwrap();
+        let endpoints = router.get_json("listen/endpoints").unwrap();
+        assert!(
+            endpoints.contains("127.0.0.1") && !endpoints.contains("0.0.0.0"),
+            "{endpoints}"
+        );
+    }
 
     #[test]
     fn loopback_sessions_listen_on_loopback_only() {

@@ -236,6 +236,53 @@ fn command_record(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    /// JSON-ish text: mostly well-formed objects with the right and wrong keys and
+    /// values, some plain garbage.
+    fn drive_bodies() -> impl Strategy<Value = String> {
+        let value = prop_oneof![
+            any::<f64>().prop_map(|v| serde_json::json!(v).to_string()),
+            Just("1e400".to_owned()),
+            Just("-0".to_owned()),
+            "[a-z]{0,8}".prop_map(|s| format!("{s:?}")),
+            Just("null".to_owned()),
+            Just("[]".to_owned()),
+            Just("{}".to_owned()),
+        ];
+        let key = prop_oneof![
+            Just("direction".to_owned()),
+            Just("speed".to_owned()),
+            Just("type".to_owned()),
+            "[a-z_]{0,10}",
+        ];
+        prop_oneof![
+            proptest::collection::vec((key, value), 0..5).prop_map(|pairs| {
+                let fields: Vec<String> = pairs.iter().map(|(k, v)| format!("{k:?}:{v}")).collect();
+                format!("{{{}}}", fields.join(","))
+            }),
+            ".{0,64}",
+        ]
+    }
+
+    proptest! {
+        #[test]
+        fn any_body_is_a_command_or_a_400_or_422(body in drive_bodies()) {
+            match parse_drive(body.as_bytes()) {
+                Ok(CommandKind::Drive { speed, .. }) => prop_assert!((0.0..=1.0).contains(&speed)),
+                Ok(CommandKind::Stop) => prop_assert!(false, "a body never parses as a stop"),
+                Err(e) => prop_assert!(
+                    e.status == StatusCode::BAD_REQUEST || e.status == StatusCode::UNPROCESSABLE_ENTITY,
+                    "{} for {body}", e.status
+                ),
+            }
+        }
+
+        #[test]
+        fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..256)) {
+            let _ = parse_drive(&bytes);
+        }
+    }
 
     #[test]
     fn bodies_map_to_the_contract_statuses() {

@@ -480,6 +480,7 @@ async fn a_station_can_be_the_sites_router_and_enforce_the_acl() {
         command_id: 7,
         station_id: "impostor".into(),
         kind: proto::CommandKind::Stop,
+        sent_unix_ns: 0,
     };
     let replies = impostor
         .get(proto::keys::robot_command("vibrobot", "r1"))

@@ -285,6 +285,7 @@ async fn only_stations_command_and_robots_publish_only_themselves() {
             direction: Direction::Forward,
             speed: 1.0,
         },
+        sent_unix_ns: 0,
     };
     let replies = impostor
         .get(proto::keys::robot_command(ns, "r1"))

@@ -4,11 +4,13 @@
 
 pub mod acl;
 mod router;
+mod station_clock;
 mod watchdog;
 mod zenoh_args;
 
 pub use acl::FleetAcl;
 pub use router::{router_config, DEFAULT_ROUTER_LISTEN};
+pub use station_clock::StationClocks;
 pub use watchdog::Watchdog;
 pub use zenoh_args::{
     describe_endpoints, plain_zenoh_error, ZenohArgs, ZenohConfigError, ZenohMode,
@@ -56,6 +58,10 @@ pub enum LinkError {
     #[error("another robot on this network is already {0:?} (its presence token is live); give each robot its own --id")]
     DuplicateRobotId(String),
 }
+
+/// A drive command older than this on arrival is refused: the station waits 1 s for the
+/// ack before telling its operator the command failed.
+pub const MAX_COMMAND_AGE: Duration = Duration::from_secs(1);
 
 /// How long a starting agent waits for the answer to "is anyone already this robot?".
 const PRESENCE_PROBE_TIMEOUT: Duration = Duration::from_millis(500);
@@ -137,7 +143,12 @@ pub async fn run(
                 return;
             };
             match proto::decode::<Heartbeat>(&sample.payload().to_bytes()) {
-                Ok(_) => lock(&heard).heard(station, start.elapsed()),
+                Ok(beat) => {
+                    let now = start.elapsed();
+                    let mut watchdog = lock(&heard);
+                    watchdog.heard(station, now);
+                    watchdog.clocks.heard(station, beat.t_ns, now);
+                }
                 Err(e) => debug!(station, "ignoring malformed heartbeat: {e}"),
             }
         })
@@ -325,6 +336,25 @@ fn apply_command(
             command_id: command.command_id,
             result: AckResult::Rejected,
             reason: Some(format!("the station id must be {}", keys::ID_RULE)),
+        };
+    }
+    // Drive commands only: a stop is always welcome, however late.
+    let drives = matches!(command.kind, CommandKind::Drive { speed, .. } if speed > 0.0);
+    let late = watchdog
+        .clocks
+        .age(&command.station_id, command.sent_unix_ns, now)
+        .filter(|age| *age > MAX_COMMAND_AGE);
+    if let (true, Some(age)) = (drives, late) {
+        let reason = format!(
+            "the command arrived {} ms after it was sent; its station gave up on it after {} ms, so it is not carried out",
+            age.as_millis(),
+            MAX_COMMAND_AGE.as_millis()
+        );
+        warn!(station = %command.station_id, id = command.command_id, "{reason}");
+        return Ack {
+            command_id: command.command_id,
+            result: AckResult::Rejected,
+            reason: Some(reason),
         };
     }
     let result = controller.command(&command.kind);

@@ -6,11 +6,13 @@
 
 use std::time::Duration;
 
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct Watchdog {
     timeout: Duration,
     /// The commanding station and when it was last heard from.
     commander: Option<(String, Duration)>,
+    /// The stations' clocks, to tell a late command (beside the beats, under one lock).
+    pub clocks: super::StationClocks,
 }
 
 impl Watchdog {
@@ -18,6 +20,7 @@ impl Watchdog {
         Watchdog {
             timeout,
             commander: None,
+            clocks: super::StationClocks::default(),
         }
     }
 

@@ -244,6 +244,7 @@ async fn a_command_from_a_station_id_out_of_the_character_set_is_rejected() {
             command_id: 77,
             station_id: bad.to_owned(),
             kind: drive(0.5),
+            sent_unix_ns: 0,
         };
         let ack = station
             .send_raw("r1", proto::encode(&command).unwrap())

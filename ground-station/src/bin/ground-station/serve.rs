@@ -5,7 +5,8 @@ use clap::Args;
 use ground_station::api::{read_token, station_token};
 use ground_station::server::{self, StationOptions};
 use robot_agent::link::ZenohArgs;
-use robot_agent::sim_agent::{free_loopback_endpoint, loopback_session, SimAgent};
+use robot_agent::link::ZenohMode;
+use robot_agent::sim_agent::{free_loopback_endpoint, loopback_hub_config, SimAgent};
 use serde::Deserialize;
 use sim_backend::SimConfig;
 use std::net::SocketAddr;
@@ -263,12 +264,16 @@ impl Plan {
                 )
             })?,
             (None, robots) => {
+                // The station is the demo's router; the robots are its clients and
+                // listen nowhere (peers would mesh: N² links for N robots).
                 let endpoint = free_loopback_endpoint()?;
-                let hub = loopback_session(Some(&endpoint), None).await?;
+                let hub = zenoh::open(loopback_hub_config(ZenohMode::Router, &endpoint)?)
+                    .await
+                    .map_err(|e| anyhow::anyhow!("cannot open the demo's Zenoh router: {e}"))?;
                 for i in 1..=robots.unwrap_or(1) {
                     let id = format!("r{i}");
                     agents.push(
-                        SimAgent::spawn(
+                        SimAgent::spawn_client(
                             &endpoint,
                             &self.options.namespace,
                             &id,

@@ -133,6 +133,7 @@ impl Station {
             command_id: self.next_command_id,
             station_id: self.id.clone(),
             kind,
+            sent_unix_ns: 0,
         };
         self.next_command_id += 1;
         let ack = self.send_raw(robot, proto::encode(&command).unwrap()).await;
@@ -148,6 +149,7 @@ impl Station {
                 command_id: self.next_command_id,
                 station_id: self.id.clone(),
                 kind,
+                sent_unix_ns: 0,
             };
             self.next_command_id += 1;
             let replies = self
