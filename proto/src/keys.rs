@@ -1,4 +1,4 @@
-//! Zenoh key expressions of the outside contract (section 3). `ns` is the namespace,
+//! Zenoh key expressions of the outside contract (docs/interfaces.md §3). `ns` is the namespace,
 //! `vibrobot` unless the user chose another.
 
 use alloc::format;

@@ -1,4 +1,4 @@
-//! What travels over Zenoh between robot agents and ground stations (contract section 3).
+//! What travels over Zenoh between robot agents and ground stations (interfaces §3).
 
 use alloc::string::String;
 use serde::{Deserialize, Serialize};

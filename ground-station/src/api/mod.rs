@@ -1,4 +1,4 @@
-//! The REST and WebSocket API (contract section 4), base `/api/v1`.
+//! The REST and WebSocket API (interfaces §4), base `/api/v1`.
 
 mod auth;
 mod error;

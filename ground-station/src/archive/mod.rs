@@ -1,4 +1,4 @@
-//! The mission archive (contract section 5): one MCAP file per mission in the archive
+//! The mission archive (interfaces §5): one MCAP file per mission in the archive
 //! directory, channels `/robots/{id}/state|events|commands` as `json` with `jsonschema`
 //! schemas (events as `foxglove.Log`); `log_time` is the station's receive time and
 //! `publish_time` the robot's, both in ns.

@@ -1,4 +1,4 @@
-//! The agent's Zenoh link (contract section 3): state at `telemetry_hz`, events as they
+//! The agent's Zenoh link (interfaces §3): state at `telemetry_hz`, events as they
 //! happen, the command queryable answering an `Ack`, the liveliness token, and the
 //! heartbeat watchdog. Commands are applied by the control loop before their ack leaves.
 

@@ -2,7 +2,8 @@
 //! and stops when that station has been silent for the failsafe timeout.
 //!
 //! Only the commanding station's beats matter, so only its are kept: however many
-//! stations (or forgers) beat, the watchdog holds one id and one time.
+//! stations (or forgers) beat, the watchdog holds one id and one time (and the bounded
+//! table of station clocks that tells a late command).
 
 use std::time::Duration;
 

@@ -1,4 +1,4 @@
-//! The Zenoh flags both binaries share (contract section 1), and the session config they
+//! The Zenoh flags both binaries share (interfaces §2), and the session config they
 //! make.
 
 use clap::{Args, ValueEnum};
