@@ -149,7 +149,7 @@ impl StationLink {
         let (ns, f, a) = (namespace.to_owned(), fleet.clone(), archive.clone());
         subscriptions.push(
             session
-                .declare_subscriber(format!("{namespace}/robots/*/state"))
+                .declare_subscriber(keys::all_robots_state(namespace))
                 .callback(move |sample| {
                     let received = archive::unix_ns();
                     let key = sample.key_expr().as_str();
@@ -175,7 +175,7 @@ impl StationLink {
         let (ns, f, a) = (namespace.to_owned(), fleet.clone(), archive);
         subscriptions.push(
             session
-                .declare_subscriber(format!("{namespace}/robots/*/events"))
+                .declare_subscriber(keys::all_robots_events(namespace))
                 .callback(move |sample| {
                     let received = archive::unix_ns();
                     let key = sample.key_expr().as_str();

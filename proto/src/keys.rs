@@ -32,6 +32,21 @@ pub fn all_robots_presence(ns: &str) -> String {
     format!("{ns}/robots/*")
 }
 
+/// `NS/robots/*/state`: every robot's state.
+pub fn all_robots_state(ns: &str) -> String {
+    format!("{ns}/robots/*/state")
+}
+
+/// `NS/robots/*/events`: every robot's events.
+pub fn all_robots_events(ns: &str) -> String {
+    format!("{ns}/robots/*/events")
+}
+
+/// `NS/replay`: the namespace `replay` republishes a mission under.
+pub fn replay_namespace(ns: &str) -> String {
+    format!("{ns}/replay")
+}
+
 /// `NS/stations/{sid}/heartbeat`: a ground station's 10 Hz heartbeat.
 pub fn station_heartbeat(ns: &str, station_id: &str) -> String {
     format!("{ns}/stations/{station_id}/heartbeat")
@@ -82,6 +97,9 @@ mod tests {
         assert_eq!(robot_command("ns", "r1"), "ns/robots/r1/cmd");
         assert_eq!(robot_presence("ns", "r1"), "ns/robots/r1");
         assert_eq!(all_robots_presence("ns"), "ns/robots/*");
+        assert_eq!(all_robots_state("ns"), "ns/robots/*/state");
+        assert_eq!(all_robots_events("ns"), "ns/robots/*/events");
+        assert_eq!(replay_namespace("ns"), "ns/replay");
         assert_eq!(station_heartbeat("ns", "gs"), "ns/stations/gs/heartbeat");
     }
 

@@ -30,12 +30,26 @@ pub enum Topic {
 }
 
 impl Topic {
-    fn name(self, robot_id: &str) -> String {
+    /// The channel's topic: `/robots/{id}/state|events|commands` (interfaces §5).
+    pub fn name(self, robot_id: &str) -> String {
+        format!("/robots/{robot_id}/{}", self.suffix())
+    }
+
+    fn suffix(self) -> &'static str {
         match self {
-            Topic::State => format!("/robots/{robot_id}/state"),
-            Topic::Events => format!("/robots/{robot_id}/events"),
-            Topic::Commands => format!("/robots/{robot_id}/commands"),
+            Topic::State => "state",
+            Topic::Events => "events",
+            Topic::Commands => "commands",
         }
+    }
+
+    /// The robot and channel of a topic `name` made; `None` for any other topic.
+    pub fn parse(topic: &str) -> Option<(&str, Topic)> {
+        let (robot, suffix) = topic.strip_prefix("/robots/")?.split_once('/')?;
+        let kind = [Topic::State, Topic::Events, Topic::Commands]
+            .into_iter()
+            .find(|t| t.suffix() == suffix)?;
+        Some((robot, kind))
     }
 }
 
@@ -251,4 +265,18 @@ fn channel_for(
         .map_err(|e| e.to_string())?;
     channels.entry(robot_id.to_owned()).or_default()[topic as usize] = Some(id);
     Ok(id)
+}
+
+#[cfg(test)]
+mod topic_tests {
+    use super::Topic;
+
+    #[test]
+    fn topic_names_parse_back() {
+        for topic in [Topic::State, Topic::Events, Topic::Commands] {
+            assert_eq!(Topic::parse(&topic.name("r1")), Some(("r1", topic)));
+        }
+        assert_eq!(Topic::parse("/robots/r1/other"), None);
+        assert_eq!(Topic::parse("/elsewhere/r1/state"), None);
+    }
 }

@@ -52,10 +52,7 @@ pub fn load(path: &Path, robot: Option<&str>) -> Result<Vec<ReplayMessage>, Stri
     for message in stream {
         let message =
             message.map_err(|e| format!("{}: {e} (try ground-station recover)", path.display()))?;
-        let Some(rest) = message.channel.topic.strip_prefix("/robots/") else {
-            continue;
-        };
-        let Some((robot_id, channel)) = rest.split_once('/') else {
+        let Some((robot_id, topic)) = Topic::parse(&message.channel.topic) else {
             continue;
         };
         // A file can come from anywhere: an id that is not an id (a `*` would publish
@@ -66,11 +63,9 @@ pub fn load(path: &Path, robot: Option<&str>) -> Result<Vec<ReplayMessage>, Stri
         if robot.is_some_and(|r| r != robot_id) {
             continue;
         }
-        let topic = match channel {
-            "state" => Topic::State,
-            "events" => Topic::Events,
-            _ => continue,
-        };
+        if topic == Topic::Commands {
+            continue;
+        }
         let payload = match topic {
             Topic::State => match serde_json::from_slice::<State>(&message.data) {
                 Ok(state) => Payload::State(state),

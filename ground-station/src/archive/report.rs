@@ -59,20 +59,17 @@ pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), String>
         let message =
             message.map_err(|e| format!("{}: {e} (try ground-station recover)", path.display()))?;
         let topic = message.channel.topic.as_str();
-        let Some(rest) = topic.strip_prefix("/robots/") else {
-            continue;
-        };
-        let Some((robot, channel)) = rest.split_once('/') else {
+        let Some((robot, channel)) = super::Topic::parse(topic) else {
             continue;
         };
         let acc = robots.entry(robot.to_owned()).or_default();
         match channel {
-            "state" => {
+            super::Topic::State => {
                 let state: proto::State = serde_json::from_slice(&message.data)
                     .map_err(|e| format!("{topic}: unreadable state: {e}"))?;
                 acc.states.push(state);
             }
-            "events" => {
+            super::Topic::Events => {
                 let log: serde_json::Value =
                     serde_json::from_slice(&message.data).unwrap_or_default();
                 let name = log["name"].as_str().unwrap_or_default();
@@ -82,8 +79,7 @@ pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), String>
                     acc.fault += 1;
                 }
             }
-            "commands" => acc.commands += 1,
-            _ => {}
+            super::Topic::Commands => acc.commands += 1,
         }
     }
     let mut series = BTreeMap::new();

@@ -73,7 +73,12 @@ async fn forward_reverse_and_stop_move_the_simulated_robot() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn bad_requests_get_the_contract_statuses_as_json() {
-    let rig = Rig::start_with("t-gs-bad", 1, |o| o.command_burst = 8.0).await;
+    // No refill to speak of: on a loaded machine slow round trips would refill the bucket.
+    let rig = Rig::start_with("t-gs-bad", 1, |o| {
+        o.command_burst = 8.0;
+        o.commands_per_s = 0.01;
+    })
+    .await;
     let http = &rig.http;
     let command = rig.url("/robots/r1/command");
 
@@ -290,7 +295,22 @@ async fn a_slow_websocket_client_loses_frames_and_is_told_while_a_fast_one_gets_
             .insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
         tokio_tungstenite::connect_async(request).await.unwrap().0
     };
-    let (mut fast, mut slow) = (connect().await, connect().await);
+    let mut fast = connect().await;
+    // The slow client's socket buffers little, so that it falls behind for sure (with
+    // the kernel's default buffers a loaded machine could absorb the whole burst).
+    let mut slow = {
+        let socket = tokio::net::TcpSocket::new_v4().unwrap();
+        socket.set_recv_buffer_size(4096).unwrap();
+        let stream = socket.connect(rig.station.handle.local_addr).await.unwrap();
+        let mut request = url.as_str().into_client_request().unwrap();
+        request
+            .headers_mut()
+            .insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
+        tokio_tungstenite::client_async(request, stream)
+            .await
+            .unwrap()
+            .0
+    };
     // A burst far beyond what a client that does not read can buffer, from a robot
     // with a presence token (without one, states are refused).
     let _presence = rig

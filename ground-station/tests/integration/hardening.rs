@@ -98,7 +98,11 @@ async fn a_socket_that_never_sends_its_headers_is_closed() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_flooding_client_never_blocks_another_clients_commands_or_any_stop() {
-    let rig = Rig::start_with("t-hard-flood", 1, |o| o.command_burst = 5.0).await;
+    let rig = Rig::start_with("t-hard-flood", 1, |o| {
+        o.command_burst = 5.0;
+        o.commands_per_s = 0.01;
+    })
+    .await;
     let flooder = reqwest::Client::new();
     let command = rig.url("/robots/r1/command");
     let mut limited = false;
@@ -119,7 +123,11 @@ async fn a_flooding_client_never_blocks_another_clients_commands_or_any_stop() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn websocket_commands_are_limited_per_connection_but_stops_are_not() {
-    let rig = Rig::start_with("t-hard-wsflood", 1, |o| o.command_burst = 10.0).await;
+    let rig = Rig::start_with("t-hard-wsflood", 1, |o| {
+        o.command_burst = 10.0;
+        o.commands_per_s = 0.01;
+    })
+    .await;
     let url = format!("{}/ws", rig.station.base.replacen("http://", "ws://", 1));
     let mut request = url.into_client_request().unwrap();
     request

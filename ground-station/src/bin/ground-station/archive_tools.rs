@@ -88,7 +88,7 @@ pub fn replay_command(args: ReplayArgs) -> ExitCode {
         Err(e) => return fail(e, 2),
     };
     let (ns, config) = match (args.zenoh.namespace(), args.zenoh.to_config()) {
-        (Ok(ns), Ok(config)) => (format!("{ns}/replay"), config),
+        (Ok(ns), Ok(config)) => (proto::keys::replay_namespace(&ns), config),
         (Err(e), _) => return fail(e.to_string(), 2),
         (_, Err(e)) => return fail(e.to_string(), 2),
     };
