@@ -14,8 +14,9 @@ const RECENT_EVENTS: usize = 200;
 pub const MAX_ROBOTS: usize = 2048;
 /// Longest event message kept (bytes); longer ones are cut, and say so.
 pub const MAX_EVENT_MESSAGE: usize = 1024;
-/// Frames buffered per WebSocket client before a slow one starts losing them.
-pub const FEED_CAPACITY: usize = 1024;
+/// Frames buffered per WebSocket client before a slow one starts losing them (the
+/// ingest thread delivers in bursts after a stall; 4096 frames of 100 robots are 0.8 s).
+pub const FEED_CAPACITY: usize = 4096;
 
 /// A robot as the REST API shows it.
 #[derive(Debug, Clone, PartialEq, Serialize)]

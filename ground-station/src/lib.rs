@@ -10,6 +10,7 @@ pub mod api;
 pub mod archive;
 pub mod fleet;
 pub mod http_server;
+pub mod ingest;
 pub mod link;
 pub mod server;
 pub mod tls;

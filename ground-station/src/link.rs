@@ -1,8 +1,9 @@
 //! The station's Zenoh side: follows robots' presence, state and events into the fleet,
 //! beats at 10 Hz, and turns commands into queries answered by acks.
 
-use crate::archive::{self, Archive, Topic};
+use crate::archive::{self, Archive};
 use crate::fleet::Fleet;
+use crate::ingest::Inbound;
 use proto::{keys, Ack, Command, CommandKind, Event, Heartbeat, State};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -44,6 +45,9 @@ pub struct NetworkView {
     /// Heartbeats heard under this station's id from another process: not 0 means two
     /// stations share an id, and a robot may keep obeying the wrong one.
     pub duplicate_id_heartbeats: u64,
+    /// States, events and presence changes dropped because the ingest queue was full
+    /// (the station could not keep up); not 0 means the fleet view and archive miss some.
+    pub ingest_dropped: u64,
 }
 
 /// The station on Zenoh. Dropping it stops the heartbeat and the subscriptions.
@@ -55,6 +59,8 @@ pub struct StationLink {
     next_command_id: AtomicU64,
     heartbeat: JoinHandle<()>,
     duplicate_id_heartbeats: Arc<AtomicU64>,
+    ingest_dropped: Arc<AtomicU64>,
+    ingest: crate::ingest::IngestSender,
     _subscriptions: Vec<zenoh::pubsub::Subscriber<()>>,
 }
 
@@ -146,67 +152,65 @@ impl StationLink {
                 .await
                 .map_err(z)?,
         );
-        let (ns, f, a) = (namespace.to_owned(), fleet.clone(), archive.clone());
+        // The callbacks decode and hand over; the ingest thread does the rest.
+        let (ingest, ingest_dropped) = crate::ingest::start(fleet, archive)
+            .map_err(|e| CommandError::Zenoh(format!("cannot start the ingest thread: {e}")))?;
+        let (ns, to_ingest) = (namespace.to_owned(), ingest.clone());
         subscriptions.push(
             session
                 .declare_subscriber(keys::all_robots_state(namespace))
                 .callback(move |sample| {
-                    let received = archive::unix_ns();
+                    let received_ns = archive::unix_ns();
                     let key = sample.key_expr().as_str();
-                    let Some(id) = robot_id(&ns, key) else { return };
+                    let Some(robot) = robot_id(&ns, key) else {
+                        return;
+                    };
                     match proto::decode::<State>(&sample.payload().to_bytes()) {
-                        // Only robots with a presence token enter the fleet and the
-                        // mission: publishing on a key is not enough.
-                        Ok(state) if f.knows(id) => {
-                            if let Some(a) = &a {
-                                a.record(id, Topic::State, received, state.t_ns, &state);
-                            }
-                            f.update_state(id, state);
-                        }
-                        Ok(state) => {
-                            f.update_state(id, state);
-                        }
+                        Ok(state) => to_ingest.offer(Inbound::State {
+                            robot: robot.to_owned(),
+                            received_ns,
+                            state,
+                        }),
                         Err(e) => debug!(?key, "ignoring malformed state: {e}"),
                     }
                 })
                 .await
                 .map_err(z)?,
         );
-        let (ns, f, a) = (namespace.to_owned(), fleet.clone(), archive);
+        let (ns, to_ingest) = (namespace.to_owned(), ingest.clone());
         subscriptions.push(
             session
                 .declare_subscriber(keys::all_robots_events(namespace))
                 .callback(move |sample| {
-                    let received = archive::unix_ns();
+                    let received_ns = archive::unix_ns();
                     let key = sample.key_expr().as_str();
-                    let Some(id) = robot_id(&ns, key) else { return };
+                    let Some(robot) = robot_id(&ns, key) else {
+                        return;
+                    };
                     match proto::decode::<Event>(&sample.payload().to_bytes()) {
-                        Ok(mut event) if f.knows(id) => {
-                            crate::fleet::truncate_message(&mut event.message);
-                            if let Some(a) = &a {
-                                let log = archive::schema::event_as_log(id, &event, received);
-                                a.record(id, Topic::Events, received, event.t_ns, &log);
-                            }
-                            f.push_event(id, event);
-                        }
-                        Ok(event) => {
-                            f.push_event(id, event);
-                        }
+                        Ok(event) => to_ingest.offer(Inbound::Event {
+                            robot: robot.to_owned(),
+                            received_ns,
+                            event,
+                        }),
                         Err(e) => debug!(?key, "ignoring malformed event: {e}"),
                     }
                 })
                 .await
                 .map_err(z)?,
         );
-        let (ns, f) = (namespace.to_owned(), fleet);
+        let (ns, to_ingest) = (namespace.to_owned(), ingest.clone());
         subscriptions.push(
             session
                 .liveliness()
                 .declare_subscriber(keys::all_robots_presence(namespace))
                 .history(true)
                 .callback(move |sample| {
-                    if let Some(id) = robot_id(&ns, sample.key_expr().as_str()) {
-                        f.set_online(id, sample.kind() == SampleKind::Put);
+                    if let Some(robot) = robot_id(&ns, sample.key_expr().as_str()) {
+                        to_ingest.offer(Inbound::Presence {
+                            robot: robot.to_owned(),
+                            online: sample.kind() == SampleKind::Put,
+                        });
                     }
                 })
                 .await
@@ -246,8 +250,15 @@ impl StationLink {
             next_command_id: AtomicU64::new(1),
             heartbeat,
             duplicate_id_heartbeats,
+            ingest_dropped,
+            ingest,
             _subscriptions: subscriptions,
         })
+    }
+
+    /// Hands a message to the ingest thread (never waits).
+    pub fn ingest(&self, message: Inbound) {
+        self.ingest.offer(message);
     }
 
     pub fn station_id(&self) -> &str {
@@ -269,6 +280,7 @@ impl StationLink {
             routers,
             peers,
             duplicate_id_heartbeats: self.duplicate_id_heartbeats.load(Ordering::Relaxed),
+            ingest_dropped: self.ingest_dropped.load(Ordering::Relaxed),
         }
     }
 

@@ -3,7 +3,7 @@
 
 use super::error::ApiError;
 use super::AppState;
-use crate::archive::{unix_ns, CommandRecord, Topic};
+use crate::archive::{unix_ns, CommandRecord};
 use crate::fleet::RobotView;
 use crate::http_server::Connection;
 use crate::link::CommandError;
@@ -168,15 +168,14 @@ pub async fn send(
     }
     let sent = unix_ns();
     let outcome = app.link.command(id, kind).await;
-    if let Some(archive) = &app.archive {
-        archive.record(
-            id,
-            Topic::Commands,
-            unix_ns(),
-            sent,
-            &command_record(app, kind, client, &outcome),
-        );
-    }
+    // Archived by the ingest thread, like everything else: a mission split must never
+    // run inside a request.
+    app.link.ingest(crate::ingest::Inbound::Command {
+        robot: id.to_owned(),
+        received_ns: unix_ns(),
+        sent_ns: sent,
+        record: command_record(app, kind, client, &outcome),
+    });
     match outcome {
         Ok(ack) => Ok(AckView {
             command_id: ack.command_id,

@@ -379,6 +379,7 @@ async fn garbage_on_the_stations_own_heartbeat_key_is_not_a_duplicate_station() 
     tokio::time::sleep(Duration::from_millis(300)).await;
     let (_, network) = get(&rig.http, &rig.url("/network")).await;
     assert_eq!(network["duplicate_id_heartbeats"], 0, "{network}");
+    assert_eq!(network["ingest_dropped"], 0, "{network}");
 }
 
 #[cfg(unix)]
