@@ -16,11 +16,13 @@
 //!   rising while the motor lags or runs at its power limit.
 
 mod config;
+mod guard;
 mod identify;
 mod lockin;
 mod slip;
 
 pub use config::ControllerConfig;
+pub use guard::{BackslipGuard, GuardStep};
 pub use identify::{Identifier, Resonance};
 pub use lockin::LockIn;
 pub use slip::SlipMonitor;
@@ -41,8 +43,6 @@ const SETTLE_TOLERANCE: f64 = 0.015;
 const SETTLE_S: f64 = 1.0;
 /// A settled estimate that moves by more than this means the resonance moved.
 const MOVED_TOLERANCE: f64 = 0.04;
-/// How fast the guard probes above the last slip level.
-const PROBE_RATE_PER_S: f64 = 0.03;
 const STANDSTILL_ROTOR_HZ: f64 = 0.5;
 const STANDSTILL_SPEED_M_S: f64 = 0.01;
 
@@ -89,11 +89,8 @@ pub struct Controller {
     speed: f64,
     drive_hz: f64,
     clutch_request: ClutchMode,
-    slip_scale: f64,
-    /// Drive scale at which the ground last gave way.
-    slip_level: f64,
+    guard: BackslipGuard,
     learned_knee_hz: Option<f64>,
-    slipping: bool,
     limited: bool,
     hold: Option<Hold>,
     mode: Mode,
@@ -134,10 +131,8 @@ impl Controller {
             speed: 0.0,
             drive_hz: 0.0,
             clutch_request: ClutchMode::Forward,
-            slip_scale: 1.0,
-            slip_level: 1.0,
+            guard: BackslipGuard::default(),
             learned_knee_hz: None,
-            slipping: false,
             limited: false,
             hold: None,
             mode: Mode::Idle,
@@ -289,9 +284,7 @@ impl Controller {
         self.resonance = None;
         self.settling = Settling::default();
         self.learned_knee_hz = None;
-        self.slip_scale = 1.0;
-        self.slip_level = 1.0;
-        self.slipping = false;
+        self.guard = BackslipGuard::default();
         self.drive_hz = 0.0;
     }
 
@@ -410,7 +403,7 @@ impl Controller {
             self.guard_backslip(dt);
             if self.settling.reference_hz.is_none() {
                 Mode::Identifying
-            } else if self.limited || self.slip_scale < 0.98 {
+            } else if self.limited || self.guard.scale() < 0.98 {
                 Mode::Limiting
             } else {
                 Mode::Tracking
@@ -452,7 +445,7 @@ impl Controller {
         if self.drive_hz < c.min_drive_hz {
             self.drive_hz = c.min_drive_hz;
         }
-        let scaled = self.speed * self.slip_scale;
+        let scaled = self.speed * self.guard.scale();
         let settled = self.lockin.settled();
         let phase = self.lockin.phase_lag_rad();
         let mut step = if scaled >= c.knee_speed {
@@ -531,38 +524,18 @@ impl Controller {
     /// quickly to just under it, and probes above it slowly (the ground may have
     /// improved).
     fn guard_backslip(&mut self, dt: f64) {
-        let ratio = self.slip.ratio();
-        let recent = self.slip.recent_ratio();
-        let limit = self.config.backslip_limit;
-        if !self.slipping && ratio > limit {
-            self.slipping = true;
-            self.slip_level = self.slip_scale.min(self.slip_level);
-            self.slip_scale = 0.8 * self.slip_level;
+        let step = self.guard.step(
+            self.slip.ratio(),
+            self.slip.recent_ratio(),
+            self.config.backslip_limit,
+            dt,
+        );
+        if let GuardStep::Slipped { ratio } = step {
             let message = format!(
                 "back-slip {:.1} % of distance rolled: backing off",
                 100.0 * ratio
             );
             self.push_event(EventKind::BackSlip, Level::Warning, message);
-            return;
-        }
-        if self.slipping {
-            if recent > limit {
-                // Still giving way after the cut: keep backing off.
-                self.slip_scale = (self.slip_scale - 0.3 * dt).max(0.2);
-                self.slip_level = self.slip_level.min(self.slip_scale / 0.8);
-                return;
-            }
-            if ratio > 0.5 * limit {
-                return;
-            }
-            self.slipping = false;
-        }
-        let below = 0.95 * self.slip_level;
-        if self.slip_scale < below {
-            self.slip_scale = (self.slip_scale + 0.3 * dt).min(below);
-        } else {
-            self.slip_level = (self.slip_level + PROBE_RATE_PER_S * dt).min(1.0);
-            self.slip_scale = (self.slip_scale + PROBE_RATE_PER_S * dt).min(1.0);
         }
     }
 
