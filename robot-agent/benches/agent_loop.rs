@@ -62,7 +62,10 @@ fn main() {
         let agent = tokio::spawn(link::run(
             agent_session,
             controller,
-            AgentOptions::new("bench"),
+            AgentOptions {
+                lateness_samples: 1_000_000,
+                ..AgentOptions::new("bench")
+            },
             async {
                 let _ = stopped.await;
             },

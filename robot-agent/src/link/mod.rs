@@ -36,6 +36,9 @@ pub struct AgentOptions {
     pub failsafe_timeout: Duration,
     /// Control period; the controller and watchdog run at this rate.
     pub control_period: Duration,
+    /// Tick lateness samples kept for `LoopStats` (benchmarks); 0 in service, where a
+    /// growing record would be a leak (100 demo robots grew 2.4 MB a minute).
+    pub lateness_samples: usize,
 }
 
 impl AgentOptions {
@@ -46,6 +49,7 @@ impl AgentOptions {
             telemetry_hz: 50.0,
             failsafe_timeout: Duration::from_millis(500),
             control_period: Duration::from_millis(10),
+            lateness_samples: 0,
         }
     }
 }
@@ -96,7 +100,8 @@ fn zenoh_error(e: impl std::fmt::Display) -> LinkError {
 #[derive(Debug, Clone, Default)]
 pub struct LoopStats {
     pub ticks: u64,
-    /// How late each tick started, in microseconds (first million ticks).
+    /// How late each tick started, in microseconds (the first
+    /// `AgentOptions::lateness_samples` ticks).
     pub lateness_us: Vec<u32>,
     pub states_published: u64,
 }
@@ -225,7 +230,7 @@ impl ControlLoop {
         while !self.stop.load(Ordering::SeqCst) {
             self.wait_until(next_tick);
             let lateness = next_tick.elapsed();
-            if stats.lateness_us.len() < 1_000_000 {
+            if stats.lateness_us.len() < self.options.lateness_samples {
                 stats
                     .lateness_us
                     .push(lateness.as_micros().min(u128::from(u32::MAX)) as u32);
