@@ -165,7 +165,11 @@ mod tests {
     proptest! {
         #[test]
         fn any_robot_file_is_a_valid_robot_or_an_error(text in robot_files()) {
-            if let Ok(file) = RobotFile::parse(&text) {
+            // What the programs do: parse, then validate (parsing alone checks syntax).
+            let accepted = RobotFile::parse(&text)
+                .ok()
+                .filter(|file| file.validate(None).is_ok());
+            if let Some(file) = accepted {
                 // Accepted parameters must be usable: a simulator can be built on them.
                 let config = crate::SimConfig {
                     robot: file.robot,
