@@ -25,6 +25,8 @@ pub enum CommandError {
         "another station on this network already beats as {0:?}; give each station its own --station-id"
     )]
     DuplicateStationId(String),
+    #[error("cannot start the ingest thread: {0}")]
+    Ingest(std::io::Error),
 }
 
 /// How long a starting station listens for another one beating under its id: three
@@ -77,11 +79,6 @@ impl Drop for StationLink {
     fn drop(&mut self) {
         self.heartbeat.abort();
     }
-}
-
-/// The robot id in `NS/robots/{id}[/...]`, if it is a valid id.
-fn robot_id<'k>(namespace: &str, key: &'k str) -> Option<&'k str> {
-    keys::robot_id_in(namespace, key)
 }
 
 fn unix_ns() -> u64 {
@@ -153,8 +150,8 @@ impl StationLink {
                 .map_err(z)?,
         );
         // The callbacks decode and hand over; the ingest thread does the rest.
-        let (ingest, ingest_dropped) = crate::ingest::start(fleet, archive)
-            .map_err(|e| CommandError::Zenoh(format!("cannot start the ingest thread: {e}")))?;
+        let (ingest, ingest_dropped) =
+            crate::ingest::start(fleet, archive).map_err(CommandError::Ingest)?;
         let (ns, to_ingest) = (namespace.to_owned(), ingest.clone());
         subscriptions.push(
             session
@@ -162,7 +159,7 @@ impl StationLink {
                 .callback(move |sample| {
                     let received_ns = archive::unix_ns();
                     let key = sample.key_expr().as_str();
-                    let Some(robot) = robot_id(&ns, key) else {
+                    let Some(robot) = keys::robot_id_in(&ns, key) else {
                         return;
                     };
                     match proto::decode::<State>(&sample.payload().to_bytes()) {
@@ -184,7 +181,7 @@ impl StationLink {
                 .callback(move |sample| {
                     let received_ns = archive::unix_ns();
                     let key = sample.key_expr().as_str();
-                    let Some(robot) = robot_id(&ns, key) else {
+                    let Some(robot) = keys::robot_id_in(&ns, key) else {
                         return;
                     };
                     match proto::decode::<Event>(&sample.payload().to_bytes()) {
@@ -206,7 +203,7 @@ impl StationLink {
                 .declare_subscriber(keys::all_robots_presence(namespace))
                 .history(true)
                 .callback(move |sample| {
-                    if let Some(robot) = robot_id(&ns, sample.key_expr().as_str()) {
+                    if let Some(robot) = keys::robot_id_in(&ns, sample.key_expr().as_str()) {
                         to_ingest.offer(Inbound::Presence {
                             robot: robot.to_owned(),
                             online: sample.kind() == SampleKind::Put,
@@ -326,18 +323,5 @@ impl StationLink {
             Some(e) => CommandError::BadAck(robot_id.to_owned(), e),
             None => no_ack(),
         })
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::robot_id;
-
-    #[test]
-    fn robot_ids_come_from_the_key() {
-        assert_eq!(robot_id("vibrobot", "vibrobot/robots/r1/state"), Some("r1"));
-        assert_eq!(robot_id("a/b", "a/b/robots/x"), Some("x"));
-        assert_eq!(robot_id("vibrobot", "other/robots/r1/state"), None);
-        assert_eq!(robot_id("vibrobot", "vibrobot/robots/"), None);
     }
 }
