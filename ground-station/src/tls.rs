@@ -33,7 +33,7 @@ pub fn server_config(cert: &Path, key: &Path) -> Result<Arc<rustls::ServerConfig
     if chain.is_empty() {
         return Err(file_error(cert, "no PEM certificate in the file".into()));
     }
-    robot_agent::process::warn_if_readable_by_others(key, "the HTTPS private key");
+    cli_support::secret_file::warn_if_readable_by_others(key, "the HTTPS private key");
     let private_key = PrivateKeyDer::from_pem_file(key).map_err(|e| {
         file_error(
             key,

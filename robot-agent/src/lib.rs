@@ -3,11 +3,11 @@
 //! in process, or a serial motor board), and the link publishes its state over Zenoh.
 //!
 //! The controller and backends are plain synchronous code fed with `now`, so tests run
-//! them on a virtual clock. Depends on `proto` and `sim-backend`; never on the ground
-//! station.
+//! them on a virtual clock. Depends on `proto`, `robot-model` (what the robot is),
+//! `sim-backend` without its tools (the simulated backend), `fleet-link` and
+//! `cli-support`; never on the ground station.
 
 pub mod backend;
 pub mod control;
 pub mod link;
-pub mod process;
 pub mod sim_agent;

@@ -3,18 +3,18 @@
 
 use anyhow::bail;
 use clap::{Parser, ValueEnum};
+use fleet_link::ZenohArgs;
 use robot_agent::backend::{Backend, SerialBackend, SimBackend};
 use robot_agent::control::{Controller, ControllerConfig};
-use robot_agent::link::{self, AgentOptions, ZenohArgs};
-use serde::Deserialize;
-use sim_backend::{RobotFile, SimConfig, Simulator};
+use robot_agent::link::{self, AgentOptions};
+use robot_model::RobotFile;
+use sim_backend::{SimConfig, Simulator};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 use tracing::info;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Deserialize)]
-#[serde(rename_all = "snake_case")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum BackendArg {
     /// The simulator, in real time, in this process
     Sim,
@@ -22,14 +22,13 @@ enum BackendArg {
     Serial,
 }
 
-#[derive(Debug, Parser, Default, Deserialize)]
+#[derive(Debug, Parser, Default)]
 #[command(
     name = "robot-agent",
     version,
     about = "Runs the resonance controller of a vibration-propelled robot and links it to ground stations over Zenoh",
-    after_help = "Example:\n  robot-agent --id r1 --backend sim --surface tarmac --listen tcp/0.0.0.0:7447"
+    after_help = "Every flag is also a key of --config FILE.toml (dashes as underscores) and a\nVIBROBOT_* variable; flags win over variables, variables over the file.\n\nExample:\n  robot-agent --id r1 --backend sim --surface tarmac --listen tcp/0.0.0.0:7447"
 )]
-#[serde(default, deny_unknown_fields)]
 struct Cli {
     /// Robot id, unique in the fleet (letters, digits, '-', '_', '.')
     #[arg(long)]
@@ -60,51 +59,26 @@ struct Cli {
     #[arg(long, value_name = "RATIO")]
     backslip_limit: Option<f64>,
     #[command(flatten)]
-    #[serde(flatten)]
     zenoh: ZenohArgs,
     /// TOML file whose keys mirror these flags
     #[arg(long, value_name = "FILE.toml")]
-    #[serde(skip)]
     config: Option<PathBuf>,
 }
 
-impl Cli {
-    fn merged(self) -> anyhow::Result<Cli> {
-        let Some(path) = self.config.clone() else {
-            return Ok(self);
-        };
-        let file: Cli = robot_agent::process::read_config(&path).map_err(anyhow::Error::msg)?;
-        let relative = |p: PathBuf| robot_agent::process::relative_to(&path, p);
-        Ok(Cli {
-            id: self.id.or(file.id),
-            backend: self.backend.or(file.backend),
-            robot: self.robot.or(file.robot.map(relative)),
-            surface: self.surface.or(file.surface),
-            device: self.device.or(file.device),
-            baud: self.baud.or(file.baud),
-            failsafe_timeout_ms: self.failsafe_timeout_ms.or(file.failsafe_timeout_ms),
-            telemetry_hz: self.telemetry_hz.or(file.telemetry_hz),
-            backslip_limit: self.backslip_limit.or(file.backslip_limit),
-            zenoh: self.zenoh.or(file.zenoh.paths_relative_to(&path)),
-            config: self.config,
-        })
-    }
-}
-
 fn main() -> ExitCode {
-    let cli: Cli = match robot_agent::process::parse_or_exit("robot-agent") {
+    let cli: Cli = match cli_support::parse_or_exit("robot-agent") {
         Ok(cli) => cli,
         Err(code) => return code,
     };
-    robot_agent::process::init_tracing();
-    let setup = match cli.merged().and_then(Setup::from_cli) {
+    cli_support::init_tracing();
+    let setup = match Setup::from_cli(cli) {
         Ok(setup) => setup,
         Err(e) => {
             eprintln!("robot-agent: error: {e:#}");
             return ExitCode::from(2);
         }
     };
-    robot_agent::process::run_async("robot-agent", setup.run())
+    cli_support::run_async("robot-agent", setup.run())
 }
 
 /// Everything checked before anything starts.
@@ -182,7 +156,7 @@ impl Setup {
         let zenoh = cli.zenoh.to_config()?;
         Ok(Setup {
             options,
-            endpoints: link::describe_endpoints(&zenoh),
+            endpoints: fleet_link::describe_endpoints(&zenoh),
             zenoh,
             backend_name,
             controller: Controller::new(backend, controller_config),
@@ -193,7 +167,7 @@ impl Setup {
         let session = zenoh::open(self.zenoh).await.map_err(|e| {
             anyhow::anyhow!(
                 "cannot open the Zenoh session: {}",
-                link::plain_zenoh_error(e)
+                fleet_link::plain_zenoh_error(e)
             )
         })?;
         info!(
@@ -208,7 +182,7 @@ impl Setup {
             session.clone(),
             self.controller,
             self.options,
-            robot_agent::process::shutdown_signal(),
+            cli_support::shutdown_signal(),
         )
         .await?;
         session
@@ -216,5 +190,26 @@ impl Setup {
             .await
             .map_err(|e| anyhow::anyhow!("closing the Zenoh session: {e}"))?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    /// The only test of this program's own binary: it sets process environment variables.
+    #[test]
+    fn every_flag_is_a_config_key_and_a_variable_and_documented() {
+        let scratch = tempfile::tempdir().unwrap();
+        let settings = cli_support::audit::every_setting(super::Cli::command(), scratch.path())
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert!(!settings.is_empty());
+        let doc = include_str!("../../docs/interfaces.md");
+        let missing = cli_support::audit::undocumented(&settings, doc);
+        assert!(
+            missing.is_empty(),
+            "docs/interfaces.md does not name {missing:?}; its rows:\n{}",
+            cli_support::audit::markdown_rows(&settings)
+        );
     }
 }

@@ -2,10 +2,13 @@
 //! code; time only moves when the caller says so, so runs are reproducible.
 
 use crate::model::{ContactMode, Derived, Load, Model, ModelInputs, MotorKind, State};
-use crate::params::{non_negative, positive, MotorParams, ParamError, RobotParams, SurfaceParams};
-use crate::sensors::{NoiseSource, SensorConfig};
-use crate::surface;
+use crate::sensors::NoiseSource;
 use proto::{ActuatorCommand, ClutchMode, SensorSample};
+use robot_model::params::{
+    non_negative, positive, MotorParams, ParamError, RobotParams, SurfaceParams,
+};
+use robot_model::surface;
+use robot_model::SensorConfig;
 use std::f64::consts::TAU;
 
 /// The default integration step: 1 ms, at least 50 steps per cycle up to the motor's

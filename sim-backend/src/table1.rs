@@ -7,15 +7,15 @@
 //! 13.5 Hz for A and 10.7 Hz for B. The frequencies in the table are the drive
 //! frequencies; the towing force is the mean pull in a soft dynamometer
 //! ([`crate::Load::towing_dynamometer`]). The surfaces differ only in friction
-//! ([`crate::surface`]): μs 0.47 / 0.59 / 0.64 for PV / tarmac / cement, all below the
+//! ([`robot_model::surface`]): μs 0.47 / 0.59 / 0.64 for PV / tarmac / cement, all below the
 //! 0.6–0.8 handbooks give for rubber on dry asphalt or concrete, as fits the
 //! prototype's hard, machined, tread-less wheels.
 
 use crate::analysis::{tow, MeasureOptions};
 use crate::model::MotorKind;
-use crate::params::{ParamError, RobotParams};
 use crate::sim::SimConfig;
-use crate::surface;
+use robot_model::params::{ParamError, RobotParams};
+use robot_model::surface;
 use serde::Serialize;
 
 /// A configuration of Table 1.

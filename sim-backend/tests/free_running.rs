@@ -2,9 +2,10 @@
 #![allow(clippy::unwrap_used)]
 
 use proto::ClutchMode;
+use robot_model::SurfaceParams;
 use sim_backend::analysis::{response, sweep, MeasureOptions, Quantity};
 use sim_backend::table1::Configuration;
-use sim_backend::{MotorKind, SimConfig, Simulator, SurfaceParams};
+use sim_backend::{MotorKind, SimConfig, Simulator};
 
 fn ideal() -> SimConfig {
     SimConfig {

@@ -1,9 +1,10 @@
 //! Chassis held: the simulator against the closed forms of section II.
 #![allow(clippy::unwrap_used)]
 
-use sim_backend::analysis::closed_form as cf;
+use robot_model::closed_form as cf;
+use robot_model::RobotParams;
 use sim_backend::analysis::{free_decay, response, MeasureOptions};
-use sim_backend::{MotorKind, RobotParams, SimConfig};
+use sim_backend::{MotorKind, SimConfig};
 use std::f64::consts::TAU;
 
 fn ideal(robot: RobotParams) -> SimConfig {

@@ -1,7 +1,8 @@
 //! The DC-motor model: limits, and the Sommerfeld effect of an underpowered motor.
 #![allow(clippy::unwrap_used)]
 
-use sim_backend::{MotorKind, MotorParams, SimConfig, Simulator};
+use robot_model::MotorParams;
+use sim_backend::{MotorKind, SimConfig, Simulator};
 use std::f64::consts::TAU;
 
 fn dc(motor: MotorParams, hold_chassis: bool) -> Simulator {

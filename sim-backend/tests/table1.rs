@@ -1,9 +1,9 @@
 //! The paper's Table 1, reproduced with one parameter set per surface and configuration.
 #![allow(clippy::unwrap_used)]
 
+use robot_model::{surface, RobotFile};
 use sim_backend::analysis::{tow, MeasureOptions};
 use sim_backend::table1::{self, Configuration, MEASUREMENTS};
-use sim_backend::{surface, RobotFile};
 
 #[test]
 fn every_row_within_ten_percent_and_rms_within_seven() {

@@ -1,7 +1,34 @@
-//! `vibrobot-tests`: end-to-end tests that cross crate boundaries (the simulator driven
-//! through the `proto` step API; agent and station over a faulty link), and the testkit
-//! they share.
+//! `vibrobot-tests`: the end-to-end tests that span crates (agents + station + router +
+//! serial emulator, real processes where that is what a user runs), the benchmarks that
+//! do, and the one testkit they share:
+//!
+//! - [`station`]: a ground station and simulated robots in this process on loopback,
+//!   HTTP helpers, a site router; [`pki`] a test certificate authority;
+//! - [`agent`]: an agent in process and a minimal station speaking the agent's keys;
+//! - [`bins`]: the workspace's programs; [`process`] waiting for and reaping children;
+//! - [`relay`]: a TCP relay that injects link faults; [`stats`]: benchmark statistics.
 //!
 //! Test-only: no product crate may depend on it.
 
+pub mod agent;
+pub mod bins;
+pub mod pki;
+pub mod process;
 pub mod relay;
+pub mod station;
+pub mod stats;
+
+use std::time::Duration;
+
+/// How long a test waits for anything on loopback before it fails.
+pub const WAIT: Duration = Duration::from_secs(15);
+
+/// A free TCP port on loopback (free when asked; a race only with other processes).
+#[allow(clippy::unwrap_used)]
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}

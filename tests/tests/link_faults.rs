@@ -4,8 +4,9 @@
 //! carried out late, and a hundred cuts leak nothing.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use fleet_link::loopback::{loopback_config, loopback_session};
 use ground_station::server::{self, StationHandle, StationOptions};
-use robot_agent::sim_agent::{loopback_config, loopback_session, SimAgent};
+use robot_agent::sim_agent::SimAgent;
 use sim_backend::SimConfig;
 use std::time::{Duration, Instant};
 use vibrobot_tests::relay::Relay;
@@ -176,17 +177,6 @@ async fn stalls_failsafe_only_past_the_timeout_and_nothing_is_replayed() {
     link.drive().await;
 }
 
-fn rss_mib() -> f64 {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap();
-    let line = status.lines().find(|l| l.starts_with("VmRSS:")).unwrap();
-    line.split_whitespace()
-        .nth(1)
-        .unwrap()
-        .parse::<f64>()
-        .unwrap()
-        / 1024.0
-}
-
 #[cfg(target_os = "linux")]
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_hundred_cuts_leave_memory_flat_and_the_link_usable() {
@@ -209,10 +199,10 @@ async fn a_hundred_cuts_leave_memory_flat_and_the_link_usable() {
     };
     cut_and_wait(10).await;
     tokio::time::sleep(Duration::from_secs(1)).await;
-    let warm = rss_mib();
+    let warm = vibrobot_tests::stats::memory_mib("self", "VmRSS:").unwrap();
     cut_and_wait(100).await;
     tokio::time::sleep(Duration::from_secs(1)).await;
-    let after = rss_mib();
+    let after = vibrobot_tests::stats::memory_mib("self", "VmRSS:").unwrap();
     eprintln!("RSS after 10 cuts {warm:.1} MiB, after 110 {after:.1} MiB");
     assert!(
         after - warm < 24.0,

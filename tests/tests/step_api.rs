@@ -3,7 +3,8 @@
 #![allow(clippy::unwrap_used)]
 
 use proto::{ActuatorCommand, ClutchMode, SensorSample};
-use sim_backend::{ClutchRequest, ContactMode, SensorConfig, SimConfig, Simulator, SurfaceParams};
+use robot_model::{SensorConfig, SurfaceParams};
+use sim_backend::{ClutchRequest, ContactMode, SimConfig, Simulator};
 
 const PERIOD_S: f64 = 0.002; // 500 Hz, the board's sample rate
 

@@ -34,7 +34,7 @@ pub fn read_token(path: &Path) -> Result<String, TokenError> {
         path: path.to_owned(),
         message: e.to_string(),
     })?;
-    robot_agent::process::warn_if_readable_by_others(path, "the token file");
+    cli_support::secret_file::warn_if_readable_by_others(path, "the token file");
     let token = text.trim().to_owned();
     if token.len() < 16 {
         return Err(TokenError {

@@ -1,6 +1,6 @@
 //! What the controller knows of its robot, and its tuning.
 
-use sim_backend::{MotorParams, RobotParams, SensorConfig};
+use robot_model::{MotorParams, RobotParams, SensorConfig};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControllerConfig {

@@ -486,7 +486,7 @@ impl Controller {
         let c = &self.config;
         let predicted = self.resonance.map(|r| {
             r.natural_freq_hz
-                * sim_backend::analysis::closed_form::freq_ratio_for_phase(
+                * robot_model::closed_form::freq_ratio_for_phase(
                     r.damping_ratio.clamp(0.03, 0.5),
                     c.knee_phase_rad,
                 )

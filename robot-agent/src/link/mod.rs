@@ -2,20 +2,11 @@
 //! happen, the command queryable answering an `Ack`, the liveliness token, and the
 //! heartbeat watchdog. Commands are applied by the control loop before their ack leaves.
 
-pub mod acl;
-mod router;
 mod station_clock;
 mod watchdog;
-mod zenoh_args;
 
-pub use acl::FleetAcl;
-pub use router::{router_config, DEFAULT_ROUTER_LISTEN};
 pub use station_clock::StationClocks;
 pub use watchdog::Watchdog;
-pub use zenoh_args::{
-    describe_endpoints, plain_zenoh_error, ZenohArgs, ZenohConfigError, ZenohMode,
-    RECONNECT_PERIOD_MAX_MS,
-};
 
 use crate::control::Controller;
 use proto::{keys, Ack, AckResult, Command, CommandKind, Event, Heartbeat, Level, Mode};

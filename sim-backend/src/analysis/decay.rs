@@ -1,11 +1,11 @@
 //! Free vibration of the inner frame with the chassis held and the rotor at rest, and
 //! the logarithmic-decrement fit of eqs. (7) and (7a).
 
-use super::closed_form::damping_ratio_from_log_decrement;
 use crate::model::{MotorKind, State};
-use crate::params::RobotParams;
 use crate::sim::{SimConfig, Simulator};
-use crate::ParamError;
+use robot_model::closed_form::damping_ratio_from_log_decrement;
+use robot_model::params::RobotParams;
+use robot_model::ParamError;
 use serde::Serialize;
 
 /// Damping and natural frequency recovered from successive positive peaks.

@@ -1,7 +1,6 @@
-//! The paper's closed forms and the measurements taken on the simulator: periodic steady
-//! states, towing force, sweeps and free decay.
+//! The measurements taken on the simulator: periodic steady states, towing force, sweeps
+//! and free decay.
 
-pub mod closed_form;
 pub mod decay;
 pub mod steady;
 pub mod sweep;

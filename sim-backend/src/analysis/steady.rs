@@ -4,7 +4,7 @@
 
 use crate::model::Load;
 use crate::sim::{SimConfig, Simulator};
-use crate::ParamError;
+use robot_model::ParamError;
 use serde::Serialize;
 use std::f64::consts::TAU;
 

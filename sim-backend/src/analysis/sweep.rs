@@ -2,7 +2,7 @@
 
 use super::steady::{response, tow, MeasureOptions};
 use crate::sim::SimConfig;
-use crate::ParamError;
+use robot_model::ParamError;
 use serde::{Deserialize, Serialize};
 
 /// What a sweep measures at each frequency.
@@ -67,8 +67,8 @@ pub fn sweep(
 
 /// `from, from + step, …` up to `to` inclusive (within rounding).
 pub fn frequency_grid(from_hz: f64, to_hz: f64, step_hz: f64) -> Result<Vec<f64>, ParamError> {
-    crate::params::positive("--from-hz", from_hz)?;
-    crate::params::positive("--step-hz", step_hz)?;
+    robot_model::params::positive("--from-hz", from_hz)?;
+    robot_model::params::positive("--step-hz", step_hz)?;
     if !(to_hz.is_finite() && to_hz >= from_hz) {
         return Err(ParamError::Inconsistent(format!(
             "--to-hz ({to_hz}) must not be below --from-hz ({from_hz})"

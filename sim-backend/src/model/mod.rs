@@ -21,8 +21,8 @@ pub(crate) use motor::DcDrive;
 pub use motor::MotorKind;
 pub use state::State;
 
-use crate::params::{MotorParams, RobotParams, SurfaceParams, GRAVITY_M_S2};
 use proto::ClutchMode;
+use robot_model::params::{MotorParams, RobotParams, SurfaceParams, GRAVITY_M_S2};
 
 /// Contact switches handled within one integration step before the rest of the step is
 /// taken without looking (only reached by chattering at a friction limit).

@@ -1,6 +1,6 @@
 //! The rotor drive: either an ideal speed source or a DC motor with its speed controller.
 
-use crate::params::MotorParams;
+use robot_model::params::MotorParams;
 use serde::{Deserialize, Serialize};
 
 /// Which motor spins the eccentric masses.

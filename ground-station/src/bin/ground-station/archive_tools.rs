@@ -1,7 +1,7 @@
 //! `replay`, `report` and `recover`: the mission archive's command-line tools.
 
 use clap::Args;
-use robot_agent::link::ZenohArgs;
+use fleet_link::ZenohArgs;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tracing::info;
@@ -100,7 +100,7 @@ pub fn replay_command(args: ReplayArgs) -> ExitCode {
         Err(e) => return fail(format!("cannot start the async runtime: {e}"), 1),
     };
     let result = runtime.block_on(async move {
-        let session = zenoh::open(config).await.map_err(|e| format!("cannot open the Zenoh session: {}", robot_agent::link::plain_zenoh_error(e)))?;
+        let session = zenoh::open(config).await.map_err(|e| format!("cannot open the Zenoh session: {}", fleet_link::plain_zenoh_error(e)))?;
         let span_s = messages.last().map_or(0.0, |m| m.offset_ns as f64 * 1e-9);
         let bar = indicatif::ProgressBar::new((span_s * 10.0).ceil() as u64);
         if let Ok(style) = indicatif::ProgressStyle::with_template("{bar:40} {msg}") {
@@ -109,7 +109,7 @@ pub fn replay_command(args: ReplayArgs) -> ExitCode {
         let control = std::sync::Arc::new(ReplayControl::default());
         let stopper = control.clone();
         tokio::spawn(async move {
-            robot_agent::process::shutdown_signal().await;
+            cli_support::shutdown_signal().await;
             stopper.stop();
         });
         info!(namespace = %ns, rate = args.rate, "replaying {} ({} messages, {:.1} s)", args.file.display(), messages.len(), span_s);

@@ -2,6 +2,7 @@
 //! tools. See `ground-station --help`. Each command lives in its own module.
 
 mod archive_tools;
+mod demo;
 mod router;
 mod serve;
 
@@ -15,9 +16,12 @@ use std::process::ExitCode;
     name = "ground-station",
     version,
     about = "Teleoperation of vibration-propelled robots: REST/WebSocket API over the fleet's Zenoh network",
-    after_help = "Start here:\n  ground-station demo            # station + one simulated robot, all on this machine"
+    after_help = "Every flag is also a key of --config FILE.toml (dashes as underscores; top level or\nin a table named after the command) and a VIBROBOT_* variable; flags win over\nvariables, variables over the file.\n\nStart here:\n  ground-station demo            # station + one simulated robot, all on this machine"
 )]
 struct Cli {
+    /// TOML file whose keys mirror the command's flags
+    #[arg(long, global = true, value_name = "FILE.toml")]
+    config: Option<PathBuf>,
     #[command(subcommand)]
     command: Cmd,
 }
@@ -27,6 +31,7 @@ enum Cmd {
     /// Serve the REST/WebSocket API for the robots on the Zenoh network
     Serve(ServeArgs),
     /// `serve` plus N simulated robot agents in this process, all on loopback
+    #[cfg(feature = "demo")]
     Demo {
         #[command(flatten)]
         serve: ServeArgs,
@@ -63,11 +68,11 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
-    let cli: Cli = match robot_agent::process::parse_or_exit("ground-station") {
+    let cli: Cli = match cli_support::parse_or_exit("ground-station") {
         Ok(cli) => cli,
         Err(code) => return code,
     };
-    let logging = robot_agent::process::init_tracing;
+    let logging = cli_support::init_tracing;
     // The offline tools print their own results and keep stderr for one-line errors.
     match cli.command {
         Cmd::Recover { file, output } => archive_tools::recover_command(&file, output.as_deref()),
@@ -90,9 +95,31 @@ fn main() -> ExitCode {
             logging();
             serve::command(args, None)
         }
+        #[cfg(feature = "demo")]
         Cmd::Demo { serve, robots } => {
             logging();
             serve::command(serve, Some(robots))
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    /// The only test of this program's own binary: it sets process environment variables.
+    #[test]
+    fn every_flag_is_a_config_key_and_a_variable_and_documented() {
+        let scratch = tempfile::tempdir().unwrap();
+        let settings = cli_support::audit::every_setting(super::Cli::command(), scratch.path())
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert!(!settings.is_empty());
+        let doc = include_str!("../../../../docs/interfaces.md");
+        let missing = cli_support::audit::undocumented(&settings, doc);
+        assert!(
+            missing.is_empty(),
+            "docs/interfaces.md does not name {missing:?}; its rows:\n{}",
+            cli_support::audit::markdown_rows(&settings)
+        );
     }
 }

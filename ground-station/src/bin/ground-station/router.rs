@@ -2,52 +2,26 @@
 //! fleet ACL file stands for.
 
 use clap::Args;
-use robot_agent::link::ZenohArgs;
-use serde::Deserialize;
+use fleet_link::ZenohArgs;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tracing::info;
 
-#[derive(Debug, Clone, Default, Args, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[derive(Debug, Clone, Default, Args)]
 pub struct RouterArgs {
     /// Fleet access-control file: who may command, watch, or publish as which robot
     #[arg(long, value_name = "FLEET-ACL.toml")]
     acl: Option<PathBuf>,
     #[command(flatten)]
-    #[serde(flatten)]
     zenoh: ZenohArgs,
-    /// TOML file whose keys mirror these flags
-    #[arg(long, value_name = "FILE.toml")]
-    #[serde(skip)]
-    config: Option<PathBuf>,
-}
-
-impl RouterArgs {
-    fn merged(self) -> anyhow::Result<RouterArgs> {
-        let Some(path) = self.config.clone() else {
-            return Ok(self);
-        };
-        let file: RouterArgs =
-            robot_agent::process::read_config(&path).map_err(anyhow::Error::msg)?;
-        Ok(RouterArgs {
-            acl: self.acl.or(file
-                .acl
-                .map(|p| robot_agent::process::relative_to(&path, p))),
-            zenoh: self.zenoh.or(file.zenoh.paths_relative_to(&path)),
-            config: self.config,
-        })
-    }
 }
 
 /// `ground-station router`: validate everything (exit 2 on a mistake), then route until
 /// SIGINT or SIGTERM.
 pub fn command(args: RouterArgs) -> ExitCode {
-    let planned = args
-        .merged()
-        .and_then(|args| plan(&args.zenoh, args.acl.as_deref()));
+    let planned = plan(&args.zenoh, args.acl.as_deref());
     match planned {
-        Ok((config, acl)) => robot_agent::process::run_async("ground-station", run(config, acl)),
+        Ok((config, acl)) => cli_support::run_async("ground-station", run(config, acl)),
         Err(e) => {
             eprintln!("ground-station: error: {e:#}");
             ExitCode::from(2)
@@ -56,7 +30,7 @@ pub fn command(args: RouterArgs) -> ExitCode {
 }
 
 pub fn acl_command(file: &Path) -> ExitCode {
-    match robot_agent::link::FleetAcl::load(file) {
+    match fleet_link::FleetAcl::load(file) {
         Ok(acl) => {
             let section = serde_json::json!({ "access_control": acl.to_zenoh() });
             match serde_json::to_string_pretty(&section) {
@@ -80,7 +54,7 @@ pub fn acl_command(file: &Path) -> ExitCode {
 /// The router's configuration, and whether it enforces an ACL.
 pub fn plan(zenoh: &ZenohArgs, acl: Option<&Path>) -> anyhow::Result<(zenoh::Config, bool)> {
     let mut acl = acl
-        .map(robot_agent::link::FleetAcl::load)
+        .map(fleet_link::FleetAcl::load)
         .transpose()
         .map_err(anyhow::Error::msg)?;
     if let Some(acl) = acl.as_mut() {
@@ -89,16 +63,16 @@ pub fn plan(zenoh: &ZenohArgs, acl: Option<&Path>) -> anyhow::Result<(zenoh::Con
             acl.namespace = Some(zenoh.namespace()?);
         }
     }
-    let config = robot_agent::link::router_config(zenoh, acl.as_ref())?;
+    let config = fleet_link::router_config(zenoh, acl.as_ref())?;
     Ok((config, acl.is_some()))
 }
 
 async fn run(config: zenoh::Config, acl: bool) -> anyhow::Result<()> {
-    let described = robot_agent::link::describe_endpoints(&config);
+    let described = fleet_link::describe_endpoints(&config);
     let session = zenoh::open(config).await.map_err(|e| {
         anyhow::anyhow!(
             "cannot start the Zenoh router: {}",
-            robot_agent::link::plain_zenoh_error(e)
+            fleet_link::plain_zenoh_error(e)
         )
     })?;
     info!(
@@ -106,7 +80,7 @@ async fn run(config: zenoh::Config, acl: bool) -> anyhow::Result<()> {
         access_control = acl,
         "Zenoh router up: {described}"
     );
-    robot_agent::process::shutdown_signal().await;
+    cli_support::shutdown_signal().await;
     session
         .close()
         .await

@@ -1,21 +1,17 @@
 //! `serve` and `demo`: flags, their validation into a `Plan`, and running it.
 
+use crate::demo::DemoFleet;
 use anyhow::{bail, Context};
 use clap::Args;
+use fleet_link::ZenohArgs;
 use ground_station::api::{read_token, station_token};
 use ground_station::server::{self, StationOptions};
-use robot_agent::link::ZenohArgs;
-use robot_agent::link::ZenohMode;
-use robot_agent::sim_agent::{free_loopback_endpoint, loopback_hub_config, SimAgent};
-use serde::Deserialize;
-use sim_backend::SimConfig;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tracing::info;
 
-#[derive(Debug, Clone, Default, Args, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[derive(Debug, Clone, Default, Args)]
 pub struct ServeArgs {
     /// Address of the HTTP API [default: 127.0.0.1:8080]
     #[arg(long, value_name = "ADDR")]
@@ -51,48 +47,7 @@ pub struct ServeArgs {
     #[arg(long, value_name = "S")]
     split_duration_s: Option<f64>,
     #[command(flatten)]
-    #[serde(flatten)]
     zenoh: ZenohArgs,
-    /// TOML file whose keys mirror these flags
-    #[arg(long, value_name = "FILE.toml")]
-    #[serde(skip)]
-    config: Option<PathBuf>,
-    /// (config file only) robots for `demo`
-    #[arg(skip)]
-    robots: Option<usize>,
-}
-
-impl ServeArgs {
-    fn merged(self) -> anyhow::Result<ServeArgs> {
-        let Some(path) = self.config.clone() else {
-            return Ok(self);
-        };
-        let file: ServeArgs =
-            robot_agent::process::read_config(&path).map_err(anyhow::Error::msg)?;
-        let relative = |p: PathBuf| robot_agent::process::relative_to(&path, p);
-        Ok(ServeArgs {
-            bind: self.bind.or(file.bind),
-            archive_dir: self.archive_dir.or(file.archive_dir.map(relative)),
-            token_file: self.token_file.or(file.token_file.map(relative)),
-            viewer_token_file: self
-                .viewer_token_file
-                .or(file.viewer_token_file.map(relative)),
-            acl: self.acl.or(file.acl.map(relative)),
-            tls_cert: self.tls_cert.or(file.tls_cert.map(relative)),
-            tls_key: self.tls_key.or(file.tls_key.map(relative)),
-            allow_origin: if self.allow_origin.is_empty() {
-                file.allow_origin
-            } else {
-                self.allow_origin
-            },
-            station_id: self.station_id.or(file.station_id),
-            split_size_mb: self.split_size_mb.or(file.split_size_mb),
-            split_duration_s: self.split_duration_s.or(file.split_duration_s),
-            zenoh: self.zenoh.or(file.zenoh.paths_relative_to(&path)),
-            config: self.config,
-            robots: self.robots.or(file.robots),
-        })
-    }
 }
 
 /// A mission file of a terabyte, or a year long, is past any use.
@@ -116,7 +71,7 @@ fn check_archive_dir(dir: &Path) -> anyhow::Result<()> {
 /// or SIGTERM.
 pub fn command(args: ServeArgs, demo: Option<Option<usize>>) -> ExitCode {
     match Plan::new(args, demo) {
-        Ok(plan) => robot_agent::process::run_async("ground-station", plan.run()),
+        Ok(plan) => cli_support::run_async("ground-station", plan.run()),
         Err(e) => {
             eprintln!("ground-station: error: {e:#}");
             ExitCode::from(2)
@@ -137,11 +92,10 @@ impl Plan {
     /// `serve` (no `demo_robots`) or `demo` with that many robots (`None` for the
     /// default or the config file's).
     fn new(args: ServeArgs, demo: Option<Option<usize>>) -> anyhow::Result<Plan> {
-        let args = args.merged()?;
         let demo_robots = match demo {
             None => None,
             Some(robots) => {
-                let robots = robots.or(args.robots).unwrap_or(1);
+                let robots = robots.unwrap_or(1);
                 if !(1..=1000).contains(&robots) {
                     bail!("--robots must be between 1 and 1000, got {robots}");
                 }
@@ -196,7 +150,7 @@ impl Plan {
                 bail!("--acl is for a station that is the site's router, not the demo")
             }
             (None, None) => Some(args.zenoh.to_config()?),
-            (None, Some(_)) if args.zenoh.mode != Some(robot_agent::link::ZenohMode::Router) => {
+            (None, Some(_)) if args.zenoh.mode != Some(fleet_link::ZenohMode::Router) => {
                 bail!("--acl needs --mode router: the station enforces it as the site's router")
             }
             (None, Some(acl)) => Some(crate::router::plan(&args.zenoh, Some(acl))?.0),
@@ -255,39 +209,24 @@ impl Plan {
             .with_context(|| format!("cannot listen on {}", self.bind))?;
         info!("API token in {}", self.token_path.display());
         let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-        let mut agents = Vec::new();
+        let mut demo = None;
         let session = match (self.zenoh, self.demo_robots) {
             (Some(config), _) => zenoh::open(config).await.map_err(|e| {
                 anyhow::anyhow!(
                     "cannot open the Zenoh session: {}",
-                    robot_agent::link::plain_zenoh_error(e)
+                    fleet_link::plain_zenoh_error(e)
                 )
             })?,
             (None, robots) => {
-                // The station is the demo's router; the robots are its clients and
-                // listen nowhere (peers would mesh: N² links for N robots).
-                let endpoint = free_loopback_endpoint()?;
-                let hub = zenoh::open(loopback_hub_config(ZenohMode::Router, &endpoint)?)
-                    .await
-                    .map_err(|e| anyhow::anyhow!("cannot open the demo's Zenoh router: {e}"))?;
-                for i in 1..=robots.unwrap_or(1) {
-                    let id = format!("r{i}");
-                    agents.push(
-                        SimAgent::spawn_client(
-                            &endpoint,
-                            &self.options.namespace,
-                            &id,
-                            SimConfig::default(),
-                        )
-                        .await?,
-                    );
-                }
-                print_welcome(
+                let (hub, fleet) =
+                    DemoFleet::start(&self.options.namespace, robots.unwrap_or(1)).await?;
+                crate::demo::print_welcome(
                     &self.bind,
                     self.options.tls.is_some(),
                     &self.token_path,
-                    agents.len(),
+                    fleet.len(),
                 );
+                demo = Some(fleet);
                 hub
             }
         };
@@ -303,12 +242,12 @@ impl Plan {
         // A station that cannot run (say, another one beats under its id) ends the
         // program; it does not wait for a Ctrl-C.
         let ended_early = tokio::select! {
-            () = robot_agent::process::shutdown_signal() => None,
+            () = cli_support::shutdown_signal() => None,
             ended = &mut station => Some(ended),
         };
         // Motors first: the agents stop their rotors before the station goes.
-        for agent in agents {
-            agent.stop().await;
+        if let Some(fleet) = demo {
+            fleet.stop().await;
         }
         let ended = match ended_early {
             Some(ended) => ended,
@@ -321,27 +260,4 @@ impl Plan {
         ended.context("station task")??;
         Ok(())
     }
-}
-
-fn print_welcome(bind: &SocketAddr, https: bool, token_path: &Path, robots: usize) {
-    let scheme = if https { "https" } else { "http" };
-    let base = format!("{scheme}://{bind}/api/v1");
-    let auth = format!(
-        "-H \"Authorization: Bearer $(cat {})\"",
-        token_path.display()
-    );
-    println!("vibrobot demo: ground station with {robots} simulated robot(s) r1..r{robots}");
-    println!("API token: {}", token_path.display());
-    if https {
-        println!("HTTPS: give curl the certificate's authority with --cacert CA.pem (a self-signed certificate is its own)");
-    }
-    println!();
-    println!("  curl {base}/health");
-    println!("  curl {auth} {base}/robots");
-    println!("  curl {auth} -X POST {base}/robots/r1/command -H 'Content-Type: application/json' -d '{{\"direction\":\"forward\",\"speed\":0.8}}'");
-    println!("  curl {auth} {base}/robots/r1");
-    println!("  curl {auth} -X POST {base}/robots/r1/command -H 'Content-Type: application/json' -d '{{\"direction\":\"reverse\",\"speed\":0.5}}'");
-    println!("  curl {auth} -X POST {base}/robots/r1/stop");
-    println!();
-    println!("Ctrl-C stops the robots, then the station.");
 }

@@ -1,19 +1,19 @@
-//! Command line and `--config` file. Every long flag has a key of the same name (dashes
-//! as underscores) in the config file; subcommand flags live in a table named after the
-//! subcommand. Flags on the command line win over the file.
+//! The command line. Every long flag is also a key of the `--config` file (dashes as
+//! underscores; a subcommand's at the top level or in a table named after it) and a
+//! `VIBROBOT_*` variable, layered by `cli-support`: flags win over variables, variables
+//! over the file.
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use serde::Deserialize;
 use sim_backend::analysis::Quantity;
 use sim_backend::MotorKind;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 #[derive(Debug, Parser)]
 #[command(
     name = "vibrosim",
     version,
     about = "Offline simulator of the vibration-propelled robot: response curves, towing force, sweeps and the paper's Table 1",
-    after_help = "Examples:\n  vibrosim response --freq-hz 12 --hold-chassis --json\n  vibrosim sweep --from-hz 5 --to-hz 20 --step-hz 0.25 --quantity speed --plot speed.png\n  vibrosim table1"
+    after_help = "Every flag is also a key of --config FILE.toml and a VIBROBOT_* variable.\n\nExamples:\n  vibrosim response --freq-hz 12 --hold-chassis --json\n  vibrosim sweep --from-hz 5 --to-hz 20 --step-hz 0.25 --quantity speed --plot speed.png\n  vibrosim table1"
 )]
 pub struct Cli {
     #[command(flatten)]
@@ -44,8 +44,7 @@ pub struct CommonArgs {
     pub config: Option<PathBuf>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Deserialize)]
-#[serde(rename_all = "snake_case")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum MotorArg {
     Ideal,
     Dc,
@@ -60,8 +59,7 @@ impl From<MotorArg> for MotorKind {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Deserialize)]
-#[serde(rename_all = "snake_case")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum QuantityArg {
     Tow,
     Speed,
@@ -121,8 +119,7 @@ pub struct BoardArgs {
     pub seed: u64,
 }
 
-#[derive(Debug, Args, Default, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[derive(Debug, Args, Default)]
 pub struct ResponseArgs {
     /// Drive (rotor) frequency in Hz
     #[arg(long, value_name = "F")]
@@ -132,16 +129,14 @@ pub struct ResponseArgs {
     pub hold_chassis: bool,
 }
 
-#[derive(Debug, Args, Default, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[derive(Debug, Args, Default)]
 pub struct TowArgs {
     /// Drive (rotor) frequency in Hz
     #[arg(long, value_name = "F")]
     pub freq_hz: Option<f64>,
 }
 
-#[derive(Debug, Args, Default, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[derive(Debug, Args, Default)]
 pub struct SweepArgs {
     /// First frequency, Hz
     #[arg(long, value_name = "A")]
@@ -164,73 +159,4 @@ pub struct SweepArgs {
     /// Clamp the chassis (speed is then 0; amplitude is the eq. 3 case)
     #[arg(long)]
     pub hold_chassis: bool,
-}
-
-/// The `--config` file.
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ConfigFile {
-    pub robot: Option<PathBuf>,
-    pub surface: Option<String>,
-    pub motor: Option<MotorArg>,
-    pub json: Option<bool>,
-    pub max_step_s: Option<f64>,
-    pub response: ResponseArgs,
-    pub tow: TowArgs,
-    pub sweep: SweepArgs,
-}
-
-impl ConfigFile {
-    pub fn load(path: &Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-        toml::from_str(&text).map_err(|e| {
-            format!(
-                "{}: {}",
-                path.display(),
-                sim_backend::config::describe_toml_error(&text, &e)
-            )
-        })
-    }
-}
-
-impl Cli {
-    /// Fills every flag not given on the command line from the `--config` file.
-    pub fn merge_config(&mut self) -> Result<(), String> {
-        let Some(path) = self.common.config.clone() else {
-            return Ok(());
-        };
-        let file = ConfigFile::load(&path)?;
-        let base = path.parent().unwrap_or(Path::new("."));
-        let c = &mut self.common;
-        if c.robot.is_none() {
-            // A relative robot.toml in a config file is relative to that file.
-            c.robot = file
-                .robot
-                .map(|p| if p.is_relative() { base.join(p) } else { p });
-        }
-        c.surface = c.surface.take().or(file.surface);
-        c.motor = c.motor.or(file.motor);
-        c.json = c.json || file.json.unwrap_or(false);
-        c.max_step_s = c.max_step_s.or(file.max_step_s);
-        match &mut self.command {
-            Command::Response(a) => {
-                a.freq_hz = a.freq_hz.or(file.response.freq_hz);
-                a.hold_chassis |= file.response.hold_chassis;
-            }
-            Command::Tow(a) => a.freq_hz = a.freq_hz.or(file.tow.freq_hz),
-            Command::Sweep(a) => {
-                let f = file.sweep;
-                a.from_hz = a.from_hz.or(f.from_hz);
-                a.to_hz = a.to_hz.or(f.to_hz);
-                a.step_hz = a.step_hz.or(f.step_hz);
-                a.quantity = a.quantity.or(f.quantity);
-                a.csv = a.csv.take().or(f.csv);
-                a.plot = a.plot.take().or(f.plot);
-                a.hold_chassis |= f.hold_chassis;
-            }
-            Command::Table1 | Command::Board(_) => {}
-        }
-        Ok(())
-    }
 }

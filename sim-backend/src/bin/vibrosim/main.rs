@@ -2,12 +2,12 @@
 
 mod cli;
 
-use clap::Parser;
 use cli::{Cli, Command, SweepArgs};
 use indicatif::{ProgressBar, ProgressStyle};
+use robot_model::RobotFile;
 use sim_backend::analysis::sweep::frequency_grid;
 use sim_backend::analysis::{response, sweep, tow, MeasureOptions, Quantity, SweepPoint};
-use sim_backend::{table1, MotorKind, RobotFile, SimConfig};
+use sim_backend::{table1, MotorKind, SimConfig};
 use std::io::Write;
 use std::process::ExitCode;
 
@@ -24,22 +24,11 @@ fn input<E: std::fmt::Display>(e: E) -> Failure {
 }
 
 fn main() -> ExitCode {
-    let mut cli = match Cli::try_parse() {
+    let cli: Cli = match cli_support::parse_or_exit("vibrosim") {
         Ok(cli) => cli,
-        Err(e) if !e.use_stderr() => {
-            // --help and --version.
-            let _ = e.print();
-            return ExitCode::SUCCESS;
-        }
-        Err(e) => {
-            let rendered = e.render().to_string();
-            let first = rendered.lines().next().unwrap_or("invalid arguments");
-            let first = first.strip_prefix("error: ").unwrap_or(first);
-            eprintln!("vibrosim: error: {first} (see vibrosim --help)");
-            return ExitCode::from(2);
-        }
+        Err(code) => return code,
     };
-    match run(&mut cli) {
+    match run(&cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(Failure::Input(message)) => {
             eprintln!("vibrosim: error: {message}");
@@ -52,8 +41,7 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(cli: &mut Cli) -> Result<(), Failure> {
-    cli.merge_config().map_err(Failure::Input)?;
+fn run(cli: &Cli) -> Result<(), Failure> {
     let config = sim_config(cli)?;
     let json = cli.common.json;
     let options = MeasureOptions::default();
@@ -304,4 +292,26 @@ fn print_json<T: serde::Serialize>(value: &T) -> Result<(), Failure> {
     let text = serde_json::to_string(value).map_err(|e| Failure::Runtime(e.to_string()))?;
     let mut out = std::io::stdout().lock();
     writeln!(out, "{text}").map_err(|e| Failure::Runtime(format!("cannot write output: {e}")))
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    /// The only test of this program's own binary: it sets process environment variables.
+    #[test]
+    fn every_flag_is_a_config_key_and_a_variable_and_documented() {
+        let scratch = tempfile::tempdir().unwrap();
+        let settings =
+            cli_support::audit::every_setting(super::cli::Cli::command(), scratch.path())
+                .unwrap_or_else(|e| panic!("{e}"));
+        assert!(!settings.is_empty());
+        let doc = include_str!("../../../../docs/interfaces.md");
+        let missing = cli_support::audit::undocumented(&settings, doc);
+        assert!(
+            missing.is_empty(),
+            "docs/interfaces.md does not name {missing:?}; its rows:\n{}",
+            cli_support::audit::markdown_rows(&settings)
+        );
+    }
 }

@@ -1,0 +1,229 @@
+//! Proof, for a program's tests, that every flag is also a config key and a variable.
+//!
+//! [`every_setting`] walks a clap command definition. For each flag of each runnable
+//! subcommand it finds a value the flag accepts, then sets that value once as a key in a
+//! `--config` file and once in the flag's `VIBROBOT_*` variable, and checks the parsed
+//! matches carry it exactly as the flag would. It sets process environment variables:
+//! call it from a test binary of its own, on one thread.
+
+use crate::layered::{self, config_key, env_name, CONFIG_FLAG};
+use clap::builder::ValueHint;
+use clap::{Arg, ArgAction, ArgMatches, Command};
+use std::ffi::OsString;
+use std::path::Path;
+
+/// One flag and the names it has in the other layers.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Setting {
+    /// `ground-station serve`
+    pub command: String,
+    /// `--telemetry-hz`
+    pub flag: String,
+    /// `telemetry_hz`
+    pub key: String,
+    /// `VIBROBOT_TELEMETRY_HZ`
+    pub env: String,
+}
+
+/// Values tried, in order, on a flag that lists no possible values.
+const CANDIDATES: &[&str] = &["1", "2.5", "127.0.0.1:1", "tcp/127.0.0.1:1", "r1"];
+
+/// Every setting of `command`, each proven to be read from a config file and from its
+/// variable; the first that is not is the error.
+pub fn every_setting(original: Command, scratch: &Path) -> Result<Vec<Setting>, String> {
+    let original = layered::relaxed(original);
+    let command = layered::with_env(original.clone());
+    let mut built = command.clone();
+    built.build();
+    let mut found = Vec::new();
+    for path in leaves(&built, Vec::new()) {
+        let leaf = find(&built, &path);
+        let settings: Vec<&Arg> = layered::settings(leaf).collect();
+        if !settings.iter().any(|arg| arg.get_id() == CONFIG_FLAG) {
+            return Err(format!("`{}` has no --config", describe(&built, &path)));
+        }
+        for arg in settings.into_iter().filter(|a| a.get_id() != CONFIG_FLAG) {
+            found.push(check(&original, &built, &path, arg, scratch)?);
+        }
+    }
+    Ok(found)
+}
+
+fn check(
+    original: &Command,
+    built: &Command,
+    path: &[String],
+    arg: &Arg,
+    scratch: &Path,
+) -> Result<Setting, String> {
+    let command = &layered::with_env(original.clone());
+    let long = arg.get_long().unwrap_or_default();
+    let name = format!("--{long} of `{}`", describe(built, path));
+    let is_flag = matches!(arg.get_action(), ArgAction::SetTrue);
+    let sample = if is_flag {
+        "true".to_owned()
+    } else {
+        sample(command, path, arg).ok_or_else(|| format!("{name}: no sample value accepted"))?
+    };
+    let expected_from_file = match arg.get_value_hint() {
+        ValueHint::AnyPath | ValueHint::FilePath | ValueHint::DirPath => {
+            scratch.join(&sample).into_os_string()
+        }
+        _ => OsString::from(&sample),
+    };
+
+    // As a key in a config file.
+    let file = scratch.join("layered.toml");
+    let literal = toml_literal(&sample, matches!(arg.get_action(), ArgAction::Append));
+    std::fs::write(&file, format!("{} = {literal}\n", config_key(long)))
+        .map_err(|e| format!("writing {}: {e}", file.display()))?;
+    let mut argv = argv_for(path);
+    argv.push(format!("--{CONFIG_FLAG}={}", file.display()).into());
+    let matches = layered::matches_from(command, &argv)
+        .map_err(|e| format!("{name} from a config file: {e}"))?;
+    expect(&matches, path, arg, is_flag, &expected_from_file)
+        .map_err(|e| format!("{name} from a config file: {e}"))?;
+
+    // In its variable (which clap reads when the command is built).
+    let variable = env_name(long);
+    std::env::set_var(&variable, &sample);
+    let command = layered::with_env(original.clone());
+    let parsed = layered::matches_from(&command, &argv_for(path));
+    std::env::remove_var(&variable);
+    let matches = parsed.map_err(|e| format!("{name} from {variable}: {e}"))?;
+    expect(
+        &matches,
+        path,
+        arg,
+        is_flag,
+        OsString::from(&sample).as_os_str(),
+    )
+    .map_err(|e| format!("{name} from {variable}: {e}"))?;
+
+    Ok(Setting {
+        command: describe(built, path),
+        flag: format!("--{long}"),
+        key: config_key(long),
+        env: variable,
+    })
+}
+
+fn expect(
+    matches: &ArgMatches,
+    path: &[String],
+    arg: &Arg,
+    is_flag: bool,
+    expected: &std::ffi::OsStr,
+) -> Result<(), String> {
+    let mut matches = matches;
+    for name in path {
+        matches = matches
+            .subcommand_matches(name)
+            .ok_or_else(|| format!("subcommand {name} not run"))?;
+    }
+    let id = arg.get_id().as_str();
+    if is_flag {
+        return match matches.get_flag(id) {
+            true => Ok(()),
+            false => Err("the flag stayed off".to_owned()),
+        };
+    }
+    let got: Vec<&std::ffi::OsStr> = matches
+        .get_raw(id)
+        .map(|values| values.collect())
+        .unwrap_or_default();
+    if got == [expected] {
+        Ok(())
+    } else {
+        Err(format!("got {got:?}, expected {expected:?}"))
+    }
+}
+
+/// The first value the flag accepts on the command line.
+fn sample(command: &Command, path: &[String], arg: &Arg) -> Option<String> {
+    let long = arg.get_long()?;
+    let possible: Vec<String> = arg
+        .get_possible_values()
+        .iter()
+        .map(|value| value.get_name().to_owned())
+        .collect();
+    let candidates = possible
+        .into_iter()
+        .chain(CANDIDATES.iter().map(|c| (*c).to_owned()));
+    candidates.into_iter().find(|candidate| {
+        let mut argv = argv_for(path);
+        argv.push(format!("--{long}={candidate}").into());
+        command.clone().try_get_matches_from(argv).is_ok()
+    })
+}
+
+fn toml_literal(sample: &str, list: bool) -> String {
+    let scalar =
+        if sample == "true" || sample.parse::<i64>().is_ok() || sample.parse::<f64>().is_ok() {
+            sample.to_owned()
+        } else {
+            format!("{sample:?}")
+        };
+    if list {
+        format!("[{scalar}]")
+    } else {
+        scalar
+    }
+}
+
+fn argv_for(path: &[String]) -> Vec<OsString> {
+    std::iter::once(OsString::from("program"))
+        .chain(path.iter().map(OsString::from))
+        .collect()
+}
+
+/// The paths of the subcommands that run (have no subcommands of their own).
+fn leaves(command: &Command, path: Vec<String>) -> Vec<Vec<String>> {
+    if !command.has_subcommands() {
+        return vec![path];
+    }
+    command
+        .get_subcommands()
+        .filter(|sub| sub.get_name() != "help")
+        .flat_map(|sub| {
+            let mut path = path.clone();
+            path.push(sub.get_name().to_owned());
+            leaves(sub, path)
+        })
+        .collect()
+}
+
+fn find<'a>(command: &'a Command, path: &[String]) -> &'a Command {
+    path.iter().fold(command, |command, name| {
+        command.find_subcommand(name).unwrap_or(command)
+    })
+}
+
+fn describe(command: &Command, path: &[String]) -> String {
+    std::iter::once(command.get_name())
+        .chain(path.iter().map(String::as_str))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// The settings `doc` (the interfaces document) does not name by their variable.
+pub fn undocumented<'a>(settings: &'a [Setting], doc: &str) -> Vec<&'a str> {
+    settings
+        .iter()
+        .map(|setting| setting.env.as_str())
+        .filter(|env| !doc.contains(&format!("`{env}`")))
+        .collect()
+}
+
+/// The settings as the rows of a Markdown table: command, flag, key, variable.
+pub fn markdown_rows(settings: &[Setting]) -> String {
+    settings
+        .iter()
+        .map(|s| {
+            format!(
+                "| {} | `{}` | `{}` | `{}` |\n",
+                s.command, s.flag, s.key, s.env
+            )
+        })
+        .collect()
+}

@@ -1,0 +1,420 @@
+//! One configuration in four layers: defaults < `--config FILE.toml` < `VIBROBOT_*`
+//! environment < flags.
+//!
+//! There is one definition of every setting, the program's clap command, and one parser,
+//! clap's. The environment layer is clap's own (`VIBROBOT_` + the flag's long name in
+//! capitals, dashes as underscores). The file layer turns each key of the file that no
+//! flag and no variable has set into the flag it mirrors, and parses the command line
+//! again: a value in a file passes exactly the checks a flag does, and no setting can be
+//! forgotten by a merge. Paths in a file are relative to the file's folder.
+//!
+//! A file's keys are the long flags with dashes as underscores. Top-level keys and those
+//! of a table named after the subcommand apply to the subcommand being run; tables named
+//! after other subcommands are left to them. Any other key is an error naming the key,
+//! its line and the file.
+
+use clap::builder::ValueHint;
+use clap::error::{ContextKind, ContextValue};
+use clap::parser::ValueSource;
+use clap::{Arg, ArgAction, ArgMatches, Command};
+use std::collections::BTreeMap;
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+
+/// The prefix of every environment variable a vibrobot program reads.
+pub const ENV_PREFIX: &str = "VIBROBOT_";
+
+/// The id of the flag that names the config file.
+pub const CONFIG_FLAG: &str = "config";
+
+/// A configuration that cannot be used. Clap's own errors (including `--help` and
+/// `--version`, which are not mistakes) come through as [`LayerError::Flags`].
+#[derive(Debug, thiserror::Error)]
+pub enum LayerError {
+    #[error(transparent)]
+    Flags(#[from] clap::Error),
+    #[error("cannot read config file {}: {reason}", path.display())]
+    Read {
+        path: PathBuf,
+        reason: std::io::Error,
+    },
+    #[error("config file {}: {message}", path.display())]
+    Syntax { path: PathBuf, message: String },
+    #[error("config file {}, line {line}: unknown key `{key}`; the keys of `{command}` are {known}", path.display())]
+    UnknownKey {
+        path: PathBuf,
+        line: usize,
+        key: String,
+        command: String,
+        known: String,
+    },
+    #[error("config file {}, line {line}: key `{key}` {problem}", path.display())]
+    BadValue {
+        path: PathBuf,
+        line: usize,
+        key: String,
+        problem: String,
+    },
+}
+
+/// The config-file key of a long flag: `--telemetry-hz` is `telemetry_hz`.
+pub fn config_key(long: &str) -> String {
+    long.replace('-', "_")
+}
+
+/// The environment variable of a long flag: `--telemetry-hz` is `VIBROBOT_TELEMETRY_HZ`.
+pub fn env_name(long: &str) -> String {
+    format!("{ENV_PREFIX}{}", config_key(long).to_ascii_uppercase())
+}
+
+/// The flags that take part in layering: named, long ones (positionals and `--help`
+/// are not settings).
+pub fn settings(command: &Command) -> impl Iterator<Item = &Arg> {
+    command.get_arguments().filter(|arg| is_setting(arg))
+}
+
+fn is_setting(arg: &Arg) -> bool {
+    let informational = matches!(
+        arg.get_action(),
+        ArgAction::Help | ArgAction::HelpShort | ArgAction::HelpLong | ArgAction::Version
+    );
+    arg.get_long().is_some() && !arg.is_positional() && !informational
+}
+
+/// `command` with a `VIBROBOT_*` variable on every setting of it and of its subcommands
+/// (shown in `--help`, values hidden: some are secrets' paths).
+pub fn with_env(command: Command) -> Command {
+    let mut command = command.mut_args(|arg| {
+        match arg.get_long().map(env_name) {
+            Some(name) if is_setting(&arg) => {
+                let repeatable = matches!(arg.get_action(), ArgAction::Append);
+                let arg = arg.env(name).hide_env_values(true);
+                // A list in one variable: VIBROBOT_CONNECT=tcp/a:7447,tcp/b:7447.
+                if repeatable {
+                    arg.value_delimiter(',')
+                } else {
+                    arg
+                }
+            }
+            _ => arg,
+        }
+    });
+    let names: Vec<String> = command
+        .get_subcommands()
+        .map(|sub| sub.get_name().to_owned())
+        .collect();
+    for name in names {
+        command = command.mut_subcommand(name, with_env);
+    }
+    command
+}
+
+/// Parses `argv` against `command` (already given its variables by [`with_env`]) with
+/// the `--config` file, if any, layered under the environment and the flags.
+pub fn matches_from(command: &Command, argv: &[OsString]) -> Result<ArgMatches, LayerError> {
+    let mut built = relaxed(command.clone());
+    let first = built.try_get_matches_from_mut(argv)?;
+    built.build();
+    let (path, leaf, leaf_matches) = leaf_of(&built, &first);
+    let Some(config) = config_path(leaf_matches) else {
+        return Ok(command.clone().try_get_matches_from(argv)?);
+    };
+    let text = std::fs::read_to_string(&config).map_err(|reason| LayerError::Read {
+        path: config.clone(),
+        reason,
+    })?;
+    let file = FileLayer::parse(&config, &text, &built, &path, leaf)?;
+    let mut inserted = Vec::new();
+    let mut origins = BTreeMap::new();
+    for arg in settings(leaf) {
+        let id = arg.get_id().as_str();
+        let given = matches!(
+            leaf_matches.value_source(id),
+            Some(ValueSource::CommandLine | ValueSource::EnvVariable)
+        );
+        let Some(long) = arg.get_long() else { continue };
+        if given || id == CONFIG_FLAG {
+            continue;
+        }
+        if let Some(entry) = file.entries.get(&config_key(long)) {
+            inserted.extend(file.tokens(arg, long, entry)?);
+            origins.insert(long.to_owned(), entry.line);
+        }
+    }
+    if inserted.is_empty() {
+        return Ok(command.clone().try_get_matches_from(argv)?);
+    }
+    let at = leaf_position(argv, &path);
+    let layered: Vec<OsString> = argv[..=at]
+        .iter()
+        .cloned()
+        .chain(inserted)
+        .chain(argv[at + 1..].iter().cloned())
+        .collect();
+    command
+        .clone()
+        .try_get_matches_from(layered)
+        .map_err(|e| blame_file(e, &config, &origins))
+}
+
+/// The subcommand path being run, its command and its matches.
+fn leaf_of<'a>(
+    built: &'a Command,
+    matches: &'a ArgMatches,
+) -> (Vec<String>, &'a Command, &'a ArgMatches) {
+    let mut path = Vec::new();
+    let (mut command, mut matches) = (built, matches);
+    while let Some((name, sub_matches)) = matches.subcommand() {
+        let Some(sub) = command.find_subcommand(name) else {
+            break;
+        };
+        path.push(name.to_owned());
+        command = sub;
+        matches = sub_matches;
+    }
+    (path, command, matches)
+}
+
+fn config_path(matches: &ArgMatches) -> Option<PathBuf> {
+    matches
+        .try_get_one::<PathBuf>(CONFIG_FLAG)
+        .ok()
+        .flatten()
+        .cloned()
+}
+
+/// Where in `argv` the last subcommand of `path` is (0, the program, when none).
+fn leaf_position(argv: &[OsString], path: &[String]) -> usize {
+    let mut at = 0;
+    for name in path {
+        if let Some(offset) = argv[at + 1..].iter().position(|a| a == name.as_str()) {
+            at += 1 + offset;
+        }
+    }
+    at
+}
+
+/// A clap error caused by a value from the file, said as the file's.
+fn blame_file(error: clap::Error, config: &Path, origins: &BTreeMap<String, usize>) -> LayerError {
+    let flag = match error.get(ContextKind::InvalidArg) {
+        Some(ContextValue::String(flag)) => Some(flag.clone()),
+        _ => None,
+    };
+    let long = flag.as_deref().and_then(|flag| {
+        let long = flag.strip_prefix("--")?;
+        Some(long.split([' ', '=']).next().unwrap_or(long).to_owned())
+    });
+    match long.and_then(|long| origins.get(&long).map(|line| (long, *line))) {
+        Some((long, line)) => LayerError::BadValue {
+            path: config.to_owned(),
+            line,
+            key: config_key(&long),
+            problem: first_line(&error),
+        },
+        None => LayerError::Flags(error),
+    }
+}
+
+/// Clap's message without its `error: ` prefix and usage lines.
+pub fn first_line(error: &clap::Error) -> String {
+    let rendered = error.render().to_string();
+    let first = rendered.lines().next().unwrap_or("invalid arguments");
+    first.strip_prefix("error: ").unwrap_or(first).to_owned()
+}
+
+/// One key of the file and the line it is on.
+struct Entry {
+    value: toml::Value,
+    line: usize,
+}
+
+/// The keys of a config file that apply to the command being run.
+struct FileLayer<'a> {
+    path: &'a Path,
+    entries: BTreeMap<String, Entry>,
+}
+
+impl<'a> FileLayer<'a> {
+    fn parse(
+        path: &'a Path,
+        text: &str,
+        root: &Command,
+        leaf_path: &[String],
+        leaf: &Command,
+    ) -> Result<FileLayer<'a>, LayerError> {
+        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+            let message = e.message().replace('\n', " ");
+            let message = match e.span() {
+                Some(span) => format!("line {}: {message}", line_of(text, span.start)),
+                None => message,
+            };
+            LayerError::Syntax {
+                path: path.to_owned(),
+                message,
+            }
+        })?;
+        let known: BTreeMap<String, &Arg> = settings(leaf)
+            .filter(|arg| arg.get_id() != CONFIG_FLAG)
+            .filter_map(|arg| Some((config_key(arg.get_long()?), arg)))
+            .collect();
+        let mut entries = BTreeMap::new();
+        let mut add = |key: String, value: toml::Value, table: Option<&str>| {
+            let line = line_defining(text, &key, table);
+            if !known.contains_key(&key) {
+                return Err(LayerError::UnknownKey {
+                    path: path.to_owned(),
+                    line,
+                    key,
+                    command: command_name(root, leaf_path),
+                    known: known.keys().cloned().collect::<Vec<_>>().join(", "),
+                });
+            }
+            entries.insert(key, Entry { value, line });
+            Ok(())
+        };
+        let leaf_name = leaf_path.last().map(String::as_str);
+        let mut own_table = None;
+        for (key, value) in table {
+            match value {
+                toml::Value::Table(sub) if Some(key.as_str()) == leaf_name => own_table = Some(sub),
+                toml::Value::Table(_) if is_subcommand(root, &key) => {}
+                value => add(key, value, None)?,
+            }
+        }
+        // The subcommand's own table wins over the top level.
+        for (key, value) in own_table.into_iter().flatten() {
+            add(key, value, leaf_name)?;
+        }
+        Ok(FileLayer { path, entries })
+    }
+
+    /// The command-line words that say what `entry` says.
+    fn tokens(&self, arg: &Arg, long: &str, entry: &Entry) -> Result<Vec<OsString>, LayerError> {
+        let bad = |problem: String| LayerError::BadValue {
+            path: self.path.to_owned(),
+            line: entry.line,
+            key: config_key(long),
+            problem,
+        };
+        let is_flag = matches!(arg.get_action(), ArgAction::SetTrue | ArgAction::SetFalse);
+        if is_flag {
+            return match entry.value {
+                toml::Value::Boolean(true) => Ok(vec![format!("--{long}").into()]),
+                toml::Value::Boolean(false) => Ok(Vec::new()),
+                _ => Err(bad("must be true or false".to_owned())),
+            };
+        }
+        let values = match &entry.value {
+            toml::Value::Array(items) if matches!(arg.get_action(), ArgAction::Append) => {
+                items.iter().collect()
+            }
+            toml::Value::Array(_) => return Err(bad("takes one value, not a list".to_owned())),
+            value => vec![value],
+        };
+        let path_valued = matches!(
+            arg.get_value_hint(),
+            ValueHint::AnyPath | ValueHint::FilePath | ValueHint::DirPath
+        );
+        values
+            .into_iter()
+            .map(|value| {
+                let text =
+                    scalar_text(value).ok_or_else(|| bad("must be a single value".to_owned()))?;
+                let text = if path_valued {
+                    relative_to(self.path, PathBuf::from(text)).into_os_string()
+                } else {
+                    OsString::from(text)
+                };
+                let mut token = OsString::from(format!("--{long}="));
+                token.push(text);
+                Ok(token)
+            })
+            .collect()
+    }
+}
+
+/// A TOML scalar as the text a flag would carry.
+fn scalar_text(value: &toml::Value) -> Option<String> {
+    match value {
+        toml::Value::String(s) => Some(s.clone()),
+        toml::Value::Integer(i) => Some(i.to_string()),
+        toml::Value::Float(f) => Some(f.to_string()),
+        toml::Value::Boolean(b) => Some(b.to_string()),
+        toml::Value::Datetime(d) => Some(d.to_string()),
+        toml::Value::Array(_) | toml::Value::Table(_) => None,
+    }
+}
+
+fn is_subcommand(command: &Command, name: &str) -> bool {
+    command
+        .get_subcommands()
+        .any(|sub| sub.get_name() == name || is_subcommand(sub, name))
+}
+
+fn command_name(root: &Command, path: &[String]) -> String {
+    std::iter::once(root.get_name())
+        .chain(path.iter().map(String::as_str))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+fn line_of(text: &str, offset: usize) -> usize {
+    text[..offset.min(text.len())].matches('\n').count() + 1
+}
+
+/// The 1-based line on which `key = ...` is written, in `[table]` when given (0 when
+/// it cannot be found, which a valid file never gives).
+fn line_defining(text: &str, key: &str, table: Option<&str>) -> usize {
+    let mut current: Option<String> = None;
+    for (index, line) in text.lines().enumerate() {
+        let line = line.trim_start();
+        if let Some(header) = line.strip_prefix('[') {
+            current = header
+                .split(']')
+                .next()
+                .map(|name| name.trim().trim_matches('"').to_owned());
+            continue;
+        }
+        let rest = line
+            .strip_prefix(key)
+            .or_else(|| line.strip_prefix(&format!("\"{key}\"")));
+        let defines = rest.is_some_and(|r| r.trim_start().starts_with('='));
+        if defines && current.as_deref() == table {
+            return index + 1;
+        }
+    }
+    0
+}
+
+/// `path` from a config file, relative to the file's folder.
+pub fn relative_to(config: &Path, path: PathBuf) -> PathBuf {
+    if path.is_relative() {
+        config.parent().unwrap_or(Path::new(".")).join(path)
+    } else {
+        path
+    }
+}
+
+/// `command` with nothing required: the first reading, which only has to find the
+/// subcommand and the config file, must not fail on what the file will provide.
+pub(crate) fn relaxed(command: Command) -> Command {
+    let groups: Vec<String> = command
+        .get_groups()
+        .map(|group| group.get_id().as_str().to_owned())
+        .collect();
+    let mut command = command
+        .mut_args(|arg| arg.required(false))
+        .subcommand_required(false)
+        .arg_required_else_help(false);
+    for group in groups {
+        command = command.mut_group(group, |group| group.required(false));
+    }
+    let names: Vec<String> = command
+        .get_subcommands()
+        .map(|sub| sub.get_name().to_owned())
+        .collect();
+    for name in names {
+        command = command.mut_subcommand(name, relaxed);
+    }
+    command
+}

@@ -1,0 +1,27 @@
+//! `cli-support`: what every vibrobot program (`robot-agent`, `ground-station`,
+//! `vibrosim`) does the same way.
+//!
+//! - [`layered`]: one configuration, layered defaults < `--config FILE.toml` <
+//!   `VIBROBOT_*` environment < flags, all parsed by the program's own clap definition;
+//! - [`exit`]: `--help` exits 0, a mistake prints one line and exits 2;
+//! - [`init_tracing`] (feature `logging`), [`run_async`] and [`shutdown_signal`]
+//!   (feature `runtime`);
+//! - [`secret_file`]: warnings for secrets other users can read;
+//! - [`audit`]: for tests, proof that every flag is a config key and a variable.
+//!
+//! A leaf crate: it must not depend on any other vibrobot crate.
+
+pub mod audit;
+pub mod exit;
+pub mod layered;
+#[cfg(feature = "logging")]
+mod logging;
+#[cfg(feature = "runtime")]
+mod runtime;
+pub mod secret_file;
+
+pub use exit::parse_or_exit;
+#[cfg(feature = "logging")]
+pub use logging::init_tracing;
+#[cfg(feature = "runtime")]
+pub use runtime::{run_async, shutdown_signal};

@@ -1,0 +1,420 @@
+//! The fleet's access-control policy, as a Zenoh router enforces it: stations may command
+//! robots, viewers may only watch, and each robot may only publish its own state and
+//! events, answer its own command queries and hold its own presence token.
+//!
+//! Zenoh checks rules per link at the router, from the router's side: `ingress` is what a
+//! process sends into the router, `egress` what the router passes on to it. Identities are
+//! Zenoh user names (`--zenoh-user`) or, with mutual TLS, certificate common names.
+
+use serde::Deserialize;
+use serde_json::{json, Value};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// How the router recognises who is on the other end of a link.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum IdentifyBy {
+    /// The user name of Zenoh's user/password login.
+    #[default]
+    Username,
+    /// The common name of the certificate shown on a mutual-TLS link.
+    CertCommonName,
+}
+
+/// A fleet ACL file that cannot be used, said in one line naming the file.
+#[derive(Debug, thiserror::Error)]
+pub enum AclError {
+    #[error("cannot read {}: {reason}", path.display())]
+    Read {
+        path: PathBuf,
+        reason: std::io::Error,
+    },
+    #[error("{}: line {line}: {message}", path.display())]
+    Syntax {
+        path: PathBuf,
+        line: usize,
+        message: String,
+    },
+    #[error("{}: {problem}", path.display())]
+    Policy { path: PathBuf, problem: PolicyError },
+}
+
+/// A policy that would not mean what it says.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct PolicyError(String);
+
+/// `fleet-acl.toml`: who may do what on the fleet's Zenoh network.
+///
+/// ```toml
+/// namespace = "vibrobot"
+/// identify_by = "username"            # or "cert_common_name"
+/// stations = ["station"]              # may command every robot
+/// viewers = ["dashboard"]             # may watch, never command
+/// [robots]                            # robot id = identity
+/// r1 = "robot-r1"
+/// [station_ids]                       # optional: the --station-id(s) each station
+/// station = ["gs-ops"]                # identity may beat as
+/// ```
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FleetAcl {
+    pub namespace: Option<String>,
+    pub identify_by: IdentifyBy,
+    pub stations: Vec<String>,
+    pub viewers: Vec<String>,
+    pub robots: BTreeMap<String, String>,
+    /// Station identity → the station ids it may publish heartbeats as. A station
+    /// identity not named here may beat as any id.
+    pub station_ids: BTreeMap<String, Vec<String>>,
+}
+
+/// Every message kind Zenoh's access control knows.
+const ALL_MESSAGES: [&str; 9] = [
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "declare_queryable",
+    "reply",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+];
+
+impl FleetAcl {
+    /// Reads and checks a fleet ACL file.
+    pub fn load(path: &Path) -> Result<FleetAcl, AclError> {
+        let text = std::fs::read_to_string(path).map_err(|reason| AclError::Read {
+            path: path.to_owned(),
+            reason,
+        })?;
+        let acl: FleetAcl = toml::from_str(&text).map_err(|e| AclError::Syntax {
+            path: path.to_owned(),
+            line: e
+                .span()
+                .map_or(0, |span| text[..span.start].matches('\n').count() + 1),
+            message: e.message().replace('\n', " "),
+        })?;
+        acl.check().map_err(|problem| AclError::Policy {
+            path: path.to_owned(),
+            problem,
+        })?;
+        Ok(acl)
+    }
+
+    /// Refuses policies that would not mean what they say.
+    pub fn check(&self) -> Result<(), PolicyError> {
+        if self.stations.is_empty() && self.robots.is_empty() && self.viewers.is_empty() {
+            return Err(PolicyError(
+                "names no stations, viewers or robots: everything would be denied".to_owned(),
+            ));
+        }
+        let mut roles: BTreeMap<&str, String> = BTreeMap::new();
+        let named = self
+            .stations
+            .iter()
+            .map(|s| (s.as_str(), "station".to_owned()))
+            .chain(
+                self.viewers
+                    .iter()
+                    .map(|v| (v.as_str(), "viewer".to_owned())),
+            )
+            .chain(
+                self.robots
+                    .iter()
+                    .map(|(id, who)| (who.as_str(), format!("robot {id}"))),
+            );
+        for (identity, role) in named {
+            if identity.trim().is_empty() {
+                return Err(PolicyError(format!("the {role} has an empty identity")));
+            }
+            if let Some(earlier) = roles.insert(identity, role.clone()) {
+                return Err(PolicyError(format!(
+                    "identity {identity:?} is both {earlier} and {role}; give each its own"
+                )));
+            }
+        }
+        for (identity, ids) in &self.station_ids {
+            if !self.stations.contains(identity) {
+                return Err(PolicyError(format!(
+                    "station_ids names {identity:?}, which is not in stations"
+                )));
+            }
+            if ids.is_empty() {
+                return Err(PolicyError(format!(
+                    "station_ids gives {identity:?} no id: it could not beat at all"
+                )));
+            }
+            if let Some(bad) = ids.iter().find(|id| !proto::keys::is_valid_id(id)) {
+                return Err(PolicyError(format!(
+                    "station id {bad:?} must be {}",
+                    proto::keys::ID_RULE
+                )));
+            }
+        }
+        for id in self.robots.keys() {
+            if !proto::keys::is_valid_id(id) {
+                return Err(PolicyError(format!(
+                    "robot id {id:?} must be {}",
+                    proto::keys::ID_RULE
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    fn namespace(&self) -> &str {
+        self.namespace
+            .as_deref()
+            .unwrap_or(proto::keys::DEFAULT_NAMESPACE)
+    }
+
+    fn subject(&self, id: String, identity: &str) -> Value {
+        match self.identify_by {
+            IdentifyBy::Username => json!({"id": id, "usernames": [identity]}),
+            IdentifyBy::CertCommonName => json!({"id": id, "cert_common_names": [identity]}),
+        }
+    }
+
+    /// The `access_control` section of a router's Zenoh configuration: deny by default,
+    /// then allow each role exactly its part of the contract's key expressions.
+    pub fn to_zenoh(&self) -> Value {
+        let ns = self.namespace();
+        let rule = |id: &str, messages: &[&str], flow: &str, keys: Vec<String>| {
+            json!({
+                "id": id,
+                "messages": messages,
+                "flows": [flow],
+                "permission": "allow",
+                "key_exprs": keys,
+            })
+        };
+        let mut rules = vec![
+            // Members see the whole fleet; what they may send is what the rules below limit.
+            rule(
+                "see-fleet",
+                &ALL_MESSAGES,
+                "egress",
+                vec![format!("{ns}/**")],
+            ),
+            rule(
+                "station-watch",
+                &[
+                    "declare_subscriber",
+                    "declare_liveliness_subscriber",
+                    "liveliness_query",
+                ],
+                "ingress",
+                vec![format!("{ns}/**")],
+            ),
+            rule(
+                "station-command",
+                &["query"],
+                "ingress",
+                vec![format!("{ns}/robots/*/cmd")],
+            ),
+            rule(
+                "station-publish",
+                &["put", "liveliness_token"],
+                "ingress",
+                vec![format!("{ns}/stations/**"), format!("{ns}/replay/**")],
+            ),
+        ];
+        let mut subjects = Vec::new();
+        let mut policies = Vec::new();
+        let mut station_subjects = Vec::new();
+        for (i, name) in self.stations.iter().enumerate() {
+            let subject = format!("station-{i}");
+            subjects.push(self.subject(subject.clone(), name));
+            let Some(ids) = self.station_ids.get(name) else {
+                station_subjects.push(subject);
+                continue;
+            };
+            // Bound to its ids: its heartbeats cannot keep alive a robot that another
+            // station commanded.
+            let publish = format!("{subject}-publish");
+            let mut keys: Vec<String> = ids
+                .iter()
+                .map(|id| format!("{ns}/stations/{id}/**"))
+                .collect();
+            keys.push(format!("{ns}/replay/**"));
+            rules.push(rule(
+                &publish,
+                &["put", "liveliness_token"],
+                "ingress",
+                keys,
+            ));
+            policies.push(json!({
+                "id": subject,
+                "rules": ["see-fleet", "station-watch", "station-command", publish],
+                "subjects": [subject],
+            }));
+        }
+        if !station_subjects.is_empty() {
+            policies.push(json!({
+                "id": "stations",
+                "rules": ["see-fleet", "station-watch", "station-command", "station-publish"],
+                "subjects": station_subjects,
+            }));
+        }
+        let viewer_subjects: Vec<String> = (0..self.viewers.len())
+            .map(|i| format!("viewer-{i}"))
+            .collect();
+        for (i, name) in self.viewers.iter().enumerate() {
+            subjects.push(self.subject(format!("viewer-{i}"), name));
+        }
+        if !viewer_subjects.is_empty() {
+            policies.push(json!({
+                "id": "viewers",
+                "rules": ["see-fleet", "station-watch"],
+                "subjects": viewer_subjects,
+            }));
+        }
+        for (id, identity) in &self.robots {
+            let own = |key: String| vec![key];
+            let rule_id = format!("robot-{id}");
+            rules.push(rule(
+                &format!("{rule_id}-publish"),
+                &["put"],
+                "ingress",
+                vec![
+                    proto::keys::robot_state(ns, id),
+                    proto::keys::robot_events(ns, id),
+                ],
+            ));
+            rules.push(rule(
+                &format!("{rule_id}-answer"),
+                &["declare_queryable", "reply"],
+                "ingress",
+                own(proto::keys::robot_command(ns, id)),
+            ));
+            rules.push(rule(
+                &format!("{rule_id}-presence"),
+                // The query: a starting agent asks whether its id is already taken.
+                &["liveliness_token", "liveliness_query"],
+                "ingress",
+                own(proto::keys::robot_presence(ns, id)),
+            ));
+            rules.push(rule(
+                &format!("{rule_id}-heartbeats"),
+                &["declare_subscriber"],
+                "ingress",
+                own(proto::keys::station_heartbeat(ns, "*")),
+            ));
+            subjects.push(self.subject(rule_id.clone(), identity));
+            policies.push(json!({
+                "id": rule_id,
+                "rules": [
+                    "see-fleet",
+                    format!("{rule_id}-publish"),
+                    format!("{rule_id}-answer"),
+                    format!("{rule_id}-presence"),
+                    format!("{rule_id}-heartbeats"),
+                ],
+                "subjects": [rule_id],
+            }));
+        }
+        json!({
+            "enabled": true,
+            "default_permission": "deny",
+            "rules": rules,
+            "subjects": subjects,
+            "policies": policies,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fleet() -> FleetAcl {
+        FleetAcl {
+            stations: vec!["station".into()],
+            viewers: vec!["dashboard".into()],
+            robots: [("r1".to_owned(), "robot-r1".to_owned())].into(),
+            ..FleetAcl::default()
+        }
+    }
+
+    #[test]
+    fn zenoh_accepts_the_generated_policy() {
+        let mut config = zenoh::Config::default();
+        config
+            .insert_json5("access_control", &fleet().to_zenoh().to_string())
+            .unwrap();
+        assert_eq!(
+            config
+                .get_json("access_control/default_permission")
+                .unwrap(),
+            "\"deny\""
+        );
+    }
+
+    #[test]
+    fn a_robot_may_only_publish_its_own_keys() {
+        let policy = fleet().to_zenoh();
+        let rules = policy["rules"].as_array().unwrap();
+        let publish = rules
+            .iter()
+            .find(|r| r["id"] == "robot-r1-publish")
+            .unwrap();
+        assert_eq!(
+            publish["key_exprs"],
+            json!(["vibrobot/robots/r1/state", "vibrobot/robots/r1/events"])
+        );
+        assert_eq!(publish["flows"], json!(["ingress"]));
+        let command_rules: Vec<&str> = rules
+            .iter()
+            .filter(|r| r["messages"].as_array().unwrap().contains(&json!("query")))
+            .filter(|r| r["flows"] == json!(["ingress"]))
+            .map(|r| r["id"].as_str().unwrap())
+            .collect();
+        assert_eq!(command_rules, ["station-command"]);
+    }
+
+    #[test]
+    fn a_bound_station_may_beat_only_as_its_own_ids() {
+        let mut acl = fleet();
+        acl.stations.push("night-shift".into());
+        acl.station_ids = [("station".to_owned(), vec!["gs-ops".to_owned()])].into();
+        acl.check().unwrap();
+        let policy = acl.to_zenoh();
+        let rules = policy["rules"].as_array().unwrap();
+        let bound = rules
+            .iter()
+            .find(|r| r["id"] == "station-0-publish")
+            .unwrap();
+        assert_eq!(
+            bound["key_exprs"],
+            json!(["vibrobot/stations/gs-ops/**", "vibrobot/replay/**"])
+        );
+        let policies = policy["policies"].as_array().unwrap();
+        let own = policies.iter().find(|p| p["id"] == "station-0").unwrap();
+        assert!(!own["rules"]
+            .as_array()
+            .unwrap()
+            .contains(&json!("station-publish")));
+        // The unbound station keeps the shared rule.
+        let shared = policies.iter().find(|p| p["id"] == "stations").unwrap();
+        assert_eq!(shared["subjects"], json!(["station-1"]));
+
+        acl.station_ids = [("dashboard".to_owned(), vec!["gs-x".to_owned()])].into();
+        assert!(acl
+            .check()
+            .unwrap_err()
+            .to_string()
+            .contains("not in stations"));
+    }
+
+    #[test]
+    fn an_identity_in_two_roles_is_refused() {
+        let mut acl = fleet();
+        acl.viewers.push("robot-r1".into());
+        let err = acl.check().unwrap_err().to_string();
+        assert!(err.contains("both viewer and robot r1"), "{err}");
+        assert!(FleetAcl::default().check().is_err());
+    }
+}

@@ -1,0 +1,357 @@
+//! The Zenoh flags both binaries share (interfaces §2), and the session config they
+//! make.
+
+use clap::{Args, ValueEnum};
+use std::path::PathBuf;
+
+/// Zenoh session role.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ValueEnum)]
+pub enum ZenohMode {
+    #[default]
+    Peer,
+    Client,
+    Router,
+}
+
+impl ZenohMode {
+    fn as_str(self) -> &'static str {
+        match self {
+            ZenohMode::Peer => "peer",
+            ZenohMode::Client => "client",
+            ZenohMode::Router => "router",
+        }
+    }
+}
+
+/// `--mode`, `--connect`, `--listen`, `--no-multicast-scouting`, `--zenoh-config`,
+/// `--namespace` and the Zenoh security flags (keys and variables of the same names
+/// come through the programs' layered configuration).
+#[derive(Debug, Clone, Default, Args)]
+pub struct ZenohArgs {
+    /// Zenoh role of this process
+    #[arg(long, value_enum)]
+    pub mode: Option<ZenohMode>,
+    /// Endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable)
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Do not discover peers by UDP multicast (only --connect)
+    #[arg(long)]
+    pub no_multicast_scouting: bool,
+    /// A Zenoh JSON5 configuration file; the flags above override it
+    #[arg(long, value_name = "FILE.json5")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Key-expression namespace shared by a fleet [default: vibrobot]
+    #[arg(long, value_name = "NS")]
+    pub namespace: Option<String>,
+    /// PEM certificate of the authority that signs trusted tls/ peers
+    #[arg(long, value_name = "CA.pem", help_heading = "Zenoh security")]
+    pub zenoh_tls_ca: Option<PathBuf>,
+    /// PEM certificate (chain) this process shows on tls/ links
+    #[arg(long, value_name = "CERT.pem", help_heading = "Zenoh security")]
+    pub zenoh_tls_cert: Option<PathBuf>,
+    /// PEM private key of --zenoh-tls-cert
+    #[arg(long, value_name = "KEY.pem", help_heading = "Zenoh security")]
+    pub zenoh_tls_key: Option<PathBuf>,
+    /// Mutual TLS: both ends of a tls/ link show a certificate signed by --zenoh-tls-ca
+    #[arg(long, help_heading = "Zenoh security")]
+    pub zenoh_mtls: bool,
+    /// User name this process logs in to the Zenoh network with
+    #[arg(long, value_name = "NAME", help_heading = "Zenoh security")]
+    pub zenoh_user: Option<String>,
+    /// File holding the password of --zenoh-user (kept off the command line)
+    #[arg(long, value_name = "FILE", help_heading = "Zenoh security")]
+    pub zenoh_password_file: Option<PathBuf>,
+    /// File of `user:password` lines; processes connecting here must log in as one of them
+    #[arg(long, value_name = "FILE", help_heading = "Zenoh security")]
+    pub zenoh_users_file: Option<PathBuf>,
+}
+
+/// A Zenoh setting that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ZenohConfigError {
+    #[error("cannot read Zenoh config {}: {message}", path.display())]
+    File { path: PathBuf, message: String },
+    #[error("invalid Zenoh setting {key}: {message}")]
+    Setting { key: &'static str, message: String },
+    #[error("{0}")]
+    Security(String),
+    #[error(
+        "namespace {0:?} must be one or more /-separated words of letters, digits, '-', '_' or '.'"
+    )]
+    Namespace(String),
+}
+
+impl ZenohArgs {
+    pub fn namespace(&self) -> Result<String, ZenohConfigError> {
+        let ns = self
+            .namespace
+            .clone()
+            .unwrap_or_else(|| proto::keys::DEFAULT_NAMESPACE.to_owned());
+        if ns.split('/').all(proto::keys::is_valid_id) {
+            Ok(ns)
+        } else {
+            Err(ZenohConfigError::Namespace(ns))
+        }
+    }
+
+    /// The session configuration these flags describe.
+    pub fn to_config(&self) -> Result<zenoh::Config, ZenohConfigError> {
+        let mut config = match &self.zenoh_config {
+            Some(path) => zenoh::Config::from_file(path).map_err(|e| ZenohConfigError::File {
+                path: path.clone(),
+                message: plain_zenoh_error(e),
+            })?,
+            None => zenoh::Config::default(),
+        };
+        let mut set = |key: &'static str, value: String| {
+            config
+                .insert_json5(key, &value)
+                .map_err(|e| ZenohConfigError::Setting {
+                    key,
+                    message: plain_zenoh_error(e),
+                })
+        };
+        if let Some(mode) = self.mode {
+            set("mode", format!("{:?}", mode.as_str()))?;
+        }
+        let list = |endpoints: &[String]| {
+            serde_json::to_string(endpoints).unwrap_or_else(|_| "[]".to_owned())
+        };
+        if !self.connect.is_empty() {
+            set("connect/endpoints", list(&self.connect))?;
+        }
+        if !self.listen.is_empty() {
+            set("listen/endpoints", list(&self.listen))?;
+        }
+        if self.no_multicast_scouting {
+            set("scouting/multicast/enabled", "false".to_owned())?;
+        }
+        if self.zenoh_config.is_none() {
+            // A robot must be back on the network within seconds of its router returning,
+            // not after Zenoh's default back-off of up to 4 s per attempt.
+            set(
+                "connect/retry",
+                format!(
+                    "{{period_init_ms: 250, period_max_ms: {RECONNECT_PERIOD_MAX_MS}, period_increase_factor: 2}}"
+                ),
+            )?;
+        }
+        self.check_tls_listeners()?;
+        for (key, value) in self.security_settings()? {
+            set(key, value)?;
+        }
+        Ok(config)
+    }
+
+    /// A `tls/` listener needs a certificate to show; say so before Zenoh fails on it.
+    fn check_tls_listeners(&self) -> Result<(), ZenohConfigError> {
+        let tls_listener = self.listen.iter().find(|e| e.starts_with("tls/"));
+        match tls_listener {
+            Some(endpoint) if self.zenoh_tls_cert.is_none() && self.zenoh_config.is_none() => {
+                Err(ZenohConfigError::Security(format!(
+                    "--listen {endpoint} needs --zenoh-tls-cert and --zenoh-tls-key"
+                )))
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// The TLS and login settings these flags ask for, each checked so that a mistake is
+    /// reported here in a sentence rather than as a failed handshake later.
+    fn security_settings(&self) -> Result<Vec<(&'static str, String)>, ZenohConfigError> {
+        let fail = |message: String| Err(ZenohConfigError::Security(message));
+        let mut settings = Vec::new();
+        let readable = |flag: &str, path: &PathBuf| -> Result<String, ZenohConfigError> {
+            std::fs::metadata(path)
+                .map_err(|e| {
+                    ZenohConfigError::Security(format!("--{flag} {}: {e}", path.display()))
+                })
+                .map(|_| json_string(&path.to_string_lossy()))
+        };
+        if let Some(ca) = &self.zenoh_tls_ca {
+            settings.push((
+                "transport/link/tls/root_ca_certificate",
+                readable("zenoh-tls-ca", ca)?,
+            ));
+        }
+        match (&self.zenoh_tls_cert, &self.zenoh_tls_key) {
+            (Some(cert), Some(key)) => {
+                cli_support::secret_file::warn_if_readable_by_others(key, "the Zenoh TLS key");
+                let cert = readable("zenoh-tls-cert", cert)?;
+                let key = readable("zenoh-tls-key", key)?;
+                settings.push(("transport/link/tls/listen_certificate", cert.clone()));
+                settings.push(("transport/link/tls/listen_private_key", key.clone()));
+                settings.push(("transport/link/tls/connect_certificate", cert));
+                settings.push(("transport/link/tls/connect_private_key", key));
+            }
+            (None, None) => {}
+            _ => return fail("--zenoh-tls-cert and --zenoh-tls-key go together".into()),
+        }
+        if self.zenoh_mtls {
+            if self.zenoh_tls_ca.is_none() || self.zenoh_tls_cert.is_none() {
+                return fail(
+                    "--zenoh-mtls needs --zenoh-tls-ca, --zenoh-tls-cert and --zenoh-tls-key"
+                        .into(),
+                );
+            }
+            settings.push(("transport/link/tls/enable_mtls", "true".into()));
+        }
+        match (&self.zenoh_user, &self.zenoh_password_file) {
+            (Some(user), Some(file)) => {
+                let password = std::fs::read_to_string(file).map_err(|e| {
+                    ZenohConfigError::Security(format!(
+                        "--zenoh-password-file {}: {e}",
+                        file.display()
+                    ))
+                })?;
+                cli_support::secret_file::warn_if_readable_by_others(
+                    file,
+                    "the Zenoh password file",
+                );
+                let password = password.trim();
+                if user.is_empty() || user.contains(':') {
+                    return fail(format!(
+                        "--zenoh-user {user:?} must be non-empty, without ':'"
+                    ));
+                }
+                if password.is_empty() {
+                    return fail(format!("--zenoh-password-file {} is empty", file.display()));
+                }
+                settings.push(("transport/auth/usrpwd/user", json_string(user)));
+                settings.push(("transport/auth/usrpwd/password", json_string(password)));
+            }
+            (None, None) => {}
+            _ => return fail("--zenoh-user and --zenoh-password-file go together".into()),
+        }
+        if let Some(users) = &self.zenoh_users_file {
+            cli_support::secret_file::warn_if_readable_by_others(users, "the Zenoh users file");
+            settings.push((
+                "transport/auth/usrpwd/dictionary_file",
+                readable("zenoh-users-file", users)?,
+            ));
+        }
+        Ok(settings)
+    }
+}
+
+/// A Zenoh error as a sentence for users: without the ` at /path/to/file.rs:123.` source
+/// locations Zenoh appends to its messages.
+pub fn plain_zenoh_error(error: impl std::fmt::Display) -> String {
+    let text = error.to_string();
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text.as_str();
+    while let Some(at) = rest.find(" at ") {
+        out.push_str(&rest[..at]);
+        let after = &rest[at + 4..];
+        let token_end = after
+            .find(|c: char| c.is_whitespace() || c == ']')
+            .unwrap_or(after.len());
+        let token = after[..token_end].trim_end_matches('.');
+        let is_location = token
+            .rsplit_once(".rs:")
+            .is_some_and(|(_, line)| !line.is_empty() && line.bytes().all(|b| b.is_ascii_digit()));
+        if is_location {
+            rest = &after[token_end..];
+        } else {
+            out.push_str(" at ");
+            rest = after;
+        }
+    }
+    out.push_str(rest);
+    out.trim_end().to_owned()
+}
+
+/// Longest wait between two attempts to reach a `--connect` endpoint again.
+pub const RECONNECT_PERIOD_MAX_MS: u64 = 1000;
+
+fn json_string(text: &str) -> String {
+    serde_json::Value::String(text.to_owned()).to_string()
+}
+
+/// "mode peer, listening on [...], connecting to [...]" for start-up logs.
+pub fn describe_endpoints(config: &zenoh::Config) -> String {
+    let get = |key: &str| config.get_json(key).unwrap_or_else(|_| "?".to_owned());
+    let mode = match get("mode").trim_matches('"') {
+        "null" => "peer".to_owned(),
+        mode => mode.to_owned(),
+    };
+    // Zenoh's defaults are per mode ({"router": [...], "peer": [...]}): show this mode's.
+    let for_mode = |key: &str| {
+        let json = get(key);
+        match serde_json::from_str::<serde_json::Value>(&json) {
+            Ok(serde_json::Value::Object(by_mode)) => by_mode
+                .get(&mode)
+                .map_or_else(|| "[]".to_owned(), ToString::to_string),
+            _ => json,
+        }
+    };
+    format!(
+        "mode {mode}, listening on {}, connecting to {}, multicast scouting {}",
+        for_mode("listen/endpoints"),
+        for_mode("connect/endpoints"),
+        // Unset means Zenoh's default: on.
+        get("scouting/multicast/enabled").replace("null", "true"),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn endpoints_are_described_for_the_session_mode() {
+        let peer = ZenohArgs {
+            no_multicast_scouting: true,
+            ..ZenohArgs::default()
+        };
+        let described = describe_endpoints(&peer.to_config().unwrap());
+        assert!(
+            described.starts_with("mode peer, listening on [\""),
+            "{described}"
+        );
+        assert!(!described.contains("router"), "{described}");
+        let router = ZenohArgs {
+            mode: Some(ZenohMode::Router),
+            listen: vec!["tcp/127.0.0.1:7450".into()],
+            connect: vec!["tcp/10.0.0.1:7447".into()],
+            ..ZenohArgs::default()
+        };
+        assert_eq!(
+            describe_endpoints(&router.to_config().unwrap()),
+            "mode router, listening on [\"tcp/127.0.0.1:7450\"], connecting to [\"tcp/10.0.0.1:7447\"], multicast scouting true"
+        );
+    }
+
+    #[test]
+    fn source_locations_leave_zenoh_messages() {
+        let raw = "Can not create a new TCP listener bound to tcp/127.0.0.1:7447: [127.0.0.1:7447: \
+                   Address already in use (os error 98) at /root/.cargo/registry/src/x/zenoh-link-commons-1.10.2/src/tcp.rs:61.] \
+                   at /root/.cargo/registry/src/x/zenoh-link-tcp-1.10.2/src/unicast.rs:338.";
+        assert_eq!(
+            plain_zenoh_error(raw),
+            "Can not create a new TCP listener bound to tcp/127.0.0.1:7447: [127.0.0.1:7447: \
+             Address already in use (os error 98)]"
+        );
+        // " at " that is not a location stays.
+        assert_eq!(plain_zenoh_error("look at this"), "look at this");
+    }
+
+    #[test]
+    fn a_tls_listener_without_a_certificate_is_refused_in_a_sentence() {
+        let args = ZenohArgs {
+            listen: vec!["tls/0.0.0.0:7447".into()],
+            ..ZenohArgs::default()
+        };
+        let err = args.to_config().unwrap_err().to_string();
+        assert!(err.contains("--zenoh-tls-cert"), "{err}");
+        let args = ZenohArgs {
+            zenoh_tls_cert: Some("/nonexistent/cert.pem".into()),
+            ..ZenohArgs::default()
+        };
+        let err = args.to_config().unwrap_err().to_string();
+        assert!(err.contains("go together"), "{err}");
+    }
+}

@@ -1,0 +1,183 @@
+//! Agent cost: `cargo bench -p robot-agent --bench agent_loop`.
+//!
+//! One simulated robot in real time with the default 10 ms control period and 50 Hz
+//! telemetry over a real Zenoh session, driven by a station that beats at 10 Hz.
+//! Reports process CPU (target under 5 % of one core) and the control period's lateness
+//! p50/p99/max (target p99 under 200 µs); then runs the `robot-agent` program itself in
+//! its own process, driven the same way, for its CPU and memory (RSS) on a robot computer.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a failing setup is a bug in the bench
+
+use fleet_link::loopback::{free_loopback_endpoint, loopback_session};
+use proto::{keys, Command, CommandKind, Direction, Heartbeat};
+use robot_agent::link::{self, AgentOptions};
+use robot_agent::sim_agent::sim_controller;
+use sim_backend::SimConfig;
+use std::time::{Duration, Instant};
+use vibrobot_tests::stats::{cpu_s, memory_mib, percentile};
+
+/// CPU seconds used by this process so far (Linux: utime + stime from /proc).
+fn process_cpu_s() -> Option<f64> {
+    cpu_s("self")
+}
+
+fn main() {
+    let quick = std::env::args().any(|a| a == "--test");
+    let seconds = if quick { 1.0 } else { 20.0 };
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    runtime.block_on(async move {
+        let endpoint = free_loopback_endpoint().unwrap();
+        let agent_session = loopback_session(Some(&endpoint), None).await.unwrap();
+        let station = loopback_session(None, Some(&endpoint)).await.unwrap();
+        let (controller, _) = sim_controller(SimConfig::default()).unwrap();
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let agent = tokio::spawn(link::run(
+            agent_session,
+            controller,
+            AgentOptions {
+                lateness_samples: 1_000_000,
+                ..AgentOptions::new("bench")
+            },
+            async {
+                let _ = stopped.await;
+            },
+        ));
+
+        let beats = command_full_speed(&station, "bench").await;
+        let cpu_start = process_cpu_s();
+        let wall = beat_for(&beats, seconds).await;
+        let cpu = process_cpu_s()
+            .zip(cpu_start)
+            .map(|(end, start)| end - start);
+        let _ = stop.send(());
+        let stats = agent.await.unwrap().unwrap();
+        let mut lateness = stats.lateness_us.clone();
+        // Skip the start-up second.
+        let skip = lateness.len().min(100);
+        lateness.drain(..skip);
+        lateness.sort_unstable();
+        println!("robot-agent loop, one simulated robot in real time, {seconds:.0} s");
+        println!(
+            "  control ticks             {:>10} ({:.1} Hz)",
+            stats.ticks,
+            stats.ticks as f64 / wall
+        );
+        println!(
+            "  states published          {:>10} ({:.1} Hz)",
+            stats.states_published,
+            stats.states_published as f64 / wall
+        );
+        match cpu {
+            Some(cpu) => println!(
+                "  process CPU (agent + station + zenoh) {:>6.2} % of one core",
+                100.0 * cpu / wall
+            ),
+            None => println!("  process CPU                unavailable (no /proc)"),
+        }
+        println!(
+            "  tick lateness p50 / p99 / max  {} / {} / {} µs",
+            percentile(&lateness, 0.5).unwrap_or(0),
+            percentile(&lateness, 0.99).unwrap_or(0),
+            lateness.last().copied().unwrap_or(0)
+        );
+        println!(
+            "  process peak RSS (agent + station + zenoh) {:.1} MiB",
+            memory_mib("self", "VmHWM:").unwrap_or(f64::NAN)
+        );
+        station.close().await.unwrap();
+        the_agent_program(seconds).await;
+    });
+}
+
+/// The `robot-agent` program itself, in its own process, driven at full speed: what it
+/// costs on a robot computer.
+async fn the_agent_program(seconds: f64) {
+    let endpoint = free_loopback_endpoint().unwrap();
+    let mut agent = std::process::Command::new(vibrobot_tests::bins::path("robot-agent"))
+        .args([
+            "--id",
+            "footprint",
+            "--backend",
+            "sim",
+            "--listen",
+            &endpoint,
+        ])
+        .arg("--no-multicast-scouting")
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let pid = agent.id().to_string();
+    let station = loopback_session(None, Some(&endpoint)).await.unwrap();
+    let beats = command_full_speed(&station, "footprint").await;
+    let cpu_start = cpu_s(&pid);
+    let wall = beat_for(&beats, seconds).await;
+    let cpu = cpu_s(&pid).zip(cpu_start).map(|(end, start)| end - start);
+    let (rss, peak) = (memory_mib(&pid, "VmRSS:"), memory_mib(&pid, "VmHWM:"));
+    let _ = std::process::Command::new("kill")
+        .args(["-TERM", &pid])
+        .status();
+    let _ = agent.wait();
+    station.close().await.unwrap();
+    println!("robot-agent program (sim backend, driving, 50 Hz telemetry), {seconds:.0} s");
+    match cpu {
+        Some(cpu) => println!("  CPU {:.2} % of one core", 100.0 * cpu / wall),
+        None => println!("  CPU unavailable (no /proc)"),
+    }
+    match rss.zip(peak) {
+        Some((rss, peak)) => println!("  RSS {rss:.1} MiB, peak {peak:.1} MiB"),
+        None => println!("  RSS unavailable (no /proc)"),
+    }
+}
+
+/// Commands `robot` to full speed forward as station "bench-gs", retrying until its
+/// queryable answers; returns the station's heartbeat publisher.
+async fn command_full_speed(
+    station: &zenoh::Session,
+    robot: &str,
+) -> zenoh::pubsub::Publisher<'static> {
+    let ns = keys::DEFAULT_NAMESPACE;
+    let beats = station
+        .declare_publisher(keys::station_heartbeat(ns, "bench-gs"))
+        .await
+        .unwrap();
+    let command = Command {
+        command_id: 1,
+        station_id: "bench-gs".into(),
+        kind: CommandKind::Drive {
+            direction: Direction::Forward,
+            speed: 1.0,
+        },
+        sent_unix_ns: 0,
+    };
+    loop {
+        let replies = station
+            .get(keys::robot_command(ns, robot))
+            .payload(proto::encode(&command).unwrap())
+            .timeout(Duration::from_millis(500))
+            .await
+            .unwrap();
+        if replies.recv_async().await.is_ok() {
+            return beats;
+        }
+    }
+}
+
+/// Beats at 10 Hz for `seconds`; returns the wall time it took.
+async fn beat_for(beats: &zenoh::pubsub::Publisher<'_>, seconds: f64) -> f64 {
+    let start = Instant::now();
+    let mut seq = 0;
+    while start.elapsed().as_secs_f64() < seconds {
+        let beat = Heartbeat {
+            station_id: "bench-gs".into(),
+            seq,
+            t_ns: 0,
+        };
+        beats.put(proto::encode(&beat).unwrap()).await.unwrap();
+        seq += 1;
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    start.elapsed().as_secs_f64()
+}

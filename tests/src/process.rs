@@ -1,0 +1,41 @@
+//! Child processes the tests start: waiting for them to listen, and never leaving one.
+
+use std::time::{Duration, Instant};
+
+/// `N` distinct free loopback ports: all held at once, so the kernel cannot hand out one
+/// twice.
+#[allow(clippy::unwrap_used)]
+pub fn free_ports<const N: usize>() -> [u16; N] {
+    let listeners = [(); N].map(|()| std::net::TcpListener::bind("127.0.0.1:0").unwrap());
+    listeners.map(|l| l.local_addr().unwrap().port())
+}
+
+/// Waits (20 s at most) until `child` listens on loopback `port`; if it exits first,
+/// returns what it said on stderr.
+#[allow(clippy::unwrap_used)]
+pub fn wait_for_child_port(child: &mut std::process::Child, port: u16) -> Result<(), String> {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        if let Some(status) = child.try_wait().unwrap() {
+            let mut stderr = String::new();
+            if let Some(mut pipe) = child.stderr.take() {
+                std::io::Read::read_to_string(&mut pipe, &mut stderr).unwrap();
+            }
+            return Err(format!("exited ({status}) before listening: {stderr}"));
+        }
+        assert!(Instant::now() < deadline, "never listened on {port}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Ok(())
+}
+
+/// Kills the child when the test ends, however it ends.
+#[derive(Debug)]
+pub struct Reaped(pub std::process::Child);
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}

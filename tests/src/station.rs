@@ -1,0 +1,248 @@
+//! A station and simulated robots in this process, on loopback Zenoh and HTTP.
+#![allow(
+    dead_code,
+    missing_debug_implementations,
+    clippy::unwrap_used,
+    clippy::expect_used
+)]
+
+use fleet_link::loopback::{free_loopback_endpoint, loopback_session};
+use ground_station::server::{self, StationHandle, StationOptions};
+use reqwest::StatusCode;
+use robot_agent::sim_agent::SimAgent;
+use serde_json::Value;
+use sim_backend::SimConfig;
+use std::time::{Duration, Instant};
+use tokio::sync::oneshot;
+use tokio::task::JoinHandle;
+
+pub use crate::WAIT;
+pub const TOKEN: &str = "test-token-0123456789abcdef";
+
+/// A station serving HTTP on a free loopback port.
+pub struct TestStation {
+    pub base: String,
+    pub handle: StationHandle,
+    session: zenoh::Session,
+    stop: Option<oneshot::Sender<()>>,
+    task: JoinHandle<Result<(), server::ServeError>>,
+}
+
+impl TestStation {
+    pub async fn start(
+        hub: &str,
+        ns: &str,
+        id: &str,
+        tune: impl FnOnce(&mut StationOptions),
+    ) -> TestStation {
+        let session = loopback_session(None, Some(hub)).await.unwrap();
+        TestStation::start_on(session, ns, id, tune).await
+    }
+
+    /// A station on a session the caller opened (client mode, TLS, a login ...).
+    pub async fn start_on(
+        session: zenoh::Session,
+        ns: &str,
+        id: &str,
+        tune: impl FnOnce(&mut StationOptions),
+    ) -> TestStation {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let mut options = StationOptions {
+            namespace: ns.to_owned(),
+            ..StationOptions::new(id, TOKEN)
+        };
+        tune(&mut options);
+        let (stop, stopped) = oneshot::channel::<()>();
+        let (ready, handle) = oneshot::channel();
+        let task = tokio::spawn(server::run(
+            listener,
+            session.clone(),
+            options,
+            async {
+                let _ = stopped.await;
+            },
+            Some(ready),
+        ));
+        let handle = tokio::time::timeout(WAIT, handle).await.unwrap().unwrap();
+        TestStation {
+            base: format!("http://{}/api/v1", handle.local_addr),
+            handle,
+            session,
+            stop: Some(stop),
+            task,
+        }
+    }
+
+    /// Stops the station: its heartbeat ends with it.
+    pub async fn kill(mut self) {
+        if let Some(stop) = self.stop.take() {
+            let _ = stop.send(());
+        }
+        let _ = tokio::time::timeout(WAIT, self.task).await;
+        let _ = self.session.close().await;
+    }
+
+    pub async fn wait_online(&self, robot: &str) {
+        let deadline = Instant::now() + WAIT;
+        while self.handle.fleet.online(robot) != Some(true) {
+            assert!(Instant::now() < deadline, "{robot} never came online");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+}
+
+/// A hub session, simulated agents r1..rN connected to it, and one station.
+pub struct Rig {
+    pub hub_endpoint: String,
+    pub hub: zenoh::Session,
+    pub ns: String,
+    pub agents: Vec<SimAgent>,
+    pub station: TestStation,
+    pub http: reqwest::Client,
+}
+
+impl Rig {
+    pub async fn start(ns: &str, robots: usize) -> Rig {
+        Rig::start_with(ns, robots, |_| {}).await
+    }
+
+    pub async fn start_with(
+        ns: &str,
+        robots: usize,
+        tune: impl FnOnce(&mut StationOptions),
+    ) -> Rig {
+        let hub_endpoint = free_loopback_endpoint().unwrap();
+        let hub = loopback_session(Some(&hub_endpoint), None).await.unwrap();
+        let mut agents = Vec::new();
+        for i in 1..=robots {
+            agents.push(
+                SimAgent::spawn(&hub_endpoint, ns, &format!("r{i}"), SimConfig::default())
+                    .await
+                    .unwrap(),
+            );
+        }
+        let station = TestStation::start(&hub_endpoint, ns, "gs-a", tune).await;
+        for i in 1..=robots {
+            station.wait_online(&format!("r{i}")).await;
+        }
+        Rig {
+            hub_endpoint,
+            hub,
+            ns: ns.to_owned(),
+            agents,
+            station,
+            http: reqwest::Client::new(),
+        }
+    }
+
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.station.base)
+    }
+}
+
+/// `POST` with the token; returns status and JSON body.
+pub async fn post(http: &reqwest::Client, url: &str, body: &str) -> (StatusCode, Value) {
+    post_as(http, url, TOKEN, body).await
+}
+
+pub async fn get(http: &reqwest::Client, url: &str) -> (StatusCode, Value) {
+    get_as(http, url, TOKEN).await
+}
+
+/// `POST` with `token`; returns status and JSON body (`null` if not JSON).
+pub async fn post_as(
+    http: &reqwest::Client,
+    url: &str,
+    token: &str,
+    body: &str,
+) -> (StatusCode, Value) {
+    let response = http
+        .post(url)
+        .bearer_auth(token)
+        .header("content-type", "application/json")
+        .body(body.to_owned())
+        .send()
+        .await
+        .unwrap();
+    let status = response.status();
+    (status, response.json().await.unwrap_or(Value::Null))
+}
+
+pub async fn get_as(http: &reqwest::Client, url: &str, token: &str) -> (StatusCode, Value) {
+    let response = http.get(url).bearer_auth(token).send().await.unwrap();
+    let status = response.status();
+    (status, response.json().await.unwrap_or(Value::Null))
+}
+
+/// The next text frame of a WebSocket as JSON, skipping pings and the like; fails after
+/// `WAIT` without one.
+pub async fn next_json_frame<S>(socket: &mut S) -> Value
+where
+    S: futures_util::Stream<
+            Item = Result<
+                tokio_tungstenite::tungstenite::Message,
+                tokio_tungstenite::tungstenite::Error,
+            >,
+        > + Unpin,
+{
+    use futures_util::StreamExt;
+    loop {
+        let message = tokio::time::timeout(WAIT, socket.next())
+            .await
+            .expect("no WebSocket frame in time")
+            .expect("the WebSocket closed")
+            .expect("WebSocket error");
+        if let tokio_tungstenite::tungstenite::Message::Text(text) = message {
+            return serde_json::from_str(&text).unwrap();
+        }
+    }
+}
+
+/// A client-mode session through the router at `router`, with `tune` adding TLS or a login.
+pub async fn client_session(
+    router: &str,
+    tune: impl FnOnce(&mut fleet_link::ZenohArgs),
+) -> zenoh::Result<zenoh::Session> {
+    let mut args = fleet_link::ZenohArgs {
+        mode: Some(fleet_link::ZenohMode::Client),
+        connect: vec![router.to_owned()],
+        no_multicast_scouting: true,
+        ..Default::default()
+    };
+    tune(&mut args);
+    let config = args.to_config().expect("client config");
+    zenoh::open(config).await
+}
+
+/// A router on `endpoint`, optionally enforcing `acl`.
+pub async fn start_router(
+    endpoint: &str,
+    tune: impl FnOnce(&mut fleet_link::ZenohArgs),
+    acl: Option<&fleet_link::FleetAcl>,
+) -> zenoh::Session {
+    let mut args = fleet_link::ZenohArgs {
+        listen: vec![endpoint.to_owned()],
+        no_multicast_scouting: true,
+        ..Default::default()
+    };
+    tune(&mut args);
+    let config = fleet_link::router_config(&args, acl).expect("router config");
+    zenoh::open(config).await.expect("router starts")
+}
+
+/// Waits until `condition` holds, or fails naming `what`.
+pub async fn wait_until(what: &str, timeout: Duration, mut condition: impl FnMut() -> bool) {
+    let deadline = Instant::now() + timeout;
+    while !condition() {
+        assert!(Instant::now() < deadline, "timed out waiting: {what}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+/// An empty folder for one test's files, named after `name`, removed when dropped.
+pub fn scratch_dir(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("{name}-"))
+        .tempdir()
+        .unwrap()
+}

@@ -1,0 +1,57 @@
+//! What the benchmarks measure and how they summarise it (Linux `/proc`).
+
+/// The `p` quantile (0..=1) of `sorted`, nearest rank; `None` when empty.
+pub fn percentile<T: Copy>(sorted: &[T], p: f64) -> Option<T> {
+    let last = sorted.len().checked_sub(1)?;
+    sorted
+        .get((last as f64 * p.clamp(0.0, 1.0)).round() as usize)
+        .copied()
+}
+
+/// The `p` quantile of nanosecond samples, in µs (NaN when there are none).
+pub fn percentile_us(sorted_ns: &[u64], p: f64) -> f64 {
+    percentile(sorted_ns, p).map_or(f64::NAN, |ns| ns as f64 / 1000.0)
+}
+
+/// A `/proc/PID/status` memory line (`VmRSS:`, `VmHWM:`) in MiB; `pid` may be "self".
+pub fn memory_mib(pid: &str, field: &str) -> Option<f64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with(field))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
+}
+
+/// CPU seconds used so far by process `pid` ("self" for this one).
+pub fn cpu_s(pid: &str) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let after_name = &stat[stat.rfind(')')? + 2..];
+    let fields: Vec<&str> = after_name.split_whitespace().collect();
+    // Fields 14 and 15 of stat(5), counted from the state field (3) here.
+    let utime: f64 = fields.get(11)?.parse().ok()?;
+    let stime: f64 = fields.get(12)?.parse().ok()?;
+    // USER_HZ is 100 on every mainstream Linux.
+    Some((utime + stime) / 100.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_take_the_nearest_rank() {
+        let sorted = [10u64, 20, 30, 40, 50];
+        assert_eq!(percentile(&sorted, 0.0), Some(10));
+        assert_eq!(percentile(&sorted, 0.5), Some(30));
+        assert_eq!(percentile(&sorted, 0.99), Some(50));
+        assert_eq!(percentile::<u64>(&[], 0.5), None);
+        assert_eq!(percentile_us(&[1500], 0.5), 1.5);
+        assert!(percentile_us(&[], 0.5).is_nan());
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn this_process_has_memory_and_cpu() {
+        assert!(memory_mib("self", "VmRSS:").is_some_and(|m| m > 0.0));
+        assert!(cpu_s("self").is_some_and(|s| s >= 0.0));
+    }
+}

@@ -1,0 +1,329 @@
+//! The `robot-agent` program as a user runs it.
+
+use proto::{keys, AckResult, CommandKind, Direction, Mode, State};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+use tokio::time::timeout;
+use vibrobot_tests::agent::{Station, WAIT};
+use vibrobot_tests::free_port;
+
+fn agent_command() -> Command {
+    Command::new(vibrobot_tests::bins::path("robot-agent"))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn sigterm_stops_the_motor_before_the_agent_exits() {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut child = agent_command()
+        .args([
+            "--id",
+            "bin1",
+            "--backend",
+            "sim",
+            "--surface",
+            "tarmac",
+            "--namespace",
+            "t-bin",
+        ])
+        .args(["--listen", &endpoint, "--no-multicast-scouting"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut station = Station::connect_to(&endpoint, "t-bin", "gs").await;
+    let states = station
+        .session
+        .declare_subscriber(keys::robot_state("t-bin", "bin1"))
+        .await
+        .unwrap();
+    let drive = CommandKind::Drive {
+        direction: Direction::Forward,
+        speed: 1.0,
+    };
+    assert_eq!(
+        station.command_when_ready("bin1", drive).await.result,
+        AckResult::Accepted
+    );
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let sample = timeout(WAIT, states.recv_async()).await.unwrap().unwrap();
+        let state: State = proto::decode(&sample.payload().to_bytes()).unwrap();
+        if state.drive_freq_hz > 10.0 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "never drove");
+    }
+    let status = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    // The last state says the motor was stopped.
+    let mut last = None;
+    while let Ok(Ok(sample)) = timeout(Duration::from_secs(3), states.recv_async()).await {
+        last = Some(proto::decode::<State>(&sample.payload().to_bytes()).unwrap());
+    }
+    let last = last.unwrap();
+    assert_eq!(last.drive_freq_hz, 0.0, "{last:?}");
+    assert_eq!(last.mode, Mode::Idle);
+    let exit = child.wait().unwrap();
+    assert!(exit.success(), "{exit:?}");
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    assert!(
+        stderr.contains("bin1") && stderr.contains("tcp/127.0.0.1"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("motor stopped"), "{stderr}");
+}
+
+#[test]
+fn bad_input_is_one_line_and_exit_code_2() {
+    let scratch = scratch_dir("robot-agent-cli");
+    let dir = scratch.path();
+    let bad_robot = dir.join("bad.toml");
+    std::fs::write(&bad_robot, "[robot]\nspring_stiffness_n_m = -5\n").unwrap();
+    let missing = dir.join("missing.toml");
+    let unknown_key = dir.join("unknown-key.toml");
+    std::fs::write(&unknown_key, "id = \"r1\"\n\nfrobnicate = 3\n").unwrap();
+    let cases: [(&[&str], &str); 12] = [
+        (&["--backend", "sim"], "--id"),
+        (&["--id", &"r".repeat(65), "--backend", "sim"], "--id"),
+        (&["--id", "*", "--backend", "sim"], "--id"),
+        (
+            &["--config", unknown_key.to_str().unwrap()],
+            "line 3: unknown key `frobnicate`",
+        ),
+        (
+            &[
+                "--id",
+                "r1",
+                "--backend",
+                "sim",
+                "--robot",
+                missing.to_str().unwrap(),
+            ],
+            "missing.toml",
+        ),
+        (&["--id", "a/b", "--backend", "sim"], "--id"),
+        (&["--id", "r1"], "--backend"),
+        (
+            &["--id", "r1", "--backend", "sim", "--telemetry-hz", "0"],
+            "--telemetry-hz",
+        ),
+        (
+            &["--id", "r1", "--backend", "sim", "--backslip-limit", "0"],
+            "--backslip-limit",
+        ),
+        (
+            &["--id", "r1", "--backend", "sim", "--backslip-limit", "NaN"],
+            "--backslip-limit",
+        ),
+        (
+            &["--id", "r1", "--backend", "sim", "--surface", "ice"],
+            "unknown surface",
+        ),
+        (
+            &[
+                "--id",
+                "r1",
+                "--backend",
+                "sim",
+                "--robot",
+                bad_robot.to_str().unwrap(),
+            ],
+            "spring_stiffness_n_m",
+        ),
+    ];
+    for (args, needle) in cases {
+        let out = agent_command().args(args).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: {stderr}");
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+        // Said once, not once per layer of the error chain.
+        let message = stderr.split(": ").last().unwrap_or_default().trim();
+        assert_eq!(stderr.matches(message).count(), 1, "{args:?}: {stderr}");
+    }
+    for flag in ["--help", "--version"] {
+        assert!(agent_command().arg(flag).output().unwrap().status.success());
+    }
+}
+
+#[test]
+fn a_config_file_supplies_the_flags() {
+    let scratch = scratch_dir("robot-agent-cfg");
+    let dir = scratch.path();
+    let config = dir.join("agent.toml");
+    // A bad namespace proves the file was read, without starting anything.
+    std::fs::write(
+        &config,
+        "id = \"cfg1\"\nbackend = \"sim\"\nnamespace = \"bad ns\"\n",
+    )
+    .unwrap();
+    let out = agent_command()
+        .args(["--config", config.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("namespace"), "{stderr}");
+    std::fs::write(
+        &config,
+        "id = \"cfg1\"\nbackend = \"sim\"\ntelemetry_hz = 5000\n",
+    )
+    .unwrap();
+    let out = agent_command()
+        .args(["--config", config.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--telemetry-hz"));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_agent_logs_in_to_a_site_router_as_a_client() {
+    use fleet_link::{router_config, FleetAcl, ZenohArgs, ZenohMode};
+    let scratch = scratch_dir("agent-site");
+    let dir = scratch.path();
+    let users = dir.join("users.txt");
+    std::fs::write(&users, "robot-site1:agent-pw\nstation:station-pw\n").unwrap();
+    let password = dir.join("agent.password");
+    std::fs::write(&password, "agent-pw\n").unwrap();
+    let station_password = dir.join("station.password");
+    std::fs::write(&station_password, "station-pw").unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let acl = FleetAcl {
+        namespace: Some("t-site".into()),
+        stations: vec!["station".into()],
+        robots: [("site1".to_owned(), "robot-site1".to_owned())].into(),
+        ..FleetAcl::default()
+    };
+    let router_args = ZenohArgs {
+        listen: vec![endpoint.clone()],
+        no_multicast_scouting: true,
+        zenoh_users_file: Some(users),
+        ..ZenohArgs::default()
+    };
+    let router = zenoh::open(router_config(&router_args, Some(&acl)).unwrap())
+        .await
+        .unwrap();
+    // The login comes from a config file naming its password file relative to itself.
+    let config = dir.join("agent.toml");
+    std::fs::write(
+        &config,
+        "zenoh_user = \"robot-site1\"\nzenoh_password_file = \"agent.password\"\n",
+    )
+    .unwrap();
+    assert!(password.exists());
+    let mut child = agent_command()
+        .args(["--id", "site1", "--backend", "sim", "--namespace", "t-site"])
+        .args([
+            "--mode",
+            "client",
+            "--connect",
+            &endpoint,
+            "--no-multicast-scouting",
+        ])
+        .arg("--config")
+        .arg(&config)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let station_args = ZenohArgs {
+        mode: Some(ZenohMode::Client),
+        connect: vec![endpoint.clone()],
+        no_multicast_scouting: true,
+        zenoh_user: Some("station".into()),
+        zenoh_password_file: Some(station_password),
+        ..ZenohArgs::default()
+    };
+    let watcher = zenoh::open(station_args.to_config().unwrap())
+        .await
+        .unwrap();
+    let states = watcher
+        .declare_subscriber(keys::robot_state("t-site", "site1"))
+        .await
+        .unwrap();
+    let sample = timeout(WAIT, states.recv_async()).await.unwrap().unwrap();
+    let state: State = proto::decode(&sample.payload().to_bytes()).unwrap();
+    assert_eq!(state.mode, Mode::Idle);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    watcher.close().await.unwrap();
+    router.close().await.unwrap();
+}
+
+#[test]
+fn the_deployment_guide_agent_config_is_understood() {
+    let doc = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../docs/deployment.md"
+    ))
+    .unwrap();
+    let block = doc
+        .split("```toml\n")
+        .skip(1)
+        .filter_map(|rest| rest.split("```").next())
+        .find(|block| block.contains("backend = \"serial\""))
+        .expect("the guide's agent.toml");
+    let scratch = scratch_dir("agent-guide");
+    let path = scratch.path().join("agent.toml");
+    std::fs::write(&path, block).unwrap();
+    let out = agent_command().arg("--config").arg(&path).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    // Every key is known: it gets as far as the certificate that is not on this machine.
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("/etc/vibrobot/ca.pem"), "{stderr}");
+}
+
+/// An empty folder for one test's files, removed when dropped.
+fn scratch_dir(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("{name}-"))
+        .tempdir()
+        .unwrap()
+}
+
+#[test]
+fn logs_are_plain_text_off_a_terminal_and_a_bad_rust_log_is_said() {
+    use std::io::BufRead;
+    let mut child = agent_command()
+        .args(["--id", "log1", "--backend", "sim", "--namespace", "t-log"])
+        .args(["--listen", "tcp/127.0.0.1:0", "--no-multicast-scouting"])
+        .env("RUST_LOG", "info,zenoh=loud[")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = std::io::BufReader::new(child.stderr.take().unwrap());
+    let (lines_tx, lines) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in stderr.lines().map_while(Result::ok) {
+            if lines_tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let mut seen = Vec::new();
+    while !seen.iter().any(|l: &String| l.contains("robot agent up")) {
+        seen.push(
+            lines
+                .recv_timeout(WAIT)
+                .expect("the agent never said it was up"),
+        );
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    let text = seen.join("\n");
+    assert!(
+        text.contains("RUST_LOG=\"info,zenoh=loud[\" is not a log filter"),
+        "{text}"
+    );
+    // Still logging at the default level after the warning.
+    assert!(text.contains("INFO"), "{text}");
+    assert!(
+        !text.contains('\u{1b}'),
+        "terminal colour codes in a pipe: {text:?}"
+    );
+}

@@ -1,0 +1,258 @@
+//! The agent on real Zenoh sessions over loopback TCP, multicast scouting off.
+
+use proto::{keys, AckResult, CommandKind, Direction, Event, EventKind, Mode, State};
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+use tokio::time::timeout;
+use vibrobot_tests::agent::{Agent, Station, WAIT};
+
+fn drive(speed: f64) -> CommandKind {
+    CommandKind::Drive {
+        direction: Direction::Forward,
+        speed,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn commands_are_acked_and_the_robot_reports_its_state() {
+    let agent = Agent::start("t-ack", "r1").await;
+    let mut station = Station::connect(&agent, "t-ack", "gs1").await;
+    let states = station
+        .session
+        .declare_subscriber(keys::robot_state("t-ack", "r1"))
+        .await
+        .unwrap();
+
+    let ack = station.command_when_ready("r1", drive(0.8)).await;
+    assert_eq!(ack.result, AckResult::Accepted, "{ack:?}");
+
+    let rejected = station.command("r1", drive(2.0)).await;
+    assert_eq!(rejected.result, AckResult::Rejected);
+    assert!(rejected.reason.unwrap().contains("between 0.0 and 1.0"));
+    let malformed = station.send_raw("r1", vec![0xff, 0xff, 0xff]).await;
+    assert_eq!(malformed.result, AckResult::Rejected);
+    assert!(malformed.reason.unwrap().contains("malformed"));
+
+    // 3 s of 50 Hz state: count them, and see the robot drive.
+    let start = Instant::now();
+    let mut received: Vec<State> = Vec::new();
+    while start.elapsed() < Duration::from_secs(3) {
+        let sample = timeout(WAIT, states.recv_async()).await.unwrap().unwrap();
+        received.push(proto::decode(&sample.payload().to_bytes()).unwrap());
+    }
+    assert!(received.len() >= 130, "{} states in 3 s", received.len());
+    assert!(received.windows(2).all(|w| w[1].seq > w[0].seq));
+    let last = received.last().unwrap();
+    assert_ne!(last.mode, Mode::Idle);
+    assert_eq!(last.direction, Direction::Forward);
+    assert!(
+        last.drive_freq_hz > 10.0 && last.odometry_m > 0.05,
+        "{last:?}"
+    );
+    assert!(agent.sim.lock().state().x > 0.05);
+
+    let stop = station.command("r1", CommandKind::Stop).await;
+    assert_eq!(stop.result, AckResult::Accepted);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert_eq!(agent.sim.lock().rotor_setpoint_hz(), 0.0);
+    agent.shut_down().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn liveliness_comes_and_goes_with_the_agent() {
+    let agent = Agent::start("t-live", "r7").await;
+    let mut station = Station::connect(&agent, "t-live", "gs1").await;
+    let presence = station
+        .session
+        .liveliness()
+        .declare_subscriber(keys::all_robots_presence("t-live"))
+        .history(true)
+        .await
+        .unwrap();
+    let appeared = timeout(WAIT, presence.recv_async()).await.unwrap().unwrap();
+    assert_eq!(appeared.key_expr().as_str(), "t-live/robots/r7");
+    assert_eq!(appeared.kind(), zenoh::sample::SampleKind::Put);
+
+    // Shutting down stops the motor first.
+    assert_eq!(
+        station.command_when_ready("r7", drive(1.0)).await.result,
+        AckResult::Accepted
+    );
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let sim = agent.sim.clone();
+    agent.shut_down().await;
+    assert_eq!(sim.lock().rotor_setpoint_hz(), 0.0, "motor left running");
+    let gone = timeout(WAIT, presence.recv_async()).await.unwrap().unwrap();
+    assert_eq!(gone.key_expr().as_str(), "t-live/robots/r7");
+    assert_eq!(gone.kind(), zenoh::sample::SampleKind::Delete);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_motor_stops_within_600_ms_of_the_last_heartbeat() {
+    let agent = Agent::start("t-fs", "r1").await;
+    let mut station = Station::connect(&agent, "t-fs", "gs1").await;
+    let events = station
+        .session
+        .declare_subscriber(keys::robot_events("t-fs", "r1"))
+        .await
+        .unwrap();
+    assert_eq!(
+        station.command_when_ready("r1", drive(0.5)).await.result,
+        AckResult::Accepted
+    );
+    let mut worst = Duration::ZERO;
+    for _ in 0..10 {
+        station.beating.store(true, Ordering::SeqCst);
+        assert_eq!(
+            station.command("r1", drive(0.5)).await.result,
+            AckResult::Accepted
+        );
+        tokio::time::sleep(Duration::from_millis(400)).await;
+        // Let the beat in flight land, then fall silent.
+        station.beating.store(false, Ordering::SeqCst);
+        let silent_from = Instant::now();
+        loop {
+            let sample = timeout(WAIT, events.recv_async()).await.unwrap().unwrap();
+            let event: Event = proto::decode(&sample.payload().to_bytes()).unwrap();
+            if event.kind == EventKind::Failsafe {
+                break;
+            }
+        }
+        // Measured from when the station stopped beating; the last beat may have left
+        // up to 100 ms earlier, which only makes this stricter.
+        worst = worst.max(silent_from.elapsed());
+        assert_eq!(agent.sim.lock().rotor_setpoint_hz(), 0.0);
+    }
+    eprintln!("failsafe, worst of 10: {} ms", worst.as_millis());
+    assert!(
+        worst <= Duration::from_millis(600),
+        "worst {} ms",
+        worst.as_millis()
+    );
+    agent.shut_down().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_second_agent_under_a_taken_id_refuses_to_start() {
+    use robot_agent::link::{self, AgentOptions, LinkError};
+    use robot_agent::sim_agent::sim_controller;
+    let first = Agent::start("t-dup-robot", "r1").await;
+    let mut station = Station::connect(&first, "t-dup-robot", "gs1").await;
+    assert_eq!(
+        station.command_when_ready("r1", drive(0.5)).await.result,
+        AckResult::Accepted
+    );
+
+    let (controller, copy_sim) = sim_controller(Default::default()).unwrap();
+    let copy = vibrobot_tests::agent::session(None, Some(&first.endpoint)).await;
+    let options = AgentOptions {
+        namespace: "t-dup-robot".into(),
+        ..AgentOptions::new("r1")
+    };
+    let outcome = timeout(
+        WAIT,
+        link::run(copy.clone(), controller, options, std::future::pending()),
+    )
+    .await
+    .expect("the second r1 neither refused nor stopped");
+    match outcome {
+        Err(e @ LinkError::DuplicateRobotId(_)) => {
+            assert!(e.to_string().contains("\"r1\""), "{e}");
+        }
+        other => panic!("a second r1 started: {other:?}"),
+    }
+    // The first r1 still answers, and only it drives.
+    assert_eq!(
+        station.command("r1", drive(0.8)).await.result,
+        AckResult::Accepted
+    );
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert!(first.sim.lock().rotor_setpoint_hz() > 0.0);
+    assert_eq!(copy_sim.lock().rotor_setpoint_hz(), 0.0);
+    copy.close().await.unwrap();
+    first.shut_down().await;
+}
+
+/// A heartbeat says who beats by its key, not its payload: beats published under
+/// `stations/gs-b` that claim to be gs-ops must not keep alive a robot gs-ops commanded.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_heartbeat_claiming_another_station_in_its_payload_does_not_keep_a_robot_alive() {
+    let ns = "t-forged-beat";
+    let agent = Agent::start(ns, "r1").await;
+    let mut ops = Station::connect(&agent, ns, "gs-ops").await;
+    let events = ops
+        .session
+        .declare_subscriber(keys::robot_events(ns, "r1"))
+        .await
+        .unwrap();
+    // gs-b beats on its own key, with a payload that names gs-ops.
+    let forger = vibrobot_tests::agent::session(None, Some(&agent.endpoint)).await;
+    let forged = forger
+        .declare_publisher(keys::station_heartbeat(ns, "gs-b"))
+        .await
+        .unwrap();
+    let beats = tokio::spawn(async move {
+        for seq in 0.. {
+            let beat = proto::Heartbeat {
+                station_id: "gs-ops".into(),
+                seq,
+                t_ns: 0,
+            };
+            forged.put(proto::encode(&beat).unwrap()).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    });
+    assert_eq!(
+        ops.command_when_ready("r1", drive(0.5)).await.result,
+        AckResult::Accepted
+    );
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    ops.beating.store(false, Ordering::SeqCst);
+    let deadline = Instant::now() + Duration::from_secs(3);
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let sample = timeout(left, events.recv_async())
+            .await
+            .expect("the robot kept driving on forged heartbeats")
+            .unwrap();
+        let event: Event = proto::decode(&sample.payload().to_bytes()).unwrap();
+        if event.kind == EventKind::Failsafe {
+            assert!(event.message.contains("gs-ops"), "{}", event.message);
+            break;
+        }
+    }
+    assert_eq!(agent.sim.lock().rotor_setpoint_hz(), 0.0);
+    beats.abort();
+    agent.shut_down().await;
+}
+
+/// Station ids in commands are ids: nothing a log line or a table could be abused with.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_command_from_a_station_id_out_of_the_character_set_is_rejected() {
+    let ns = "t-bad-station-id";
+    let agent = Agent::start(ns, "r1").await;
+    let mut station = Station::connect(&agent, ns, "gs1").await;
+    assert_eq!(
+        station
+            .command_when_ready("r1", CommandKind::Stop)
+            .await
+            .result,
+        AckResult::Accepted
+    );
+    for bad in ["gs\nFAKE LOG LINE", "\u{1b}[31mred", &"g".repeat(65), "*"] {
+        let command = proto::Command {
+            command_id: 77,
+            station_id: bad.to_owned(),
+            kind: drive(0.5),
+            sent_unix_ns: 0,
+        };
+        let ack = station
+            .send_raw("r1", proto::encode(&command).unwrap())
+            .await;
+        assert_eq!(ack.result, AckResult::Rejected, "{bad:?}");
+        assert!(ack.reason.unwrap().contains("station id"));
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert_eq!(agent.sim.lock().rotor_setpoint_hz(), 0.0);
+    agent.shut_down().await;
+}

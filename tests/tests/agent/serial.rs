@@ -1,0 +1,291 @@
+//! The serial backend against the emulated motor board, over a real pseudo-terminal.
+
+use proto::{AckResult, CommandKind, Direction, EventKind, Mode};
+use robot_agent::backend::{Backend, SerialBackend, SimBackend};
+use robot_agent::control::{Controller, ControllerConfig};
+use sim_backend::board::{self, BoardControl, BoardEvent, Faults, Port};
+use sim_backend::{SimConfig, Simulator};
+use std::path::PathBuf;
+use std::sync::mpsc::Receiver;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use vibrobot_tests::agent::Station;
+use vibrobot_tests::free_port;
+
+struct Board {
+    path: PathBuf,
+    control: Arc<BoardControl>,
+    events: Receiver<BoardEvent>,
+    thread: Option<std::thread::JoinHandle<Result<(), String>>>,
+}
+
+impl Board {
+    fn start(name: &str, faults: Faults) -> Board {
+        let path = std::env::temp_dir().join(format!("vibrobot-{name}-{}.pty", std::process::id()));
+        let (control, events) = BoardControl::new();
+        let control = Arc::new(control);
+        let (c, p) = (control.clone(), path.clone());
+        let thread =
+            std::thread::spawn(move || board::run(&Port::Pty(p), SimConfig::default(), faults, &c));
+        let board = Board {
+            path,
+            control,
+            events,
+            thread: Some(thread),
+        };
+        board.wait_for("ready", Duration::from_secs(5));
+        board
+    }
+
+    /// Waits for the board to report `kind`; returns when it happened.
+    fn wait_for(&self, kind: &str, timeout: Duration) -> Instant {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.events.recv_timeout(left) {
+                Ok(event) if event.kind == kind => return event.at,
+                Ok(_) => {}
+                Err(_) => panic!("board never reported {kind}"),
+            }
+        }
+    }
+}
+
+impl Drop for Board {
+    fn drop(&mut self) {
+        self.control.stop();
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+fn controller(backend: Box<dyn Backend>) -> Controller {
+    let config = SimConfig::default();
+    Controller::new(
+        backend,
+        ControllerConfig::for_robot(&config.robot, &config.motor, &config.sensors),
+    )
+}
+
+/// Ticks `controller` in real time for `seconds`; returns its events.
+fn run_real_time(controller: &mut Controller, start: Instant, seconds: f64) -> Vec<proto::Event> {
+    let mut events = Vec::new();
+    let until = Instant::now() + Duration::from_secs_f64(seconds);
+    while Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(10));
+        controller.tick(start.elapsed());
+        events.extend(controller.drain_events());
+    }
+    events
+}
+
+fn drive(speed: f64) -> CommandKind {
+    CommandKind::Drive {
+        direction: Direction::Forward,
+        speed,
+    }
+}
+
+#[test]
+fn over_the_serial_link_the_robot_drives_like_the_in_process_simulator() {
+    // Reference: the same controller on the in-process simulator, virtual clock.
+    let mut reference = controller(Box::new(SimBackend::new(
+        Simulator::new(SimConfig::default()).unwrap(),
+    )));
+    reference.command(&drive(0.8)).unwrap();
+    let tick = Duration::from_millis(10);
+    let mut now = Duration::ZERO;
+    let mut odometry_at = |c: &mut Controller, until: f64| {
+        while now.as_secs_f64() < until {
+            now += tick;
+            c.tick(now);
+        }
+        c.state(0).odometry_m
+    };
+    let start_odo = odometry_at(&mut reference, 8.0);
+    let expected = (odometry_at(&mut reference, 12.0) - start_odo) / 4.0;
+
+    let board = Board::start("drive", Faults::default());
+    let backend = SerialBackend::open(&board.path, 921_600);
+    assert!(
+        backend.wait_connected(Duration::from_secs(5)),
+        "no handshake"
+    );
+    let mut serial = controller(Box::new(backend));
+    let start = Instant::now();
+    serial.command(&drive(0.8)).unwrap();
+    run_real_time(&mut serial, start, 8.0);
+    let odo0 = serial.state(0).odometry_m;
+    run_real_time(&mut serial, start, 4.0);
+    let speed = (serial.state(0).odometry_m - odo0) / 4.0;
+    eprintln!("serial {speed:.4} m/s, in process {expected:.4} m/s");
+    assert!(
+        (speed - expected).abs() < 0.1 * expected,
+        "serial {speed:.4} vs in-process {expected:.4} m/s"
+    );
+    let state = serial.state(0);
+    assert_eq!(state.backend, proto::BackendKind::Serial);
+    assert!(state.link_frames > 5000, "{}", state.link_frames);
+    assert_eq!(state.link_crc_errors, 0);
+}
+
+#[test]
+fn an_unplugged_board_faults_within_300_ms_and_comes_back() {
+    let board = Board::start("unplug", Faults::default());
+    let backend = SerialBackend::open(&board.path, 921_600);
+    assert!(backend.wait_connected(Duration::from_secs(5)));
+    let mut c = controller(Box::new(backend));
+    let start = Instant::now();
+    c.command(&drive(0.6)).unwrap();
+    run_real_time(&mut c, start, 1.0);
+    assert_ne!(c.mode(), Mode::Fault);
+    board.control.unplug();
+    let unplugged = board.wait_for("disconnected", Duration::from_secs(2));
+    let mut faulted = None;
+    while unplugged.elapsed() < Duration::from_secs(1) && faulted.is_none() {
+        std::thread::sleep(Duration::from_millis(5));
+        c.tick(start.elapsed());
+        if c.drain_events().iter().any(|e| e.kind == EventKind::Fault) {
+            faulted = Some(unplugged.elapsed());
+        }
+    }
+    let faulted = faulted.expect("no fault event");
+    eprintln!("fault event {} ms after the unplug", faulted.as_millis());
+    assert!(
+        faulted <= Duration::from_millis(300),
+        "{} ms",
+        faulted.as_millis()
+    );
+    assert_eq!(c.mode(), Mode::Fault);
+    assert_eq!(c.drive_hz(), 0.0);
+    // The board returns after a second; the backend reconnects by itself, stopped.
+    let events = run_real_time(&mut c, start, 4.0);
+    assert!(
+        events.iter().any(|e| e.kind == EventKind::BackendRestored),
+        "{events:?}"
+    );
+    assert_eq!(c.mode(), Mode::Idle);
+    c.command(&drive(0.6)).unwrap();
+    run_real_time(&mut c, start, 1.0);
+    assert!(c.drive_hz() > 3.0, "drives again after reconnecting");
+}
+
+/// CRC-valid samples full of NaN are a fault, not readings: nothing of them reaches the
+/// filters, and once the board reads true again the robot drives as before.
+#[test]
+fn a_board_sending_nan_faults_and_a_healthy_board_drives_again() {
+    let board = Board::start("nan", Faults::default());
+    let backend = SerialBackend::open(&board.path, 921_600);
+    assert!(backend.wait_connected(Duration::from_secs(5)));
+    let mut c = controller(Box::new(backend));
+    let start = Instant::now();
+    c.command(&drive(0.8)).unwrap();
+    run_real_time(&mut c, start, 2.0);
+    board.control.send_nan(true);
+    let events = run_real_time(&mut c, start, 0.5);
+    let fault = events
+        .iter()
+        .find(|e| e.kind == EventKind::Fault)
+        .expect("no fault event for NaN readings");
+    assert!(fault.message.contains("impossible"), "{}", fault.message);
+    assert_eq!(c.mode(), Mode::Fault);
+    assert_eq!(c.drive_hz(), 0.0);
+    board.control.send_nan(false);
+    let events = run_real_time(&mut c, start, 3.0);
+    assert!(
+        events.iter().any(|e| e.kind == EventKind::BackendRestored),
+        "{events:?}"
+    );
+    let state = c.state(0);
+    assert!(state.chassis_velocity_m_s.is_finite(), "{state:?}");
+    assert!(state.odometry_m.is_finite(), "{state:?}");
+    c.command(&drive(0.8)).unwrap();
+    let odometry = c.state(0).odometry_m;
+    run_real_time(&mut c, start, 8.0);
+    let state = c.state(0);
+    assert!(
+        state.odometry_m - odometry > 0.5,
+        "after the fault the robot advanced only {} m",
+        state.odometry_m - odometry
+    );
+    assert!(
+        matches!(state.mode, Mode::Tracking | Mode::Identifying),
+        "{state:?}"
+    );
+}
+
+#[test]
+fn a_noisy_line_is_counted_and_survived() {
+    let faults = Faults {
+        drop_rate: 0.05,
+        corrupt_rate: 0.05,
+        seed: 7,
+        ..Faults::default()
+    };
+    let board = Board::start("noisy", faults);
+    let backend = SerialBackend::open(&board.path, 921_600);
+    assert!(backend.wait_connected(Duration::from_secs(5)));
+    let mut c = controller(Box::new(backend));
+    let start = Instant::now();
+    c.command(&drive(0.8)).unwrap();
+    let events = run_real_time(&mut c, start, 3.0);
+    assert!(
+        !events.iter().any(|e| e.kind == EventKind::Fault),
+        "{events:?}"
+    );
+    let state = c.state(0);
+    assert!(state.link_crc_errors > 20, "{state:?}");
+    assert!(state.link_resyncs >= state.link_crc_errors);
+    assert!(
+        state.drive_freq_hz > 10.0 && state.odometry_m > 0.1,
+        "{state:?}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_killed_agent_leaves_the_board_to_stop_the_motor_within_its_ttl() {
+    let board = Board::start("kill", Faults::default());
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut agent = std::process::Command::new(vibrobot_tests::bins::path("robot-agent"))
+        .args(["--id", "k1", "--backend", "serial", "--device"])
+        .arg(&board.path)
+        .args([
+            "--namespace",
+            "t-kill",
+            "--listen",
+            &endpoint,
+            "--no-multicast-scouting",
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    board.wait_for("hello", Duration::from_secs(10));
+    let mut station = Station::connect_to(&endpoint, "t-kill", "gs").await;
+    assert_eq!(
+        station.command_when_ready("k1", drive(0.8)).await.result,
+        AckResult::Accepted
+    );
+    board.wait_for("motor_running", Duration::from_secs(5));
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let killed = Instant::now();
+    assert!(std::process::Command::new("kill")
+        .args(["-KILL", &agent.id().to_string()])
+        .status()
+        .unwrap()
+        .success());
+    let stopped = board.wait_for("watchdog", Duration::from_secs(2));
+    let after = stopped.duration_since(killed);
+    eprintln!(
+        "board stopped the motor {} ms after SIGKILL (TTL 100 ms)",
+        after.as_millis()
+    );
+    assert!(
+        after <= Duration::from_millis(150),
+        "{} ms",
+        after.as_millis()
+    );
+    let _ = agent.wait();
+}

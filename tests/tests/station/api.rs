@@ -1,0 +1,522 @@
+//! The station end to end: HTTP and WebSocket in, simulated robots moving out.
+
+use futures_util::{SinkExt, StreamExt};
+use reqwest::StatusCode;
+use serde_json::Value;
+use std::time::{Duration, Instant};
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+use tokio_tungstenite::tungstenite::Message;
+use vibrobot_tests::station::{get, next_json_frame, post, Rig, TestStation, TOKEN, WAIT};
+
+const FORWARD: &str = r#"{"direction":"forward","speed":1.0}"#;
+const REVERSE: &str = r#"{"direction":"reverse","speed":1.0}"#;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn forward_reverse_and_stop_move_the_simulated_robot() {
+    let rig = Rig::start("t-gs-move", 1).await;
+    let sim = rig.agents[0].sim.clone();
+    let (status, ack) = post(&rig.http, &rig.url("/robots/r1/command"), FORWARD).await;
+    assert_eq!(status, StatusCode::OK, "{ack}");
+    assert_eq!(ack["result"], "accepted");
+    assert!(ack["command_id"].as_u64().is_some());
+    tokio::time::sleep(Duration::from_secs(4)).await;
+    let (_, robot) = get(&rig.http, &rig.url("/robots/r1")).await;
+    let forward_odometry = robot["state"]["odometry_m"].as_f64().unwrap();
+    assert!(forward_odometry > 0.2, "{robot}");
+    assert!(sim.lock().state().x > 0.2);
+
+    let (status, ack) = post(&rig.http, &rig.url("/robots/r1/command"), REVERSE).await;
+    assert_eq!(
+        (status, ack["result"].as_str()),
+        (StatusCode::OK, Some("accepted"))
+    );
+    tokio::time::sleep(Duration::from_secs(8)).await;
+    let (_, robot) = get(&rig.http, &rig.url("/robots/r1")).await;
+    assert_eq!(robot["state"]["direction"], "reverse");
+    let reverse_odometry = robot["state"]["odometry_m"].as_f64().unwrap();
+    assert!(
+        reverse_odometry < forward_odometry - 0.2,
+        "{forward_odometry} -> {reverse_odometry}"
+    );
+
+    let (status, ack) = post(&rig.http, &rig.url("/robots/r1/stop"), "").await;
+    assert_eq!(
+        (status, ack["result"].as_str()),
+        (StatusCode::OK, Some("accepted"))
+    );
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let (_, robot) = get(&rig.http, &rig.url("/robots/r1")).await;
+    assert_eq!(robot["state"]["mode"], "idle");
+    assert!(
+        robot["state"]["chassis_velocity_m_s"]
+            .as_f64()
+            .unwrap()
+            .abs()
+            < 0.01,
+        "{robot}"
+    );
+    assert_eq!(sim.lock().rotor_setpoint_hz(), 0.0);
+
+    let (status, events) = get(&rig.http, &rig.url("/robots/r1/events")).await;
+    assert_eq!(status, StatusCode::OK);
+    let kinds: Vec<&str> = events
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|e| e["kind"].as_str())
+        .collect();
+    assert!(
+        kinds.contains(&"clutch_switched") && kinds.contains(&"mode_changed"),
+        "{kinds:?}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn bad_requests_get_the_contract_statuses_as_json() {
+    // No refill to speak of: on a loaded machine slow round trips would refill the bucket.
+    let rig = Rig::start_with("t-gs-bad", 1, |o| {
+        o.command_burst = 8.0;
+        o.commands_per_s = 0.01;
+    })
+    .await;
+    let http = &rig.http;
+    let command = rig.url("/robots/r1/command");
+
+    let health = http.get(rig.url("/health")).send().await.unwrap();
+    assert_eq!(health.status(), StatusCode::OK);
+    assert_eq!(health.json::<Value>().await.unwrap()["status"], "ok");
+
+    let anonymous = http.get(rig.url("/robots")).send().await.unwrap();
+    assert_eq!(anonymous.status(), StatusCode::UNAUTHORIZED);
+    assert_eq!(anonymous.headers()["www-authenticate"], "Bearer");
+    assert_eq!(
+        anonymous.json::<Value>().await.unwrap()["error"]["code"],
+        "unauthorized"
+    );
+    let wrong = http
+        .get(rig.url("/robots"))
+        .bearer_auth("not-the-token-at-all")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(wrong.status(), StatusCode::UNAUTHORIZED);
+
+    let (status, body) = post(http, &command, "{not json").await;
+    assert_eq!(status, StatusCode::BAD_REQUEST);
+    assert_eq!(body["error"]["code"], "malformed_body");
+    let (status, body) = post(http, &command, r#"{"direction":"forward","speed":1.7}"#).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    assert!(
+        body["error"]["message"]
+            .as_str()
+            .unwrap()
+            .starts_with("speed"),
+        "{body}"
+    );
+    let (status, body) = post(http, &command, r#"{"direction":"up","speed":0.5}"#).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    assert!(
+        body["error"]["message"]
+            .as_str()
+            .unwrap()
+            .starts_with("direction"),
+        "{body}"
+    );
+    let (status, body) = post(http, &rig.url("/robots/nobody/command"), FORWARD).await;
+    assert_eq!(status, StatusCode::NOT_FOUND);
+    assert_eq!(body["error"]["code"], "unknown_robot");
+    let (status, _) = get(http, &rig.url("/robots/nobody")).await;
+    assert_eq!(status, StatusCode::NOT_FOUND);
+    let huge = format!(
+        r#"{{"direction":"forward","speed":0.5,"pad":"{}"}}"#,
+        "x".repeat(10_000)
+    );
+    let (status, body) = post(http, &command, &huge).await;
+    assert_eq!(status, StatusCode::PAYLOAD_TOO_LARGE);
+    assert_eq!(body["error"]["code"], "body_too_large");
+
+    // A burst of 8 drives, then they are refused; stops never are.
+    let mut statuses = Vec::new();
+    for _ in 0..12 {
+        statuses.push(post(http, &command, r#"{"direction":"forward","speed":0.2}"#).await);
+    }
+    let limited = statuses
+        .iter()
+        .find(|(status, _)| *status == StatusCode::TOO_MANY_REQUESTS)
+        .unwrap_or_else(|| panic!("{statuses:?}"));
+    assert_eq!(limited.1["error"]["code"], "rate_limited");
+    for _ in 0..20 {
+        let (status, body) = post(http, &rig.url("/robots/r1/stop"), "").await;
+        assert_eq!(status, StatusCode::OK, "a stop was refused: {body}");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn an_offline_robot_is_503_and_a_silent_one_504() {
+    let mut rig = Rig::start("t-gs-off", 2).await;
+    // r2 shuts down cleanly: its liveliness token goes, the station marks it offline.
+    rig.agents.pop().unwrap().stop().await;
+    let deadline = Instant::now() + WAIT;
+    while rig.station.handle.fleet.online("r2") != Some(false) {
+        assert!(Instant::now() < deadline);
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let (status, body) = post(&rig.http, &rig.url("/robots/r2/command"), FORWARD).await;
+    assert_eq!(status, StatusCode::SERVICE_UNAVAILABLE);
+    assert_eq!(body["error"]["code"], "robot_offline");
+    let (_, robots) = get(&rig.http, &rig.url("/robots")).await;
+    let listed: Vec<(&str, bool)> = robots
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| (r["id"].as_str().unwrap(), r["online"].as_bool().unwrap()))
+        .collect();
+    assert_eq!(listed, [("r1", true), ("r2", false)]);
+
+    // A "robot" that is present but never answers commands.
+    let _ghost = rig
+        .hub
+        .liveliness()
+        .declare_token(format!("{}/robots/ghost", rig.ns))
+        .await
+        .unwrap();
+    rig.station.wait_online("ghost").await;
+    let (status, body) = post(&rig.http, &rig.url("/robots/ghost/command"), FORWARD).await;
+    assert_eq!(status, StatusCode::GATEWAY_TIMEOUT, "{body}");
+    assert_eq!(body["error"]["code"], "no_ack");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_websocket_client_follows_the_state_and_commands() {
+    let rig = Rig::start("t-gs-ws", 1).await;
+    let url = rig.url("/robots/r1/ws").replace("http://", "ws://");
+    let mut request = url.as_str().into_client_request().unwrap();
+    request
+        .headers_mut()
+        .insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
+    let (mut socket, _) = tokio::time::timeout(WAIT, tokio_tungstenite::connect_async(request))
+        .await
+        .unwrap()
+        .unwrap();
+
+    let command = r#"{"type":"command","direction":"forward","speed":0.6}"#;
+    socket.send(Message::Text(command.into())).await.unwrap();
+    let started = Instant::now();
+    let (mut states, mut acked, mut last_seq) = (0u32, false, None::<u64>);
+    let mut gaps = 0;
+    while started.elapsed() < Duration::from_secs(3) {
+        let frame = next_json_frame(&mut socket).await;
+        match frame["type"].as_str().unwrap() {
+            "state" => {
+                assert_eq!(frame["robot_id"], "r1");
+                let seq = frame["seq"].as_u64().unwrap();
+                if let Some(last) = last_seq {
+                    gaps += seq.saturating_sub(last + 1);
+                }
+                last_seq = Some(seq);
+                states += 1;
+            }
+            "ack" => {
+                assert_eq!(frame["result"], "accepted", "{frame}");
+                acked = true;
+            }
+            "event" => assert_eq!(frame["robot_id"], "r1"),
+            other => panic!("unexpected frame {other}: {frame}"),
+        }
+    }
+    assert!(acked, "no ack over the socket");
+    // 50 Hz for 3 s is 150 states.
+    assert!(
+        states >= 135,
+        "{states} states in 3 s ({gaps} sequence gaps)"
+    );
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    assert!(
+        rig.agents[0].sim.lock().rotor_setpoint_hz() > 5.0,
+        "the command drove the robot"
+    );
+
+    // Without the token, no socket.
+    let refused = tokio_tungstenite::connect_async(url.as_str()).await;
+    assert!(refused.is_err());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn when_the_commanding_station_dies_the_robot_fails_safe_and_another_takes_over() {
+    let rig = Rig::start("t-gs-two", 1).await;
+    let other = TestStation::start(&rig.hub_endpoint, &rig.ns, "gs-b", |_| {}).await;
+    other.wait_online("r1").await;
+    let (status, _) = post(&rig.http, &rig.url("/robots/r1/command"), FORWARD).await;
+    assert_eq!(status, StatusCode::OK);
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let killed_at = Instant::now();
+    rig.station.kill().await;
+    let via_b = format!("{}/robots/r1", other.base);
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let (_, robot) = get(&rig.http, &via_b).await;
+        if robot["state"]["mode"] == "failsafe" {
+            break;
+        }
+        assert!(Instant::now() < deadline, "never entered failsafe: {robot}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert!(killed_at.elapsed() < Duration::from_secs(2));
+    assert_eq!(rig.agents[0].sim.lock().rotor_setpoint_hz(), 0.0);
+
+    let (status, ack) = post(
+        &rig.http,
+        &format!("{}/robots/r1/command", other.base),
+        FORWARD,
+    )
+    .await;
+    assert_eq!(
+        (status, ack["result"].as_str()),
+        (StatusCode::OK, Some("accepted")),
+        "{ack}"
+    );
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let (_, robot) = get(&rig.http, &via_b).await;
+    assert_ne!(robot["state"]["mode"], "failsafe");
+    assert!(
+        robot["state"]["drive_freq_hz"].as_f64().unwrap() > 5.0,
+        "{robot}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_slow_websocket_client_loses_frames_and_is_told_while_a_fast_one_gets_them_all() {
+    let rig = Rig::start("t-gs-slow", 1).await;
+    let url = rig.url("/ws").replace("http://", "ws://");
+    let connect = || async {
+        let mut request = url.as_str().into_client_request().unwrap();
+        request
+            .headers_mut()
+            .insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
+        tokio_tungstenite::connect_async(request).await.unwrap().0
+    };
+    let mut fast = connect().await;
+    // The slow client's socket buffers little, so that it falls behind for sure (with
+    // the kernel's default buffers a loaded machine could absorb the whole burst).
+    let mut slow = {
+        let socket = tokio::net::TcpSocket::new_v4().unwrap();
+        socket.set_recv_buffer_size(4096).unwrap();
+        let stream = socket.connect(rig.station.handle.local_addr).await.unwrap();
+        let mut request = url.as_str().into_client_request().unwrap();
+        request
+            .headers_mut()
+            .insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
+        tokio_tungstenite::client_async(request, stream)
+            .await
+            .unwrap()
+            .0
+    };
+    // A burst far beyond what a client that does not read can buffer, from a robot
+    // with a presence token (without one, states are refused).
+    let _presence = rig
+        .hub
+        .liveliness()
+        .declare_token(proto::keys::robot_presence(&rig.ns, "burst"))
+        .await
+        .unwrap();
+    rig.station.wait_online("burst").await;
+    let publisher = rig
+        .hub
+        .declare_publisher(proto::keys::robot_state(&rig.ns, "burst"))
+        .await
+        .unwrap();
+    let burst = 20_000u64;
+    let fast_reader = tokio::spawn(async move {
+        let mut count = 0u64;
+        // r1's own states keep the socket busy, so a lost burst frame must not leave this
+        // waiting forever: stop once no burst frame came for 5 s.
+        let mut last_burst = Instant::now();
+        while count < burst && last_burst.elapsed() < Duration::from_secs(5) {
+            match tokio::time::timeout(Duration::from_secs(10), fast.next()).await {
+                Ok(Some(Ok(Message::Text(text)))) => {
+                    let frame: Value = serde_json::from_str(&text).unwrap();
+                    if frame["robot_id"] == "burst" && frame["type"] == "state" {
+                        count += 1;
+                        last_burst = Instant::now();
+                    }
+                    assert_ne!(frame["type"], "dropped", "the fast client lost frames");
+                }
+                Ok(Some(Ok(_))) => {}
+                _ => break,
+            }
+        }
+        count
+    });
+    for seq in 0..burst {
+        let state = proto::State {
+            seq,
+            odometry_m: seq as f64,
+            ..proto::State::default()
+        };
+        publisher.put(proto::encode(&state).unwrap()).await.unwrap();
+        if seq % 500 == 0 {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    }
+    let fast_count = fast_reader.await.unwrap();
+    // Now the slow client reads what it was left with: a notice of the loss.
+    let mut dropped = 0u64;
+    let mut slow_states = 0u64;
+    // r1 keeps publishing, so read for a bounded time rather than until silence.
+    let until = tokio::time::Instant::now() + Duration::from_secs(3);
+    while let Ok(Some(Ok(Message::Text(text)))) = tokio::time::timeout_at(until, slow.next()).await
+    {
+        let frame: Value = serde_json::from_str(&text).unwrap();
+        match frame["type"].as_str() {
+            Some("dropped") => dropped = frame["total"].as_u64().unwrap(),
+            Some("state") if frame["robot_id"] == "burst" => slow_states += 1,
+            _ => {}
+        }
+    }
+    eprintln!("fast client {fast_count}/{burst} states; slow client {slow_states}, told {dropped} dropped");
+    assert!(
+        fast_count >= burst * 99 / 100,
+        "fast client got {fast_count} of {burst}"
+    );
+    assert!(dropped > 0, "the slow client was not told of its losses");
+    assert!(
+        slow_states + dropped >= burst * 9 / 10,
+        "{slow_states} + {dropped}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_viewer_token_watches_but_never_commands() {
+    const VIEWER: &str = "viewer-token-0123456789abcdef";
+    let rig = Rig::start_with("t-gs-viewer", 1, |options| {
+        options.viewer_token = Some(VIEWER.to_owned());
+    })
+    .await;
+    let as_viewer = |request: reqwest::RequestBuilder| request.bearer_auth(VIEWER).send();
+    let response = as_viewer(rig.http.get(rig.url("/robots/r1")))
+        .await
+        .unwrap();
+    assert_eq!(response.status(), StatusCode::OK);
+    let response = as_viewer(rig.http.get(rig.url("/robots/r1/events")))
+        .await
+        .unwrap();
+    assert_eq!(response.status(), StatusCode::OK);
+    for path in ["/robots/r1/command", "/robots/r1/stop", "/missions"] {
+        let response = as_viewer(
+            rig.http
+                .post(rig.url(path))
+                .header("content-type", "application/json")
+                .body(FORWARD),
+        )
+        .await
+        .unwrap();
+        assert_eq!(response.status(), StatusCode::FORBIDDEN, "{path}");
+        let body: Value = response.json().await.unwrap();
+        assert_eq!(body["error"]["code"], "viewer_token", "{path}");
+    }
+    // The feed is open to the viewer; a command sent over it is refused in a frame.
+    let url = rig.url("/ws").replace("http://", "ws://");
+    let mut request = url.as_str().into_client_request().unwrap();
+    request
+        .headers_mut()
+        .insert("authorization", format!("Bearer {VIEWER}").parse().unwrap());
+    let (mut socket, _) = tokio::time::timeout(WAIT, tokio_tungstenite::connect_async(request))
+        .await
+        .unwrap()
+        .unwrap();
+    let command = r#"{"type":"command","robot_id":"r1","direction":"forward","speed":1.0}"#;
+    socket.send(Message::Text(command.into())).await.unwrap();
+    let (mut states, mut refused) = (0, false);
+    let deadline = Instant::now() + WAIT;
+    while !(refused && states > 5) {
+        assert!(
+            Instant::now() < deadline,
+            "no refusal within {WAIT:?} ({states} states)"
+        );
+        let frame = next_json_frame(&mut socket).await;
+        match frame["type"].as_str().unwrap() {
+            "state" => states += 1,
+            "error" => {
+                assert_eq!(frame["error"]["code"], "viewer_token", "{frame}");
+                assert_eq!(frame["error"]["status"], 403);
+                refused = true;
+            }
+            other => panic!("unexpected {other} frame: {frame}"),
+        }
+    }
+    assert_eq!(
+        rig.agents[0].sim.lock().rotor_setpoint_hz(),
+        0.0,
+        "a viewer moved the robot"
+    );
+    // The station token still commands.
+    let (status, ack) = post(&rig.http, &rig.url("/robots/r1/command"), FORWARD).await;
+    assert_eq!(
+        (status, ack["result"].as_str()),
+        (StatusCode::OK, Some("accepted"))
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_second_station_with_the_same_id_is_refused_and_a_late_one_is_reported() {
+    use ground_station::link::CommandError;
+    use ground_station::server::{self, ServeError, StationOptions};
+    let rig = Rig::start("t-gs-dup", 1).await;
+    let (_, network) = get(&rig.http, &rig.url("/network")).await;
+    assert_eq!(network["duplicate_id_heartbeats"], 0, "{network}");
+
+    // A copy of the first station's configuration on another machine.
+    let session = fleet_link::loopback::loopback_session(None, Some(&rig.hub_endpoint))
+        .await
+        .unwrap();
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let options = StationOptions {
+        namespace: rig.ns.clone(),
+        ..StationOptions::new("gs-a", TOKEN)
+    };
+    let refused = tokio::time::timeout(
+        WAIT,
+        server::run(
+            listener,
+            session.clone(),
+            options,
+            std::future::pending(),
+            None,
+        ),
+    )
+    .await
+    .expect("the duplicate station neither refused nor stopped");
+    match refused {
+        Err(ServeError::Link(e @ CommandError::DuplicateStationId(_))) => {
+            assert!(e.to_string().contains("\"gs-a\""), "{e}");
+        }
+        other => panic!("a second gs-a started: {other:?}"),
+    }
+    // It never beat: the first station heard nobody under its id.
+    let (_, network) = get(&rig.http, &rig.url("/network")).await;
+    assert_eq!(network["duplicate_id_heartbeats"], 0, "{network}");
+
+    // One that slipped past the check (a partition healing) is counted by the first.
+    let beat = proto::Heartbeat {
+        station_id: "gs-a".into(),
+        seq: 0,
+        t_ns: 1,
+    };
+    let key = proto::keys::station_heartbeat(&rig.ns, "gs-a");
+    for _ in 0..3 {
+        session
+            .put(&key, proto::encode(&beat).unwrap())
+            .await
+            .unwrap();
+    }
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let (_, network) = get(&rig.http, &rig.url("/network")).await;
+        if network["duplicate_id_heartbeats"] == 3 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "{network}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    session.close().await.unwrap();
+}

@@ -1,0 +1,374 @@
+//! The mission archive: what was published is what the MCAP file holds, crashes lose at
+//! most about a second, and standard readers (the mcap crate) open the files.
+
+use proto::{keys, State};
+use reqwest::StatusCode;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+use vibrobot_tests::free_port;
+use vibrobot_tests::station::{self as rig, get, post, Rig, WAIT};
+
+/// Messages per topic, in file order: (log_time, publish_time, JSON).
+fn read_mcap(path: &Path) -> BTreeMap<String, Vec<(u64, u64, serde_json::Value)>> {
+    let buf = std::fs::read(path).unwrap();
+    let mut topics: BTreeMap<String, Vec<_>> = BTreeMap::new();
+    for message in mcap::MessageStream::new(&buf).unwrap() {
+        let message = message.unwrap();
+        assert_eq!(message.channel.message_encoding, "json");
+        let schema = message.channel.schema.as_ref().unwrap();
+        assert_eq!(schema.encoding, "jsonschema");
+        let json: serde_json::Value = serde_json::from_slice(&message.data).unwrap();
+        topics
+            .entry(message.channel.topic.clone())
+            .or_default()
+            .push((message.log_time, message.publish_time, json));
+    }
+    topics
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_archive_holds_exactly_what_was_published() {
+    let folder = rig::scratch_dir("gs-archive-match");
+    let dir = folder.path().to_path_buf();
+    let archive_dir = dir.clone();
+    let rig = Rig::start_with("t-arch", 1, move |o| o.archive_dir = Some(archive_dir)).await;
+    // Watch r1's states the way any Zenoh subscriber would.
+    let states = rig
+        .hub
+        .declare_subscriber(keys::robot_state(&rig.ns, "r1"))
+        .await
+        .unwrap();
+    let (status, ack) = post(
+        &rig.http,
+        &rig.url("/robots/r1/command"),
+        r#"{"direction":"forward","speed":0.7}"#,
+    )
+    .await;
+    assert_eq!(status, StatusCode::OK, "{ack}");
+    let mut seen: BTreeMap<u64, State> = BTreeMap::new();
+    let started = Instant::now();
+    while started.elapsed() < Duration::from_secs(3) {
+        let sample = tokio::time::timeout(WAIT, states.recv_async())
+            .await
+            .unwrap()
+            .unwrap();
+        let state: State = proto::decode(&sample.payload().to_bytes()).unwrap();
+        seen.insert(state.seq, state);
+    }
+    let (status, stopped) = post(&rig.http, &rig.url("/missions/current/stop"), "").await;
+    assert_eq!(status, StatusCode::OK, "{stopped}");
+    assert_eq!(stopped["recording"], false);
+    let name = stopped["name"].as_str().unwrap().to_owned();
+    assert!(stopped["robots"].as_array().unwrap().contains(&"r1".into()));
+    assert_eq!(stopped["lost_messages"], 0);
+
+    let topics = read_mcap(&dir.join(&name));
+    let recorded = &topics["/robots/r1/state"];
+    // Order: log times never go back, sequence numbers increase by one.
+    assert!(recorded.windows(2).all(|w| w[1].0 >= w[0].0));
+    let seqs: Vec<u64> = recorded
+        .iter()
+        .map(|(_, _, j)| j["seq"].as_u64().unwrap())
+        .collect();
+    assert!(
+        seqs.windows(2).all(|w| w[1] == w[0] + 1),
+        "gaps in {seqs:?}"
+    );
+    // Content: every state the subscriber saw while the file was open is in it, equal.
+    let (first, last) = (seqs[0], *seqs.last().unwrap());
+    let mut compared = 0;
+    for (_, publish_time, json) in recorded {
+        let state: State = serde_json::from_value(json.clone()).unwrap();
+        assert_eq!(*publish_time, state.t_ns);
+        if let Some(observed) = seen.get(&state.seq) {
+            assert_eq!(&state, observed);
+            compared += 1;
+        }
+    }
+    let observed_in_span = seen.keys().filter(|s| (first..=last).contains(s)).count();
+    assert_eq!(compared, observed_in_span);
+    assert!(compared >= 120, "only {compared} states compared");
+
+    // Events as foxglove.Log, and the command with its sender and ack.
+    let events = &topics["/robots/r1/events"];
+    assert!(events
+        .iter()
+        .any(|(_, _, log)| log["message"].as_str().unwrap().contains("identifying")));
+    assert!(events
+        .iter()
+        .all(|(_, _, log)| log["timestamp"]["sec"].is_u64() && log["level"].is_u64()));
+    let commands = &topics["/robots/r1/commands"];
+    assert_eq!(commands.len(), 1);
+    let command = &commands[0].2;
+    assert_eq!(
+        (command["kind"].as_str(), command["result"].as_str()),
+        (Some("drive"), Some("accepted"))
+    );
+    assert_eq!(command["station_id"], "gs-a");
+    assert_eq!(command["speed"], 0.7);
+    assert!(command["client"].as_str().unwrap().starts_with("127.0.0.1"));
+
+    // The REST view of the archive.
+    let (_, list) = get(&rig.http, &rig.url("/missions")).await;
+    assert!(list
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|m| m["name"] == name.as_str()));
+    let (status, summary) = get(&rig.http, &rig.url(&format!("/missions/{name}"))).await;
+    assert_eq!(status, StatusCode::OK);
+    assert!(summary["started"].as_str().unwrap().ends_with('Z'));
+    assert!(summary["messages"].as_u64().unwrap() >= recorded.len() as u64);
+    let download = rig
+        .http
+        .get(rig.url(&format!("/missions/{name}/mcap")))
+        .bearer_auth(rig::TOKEN)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(download.status(), StatusCode::OK);
+    assert_eq!(
+        download.bytes().await.unwrap().len() as u64,
+        std::fs::metadata(dir.join(&name)).unwrap().len()
+    );
+    let (status, _) = get(&rig.http, &rig.url("/missions/nope.mcap")).await;
+    assert_eq!(status, StatusCode::NOT_FOUND);
+    let (status, _) = get(&rig.http, &rig.url("/missions/..%2F..%2Fetc%2Fpasswd")).await;
+    assert_eq!(status, StatusCode::NOT_FOUND);
+    let (status, started) = post(&rig.http, &rig.url("/missions"), "").await;
+    assert_eq!(status, StatusCode::CREATED);
+    assert_eq!(started["recording"], true);
+}
+
+fn start_demo(dir: &Path, port: u16) -> std::process::Child {
+    Command::new(vibrobot_tests::bins::path("ground-station"))
+        .args(["demo", "--bind", &format!("127.0.0.1:{port}")])
+        .arg("--archive-dir")
+        .arg(dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+async fn drive_demo(port: u16, dir: &Path) {
+    let http = reqwest::Client::new();
+    let deadline = Instant::now() + WAIT;
+    loop {
+        if let Ok(token) = std::fs::read_to_string(dir.join(".token")) {
+            let response = http
+                .post(format!("http://127.0.0.1:{port}/api/v1/robots/r1/command"))
+                .bearer_auth(token.trim())
+                .body(r#"{"direction":"forward","speed":0.5}"#)
+                .send()
+                .await;
+            if response.is_ok_and(|r| r.status() == StatusCode::OK) {
+                return;
+            }
+        }
+        assert!(Instant::now() < deadline, "demo never accepted a command");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+fn mission_file(dir: &Path) -> PathBuf {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_leaves_a_fully_indexed_file() {
+    let folder = rig::scratch_dir("gs-archive-term");
+    let dir = folder.path().to_path_buf();
+    let port = free_port();
+    let mut station = start_demo(&dir, port);
+    drive_demo(port, &dir).await;
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    assert!(Command::new("kill")
+        .args(["-TERM", &station.id().to_string()])
+        .status()
+        .unwrap()
+        .success());
+    assert!(station.wait().unwrap().success());
+    let file = mission_file(&dir);
+    let buf = std::fs::read(&file).unwrap();
+    assert_eq!(
+        &buf[buf.len() - 8..],
+        ground_station::archive::recover::MAGIC
+    );
+    let summary = mcap::Summary::read(&buf)
+        .unwrap()
+        .expect("an indexed file has a summary");
+    assert!(summary.stats.unwrap().message_count > 50);
+    assert!(!summary.chunk_indexes.is_empty());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigkill_loses_at_most_0_2_s_and_recover_makes_it_whole() {
+    let folder = rig::scratch_dir("gs-archive-kill");
+    let dir = folder.path().to_path_buf();
+    let port = free_port();
+    let mut station = start_demo(&dir, port);
+    drive_demo(port, &dir).await;
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let killed_at = ground_station::archive::unix_ns();
+    assert!(Command::new("kill")
+        .args(["-KILL", &station.id().to_string()])
+        .status()
+        .unwrap()
+        .success());
+    let _ = station.wait();
+    let file = mission_file(&dir);
+    assert!(
+        !ground_station::archive::recover::is_complete(&file).unwrap(),
+        "a killed station cannot finish its file"
+    );
+
+    let out = dir.join("repaired.mcap");
+    let status = Command::new(vibrobot_tests::bins::path("ground-station"))
+        .arg("recover")
+        .arg(&file)
+        .arg("-o")
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(matches!(status.code(), Some(0) | Some(3)), "{status:?}");
+    let topics = read_mcap(&out);
+    let states = &topics["/robots/r1/state"];
+    let last_log_time = states.last().unwrap().0;
+    let lost_s = (killed_at.saturating_sub(last_log_time)) as f64 * 1e-9;
+    eprintln!(
+        "SIGKILL: {} states recovered, the last {lost_s:.2} s before the kill lost",
+        states.len()
+    );
+    // killed_at is taken before the kill, so this can only understate the loss.
+    assert!(lost_s <= 0.2, "lost {lost_s:.2} s");
+    assert!(states.len() > 100);
+
+    // Restarting the station on the same directory repairs the file in place.
+    let port = free_port();
+    let mut again = start_demo(&dir, port);
+    drive_demo(port, &dir).await;
+    assert!(ground_station::archive::recover::is_complete(&file).unwrap());
+    assert!(file.with_extension("mcap.truncated").exists());
+    let _ = Command::new("kill")
+        .args(["-TERM", &again.id().to_string()])
+        .status();
+    let _ = again.wait();
+}
+
+#[test]
+fn recover_reports_nothing_recoverable_with_exit_code_1() {
+    let folder = rig::scratch_dir("gs-archive-garbage");
+    let dir = folder.path().to_path_buf();
+    std::fs::create_dir_all(&dir).unwrap();
+    let junk = dir.join("junk.mcap");
+    std::fs::write(&junk, b"not an mcap file at all").unwrap();
+    let out = Command::new(vibrobot_tests::bins::path("ground-station"))
+        .arg("recover")
+        .arg(&junk)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not an MCAP file"));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_report_matches_the_recorded_data() {
+    let folder = rig::scratch_dir("gs-archive-report");
+    let dir = folder.path().to_path_buf();
+    let archive_dir = dir.clone();
+    let rig = Rig::start_with("t-report", 1, move |o| o.archive_dir = Some(archive_dir)).await;
+    // Another station commands and then dies: the recording station sees the failsafe.
+    let other = rig::TestStation::start(&rig.hub_endpoint, &rig.ns, "gs-b", |_| {}).await;
+    other.wait_online("r1").await;
+    let (status, _) = post(
+        &rig.http,
+        &format!("{}/robots/r1/command", other.base),
+        r#"{"direction":"forward","speed":0.8}"#,
+    )
+    .await;
+    assert_eq!(status, StatusCode::OK);
+    tokio::time::sleep(Duration::from_secs(4)).await;
+    other.kill().await;
+    let deadline = Instant::now() + WAIT;
+    while rig
+        .station
+        .handle
+        .fleet
+        .get("r1")
+        .and_then(|r| r.state)
+        .is_none_or(|s| s.mode != proto::Mode::Failsafe)
+    {
+        assert!(Instant::now() < deadline, "no failsafe");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let (_, stopped) = post(&rig.http, &rig.url("/missions/current/stop"), "").await;
+    let file = dir.join(stopped["name"].as_str().unwrap());
+
+    let png = dir.join("mission.png");
+    let out = Command::new(vibrobot_tests::bins::path("ground-station"))
+        .arg("report")
+        .arg(&file)
+        .arg("--json")
+        .arg("--plot")
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let r = &report["robots"][0];
+    assert_eq!(r["robot_id"], "r1");
+
+    // The same figures, straight from the file.
+    let topics = read_mcap(&file);
+    let states: Vec<State> = topics["/robots/r1/state"]
+        .iter()
+        .map(|(_, _, j)| serde_json::from_value(j.clone()).unwrap())
+        .collect();
+    let (first, last) = (&states[0], states.last().unwrap());
+    let close = |key: &str, expected: f64| {
+        let got = r[key].as_f64().unwrap();
+        assert!(
+            (got - expected).abs() <= 1e-9 * expected.abs().max(1.0),
+            "{key}: {got} vs {expected}"
+        );
+    };
+    assert_eq!(r["states"].as_u64().unwrap(), states.len() as u64);
+    close("distance_m", last.odometry_m - first.odometry_m);
+    close("duration_s", (last.t_ns - first.t_ns) as f64 * 1e-9);
+    close(
+        "max_speed_m_s",
+        states
+            .iter()
+            .map(|s| s.chassis_velocity_m_s.abs())
+            .fold(0.0, f64::max),
+    );
+    close(
+        "peak_transmitted_force_n",
+        states
+            .iter()
+            .map(|s| s.transmitted_force_n)
+            .fold(0.0, f64::max),
+    );
+    assert!(r["distance_m"].as_f64().unwrap() > 0.3);
+    assert!(r["mean_drive_freq_hz"].as_f64().unwrap() > 10.0);
+    assert!(
+        r["mean_natural_freq_hz"].as_f64().unwrap()
+            > r["mean_drive_freq_hz"].as_f64().unwrap() * 0.9
+    );
+    assert_eq!(r["failsafe_events"], 1, "{r}");
+    assert_eq!(r["fault_events"], 0);
+    assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
+}

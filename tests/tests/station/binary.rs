@@ -1,0 +1,649 @@
+//! The `ground-station` program as a new user runs it.
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+use vibrobot_tests::free_port;
+use vibrobot_tests::process::{free_ports, wait_for_child_port, Reaped};
+use vibrobot_tests::station::{get_as, post_as, scratch_dir};
+
+fn station() -> Command {
+    Command::new(vibrobot_tests::bins::path("ground-station"))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn demo_starts_serves_drives_and_stops_cleanly() {
+    let scratch = scratch_dir("gs-demo");
+    let dir = scratch.path().join("missions");
+    let port = free_port();
+    let mut child = station()
+        .args([
+            "demo",
+            "--robots",
+            "2",
+            "--bind",
+            &format!("127.0.0.1:{port}"),
+        ])
+        .arg("--archive-dir")
+        .arg(&dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let base = format!("http://127.0.0.1:{port}/api/v1");
+    let http = reqwest::Client::new();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let token = loop {
+        if let Ok(token) = std::fs::read_to_string(dir.join(".token")) {
+            if http.get(format!("{base}/health")).send().await.is_ok() {
+                break token.trim().to_owned();
+            }
+        }
+        assert!(Instant::now() < deadline, "demo never came up");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(dir.join(".token"))
+            .unwrap()
+            .permissions()
+            .mode();
+        assert_eq!(mode & 0o777, 0o600);
+    }
+    // Both robots appear.
+    let robots = loop {
+        let (_, robots) = get_as(&http, &format!("{base}/robots"), &token).await;
+        if robots
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|r| r["online"] == true)
+            .count()
+            == 2
+        {
+            break robots;
+        }
+        assert!(Instant::now() < deadline, "robots never online: {robots}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert_eq!(robots[0]["id"], "r1");
+    let (_, ack) = post_as(
+        &http,
+        &format!("{base}/robots/r2/command"),
+        &token,
+        r#"{"direction":"forward","speed":0.7}"#,
+    )
+    .await;
+    assert_eq!(ack["result"], "accepted", "{ack}");
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let (_, robot) = get_as(&http, &format!("{base}/robots/r2"), &token).await;
+    assert!(
+        robot["state"]["odometry_m"].as_f64().unwrap() > 0.05,
+        "{robot}"
+    );
+
+    assert!(Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap()
+        .success());
+    let exit = child.wait().unwrap();
+    assert!(exit.success(), "{exit:?}");
+    let mut stdout = String::new();
+    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut stdout).unwrap();
+    assert!(
+        stdout.contains(".token") && stdout.contains("curl"),
+        "{stdout}"
+    );
+}
+
+#[test]
+fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
+    let port = free_port().to_string();
+    let public = format!("0.0.0.0:{port}");
+    let cases: [(&[&str], &str); 19] = [
+        (
+            &["serve", "--split-duration-s", "1e300"],
+            "--split-duration-s",
+        ),
+        (&["serve", "--split-size-mb", "1e300"], "--split-size-mb"),
+        (
+            &["replay", "--start-offset-s", "1e300", "no-such.mcap"],
+            "--start-offset-s",
+        ),
+        (
+            &[
+                "serve",
+                "--token-file",
+                "/etc/hostname",
+                "--archive-dir",
+                "/proc/vibrobot-missions",
+            ],
+            "--archive-dir",
+        ),
+        (&["serve", "--bind", &public], "--token-file"),
+        (
+            &["serve", "--token-file", "/nonexistent/token"],
+            "/nonexistent/token",
+        ),
+        (&["demo", "--robots", "0"], "--robots"),
+        (&["serve", "--namespace", "a b"], "namespace"),
+        (&["replay", "no-such-mission.mcap"], "cannot read"),
+        (
+            &[
+                "serve",
+                "--tls-cert",
+                "/nonexistent.pem",
+                "--tls-key",
+                "/nonexistent.pem",
+            ],
+            "/nonexistent.pem",
+        ),
+        (&["serve", "--tls-cert", "/etc/hostname"], "--tls-key"),
+        (
+            &[
+                "serve",
+                "--tls-cert",
+                "/etc/hostname",
+                "--tls-key",
+                "/etc/hostname",
+            ],
+            "no PEM certificate",
+        ),
+        (&["serve", "--allow-origin", "evil"], "--allow-origin"),
+        (
+            &["serve", "--zenoh-tls-cert", "/etc/hostname"],
+            "go together",
+        ),
+        (
+            &[
+                "serve",
+                "--zenoh-user",
+                "station",
+                "--zenoh-password-file",
+                "/nonexistent",
+            ],
+            "/nonexistent",
+        ),
+        (&["router", "--mode", "peer"], "router mode"),
+        (&["serve", "--acl", "/etc/hostname"], "--mode router"),
+        (
+            &["router", "--listen", "tls/127.0.0.1:1"],
+            "needs --zenoh-tls-cert",
+        ),
+        (&["router", "--acl", "/nonexistent-acl.toml"], "cannot read"),
+    ];
+    for (args, needle) in cases {
+        let out = station().args(args).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: {stderr}");
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+    }
+    // Refused input leaves nothing behind: no archive folder, no token file.
+    let scratch = scratch_dir("gs-untouched");
+    let untouched = scratch.path().join("missions");
+    for bad in [["--namespace", "a b"], ["--allow-origin", "evil"]] {
+        let out = station()
+            .arg("serve")
+            .args(bad)
+            .arg("--archive-dir")
+            .arg(&untouched)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2));
+        assert!(
+            !untouched.exists(),
+            "{bad:?} created {}",
+            untouched.display()
+        );
+    }
+    // An archive "folder" that is a file is named as such, not as ".token: File exists".
+    let file = scratch.path().join("a-file");
+    std::fs::write(&file, "x").unwrap();
+    let out = station()
+        .arg("serve")
+        .arg("--archive-dir")
+        .arg(&file)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("is not a directory"), "{stderr}");
+    let same = scratch.path().join("same-token");
+    std::fs::write(&same, "one-token-for-everyone-0123\n").unwrap();
+    let out = station()
+        .arg("serve")
+        .arg("--token-file")
+        .arg(&same)
+        .arg("--viewer-token-file")
+        .arg(&same)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("different one"), "{stderr}");
+    let out = station().arg("--frobnicate").output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    for flag in ["--help", "--version"] {
+        assert!(station().arg(flag).output().unwrap().status.success());
+    }
+}
+
+fn write_file(dir: &std::path::Path, name: &str, text: &str) -> std::path::PathBuf {
+    let path = dir.join(name);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// Client-mode flags that log in to the router at `endpoint` as `user`.
+fn login_args(
+    endpoint: &str,
+    user: &str,
+    password_file: std::path::PathBuf,
+) -> fleet_link::ZenohArgs {
+    fleet_link::ZenohArgs {
+        mode: Some(fleet_link::ZenohMode::Client),
+        connect: vec![endpoint.to_owned()],
+        no_multicast_scouting: true,
+        zenoh_user: Some(user.into()),
+        zenoh_password_file: Some(password_file),
+        ..Default::default()
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_site_router_with_logins_and_an_acl_carries_commands() {
+    let scratch = scratch_dir("gs-site");
+    let dir = scratch.path();
+    let file = |name: &str, text: &str| write_file(dir, name, text);
+    let users = file("users.txt", "station:station-pw\nrobot-r1:r1-pw\n");
+    let acl = file(
+        "fleet-acl.toml",
+        "stations = [\"station\"]\n[robots]\nr1 = \"robot-r1\"\n",
+    );
+    let station_password = file("station.password", "station-pw\n");
+    let token = file("token", SITE_TOKEN);
+
+    // What zenohd would be given: the printed section is valid Zenoh configuration.
+    let printed = station().arg("acl").arg(&acl).output().unwrap();
+    assert!(printed.status.success());
+    let section: serde_json::Value = serde_json::from_slice(&printed.stdout).unwrap();
+    let mut config = zenoh::Config::default();
+    config
+        .insert_json5("access_control", &section["access_control"].to_string())
+        .unwrap();
+
+    let router_port = free_port();
+    let router_endpoint = format!("tcp/127.0.0.1:{router_port}");
+    // The router's flags from a config file whose paths are relative to it; the fleet
+    // file names no namespace, so the router's applies.
+    let router_config = file(
+        "router.toml",
+        &format!(
+            "listen = [\"{router_endpoint}\"]\nno_multicast_scouting = true\nnamespace = \"site\"\nzenoh_users_file = \"users.txt\"\nacl = \"fleet-acl.toml\"\n"
+        ),
+    );
+    assert!(users.exists() && acl.exists());
+    let mut router = Reaped(
+        station()
+            .arg("router")
+            .arg("--config")
+            .arg(&router_config)
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let deadline = Instant::now() + Duration::from_secs(20);
+    wait_for_child_port(&mut router.0, router_port).unwrap_or_else(|e| panic!("the router {e}"));
+    let agent = logged_in_agent(&router_endpoint, file("r1.password", "r1-pw"), "site").await;
+    // The same login with a wrong password is turned away.
+    let wrong = login_args(
+        &router_endpoint,
+        "robot-r1",
+        file("wrong.password", "guess"),
+    );
+    assert!(zenoh::open(wrong.to_config().unwrap()).await.is_err());
+
+    let http_port = free_port();
+    let _station = Reaped(
+        station()
+            .args(["serve", "--bind", &format!("127.0.0.1:{http_port}")])
+            .args(["--mode", "client", "--connect", &router_endpoint])
+            .args(["--no-multicast-scouting", "--namespace", "site"])
+            .args(["--zenoh-user", "station", "--zenoh-password-file"])
+            .arg(&station_password)
+            .arg("--token-file")
+            .arg(&token)
+            .arg("--archive-dir")
+            .arg(dir.join("missions"))
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    drive_r1_through(http_port, &agent, deadline).await;
+    agent.stop().await;
+}
+
+/// Waits for r1 at the station on `http_port`, commands it over REST and sees it drive.
+async fn drive_r1_through(
+    http_port: u16,
+    agent: &robot_agent::sim_agent::SimAgent,
+    deadline: Instant,
+) {
+    let base = format!("http://127.0.0.1:{http_port}/api/v1");
+    let http = reqwest::Client::new();
+    // The station may still be starting: connection errors count as "not yet".
+    let online = loop {
+        let response = http
+            .get(format!("{base}/robots/r1"))
+            .bearer_auth(SITE_TOKEN)
+            .send()
+            .await;
+        if let Ok(response) = response {
+            let robot: serde_json::Value = response.json().await.unwrap_or_default();
+            if robot["online"] == true && !robot["state"].is_null() {
+                break robot;
+            }
+        }
+        assert!(
+            Instant::now() < deadline,
+            "r1's telemetry never reached the station"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert_eq!(online["state"]["backend"], "sim");
+    let (_, ack) = post_as(
+        &http,
+        &format!("{base}/robots/r1/command"),
+        SITE_TOKEN,
+        r#"{"direction":"forward","speed":0.7}"#,
+    )
+    .await;
+    assert_eq!(ack["result"], "accepted", "{ack}");
+    while agent.sim.lock().rotor_setpoint_hz() < 5.0 {
+        assert!(Instant::now() < deadline, "r1 never drove");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+const SITE_TOKEN: &str = "site-token-0123456789abcdef";
+
+/// A robot agent in this process, logged in to the router at `endpoint`.
+async fn logged_in_agent(
+    endpoint: &str,
+    password_file: std::path::PathBuf,
+    namespace: &str,
+) -> robot_agent::sim_agent::SimAgent {
+    let args = login_args(endpoint, "robot-r1", password_file);
+    // The router's port may open a moment before it takes logins.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let session = loop {
+        match zenoh::open(args.to_config().unwrap()).await {
+            Ok(session) => break session,
+            Err(e) if Instant::now() < deadline => {
+                eprintln!("login to {endpoint} failed, retrying: {e}");
+                tokio::time::sleep(Duration::from_millis(200)).await;
+            }
+            Err(e) => panic!("cannot log in to {endpoint}: {e}"),
+        }
+    };
+    robot_agent::sim_agent::SimAgent::spawn_on(
+        session,
+        namespace,
+        "r1",
+        sim_backend::SimConfig::default(),
+    )
+    .unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_station_can_be_the_sites_router_and_enforce_the_acl() {
+    let scratch = scratch_dir("gs-own-router");
+    let dir = scratch.path();
+    let file = |name: &str, text: &str| write_file(dir, name, text);
+    let users = file("users.txt", "robot-r1:r1-pw\nrobot-r2:r2-pw\n");
+    let acl = file(
+        "fleet-acl.toml",
+        "[robots]\nr1 = \"robot-r1\"\nr2 = \"robot-r2\"\n",
+    );
+    let token = file("token", SITE_TOKEN);
+    let zenoh_port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{zenoh_port}");
+    let http_port = free_port();
+    let mut own_router = Reaped(
+        station()
+            .args(["serve", "--bind", &format!("127.0.0.1:{http_port}")])
+            .args([
+                "--mode",
+                "router",
+                "--listen",
+                &endpoint,
+                "--no-multicast-scouting",
+            ])
+            .arg("--zenoh-users-file")
+            .arg(&users)
+            .arg("--acl")
+            .arg(&acl)
+            .arg("--token-file")
+            .arg(&token)
+            .arg("--archive-dir")
+            .arg(dir.join("missions"))
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let deadline = Instant::now() + Duration::from_secs(20);
+    wait_for_child_port(&mut own_router.0, zenoh_port)
+        .unwrap_or_else(|e| panic!("the station's router {e}"));
+    let agent = logged_in_agent(&endpoint, file("r1.password", "r1-pw"), "vibrobot").await;
+    drive_r1_through(http_port, &agent, deadline).await;
+    // Another robot's identity, on the station's router, cannot command r1.
+    let args = login_args(&endpoint, "robot-r2", file("r2.password", "r2-pw"));
+    let impostor = zenoh::open(args.to_config().unwrap()).await.unwrap();
+    let stop = proto::Command {
+        command_id: 7,
+        station_id: "impostor".into(),
+        kind: proto::CommandKind::Stop,
+        sent_unix_ns: 0,
+    };
+    let replies = impostor
+        .get(proto::keys::robot_command("vibrobot", "r1"))
+        .payload(proto::encode(&stop).unwrap())
+        .timeout(Duration::from_millis(500))
+        .await
+        .unwrap();
+    assert!(
+        replies.recv_async().await.is_err(),
+        "r1 took robot-r2's stop"
+    );
+    assert!(
+        agent.sim.lock().rotor_setpoint_hz() > 5.0,
+        "r1 was stopped by robot-r2"
+    );
+    impostor.close().await.unwrap();
+    agent.stop().await;
+}
+
+/// The TOML examples of `docs/deployment.md`, found by a line each contains.
+fn deployment_example(marker: &str) -> tempfile::NamedTempFile {
+    let doc = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../docs/deployment.md"
+    ))
+    .unwrap();
+    let block = doc
+        .split("```toml\n")
+        .skip(1)
+        .filter_map(|rest| rest.split("```").next())
+        .find(|block| block.contains(marker))
+        .unwrap_or_else(|| panic!("no TOML example with {marker:?}"));
+    let file = tempfile::Builder::new()
+        .prefix("deployment-")
+        .suffix(".toml")
+        .tempfile()
+        .unwrap();
+    std::fs::write(file.path(), block).unwrap();
+    file
+}
+
+#[test]
+fn the_deployment_guide_examples_are_understood() {
+    let acl = deployment_example("identify_by");
+    let out = station().arg("acl").arg(acl.path()).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let printed: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(printed["access_control"]["default_permission"], "deny");
+    // Every key of the station's example is known: it gets as far as the missing files.
+    let serve = deployment_example("archive_dir");
+    let out = station()
+        .arg("serve")
+        .arg("--config")
+        .arg(serve.path())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("/etc/vibrobot/"), "{stderr}");
+}
+
+#[test]
+fn a_second_station_under_the_same_id_exits_at_once_and_leaves_no_mission() {
+    let scratch = scratch_dir("gs-dup-id");
+    let serve = |http_port: u16, archive: &str, zenoh: [&str; 2]| {
+        let mut command = station();
+        command
+            .args(["serve", "--station-id", "gs-ops", "--namespace", "t-dup"])
+            .args(["--bind", &format!("127.0.0.1:{http_port}")])
+            .arg("--archive-dir")
+            .arg(scratch.path().join(archive))
+            .args(zenoh)
+            .arg("--no-multicast-scouting")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+        command
+    };
+    // A port found free can be taken (say, as another test's outgoing local port) before
+    // the station binds it: then try other ports.
+    let mut attempts = 0;
+    let (mut first, zenoh_endpoint, second_port) = loop {
+        let [zenoh_port, first_port, second_port] = free_ports();
+        let zenoh_endpoint = format!("tcp/127.0.0.1:{zenoh_port}");
+        let mut first = serve(first_port, "first", ["--listen", &zenoh_endpoint])
+            .spawn()
+            .unwrap();
+        match wait_for_child_port(&mut first, first_port) {
+            Ok(()) => break (first, zenoh_endpoint, second_port),
+            Err(e) if e.contains("in use") && attempts < 3 => attempts += 1,
+            Err(e) => panic!("the first station {e}"),
+        }
+    };
+    let mut second = serve(second_port, "second", ["--connect", &zenoh_endpoint])
+        .spawn()
+        .unwrap();
+    // It gives up by itself; it must not sit there until someone presses Ctrl-C.
+    let deadline = Instant::now() + Duration::from_secs(15);
+    let status = loop {
+        if let Some(status) = second.try_wait().unwrap() {
+            break Some(status);
+        }
+        if Instant::now() > deadline {
+            let _ = second.kill();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let _ = first.kill();
+    let _ = first.wait();
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut second.stderr.take().unwrap(), &mut stderr).unwrap();
+    let status = status.unwrap_or_else(|| panic!("the second gs-ops kept running: {stderr}"));
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("already beats as \"gs-ops\""), "{stderr}");
+    let missions: Vec<_> = std::fs::read_dir(scratch.path().join("second"))
+        .map(|entries| {
+            entries
+                .filter_map(Result::ok)
+                .map(|e| e.file_name())
+                .collect()
+        })
+        .unwrap_or_default();
+    assert!(
+        missions
+            .iter()
+            .all(|name| !name.to_string_lossy().ends_with(".mcap")),
+        "{missions:?}"
+    );
+}
+
+/// 240 silent sockets under a 256-descriptor limit used to leave `accept` failing (too
+/// many open files) and the stop hanging while the robot drove.
+#[cfg(unix)]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn under_a_256_descriptor_limit_silent_sockets_cannot_hold_off_a_stop() {
+    let scratch = scratch_dir("gs-fdlimit");
+    let dir = scratch.path().join("missions");
+    let port = free_port();
+    let program = vibrobot_tests::bins::path("ground-station");
+    let mut child = Reaped(
+        Command::new("sh")
+            .arg("-c")
+            .arg(format!(
+                "ulimit -n 256 && exec '{}' demo --robots 1 --bind 127.0.0.1:{port} --archive-dir '{}'",
+                program.display(),
+                dir.display()
+            ))
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    wait_for_child_port(&mut child.0, port).unwrap();
+    let base = format!("http://127.0.0.1:{port}/api/v1");
+    let token = std::fs::read_to_string(dir.join(".token")).unwrap();
+    let token = token.trim();
+    let http = reqwest::Client::new();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let (_, ack) = post_as(
+            &http,
+            &format!("{base}/robots/r1/command"),
+            token,
+            r#"{"direction":"forward","speed":0.7}"#,
+        )
+        .await;
+        if ack["result"] == "accepted" {
+            break;
+        }
+        assert!(Instant::now() < deadline, "r1 never drove: {ack}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let mut silent = Vec::new();
+    for _ in 0..240 {
+        match tokio::net::TcpStream::connect(("127.0.0.1", port)).await {
+            Ok(socket) => silent.push(socket),
+            Err(e) => panic!("connect failed after {}: {e}", silent.len()),
+        }
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let operator = reqwest::Client::new();
+    let stop = tokio::time::timeout(
+        Duration::from_secs(5),
+        operator
+            .post(format!("{base}/robots/r1/stop"))
+            .bearer_auth(token)
+            .send(),
+    )
+    .await
+    .expect("POST /stop hung behind 240 silent sockets")
+    .unwrap();
+    assert_eq!(stop.status(), reqwest::StatusCode::OK);
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let (_, robot) = get_as(&http, &format!("{base}/robots/r1"), token).await;
+    assert_eq!(robot["state"]["mode"], "idle", "{robot}");
+    drop(silent);
+}

@@ -1,0 +1,407 @@
+//! What an attacker and a clumsy user found (issue "Hardening"), each kept found: silent
+//! sockets, floods, huge numbers, forged ids, rogue answers, tokens in the wrong place,
+//! errors outside the JSON format.
+
+use futures_util::{SinkExt, StreamExt};
+use reqwest::StatusCode;
+use serde_json::Value;
+use std::time::{Duration, Instant};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+use tokio_tungstenite::tungstenite::Message;
+use vibrobot_tests::station::{get, post, Rig, TOKEN, WAIT};
+
+const FORWARD: &str = r#"{"direction":"forward","speed":0.6}"#;
+
+fn addr(rig: &Rig) -> std::net::SocketAddr {
+    rig.station.handle.local_addr
+}
+
+/// One raw HTTP/1.1 request on a fresh connection; the whole answer as text.
+async fn raw_request(rig: &Rig, request: &str) -> String {
+    let mut socket = tokio::net::TcpStream::connect(addr(rig)).await.unwrap();
+    socket.write_all(request.as_bytes()).await.unwrap();
+    let mut answer = Vec::new();
+    tokio::time::timeout(WAIT, socket.read_to_end(&mut answer))
+        .await
+        .expect("no answer")
+        .unwrap();
+    String::from_utf8_lossy(&answer).into_owned()
+}
+
+fn json_body(answer: &str) -> Value {
+    let body = answer.split("\r\n\r\n").nth(1).unwrap_or_default();
+    serde_json::from_str(body).unwrap_or_else(|e| panic!("not JSON ({e}): {answer}"))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn silent_sockets_cannot_lock_the_operator_out() {
+    let rig = Rig::start_with("t-hard-exhaust", 1, |o| o.http.max_connections = 16).await;
+    let (status, _) = post(&rig.http, &rig.url("/robots/r1/command"), FORWARD).await;
+    assert_eq!(status, StatusCode::OK);
+    // Far more silent sockets than the cap: each holds a connection, says nothing.
+    let mut silent = Vec::new();
+    for _ in 0..64 {
+        silent.push(tokio::net::TcpStream::connect(addr(&rig)).await.unwrap());
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    // A fresh client (a new connection) still gets its stop through, quickly.
+    let operator = reqwest::Client::new();
+    let started = Instant::now();
+    let stop = tokio::time::timeout(
+        Duration::from_secs(5),
+        operator
+            .post(rig.url("/robots/r1/stop"))
+            .bearer_auth(TOKEN)
+            .send(),
+    )
+    .await
+    .expect("the stop hung behind silent sockets")
+    .unwrap();
+    assert_eq!(stop.status(), StatusCode::OK);
+    eprintln!("stop answered in {} ms", started.elapsed().as_millis());
+    drop(silent);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_socket_that_never_sends_its_headers_is_closed() {
+    let rig = Rig::start_with("t-hard-slow", 0, |o| {
+        o.http.header_read_timeout = Duration::from_millis(300);
+        o.http.idle_timeout = Duration::from_secs(2);
+    })
+    .await;
+    let mut slow = tokio::net::TcpStream::connect(addr(&rig)).await.unwrap();
+    slow.write_all(b"GET /api/v1/health HTTP/1.1\r\nHost: x\r\n")
+        .await
+        .unwrap();
+    let mut rest = Vec::new();
+    let closed = tokio::time::timeout(Duration::from_secs(5), slow.read_to_end(&mut rest)).await;
+    assert!(closed.is_ok(), "a half-sent request kept its socket open");
+    // A keep-alive connection that goes quiet is closed after the idle timeout.
+    let mut idle = tokio::net::TcpStream::connect(addr(&rig)).await.unwrap();
+    idle.write_all(b"GET /api/v1/health HTTP/1.1\r\nHost: x\r\n\r\n")
+        .await
+        .unwrap();
+    let mut answer = vec![0u8; 4096];
+    let n = idle.read(&mut answer).await.unwrap();
+    assert!(String::from_utf8_lossy(&answer[..n]).starts_with("HTTP/1.1 200"));
+    let closed = tokio::time::timeout(Duration::from_secs(8), async {
+        loop {
+            if idle.read(&mut answer).await.unwrap_or(0) == 0 {
+                return;
+            }
+        }
+    })
+    .await;
+    assert!(closed.is_ok(), "an idle keep-alive connection stayed open");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_flooding_client_never_blocks_another_clients_commands_or_any_stop() {
+    let rig = Rig::start_with("t-hard-flood", 1, |o| {
+        o.command_burst = 5.0;
+        o.commands_per_s = 0.01;
+    })
+    .await;
+    let flooder = reqwest::Client::new();
+    let command = rig.url("/robots/r1/command");
+    let mut limited = false;
+    for _ in 0..20 {
+        let (status, _) = post(&flooder, &command, FORWARD).await;
+        limited |= status == StatusCode::TOO_MANY_REQUESTS;
+    }
+    assert!(limited, "the flooding connection was never limited");
+    // Same address, another connection: its command and its stop go through.
+    let other = reqwest::Client::new();
+    let (status, body) = post(&other, &command, FORWARD).await;
+    assert_eq!(status, StatusCode::OK, "{body}");
+    let (status, body) = post(&flooder, &rig.url("/robots/r1/stop"), "").await;
+    assert_eq!(status, StatusCode::OK, "the flooder's stop: {body}");
+    let (status, body) = post(&other, &rig.url("/robots/r1/stop"), "").await;
+    assert_eq!(status, StatusCode::OK, "{body}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn websocket_commands_are_limited_per_connection_but_stops_are_not() {
+    let rig = Rig::start_with("t-hard-wsflood", 1, |o| {
+        o.command_burst = 10.0;
+        o.commands_per_s = 0.01;
+    })
+    .await;
+    let url = format!("{}/ws", rig.station.base.replacen("http://", "ws://", 1));
+    let mut request = url.into_client_request().unwrap();
+    request
+        .headers_mut()
+        .insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
+    let (mut socket, _) = tokio_tungstenite::connect_async(request).await.unwrap();
+    let drive = r#"{"type":"command","robot_id":"r1","direction":"forward","speed":0.5}"#;
+    let stop = r#"{"type":"command","robot_id":"r1","direction":"forward","speed":0.0}"#;
+    let plain_stop = r#"{"type":"stop","robot_id":"r1"}"#;
+    for _ in 0..300 {
+        socket.send(Message::Text(drive.into())).await.unwrap();
+    }
+    for _ in 0..4 {
+        socket.send(Message::Text(stop.into())).await.unwrap();
+    }
+    socket.send(Message::Text(plain_stop.into())).await.unwrap();
+    let (mut acks, mut limited) = (0, 0);
+    let deadline = Instant::now() + WAIT;
+    while acks + limited < 305 && Instant::now() < deadline {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let Ok(Some(Ok(Message::Text(text)))) = tokio::time::timeout(left, socket.next()).await
+        else {
+            continue;
+        };
+        let frame: Value = serde_json::from_str(text.as_str()).unwrap();
+        match frame["type"].as_str() {
+            Some("ack") => acks += 1,
+            Some("error") if frame["error"]["code"] == "rate_limited" => limited += 1,
+            _ => {}
+        }
+    }
+    eprintln!("{acks} acks, {limited} refused");
+    assert!(limited >= 250, "only {limited} of 300 commands refused");
+    assert!(acks >= 5, "the stops were not all answered: {acks} acks");
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert_eq!(rig.agents[0].sim.lock().rotor_setpoint_hz(), 0.0);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn huge_replay_offsets_are_422_and_leave_no_replay() {
+    let scratch = vibrobot_tests::station::scratch_dir("hard-replay");
+    let dir = scratch.path().to_owned();
+    let rig = Rig::start_with("t-hard-replay", 1, |o| o.archive_dir = Some(dir)).await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let (status, mission) = post(&rig.http, &rig.url("/missions"), "").await;
+    assert_eq!(status, StatusCode::CREATED, "{mission}");
+    let (_, missions) = get(&rig.http, &rig.url("/missions")).await;
+    let finished = missions
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["recording"] == false)
+        .expect("a finished mission")["name"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    for offset in ["1e300", "-1", "1e16"] {
+        let body = format!(r#"{{"mission":"{finished}","start_offset_s":{offset}}}"#);
+        let (status, body) = post(&rig.http, &rig.url("/replays"), &body).await;
+        assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{offset}: {body}");
+        assert!(body["error"]["message"]
+            .as_str()
+            .unwrap()
+            .starts_with("start_offset_s"));
+    }
+    let (_, replays) = get(&rig.http, &rig.url("/replays")).await;
+    assert_eq!(replays, serde_json::json!([]), "a ghost replay was left");
+    let body = format!(r#"{{"mission":"{finished}","loop":true}}"#);
+    let (status, replay) = post(&rig.http, &rig.url("/replays"), &body).await;
+    assert_eq!(status, StatusCode::CREATED, "{replay}");
+    let seek = rig.url(&format!("/replays/{}/seek", replay["id"]));
+    let (status, body) = post(&rig.http, &seek, r#"{"offset_s":1e300}"#).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{body}");
+    let (status, _) = post(&rig.http, &seek, r#"{"offset_s":0.1}"#).await;
+    assert_eq!(status, StatusCode::OK, "the station survived");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn forged_robot_ids_do_not_enter_the_fleet_and_wildcards_drive_nothing() {
+    let rig = Rig::start("t-hard-forged", 2).await;
+    let forger = &rig.hub;
+    let state = proto::encode(&proto::State::default()).unwrap();
+    for i in 0..200 {
+        forger
+            .put(format!("{}/robots/forged{i}/state", rig.ns), state.clone())
+            .await
+            .unwrap();
+    }
+    let long_id = "x".repeat(200);
+    let _long = forger
+        .liveliness()
+        .declare_token(format!("{}/robots/{long_id}", rig.ns))
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let (_, robots) = get(&rig.http, &rig.url("/robots")).await;
+    let ids: Vec<&str> = robots
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(ids, ["r1", "r2"]);
+    assert!(
+        rig.station.handle.fleet.refused() > 0,
+        "refusals are not counted"
+    );
+    // `*` and `**` are key-expression wildcards: never robot ids.
+    for path in ["/robots/%2A/command", "/robots/%2A%2A/command"] {
+        let (status, body) = post(&rig.http, &rig.url(path), FORWARD).await;
+        assert_eq!(status, StatusCode::NOT_FOUND, "{path}: {body}");
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    for agent in &rig.agents {
+        assert_eq!(
+            agent.sim.lock().rotor_setpoint_hz(),
+            0.0,
+            "{} drove",
+            agent.id
+        );
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn an_answer_that_is_not_the_commands_ack_is_not_a_200() {
+    let rig = Rig::start("t-hard-rogue", 0).await;
+    let rogue = &rig.hub;
+    let _presence = rogue
+        .liveliness()
+        .declare_token(format!("{}/robots/r9", rig.ns))
+        .await
+        .unwrap();
+    let queryable = rogue
+        .declare_queryable(format!("{}/robots/r9/cmd", rig.ns))
+        .await
+        .unwrap();
+    let answering = tokio::spawn(async move {
+        while let Ok(query) = queryable.recv_async().await {
+            let ack = proto::Ack {
+                command_id: 999_999,
+                result: proto::AckResult::Accepted,
+                reason: None,
+            };
+            let _ = query
+                .reply(query.key_expr().clone(), proto::encode(&ack).unwrap())
+                .await;
+        }
+    });
+    rig.station.wait_online("r9").await;
+    let (status, body) = post(&rig.http, &rig.url("/robots/r9/command"), FORWARD).await;
+    assert_eq!(status, StatusCode::GATEWAY_TIMEOUT, "{body}");
+    answering.abort();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn tokens_are_taken_from_the_header_on_rest_routes_in_any_case() {
+    let rig = Rig::start("t-hard-tokens", 1).await;
+    let http = &rig.http;
+    let in_query = http
+        .get(rig.url(&format!("/robots?access_token={TOKEN}")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(in_query.status(), StatusCode::UNAUTHORIZED);
+    let as_protocol = http
+        .post(rig.url("/robots/r1/stop"))
+        .header("upgrade", "websocket")
+        .header("sec-websocket-protocol", format!("vibrobot.bearer.{TOKEN}"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(as_protocol.status(), StatusCode::UNAUTHORIZED);
+    for scheme in ["bearer", "BEARER", "Bearer"] {
+        let answer = http
+            .get(rig.url("/robots"))
+            .header("authorization", format!("{scheme} {TOKEN}"))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(answer.status(), StatusCode::OK, "{scheme}");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn every_error_is_in_the_json_format() {
+    let rig = Rig::start("t-hard-json", 1).await;
+    let auth = format!("Authorization: Bearer {TOKEN}\r\n");
+    let cases = [
+        (
+            format!("DELETE /api/v1/robots HTTP/1.1\r\nHost: x\r\n{auth}Connection: close\r\n\r\n"),
+            "405",
+            "method_not_allowed",
+        ),
+        (
+            format!(
+                "GET /api/v1/robots/{} HTTP/1.1\r\nHost: x\r\n{auth}Connection: close\r\n\r\n",
+                "a".repeat(10_000)
+            ),
+            "414",
+            "uri_too_long",
+        ),
+        (
+            format!(
+                "GET /api/v1/robots HTTP/1.1\r\nHost: x\r\n{auth}X-Pad: {}\r\nConnection: close\r\n\r\n",
+                "p".repeat(20_000)
+            ),
+            "431",
+            "headers_too_large",
+        ),
+        (
+            format!("GET /api/v1/robots/%FF%FE HTTP/1.1\r\nHost: x\r\n{auth}Connection: close\r\n\r\n"),
+            "400",
+            "bad_request",
+        ),
+        (
+            format!("GET /api/v1/ws HTTP/1.1\r\nHost: x\r\n{auth}Connection: close\r\n\r\n"),
+            "4",
+            "",
+        ),
+    ];
+    for (request, status, code) in cases {
+        let answer = raw_request(&rig, &request).await;
+        let line = answer.lines().next().unwrap_or_default().to_owned();
+        assert!(
+            line.starts_with(&format!("HTTP/1.1 {status}")),
+            "{line} for {}",
+            &request[..40]
+        );
+        let body = json_body(&answer);
+        assert!(body["error"]["message"].is_string(), "{answer}");
+        if !code.is_empty() {
+            assert_eq!(body["error"]["code"], code, "{answer}");
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn garbage_on_the_stations_own_heartbeat_key_is_not_a_duplicate_station() {
+    let rig = Rig::start("t-hard-beatgarbage", 0).await;
+    for _ in 0..20 {
+        rig.hub
+            .put(
+                format!("{}/stations/gs-a/heartbeat", rig.ns),
+                vec![0xffu8; 7],
+            )
+            .await
+            .unwrap();
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let (_, network) = get(&rig.http, &rig.url("/network")).await;
+    assert_eq!(network["duplicate_id_heartbeats"], 0, "{network}");
+    assert_eq!(network["ingest_dropped"], 0, "{network}");
+}
+
+#[cfg(unix)]
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_missions_route_never_follows_a_link_out_of_the_archive() {
+    let scratch = vibrobot_tests::station::scratch_dir("hard-symlink");
+    let dir = scratch.path().join("missions");
+    std::fs::create_dir_all(&dir).unwrap();
+    let secret = scratch.path().join("secret.mcap");
+    std::fs::write(&secret, "not for the API").unwrap();
+    std::os::unix::fs::symlink(&secret, dir.join("mission-00000000T000000Z.mcap")).unwrap();
+    let archive = dir.clone();
+    let rig = Rig::start_with("t-hard-symlink", 0, |o| o.archive_dir = Some(archive)).await;
+    let (status, body) = get(
+        &rig.http,
+        &rig.url("/missions/mission-00000000T000000Z.mcap/mcap"),
+    )
+    .await;
+    assert_eq!(status, StatusCode::NOT_FOUND, "{body}");
+    let (_, missions) = get(&rig.http, &rig.url("/missions")).await;
+    assert!(
+        !missions.to_string().contains("mission-00000000T000000Z"),
+        "{missions}"
+    );
+}
