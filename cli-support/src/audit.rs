@@ -227,3 +227,53 @@ pub fn markdown_rows(settings: &[Setting]) -> String {
         })
         .collect()
 }
+
+/// What a program's own test asks: every setting of `command` layered
+/// ([`every_setting`]) and named in `doc`, the interfaces document. The error lists what
+/// is wrong, with the table rows the document should hold.
+pub fn check_program(command: Command, doc: &str) -> Result<Vec<Setting>, String> {
+    let scratch = std::env::temp_dir().join(format!(
+        "vibrobot-audit-{}-{}",
+        command.get_name(),
+        std::process::id()
+    ));
+    std::fs::create_dir_all(&scratch).map_err(|e| format!("{}: {e}", scratch.display()))?;
+    let found = every_setting(command, &scratch);
+    let _ = std::fs::remove_dir_all(&scratch);
+    let settings = found?;
+    let missing = undocumented(&settings, doc);
+    if missing.is_empty() {
+        Ok(settings)
+    } else {
+        Err(format!(
+            "docs/interfaces.md does not name {missing:?}; the rows:\n{}",
+            markdown_rows(&settings)
+        ))
+    }
+}
+
+/// Runs `program` with `args` and the extra variables `env`: a program's own tests.
+pub fn run(
+    program: &Path,
+    args: &[&str],
+    env: &[(&str, &str)],
+) -> std::io::Result<std::process::Output> {
+    let mut command = std::process::Command::new(program);
+    command.args(args);
+    for (name, value) in env {
+        command.env(name, value);
+    }
+    command.output()
+}
+
+/// The stderr of a run that must have failed as bad input: exit code 2, one line.
+pub fn one_line_error(output: &std::process::Output) -> Result<String, String> {
+    let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
+    if output.status.code() != Some(2) {
+        return Err(format!("exit {:?}, not 2: {stderr}", output.status.code()));
+    }
+    match stderr.trim_end().lines().count() {
+        1 => Ok(stderr),
+        _ => Err(format!("not one line: {stderr}")),
+    }
+}

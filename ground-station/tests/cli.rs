@@ -2,22 +2,12 @@
 //! program's end-to-end tests live in the workspace's `tests` crate).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::process::{Command, Output};
+use cli_support::audit::{one_line_error, run};
+use std::path::Path;
+use std::process::Output;
 
 fn station(args: &[&str], env: &[(&str, &str)]) -> Output {
-    let mut command = Command::new(env!("CARGO_BIN_EXE_ground-station"));
-    command.args(args);
-    for (name, value) in env {
-        command.env(name, value);
-    }
-    command.output().unwrap()
-}
-
-fn one_line_error(output: &Output) -> String {
-    assert_eq!(output.status.code(), Some(2), "{output:?}");
-    let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
-    assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
-    stderr
+    run(Path::new(env!("CARGO_BIN_EXE_ground-station")), args, env).unwrap()
 }
 
 #[test]
@@ -27,13 +17,13 @@ fn a_variable_beats_the_file_and_a_flag_beats_both() {
     // Each layer gives an invalid split duration of its own: the error says which won.
     std::fs::write(&file, "[serve]\nsplit_duration_s = -1\n").unwrap();
     let config = file.to_str().unwrap();
-    let from_file = one_line_error(&station(&["serve", "--config", config], &[]));
+    let from_file = one_line_error(&station(&["serve", "--config", config], &[])).unwrap();
     assert!(from_file.contains("got -1"), "{from_file}");
     let env = [("VIBROBOT_SPLIT_DURATION_S", "-2")];
-    let from_env = one_line_error(&station(&["serve", "--config", config], &env));
+    let from_env = one_line_error(&station(&["serve", "--config", config], &env)).unwrap();
     assert!(from_env.contains("got -2"), "{from_env}");
     let args = ["serve", "--config", config, "--split-duration-s=-3"];
-    let from_flag = one_line_error(&station(&args, &env));
+    let from_flag = one_line_error(&station(&args, &env)).unwrap();
     assert!(from_flag.contains("got -3"), "{from_flag}");
 }
 
@@ -45,7 +35,8 @@ fn a_bad_value_in_the_file_names_the_key_and_its_line() {
     let stderr = one_line_error(&station(
         &["serve", "--config", file.to_str().unwrap()],
         &[],
-    ));
+    ))
+    .unwrap();
     assert!(
         stderr.contains("line 2") && stderr.contains("`bind`"),
         "{stderr}"
@@ -60,7 +51,8 @@ fn a_key_another_command_owns_is_unknown_here() {
     let stderr = one_line_error(&station(
         &["router", "--config", file.to_str().unwrap()],
         &[],
-    ));
+    ))
+    .unwrap();
     assert!(stderr.contains("unknown key `bind`"), "{stderr}");
     assert!(stderr.contains("ground-station router"), "{stderr}");
 }

@@ -200,16 +200,10 @@ mod tests {
     /// The only test of this program's own binary: it sets process environment variables.
     #[test]
     fn every_flag_is_a_config_key_and_a_variable_and_documented() {
-        let scratch = tempfile::tempdir().unwrap();
-        let settings = cli_support::audit::every_setting(super::Cli::command(), scratch.path())
-            .unwrap_or_else(|e| panic!("{e}"));
-        assert!(!settings.is_empty());
         let doc = include_str!("../../docs/interfaces.md");
-        let missing = cli_support::audit::undocumented(&settings, doc);
-        assert!(
-            missing.is_empty(),
-            "docs/interfaces.md does not name {missing:?}; its rows:\n{}",
-            cli_support::audit::markdown_rows(&settings)
-        );
+        match cli_support::audit::check_program(super::Cli::command(), doc) {
+            Ok(settings) => assert!(!settings.is_empty()),
+            Err(problem) => panic!("{problem}"),
+        }
     }
 }
