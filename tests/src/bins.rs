@@ -21,7 +21,7 @@ pub fn path(name: &str) -> PathBuf {
     let program = profile_dir.join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
     assert!(
         program.is_file(),
-        "{} is not built: run `cargo test --workspace` (or `cargo build --bins`) first",
+        "{} is not built: run `cargo test --workspace` first (benches: `cargo build --release --bins`)",
         program.display()
     );
     program
