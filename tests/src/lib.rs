@@ -32,3 +32,20 @@ pub fn free_port() -> u16 {
         .unwrap()
         .port()
 }
+
+/// The TOML example of `docs/deployment.md` that contains `marker`: the guide's files
+/// are tested as users will copy them.
+#[allow(clippy::expect_used)]
+pub fn deployment_example(marker: &str) -> String {
+    let doc = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../docs/deployment.md"
+    ))
+    .expect("docs/deployment.md");
+    doc.split("```toml\n")
+        .skip(1)
+        .filter_map(|rest| rest.split("```").next())
+        .find(|block| block.contains(marker))
+        .unwrap_or_else(|| panic!("no TOML example with {marker:?} in docs/deployment.md"))
+        .to_owned()
+}

@@ -256,17 +256,7 @@ async fn the_agent_logs_in_to_a_site_router_as_a_client() {
 
 #[test]
 fn the_deployment_guide_agent_config_is_understood() {
-    let doc = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../docs/deployment.md"
-    ))
-    .unwrap();
-    let block = doc
-        .split("```toml\n")
-        .skip(1)
-        .filter_map(|rest| rest.split("```").next())
-        .find(|block| block.contains("backend = \"serial\""))
-        .expect("the guide's agent.toml");
+    let block = vibrobot_tests::deployment_example("backend = \"serial\"");
     let scratch = scratch_dir("agent-guide");
     let path = scratch.path().join("agent.toml");
     std::fs::write(&path, block).unwrap();

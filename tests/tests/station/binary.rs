@@ -467,17 +467,7 @@ async fn a_station_can_be_the_sites_router_and_enforce_the_acl() {
 
 /// The TOML examples of `docs/deployment.md`, found by a line each contains.
 fn deployment_example(marker: &str) -> tempfile::NamedTempFile {
-    let doc = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../docs/deployment.md"
-    ))
-    .unwrap();
-    let block = doc
-        .split("```toml\n")
-        .skip(1)
-        .filter_map(|rest| rest.split("```").next())
-        .find(|block| block.contains(marker))
-        .unwrap_or_else(|| panic!("no TOML example with {marker:?}"));
+    let block = vibrobot_tests::deployment_example(marker);
     let file = tempfile::Builder::new()
         .prefix("deployment-")
         .suffix(".toml")
