@@ -1,10 +1,12 @@
 //! What the station knows of each robot: presence (liveliness), the latest state, recent
 //! events; and the live feed of frames that WebSocket clients follow.
 
+use bytes::Bytes;
 use proto::{Event, State};
 use serde::Serialize;
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
 use tokio::sync::broadcast;
 
 /// Events kept per robot for `GET /robots/{id}/events`.
@@ -26,11 +28,28 @@ pub struct RobotView {
     pub state: Option<State>,
 }
 
+/// How long a replayed robot stays visible to live viewers after its last state.
+pub const REPLAY_LINGER: Duration = Duration::from_secs(2);
+
+/// What a frame of the live feed carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum FrameKind {
+    State,
+    Event,
+}
+
 /// One message of the live feed, serialised once for every client.
 #[derive(Debug, Clone)]
 pub struct Frame {
     pub robot_id: Arc<str>,
+    pub kind: FrameKind,
+    /// The robot's time of the message, ns.
+    pub time_ns: u64,
+    /// The `/ws` frame: `{"type", "robot_id", ...fields}`.
     pub json: Arc<str>,
+    /// The message alone, as Foxglove clients get it: the state's JSON, or the event
+    /// as a `foxglove.Log`.
+    pub payload: Bytes,
 }
 
 #[derive(Debug, Default)]
@@ -41,6 +60,7 @@ struct Robot {
     state: Option<State>,
     events: VecDeque<Event>,
     states_received: u64,
+    last_state_at: Option<Instant>,
 }
 
 /// The fleet registry. Cheap to share; every method takes `&self`.
@@ -151,15 +171,19 @@ impl Fleet {
 
     /// Takes a state of a known robot; false (and nothing kept) for an unknown id.
     pub fn update_state(&self, robot_id: &str, state: State) -> bool {
-        let frame = frame_json("state", robot_id, &state);
+        let time_ns = state.t_ns;
+        let payload = serde_json::to_vec(&state).ok();
         let known = self
             .with_known(robot_id, |robot| {
                 robot.state = Some(state);
                 robot.states_received += 1;
+                robot.last_state_at = Some(Instant::now());
             })
             .is_some();
-        if known {
-            self.broadcast(robot_id, frame);
+        if let (true, Some(payload)) = (known, payload) {
+            // The /ws frame is the state's own JSON with two fields put in front.
+            let json = frame_around("state", robot_id, &payload);
+            self.broadcast(robot_id, FrameKind::State, time_ns, json, payload);
         }
         known
     }
@@ -168,7 +192,11 @@ impl Fleet {
     /// false for an unknown id.
     pub fn push_event(&self, robot_id: &str, mut event: Event) -> bool {
         truncate_message(&mut event.message);
-        let frame = frame_json("event", robot_id, &event);
+        let frame = serde_json::to_vec(&event).ok().map(|own| {
+            let log = crate::archive::schema::event_as_log(robot_id, &event, event.t_ns);
+            (frame_around("event", robot_id, &own), log.to_string())
+        });
+        let time_ns = event.t_ns;
         let known = self
             .with_known(robot_id, |robot| {
                 if robot.events.len() == RECENT_EVENTS {
@@ -177,20 +205,44 @@ impl Fleet {
                 robot.events.push_back(event);
             })
             .is_some();
-        if known {
-            self.broadcast(robot_id, frame);
+        if let (true, Some((json, log))) = (known, frame) {
+            self.broadcast(robot_id, FrameKind::Event, time_ns, json, log.into_bytes());
         }
         known
     }
 
-    fn broadcast(&self, robot_id: &str, json: Option<String>) {
-        if let Some(json) = json {
-            // No subscriber is not an error: nobody is watching.
-            let _ = self.feed.send(Frame {
-                robot_id: robot_id.into(),
-                json: json.into(),
-            });
-        }
+    fn broadcast(
+        &self,
+        robot_id: &str,
+        kind: FrameKind,
+        time_ns: u64,
+        json: String,
+        payload: Vec<u8>,
+    ) {
+        // No subscriber is not an error: nobody is watching.
+        let _ = self.feed.send(Frame {
+            robot_id: robot_id.into(),
+            kind,
+            time_ns,
+            json: json.into(),
+            payload: payload.into(),
+        });
+    }
+
+    /// The robots live viewers should see now, sorted: those online, and replayed ones
+    /// that sent a state in the last [`REPLAY_LINGER`].
+    pub fn visible(&self) -> Vec<String> {
+        let now = Instant::now();
+        self.robots()
+            .iter()
+            .filter(|(id, r)| {
+                r.online
+                    || (id.starts_with(proto::keys::REPLAY_PREFIX)
+                        && r.last_state_at
+                            .is_some_and(|at| now.duration_since(at) < REPLAY_LINGER))
+            })
+            .map(|(id, _)| id.clone())
+            .collect()
     }
 
     /// Every robot ever seen, sorted by id.
@@ -246,15 +298,19 @@ pub fn truncate_message(message: &mut String) {
     }
 }
 
-/// `{"type": kind, "robot_id": id, ...fields of value}`.
-fn frame_json<T: Serialize>(kind: &str, robot_id: &str, value: &T) -> Option<String> {
-    let mut object = match serde_json::to_value(value).ok()? {
-        serde_json::Value::Object(map) => map,
-        _ => return None,
+/// `{"type": kind, "robot_id": id, ...fields of own}`, where `own` is a JSON object.
+fn frame_around(kind: &str, robot_id: &str, own: &[u8]) -> String {
+    let fields = std::str::from_utf8(own)
+        .ok()
+        .and_then(|text| text.strip_prefix('{'))
+        .unwrap_or("}");
+    let id = serde_json::Value::from(robot_id);
+    let separator = if fields.trim_start().starts_with('}') {
+        ""
+    } else {
+        ","
     };
-    object.insert("type".into(), kind.into());
-    object.insert("robot_id".into(), robot_id.into());
-    serde_json::to_string(&object).ok()
+    format!("{{\"type\":\"{kind}\",\"robot_id\":{id}{separator}{fields}")
 }
 
 #[cfg(test)]

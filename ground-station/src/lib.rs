@@ -9,6 +9,7 @@
 pub mod api;
 pub mod archive;
 pub mod fleet;
+pub mod foxglove;
 pub mod http_server;
 pub mod ingest;
 pub mod link;

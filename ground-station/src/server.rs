@@ -130,6 +130,7 @@ pub async fn run(
         archive: archive.clone(),
         replays: Arc::default(),
         allowed_origins: options.allowed_origins.clone().into(),
+        foxglove: Arc::new(crate::foxglove::Hub::new(&options.station_id)),
     };
     let local_addr = listener.local_addr()?;
     let scheme = if options.tls.is_some() {

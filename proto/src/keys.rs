@@ -47,6 +47,14 @@ pub fn replay_namespace(ns: &str) -> String {
     format!("{ns}/replay")
 }
 
+/// What a station calls a robot it replays from a mission: `replay.{id}` (interfaces §4).
+pub const REPLAY_PREFIX: &str = "replay.";
+
+/// The station's id for replayed robot `robot_id`.
+pub fn replayed_robot_id(robot_id: &str) -> String {
+    format!("{REPLAY_PREFIX}{robot_id}")
+}
+
 /// `NS/stations/{sid}/heartbeat`: a ground station's 10 Hz heartbeat.
 pub fn station_heartbeat(ns: &str, station_id: &str) -> String {
     format!("{ns}/stations/{station_id}/heartbeat")

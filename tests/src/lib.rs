@@ -12,6 +12,7 @@
 
 pub mod agent;
 pub mod bins;
+pub mod foxglove;
 pub mod pki;
 pub mod process;
 pub mod relay;

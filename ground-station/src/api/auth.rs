@@ -83,7 +83,9 @@ fn is_websocket_handshake(request: &Request) -> bool {
         .get(header::UPGRADE)
         .and_then(|v| v.to_str().ok())
         .is_some_and(|v| v.eq_ignore_ascii_case("websocket"));
-    upgrade && request.method() == Method::GET && request.uri().path().ends_with("/ws")
+    let path = request.uri().path();
+    let socket_route = path.ends_with("/ws") || path.ends_with("/foxglove");
+    upgrade && request.method() == Method::GET && socket_route
 }
 
 /// The token of an `Authorization` header whose scheme is `Bearer`, in any case

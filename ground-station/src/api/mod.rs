@@ -1,11 +1,11 @@
 //! The REST and WebSocket API (interfaces §4), base `/api/v1`.
 
-mod auth;
-mod error;
+pub(crate) mod auth;
+pub(crate) mod error;
 mod missions;
 mod rate_limit;
 mod replays;
-mod robots;
+pub(crate) mod robots;
 mod ws;
 
 pub use auth::{constant_time_eq, read_token, station_token, Access, TokenError};
@@ -38,6 +38,8 @@ pub struct AppState {
     pub replays: Arc<Replays>,
     /// Browser origins allowed to open WebSockets besides the station's own.
     pub allowed_origins: Arc<[String]>,
+    /// What the Foxglove clients share (channel ids, the session id).
+    pub foxglove: Arc<crate::foxglove::Hub>,
 }
 
 async fn health() -> Json<serde_json::Value> {
@@ -68,6 +70,7 @@ pub fn router(app: AppState) -> Router {
         .route("/robots/{id}/stop", post(robots::stop))
         .route("/robots/{id}/ws", get(ws::robot))
         .route("/ws", get(ws::all))
+        .route("/foxglove", get(crate::foxglove::upgrade))
         .route("/missions", get(missions::list).post(missions::start))
         .route("/missions/current/stop", post(missions::stop))
         .route("/missions/{name}", get(missions::summary))

@@ -185,7 +185,7 @@ pub async fn start(
     let fleet = app.fleet.clone();
     tokio::spawn(async move {
         replay::play(&messages, options, &control, |m| {
-            let id = format!("replay.{}", m.robot_id);
+            let id = proto::keys::replayed_robot_id(&m.robot_id);
             if !fleet.admit_replayed(&id) {
                 return;
             }

@@ -7,6 +7,7 @@
 mod api;
 mod archive;
 mod binary;
+mod foxglove;
 mod hardening;
 mod https;
 mod replay;

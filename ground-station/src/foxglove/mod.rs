@@ -1,0 +1,114 @@
+//! Foxglove live (interfaces §4): `GET /api/v1/foxglove` speaks the Foxglove WebSocket
+//! protocol behind the station's tokens, on its port and TLS.
+//!
+//! Per robot the station advertises `/robots/{id}/state` (json, the archive's schemars
+//! schema) and `/robots/{id}/events` (`foxglove.Log`); a client subscribes, and may
+//! publish `/robots/{id}/command` or `/robots/{id}/cmd_vel` (`geometry_msgs/Twist`, what
+//! Foxglove's Teleop panel sends) when its token may command. Each client follows the
+//! fleet's broadcast feed, whose frames are serialised once for everyone; a client that
+//! reads too slowly loses frames of its own and is told, and slows nobody else.
+
+mod channels;
+pub mod protocol;
+mod session;
+mod teleop;
+
+pub use channels::{ChannelRegistry, Topic};
+
+use crate::api::auth::Access;
+use crate::api::error::ApiError;
+use crate::api::AppState;
+use crate::http_server::Connection;
+use axum::extract::ws::WebSocketUpgrade;
+use axum::extract::{ConnectInfo, State};
+use axum::http::{header, HeaderMap, StatusCode};
+use axum::response::Response;
+use axum::Extension;
+use std::net::SocketAddr;
+use std::sync::Arc;
+
+/// What every Foxglove client of one station shares.
+#[derive(Debug)]
+pub struct Hub {
+    /// Shown by Foxglove as the server's name.
+    pub name: String,
+    /// New at every station start: a client can tell a reconnection from a new server.
+    pub session_id: String,
+    pub channels: ChannelRegistry,
+    state_schema: String,
+    log_schema: String,
+}
+
+impl Hub {
+    pub fn new(station_id: &str) -> Hub {
+        let started = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos());
+        Hub {
+            name: format!("vibrobot ground station {station_id}"),
+            session_id: format!("{station_id}-{started:x}-{:08x}", rand::random::<u32>()),
+            channels: ChannelRegistry::default(),
+            state_schema: String::from_utf8(crate::archive::schema::state_schema())
+                .unwrap_or_default(),
+            log_schema: String::from_utf8(crate::archive::schema::foxglove_log_schema())
+                .unwrap_or_default(),
+        }
+    }
+
+    /// The channel of `topic` as it is advertised.
+    fn channel(&self, id: u32, topic: &Topic) -> protocol::Channel<'_> {
+        let (schema_name, schema) = match topic.kind {
+            crate::fleet::FrameKind::State => ("vibrobot.State", self.state_schema.as_str()),
+            crate::fleet::FrameKind::Event => ("foxglove.Log", self.log_schema.as_str()),
+        };
+        protocol::Channel {
+            id,
+            topic: topic.name(),
+            encoding: "json",
+            schema_name,
+            schema,
+            schema_encoding: "jsonschema",
+        }
+    }
+}
+
+/// `GET /api/v1/foxglove`: the upgrade, answered with the Foxglove subprotocol the
+/// client offered (the token may come as for `/ws`: header, subprotocol or query).
+pub async fn upgrade(
+    State(app): State<AppState>,
+    ConnectInfo(client): ConnectInfo<SocketAddr>,
+    Extension(access): Extension<Access>,
+    Extension(connection): Extension<Arc<Connection>>,
+    headers: HeaderMap,
+    upgrade: WebSocketUpgrade,
+) -> Result<Response, ApiError> {
+    let offered: Vec<&str> = headers
+        .get_all(header::SEC_WEBSOCKET_PROTOCOL)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(','))
+        .map(str::trim)
+        .collect();
+    let Some(protocol) = protocol::SUBPROTOCOLS
+        .into_iter()
+        .find(|p| offered.contains(p))
+    else {
+        return Err(ApiError::new(
+            StatusCode::BAD_REQUEST,
+            "unsupported_subprotocol",
+            format!(
+                "offer the WebSocket subprotocol {} (Foxglove does)",
+                protocol::SUBPROTOCOLS.join(" or ")
+            ),
+        ));
+    };
+    let peer = session::Peer {
+        client,
+        access,
+        connection,
+    };
+    Ok(upgrade
+        .protocols([protocol])
+        .max_message_size(session::MAX_CLIENT_MESSAGE)
+        .on_upgrade(move |socket| session::serve(app, socket, peer)))
+}

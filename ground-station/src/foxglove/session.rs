@@ -1,0 +1,455 @@
+//! One Foxglove client: advertise what is visible, forward what it subscribed to, take
+//! what it publishes. One task per client; everything it sends goes through it, so a
+//! slow socket slows this client alone (its feed receiver lags and drops).
+
+use super::protocol::{self, ClientMessage, ServerMessage};
+use super::teleop::{twist_command, CmdVelStreams, Target};
+use super::Hub;
+use crate::api::auth::Access;
+use crate::api::robots::{parse_drive_value, rate_limit, send};
+use crate::api::AppState;
+use crate::fleet::{Frame, FrameKind};
+use crate::http_server::Connection;
+use axum::extract::ws::{Message, WebSocket};
+use futures_util::stream::SplitSink;
+use futures_util::{SinkExt, StreamExt};
+use proto::CommandKind;
+use std::collections::{BTreeMap, HashMap, HashSet};
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::sync::{broadcast, mpsc};
+
+/// Largest text or binary message a client may send (commands and Twists are tiny).
+pub const MAX_CLIENT_MESSAGE: usize = 64 * 1024;
+/// Subscriptions and client channels one client may hold.
+const MAX_SUBSCRIPTIONS: usize = 4 * crate::fleet::MAX_ROBOTS;
+const MAX_CLIENT_CHANNELS: usize = 64;
+/// Commands waiting for their acks at once, per client; stops have their own allowance.
+const COMMANDS_IN_FLIGHT: usize = 8;
+const STOPS_IN_FLIGHT: usize = 64;
+/// How often the client's channels are brought up to date with the fleet, and the
+/// cmd_vel deadman checked.
+const TICK: Duration = Duration::from_millis(100);
+/// At most one warning about dropped frames this often.
+const DROP_WARNING_EVERY: Duration = Duration::from_secs(1);
+const PING_EVERY: Duration = Duration::from_secs(15);
+
+/// Who is on the other end.
+#[derive(Debug, Clone)]
+pub struct Peer {
+    pub client: SocketAddr,
+    pub access: Access,
+    pub connection: Arc<Connection>,
+}
+
+type Sink = SplitSink<WebSocket, Message>;
+
+/// A robot this client was told about: its channels and what it subscribed to.
+#[derive(Debug, Default)]
+struct Advertised {
+    channel_ids: [u32; 2],
+    /// Subscription ids on `[state, events]`.
+    subscribed: [Option<u32>; 2],
+}
+
+struct Client {
+    app: AppState,
+    hub: Arc<Hub>,
+    peer: Peer,
+    robots: HashMap<Arc<str>, Advertised>,
+    /// Channel id → robot and which of its two topics.
+    channels: BTreeMap<u32, (Arc<str>, usize)>,
+    /// Subscription id → channel id.
+    subscriptions: HashMap<u32, u32>,
+    publishing: HashMap<u32, Target>,
+    cmd_vel: CmdVelStreams,
+    dropped: u64,
+    dropped_told: u64,
+    last_drop_warning: Option<Instant>,
+    outcomes: mpsc::Sender<(String, Result<(), String>)>,
+    in_flight: Arc<tokio::sync::Semaphore>,
+    stops_in_flight: Arc<tokio::sync::Semaphore>,
+}
+
+pub async fn serve(app: AppState, socket: WebSocket, peer: Peer) {
+    let (mut sink, mut stream) = socket.split();
+    let mut feed = app.fleet.subscribe();
+    let (outcomes, mut outcome_rx) = mpsc::channel(COMMANDS_IN_FLIGHT + STOPS_IN_FLIGHT);
+    let hub = app.foxglove.clone();
+    let mut client = Client {
+        app,
+        hub,
+        peer,
+        robots: HashMap::new(),
+        channels: BTreeMap::new(),
+        subscriptions: HashMap::new(),
+        publishing: HashMap::new(),
+        cmd_vel: CmdVelStreams::default(),
+        dropped: 0,
+        dropped_told: 0,
+        last_drop_warning: None,
+        outcomes,
+        in_flight: Arc::new(tokio::sync::Semaphore::new(COMMANDS_IN_FLIGHT)),
+        stops_in_flight: Arc::new(tokio::sync::Semaphore::new(STOPS_IN_FLIGHT)),
+    };
+    if client.greet(&mut sink).await.is_err() {
+        return;
+    }
+    let mut tick = tokio::time::interval(TICK);
+    let mut ping = tokio::time::interval(PING_EVERY);
+    ping.tick().await;
+    loop {
+        let step = tokio::select! {
+            frame = feed.recv() => match frame {
+                Ok(frame) => client.forward(&mut sink, &frame).await,
+                Err(broadcast::error::RecvError::Lagged(lost)) => {
+                    client.dropped += lost;
+                    Ok(())
+                }
+                Err(broadcast::error::RecvError::Closed) => break,
+            },
+            message = stream.next() => match message {
+                Some(Ok(Message::Text(text))) => client.on_text(&mut sink, text.as_str()).await,
+                Some(Ok(Message::Binary(data))) => client.on_binary(&mut sink, &data).await,
+                Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break,
+                Some(Ok(_)) => Ok(()),
+            },
+            _ = tick.tick() => client.on_tick(&mut sink).await,
+            Some((robot, outcome)) = outcome_rx.recv() => match outcome {
+                Ok(()) => Ok(()),
+                Err(why) => {
+                    client.cmd_vel.forget(&robot);
+                    status(&mut sink, protocol::ERROR, format!("{robot}: {why}")).await
+                }
+            },
+            _ = ping.tick() => sink.send(Message::Ping(Vec::new().into())).await,
+        };
+        if step.is_err() {
+            break;
+        }
+    }
+    // Whatever this client was driving by cmd_vel stops with it.
+    for robot in client.cmd_vel.release_all() {
+        client.dispatch(&robot, CommandKind::Stop);
+    }
+}
+
+async fn status(sink: &mut Sink, level: u8, message: String) -> Result<(), axum::Error> {
+    let text = ServerMessage::Status { level, message }.to_text();
+    sink.send(Message::Text(text.into())).await
+}
+
+impl Client {
+    async fn greet(&mut self, sink: &mut Sink) -> Result<(), axum::Error> {
+        let capabilities: &[&str] = &["clientPublish"];
+        let info = ServerMessage::ServerInfo {
+            name: &self.hub.name,
+            capabilities,
+            supported_encodings: &["json"],
+            metadata: serde_json::json!({
+                "version": env!("CARGO_PKG_VERSION"),
+                "access": match self.peer.access {
+                    Access::Full => "full",
+                    Access::Viewer => "viewer",
+                },
+            }),
+            session_id: &self.hub.session_id,
+        }
+        .to_text();
+        sink.send(Message::Text(info.into())).await?;
+        // The spec wants at least one advertise at connection, even with no channels.
+        let advertised = self.refresh(sink).await?;
+        if !advertised {
+            let empty = ServerMessage::Advertise {
+                channels: Vec::new(),
+            };
+            sink.send(Message::Text(empty.to_text().into())).await?;
+        }
+        Ok(())
+    }
+
+    /// Advertises robots that appeared and unadvertises those that left; true when it
+    /// advertised anything.
+    async fn refresh(&mut self, sink: &mut Sink) -> Result<bool, axum::Error> {
+        let visible: HashSet<Arc<str>> = self
+            .app
+            .fleet
+            .visible()
+            .into_iter()
+            .map(Arc::from)
+            .collect();
+        let gone: Vec<Arc<str>> = self
+            .robots
+            .keys()
+            .filter(|robot| !visible.contains(*robot))
+            .cloned()
+            .collect();
+        if !gone.is_empty() {
+            let mut channel_ids = Vec::new();
+            for robot in gone {
+                if let Some(advertised) = self.robots.remove(&robot) {
+                    for (id, subscription) in
+                        advertised.channel_ids.iter().zip(advertised.subscribed)
+                    {
+                        self.channels.remove(id);
+                        if let Some(subscription) = subscription {
+                            self.subscriptions.remove(&subscription);
+                        }
+                        channel_ids.push(*id);
+                    }
+                }
+            }
+            let text = ServerMessage::Unadvertise { channel_ids }.to_text();
+            sink.send(Message::Text(text.into())).await?;
+        }
+        let new: Vec<Arc<str>> = visible
+            .iter()
+            .filter(|robot| !self.robots.contains_key(*robot))
+            .cloned()
+            .collect();
+        if new.is_empty() {
+            return Ok(false);
+        }
+        let mut channels = Vec::new();
+        for robot in new {
+            let ids = self.hub.channels.ids_of(&robot, &visible);
+            for (slot, (id, kind)) in ids
+                .iter()
+                .zip([FrameKind::State, FrameKind::Event])
+                .enumerate()
+            {
+                let topic = super::Topic {
+                    robot: robot.clone(),
+                    kind,
+                };
+                channels.push(self.hub.channel(*id, &topic));
+                self.channels.insert(*id, (robot.clone(), slot));
+            }
+            self.robots.insert(
+                robot,
+                Advertised {
+                    channel_ids: ids,
+                    subscribed: [None, None],
+                },
+            );
+        }
+        let text = ServerMessage::Advertise { channels }.to_text();
+        sink.send(Message::Text(text.into())).await?;
+        Ok(true)
+    }
+
+    async fn forward(&mut self, sink: &mut Sink, frame: &Frame) -> Result<(), axum::Error> {
+        let slot = match frame.kind {
+            FrameKind::State => 0,
+            FrameKind::Event => 1,
+        };
+        let Some(subscription) = self
+            .robots
+            .get(&*frame.robot_id)
+            .and_then(|robot| robot.subscribed[slot])
+        else {
+            return Ok(());
+        };
+        let data = protocol::message_data(subscription, frame.time_ns, &frame.payload);
+        sink.send(Message::Binary(data.into())).await
+    }
+
+    async fn on_tick(&mut self, sink: &mut Sink) -> Result<(), axum::Error> {
+        self.refresh(sink).await?;
+        for robot in self.cmd_vel.expired(Instant::now()) {
+            self.dispatch(&robot, CommandKind::Stop);
+        }
+        let due = self
+            .last_drop_warning
+            .is_none_or(|at| at.elapsed() >= DROP_WARNING_EVERY);
+        if self.dropped > self.dropped_told && due {
+            let lost = self.dropped - self.dropped_told;
+            self.dropped_told = self.dropped;
+            self.last_drop_warning = Some(Instant::now());
+            let message = format!(
+                "this client reads too slowly: {lost} messages dropped ({} in all)",
+                self.dropped
+            );
+            status(sink, protocol::WARNING, message).await?;
+        }
+        Ok(())
+    }
+
+    async fn on_text(&mut self, sink: &mut Sink, text: &str) -> Result<(), axum::Error> {
+        let message = match serde_json::from_str::<ClientMessage>(text) {
+            Ok(message) => message,
+            Err(e) => {
+                let why = format!("not a message this server takes ({e}); it supports subscribe, unsubscribe, advertise and unadvertise");
+                return status(sink, protocol::ERROR, why).await;
+            }
+        };
+        match message {
+            ClientMessage::Subscribe { subscriptions } => {
+                for s in subscriptions {
+                    if let Err(why) = self.subscribe(s.id, s.channel_id) {
+                        status(sink, protocol::ERROR, why).await?;
+                    }
+                }
+            }
+            ClientMessage::Unsubscribe { subscription_ids } => {
+                for id in subscription_ids {
+                    self.unsubscribe(id);
+                }
+            }
+            ClientMessage::Advertise { channels } => {
+                for channel in channels {
+                    if let Err(why) = self.accept_channel(channel) {
+                        status(sink, protocol::ERROR, why).await?;
+                    }
+                }
+            }
+            ClientMessage::Unadvertise { channel_ids } => {
+                for id in channel_ids {
+                    if let Some(Target::CmdVel(robot)) = self.publishing.remove(&id) {
+                        if self.cmd_vel.release(&robot) {
+                            self.dispatch(&robot, CommandKind::Stop);
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn subscribe(&mut self, subscription: u32, channel: u32) -> Result<(), String> {
+        if self.subscriptions.contains_key(&subscription) {
+            return Err(format!("subscription id {subscription} is already in use"));
+        }
+        if self.subscriptions.len() >= MAX_SUBSCRIPTIONS {
+            return Err(format!(
+                "at most {MAX_SUBSCRIPTIONS} subscriptions per client"
+            ));
+        }
+        let Some((robot, slot)) = self.channels.get(&channel).cloned() else {
+            return Err(format!("no channel {channel} is advertised"));
+        };
+        let Some(advertised) = self.robots.get_mut(&robot) else {
+            return Err(format!("no channel {channel} is advertised"));
+        };
+        if let Some(existing) = advertised.subscribed[slot] {
+            return Err(format!(
+                "channel {channel} is already subscribed as {existing}"
+            ));
+        }
+        advertised.subscribed[slot] = Some(subscription);
+        self.subscriptions.insert(subscription, channel);
+        Ok(())
+    }
+
+    fn unsubscribe(&mut self, subscription: u32) {
+        let Some(channel) = self.subscriptions.remove(&subscription) else {
+            return;
+        };
+        if let Some((robot, slot)) = self.channels.get(&channel) {
+            if let Some(advertised) = self.robots.get_mut(robot) {
+                advertised.subscribed[*slot] = None;
+            }
+        }
+    }
+
+    fn accept_channel(&mut self, channel: protocol::ClientChannel) -> Result<(), String> {
+        if self.peer.access == Access::Viewer {
+            return Err(format!(
+                "cannot publish on {}: this connection's token is a viewer token, which may subscribe but never command",
+                channel.topic
+            ));
+        }
+        if channel.encoding != "json" {
+            return Err(format!(
+                "cannot publish on {} in {:?}: this server takes json",
+                channel.topic, channel.encoding
+            ));
+        }
+        let Some(target) = Target::of_topic(&channel.topic) else {
+            return Err(format!(
+                "cannot publish on {}: clients publish /robots/{{id}}/command ({{\"direction\",\"speed\"}}) or /robots/{{id}}/cmd_vel (geometry_msgs/Twist)",
+                channel.topic
+            ));
+        };
+        if !self.publishing.contains_key(&channel.id)
+            && self.publishing.len() >= MAX_CLIENT_CHANNELS
+        {
+            return Err(format!("at most {MAX_CLIENT_CHANNELS} client channels"));
+        }
+        self.publishing.insert(channel.id, target);
+        Ok(())
+    }
+
+    async fn on_binary(&mut self, sink: &mut Sink, data: &[u8]) -> Result<(), axum::Error> {
+        let Some((channel, payload)) = protocol::client_message_data(data) else {
+            let why =
+                "a binary message must be Client Message Data (opcode 1, channel id, payload)";
+            return status(sink, protocol::ERROR, why.to_owned()).await;
+        };
+        let Some(target) = self.publishing.get(&channel).cloned() else {
+            let why = format!("channel {channel} was not advertised by this client");
+            return status(sink, protocol::ERROR, why).await;
+        };
+        let kind = match &target {
+            Target::Command(_) => serde_json::from_slice::<serde_json::Value>(payload)
+                .map_err(|e| format!("not JSON: {e}"))
+                .and_then(|value| parse_drive_value(&value).map_err(|e| e.message)),
+            Target::CmdVel(_) => twist_command(payload).map_err(|e| e.to_string()),
+        };
+        let kind = match kind {
+            Ok(kind) => kind,
+            Err(why) => {
+                let why = format!("{}: {why}; nothing was sent", target.robot());
+                return status(sink, protocol::ERROR, why).await;
+            }
+        };
+        let kind = match &target {
+            Target::CmdVel(robot) => match self.cmd_vel.on_twist(robot, kind, Instant::now()) {
+                Some(kind) => kind,
+                None => return Ok(()),
+            },
+            Target::Command(_) => kind,
+        };
+        if let Err(e) = rate_limit(&self.app, &self.peer.connection, kind) {
+            let why = format!("{}: {}", target.robot(), e.message);
+            self.cmd_vel.forget(target.robot());
+            return status(sink, protocol::ERROR, why).await;
+        }
+        self.dispatch(target.robot(), kind);
+        Ok(())
+    }
+
+    /// Sends `kind` to `robot` in a task of its own; its outcome comes back to the loop.
+    /// Beyond the commands in flight a drive is refused (told), a stop never.
+    fn dispatch(&self, robot: &str, kind: CommandKind) {
+        let stop = crate::api::robots::is_stop(kind);
+        let permits = if stop {
+            &self.stops_in_flight
+        } else {
+            &self.in_flight
+        };
+        let outcomes = self.outcomes.clone();
+        let robot = robot.to_owned();
+        let Ok(permit) = permits.clone().try_acquire_owned() else {
+            let _ =
+                outcomes.try_send((robot, Err("too many commands waiting for acks".to_owned())));
+            return;
+        };
+        let app = self.app.clone();
+        let client = format!("foxglove {}", self.peer.client);
+        tokio::spawn(async move {
+            let outcome = match send(&app, &robot, kind, &client).await {
+                Ok(ack) if ack.result == proto::AckResult::Accepted => Ok(()),
+                Ok(ack) => Err(format!(
+                    "refused: {}",
+                    ack.reason.unwrap_or_else(|| format!("{:?}", ack.result))
+                )),
+                Err(e) => Err(e.message),
+            };
+            drop(permit);
+            // The client may be gone; a stop it owed was still sent.
+            let _ = outcomes.send((robot, outcome)).await;
+        });
+    }
+}

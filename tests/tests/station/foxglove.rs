@@ -1,0 +1,391 @@
+//! Foxglove live: the station speaks the Foxglove WebSocket protocol to a protocol
+//! client, as Foxglove does: handshake, channels, subscriptions, publishing, slow clients.
+
+use fleet_link::loopback::loopback_session;
+use robot_agent::sim_agent::SimAgent;
+use serde_json::{json, Value};
+use sim_backend::SimConfig;
+use std::time::{Duration, Instant};
+use vibrobot_tests::foxglove::{check_schema, FoxgloveClient, Incoming};
+use vibrobot_tests::station::{Rig, TestStation, TOKEN, WAIT};
+
+const SDK: &str = "foxglove.sdk.v1";
+const LEGACY: &str = "foxglove.websocket.v1";
+
+async fn client(rig: &Rig) -> FoxgloveClient {
+    FoxgloveClient::connect(&rig.station.base, Some(TOKEN), SDK)
+        .await
+        .unwrap()
+}
+
+/// The state of `robot` as the station knows it, as JSON.
+fn state_of(rig: &Rig, robot: &str) -> Value {
+    let view = rig.station.handle.fleet.get(robot).unwrap();
+    serde_json::to_value(view.state).unwrap()
+}
+
+async fn wait_for_state(rig: &Rig, robot: &str, what: &str, check: impl Fn(&Value) -> bool) {
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let state = state_of(rig, robot);
+        if check(&state) {
+            return;
+        }
+        assert!(Instant::now() < deadline, "{what}: {state}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn both_subprotocols_are_answered_and_the_server_says_who_it_is() {
+    let rig = Rig::start("t-fg-hello", 1).await;
+    let mut sessions = Vec::new();
+    for protocol in [SDK, LEGACY] {
+        let mut client = FoxgloveClient::connect(&rig.station.base, Some(TOKEN), protocol)
+            .await
+            .unwrap();
+        assert_eq!(client.protocol, protocol);
+        let info = client.next_op("serverInfo").await;
+        assert!(
+            info["capabilities"]
+                .as_array()
+                .unwrap()
+                .contains(&json!("clientPublish")),
+            "{info}"
+        );
+        assert_eq!(info["supportedEncodings"], json!(["json"]));
+        sessions.push(info["sessionId"].as_str().unwrap().to_owned());
+    }
+    assert_eq!(sessions[0], sessions[1], "one station, one session");
+    assert!(!sessions[0].is_empty());
+    // Another station (a new start) has another session.
+    let other = TestStation::start(&rig.hub_endpoint, &rig.ns, "gs-other", |_| {}).await;
+    let mut client = FoxgloveClient::connect(&other.base, Some(TOKEN), SDK)
+        .await
+        .unwrap();
+    let info = client.next_op("serverInfo").await;
+    assert_ne!(info["sessionId"].as_str().unwrap(), sessions[0]);
+    other.kill().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn no_or_a_wrong_token_is_refused_at_the_handshake_with_401() {
+    let rig = Rig::start("t-fg-auth", 0).await;
+    for token in [None, Some("wrong-token")] {
+        match FoxgloveClient::connect(&rig.station.base, token, SDK).await {
+            Err(tokio_tungstenite::tungstenite::Error::Http(response)) => {
+                assert_eq!(response.status(), 401, "{token:?}");
+            }
+            other => panic!("{token:?}: {other:?}"),
+        }
+    }
+    // The token as a query parameter, as the Foxglove app sends it.
+    let url = format!(
+        "{}/foxglove?access_token={TOKEN}",
+        rig.station.base.replacen("http", "ws", 1)
+    );
+    let mut request =
+        tokio_tungstenite::tungstenite::client::IntoClientRequest::into_client_request(url)
+            .unwrap();
+    request
+        .headers_mut()
+        .insert("sec-websocket-protocol", LEGACY.parse().unwrap());
+    let (_, response) = tokio_tungstenite::connect_async(request).await.unwrap();
+    assert_eq!(response.headers()["sec-websocket-protocol"], LEGACY);
+    // Without a Foxglove subprotocol there is nothing to speak.
+    match FoxgloveClient::connect(&rig.station.base, Some(TOKEN), "vibrobot.v1").await {
+        Err(tokio_tungstenite::tungstenite::Error::Http(response)) => {
+            assert_eq!(response.status(), 400);
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn robots_are_advertised_when_they_appear_and_unadvertised_when_they_leave() {
+    let rig = Rig::start("t-fg-adv", 1).await;
+    let mut watcher = client(&rig).await;
+    let state = watcher.channel("/robots/r1/state").await;
+    assert_eq!(state["encoding"], "json");
+    assert_eq!(state["schemaEncoding"], "jsonschema");
+    assert_eq!(state["schemaName"], "vibrobot.State");
+    let late = SimAgent::spawn(&rig.hub_endpoint, &rig.ns, "r2", SimConfig::default())
+        .await
+        .unwrap();
+    let r2_state = watcher.channel("/robots/r2/state").await;
+    // A client that connects now is told of both at once.
+    let mut later = client(&rig).await;
+    let advertise = later.next_op("advertise").await;
+    let topics: Vec<&str> = advertise["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["topic"].as_str().unwrap())
+        .collect();
+    for topic in [
+        "/robots/r1/state",
+        "/robots/r1/events",
+        "/robots/r2/state",
+        "/robots/r2/events",
+    ] {
+        assert!(topics.contains(&topic), "{topics:?}");
+    }
+    let events = advertise["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["topic"] == "/robots/r2/events")
+        .unwrap();
+    assert_eq!(events["schemaName"], "foxglove.Log");
+    // Same topic, same id for every client.
+    let r2_again = advertise["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["topic"] == "/robots/r2/state")
+        .unwrap();
+    assert_eq!(r2_again["id"], r2_state["id"]);
+    late.stop().await;
+    let gone = watcher.next_op("unadvertise").await;
+    let ids = gone["channelIds"].as_array().unwrap();
+    assert!(ids.contains(&r2_state["id"]), "{gone}");
+    assert!(!ids.contains(&state["id"]), "{gone}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn subscribed_states_arrive_valid_against_their_schema_and_stop_on_unsubscribe() {
+    let rig = Rig::start("t-fg-sub", 1).await;
+    let mut client = client(&rig).await;
+    let channel = client.channel("/robots/r1/state").await;
+    let schema: Value = serde_json::from_str(channel["schema"].as_str().unwrap()).unwrap();
+    client
+        .send(json!({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": channel["id"]}]}))
+        .await;
+    let mut checked = 0;
+    while checked < 5 {
+        match client.next_within(WAIT).await.expect("state data") {
+            Incoming::Data {
+                subscription,
+                time_ns,
+                payload,
+            } => {
+                assert_eq!(subscription, 7);
+                let value: Value = serde_json::from_slice(&payload).unwrap();
+                check_schema(&schema, &value).unwrap();
+                let state: proto::State = serde_json::from_value(value).unwrap();
+                assert_eq!(state.t_ns, time_ns, "stamped with the robot's time");
+                checked += 1;
+            }
+            Incoming::Json(_) => {}
+        }
+    }
+    client
+        .send(json!({"op": "unsubscribe", "subscriptionIds": [7]}))
+        .await;
+    // What was already on its way may still come; then nothing.
+    let settle = Instant::now() + Duration::from_millis(300);
+    while Instant::now() < settle {
+        client.next_within(Duration::from_millis(50)).await;
+    }
+    let quiet_until = Instant::now() + Duration::from_millis(800);
+    while Instant::now() < quiet_until {
+        if let Some(Incoming::Data { .. }) = client.next_within(Duration::from_millis(100)).await {
+            panic!("data after unsubscribing");
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_published_command_drives_and_a_bad_one_is_an_error_that_changes_nothing() {
+    let rig = Rig::start("t-fg-cmd", 1).await;
+    let mut client = client(&rig).await;
+    client.next_op("serverInfo").await;
+    client
+        .send(json!({"op": "advertise", "channels": [
+            {"id": 1, "topic": "/robots/r1/command", "encoding": "json", "schemaName": "vibrobot.Drive"}
+        ]}))
+        .await;
+    client
+        .publish(1, br#"{"direction":"sideways","speed":0.5}"#)
+        .await;
+    let status = client.next_op("status").await;
+    assert_eq!(status["level"], 2, "{status}");
+    assert!(
+        status["message"].as_str().unwrap().contains("direction"),
+        "{status}"
+    );
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert_eq!(state_of(&rig, "r1")["speed_setpoint"], 0.0);
+    client
+        .publish(1, br#"{"direction":"forward","speed":0.8}"#)
+        .await;
+    wait_for_state(&rig, "r1", "driving at 0.8", |s| {
+        s["speed_setpoint"] == 0.8 && s["direction"] == "forward"
+    })
+    .await;
+    let sim = rig.agents[0].sim.clone();
+    let start = sim.lock().state().x;
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    assert!(sim.lock().state().x > start + 0.05, "the robot moved");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_cmd_vel_stream_drives_and_its_silence_stops_the_robot() {
+    let rig = Rig::start("t-fg-twist", 1).await;
+    let mut client = client(&rig).await;
+    client.next_op("serverInfo").await;
+    client
+        .send(json!({"op": "advertise", "channels": [
+            {"id": 4, "topic": "/robots/r1/cmd_vel", "encoding": "json", "schemaName": "geometry_msgs/Twist"}
+        ]}))
+        .await;
+    let twist = br#"{"linear":{"x":-0.6,"y":0,"z":0},"angular":{"x":0,"y":0,"z":0}}"#;
+    for _ in 0..15 {
+        client.publish(4, twist).await;
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let driving = state_of(&rig, "r1");
+    assert_eq!(driving["direction"], "reverse", "{driving}");
+    assert_eq!(driving["speed_setpoint"], 0.6, "{driving}");
+    // The panel is released: no Twist for 0.5 s stops the robot.
+    let released = Instant::now();
+    wait_for_state(&rig, "r1", "stopped by the deadman", |s| {
+        s["speed_setpoint"] == 0.0
+    })
+    .await;
+    assert!(
+        released.elapsed() >= Duration::from_millis(450),
+        "stopped too early"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_viewer_may_subscribe_but_never_publish() {
+    const VIEWER: &str = "viewer-token-0123456789abcdef";
+    let rig = Rig::start_with("t-fg-viewer", 1, |options| {
+        options.viewer_token = Some(VIEWER.to_owned());
+    })
+    .await;
+    let mut viewer = FoxgloveClient::connect(&rig.station.base, Some(VIEWER), SDK)
+        .await
+        .unwrap();
+    let channel = viewer.channel("/robots/r1/state").await;
+    viewer
+        .send(json!({"op": "advertise", "channels": [
+            {"id": 1, "topic": "/robots/r1/cmd_vel", "encoding": "json", "schemaName": "geometry_msgs/Twist"}
+        ]}))
+        .await;
+    let status = viewer.next_op("status").await;
+    assert_eq!(status["level"], 2);
+    assert!(
+        status["message"].as_str().unwrap().contains("viewer"),
+        "{status}"
+    );
+    viewer
+        .publish(
+            1,
+            br#"{"linear":{"x":1,"y":0,"z":0},"angular":{"x":0,"y":0,"z":0}}"#,
+        )
+        .await;
+    assert_eq!(viewer.next_op("status").await["level"], 2);
+    viewer
+        .send(json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": channel["id"]}]}))
+        .await;
+    loop {
+        if let Some(Incoming::Data { subscription, .. }) = viewer.next_within(WAIT).await {
+            assert_eq!(subscription, 1);
+            break;
+        }
+    }
+    assert_eq!(state_of(&rig, "r1")["speed_setpoint"], 0.0);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_that_never_reads_does_not_slow_a_fast_one_and_is_told_what_it_lost() {
+    let rig = Rig::start("t-fg-slow", 0).await;
+    // A robot with a presence token whose states the test publishes itself, in a burst.
+    let publisher_session = loopback_session(None, Some(&rig.hub_endpoint))
+        .await
+        .unwrap();
+    let _presence = publisher_session
+        .liveliness()
+        .declare_token(proto::keys::robot_presence(&rig.ns, "burst"))
+        .await
+        .unwrap();
+    rig.station.wait_online("burst").await;
+    let publisher = publisher_session
+        .declare_publisher(proto::keys::robot_state(&rig.ns, "burst"))
+        .await
+        .unwrap();
+    let mut fast = client(&rig).await;
+    let slow_socket = tokio::net::TcpSocket::new_v4().unwrap();
+    slow_socket.set_recv_buffer_size(4096).unwrap();
+    let stream = slow_socket
+        .connect(rig.station.handle.local_addr)
+        .await
+        .unwrap();
+    let mut slow = FoxgloveClient::connect_on(stream, &rig.station.base, Some(TOKEN), SDK).await;
+    for client in [&mut fast, &mut slow] {
+        let channel = client.channel("/robots/burst/state").await;
+        client
+            .send(json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": channel["id"]}]}))
+            .await;
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let burst = 20_000u64;
+    let fast_reader = tokio::spawn(async move {
+        let mut count = 0u64;
+        let mut warned = false;
+        while count < burst {
+            match fast.next_within(Duration::from_secs(5)).await {
+                Some(Incoming::Data { .. }) => count += 1,
+                Some(Incoming::Json(value)) => {
+                    warned |= value["op"] == "status" && value["level"] == 1
+                }
+                None => break,
+            }
+        }
+        (count, warned)
+    });
+    for seq in 0..burst {
+        let state = proto::State {
+            seq,
+            t_ns: seq + 1,
+            ..proto::State::default()
+        };
+        publisher.put(proto::encode(&state).unwrap()).await.unwrap();
+        if seq % 500 == 0 {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    }
+    let (fast_count, fast_warned) = fast_reader.await.unwrap();
+    // Now the slow client reads what it was left with: a warning of the loss.
+    let mut slow_count = 0u64;
+    let mut warning = None;
+    let until = Instant::now() + Duration::from_secs(5);
+    while Instant::now() < until && warning.is_none() {
+        match slow.next_within(Duration::from_secs(2)).await {
+            Some(Incoming::Data { .. }) => slow_count += 1,
+            Some(Incoming::Json(value)) if value["op"] == "status" => warning = Some(value),
+            Some(_) => {}
+            None => break,
+        }
+    }
+    eprintln!("fast {fast_count}/{burst}; slow read {slow_count} before {warning:?}");
+    assert!(
+        fast_count >= burst * 99 / 100,
+        "fast client got {fast_count} of {burst}"
+    );
+    assert!(!fast_warned, "the fast client was told it lost frames");
+    let warning = warning.expect("the slow client is told what it lost");
+    assert_eq!(warning["level"], 1);
+    assert!(
+        warning["message"].as_str().unwrap().contains("dropped"),
+        "{warning}"
+    );
+    // The REST API stayed responsive throughout.
+    let answer = rig.http.get(rig.url("/health")).send().await.unwrap();
+    assert!(answer.status().is_success());
+    drop(slow);
+    let _ = publisher_session.close().await;
+}
