@@ -3,8 +3,8 @@
 //! [`every_setting`] walks a clap command definition. For each flag of each runnable
 //! subcommand it finds a value the flag accepts, then sets that value once as a key in a
 //! `--config` file and once in the flag's `VIBROBOT_*` variable, and checks the parsed
-//! matches carry it exactly as the flag would. It sets process environment variables:
-//! call it from a test binary of its own, on one thread.
+//! matches carry it exactly as the flag would. It sets `VIBROBOT_*` process environment
+//! variables: call it where no other test of the same binary parses a command line.
 
 use crate::layered::{self, config_key, env_name, CONFIG_FLAG};
 use clap::builder::ValueHint;

@@ -8,6 +8,7 @@
 
 pub mod api;
 pub mod archive;
+pub mod cli;
 pub mod fleet;
 pub mod foxglove;
 pub mod http_server;

@@ -8,6 +8,7 @@
 //! `cli-support`; never on the ground station.
 
 pub mod backend;
+pub mod cli;
 pub mod control;
 pub mod link;
 pub mod sim_agent;

@@ -2,68 +2,15 @@
 //! computer. See `robot-agent --help`.
 
 use anyhow::bail;
-use clap::{Parser, ValueEnum};
-use fleet_link::ZenohArgs;
 use robot_agent::backend::{Backend, SerialBackend, SimBackend};
+use robot_agent::cli::{BackendArg, Cli};
 use robot_agent::control::{Controller, ControllerConfig};
 use robot_agent::link::{self, AgentOptions};
 use robot_model::RobotFile;
 use sim_backend::{SimConfig, Simulator};
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 use tracing::info;
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum BackendArg {
-    /// The simulator, in real time, in this process
-    Sim,
-    /// A motor board on a serial line
-    Serial,
-}
-
-#[derive(Debug, Parser, Default)]
-#[command(
-    name = "robot-agent",
-    version,
-    about = "Runs the resonance controller of a vibration-propelled robot and links it to ground stations over Zenoh",
-    after_help = "Every flag is also a key of --config FILE.toml (dashes as underscores) and a\nVIBROBOT_* variable; flags win over variables, variables over the file.\n\nExample:\n  robot-agent --id r1 --backend sim --surface tarmac --listen tcp/0.0.0.0:7447"
-)]
-struct Cli {
-    /// Robot id, unique in the fleet (letters, digits, '-', '_', '.')
-    #[arg(long)]
-    id: Option<String>,
-    /// Where commands go and samples come from
-    #[arg(long, value_enum)]
-    backend: Option<BackendArg>,
-    /// Robot, motor, surface and sensor parameters (robot.toml)
-    #[arg(long, value_name = "FILE")]
-    robot: Option<PathBuf>,
-    /// Ground the simulated robot stands on: pv, tarmac or cement
-    #[arg(long, value_name = "NAME")]
-    surface: Option<String>,
-    /// Serial device of the motor board (--backend serial)
-    #[arg(long, value_name = "DEV")]
-    device: Option<PathBuf>,
-    /// Serial baud rate (--backend serial)
-    #[arg(long, value_name = "N")]
-    baud: Option<u32>,
-    /// Stop the motor when the commanding station is silent this long [default: 500]
-    #[arg(long, value_name = "N")]
-    failsafe_timeout_ms: Option<u64>,
-    /// State messages per second [default: 50]
-    #[arg(long, value_name = "N")]
-    telemetry_hz: Option<f64>,
-    /// Back-slip, as a share of the distance rolled, above which the controller eases the
-    /// drive; more buys speed under load at the cost of odometry and energy [default: 0.02]
-    #[arg(long, value_name = "RATIO")]
-    backslip_limit: Option<f64>,
-    #[command(flatten)]
-    zenoh: ZenohArgs,
-    /// TOML file whose keys mirror these flags
-    #[arg(long, value_name = "FILE.toml")]
-    config: Option<PathBuf>,
-}
 
 fn main() -> ExitCode {
     let cli: Cli = match cli_support::parse_or_exit("robot-agent") {
@@ -190,20 +137,5 @@ impl Setup {
             .await
             .map_err(|e| anyhow::anyhow!("closing the Zenoh session: {e}"))?;
         Ok(())
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use clap::CommandFactory;
-
-    /// The only test of this program's own binary: it sets process environment variables.
-    #[test]
-    fn every_flag_is_a_config_key_and_a_variable_and_documented() {
-        let doc = include_str!("../../docs/interfaces.md");
-        match cli_support::audit::check_program(super::Cli::command(), doc) {
-            Ok(settings) => assert!(!settings.is_empty()),
-            Err(problem) => panic!("{problem}"),
-        }
     }
 }

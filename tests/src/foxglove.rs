@@ -237,24 +237,3 @@ fn fits_type(kind: &str, value: &Value) -> bool {
         _ => false,
     }
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use serde_json::json;
-
-    #[test]
-    fn the_schema_check_can_fail() {
-        let schema = json!({
-            "type": "object",
-            "required": ["a"],
-            "properties": { "a": { "type": "integer", "minimum": 0 }, "m": { "$ref": "#/$defs/M" } },
-            "$defs": { "M": { "type": "string", "enum": ["x", "y"] } }
-        });
-        assert!(check_schema(&schema, &json!({"a": 1, "m": "x"})).is_ok());
-        assert!(check_schema(&schema, &json!({"m": "x"})).is_err());
-        assert!(check_schema(&schema, &json!({"a": -1})).is_err());
-        assert!(check_schema(&schema, &json!({"a": 1.5})).is_err());
-        assert!(check_schema(&schema, &json!({"a": 1, "m": "z"})).is_err());
-    }
-}

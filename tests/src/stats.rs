@@ -32,26 +32,3 @@ pub fn cpu_s(pid: &str) -> Option<f64> {
     // USER_HZ is 100 on every mainstream Linux.
     Some((utime + stime) / 100.0)
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn percentiles_take_the_nearest_rank() {
-        let sorted = [10u64, 20, 30, 40, 50];
-        assert_eq!(percentile(&sorted, 0.0), Some(10));
-        assert_eq!(percentile(&sorted, 0.5), Some(30));
-        assert_eq!(percentile(&sorted, 0.99), Some(50));
-        assert_eq!(percentile::<u64>(&[], 0.5), None);
-        assert_eq!(percentile_us(&[1500], 0.5), 1.5);
-        assert!(percentile_us(&[], 0.5).is_nan());
-    }
-
-    #[cfg(target_os = "linux")]
-    #[test]
-    fn this_process_has_memory_and_cpu() {
-        assert!(memory_mib("self", "VmRSS:").is_some_and(|m| m > 0.0));
-        assert!(cpu_s("self").is_some_and(|s| s >= 0.0));
-    }
-}

@@ -9,3 +9,4 @@ mod controller;
 mod link;
 #[cfg(unix)]
 mod serial;
+mod testkit;

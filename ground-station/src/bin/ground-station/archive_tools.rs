@@ -1,29 +1,9 @@
 //! `replay`, `report` and `recover`: the mission archive's command-line tools.
 
-use clap::Args;
-use fleet_link::ZenohArgs;
-use std::path::{Path, PathBuf};
+use ground_station::cli::ReplayArgs;
+use std::path::Path;
 use std::process::ExitCode;
 use tracing::info;
-
-#[derive(Debug, Clone, Args)]
-pub struct ReplayArgs {
-    file: PathBuf,
-    /// Playback speed: 2 is twice as fast as recorded
-    #[arg(long, value_name = "R", default_value_t = 1.0)]
-    rate: f64,
-    /// Start again at the end, until Ctrl-C
-    #[arg(long = "loop")]
-    looped: bool,
-    /// Skip this much of the mission
-    #[arg(long, value_name = "S", default_value_t = 0.0)]
-    start_offset_s: f64,
-    /// Replay only this robot
-    #[arg(long, value_name = "ID")]
-    robot: Option<String>,
-    #[command(flatten)]
-    zenoh: ZenohArgs,
-}
 
 /// `recover` runs before logging starts and exits with `mcap recover`'s codes.
 pub fn recover_command(file: &Path, output: Option<&Path>) -> ExitCode {

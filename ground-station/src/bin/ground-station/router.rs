@@ -1,20 +1,11 @@
 //! `router` and `acl`: a bare Zenoh router for a site, and the access-control section a
 //! fleet ACL file stands for.
 
-use clap::Args;
 use fleet_link::ZenohArgs;
-use std::path::{Path, PathBuf};
+use ground_station::cli::RouterArgs;
+use std::path::Path;
 use std::process::ExitCode;
 use tracing::info;
-
-#[derive(Debug, Clone, Default, Args)]
-pub struct RouterArgs {
-    /// Fleet access-control file: who may command, watch, or publish as which robot
-    #[arg(long, value_name = "FLEET-ACL.toml")]
-    acl: Option<PathBuf>,
-    #[command(flatten)]
-    zenoh: ZenohArgs,
-}
 
 /// `ground-station router`: validate everything (exit 2 on a mistake), then route until
 /// SIGINT or SIGTERM.

@@ -2,53 +2,13 @@
 
 use crate::demo::DemoFleet;
 use anyhow::{bail, Context};
-use clap::Args;
-use fleet_link::ZenohArgs;
 use ground_station::api::{read_token, station_token};
+use ground_station::cli::ServeArgs;
 use ground_station::server::{self, StationOptions};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tracing::info;
-
-#[derive(Debug, Clone, Default, Args)]
-pub struct ServeArgs {
-    /// Address of the HTTP API [default: 127.0.0.1:8080]
-    #[arg(long, value_name = "ADDR")]
-    bind: Option<SocketAddr>,
-    /// Where missions and the generated token live [default: ./missions]
-    #[arg(long, value_name = "DIR")]
-    archive_dir: Option<PathBuf>,
-    /// File holding the API token (required when --bind is not loopback)
-    #[arg(long, value_name = "FILE")]
-    token_file: Option<PathBuf>,
-    /// With --mode router: the fleet access-control file this station's router enforces
-    #[arg(long, value_name = "FLEET-ACL.toml")]
-    acl: Option<PathBuf>,
-    /// File holding a second token that may only watch: GET routes and WebSocket feeds
-    #[arg(long, value_name = "FILE")]
-    viewer_token_file: Option<PathBuf>,
-    /// Serve HTTPS with this PEM certificate (chain); needs --tls-key
-    #[arg(long, value_name = "CERT.pem")]
-    tls_cert: Option<PathBuf>,
-    /// PEM private key of --tls-cert
-    #[arg(long, value_name = "KEY.pem")]
-    tls_key: Option<PathBuf>,
-    /// Web origin, besides the station's own, whose pages may open WebSockets (repeatable)
-    #[arg(long, value_name = "ORIGIN")]
-    allow_origin: Vec<String>,
-    /// This station's id on the network [default: gs-<random>]
-    #[arg(long, value_name = "ID")]
-    station_id: Option<String>,
-    /// Continue a mission in a new file after this many MB of messages
-    #[arg(long, value_name = "MB")]
-    split_size_mb: Option<f64>,
-    /// Continue a mission in a new file after this many seconds
-    #[arg(long, value_name = "S")]
-    split_duration_s: Option<f64>,
-    #[command(flatten)]
-    zenoh: ZenohArgs,
-}
 
 /// A mission file of a terabyte, or a year long, is past any use.
 const MAX_SPLIT_MB: f64 = 1e6;

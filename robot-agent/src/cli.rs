@@ -1,0 +1,73 @@
+//! The `robot-agent` program's flags (interfaces §2): one definition, which the
+//! configuration file and the `VIBROBOT_*` variables are layered through.
+
+use clap::{Parser, ValueEnum};
+use fleet_link::ZenohArgs;
+use std::path::PathBuf;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum BackendArg {
+    /// The simulator, in real time, in this process
+    Sim,
+    /// A motor board on a serial line
+    Serial,
+}
+
+#[derive(Debug, Parser, Default)]
+#[command(
+    name = "robot-agent",
+    version,
+    about = "Runs the resonance controller of a vibration-propelled robot and links it to ground stations over Zenoh",
+    after_help = "Every flag is also a key of --config FILE.toml (dashes as underscores) and a\nVIBROBOT_* variable; flags win over variables, variables over the file.\n\nExample:\n  robot-agent --id r1 --backend sim --surface tarmac --listen tcp/0.0.0.0:7447"
+)]
+pub struct Cli {
+    /// Robot id, unique in the fleet (letters, digits, '-', '_', '.')
+    #[arg(long)]
+    pub id: Option<String>,
+    /// Where commands go and samples come from
+    #[arg(long, value_enum)]
+    pub backend: Option<BackendArg>,
+    /// Robot, motor, surface and sensor parameters (robot.toml)
+    #[arg(long, value_name = "FILE")]
+    pub robot: Option<PathBuf>,
+    /// Ground the simulated robot stands on: pv, tarmac or cement
+    #[arg(long, value_name = "NAME")]
+    pub surface: Option<String>,
+    /// Serial device of the motor board (--backend serial)
+    #[arg(long, value_name = "DEV")]
+    pub device: Option<PathBuf>,
+    /// Serial baud rate (--backend serial)
+    #[arg(long, value_name = "N")]
+    pub baud: Option<u32>,
+    /// Stop the motor when the commanding station is silent this long [default: 500]
+    #[arg(long, value_name = "N")]
+    pub failsafe_timeout_ms: Option<u64>,
+    /// State messages per second [default: 50]
+    #[arg(long, value_name = "N")]
+    pub telemetry_hz: Option<f64>,
+    /// Back-slip, as a share of the distance rolled, above which the controller eases the
+    /// drive; more buys speed under load at the cost of odometry and energy [default: 0.02]
+    #[arg(long, value_name = "RATIO")]
+    pub backslip_limit: Option<f64>,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+    /// TOML file whose keys mirror these flags
+    #[arg(long, value_name = "FILE.toml")]
+    pub config: Option<PathBuf>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Cli;
+    use clap::CommandFactory;
+
+    /// It sets `VIBROBOT_*` variables, which no other test of this binary reads.
+    #[test]
+    fn every_flag_is_a_config_key_and_a_variable_and_documented() {
+        let doc = include_str!("../../docs/interfaces.md");
+        match cli_support::audit::check_program(Cli::command(), doc) {
+            Ok(settings) => assert!(!settings.is_empty()),
+            Err(problem) => panic!("{problem}"),
+        }
+    }
+}
