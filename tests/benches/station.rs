@@ -1,4 +1,5 @@
-//! Station throughput and latency: `cargo bench -p ground-station --bench station`.
+//! Station throughput and latency: `cargo build --release --bins && cargo bench -p
+//! vibrobot-tests --bench station` (`-- --foxglove` for section 3 alone).
 //!
 //! 1. HTTP command round trip (POST → Zenoh query → agent ack → HTTP answer) over 1,000
 //!    sequential commands to one simulated agent on loopback. Targets p50 ≤ 2 ms,
@@ -8,6 +9,9 @@
 //!    telemetry latency publish → WebSocket receipt (target p99 ≤ 10 ms), lost states
 //!    (target zero) and the station process's CPU and memory. Twice: peer to peer, then with the
 //!    publishers and a second station as clients of a `ground-station router` process.
+//! 3. The same 100 robots followed by 10 Foxglove WebSocket protocol clients in another
+//!    process, each subscribed to every robot's state: publish → client latency, states
+//!    lost, and the station process's CPU (clients and publishers are elsewhere).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a failing setup is a bug in the bench
 
 use fleet_link::loopback::{free_loopback_endpoint, loopback_session};
@@ -235,6 +239,112 @@ async fn fleet(handle: &server::StationHandle, endpoint: &str, mode: &str, quick
     );
 }
 
+/// Child process: `clients` Foxglove clients of the station at `base`, each subscribed
+/// to the states of `robots` robots, until no state came for 2 s. Prints one line:
+/// states received in all, latency p50 and p99 (ms), loss warnings.
+async fn foxglove_clients(base: &str, clients: usize, robots: usize) {
+    use vibrobot_tests::foxglove::{FoxgloveClient, Incoming};
+    let mut tasks = Vec::new();
+    for _ in 0..clients {
+        let base = base.to_owned();
+        tasks.push(tokio::spawn(async move {
+            let mut client = FoxgloveClient::connect(&base, Some(TOKEN), "foxglove.sdk.v1")
+                .await
+                .unwrap();
+            let mut subscribed = 0;
+            let mut latencies = Vec::new();
+            let mut warnings = 0u64;
+            let mut started = false;
+            loop {
+                let wait = if started { 2 } else { 30 };
+                let Some(message) = client.next_within(Duration::from_secs(wait)).await else {
+                    break;
+                };
+                match message {
+                    Incoming::Json(value) if value["op"] == "advertise" => {
+                        let mut subscriptions = Vec::new();
+                        for channel in value["channels"].as_array().unwrap() {
+                            if channel["topic"].as_str().unwrap().ends_with("/state") {
+                                subscribed += 1;
+                                subscriptions.push(serde_json::json!({"id": subscribed, "channelId": channel["id"]}));
+                            }
+                        }
+                        client
+                            .send(serde_json::json!({"op": "subscribe", "subscriptions": subscriptions}))
+                            .await;
+                    }
+                    Incoming::Json(value) if value["op"] == "status" => warnings += 1,
+                    Incoming::Json(_) => {}
+                    Incoming::Data { time_ns, .. } => {
+                        started = true;
+                        latencies.push(unix_ns().saturating_sub(time_ns));
+                    }
+                }
+            }
+            assert_eq!(subscribed, robots, "subscribed to every robot");
+            (latencies, warnings)
+        }));
+    }
+    let mut all = Vec::new();
+    let mut warnings = 0;
+    for task in tasks {
+        let (latencies, warned) = task.await.unwrap();
+        all.extend(latencies);
+        warnings += warned;
+    }
+    all.sort_unstable();
+    println!(
+        "{} {:.2} {:.2} {warnings}",
+        all.len(),
+        percentile_us(&all, 0.5) / 1000.0,
+        percentile_us(&all, 0.99) / 1000.0
+    );
+}
+
+/// 100 robots at 50 Hz, followed by 10 Foxglove clients in another process.
+async fn foxglove(handle: &server::StationHandle, endpoint: &str, quick: bool) {
+    let (robots, clients) = (100, 10);
+    let seconds = if quick { 3.0 } else { 10.0 };
+    let base = format!("http://{}/api/v1", handle.local_addr);
+    let me = std::env::current_exe().unwrap();
+    let watchers = tokio::process::Command::new(&me)
+        .args(["--foxglove-clients", &base, &clients.to_string(), &robots.to_string()])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let publishers = tokio::process::Command::new(&me)
+        .args(["--publish-robots", endpoint, &robots.to_string(), &seconds.to_string(), "peer"])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let cpu_start = process_cpu_s();
+    let wall_start = Instant::now();
+    let published = publishers.wait_with_output().await.unwrap();
+    let wall = wall_start.elapsed().as_secs_f64();
+    let cpu = process_cpu_s().zip(cpu_start).map(|(end, start)| end - start);
+    let watched = watchers.wait_with_output().await.unwrap();
+    let sent_each: u64 = String::from_utf8_lossy(&published.stdout).trim().parse().unwrap();
+    let summary = String::from_utf8_lossy(&watched.stdout).trim().to_owned();
+    let fields: Vec<&str> = summary.split_whitespace().collect();
+    let received: u64 = fields[0].parse().unwrap();
+    let expected = sent_each * robots as u64 * clients as u64;
+    println!(
+        "  {clients} Foxglove clients x {robots} robots x 50 Hz for {seconds:.0} s: {received} of {expected} states delivered ({} lost), {} loss warnings",
+        expected.saturating_sub(received),
+        fields[3]
+    );
+    println!(
+        "  latency publish -> Foxglove client: p50 {} ms, p99 {} ms",
+        fields[1], fields[2]
+    );
+    if let Some(cpu) = cpu {
+        println!(
+            "  station process CPU {:.1} % of one core",
+            100.0 * cpu / wall
+        );
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -249,11 +359,19 @@ fn main() {
         runtime.block_on(publish_robots(&endpoint, robots, seconds, client));
         return;
     }
+    if let Some(at) = args.iter().position(|a| a == "--foxglove-clients") {
+        let base = args[at + 1].clone();
+        let clients: usize = args[at + 2].parse().unwrap();
+        let robots: usize = args[at + 3].parse().unwrap();
+        runtime.block_on(foxglove_clients(&base, clients, robots));
+        return;
+    }
     let quick = args.iter().any(|a| a == "--test");
-    runtime.block_on(bench(quick));
+    let only_foxglove = args.iter().any(|a| a == "--foxglove");
+    runtime.block_on(bench(quick, only_foxglove));
 }
 
-async fn bench(quick: bool) {
+async fn bench(quick: bool, only_foxglove: bool) {
     let hub_endpoint = free_loopback_endpoint().unwrap();
     let hub = loopback_session(Some(&hub_endpoint), None).await.unwrap();
     let agent = SimAgent::spawn(&hub_endpoint, NS, "r1", SimConfig::default())
@@ -265,6 +383,12 @@ async fn bench(quick: bool) {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     let base = format!("http://{}/api/v1", handle.local_addr);
+    if only_foxglove {
+        agent.stop().await;
+        println!("ground station, loopback, Foxglove clients:");
+        foxglove(&handle, &hub_endpoint, quick).await;
+        return;
+    }
 
     // 1. Command round trips.
     let http = reqwest::Client::new();
@@ -313,6 +437,8 @@ async fn bench(quick: bool) {
     let routed = start_station(open_client(&router_endpoint).await, "gs-routed").await;
     println!("  through a router process:");
     fleet(&routed, &router_endpoint, "client", quick).await;
+    println!("  Foxglove clients (peer to peer):");
+    foxglove(&handle, &hub_endpoint, quick).await;
     let _ = router.kill().await;
     let _ = hub.close().await;
 }
