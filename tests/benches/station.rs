@@ -308,12 +308,23 @@ async fn foxglove(handle: &server::StationHandle, endpoint: &str, quick: bool) {
     let base = format!("http://{}/api/v1", handle.local_addr);
     let me = std::env::current_exe().unwrap();
     let watchers = tokio::process::Command::new(&me)
-        .args(["--foxglove-clients", &base, &clients.to_string(), &robots.to_string()])
+        .args([
+            "--foxglove-clients",
+            &base,
+            &clients.to_string(),
+            &robots.to_string(),
+        ])
         .stdout(std::process::Stdio::piped())
         .spawn()
         .unwrap();
     let publishers = tokio::process::Command::new(&me)
-        .args(["--publish-robots", endpoint, &robots.to_string(), &seconds.to_string(), "peer"])
+        .args([
+            "--publish-robots",
+            endpoint,
+            &robots.to_string(),
+            &seconds.to_string(),
+            "peer",
+        ])
         .stdout(std::process::Stdio::piped())
         .spawn()
         .unwrap();
@@ -321,9 +332,14 @@ async fn foxglove(handle: &server::StationHandle, endpoint: &str, quick: bool) {
     let wall_start = Instant::now();
     let published = publishers.wait_with_output().await.unwrap();
     let wall = wall_start.elapsed().as_secs_f64();
-    let cpu = process_cpu_s().zip(cpu_start).map(|(end, start)| end - start);
+    let cpu = process_cpu_s()
+        .zip(cpu_start)
+        .map(|(end, start)| end - start);
     let watched = watchers.wait_with_output().await.unwrap();
-    let sent_each: u64 = String::from_utf8_lossy(&published.stdout).trim().parse().unwrap();
+    let sent_each: u64 = String::from_utf8_lossy(&published.stdout)
+        .trim()
+        .parse()
+        .unwrap();
     let summary = String::from_utf8_lossy(&watched.stdout).trim().to_owned();
     let fields: Vec<&str> = summary.split_whitespace().collect();
     let received: u64 = fields[0].parse().unwrap();
