@@ -277,3 +277,12 @@ pub fn one_line_error(output: &std::process::Output) -> Result<String, String> {
         _ => Err(format!("not one line: {stderr}")),
     }
 }
+
+/// [`check_program`] as a test assertion: panics with what is wrong.
+#[allow(clippy::panic)]
+pub fn assert_program(command: Command, doc: &str) {
+    match check_program(command, doc) {
+        Ok(settings) => assert!(!settings.is_empty(), "a program without settings"),
+        Err(problem) => panic!("{problem}"),
+    }
+}

@@ -139,9 +139,6 @@ mod tests {
     #[test]
     fn every_flag_is_a_config_key_and_a_variable_and_documented() {
         let doc = include_str!("../../docs/interfaces.md");
-        match cli_support::audit::check_program(Cli::command(), doc) {
-            Ok(settings) => assert!(!settings.is_empty()),
-            Err(problem) => panic!("{problem}"),
-        }
+        cli_support::audit::assert_program(Cli::command(), doc);
     }
 }
