@@ -286,3 +286,17 @@ pub fn assert_program(command: Command, doc: &str) {
         Err(problem) => panic!("{problem}"),
     }
 }
+
+/// A program's audit test: `every_flag_is_a_config_key_and_a_variable_and_documented`,
+/// over its clap command and the interfaces document (it sets `VIBROBOT_*` variables:
+/// no other test of the same binary may parse a command line).
+#[macro_export]
+macro_rules! audit_program_test {
+    ($command:expr, $doc:expr) => {
+        #[cfg(test)]
+        #[test]
+        fn every_flag_is_a_config_key_and_a_variable_and_documented() {
+            $crate::audit::assert_program($command, $doc);
+        }
+    };
+}

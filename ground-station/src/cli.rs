@@ -130,15 +130,7 @@ pub struct ReplayArgs {
     pub zenoh: ZenohArgs,
 }
 
-#[cfg(test)]
-mod tests {
-    use super::Cli;
-    use clap::CommandFactory;
-
-    /// It sets `VIBROBOT_*` variables, which no other test of this binary reads.
-    #[test]
-    fn every_flag_is_a_config_key_and_a_variable_and_documented() {
-        let doc = include_str!("../../docs/interfaces.md");
-        cli_support::audit::assert_program(Cli::command(), doc);
-    }
-}
+cli_support::audit_program_test!(
+    <Cli as clap::CommandFactory>::command(),
+    include_str!("../../docs/interfaces.md")
+);

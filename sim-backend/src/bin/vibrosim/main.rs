@@ -294,14 +294,7 @@ fn print_json<T: serde::Serialize>(value: &T) -> Result<(), Failure> {
     writeln!(out, "{text}").map_err(|e| Failure::Runtime(format!("cannot write output: {e}")))
 }
 
-#[cfg(test)]
-mod tests {
-    use clap::CommandFactory;
-
-    /// The only test of this program's own binary: it sets process environment variables.
-    #[test]
-    fn every_flag_is_a_config_key_and_a_variable_and_documented() {
-        let doc = include_str!("../../../../docs/interfaces.md");
-        cli_support::audit::assert_program(super::cli::Cli::command(), doc);
-    }
-}
+cli_support::audit_program_test!(
+    <cli::Cli as clap::CommandFactory>::command(),
+    include_str!("../../../../docs/interfaces.md")
+);
