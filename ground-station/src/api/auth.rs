@@ -95,15 +95,20 @@ fn bearer_token(value: &str) -> Option<&str> {
     scheme.eq_ignore_ascii_case("bearer").then(|| token.trim())
 }
 
-/// The `vibrobot.bearer.TOKEN` entry a client offered in `Sec-WebSocket-Protocol`.
-pub fn offered_token_protocol(headers: &HeaderMap) -> Option<&str> {
+/// The subprotocols a WebSocket client offered (`Sec-WebSocket-Protocol`, any number of
+/// headers, comma-separated).
+pub fn offered_protocols(headers: &HeaderMap) -> impl Iterator<Item = &str> {
     headers
         .get_all(header::SEC_WEBSOCKET_PROTOCOL)
         .iter()
         .filter_map(|v| v.to_str().ok())
         .flat_map(|v| v.split(','))
         .map(str::trim)
-        .find(|p| p.starts_with(WS_TOKEN_PROTOCOL_PREFIX))
+}
+
+/// The `vibrobot.bearer.TOKEN` entry a client offered in `Sec-WebSocket-Protocol`.
+pub fn offered_token_protocol(headers: &HeaderMap) -> Option<&str> {
+    offered_protocols(headers).find(|p| p.starts_with(WS_TOKEN_PROTOCOL_PREFIX))
 }
 
 fn query_token(uri: &Uri) -> Option<String> {

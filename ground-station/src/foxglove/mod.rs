@@ -21,7 +21,7 @@ use crate::api::AppState;
 use crate::http_server::Connection;
 use axum::extract::ws::WebSocketUpgrade;
 use axum::extract::{ConnectInfo, State};
-use axum::http::{header, HeaderMap, StatusCode};
+use axum::http::{HeaderMap, StatusCode};
 use axum::response::Response;
 use axum::Extension;
 use std::net::SocketAddr;
@@ -82,13 +82,7 @@ pub async fn upgrade(
     headers: HeaderMap,
     upgrade: WebSocketUpgrade,
 ) -> Result<Response, ApiError> {
-    let offered: Vec<&str> = headers
-        .get_all(header::SEC_WEBSOCKET_PROTOCOL)
-        .iter()
-        .filter_map(|v| v.to_str().ok())
-        .flat_map(|v| v.split(','))
-        .map(str::trim)
-        .collect();
+    let offered: Vec<&str> = crate::api::auth::offered_protocols(&headers).collect();
     let Some(protocol) = protocol::SUBPROTOCOLS
         .into_iter()
         .find(|p| offered.contains(p))
