@@ -113,7 +113,12 @@ pub fn with_env(command: Command) -> Command {
 /// the `--config` file, if any, layered under the environment and the flags.
 pub fn matches_from(command: &Command, argv: &[OsString]) -> Result<ArgMatches, LayerError> {
     let mut built = relaxed(command.clone());
-    let first = built.try_get_matches_from_mut(argv)?;
+    let first = match built.try_get_matches_from_mut(argv) {
+        Ok(first) => first,
+        // `--help`, `--version` or a mistake: said by the real command (its usage shows
+        // what is required).
+        Err(_) => return Ok(command.clone().try_get_matches_from(argv)?),
+    };
     built.build();
     let (path, leaf, leaf_matches) = leaf_of(&built, &first);
     let Some(config) = config_path(leaf_matches) else {

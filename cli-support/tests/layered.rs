@@ -145,3 +145,30 @@ fn a_broken_or_missing_file_is_one_error_naming_it() {
         "{error}"
     );
 }
+
+#[test]
+fn help_is_the_real_commands_not_the_relaxed_first_reading() {
+    #[derive(Debug, Parser)]
+    #[command(name = "tool")]
+    struct Tool {
+        file: PathBuf,
+        #[arg(long)]
+        config: Option<PathBuf>,
+    }
+    let argv: Vec<OsString> = ["tool", "--help"].iter().map(OsString::from).collect();
+    let LayerError::Flags(help) = parse_from::<Tool>(&argv).unwrap_err() else {
+        panic!("not clap's help")
+    };
+    assert_eq!(help.kind(), clap::error::ErrorKind::DisplayHelp);
+    // The usage says what is required, as the real command does.
+    let usage = help.to_string();
+    assert!(usage.contains("<FILE>"), "{usage}");
+    let argv: Vec<OsString> = ["tool"].iter().map(OsString::from).collect();
+    let LayerError::Flags(missing) = parse_from::<Tool>(&argv).unwrap_err() else {
+        panic!("not clap's error")
+    };
+    assert_eq!(
+        missing.kind(),
+        clap::error::ErrorKind::MissingRequiredArgument
+    );
+}
