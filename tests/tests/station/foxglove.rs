@@ -240,22 +240,24 @@ async fn a_cmd_vel_stream_drives_and_its_silence_stops_the_robot() {
         ]}))
         .await;
     let twist = br#"{"linear":{"x":-0.6,"y":0,"z":0},"angular":{"x":0,"y":0,"z":0}}"#;
+    let mut last_twist = Instant::now();
     for _ in 0..15 {
         client.publish(4, twist).await;
+        last_twist = Instant::now();
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
     let driving = state_of(&rig, "r1");
     assert_eq!(driving["direction"], "reverse", "{driving}");
     assert_eq!(driving["speed_setpoint"], 0.6, "{driving}");
-    // The panel is released: no Twist for 0.5 s stops the robot.
-    let released = Instant::now();
+    // The panel is released: no Twist for 0.5 s stops the robot, and not before.
     wait_for_state(&rig, "r1", "stopped by the deadman", |s| {
         s["speed_setpoint"] == 0.0
     })
     .await;
+    let silent = last_twist.elapsed();
     assert!(
-        released.elapsed() >= Duration::from_millis(450),
-        "stopped too early"
+        silent >= Duration::from_millis(490),
+        "stopped after {silent:?} of silence"
     );
 }
 
