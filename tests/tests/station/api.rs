@@ -77,6 +77,10 @@ async fn bad_requests_get_the_contract_statuses_as_json() {
     let rig = Rig::start_with("t-gs-bad", 1, |o| {
         o.command_burst = 8.0;
         o.commands_per_s = 0.01;
+        // The token's bucket too: the HTTP client may open a second connection (a
+        // fresh per-connection bucket) when the machine is loaded.
+        o.token_command_burst = 8.0;
+        o.token_commands_per_s = 0.01;
     })
     .await;
     let http = &rig.http;
