@@ -391,3 +391,85 @@ async fn a_client_that_never_reads_does_not_slow_a_fast_one_and_is_told_what_it_
     drop(slow);
     let _ = publisher_session.close().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn events_arrive_as_foxglove_logs_valid_against_their_schema() {
+    let rig = Rig::start("t-fg-events", 1).await;
+    let mut client = client(&rig).await;
+    let channel = client.channel("/robots/r1/events").await;
+    assert_eq!(channel["schemaName"], "foxglove.Log");
+    let schema: Value = serde_json::from_str(channel["schema"].as_str().unwrap()).unwrap();
+    client
+        .send(json!({"op": "subscribe", "subscriptions": [{"id": 3, "channelId": channel["id"]}]}))
+        .await;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    // A command is an event (accepted), and so is the mode it changes.
+    let (status, _) = vibrobot_tests::station::post(
+        &rig.http,
+        &rig.url("/robots/r1/command"),
+        r#"{"direction":"forward","speed":0.5}"#,
+    )
+    .await;
+    assert!(status.is_success());
+    let deadline = Instant::now() + WAIT;
+    let log = loop {
+        assert!(Instant::now() < deadline, "no event data");
+        if let Some(Incoming::Data {
+            subscription,
+            payload,
+            ..
+        }) = client.next_within(WAIT).await
+        {
+            assert_eq!(subscription, 3);
+            break serde_json::from_slice::<Value>(&payload).unwrap();
+        }
+    };
+    check_schema(&schema, &log).unwrap();
+    assert!(log["name"].as_str().unwrap().starts_with("r1/"), "{log}");
+    assert!(!log["message"].as_str().unwrap().is_empty(), "{log}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn replayed_robots_are_channels_while_their_replay_runs() {
+    let (rig, file, _folder) = crate::replay::recorded_mission("t-fg-replay", 2).await;
+    let name = file.file_name().unwrap().to_str().unwrap().to_owned();
+    let mut client = client(&rig).await;
+    client.channel("/robots/r1/state").await;
+    let (status, started) = vibrobot_tests::station::post(
+        &rig.http,
+        &rig.url("/replays"),
+        &format!(r#"{{"mission":"{name}","rate":1.0}}"#),
+    )
+    .await;
+    assert!(status.is_success(), "{started}");
+    let replayed = client.channel("/robots/replay.r1/state").await;
+    client
+        .send(json!({"op": "subscribe", "subscriptions": [{"id": 9, "channelId": replayed["id"]}]}))
+        .await;
+    loop {
+        if let Some(Incoming::Data { subscription, .. }) = client.next_within(WAIT).await {
+            assert_eq!(subscription, 9);
+            break;
+        }
+    }
+    let id = started["id"].as_u64().unwrap();
+    let (status, _) =
+        vibrobot_tests::station::post(&rig.http, &rig.url(&format!("/replays/{id}/stop")), "")
+            .await;
+    assert!(status.is_success());
+    // Gone once its states stop (2 s after the last).
+    let deadline = Instant::now() + WAIT;
+    loop {
+        assert!(Instant::now() < deadline, "replay.r1 never unadvertised");
+        if let Some(Incoming::Json(value)) = client.next_within(WAIT).await {
+            if value["op"] == "unadvertise"
+                && value["channelIds"]
+                    .as_array()
+                    .unwrap()
+                    .contains(&replayed["id"])
+            {
+                break;
+            }
+        }
+    }
+}

@@ -12,7 +12,7 @@ use vibrobot_tests::station::{post, scratch_dir, Rig, TOKEN, WAIT};
 
 /// A rig whose station recorded `seconds` of r1 driving; returns it, the mission file and
 /// the folder that holds it (removed when dropped).
-async fn recorded_mission(ns: &str, seconds: u64) -> (Rig, PathBuf, tempfile::TempDir) {
+pub(crate) async fn recorded_mission(ns: &str, seconds: u64) -> (Rig, PathBuf, tempfile::TempDir) {
     let folder = scratch_dir(&format!("gs-replay-{ns}"));
     let dir = folder.path().to_path_buf();
     let archive_dir = dir.clone();
