@@ -94,5 +94,11 @@ pub fn print_welcome(bind: &SocketAddr, https: bool, token_path: &Path, robots: 
     println!("  curl {auth} -X POST {base}/robots/r1/command -H 'Content-Type: application/json' -d '{{\"direction\":\"reverse\",\"speed\":0.5}}'");
     println!("  curl {auth} -X POST {base}/robots/r1/stop");
     println!();
+    let socket = if https { "wss" } else { "ws" };
+    println!(
+        "Foxglove (Open connection, Foxglove WebSocket): {socket}://{bind}/api/v1/foxglove?access_token=TOKEN"
+    );
+    println!("  with TOKEN from {}", token_path.display());
+    println!();
     println!("Ctrl-C stops the robots, then the station.");
 }
