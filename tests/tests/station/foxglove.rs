@@ -92,6 +92,17 @@ async fn no_or_a_wrong_token_is_refused_at_the_handshake_with_401() {
         .insert("sec-websocket-protocol", LEGACY.parse().unwrap());
     let (_, response) = tokio_tungstenite::connect_async(request).await.unwrap();
     assert_eq!(response.headers()["sec-websocket-protocol"], LEGACY);
+    // A page of another site may not open it, as for /ws.
+    let mut request = vibrobot_tests::foxglove::request(&rig.station.base, Some(TOKEN), SDK);
+    request
+        .headers_mut()
+        .insert("origin", "https://evil.example".parse().unwrap());
+    match tokio_tungstenite::connect_async(request).await {
+        Err(tokio_tungstenite::tungstenite::Error::Http(response)) => {
+            assert_eq!(response.status(), 403);
+        }
+        other => panic!("{other:?}"),
+    }
     // Without a Foxglove subprotocol there is nothing to speak.
     match FoxgloveClient::connect(&rig.station.base, Some(TOKEN), "vibrobot.v1").await {
         Err(tokio_tungstenite::tungstenite::Error::Http(response)) => {
