@@ -35,6 +35,11 @@ const TICK: Duration = Duration::from_millis(100);
 const DROP_WARNING_EVERY: Duration = Duration::from_secs(1);
 const PING_EVERY: Duration = Duration::from_secs(15);
 
+/// Why a client's request was not done, as its `status` message says.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+struct Refused(String);
+
 /// Who is on the other end.
 #[derive(Debug, Clone)]
 pub struct Peer {
@@ -67,7 +72,7 @@ struct Client {
     dropped: u64,
     dropped_told: u64,
     last_drop_warning: Option<Instant>,
-    outcomes: mpsc::Sender<(String, Result<(), String>)>,
+    outcomes: mpsc::Sender<(String, Result<(), Refused>)>,
     in_flight: Arc<tokio::sync::Semaphore>,
     stops_in_flight: Arc<tokio::sync::Semaphore>,
 }
@@ -288,7 +293,7 @@ impl Client {
             ClientMessage::Subscribe { subscriptions } => {
                 for s in subscriptions {
                     if let Err(why) = self.subscribe(s.id, s.channel_id) {
-                        status(sink, protocol::ERROR, why).await?;
+                        status(sink, protocol::ERROR, why.to_string()).await?;
                     }
                 }
             }
@@ -300,7 +305,7 @@ impl Client {
             ClientMessage::Advertise { channels } => {
                 for channel in channels {
                     if let Err(why) = self.accept_channel(channel) {
-                        status(sink, protocol::ERROR, why).await?;
+                        status(sink, protocol::ERROR, why.to_string()).await?;
                     }
                 }
             }
@@ -317,25 +322,27 @@ impl Client {
         Ok(())
     }
 
-    fn subscribe(&mut self, subscription: u32, channel: u32) -> Result<(), String> {
+    fn subscribe(&mut self, subscription: u32, channel: u32) -> Result<(), Refused> {
         if self.subscriptions.contains_key(&subscription) {
-            return Err(format!("subscription id {subscription} is already in use"));
+            return Err(Refused(format!(
+                "subscription id {subscription} is already in use"
+            )));
         }
         if self.subscriptions.len() >= MAX_SUBSCRIPTIONS {
-            return Err(format!(
+            return Err(Refused(format!(
                 "at most {MAX_SUBSCRIPTIONS} subscriptions per client"
-            ));
+            )));
         }
         let Some((robot, slot)) = self.channels.get(&channel).cloned() else {
-            return Err(format!("no channel {channel} is advertised"));
+            return Err(Refused(format!("no channel {channel} is advertised")));
         };
         let Some(advertised) = self.robots.get_mut(&robot) else {
-            return Err(format!("no channel {channel} is advertised"));
+            return Err(Refused(format!("no channel {channel} is advertised")));
         };
         if let Some(existing) = advertised.subscribed[slot] {
-            return Err(format!(
+            return Err(Refused(format!(
                 "channel {channel} is already subscribed as {existing}"
-            ));
+            )));
         }
         advertised.subscribed[slot] = Some(subscription);
         self.subscriptions.insert(subscription, channel);
@@ -353,29 +360,31 @@ impl Client {
         }
     }
 
-    fn accept_channel(&mut self, channel: protocol::ClientChannel) -> Result<(), String> {
+    fn accept_channel(&mut self, channel: protocol::ClientChannel) -> Result<(), Refused> {
         if self.peer.access == Access::Viewer {
-            return Err(format!(
+            return Err(Refused(format!(
                 "cannot publish on {}: this connection's token is a viewer token, which may subscribe but never command",
                 channel.topic
-            ));
+            )));
         }
         if channel.encoding != "json" {
-            return Err(format!(
+            return Err(Refused(format!(
                 "cannot publish on {} in {:?}: this server takes json",
                 channel.topic, channel.encoding
-            ));
+            )));
         }
         let Some(target) = Target::of_topic(&channel.topic) else {
-            return Err(format!(
+            return Err(Refused(format!(
                 "cannot publish on {}: clients publish /robots/{{id}}/command ({{\"direction\",\"speed\"}}) or /robots/{{id}}/cmd_vel (geometry_msgs/Twist)",
                 channel.topic
-            ));
+            )));
         };
         if !self.publishing.contains_key(&channel.id)
             && self.publishing.len() >= MAX_CLIENT_CHANNELS
         {
-            return Err(format!("at most {MAX_CLIENT_CHANNELS} client channels"));
+            return Err(Refused(format!(
+                "at most {MAX_CLIENT_CHANNELS} client channels"
+            )));
         }
         self.publishing.insert(channel.id, target);
         Ok(())
@@ -432,8 +441,10 @@ impl Client {
         let outcomes = self.outcomes.clone();
         let robot = robot.to_owned();
         let Ok(permit) = permits.clone().try_acquire_owned() else {
-            let _ =
-                outcomes.try_send((robot, Err("too many commands waiting for acks".to_owned())));
+            let _ = outcomes.try_send((
+                robot,
+                Err(Refused("too many commands waiting for acks".to_owned())),
+            ));
             return;
         };
         let app = self.app.clone();
@@ -441,11 +452,11 @@ impl Client {
         tokio::spawn(async move {
             let outcome = match send(&app, &robot, kind, &client).await {
                 Ok(ack) if ack.result == proto::AckResult::Accepted => Ok(()),
-                Ok(ack) => Err(format!(
+                Ok(ack) => Err(Refused(format!(
                     "refused: {}",
                     ack.reason.unwrap_or_else(|| format!("{:?}", ack.result))
-                )),
-                Err(e) => Err(e.message),
+                ))),
+                Err(e) => Err(Refused(e.message)),
             };
             drop(permit);
             // The client may be gone; a stop it owed was still sent.
