@@ -46,6 +46,17 @@ const MOVED_TOLERANCE: f64 = 0.04;
 const STANDSTILL_ROTOR_HZ: f64 = 0.5;
 const STANDSTILL_SPEED_M_S: f64 = 0.01;
 
+/// Why the controller refused an operator's command (the ack's reason).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CommandRefused {
+    #[error("the robot has a fault and cannot drive: {0}")]
+    Fault(String),
+    #[error("speed must be between 0.0 and 1.0, got {0}")]
+    Speed(f64),
+    #[error("direction must be forward or reverse to drive")]
+    NoDirection,
+}
+
 /// Why the motor is held stopped regardless of the operator's target.
 #[derive(Debug, Clone, PartialEq)]
 enum Hold {
@@ -162,8 +173,8 @@ impl Controller {
         self.backend.health()
     }
 
-    /// Takes an operator's command, or says in words why not.
-    pub fn command(&mut self, kind: &CommandKind) -> Result<(), String> {
+    /// Takes an operator's command, or says why not.
+    pub fn command(&mut self, kind: &CommandKind) -> Result<(), CommandRefused> {
         match *kind {
             CommandKind::Stop => {
                 self.speed = 0.0;
@@ -172,13 +183,13 @@ impl Controller {
             }
             CommandKind::Drive { direction, speed } => {
                 if let Some(Hold::Fault(reason)) = &self.hold {
-                    return Err(format!("the robot has a fault and cannot drive: {reason}"));
+                    return Err(CommandRefused::Fault(reason.clone()));
                 }
                 if !(speed.is_finite() && (0.0..=1.0).contains(&speed)) {
-                    return Err(format!("speed must be between 0.0 and 1.0, got {speed}"));
+                    return Err(CommandRefused::Speed(speed));
                 }
                 if direction == Direction::None && speed > 0.0 {
-                    return Err("direction must be forward or reverse to drive".into());
+                    return Err(CommandRefused::NoDirection);
                 }
                 self.speed = speed;
                 self.direction = if speed == 0.0 {

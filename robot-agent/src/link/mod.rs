@@ -365,12 +365,12 @@ fn apply_command(
                 reason: None,
             }
         }
-        Err(reason) => {
-            info!(station = %command.station_id, id = command.command_id, "command rejected: {reason}");
+        Err(refused) => {
+            info!(station = %command.station_id, id = command.command_id, "command rejected: {refused}");
             Ack {
                 command_id: command.command_id,
                 result: AckResult::Rejected,
-                reason: Some(reason),
+                reason: Some(refused.to_string()),
             }
         }
     }

@@ -355,7 +355,8 @@ fn commands_out_of_range_are_rejected_with_reasons() {
         let err = rig
             .controller
             .command(&CommandKind::Drive { direction, speed })
-            .unwrap_err();
+            .unwrap_err()
+            .to_string();
         assert!(err.contains(needle), "{err}");
     }
 }
