@@ -13,12 +13,14 @@ pub struct Topic {
 }
 
 impl Topic {
-    /// `/robots/{id}/state` or `/robots/{id}/events`.
+    /// `/robots/{id}/state` or `/robots/{id}/events`: the mission archive's topic names,
+    /// so that a live view and a recorded one look the same in Foxglove.
     pub fn name(&self) -> String {
-        match self.kind {
-            FrameKind::State => format!("/robots/{}/state", self.robot),
-            FrameKind::Event => format!("/robots/{}/events", self.robot),
-        }
+        let archived = match self.kind {
+            FrameKind::State => crate::archive::Topic::State,
+            FrameKind::Event => crate::archive::Topic::Events,
+        };
+        archived.name(&self.robot)
     }
 }
 
