@@ -281,6 +281,16 @@ impl StationLink {
         }
     }
 
+    /// Messages the ingest queue has dropped since start.
+    pub fn ingest_dropped(&self) -> u64 {
+        self.ingest_dropped.load(Ordering::Relaxed)
+    }
+
+    /// Whether the Zenoh session is closed (the station can neither hear nor command).
+    pub fn session_closed(&self) -> bool {
+        self.session.is_closed()
+    }
+
     /// Sends a command and waits for the robot's ack.
     pub async fn command(&self, robot_id: &str, kind: CommandKind) -> Result<Ack, CommandError> {
         let command = Command {

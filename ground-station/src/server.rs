@@ -131,6 +131,7 @@ pub async fn run(
         replays: Arc::default(),
         allowed_origins: options.allowed_origins.clone().into(),
         foxglove: Arc::new(crate::foxglove::Hub::new(&options.station_id)),
+        readiness: Arc::default(),
     };
     let local_addr = listener.local_addr()?;
     let scheme = if options.tls.is_some() {

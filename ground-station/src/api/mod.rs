@@ -4,6 +4,7 @@ pub(crate) mod auth;
 pub(crate) mod error;
 mod missions;
 mod rate_limit;
+mod ready;
 mod replays;
 pub(crate) mod robots;
 mod ws;
@@ -40,6 +41,8 @@ pub struct AppState {
     pub allowed_origins: Arc<[String]>,
     /// What the Foxglove clients share (channel ids, the session id).
     pub foxglove: Arc<crate::foxglove::Hub>,
+    /// What `/ready` remembers between probes.
+    pub readiness: Arc<ready::Readiness>,
 }
 
 async fn health() -> Json<serde_json::Value> {
@@ -81,7 +84,10 @@ pub fn router(app: AppState) -> Router {
             app.clone(),
             auth::require_token,
         ));
-    let api = Router::new().route("/health", get(health)).merge(protected);
+    let api = Router::new()
+        .route("/health", get(health))
+        .route("/ready", get(ready::ready))
+        .merge(protected);
     Router::new()
         .nest("/api/v1", api)
         .fallback(not_found)

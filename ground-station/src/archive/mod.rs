@@ -326,6 +326,12 @@ impl Archive {
         })
     }
 
+    /// Whether a new mission file could be created now (the folder exists and takes a
+    /// file: a full disk, a lost mount or a removed folder say no).
+    pub fn can_create_files(&self) -> std::io::Result<()> {
+        tempfile::tempfile_in(&self.dir).map(drop)
+    }
+
     /// The name of the mission being recorded.
     pub fn current_name(&self) -> Option<String> {
         self.current().as_ref().map(|c| c.name.clone())

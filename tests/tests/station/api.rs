@@ -524,3 +524,34 @@ async fn a_second_station_with_the_same_id_is_refused_and_a_late_one_is_reported
     }
     session.close().await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ready_is_503_with_the_reason_while_the_archive_cannot_write() {
+    let scratch = vibrobot_tests::station::scratch_dir("gs-ready");
+    let dir = scratch.path().join("missions");
+    let archive_dir = dir.clone();
+    let rig = Rig::start_with("t-gs-ready", 1, move |o| o.archive_dir = Some(archive_dir)).await;
+    // No token needed, as for /health: probes of orchestrators carry none.
+    let ready = |rig: &Rig| {
+        let url = rig.url("/ready");
+        let http = rig.http.clone();
+        async move {
+            let response = http.get(url).send().await.unwrap();
+            let status = response.status();
+            (status, response.json::<Value>().await.unwrap())
+        }
+    };
+    let (status, body) = ready(&rig).await;
+    assert_eq!(status, StatusCode::OK, "{body}");
+    assert_eq!(body["status"], "ready");
+    // The folder goes away (a lost mount, a clean-up gone wrong): not ready, and why.
+    std::fs::remove_dir_all(&dir).unwrap();
+    let (status, body) = ready(&rig).await;
+    assert_eq!(status, StatusCode::SERVICE_UNAVAILABLE, "{body}");
+    assert_eq!(body["status"], "not_ready");
+    let reasons = body["reasons"].to_string();
+    assert!(reasons.contains("archive cannot write"), "{reasons}");
+    std::fs::create_dir_all(&dir).unwrap();
+    let (status, body) = ready(&rig).await;
+    assert_eq!(status, StatusCode::OK, "{body}");
+}
