@@ -7,7 +7,7 @@ mod rate_limit;
 mod ready;
 mod replays;
 pub(crate) mod robots;
-mod ws;
+pub(crate) mod ws;
 
 pub use auth::{constant_time_eq, read_token, station_token, Access, TokenError};
 pub use error::ApiError;

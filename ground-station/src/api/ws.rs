@@ -55,22 +55,22 @@ pub async fn robot(
         .on_upgrade(move |socket| serve(app, socket, Some(id), peer)))
 }
 
-/// Who is on the other end of a WebSocket.
+/// Who is on the other end of a WebSocket (this API's or Foxglove's).
 #[derive(Debug, Clone)]
-struct Peer {
-    client: SocketAddr,
-    access: Access,
-    connection: Arc<Connection>,
+pub(crate) struct Peer {
+    pub(crate) client: SocketAddr,
+    pub(crate) access: Access,
+    pub(crate) connection: Arc<Connection>,
 }
 
 /// The server pings a quiet socket this often, so that the API's idle timeout only
 /// closes sockets whose client is gone.
-const PING_EVERY: Duration = Duration::from_secs(15);
+pub(crate) const PING_EVERY: Duration = Duration::from_secs(15);
 
 /// Commands a WebSocket client may have waiting for their acks at once; more are
 /// answered with an error rather than queued.
-const COMMANDS_IN_FLIGHT: usize = 8;
-const STOPS_IN_FLIGHT: usize = 64;
+pub(crate) const COMMANDS_IN_FLIGHT: usize = 8;
+pub(crate) const STOPS_IN_FLIGHT: usize = 64;
 
 /// A browser that offered subprotocols fails the connection unless the answer names one
 /// of them: `vibrobot.v1` when offered, else the token protocol it sent.

@@ -7,15 +7,15 @@ use super::teleop::{twist_command, CmdVelStreams, Target};
 use super::Hub;
 use crate::api::auth::Access;
 use crate::api::robots::{parse_drive_value, rate_limit, send};
+pub(crate) use crate::api::ws::Peer;
+use crate::api::ws::{COMMANDS_IN_FLIGHT, PING_EVERY, STOPS_IN_FLIGHT};
 use crate::api::AppState;
 use crate::fleet::{Frame, FrameKind};
-use crate::http_server::Connection;
 use axum::extract::ws::{Message, WebSocket};
 use futures_util::stream::SplitSink;
 use futures_util::{SinkExt, StreamExt};
 use proto::CommandKind;
 use std::collections::{BTreeMap, HashMap, HashSet};
-use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::{broadcast, mpsc};
@@ -25,28 +25,16 @@ pub const MAX_CLIENT_MESSAGE: usize = 64 * 1024;
 /// Subscriptions and client channels one client may hold.
 const MAX_SUBSCRIPTIONS: usize = 4 * crate::fleet::MAX_ROBOTS;
 const MAX_CLIENT_CHANNELS: usize = 64;
-/// Commands waiting for their acks at once, per client; stops have their own allowance.
-const COMMANDS_IN_FLIGHT: usize = 8;
-const STOPS_IN_FLIGHT: usize = 64;
 /// How often the client's channels are brought up to date with the fleet, and the
 /// cmd_vel deadman checked.
 const TICK: Duration = Duration::from_millis(100);
 /// At most one warning about dropped frames this often.
 const DROP_WARNING_EVERY: Duration = Duration::from_secs(1);
-const PING_EVERY: Duration = Duration::from_secs(15);
 
 /// Why a client's request was not done, as its `status` message says.
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
 struct Refused(String);
-
-/// Who is on the other end.
-#[derive(Debug, Clone)]
-pub struct Peer {
-    pub client: SocketAddr,
-    pub access: Access,
-    pub connection: Arc<Connection>,
-}
 
 type Sink = SplitSink<WebSocket, Message>;
 
