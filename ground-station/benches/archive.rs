@@ -80,7 +80,7 @@ fn bare(path: &std::path::Path, data: &[(String, u64, Vec<u8>)]) -> f64 {
 
 fn recorder(path: &std::path::Path, data: Vec<(String, u64, Vec<u8>)>) -> f64 {
     let start = Instant::now();
-    let recorder = Recorder::create(path, 0).unwrap();
+    let recorder = Recorder::create(path, 0, Default::default()).unwrap();
     for (robot, log_time, json) in data {
         assert!(recorder.record_waiting(&robot, Topic::State, log_time, log_time, json));
     }

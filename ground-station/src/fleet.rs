@@ -16,9 +16,12 @@ const RECENT_EVENTS: usize = 200;
 pub const MAX_ROBOTS: usize = 2048;
 /// Longest event message kept (bytes); longer ones are cut, and say so.
 pub const MAX_EVENT_MESSAGE: usize = 1024;
-/// Frames buffered per WebSocket client before a slow one starts losing them (the
-/// ingest thread delivers in bursts after a stall; 4096 frames of 100 robots are 0.8 s).
+/// States buffered per live client before a slow one starts losing them (the ingest
+/// thread delivers in bursts after a stall; 4096 frames of 100 robots are 0.8 s).
 pub const FEED_CAPACITY: usize = 4096;
+/// Events buffered per live client, in a lane of their own: a slow client loses states
+/// first; one that lets this many events pile up is closed rather than lose one.
+pub const EVENT_LANE_CAPACITY: usize = 1024;
 
 /// A robot as the REST API shows it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -52,6 +55,13 @@ pub struct Frame {
     pub payload: Bytes,
 }
 
+/// A subscriber's two receivers of the live feed.
+#[derive(Debug)]
+pub struct Lanes {
+    pub states: broadcast::Receiver<Frame>,
+    pub events: broadcast::Receiver<Frame>,
+}
+
 #[derive(Debug, Default)]
 struct Robot {
     online: bool,
@@ -60,14 +70,27 @@ struct Robot {
     state: Option<State>,
     events: VecDeque<Event>,
     states_received: u64,
+    events_received: u64,
     last_state_at: Option<Instant>,
+}
+
+/// One robot as the metrics see it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobotCounts {
+    pub id: String,
+    pub online: bool,
+    pub states_received: u64,
+    pub events_received: u64,
+    /// Since the robot's last state; `None` before its first.
+    pub state_age: Option<Duration>,
 }
 
 /// The fleet registry. Cheap to share; every method takes `&self`.
 #[derive(Debug)]
 pub struct Fleet {
     robots: Mutex<BTreeMap<String, Robot>>,
-    feed: broadcast::Sender<Frame>,
+    states: broadcast::Sender<Frame>,
+    events: broadcast::Sender<Frame>,
     /// States and events refused: from an id with no presence token, or past the cap.
     refused: std::sync::atomic::AtomicU64,
 }
@@ -76,7 +99,8 @@ impl Default for Fleet {
     fn default() -> Self {
         Fleet {
             robots: Mutex::new(BTreeMap::new()),
-            feed: broadcast::channel(FEED_CAPACITY).0,
+            states: broadcast::channel(FEED_CAPACITY).0,
+            events: broadcast::channel(EVENT_LANE_CAPACITY).0,
             refused: std::sync::atomic::AtomicU64::new(0),
         }
     }
@@ -203,6 +227,7 @@ impl Fleet {
                     robot.events.pop_front();
                 }
                 robot.events.push_back(event);
+                robot.events_received += 1;
             })
             .is_some();
         if let (true, Some((json, log))) = (known, frame) {
@@ -219,8 +244,12 @@ impl Fleet {
         json: String,
         payload: Vec<u8>,
     ) {
+        let lane = match kind {
+            FrameKind::State => &self.states,
+            FrameKind::Event => &self.events,
+        };
         // No subscriber is not an error: nobody is watching.
-        let _ = self.feed.send(Frame {
+        let _ = lane.send(Frame {
             robot_id: robot_id.into(),
             kind,
             time_ns,
@@ -277,12 +306,31 @@ impl Fleet {
             .map(|r| r.events.iter().cloned().collect())
     }
 
+    /// Every robot's counters, sorted by id (for `/metrics`).
+    pub fn counts(&self) -> Vec<RobotCounts> {
+        let now = Instant::now();
+        self.robots()
+            .iter()
+            .map(|(id, r)| RobotCounts {
+                id: id.clone(),
+                online: r.online,
+                states_received: r.states_received,
+                events_received: r.events_received,
+                state_age: r.last_state_at.map(|at| now.duration_since(at)),
+            })
+            .collect()
+    }
+
     pub fn states_received(&self, robot_id: &str) -> u64 {
         self.robots().get(robot_id).map_or(0, |r| r.states_received)
     }
 
-    pub fn subscribe(&self) -> broadcast::Receiver<Frame> {
-        self.feed.subscribe()
+    /// The live feed from now on: states, and events in their own lane.
+    pub fn subscribe(&self) -> Lanes {
+        Lanes {
+            states: self.states.subscribe(),
+            events: self.events.subscribe(),
+        }
     }
 }
 
@@ -329,7 +377,7 @@ mod tests {
         assert_eq!(ids, ["r1", "r2"]);
         assert_eq!(fleet.online("r1"), Some(false));
         assert_eq!(fleet.online("r9"), None);
-        let frame = feed.try_recv().unwrap();
+        let frame = feed.states.try_recv().unwrap();
         let v: serde_json::Value = serde_json::from_str(&frame.json).unwrap();
         assert_eq!(v["type"], "state");
         assert_eq!(v["robot_id"], "r1");

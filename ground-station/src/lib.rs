@@ -9,10 +9,12 @@
 pub mod api;
 pub mod archive;
 pub mod cli;
+pub mod feed;
 pub mod fleet;
 pub mod foxglove;
 pub mod http_server;
 pub mod ingest;
 pub mod link;
+pub mod metrics;
 pub mod server;
 pub mod tls;

@@ -115,9 +115,12 @@ pub async fn run(
         per_second: options.commands_per_s,
         burst: options.command_burst,
     };
+    let link = Arc::new(link);
+    let metrics = Arc::new(crate::metrics::StationMetrics::default());
+    metrics.attach(fleet.clone(), link.clone(), archive.clone());
     let app = AppState {
         fleet: fleet.clone(),
-        link: Arc::new(link),
+        link,
         token: options.token.as_str().into(),
         viewer_token: options.viewer_token.as_deref().map(Into::into),
         limiter: Arc::new(RateLimiter::new(
@@ -132,6 +135,7 @@ pub async fn run(
         allowed_origins: options.allowed_origins.clone().into(),
         foxglove: Arc::new(crate::foxglove::Hub::new(&options.station_id)),
         readiness: Arc::default(),
+        metrics,
     };
     let local_addr = listener.local_addr()?;
     let scheme = if options.tls.is_some() {

@@ -156,7 +156,7 @@ async fn fleet(handle: &server::StationHandle, endpoint: &str, mode: &str, quick
         .spawn()
         .unwrap();
     // The same latency one step earlier, at the station's internal feed.
-    let mut feed = handle.fleet.subscribe();
+    let mut feed = handle.fleet.subscribe().states;
     let expected_frames = (seconds * 50.0) as usize * robots;
     let feed_latencies = tokio::spawn(async move {
         let mut latencies = Vec::new();

@@ -2,6 +2,7 @@
 
 pub(crate) mod auth;
 pub(crate) mod error;
+mod metrics;
 mod missions;
 mod rate_limit;
 mod ready;
@@ -43,6 +44,8 @@ pub struct AppState {
     pub foxglove: Arc<crate::foxglove::Hub>,
     /// What `/ready` remembers between probes.
     pub readiness: Arc<ready::Readiness>,
+    /// This station's Prometheus registry.
+    pub metrics: Arc<crate::metrics::StationMetrics>,
 }
 
 async fn health() -> Json<serde_json::Value> {
@@ -88,8 +91,16 @@ pub fn router(app: AppState) -> Router {
         .route("/health", get(health))
         .route("/ready", get(ready::ready))
         .merge(protected);
+    // Prometheus' own path, beside the API: a scrape_config needs only the host.
+    let scrape = Router::new()
+        .route("/metrics", get(metrics::scrape))
+        .route_layer(axum::middleware::from_fn_with_state(
+            app.clone(),
+            auth::require_token,
+        ));
     Router::new()
         .nest("/api/v1", api)
+        .merge(scrape)
         .fallback(not_found)
         .layer(DefaultBodyLimit::max(BODY_LIMIT_BYTES))
         .layer(axum::middleware::map_response(error::json_errors))

@@ -7,6 +7,7 @@ use crate::archive::{unix_ns, CommandRecord};
 use crate::fleet::RobotView;
 use crate::http_server::Connection;
 use crate::link::CommandError;
+use crate::metrics::CommandOutcome;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{ConnectInfo, Path, State};
@@ -93,6 +94,7 @@ pub fn rate_limit(
     if is_stop(kind) || app.limiter.allow(&connection.commands, Instant::now()) {
         Ok(())
     } else {
+        app.metrics.command(CommandOutcome::RateLimited);
         Err(ApiError::new(
             StatusCode::TOO_MANY_REQUESTS,
             "rate_limited",
@@ -162,12 +164,30 @@ pub async fn send(
     client: &str,
 ) -> Result<AckView, ApiError> {
     match app.fleet.online(id) {
-        None => return Err(ApiError::unknown_robot(id)),
-        Some(false) => return Err(ApiError::robot_offline(id)),
+        None => {
+            app.metrics.command(CommandOutcome::Offline);
+            return Err(ApiError::unknown_robot(id));
+        }
+        Some(false) => {
+            app.metrics.command(CommandOutcome::Offline);
+            return Err(ApiError::robot_offline(id));
+        }
         Some(true) => {}
     }
     let sent = unix_ns();
+    let started = Instant::now();
     let outcome = app.link.command(id, kind).await;
+    app.metrics.command(match &outcome {
+        Ok(ack) => {
+            app.metrics.command_latency(started.elapsed());
+            match ack.result {
+                AckResult::Accepted => CommandOutcome::Accepted,
+                AckResult::Rejected => CommandOutcome::Rejected,
+            }
+        }
+        Err(CommandError::NoAck(..)) => CommandOutcome::Timeout,
+        Err(_) => CommandOutcome::LinkError,
+    });
     // Archived by the ingest thread, like everything else: a mission split must never
     // run inside a request.
     app.link.ingest(crate::ingest::Inbound::Command {

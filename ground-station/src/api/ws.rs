@@ -3,56 +3,68 @@
 //! frames (its own buffer overflows; nobody else is slowed) and is told how many.
 
 use super::auth::Access;
+use super::error::ApiError;
 use super::robots::{is_stop, parse_drive_value, rate_limit, send};
 use super::AppState;
+use crate::feed::{ClientFeed, Next};
 use crate::http_server::Connection;
-use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
-use axum::extract::{ConnectInfo, Path, State};
+use crate::metrics::{DropReason, Endpoint};
+use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
+use axum::extract::FromRequestParts;
+use axum::extract::{ConnectInfo, Path, Query, State};
+use axum::http::request::Parts;
 use axum::http::HeaderMap;
 use axum::response::Response;
-use axum::Extension;
 use futures_util::{SinkExt, StreamExt};
 use proto::CommandKind;
+use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
-use tokio::sync::{broadcast, mpsc};
+use tokio::sync::mpsc;
+
+/// `?hz=N`: at most N states per robot and second for this client (latest wins).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct FeedRate(pub(crate) Option<f64>);
+
+impl<S: Send + Sync> FromRequestParts<S> for FeedRate {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, _: &S) -> Result<Self, ApiError> {
+        let Ok(Query(params)) = Query::<HashMap<String, String>>::try_from_uri(&parts.uri) else {
+            return Err(ApiError::malformed("the query string is not valid"));
+        };
+        params
+            .get("hz")
+            .map(|hz| crate::feed::parse_hz(hz).map_err(|e| ApiError::out_of_range("hz", e)))
+            .transpose()
+            .map(FeedRate)
+    }
+}
 
 pub async fn all(
     State(app): State<AppState>,
-    ConnectInfo(client): ConnectInfo<SocketAddr>,
-    Extension(access): Extension<Access>,
-    Extension(connection): Extension<Arc<Connection>>,
+    peer: Peer,
+    FeedRate(hz): FeedRate,
     headers: HeaderMap,
     upgrade: WebSocketUpgrade,
 ) -> Response {
-    let peer = Peer {
-        client,
-        access,
-        connection,
-    };
-    answer_protocol(upgrade, &headers).on_upgrade(move |socket| serve(app, socket, None, peer))
+    answer_protocol(upgrade, &headers).on_upgrade(move |socket| serve(app, socket, None, hz, peer))
 }
 
 pub async fn robot(
     State(app): State<AppState>,
     Path(id): Path<String>,
-    ConnectInfo(client): ConnectInfo<SocketAddr>,
-    Extension(access): Extension<Access>,
-    Extension(connection): Extension<Arc<Connection>>,
+    peer: Peer,
+    FeedRate(hz): FeedRate,
     headers: HeaderMap,
     upgrade: WebSocketUpgrade,
-) -> Result<Response, super::error::ApiError> {
+) -> Result<Response, ApiError> {
     if app.fleet.online(&id).is_none() {
-        return Err(super::error::ApiError::unknown_robot(&id));
+        return Err(ApiError::unknown_robot(&id));
     }
-    let peer = Peer {
-        client,
-        access,
-        connection,
-    };
     Ok(answer_protocol(upgrade, &headers)
-        .on_upgrade(move |socket| serve(app, socket, Some(id), peer)))
+        .on_upgrade(move |socket| serve(app, socket, Some(id), hz, peer)))
 }
 
 /// Who is on the other end of a WebSocket (this API's or Foxglove's).
@@ -61,6 +73,37 @@ pub(crate) struct Peer {
     pub(crate) client: SocketAddr,
     pub(crate) access: Access,
     pub(crate) connection: Arc<Connection>,
+}
+
+impl<S: Send + Sync> FromRequestParts<S> for Peer {
+    type Rejection = ApiError;
+
+    /// What the accept loop (address, connection) and the token check (access) left.
+    async fn from_request_parts(parts: &mut Parts, _: &S) -> Result<Self, ApiError> {
+        let extension = |what: &str| {
+            ApiError::new(
+                axum::http::StatusCode::INTERNAL_SERVER_ERROR,
+                "internal",
+                format!("the request has no {what}"),
+            )
+        };
+        Ok(Peer {
+            client: parts
+                .extensions
+                .get::<ConnectInfo<SocketAddr>>()
+                .ok_or_else(|| extension("peer address"))?
+                .0,
+            access: *parts
+                .extensions
+                .get::<Access>()
+                .ok_or_else(|| extension("access"))?,
+            connection: parts
+                .extensions
+                .get::<Arc<Connection>>()
+                .ok_or_else(|| extension("connection"))?
+                .clone(),
+        })
+    }
 }
 
 /// The server pings a quiet socket this often, so that the API's idle timeout only
@@ -80,9 +123,27 @@ fn answer_protocol(upgrade: WebSocketUpgrade, headers: &HeaderMap) -> WebSocketU
     upgrade.protocols(known)
 }
 
-async fn serve(app: AppState, socket: WebSocket, only: Option<String>, peer: Peer) {
+/// Close code of a client whose event lane overflowed (RFC 6455: try again later).
+pub(crate) const CLOSE_TOO_SLOW: u16 = 1013;
+pub(crate) const CLOSE_TOO_SLOW_REASON: &str =
+    "events lost: this client reads too slowly (states are dropped first; events never)";
+
+async fn serve(
+    app: AppState,
+    socket: WebSocket,
+    only: Option<String>,
+    hz: Option<f64>,
+    peer: Peer,
+) {
     let (mut sink, mut stream) = socket.split();
-    let mut feed = app.fleet.subscribe();
+    let _counted = app.metrics.client(Endpoint::WebSocket);
+    let mut feed = ClientFeed::new(
+        &app.fleet,
+        only.as_deref(),
+        hz,
+        app.metrics.clone(),
+        Endpoint::WebSocket,
+    );
     let (replies_tx, mut replies) = mpsc::channel::<String>(COMMANDS_IN_FLIGHT);
     let in_flight = Arc::new(tokio::sync::Semaphore::new(COMMANDS_IN_FLIGHT));
     let stops_in_flight = Arc::new(tokio::sync::Semaphore::new(STOPS_IN_FLIGHT));
@@ -96,23 +157,26 @@ async fn serve(app: AppState, socket: WebSocket, only: Option<String>, peer: Pee
                     return;
                 }
             }
-            frame = feed.recv() => match frame {
-                Ok(frame) => {
-                    if only.as_deref().is_some_and(|id| id != &*frame.robot_id) {
-                        continue;
-                    }
+            next = feed.next() => match next {
+                Next::Frame(frame) => {
                     if sink.send(Message::Text(Utf8Bytes::from(&*frame.json))).await.is_err() {
                         return;
                     }
                 }
-                Err(broadcast::error::RecvError::Lagged(lost)) => {
+                Next::StatesLost(lost) => {
                     dropped += lost;
                     let notice = serde_json::json!({ "type": "dropped", "count": lost, "total": dropped });
                     if sink.send(Message::Text(notice.to_string().into())).await.is_err() {
                         return;
                     }
                 }
-                Err(broadcast::error::RecvError::Closed) => return,
+                Next::EventsOverflowed(lost) => {
+                    app.metrics.frames_dropped(Endpoint::WebSocket, DropReason::SlowClient, lost);
+                    let close = CloseFrame { code: CLOSE_TOO_SLOW, reason: CLOSE_TOO_SLOW_REASON.into() };
+                    let _ = sink.send(Message::Close(Some(close))).await;
+                    return;
+                }
+                Next::Closed => return,
             },
             Some(reply) = replies.recv() => {
                 if sink.send(Message::Text(reply.into())).await.is_err() {

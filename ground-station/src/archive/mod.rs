@@ -10,14 +10,14 @@ pub mod replay;
 pub mod report;
 pub mod schema;
 
-pub use recorder::{Recorder, Topic, CHUNK_BYTES, FLUSH_EVERY};
+pub use recorder::{Recorder, RecorderStats, Topic, CHUNK_BYTES, FLUSH_EVERY};
 pub use schema::CommandRecord;
 
 use serde::Serialize;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::time::{SystemTime, UNIX_EPOCH};
 use tracing::{info, warn};
 
@@ -84,6 +84,8 @@ pub struct Archive {
     dir: PathBuf,
     current: Mutex<Option<Current>>,
     split: Split,
+    /// Written, lost and bytes over every file since the station started.
+    totals: Arc<RecorderStats>,
 }
 
 impl std::fmt::Debug for Archive {
@@ -122,6 +124,7 @@ impl Archive {
             dir: dir.to_owned(),
             current: Mutex::new(None),
             split: Split::default(),
+            totals: Arc::default(),
         })
     }
 
@@ -171,7 +174,7 @@ impl Archive {
             n += 1;
             name = format!("mission-{stamp}-{n}.mcap");
         }
-        let recorder = Recorder::create(&self.dir.join(&name), started)?;
+        let recorder = Recorder::create(&self.dir.join(&name), started, self.totals.clone())?;
         info!(file = %self.dir.join(&name).display(), "recording a new mission");
         *current = Some(Current {
             name: name.clone(),
@@ -330,6 +333,17 @@ impl Archive {
     /// file: a full disk, a lost mount or a removed folder say no).
     pub fn can_create_files(&self) -> std::io::Result<()> {
         tempfile::tempfile_in(&self.dir).map(drop)
+    }
+
+    /// Messages written and lost, and their bytes, over every file since start.
+    pub fn totals(&self) -> &RecorderStats {
+        &self.totals
+    }
+
+    /// The size of the file being recorded now, as the file system sees it.
+    pub fn current_file_size(&self) -> Option<u64> {
+        let name = self.current_name()?;
+        std::fs::metadata(self.dir.join(name)).ok().map(|m| m.len())
     }
 
     /// The name of the mission being recorded.

@@ -74,11 +74,43 @@ impl Job {
     }
 }
 
-/// Counters anyone may read.
+/// Counters anyone may read: of one file, or of every file of a station (its totals).
 #[derive(Debug, Default)]
 pub struct RecorderStats {
     pub written: AtomicU64,
     pub lost: AtomicU64,
+    /// Message bytes written (before compression).
+    pub bytes: AtomicU64,
+}
+
+impl RecorderStats {
+    fn count_written(&self, bytes: usize) {
+        self.written.fetch_add(1, Ordering::Relaxed);
+        self.bytes.fetch_add(bytes as u64, Ordering::Relaxed);
+    }
+
+    fn count_lost(&self) -> u64 {
+        self.lost.fetch_add(1, Ordering::Relaxed) + 1
+    }
+}
+
+/// A file's counters and the station's totals, counted together.
+#[derive(Debug, Clone)]
+struct Counters {
+    file: Arc<RecorderStats>,
+    totals: Arc<RecorderStats>,
+}
+
+impl Counters {
+    fn written(&self, bytes: usize) {
+        self.file.count_written(bytes);
+        self.totals.count_written(bytes);
+    }
+
+    fn lost(&self) -> u64 {
+        self.totals.count_lost();
+        self.file.count_lost()
+    }
 }
 
 /// A mission file being recorded.
@@ -87,12 +119,17 @@ pub struct Recorder {
     pub path: PathBuf,
     pub started_unix_ns: u64,
     queue: Arc<BatchQueue<Job>>,
-    stats: Arc<RecorderStats>,
+    counters: Counters,
     thread: Option<JoinHandle<Result<(), String>>>,
 }
 
 impl Recorder {
-    pub fn create(path: &Path, started_unix_ns: u64) -> Result<Recorder, String> {
+    /// Starts `path`; `totals` also counts what this file writes and loses.
+    pub fn create(
+        path: &Path,
+        started_unix_ns: u64,
+        totals: Arc<RecorderStats>,
+    ) -> Result<Recorder, String> {
         let file =
             File::create(path).map_err(|e| format!("cannot create {}: {e}", path.display()))?;
         let writer = mcap::WriteOptions::new()
@@ -102,23 +139,27 @@ impl Recorder {
             .create(BufWriter::new(file))
             .map_err(|e| format!("cannot start {}: {e}", path.display()))?;
         let queue = Arc::new(BatchQueue::new(QUEUE));
-        let stats = Arc::new(RecorderStats::default());
-        let (q, s, p) = (queue.clone(), stats.clone(), path.to_owned());
+        let counters = Counters {
+            file: Arc::default(),
+            totals,
+        };
+        let (q, c, p) = (queue.clone(), counters.clone(), path.to_owned());
         let thread = std::thread::Builder::new()
             .name("mcap-writer".into())
-            .spawn(move || write_loop(writer, &q, &s, &p))
+            .spawn(move || write_loop(writer, &q, &c, &p))
             .map_err(|e| format!("cannot start the writer thread: {e}"))?;
         Ok(Recorder {
             path: path.to_owned(),
             started_unix_ns,
             queue,
-            stats,
+            counters,
             thread: Some(thread),
         })
     }
 
+    /// This file's counters.
     pub fn stats(&self) -> &RecorderStats {
-        &self.stats
+        &self.counters.file
     }
 
     /// Queues one message; a full queue loses it (counted, and logged every 1000th).
@@ -134,7 +175,7 @@ impl Recorder {
         match self.queue.push(job, false) {
             Ok(()) => {}
             Err(PushError::Full(_)) | Err(PushError::Closed(_)) => {
-                let lost = self.stats.lost.fetch_add(1, Ordering::Relaxed) + 1;
+                let lost = self.counters.lost();
                 if lost == 1 || lost % 1000 == 0 {
                     warn!(file = %self.path.display(), "archive cannot keep up: {lost} message(s) lost");
                 }
@@ -178,7 +219,7 @@ impl Drop for Recorder {
 fn write_loop(
     mut writer: mcap::Writer<BufWriter<File>>,
     queue: &BatchQueue<Job>,
-    stats: &RecorderStats,
+    counters: &Counters,
     path: &Path,
 ) -> Result<(), String> {
     let mut channels: BTreeMap<String, [Option<u16>; 3]> = BTreeMap::new();
@@ -190,7 +231,7 @@ fn write_loop(
     while queue.take(&mut batch, FLUSH_EVERY.saturating_sub(last_flush.elapsed())) {
         for job in batch.drain(..) {
             if failed {
-                stats.lost.fetch_add(1, Ordering::Relaxed);
+                counters.lost();
                 continue;
             }
             let result = channel_for(&mut writer, &mut channels, &mut schemas, &job).and_then(
@@ -210,12 +251,10 @@ fn write_loop(
                 },
             );
             match result {
-                Ok(()) => {
-                    stats.written.fetch_add(1, Ordering::Relaxed);
-                }
+                Ok(()) => counters.written(job.json.len()),
                 Err(e) => {
                     warn!(file = %path.display(), "archive write failed, recording stops: {e}");
-                    stats.lost.fetch_add(1, Ordering::Relaxed);
+                    counters.lost();
                     failed = true;
                 }
             }

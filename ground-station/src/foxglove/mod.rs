@@ -15,17 +15,13 @@ mod teleop;
 
 pub use channels::{ChannelRegistry, Topic};
 
-use crate::api::auth::Access;
 use crate::api::error::ApiError;
+use crate::api::ws::FeedRate;
 use crate::api::AppState;
-use crate::http_server::Connection;
 use axum::extract::ws::WebSocketUpgrade;
-use axum::extract::{ConnectInfo, State};
+use axum::extract::State;
 use axum::http::{HeaderMap, StatusCode};
 use axum::response::Response;
-use axum::Extension;
-use std::net::SocketAddr;
-use std::sync::Arc;
 
 /// What every Foxglove client of one station shares.
 #[derive(Debug)]
@@ -74,11 +70,10 @@ impl Hub {
 
 /// `GET /api/v1/foxglove`: the upgrade, answered with the Foxglove subprotocol the
 /// client offered (the token may come as for `/ws`: header, subprotocol or query).
-pub async fn upgrade(
+pub(crate) async fn upgrade(
     State(app): State<AppState>,
-    ConnectInfo(client): ConnectInfo<SocketAddr>,
-    Extension(access): Extension<Access>,
-    Extension(connection): Extension<Arc<Connection>>,
+    peer: session::Peer,
+    FeedRate(hz): FeedRate,
     headers: HeaderMap,
     upgrade: WebSocketUpgrade,
 ) -> Result<Response, ApiError> {
@@ -96,13 +91,8 @@ pub async fn upgrade(
             ),
         ));
     };
-    let peer = session::Peer {
-        client,
-        access,
-        connection,
-    };
     Ok(upgrade
         .protocols([protocol])
         .max_message_size(session::MAX_CLIENT_MESSAGE)
-        .on_upgrade(move |socket| session::serve(app, socket, peer)))
+        .on_upgrade(move |socket| session::serve(app, socket, hz, peer)))
 }

@@ -8,17 +8,21 @@ use super::Hub;
 use crate::api::auth::Access;
 use crate::api::robots::{parse_drive_value, rate_limit, send};
 pub(crate) use crate::api::ws::Peer;
-use crate::api::ws::{COMMANDS_IN_FLIGHT, PING_EVERY, STOPS_IN_FLIGHT};
+use crate::api::ws::{
+    CLOSE_TOO_SLOW, CLOSE_TOO_SLOW_REASON, COMMANDS_IN_FLIGHT, PING_EVERY, STOPS_IN_FLIGHT,
+};
 use crate::api::AppState;
+use crate::feed::{ClientFeed, Next};
 use crate::fleet::{Frame, FrameKind};
-use axum::extract::ws::{Message, WebSocket};
+use crate::metrics::{DropReason, Endpoint};
+use axum::extract::ws::{CloseFrame, Message, WebSocket};
 use futures_util::stream::SplitSink;
 use futures_util::{SinkExt, StreamExt};
 use proto::CommandKind;
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use tokio::sync::{broadcast, mpsc};
+use tokio::sync::mpsc;
 
 /// Largest text or binary message a client may send (commands and Twists are tiny).
 pub const MAX_CLIENT_MESSAGE: usize = 64 * 1024;
@@ -65,9 +69,16 @@ struct Client {
     stops_in_flight: Arc<tokio::sync::Semaphore>,
 }
 
-pub async fn serve(app: AppState, socket: WebSocket, peer: Peer) {
+pub async fn serve(app: AppState, socket: WebSocket, hz: Option<f64>, peer: Peer) {
     let (mut sink, mut stream) = socket.split();
-    let mut feed = app.fleet.subscribe();
+    let _counted = app.metrics.client(Endpoint::Foxglove);
+    let mut feed = ClientFeed::new(
+        &app.fleet,
+        None,
+        hz,
+        app.metrics.clone(),
+        Endpoint::Foxglove,
+    );
     let (outcomes, mut outcome_rx) = mpsc::channel(COMMANDS_IN_FLIGHT + STOPS_IN_FLIGHT);
     let hub = app.foxglove.clone();
     let mut client = Client {
@@ -94,13 +105,19 @@ pub async fn serve(app: AppState, socket: WebSocket, peer: Peer) {
     ping.tick().await;
     loop {
         let step = tokio::select! {
-            frame = feed.recv() => match frame {
-                Ok(frame) => client.forward(&mut sink, &frame).await,
-                Err(broadcast::error::RecvError::Lagged(lost)) => {
+            next = feed.next() => match next {
+                Next::Frame(frame) => client.forward(&mut sink, &frame).await,
+                Next::StatesLost(lost) => {
                     client.dropped += lost;
                     Ok(())
                 }
-                Err(broadcast::error::RecvError::Closed) => break,
+                Next::EventsOverflowed(lost) => {
+                    client.app.metrics.frames_dropped(Endpoint::Foxglove, DropReason::SlowClient, lost);
+                    let close = CloseFrame { code: CLOSE_TOO_SLOW, reason: CLOSE_TOO_SLOW_REASON.into() };
+                    let _ = sink.send(Message::Close(Some(close))).await;
+                    break;
+                }
+                Next::Closed => break,
             },
             message = stream.next() => match message {
                 Some(Ok(Message::Text(text))) => client.on_text(&mut sink, text.as_str()).await,

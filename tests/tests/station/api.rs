@@ -362,10 +362,26 @@ async fn a_slow_websocket_client_loses_frames_and_is_told_while_a_fast_one_gets_
             tokio::time::sleep(Duration::from_millis(5)).await;
         }
     }
+    // An event after the burst: events have their own lane, so the slow client that
+    // lost states still gets it.
+    let events = rig
+        .hub
+        .declare_publisher(proto::keys::robot_events(&rig.ns, "burst"))
+        .await
+        .unwrap();
+    let event = proto::Event {
+        t_ns: 1,
+        kind: proto::EventKind::Fault,
+        level: proto::Level::Error,
+        mode: proto::Mode::Fault,
+        message: "after the burst".into(),
+    };
+    events.put(proto::encode(&event).unwrap()).await.unwrap();
     let fast_count = fast_reader.await.unwrap();
     // Now the slow client reads what it was left with: a notice of the loss.
     let mut dropped = 0u64;
     let mut slow_states = 0u64;
+    let mut slow_events = 0u64;
     // r1 keeps publishing, so read for a bounded time rather than until silence.
     let until = tokio::time::Instant::now() + Duration::from_secs(3);
     while let Ok(Some(Ok(Message::Text(text)))) = tokio::time::timeout_at(until, slow.next()).await
@@ -374,9 +390,11 @@ async fn a_slow_websocket_client_loses_frames_and_is_told_while_a_fast_one_gets_
         match frame["type"].as_str() {
             Some("dropped") => dropped = frame["total"].as_u64().unwrap(),
             Some("state") if frame["robot_id"] == "burst" => slow_states += 1,
+            Some("event") if frame["robot_id"] == "burst" => slow_events += 1,
             _ => {}
         }
     }
+    assert_eq!(slow_events, 1, "the slow client lost the event");
     eprintln!("fast client {fast_count}/{burst} states; slow client {slow_states}, told {dropped} dropped");
     assert!(
         fast_count >= burst * 99 / 100,

@@ -10,6 +10,7 @@ mod binary;
 mod foxglove;
 mod hardening;
 mod https;
+mod metrics;
 mod replay;
 mod router;
 mod zenoh_security;
