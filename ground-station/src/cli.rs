@@ -52,6 +52,8 @@ pub enum Cmd {
     },
     /// Run a bare Zenoh router for a site; robots and stations join it with --mode client
     Router(RouterArgs),
+    /// Print the API's OpenAPI 3.1 document (as GET /api/v1/openapi.json serves it)
+    Openapi,
     /// Print the Zenoh `access_control` section a fleet ACL file stands for (for zenohd)
     Acl { file: PathBuf },
     /// Make a truncated mission file whole and indexed (exit 0 nothing lost, 3 some lost, 1 nothing recoverable)

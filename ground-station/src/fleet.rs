@@ -24,7 +24,7 @@ pub const FEED_CAPACITY: usize = 4096;
 pub const EVENT_LANE_CAPACITY: usize = 1024;
 
 /// A robot as the REST API shows it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct RobotView {
     pub id: String,
     pub online: bool,

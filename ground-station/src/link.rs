@@ -37,7 +37,7 @@ const DUPLICATE_PROBE: Duration = Duration::from_millis(300);
 const DUPLICATE_WARN_EVERY_NS: u64 = 10_000_000_000;
 
 /// `GET /network`.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, utoipa::ToSchema)]
 pub struct NetworkView {
     pub station_id: String,
     pub zid: String,

@@ -9,9 +9,11 @@
 //! Field order is wire format: new fields and enum variants are only ever appended.
 //!
 //! `no_std` (with `alloc`), so motor-board firmware can share the serial framing. The
-//! optional `schemars` feature derives JSON Schemas of the telemetry types (for archives).
+//! optional `schemars` feature derives JSON Schemas of the telemetry types (for archives),
+//! `openapi` their OpenAPI schemas (for the station's API document; it needs std).
 
-#![no_std]
+// utoipa's derives need std's prelude; the ground station that asks for them has std.
+#![cfg_attr(not(feature = "openapi"), no_std)]
 
 extern crate alloc;
 

@@ -6,19 +6,22 @@
 
 use std::path::PathBuf;
 
+/// `target/<profile>`, where this test runs from (`target/<profile>/deps/<test>`).
+#[allow(clippy::expect_used)]
+pub fn profile_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("the test's own path");
+    exe.parent()
+        .and_then(|deps| deps.parent())
+        .expect("a test runs from target/<profile>/deps")
+        .to_owned()
+}
+
 /// The path of program `name` of this build (`target/<profile>/<name>`).
 ///
 /// Panics, with what to run, when it is not built: `cargo test -p vibrobot-tests` alone
 /// does not build other packages' programs.
-#[allow(clippy::expect_used)]
 pub fn path(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().expect("the test's own path");
-    // target/<profile>/deps/<test> -> target/<profile>/<name>
-    let profile_dir = exe
-        .parent()
-        .and_then(|deps| deps.parent())
-        .expect("a test runs from target/<profile>/deps");
-    let program = profile_dir.join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
+    let program = profile_dir().join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
     assert!(
         program.is_file(),
         "{} is not built: run `cargo test --workspace` first (benches: `cargo build --release --bins`)",

@@ -6,7 +6,8 @@
 //!   HTTP helpers, a site router; [`pki`] a test certificate authority;
 //! - [`agent`]: an agent in process and a minimal station speaking the agent's keys;
 //! - [`bins`]: the workspace's programs; [`process`] waiting for and reaping children;
-//! - [`relay`]: a TCP relay that injects link faults; [`stats`]: benchmark statistics.
+//! - [`relay`]: a TCP relay that injects link faults; [`stats`]: benchmark statistics;
+//! - [`python`]: standard Python checkers (the OpenAPI validator), installed on first use.
 //!
 //! Test-only: no product crate may depend on it.
 
@@ -15,6 +16,7 @@ pub mod bins;
 pub mod foxglove;
 pub mod pki;
 pub mod process;
+pub mod python;
 pub mod relay;
 pub mod station;
 pub mod stats;

@@ -32,6 +32,17 @@ fn failed(e: String) -> ApiError {
     ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "archive_error", e)
 }
 
+#[utoipa::path(
+    get,
+    path = "/missions",
+    operation_id = "list_missions",
+    tag = "missions",
+    responses(
+        (status = 200, description = "Every mission, newest first", body = Vec<MissionSummary>),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+        (status = 404, description = "This station records no missions (`no_archive`)", body = crate::api::openapi::ErrorBody),
+    )
+)]
 pub async fn list(State(app): State<AppState>) -> Result<Json<Vec<MissionSummary>>, ApiError> {
     let archive = archive(&app)?.clone();
     let list = tokio::task::spawn_blocking(move || archive.list())
@@ -41,6 +52,19 @@ pub async fn list(State(app): State<AppState>) -> Result<Json<Vec<MissionSummary
 }
 
 /// Closes the current mission (if any) and starts a new file.
+#[utoipa::path(
+    post,
+    path = "/missions",
+    operation_id = "start_mission",
+    tag = "missions",
+    responses(
+        (status = 201, description = "The new mission, recording", body = MissionSummary),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+        (status = 403, description = "A viewer token may not command (`viewer_token`)", body = crate::api::openapi::ErrorBody),
+        (status = 404, description = "This station records no missions (`no_archive`)", body = crate::api::openapi::ErrorBody),
+        (status = 500, description = "The archive failed (`archive_error`)", body = crate::api::openapi::ErrorBody),
+    )
+)]
 pub async fn start(
     State(app): State<AppState>,
 ) -> Result<(StatusCode, Json<MissionSummary>), ApiError> {
@@ -57,6 +81,19 @@ pub async fn start(
     Ok((StatusCode::CREATED, Json(summary)))
 }
 
+#[utoipa::path(
+    post,
+    path = "/missions/current/stop",
+    operation_id = "stop_mission",
+    tag = "missions",
+    responses(
+        (status = 200, description = "The mission just closed (a fully indexed file)", body = MissionSummary),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+        (status = 403, description = "A viewer token may not command (`viewer_token`)", body = crate::api::openapi::ErrorBody),
+        (status = 404, description = "No archive (`no_archive`), or no mission is being recorded (`no_current_mission`)", body = crate::api::openapi::ErrorBody),
+        (status = 500, description = "The archive failed (`archive_error`)", body = crate::api::openapi::ErrorBody),
+    )
+)]
 pub async fn stop(State(app): State<AppState>) -> Result<Json<MissionSummary>, ApiError> {
     let archive = archive(&app)?.clone();
     let summary = tokio::task::spawn_blocking(move || {
@@ -75,6 +112,18 @@ pub async fn stop(State(app): State<AppState>) -> Result<Json<MissionSummary>, A
     })
 }
 
+#[utoipa::path(
+    get,
+    path = "/missions/{name}",
+    operation_id = "mission_summary",
+    tag = "missions",
+    params(("name" = String, Path, description = "The mission file's name", example = "mission-20261215T101500Z-042.mcap")),
+    responses(
+        (status = 200, description = "The mission's summary", body = MissionSummary),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+        (status = 404, description = "No archive (`no_archive`), or no such mission (`unknown_mission`)", body = crate::api::openapi::ErrorBody),
+    )
+)]
 pub async fn summary(
     State(app): State<AppState>,
     Path(name): Path<String>,
@@ -90,6 +139,19 @@ pub async fn summary(
 }
 
 /// Streams the file: four parallel downloads of a 1 GB mission must not hold 4 GB.
+#[utoipa::path(
+    get,
+    path = "/missions/{name}/mcap",
+    operation_id = "download_mission",
+    tag = "missions",
+    params(("name" = String, Path, description = "The mission file's name", example = "mission-20261215T101500Z-042.mcap")),
+    responses(
+        (status = 200, description = "The MCAP file", content_type = "application/octet-stream"),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+        (status = 404, description = "No archive (`no_archive`), or no such mission (`unknown_mission`)", body = crate::api::openapi::ErrorBody),
+        (status = 500, description = "The archive failed (`archive_error`)", body = crate::api::openapi::ErrorBody),
+    )
+)]
 pub async fn download(
     State(app): State<AppState>,
     Path(name): Path<String>,

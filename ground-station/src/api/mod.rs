@@ -4,6 +4,7 @@ pub(crate) mod auth;
 pub(crate) mod error;
 mod metrics;
 mod missions;
+pub mod openapi;
 mod rate_limit;
 mod ready;
 mod replays;
@@ -20,9 +21,11 @@ use crate::archive::Archive;
 use crate::fleet::Fleet;
 use crate::link::StationLink;
 use axum::extract::DefaultBodyLimit;
-use axum::routing::{get, post};
 use axum::{Json, Router};
 use std::sync::Arc;
+use utoipa::OpenApi;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 /// Largest request body accepted (commands are a few dozen bytes).
 pub const BODY_LIMIT_BYTES: usize = 4096;
@@ -48,10 +51,40 @@ pub struct AppState {
     pub metrics: Arc<crate::metrics::StationMetrics>,
 }
 
-async fn health() -> Json<serde_json::Value> {
-    Json(serde_json::json!({ "status": "ok", "version": env!("CARGO_PKG_VERSION") }))
+/// `GET /health`.
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+#[schema(example = json!({"status": "ok", "version": "0.1.0"}))]
+pub struct Health {
+    /// Always `ok`: the process answers.
+    pub status: String,
+    pub version: String,
 }
 
+#[utoipa::path(
+    get,
+    path = "/health",
+    operation_id = "health",
+    tag = "station",
+    security(()),
+    responses((status = 200, description = "Liveness: the process answers", body = Health))
+)]
+async fn health() -> Json<Health> {
+    Json(Health {
+        status: "ok".to_owned(),
+        version: env!("CARGO_PKG_VERSION").to_owned(),
+    })
+}
+
+#[utoipa::path(
+    get,
+    path = "/network",
+    operation_id = "network",
+    tag = "station",
+    responses(
+        (status = 200, description = "Where the station is on the Zenoh network", body = crate::link::NetworkView),
+        (status = 401, description = "No or a wrong token", body = openapi::ErrorBody),
+    )
+)]
 async fn network(
     axum::extract::State(app): axum::extract::State<AppState>,
 ) -> Json<crate::link::NetworkView> {
@@ -66,41 +99,53 @@ async fn not_found() -> ApiError {
     )
 }
 
-pub fn router(app: AppState) -> Router {
-    let protected = Router::new()
-        .route("/network", get(network))
-        .route("/robots", get(robots::list))
-        .route("/robots/{id}", get(robots::get))
-        .route("/robots/{id}/events", get(robots::events))
-        .route("/robots/{id}/command", post(robots::command))
-        .route("/robots/{id}/stop", post(robots::stop))
-        .route("/robots/{id}/ws", get(ws::robot))
-        .route("/ws", get(ws::all))
-        .route("/foxglove", get(crate::foxglove::upgrade))
-        .route("/missions", get(missions::list).post(missions::start))
-        .route("/missions/current/stop", post(missions::stop))
-        .route("/missions/{name}", get(missions::summary))
-        .route("/missions/{name}/mcap", get(missions::download))
-        .route("/replays", get(replays::list).post(replays::start))
-        .route("/replays/{id}/{action}", post(replays::act))
-        .route_layer(axum::middleware::from_fn_with_state(
-            app.clone(),
-            auth::require_token,
-        ));
-    let api = Router::new()
-        .route("/health", get(health))
-        .route("/ready", get(ready::ready))
-        .merge(protected);
+/// Every route, each with its documentation; `guard` puts the token check on those
+/// that need it (the document leaves it out: the security scheme says it).
+fn routes(
+    guard: impl Fn(OpenApiRouter<AppState>) -> OpenApiRouter<AppState>,
+) -> OpenApiRouter<AppState> {
+    let protected = OpenApiRouter::new()
+        .routes(routes!(network))
+        .routes(routes!(robots::list))
+        .routes(routes!(robots::get))
+        .routes(routes!(robots::events))
+        .routes(routes!(robots::command))
+        .routes(routes!(robots::stop))
+        .routes(routes!(ws::robot))
+        .routes(routes!(ws::all))
+        .routes(routes!(crate::foxglove::upgrade))
+        .routes(routes!(missions::list, missions::start))
+        .routes(routes!(missions::stop))
+        .routes(routes!(missions::summary))
+        .routes(routes!(missions::download))
+        .routes(routes!(replays::list, replays::start))
+        .routes(routes!(replays::act));
+    let public = OpenApiRouter::new()
+        .routes(routes!(health))
+        .routes(routes!(ready::ready))
+        .routes(routes!(openapi::document));
     // Prometheus' own path, beside the API: a scrape_config needs only the host.
-    let scrape = Router::new()
-        .route("/metrics", get(metrics::scrape))
-        .route_layer(axum::middleware::from_fn_with_state(
-            app.clone(),
+    let scrape = OpenApiRouter::new().routes(routes!(metrics::scrape));
+    OpenApiRouter::with_openapi(openapi::ApiDoc::openapi())
+        .nest("/api/v1", public.merge(guard(protected)))
+        .merge(guard(scrape))
+}
+
+/// The OpenAPI 3.1 document of every route [`router`] serves.
+pub fn document() -> utoipa::openapi::OpenApi {
+    routes(|unguarded| unguarded).into_openapi()
+}
+
+pub fn router(app: AppState) -> Router {
+    let guard_state = app.clone();
+    let guard = move |routes: OpenApiRouter<AppState>| {
+        routes.route_layer(axum::middleware::from_fn_with_state(
+            guard_state.clone(),
             auth::require_token,
-        ));
-    Router::new()
-        .nest("/api/v1", api)
-        .merge(scrape)
+        ))
+    };
+    let (router, _) = routes(guard).split_for_parts();
+    router
         .fallback(not_found)
         .layer(DefaultBodyLimit::max(BODY_LIMIT_BYTES))
         .layer(axum::middleware::map_response(error::json_errors))

@@ -40,7 +40,29 @@ impl Readiness {
     }
 }
 
-pub async fn ready(State(app): State<AppState>) -> (StatusCode, Json<serde_json::Value>) {
+/// `GET /ready`'s answer.
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+#[schema(example = json!({"status": "not_ready", "reasons": ["the archive cannot write: No space left on device (os error 28)"]}))]
+pub struct ReadyView {
+    /// `ready` or `not_ready`.
+    pub status: String,
+    /// Why not, in words (absent when ready).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub reasons: Vec<String>,
+}
+
+#[utoipa::path(
+    get,
+    path = "/ready",
+    operation_id = "ready",
+    tag = "station",
+    security(()),
+    responses(
+        (status = 200, description = "The station can do its job", body = ReadyView),
+        (status = 503, description = "It cannot now, and why", body = ReadyView),
+    )
+)]
+pub async fn ready(State(app): State<AppState>) -> (StatusCode, Json<ReadyView>) {
     let mut reasons = Vec::new();
     if app.link.session_closed() {
         reasons.push("the Zenoh session is closed".to_owned());
@@ -59,17 +81,23 @@ pub async fn ready(State(app): State<AppState>) -> (StatusCode, Json<serde_json:
             app.link.ingest_dropped()
         ));
     }
-    if reasons.is_empty() {
-        (
-            StatusCode::OK,
-            Json(serde_json::json!({ "status": "ready" })),
-        )
+    let status = if reasons.is_empty() {
+        StatusCode::OK
     } else {
-        (
-            StatusCode::SERVICE_UNAVAILABLE,
-            Json(serde_json::json!({ "status": "not_ready", "reasons": reasons })),
-        )
-    }
+        StatusCode::SERVICE_UNAVAILABLE
+    };
+    let word = if reasons.is_empty() {
+        "ready"
+    } else {
+        "not_ready"
+    };
+    (
+        status,
+        Json(ReadyView {
+            status: word.to_owned(),
+            reasons,
+        }),
+    )
 }
 
 #[cfg(test)]

@@ -29,7 +29,8 @@ pub struct Replays {
     running: Mutex<BTreeMap<u64, Running>>,
 }
 
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+#[schema(example = json!({"id": 1, "mission": "mission-20261215T101500Z-042.mcap", "rate": 1.0, "position_s": 2.5, "paused": false, "finished": false}))]
 pub struct ReplayView {
     pub id: u64,
     pub mission: String,
@@ -39,24 +40,47 @@ pub struct ReplayView {
     pub finished: bool,
 }
 
-#[derive(Debug, Deserialize)]
+/// What `POST /replays` takes.
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
-struct StartBody {
+#[schema(example = json!({"mission": "mission-20261215T101500Z-042.mcap", "rate": 2.0}))]
+pub(crate) struct StartBody {
+    /// A mission file's name, as `GET /missions` lists it.
     mission: String,
+    /// Playback speed, above 0 and at most 1000; 1 by default.
     #[serde(default)]
+    #[schema(exclusive_minimum = 0.0, maximum = 1000.0)]
     rate: Option<f64>,
+    /// Start again at the end.
     #[serde(default, rename = "loop")]
     looped: bool,
+    /// Where to start, seconds into the mission.
     #[serde(default)]
+    #[schema(minimum = 0.0)]
     start_offset_s: Option<f64>,
+    /// Only this robot's messages.
     #[serde(default)]
     robot: Option<String>,
 }
 
-#[derive(Debug, Deserialize)]
+/// What `POST /replays/{id}/seek` takes.
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
-struct SeekBody {
+pub(crate) struct SeekBody {
+    /// Seconds into the mission.
+    #[schema(minimum = 0.0)]
     offset_s: f64,
+}
+
+/// What `POST /replays/{id}/{action}` does.
+#[derive(Debug, utoipa::ToSchema)]
+#[schema(rename_all = "snake_case")]
+#[allow(dead_code)] // Documents the path parameter; the handler matches its text.
+pub(crate) enum ReplayAction {
+    Pause,
+    Resume,
+    Stop,
+    Seek,
 }
 
 /// Longest offset accepted (a year): `Duration` cannot hold every `f64`, and no mission
@@ -103,10 +127,37 @@ fn unknown(id: u64) -> ApiError {
     )
 }
 
+#[utoipa::path(
+    get,
+    path = "/replays",
+    operation_id = "list_replays",
+    tag = "replays",
+    responses(
+        (status = 200, description = "The replays running or finished", body = Vec<ReplayView>),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+    )
+)]
 pub async fn list(State(app): State<AppState>) -> Json<Vec<ReplayView>> {
     Json(running(&app).iter().map(|(id, r)| view(*id, r)).collect())
 }
 
+#[utoipa::path(
+    post,
+    path = "/replays",
+    operation_id = "start_replay",
+    tag = "replays",
+    request_body(content = StartBody),
+    responses(
+        (status = 201, description = "The replay, started: its robots appear as replay.{id}", body = ReplayView),
+        (status = 400, description = "Not the expected JSON (`malformed_body`)", body = crate::api::openapi::ErrorBody),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+        (status = 403, description = "A viewer token may not command (`viewer_token`)", body = crate::api::openapi::ErrorBody),
+        (status = 404, description = "No archive (`no_archive`), or no such mission (`unknown_mission`)", body = crate::api::openapi::ErrorBody),
+        (status = 413, description = "The body is over 4 KiB (`body_too_large`)", body = crate::api::openapi::ErrorBody),
+        (status = 422, description = "A value out of range (`value_out_of_range`), or the file cannot be read (`unreadable_mission`)", body = crate::api::openapi::ErrorBody),
+        (status = 429, description = "16 replays are running (`too_many_replays`)", body = crate::api::openapi::ErrorBody),
+    )
+)]
 pub async fn start(
     State(app): State<AppState>,
     body: Bytes,
@@ -200,6 +251,25 @@ pub async fn start(
     Ok((StatusCode::CREATED, Json(shown)))
 }
 
+#[utoipa::path(
+    post,
+    path = "/replays/{id}/{action}",
+    operation_id = "replay_action",
+    tag = "replays",
+    params(
+        ("id" = u64, Path, description = "The replay's id"),
+        ("action" = inline(ReplayAction), Path, description = "pause, resume, stop, or seek (with a body)"),
+    ),
+    request_body(content = Option<SeekBody>, description = "For seek only"),
+    responses(
+        (status = 200, description = "The replay after the action", body = ReplayView),
+        (status = 400, description = "seek without `{\"offset_s\"}` (`malformed_body`)", body = crate::api::openapi::ErrorBody),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+        (status = 403, description = "A viewer token may not command (`viewer_token`)", body = crate::api::openapi::ErrorBody),
+        (status = 404, description = "No such replay (`unknown_replay`) or action (`not_found`)", body = crate::api::openapi::ErrorBody),
+        (status = 422, description = "offset_s out of range (`value_out_of_range`)", body = crate::api::openapi::ErrorBody),
+    )
+)]
 pub async fn act(
     State(app): State<AppState>,
     Path((id, action)): Path<(u64, String)>,

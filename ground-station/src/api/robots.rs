@@ -21,7 +21,8 @@ use std::sync::Arc;
 use std::time::Instant;
 
 /// The answer to a command.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+#[schema(example = json!({"command_id": 7, "result": "accepted"}))]
 pub struct AckView {
     pub command_id: u64,
     pub result: AckResult,
@@ -29,10 +30,64 @@ pub struct AckView {
     pub reason: Option<String>,
 }
 
+/// What `POST /robots/{id}/command` takes.
+// Read by `parse_drive`, which tells a 400 from a 422 as serde alone would not.
+#[derive(Debug, utoipa::ToSchema)]
+#[schema(example = json!({"direction": "forward", "speed": 0.5}))]
+pub struct DriveBody {
+    pub direction: DriveDirection,
+    /// 0 to 1 of the robot's best speed; 0 stops.
+    #[schema(minimum = 0.0, maximum = 1.0)]
+    pub speed: f64,
+}
+
+/// Which way a command drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, utoipa::ToSchema)]
+#[schema(rename_all = "snake_case")]
+pub enum DriveDirection {
+    Forward,
+    Reverse,
+}
+
+impl From<DriveBody> for CommandKind {
+    fn from(body: DriveBody) -> CommandKind {
+        let direction = match body.direction {
+            DriveDirection::Forward => Direction::Forward,
+            DriveDirection::Reverse => Direction::Reverse,
+        };
+        CommandKind::Drive {
+            direction,
+            speed: body.speed,
+        }
+    }
+}
+
+#[utoipa::path(
+    get,
+    path = "/robots",
+    operation_id = "list_robots",
+    tag = "robots",
+    responses(
+        (status = 200, description = "Every robot seen, sorted by id", body = Vec<RobotView>),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+    )
+)]
 pub async fn list(State(app): State<AppState>) -> Json<Vec<RobotView>> {
     Json(app.fleet.list())
 }
 
+#[utoipa::path(
+    get,
+    path = "/robots/{id}",
+    operation_id = "get_robot",
+    tag = "robots",
+    params(("id" = String, Path, description = "The robot's id", example = "r1")),
+    responses(
+        (status = 200, description = "The robot and its latest state", body = RobotView),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+        (status = 404, description = "No robot with this id has been seen (`unknown_robot`)", body = crate::api::openapi::ErrorBody),
+    )
+)]
 pub async fn get(
     State(app): State<AppState>,
     Path(id): Path<String>,
@@ -43,6 +98,18 @@ pub async fn get(
         .ok_or_else(|| ApiError::unknown_robot(&id))
 }
 
+#[utoipa::path(
+    get,
+    path = "/robots/{id}/events",
+    operation_id = "robot_events",
+    tag = "robots",
+    params(("id" = String, Path, description = "The robot's id", example = "r1")),
+    responses(
+        (status = 200, description = "The robot's last 200 events, oldest first", body = Vec<Event>),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+        (status = 404, description = "No robot with this id has been seen (`unknown_robot`)", body = crate::api::openapi::ErrorBody),
+    )
+)]
 pub async fn events(
     State(app): State<AppState>,
     Path(id): Path<String>,
@@ -53,6 +120,27 @@ pub async fn events(
         .ok_or_else(|| ApiError::unknown_robot(&id))
 }
 
+#[utoipa::path(
+    post,
+    path = "/robots/{id}/command",
+    operation_id = "command_robot",
+    tag = "robots",
+    params(("id" = String, Path, description = "The robot's id", example = "r1")),
+    request_body(content = DriveBody, description = "Where and how fast"),
+    responses(
+        (status = 200, description = "The robot's ack (it may reject, saying why)", body = AckView),
+        (status = 400, description = "Not JSON, or a field missing or mistyped (`malformed_body`)", body = crate::api::openapi::ErrorBody),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+        (status = 403, description = "A viewer token may not command (`viewer_token`)", body = crate::api::openapi::ErrorBody),
+        (status = 404, description = "No robot with this id has been seen (`unknown_robot`)", body = crate::api::openapi::ErrorBody),
+        (status = 413, description = "The body is over 4 KiB (`body_too_large`)", body = crate::api::openapi::ErrorBody),
+        (status = 422, description = "A value out of range; the message starts with the field (`value_out_of_range`)", body = crate::api::openapi::ErrorBody),
+        (status = 429, description = "Too many commands on this connection or token (`rate_limited`)", body = crate::api::openapi::ErrorBody),
+        (status = 502, description = "Zenoh failed or the ack was unreadable (`link_error`)", body = crate::api::openapi::ErrorBody),
+        (status = 503, description = "The robot is offline (`robot_offline`)", body = crate::api::openapi::ErrorBody),
+        (status = 504, description = "No ack within the ack timeout (`no_ack`)", body = crate::api::openapi::ErrorBody),
+    )
+)]
 pub async fn command(
     State(app): State<AppState>,
     Path(id): Path<String>,
@@ -67,6 +155,22 @@ pub async fn command(
 }
 
 /// Never rate-limited: a teleop system's first duty is the stop.
+#[utoipa::path(
+    post,
+    path = "/robots/{id}/stop",
+    operation_id = "stop_robot",
+    tag = "robots",
+    params(("id" = String, Path, description = "The robot's id", example = "r1")),
+    responses(
+        (status = 200, description = "The robot's ack; a live robot always accepts a stop", body = AckView),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+        (status = 403, description = "A viewer token may not command (`viewer_token`)", body = crate::api::openapi::ErrorBody),
+        (status = 404, description = "No robot with this id has been seen (`unknown_robot`)", body = crate::api::openapi::ErrorBody),
+        (status = 502, description = "Zenoh failed or the ack was unreadable (`link_error`)", body = crate::api::openapi::ErrorBody),
+        (status = 503, description = "The robot is offline (`robot_offline`)", body = crate::api::openapi::ErrorBody),
+        (status = 504, description = "No ack within the ack timeout (`no_ack`)", body = crate::api::openapi::ErrorBody),
+    )
+)]
 pub async fn stop(
     State(app): State<AppState>,
     Path(id): Path<String>,
@@ -133,8 +237,8 @@ pub fn parse_drive_value(value: &serde_json::Value) -> Result<CommandKind, ApiEr
         .as_str()
         .ok_or_else(|| ApiError::malformed("\"direction\" must be a string"))?;
     let direction = match direction {
-        "forward" => Direction::Forward,
-        "reverse" => Direction::Reverse,
+        "forward" => DriveDirection::Forward,
+        "reverse" => DriveDirection::Reverse,
         other => {
             return Err(ApiError::out_of_range(
                 "direction",
@@ -153,7 +257,7 @@ pub fn parse_drive_value(value: &serde_json::Value) -> Result<CommandKind, ApiEr
             format!("must be between 0.0 and 1.0, got {speed}"),
         ));
     }
-    Ok(CommandKind::Drive { direction, speed })
+    Ok(DriveBody { direction, speed }.into())
 }
 
 /// Sends `kind` to robot `id` for `client`, waits for the ack, and archives both.

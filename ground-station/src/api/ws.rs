@@ -42,6 +42,21 @@ impl<S: Send + Sync> FromRequestParts<S> for FeedRate {
     }
 }
 
+/// The whole fleet's feed.
+#[utoipa::path(
+    get,
+    path = "/ws",
+    operation_id = "fleet_feed",
+    tag = "feeds",
+    params(("hz" = Option<f64>, Query, description = "At most this many states per robot and second for this client, the latest winning (0 < hz <= 1000); events are never throttled"), ("access_token" = Option<String>, Query, description = "The token, for clients that cannot send headers")),
+    responses(
+        (status = 101, description = "A WebSocket of `{\"type\":\"state\"|\"event\",\"robot_id\",...}` frames; the client may send `{\"type\":\"command\",\"robot_id\",\"direction\",\"speed\"}` or `{\"type\":\"stop\",\"robot_id\"}` and gets `ack` or `error` frames"),
+        (status = 400, description = "Not a WebSocket handshake", body = crate::api::openapi::ErrorBody),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+        (status = 403, description = "A web page from a foreign origin (`forbidden_origin`)", body = crate::api::openapi::ErrorBody),
+        (status = 422, description = "hz out of range (`value_out_of_range`)", body = crate::api::openapi::ErrorBody),
+    )
+)]
 pub async fn all(
     State(app): State<AppState>,
     peer: Peer,
@@ -52,6 +67,22 @@ pub async fn all(
     answer_protocol(upgrade, &headers).on_upgrade(move |socket| serve(app, socket, None, hz, peer))
 }
 
+/// One robot's feed.
+#[utoipa::path(
+    get,
+    path = "/robots/{id}/ws",
+    operation_id = "robot_feed",
+    tag = "feeds",
+    params(("id" = String, Path, description = "The robot's id", example = "r1"), ("hz" = Option<f64>, Query, description = "At most this many states per robot and second for this client, the latest winning (0 < hz <= 1000); events are never throttled"), ("access_token" = Option<String>, Query, description = "The token, for clients that cannot send headers")),
+    responses(
+        (status = 101, description = "A WebSocket of this robot's state and event frames; commands need no robot_id"),
+        (status = 400, description = "Not a WebSocket handshake", body = crate::api::openapi::ErrorBody),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+        (status = 403, description = "A web page from a foreign origin (`forbidden_origin`)", body = crate::api::openapi::ErrorBody),
+        (status = 422, description = "hz out of range (`value_out_of_range`)", body = crate::api::openapi::ErrorBody),
+        (status = 404, description = "No robot with this id has been seen (`unknown_robot`)", body = crate::api::openapi::ErrorBody),
+    )
+)]
 pub async fn robot(
     State(app): State<AppState>,
     Path(id): Path<String>,

@@ -50,7 +50,7 @@ pub fn rfc3339(unix_ns: u64) -> String {
 }
 
 /// A mission as `GET /missions` lists it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct MissionSummary {
     pub name: String,
     pub started: Option<String>,

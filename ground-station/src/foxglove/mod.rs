@@ -70,6 +70,20 @@ impl Hub {
 
 /// `GET /api/v1/foxglove`: the upgrade, answered with the Foxglove subprotocol the
 /// client offered (the token may come as for `/ws`: header, subprotocol or query).
+#[utoipa::path(
+    get,
+    path = "/foxglove",
+    operation_id = "foxglove",
+    tag = "feeds",
+    params(("hz" = Option<f64>, Query, description = "At most this many states per robot and second for this client, the latest winning (0 < hz <= 1000); events are never throttled"), ("access_token" = Option<String>, Query, description = "The token, for clients that cannot send headers")),
+    responses(
+        (status = 101, description = "The Foxglove WebSocket protocol (foxglove.sdk.v1 or foxglove.websocket.v1, as offered)"),
+        (status = 400, description = "Neither Foxglove subprotocol was offered (`unsupported_subprotocol`), or not a WebSocket handshake", body = crate::api::openapi::ErrorBody),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+        (status = 403, description = "A web page from a foreign origin (`forbidden_origin`)", body = crate::api::openapi::ErrorBody),
+        (status = 422, description = "hz out of range (`value_out_of_range`)", body = crate::api::openapi::ErrorBody),
+    )
+)]
 pub(crate) async fn upgrade(
     State(app): State<AppState>,
     peer: session::Peer,

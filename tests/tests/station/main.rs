@@ -11,6 +11,7 @@ mod foxglove;
 mod hardening;
 mod https;
 mod metrics;
+mod openapi;
 mod replay;
 mod router;
 mod zenoh_security;

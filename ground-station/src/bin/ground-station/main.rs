@@ -25,6 +25,10 @@ fn main() -> ExitCode {
             json,
         } => archive_tools::report_command(&file, plot.as_deref(), robot.as_deref(), json),
         Cmd::Acl { file } => router::acl_command(&file),
+        Cmd::Openapi => {
+            println!("{}", ground_station::api::openapi::document_json());
+            ExitCode::SUCCESS
+        }
         Cmd::Replay(args) => {
             logging();
             archive_tools::replay_command(args)
