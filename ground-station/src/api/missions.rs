@@ -103,13 +103,15 @@ pub async fn stop(State(app): State<AppState>) -> Result<Json<MissionSummary>, A
     .await
     .map_err(|e| failed(e.to_string()))?
     .map_err(failed)?;
-    summary.map(Json).ok_or_else(|| {
-        ApiError::new(
-            StatusCode::NOT_FOUND,
-            "no_current_mission",
-            "no mission is being recorded",
-        )
-    })
+    summary.map(Json).ok_or_else(no_current_mission)
+}
+
+fn no_current_mission() -> ApiError {
+    ApiError::new(
+        StatusCode::NOT_FOUND,
+        "no_current_mission",
+        "no mission is being recorded",
+    )
 }
 
 #[utoipa::path(
@@ -175,4 +177,86 @@ pub async fn download(
         )
         .body(body)
         .map_err(|e| failed(e.to_string()))
+}
+
+/// Longest marker label (bytes).
+pub const MAX_MARKER_LABEL: usize = 256;
+
+/// What `POST /missions/current/markers` takes.
+#[derive(Debug, serde::Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+#[schema(example = json!({"label": "entering the gravel"}))]
+pub(crate) struct MarkerBody {
+    /// 1 to 256 bytes of text, no control characters.
+    label: String,
+}
+
+/// A marker as written.
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+#[schema(example = json!({"mission": "mission-20261215T101500Z-042.mcap", "label": "entering the gravel", "time": "2026-12-15T10:17:03.120Z", "time_ns": 1_797_070_623_120_000_000_u64}))]
+pub struct MarkerView {
+    pub mission: String,
+    pub label: String,
+    /// When the station took it (RFC 3339, and ns since the Unix epoch).
+    pub time: String,
+    pub time_ns: u64,
+}
+
+/// Marks a moment of the mission being recorded.
+#[utoipa::path(
+    post,
+    path = "/missions/current/markers",
+    operation_id = "mark_mission",
+    tag = "missions",
+    request_body(content = MarkerBody),
+    responses(
+        (status = 201, description = "The marker, written into the mission file (`/markers`, `foxglove.Log`)", body = MarkerView),
+        (status = 400, description = "Not `{\"label\"}` (`malformed_body`)", body = crate::api::openapi::ErrorBody),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+        (status = 403, description = "A viewer token may not mark (`viewer_token`)", body = crate::api::openapi::ErrorBody),
+        (status = 404, description = "No archive (`no_archive`), or no mission is being recorded (`no_current_mission`)", body = crate::api::openapi::ErrorBody),
+        (status = 413, description = "The body is over 4 KiB (`body_too_large`)", body = crate::api::openapi::ErrorBody),
+        (status = 422, description = "An empty, too long or control-character label (`value_out_of_range`)", body = crate::api::openapi::ErrorBody),
+    )
+)]
+pub async fn mark(
+    State(app): State<AppState>,
+    body: axum::body::Bytes,
+) -> Result<(StatusCode, Json<MarkerView>), ApiError> {
+    let body: MarkerBody = serde_json::from_slice(&body)
+        .map_err(|e| ApiError::malformed(format!("expected {{\"label\": text}}: {e}")))?;
+    let label = body.label;
+    if label.trim().is_empty() || label.len() > MAX_MARKER_LABEL {
+        return Err(ApiError::out_of_range(
+            "label",
+            format!(
+                "must be 1 to {MAX_MARKER_LABEL} bytes of text, got {}",
+                label.len()
+            ),
+        ));
+    }
+    if label.chars().any(char::is_control) {
+        return Err(ApiError::out_of_range(
+            "label",
+            "must not hold control characters",
+        ));
+    }
+    let archive = archive(&app)?.clone();
+    let written = {
+        let label = label.clone();
+        // A split may follow the write: never on the async threads.
+        tokio::task::spawn_blocking(move || archive.mark(&label))
+            .await
+            .map_err(|e| failed(e.to_string()))?
+    };
+    let (mission, time_ns) = written.ok_or_else(no_current_mission)?;
+    Ok((
+        StatusCode::CREATED,
+        Json(MarkerView {
+            mission,
+            label,
+            time: crate::archive::rfc3339(time_ns),
+            time_ns,
+        }),
+    ))
 }

@@ -207,7 +207,9 @@ impl Archive {
         message: &T,
     ) {
         match serde_json::to_vec(message) {
-            Ok(json) => self.record_json(robot_id, topic, log_time, publish_time, json, false),
+            Ok(json) => {
+                self.record_json(robot_id, topic, log_time, publish_time, json, false);
+            }
             Err(e) => warn!("cannot encode an archive message: {e}"),
         }
     }
@@ -225,6 +227,26 @@ impl Archive {
         self.record_json(robot_id, topic, log_time, publish_time, json, true);
     }
 
+    /// Writes an operator's marker (a `foxglove.Log` on `/markers`, stamped now) into
+    /// the mission being recorded: that mission's name and the time, or `None` when no
+    /// mission is being recorded.
+    pub fn mark(&self, label: &str) -> Option<(String, u64)> {
+        let now = unix_ns();
+        let log = serde_json::json!({
+            "timestamp": { "sec": now / 1_000_000_000, "nsec": now % 1_000_000_000 },
+            "level": 2,
+            "message": label,
+            "name": "marker",
+            "file": "",
+            "line": 0
+        });
+        let json = serde_json::to_vec(&log).ok()?;
+        self.record_json("", Topic::Markers, now, now, json, false)
+            .map(|name| (name, now))
+    }
+
+    /// Queues one message into the current mission (then maybe splits); `None` if none
+    /// is being recorded, else (for a marker) the name of the mission it went to.
     fn record_json(
         &self,
         robot_id: &str,
@@ -233,12 +255,16 @@ impl Archive {
         publish_time: u64,
         json: Vec<u8>,
         wait: bool,
-    ) {
+    ) -> Option<String> {
         let mut guard = self.current();
-        let Some(current) = guard.as_mut() else {
-            return;
+        let current = guard.as_mut()?;
+        // Only a marker's caller wants the name: no allocation per state.
+        let mission = if topic == Topic::Markers {
+            current.name.clone()
+        } else {
+            String::new()
         };
-        if !current.robots.contains(robot_id) {
+        if topic != Topic::Markers && !current.robots.contains(robot_id) {
             current.robots.insert(robot_id.to_owned());
         }
         current.bytes += json.len() as u64;
@@ -261,6 +287,7 @@ impl Archive {
                 warn!("cannot start the next mission file: {e}");
             }
         }
+        Some(mission)
     }
 
     /// The file of mission `name`: a regular file in the archive directory itself. A

@@ -21,18 +21,27 @@ pub const FLUSH_EVERY: Duration = Duration::from_millis(100);
 /// Messages buffered between the station and the writer thread.
 pub const QUEUE: usize = 16_384;
 
-/// Which of a robot's channels a message goes to.
+/// Which of a robot's channels a message goes to, or the mission's own markers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Topic {
     State,
     Events,
     Commands,
+    /// `/markers`: the operators' marks in the mission, of no robot (its id is "").
+    Markers,
 }
 
+/// The markers' channel.
+pub const MARKERS_TOPIC: &str = "/markers";
+
 impl Topic {
-    /// The channel's topic: `/robots/{id}/state|events|commands` (interfaces §5).
+    /// The channel's topic: `/robots/{id}/state|events|commands`, or `/markers`
+    /// (interfaces §5).
     pub fn name(self, robot_id: &str) -> String {
-        format!("/robots/{robot_id}/{}", self.suffix())
+        match self {
+            Topic::Markers => MARKERS_TOPIC.to_owned(),
+            _ => format!("/robots/{robot_id}/{}", self.suffix()),
+        }
     }
 
     fn suffix(self) -> &'static str {
@@ -40,11 +49,16 @@ impl Topic {
             Topic::State => "state",
             Topic::Events => "events",
             Topic::Commands => "commands",
+            Topic::Markers => "markers",
         }
     }
 
-    /// The robot and channel of a topic `name` made; `None` for any other topic.
+    /// The robot and channel of a topic `name` made (`""` for the markers); `None` for
+    /// any other topic.
     pub fn parse(topic: &str) -> Option<(&str, Topic)> {
+        if topic == MARKERS_TOPIC {
+            return Some(("", Topic::Markers));
+        }
         let (robot, suffix) = topic.strip_prefix("/robots/")?.split_once('/')?;
         let kind = [Topic::State, Topic::Events, Topic::Commands]
             .into_iter()
@@ -222,8 +236,8 @@ fn write_loop(
     counters: &Counters,
     path: &Path,
 ) -> Result<(), String> {
-    let mut channels: BTreeMap<String, [Option<u16>; 3]> = BTreeMap::new();
-    let mut schemas: BTreeMap<Topic, u16> = BTreeMap::new();
+    let mut channels: BTreeMap<String, [Option<u16>; 4]> = BTreeMap::new();
+    let mut schemas: BTreeMap<&'static str, u16> = BTreeMap::new();
     let mut sequence: u32 = 0;
     let mut last_flush = Instant::now();
     let mut failed = false;
@@ -273,8 +287,8 @@ fn write_loop(
 
 fn channel_for(
     writer: &mut mcap::Writer<BufWriter<File>>,
-    channels: &mut BTreeMap<String, [Option<u16>; 3]>,
-    schemas: &mut BTreeMap<Topic, u16>,
+    channels: &mut BTreeMap<String, [Option<u16>; 4]>,
+    schemas: &mut BTreeMap<&'static str, u16>,
     job: &Job,
 ) -> Result<u16, String> {
     let (robot_id, topic) = (job.robot_id.as_str(), job.topic);
@@ -282,23 +296,26 @@ fn channel_for(
     if let Some(id) = channels.get(robot_id).and_then(|ids| ids[topic as usize]) {
         return Ok(id);
     }
-    let schema_id = match schemas.get(&topic) {
+    let (name, data): (&'static str, fn() -> Vec<u8>) = match topic {
+        Topic::State => ("vibrobot.State", schema::state_schema),
+        Topic::Events | Topic::Markers => ("foxglove.Log", schema::foxglove_log_schema),
+        Topic::Commands => ("vibrobot.CommandRecord", schema::command_schema),
+    };
+    // One schema record per schema, whichever channels share it.
+    let schema_id = match schemas.get(name) {
         Some(&id) => id,
         None => {
-            let (name, data) = match topic {
-                Topic::State => ("vibrobot.State", schema::state_schema()),
-                Topic::Events => ("foxglove.Log", schema::foxglove_log_schema()),
-                Topic::Commands => ("vibrobot.CommandRecord", schema::command_schema()),
-            };
             let id = writer
-                .add_schema(name, "jsonschema", &data)
+                .add_schema(name, "jsonschema", &data())
                 .map_err(|e| e.to_string())?;
-            schemas.insert(topic, id);
+            schemas.insert(name, id);
             id
         }
     };
     let mut metadata = BTreeMap::new();
-    metadata.insert("robot_id".to_owned(), robot_id.to_owned());
+    if topic != Topic::Markers {
+        metadata.insert("robot_id".to_owned(), robot_id.to_owned());
+    }
     let id = writer
         .add_channel(schema_id, &topic.name(robot_id), "json", &metadata)
         .map_err(|e| e.to_string())?;
@@ -315,6 +332,10 @@ mod topic_tests {
         for topic in [Topic::State, Topic::Events, Topic::Commands] {
             assert_eq!(Topic::parse(&topic.name("r1")), Some(("r1", topic)));
         }
+        assert_eq!(
+            Topic::parse(&Topic::Markers.name("")),
+            Some(("", Topic::Markers))
+        );
         assert_eq!(Topic::parse("/robots/r1/other"), None);
         assert_eq!(Topic::parse("/elsewhere/r1/state"), None);
     }

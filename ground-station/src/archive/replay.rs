@@ -63,7 +63,7 @@ pub fn load(path: &Path, robot: Option<&str>) -> Result<Vec<ReplayMessage>, Stri
         if robot.is_some_and(|r| r != robot_id) {
             continue;
         }
-        if topic == Topic::Commands {
+        if matches!(topic, Topic::Commands | Topic::Markers) {
             continue;
         }
         let payload = match topic {

@@ -32,6 +32,19 @@ pub struct RobotReport {
 pub struct Report {
     pub file: String,
     pub robots: Vec<RobotReport>,
+    /// The operators' markers, in time order.
+    pub markers: Vec<MarkerReport>,
+}
+
+/// A marker set with `POST /missions/current/markers`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MarkerReport {
+    /// When the station took it, RFC 3339 and ns since the Unix epoch.
+    pub time: String,
+    pub time_ns: u64,
+    /// Seconds after the mission's first message.
+    pub mission_time_s: f64,
+    pub label: String,
 }
 
 /// Time series for the plot: (mission time s, value).
@@ -55,13 +68,24 @@ pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), String>
     let buf = std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     let stream = mcap::MessageStream::new(&buf).map_err(|e| format!("{}: {e}", path.display()))?;
     let mut robots: BTreeMap<String, Acc> = BTreeMap::new();
+    let mut markers = Vec::new();
+    let mut first_ns: Option<u64> = None;
     for message in stream {
         let message =
             message.map_err(|e| format!("{}: {e} (try ground-station recover)", path.display()))?;
+        first_ns = Some(first_ns.map_or(message.log_time, |t| t.min(message.log_time)));
         let topic = message.channel.topic.as_str();
         let Some((robot, channel)) = super::Topic::parse(topic) else {
             continue;
         };
+        if channel == super::Topic::Markers {
+            let log: serde_json::Value = serde_json::from_slice(&message.data).unwrap_or_default();
+            markers.push((
+                message.log_time,
+                log["message"].as_str().unwrap_or_default().to_owned(),
+            ));
+            continue;
+        }
         let acc = robots.entry(robot.to_owned()).or_default();
         match channel {
             super::Topic::State => {
@@ -80,6 +104,7 @@ pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), String>
                 }
             }
             super::Topic::Commands => acc.commands += 1,
+            super::Topic::Markers => {}
         }
     }
     let mut series = BTreeMap::new();
@@ -95,9 +120,23 @@ pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), String>
         Report {
             file: path.display().to_string(),
             robots: reports,
+            markers: marker_reports(markers, first_ns.unwrap_or(0)),
         },
         series,
     ))
+}
+
+fn marker_reports(mut markers: Vec<(u64, String)>, first_ns: u64) -> Vec<MarkerReport> {
+    markers.sort_by_key(|(time_ns, _)| *time_ns);
+    markers
+        .into_iter()
+        .map(|(time_ns, label)| MarkerReport {
+            time: super::rfc3339(time_ns),
+            time_ns,
+            mission_time_s: time_ns.saturating_sub(first_ns) as f64 * 1e-9,
+            label,
+        })
+        .collect()
 }
 
 fn driving(state: &proto::State) -> bool {

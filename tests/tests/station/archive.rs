@@ -372,3 +372,111 @@ async fn the_report_matches_the_recorded_data() {
     assert_eq!(r["fault_events"], 0);
     assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn markers_go_into_the_mission_file_and_the_report_lists_them() {
+    let folder = rig::scratch_dir("gs-archive-markers");
+    let dir = folder.path().to_path_buf();
+    let archive_dir = dir.clone();
+    let rig = Rig::start_with("t-markers", 1, move |o| {
+        o.archive_dir = Some(archive_dir);
+        o.viewer_token = Some("viewer-token-0123456789abcdef".to_owned());
+    })
+    .await;
+    let url = rig.url("/missions/current/markers");
+    let mut written = Vec::new();
+    for label in ["start of the gravel", "end of the gravel — ok"] {
+        let body = serde_json::json!({ "label": label }).to_string();
+        let (status, marker) = post(&rig.http, &url, &body).await;
+        assert_eq!(status, StatusCode::CREATED, "{marker}");
+        assert_eq!(marker["label"], label);
+        written.push(marker);
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    // Bad input is refused and writes nothing.
+    for (body, expected) in [
+        ("{}", StatusCode::BAD_REQUEST),
+        (r#"{"label":"x","extra":1}"#, StatusCode::BAD_REQUEST),
+        (r#"{"label":"  "}"#, StatusCode::UNPROCESSABLE_ENTITY),
+        (r#"{"label":"a\nb"}"#, StatusCode::UNPROCESSABLE_ENTITY),
+    ] {
+        let (status, error) = post(&rig.http, &url, body).await;
+        assert_eq!(status, expected, "{body}: {error}");
+    }
+    let long = serde_json::json!({ "label": "x".repeat(257) }).to_string();
+    let (status, error) = post(&rig.http, &url, &long).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{error}");
+    assert!(error["error"]["message"]
+        .as_str()
+        .unwrap()
+        .starts_with("label:"));
+    let (status, _) = rig::post_as(
+        &rig.http,
+        &url,
+        "viewer-token-0123456789abcdef",
+        r#"{"label":"x"}"#,
+    )
+    .await;
+    assert_eq!(status, StatusCode::FORBIDDEN);
+
+    let (_, stopped) = post(&rig.http, &rig.url("/missions/current/stop"), "").await;
+    let name = stopped["name"].as_str().unwrap();
+    assert_eq!(written[0]["mission"], name);
+    assert_eq!(
+        stopped["robots"],
+        serde_json::json!(["r1"]),
+        "a marker is no robot"
+    );
+    // No mission now: nowhere to mark.
+    let (status, _) = post(&rig.http, &url, r#"{"label":"late"}"#).await;
+    assert_eq!(status, StatusCode::NOT_FOUND);
+
+    // In the file: a /markers channel of foxglove.Log, as standard readers see it.
+    let file = dir.join(name);
+    let topics = read_mcap(&file);
+    let markers = &topics["/markers"];
+    assert_eq!(markers.len(), 2);
+    for ((log_time, _, log), marker) in markers.iter().zip(&written) {
+        assert_eq!(log["message"], marker["label"]);
+        assert_eq!(log["level"], 2);
+        assert_eq!(*log_time, marker["time_ns"].as_u64().unwrap());
+    }
+    // And the report lists them with their times.
+    let out = Command::new(vibrobot_tests::bins::path("ground-station"))
+        .arg("report")
+        .arg(&file)
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let listed = report["markers"].as_array().unwrap();
+    assert_eq!(listed.len(), 2, "{report}");
+    for (listed, marker) in listed.iter().zip(&written) {
+        assert_eq!(listed["label"], marker["label"]);
+        assert_eq!(listed["time"], marker["time"]);
+        assert_eq!(listed["time_ns"], marker["time_ns"]);
+    }
+    let gap = listed[1]["mission_time_s"].as_f64().unwrap()
+        - listed[0]["mission_time_s"].as_f64().unwrap();
+    assert!(gap >= 0.2, "{gap}");
+    assert_eq!(
+        report["robots"].as_array().unwrap().len(),
+        1,
+        "markers are no robot"
+    );
+    let text = Command::new(vibrobot_tests::bins::path("ground-station"))
+        .arg("report")
+        .arg(&file)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(
+        text.contains("markers:") && text.contains("end of the gravel — ok"),
+        "{text}"
+    );
+}

@@ -391,9 +391,18 @@ async fn real_answers_are_documented_and_match_their_schemas() {
         None,
     )
     .await;
+    let markers = "/api/v1/missions/current/markers";
+    r.call(M::POST, markers, markers, t, Some(r#"{"label":"here"}"#))
+        .await;
+    r.call(M::POST, markers, markers, t, Some(r#"{"label":""}"#))
+        .await;
+    r.call(M::POST, markers, markers, t, Some(r#"{"name":"here"}"#))
+        .await;
     let stop_mission = "/api/v1/missions/current/stop";
     r.call(M::POST, stop_mission, stop_mission, t, None).await;
     r.call(M::POST, stop_mission, stop_mission, t, None).await;
+    r.call(M::POST, markers, markers, t, Some(r#"{"label":"late"}"#))
+        .await;
     let mission = "/api/v1/missions/{name}";
     r.call(
         M::GET,

@@ -186,6 +186,12 @@ pub fn report_command(
                 r.commands, r.failsafe_events, r.fault_events
             );
         }
+        if !summary.markers.is_empty() {
+            println!("markers:");
+            for m in &summary.markers {
+                println!("  {:>9.3} s  {}  {}", m.mission_time_s, m.time, m.label);
+            }
+        }
     }
     ExitCode::SUCCESS
 }
