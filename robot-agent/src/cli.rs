@@ -3,7 +3,18 @@
 
 use clap::{Parser, ValueEnum};
 use fleet_link::ZenohArgs;
+use std::net::SocketAddr;
 use std::path::PathBuf;
+
+/// `PORT` (loopback) or `HOST:PORT`: metrics stay on the robot unless asked otherwise.
+fn parse_metrics_bind(text: &str) -> Result<SocketAddr, String> {
+    if let Ok(port) = text.parse::<u16>() {
+        return Ok(SocketAddr::from(([127, 0, 0, 1], port)));
+    }
+    text.parse().map_err(|_| {
+        format!("{text:?} is not a port or an address such as 127.0.0.1:9464 or 0.0.0.0:9464")
+    })
+}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum BackendArg {
@@ -49,6 +60,10 @@ pub struct Cli {
     /// drive; more buys speed under load at the cost of odometry and energy [default: 0.02]
     #[arg(long, value_name = "RATIO")]
     pub backslip_limit: Option<f64>,
+    /// Serve Prometheus metrics at http://ADDR/metrics (a port alone means 127.0.0.1:PORT)
+    /// [default: off]
+    #[arg(long, value_name = "ADDR", value_parser = parse_metrics_bind)]
+    pub metrics_bind: Option<SocketAddr>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
     /// TOML file whose keys mirror these flags

@@ -11,4 +11,5 @@ pub mod backend;
 pub mod cli;
 pub mod control;
 pub mod link;
+pub mod metrics;
 pub mod sim_agent;

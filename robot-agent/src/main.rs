@@ -36,6 +36,7 @@ struct Setup {
     backend_name: &'static str,
     zenoh: zenoh::Config,
     controller: Controller,
+    metrics_bind: Option<std::net::SocketAddr>,
 }
 
 impl Setup {
@@ -94,10 +95,14 @@ impl Setup {
         if failsafe_ms < 20 {
             bail!("--failsafe-timeout-ms must be at least 20 (two control periods), got {failsafe_ms}");
         }
+        let metrics = cli
+            .metrics_bind
+            .map(|_| std::sync::Arc::new(robot_agent::metrics::AgentMetrics::new(&id)));
         let options = AgentOptions {
             namespace: cli.zenoh.namespace()?,
             telemetry_hz,
             failsafe_timeout: Duration::from_millis(failsafe_ms),
+            metrics,
             ..AgentOptions::new(id)
         };
         let zenoh = cli.zenoh.to_config()?;
@@ -107,10 +112,23 @@ impl Setup {
             zenoh,
             backend_name,
             controller: Controller::new(backend, controller_config),
+            metrics_bind: cli.metrics_bind,
         })
     }
 
     async fn run(self) -> anyhow::Result<()> {
+        if let (Some(addr), Some(metrics)) = (self.metrics_bind, self.options.metrics.clone()) {
+            let listener = tokio::net::TcpListener::bind(addr)
+                .await
+                .map_err(|e| anyhow::anyhow!("--metrics-bind {addr}: {e}"))?;
+            info!("metrics on http://{}/metrics", listener.local_addr()?);
+            // Ends with the process: a scrape never holds up the stop.
+            tokio::spawn(robot_agent::metrics::http::run(
+                listener,
+                metrics,
+                std::future::pending(),
+            ));
+        }
         let session = zenoh::open(self.zenoh).await.map_err(|e| {
             anyhow::anyhow!(
                 "cannot open the Zenoh session: {}",

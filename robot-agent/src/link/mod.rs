@@ -30,6 +30,8 @@ pub struct AgentOptions {
     /// Tick lateness samples kept for `LoopStats` (benchmarks); 0 in service, where a
     /// growing record would be a leak (100 demo robots grew 2.4 MB a minute).
     pub lateness_samples: usize,
+    /// Where the control loop's numbers go for `--metrics-bind`; `None` keeps none.
+    pub metrics: Option<Arc<crate::metrics::AgentMetrics>>,
 }
 
 impl AgentOptions {
@@ -41,6 +43,7 @@ impl AgentOptions {
             failsafe_timeout: Duration::from_millis(500),
             control_period: Duration::from_millis(10),
             lateness_samples: 0,
+            metrics: None,
         }
     }
 }
@@ -232,13 +235,20 @@ impl ControlLoop {
                 next_tick += period;
             }
             stats.ticks += 1;
+            if let Some(metrics) = &self.options.metrics {
+                metrics.tick(lateness);
+            }
             let now = self.start.elapsed();
             while let Ok(request) = self.commands.try_recv() {
                 self.answer(request);
             }
             self.controller.tick(now);
             self.watch(now);
-            publish_events(&self.event_pub, self.controller.drain_events());
+            let events = self.controller.drain_events();
+            if let Some(metrics) = &self.options.metrics {
+                metrics.events(&events);
+            }
+            publish_events(&self.event_pub, events);
             if now >= next_state {
                 // A fixed schedule, so that the rate does not drift down to the control
                 // period's multiples; after a stall, start afresh.
@@ -246,7 +256,12 @@ impl ControlLoop {
                 if next_state < now {
                     next_state = now + telemetry_period;
                 }
-                publish(&self.state_pub, &self.controller.state(seq));
+                let state = self.controller.state(seq);
+                publish(&self.state_pub, &state);
+                if let Some(metrics) = &self.options.metrics {
+                    metrics.state(&state);
+                    metrics.heartbeat(lock(&self.watchdog).commander_heard(), now);
+                }
                 seq += 1;
                 stats.states_published += 1;
             }

@@ -43,6 +43,11 @@ impl Watchdog {
         }
     }
 
+    /// When the commanding station was last heard from (agent time).
+    pub fn commander_heard(&self) -> Option<Duration> {
+        self.commander.as_ref().map(|(_, last)| *last)
+    }
+
     pub fn commander(&self) -> Option<&str> {
         self.commander.as_ref().map(|(station, _)| station.as_str())
     }

@@ -86,7 +86,18 @@ fn bad_input_is_one_line_and_exit_code_2() {
     let missing = dir.join("missing.toml");
     let unknown_key = dir.join("unknown-key.toml");
     std::fs::write(&unknown_key, "id = \"r1\"\n\nfrobnicate = 3\n").unwrap();
-    let cases: [(&[&str], &str); 12] = [
+    let cases: [(&[&str], &str); 13] = [
+        (
+            &[
+                "--id",
+                "r1",
+                "--backend",
+                "sim",
+                "--metrics-bind",
+                "robot:nine",
+            ],
+            "--metrics-bind",
+        ),
         (&["--backend", "sim"], "--id"),
         (&["--id", &"r".repeat(65), "--backend", "sim"], "--id"),
         (&["--id", "*", "--backend", "sim"], "--id"),
@@ -316,4 +327,132 @@ fn logs_are_plain_text_off_a_terminal_and_a_bad_rust_log_is_said() {
         !text.contains('\u{1b}'),
         "terminal colour codes in a pipe: {text:?}"
     );
+}
+
+/// The samples of an exposition: `name{labels}` -> value.
+fn samples(text: &str) -> std::collections::BTreeMap<String, f64> {
+    assert!(text.trim_end().ends_with("# EOF"), "{text}");
+    text.lines()
+        .filter(|l| !l.starts_with('#') && !l.is_empty())
+        .map(|l| {
+            let (name, value) = l.rsplit_once(' ').unwrap();
+            (name.to_owned(), value.parse().unwrap())
+        })
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_agent_serves_its_metrics_and_they_follow_a_drive_and_a_failsafe() {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let metrics_port = free_port();
+    let child = agent_command()
+        .args([
+            "--id",
+            "m1",
+            "--backend",
+            "sim",
+            "--namespace",
+            "t-agent-metrics",
+        ])
+        .args(["--listen", &endpoint, "--no-multicast-scouting"])
+        .args(["--metrics-bind", &metrics_port.to_string()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut child = vibrobot_tests::process::Reaped(child);
+    vibrobot_tests::process::wait_for_child_port(&mut child.0, metrics_port).unwrap();
+    let url = format!("http://127.0.0.1:{metrics_port}/metrics");
+    let http = reqwest::Client::new();
+    let scrape = || async {
+        let response = http.get(&url).send().await.unwrap();
+        assert_eq!(response.status(), 200);
+        let content_type = response.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .to_owned();
+        assert!(
+            content_type.starts_with("application/openmetrics-text"),
+            "{content_type}"
+        );
+        samples(&response.text().await.unwrap())
+    };
+    let idle = scrape().await;
+    assert_eq!(
+        idle[r#"vibrobot_agent_build_info{version="0.1.0",robot="m1"}"#],
+        1.0
+    );
+    let wrong = http
+        .get(format!("http://127.0.0.1:{metrics_port}/"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(wrong.status(), 404);
+
+    let mut station = Station::connect_to(&endpoint, "t-agent-metrics", "gs").await;
+    let drive = CommandKind::Drive {
+        direction: Direction::Forward,
+        speed: 1.0,
+    };
+    assert_eq!(
+        station.command_when_ready("m1", drive).await.result,
+        AckResult::Accepted
+    );
+    let deadline = Instant::now() + WAIT;
+    let driving = loop {
+        let m = scrape().await;
+        if m["vibrobot_agent_drive_frequency_hertz"] > 10.0 {
+            break m;
+        }
+        assert!(Instant::now() < deadline, "never drove: {m:?}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    let modes: f64 = ["identifying", "tracking", "limiting"]
+        .iter()
+        .map(|m| driving[&format!(r#"vibrobot_agent_mode{{mode="{m}"}}"#)])
+        .sum();
+    assert_eq!(modes, 1.0, "{driving:?}");
+    assert_eq!(driving[r#"vibrobot_agent_mode{mode="idle"}"#], 0.0);
+    assert!(driving["vibrobot_agent_natural_frequency_hertz"] > 10.0);
+    assert!(driving["vibrobot_agent_tick_lateness_seconds_count"] > 10.0);
+    assert!(driving["vibrobot_agent_states_published_total"] > 0.0);
+    assert!(
+        driving["vibrobot_agent_heartbeat_age_seconds"] < 0.5,
+        "{driving:?}"
+    );
+    assert_eq!(driving["vibrobot_agent_failsafes_total"], 0.0);
+    assert_eq!(driving["vibrobot_agent_faults_total"], 0.0);
+    assert_eq!(
+        driving["vibrobot_agent_link_crc_errors"], 0.0,
+        "the simulator has no serial link"
+    );
+
+    // The station goes silent: failsafe, counted once; the heartbeat ages.
+    station
+        .beating
+        .store(false, std::sync::atomic::Ordering::SeqCst);
+    let deadline = Instant::now() + WAIT;
+    let failed = loop {
+        let m = scrape().await;
+        if m[r#"vibrobot_agent_mode{mode="failsafe"}"#] == 1.0 {
+            break m;
+        }
+        assert!(Instant::now() < deadline, "no failsafe: {m:?}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let failed = {
+        let later = scrape().await;
+        assert!(
+            later["vibrobot_agent_heartbeat_age_seconds"]
+                >= failed["vibrobot_agent_heartbeat_age_seconds"]
+        );
+        later
+    };
+    assert_eq!(failed["vibrobot_agent_failsafes_total"], 1.0, "{failed:?}");
+    assert!(
+        failed["vibrobot_agent_heartbeat_age_seconds"] > 0.5,
+        "{failed:?}"
+    );
+    assert_eq!(failed["vibrobot_agent_drive_frequency_hertz"], 0.0);
 }

@@ -1,0 +1,140 @@
+//! The smallest HTTP/1.1 server that Prometheus scrapes: `GET /metrics` and nothing
+//! else, one request per connection. The agent needs no web framework for it (an agent
+//! build stays small), and every limit is explicit: the request head is at most 8 KiB and
+//! must arrive within 5 s, and at most 8 scrapes run at once (more are closed at once).
+//! Scrapes run on the async runtime, never on the control thread.
+
+use super::{AgentMetrics, CONTENT_TYPE};
+use std::future::Future;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::Semaphore;
+use tracing::debug;
+
+const MAX_HEAD: usize = 8 * 1024;
+const HEAD_TIMEOUT: Duration = Duration::from_secs(5);
+const MAX_SCRAPES: usize = 8;
+
+/// Serves `metrics` on `listener` until `shutdown` resolves.
+pub async fn run(
+    listener: TcpListener,
+    metrics: Arc<AgentMetrics>,
+    shutdown: impl Future<Output = ()>,
+) {
+    let slots = Arc::new(Semaphore::new(MAX_SCRAPES));
+    tokio::pin!(shutdown);
+    loop {
+        let accepted = tokio::select! {
+            () = &mut shutdown => return,
+            accepted = listener.accept() => accepted,
+        };
+        let Ok((stream, peer)) = accepted else {
+            // Out of descriptors and the like: wait, rather than spin.
+            tokio::time::sleep(Duration::from_millis(50)).await;
+            continue;
+        };
+        let Ok(slot) = slots.clone().try_acquire_owned() else {
+            debug!(%peer, "too many scrapes at once: closing");
+            continue;
+        };
+        let metrics = metrics.clone();
+        tokio::spawn(async move {
+            let _slot = slot;
+            if let Err(e) = answer(stream, &metrics).await {
+                debug!(%peer, "metrics connection: {e}");
+            }
+        });
+    }
+}
+
+/// Reads the request head; `None` if it is too long, cut short or too slow.
+async fn read_head(stream: &mut TcpStream) -> Option<Vec<u8>> {
+    let mut head = Vec::with_capacity(512);
+    let mut buf = [0u8; 1024];
+    let read = async {
+        while !head.windows(4).any(|w| w == b"\r\n\r\n") {
+            let n = stream.read(&mut buf).await.ok()?;
+            if n == 0 || head.len() + n > MAX_HEAD {
+                return None;
+            }
+            head.extend_from_slice(&buf[..n]);
+        }
+        Some(())
+    };
+    tokio::time::timeout(HEAD_TIMEOUT, read).await.ok()??;
+    Some(head)
+}
+
+/// What the request line asks: the status line and body to answer.
+fn route(head: &[u8], metrics: &AgentMetrics) -> (&'static str, &'static str, String) {
+    let line = head.split(|&b| b == b'\r').next().unwrap_or_default();
+    let line = String::from_utf8_lossy(line);
+    let mut words = line.split(' ');
+    let (method, target) = (words.next().unwrap_or(""), words.next().unwrap_or(""));
+    let path = target.split('?').next().unwrap_or("");
+    let text = "text/plain; charset=utf-8";
+    match (method, path) {
+        ("GET", "/metrics") => match metrics.encode() {
+            Ok(body) => ("200 OK", CONTENT_TYPE, body),
+            Err(e) => (
+                "500 Internal Server Error",
+                text,
+                format!("cannot encode the metrics: {e}\n"),
+            ),
+        },
+        (_, "/metrics") => (
+            "405 Method Not Allowed",
+            text,
+            "only GET /metrics\n".to_owned(),
+        ),
+        _ => (
+            "404 Not Found",
+            text,
+            "the agent serves only GET /metrics\n".to_owned(),
+        ),
+    }
+}
+
+async fn answer(mut stream: TcpStream, metrics: &AgentMetrics) -> std::io::Result<()> {
+    let Some(head) = read_head(&mut stream).await else {
+        let refusal = "HTTP/1.1 400 Bad Request\r\ncontent-length: 0\r\nconnection: close\r\n\r\n";
+        return stream.write_all(refusal.as_bytes()).await;
+    };
+    let (status, content_type, body) = route(&head, metrics);
+    let response = format!(
+        "HTTP/1.1 {status}\r\ncontent-type: {content_type}\r\ncontent-length: {}\r\nconnection: close\r\n\r\n{body}",
+        body.len()
+    );
+    stream.write_all(response.as_bytes()).await?;
+    stream.shutdown().await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_get_metrics_is_served() {
+        let metrics = AgentMetrics::new("r1");
+        let (status, content_type, body) =
+            route(b"GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n", &metrics);
+        assert_eq!(status, "200 OK");
+        assert_eq!(content_type, CONTENT_TYPE);
+        assert!(
+            body.contains("vibrobot_agent_build_info{version=\"0.1.0\",robot=\"r1\"} 1"),
+            "{body}"
+        );
+        assert!(body.ends_with("# EOF\n"), "{body}");
+        assert_eq!(
+            route(b"POST /metrics HTTP/1.1\r\n\r\n", &metrics).0,
+            "405 Method Not Allowed"
+        );
+        assert_eq!(
+            route(b"GET / HTTP/1.1\r\n\r\n", &metrics).0,
+            "404 Not Found"
+        );
+        assert_eq!(route(b"\xff\xfe\r\n\r\n", &metrics).0, "404 Not Found");
+    }
+}

@@ -1,0 +1,263 @@
+//! The agent's Prometheus metrics (`--metrics-bind`): what the control loop does, read
+//! by a scraper without touching the loop. The loop only stores numbers (atomics); the
+//! exposition is built when a scrape asks ([`http`]).
+
+pub mod http;
+
+use prometheus_client::encoding::EncodeLabelSet;
+use prometheus_client::metrics::counter::Counter;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use prometheus_client::metrics::histogram::{exponential_buckets, Histogram};
+use prometheus_client::metrics::info::Info;
+use prometheus_client::registry::{Registry, Unit};
+use proto::{Event, EventKind, Mode, State};
+use std::sync::atomic::AtomicU64;
+use std::sync::Mutex;
+use std::time::Duration;
+
+/// The content type of the exposition.
+pub const CONTENT_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
+
+const MODES: [Mode; 6] = [
+    Mode::Idle,
+    Mode::Identifying,
+    Mode::Tracking,
+    Mode::Limiting,
+    Mode::Failsafe,
+    Mode::Fault,
+];
+
+fn mode_name(mode: Mode) -> &'static str {
+    match mode {
+        Mode::Idle => "idle",
+        Mode::Identifying => "identifying",
+        Mode::Tracking => "tracking",
+        Mode::Limiting => "limiting",
+        Mode::Failsafe => "failsafe",
+        Mode::Fault => "fault",
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+struct ModeLabel {
+    mode: &'static str,
+}
+
+impl EncodeLabelSet for ModeLabel {
+    fn encode(
+        &self,
+        encoder: &mut prometheus_client::encoding::LabelSetEncoder,
+    ) -> Result<(), std::fmt::Error> {
+        [("mode", self.mode)].encode(encoder)
+    }
+}
+
+type FloatGauge = Gauge<f64, AtomicU64>;
+
+/// One agent's registry and what its control loop updates.
+#[derive(Debug)]
+pub struct AgentMetrics {
+    registry: Mutex<Registry>,
+    tick_lateness: Histogram,
+    mode: Family<ModeLabel, Gauge>,
+    drive_hz: FloatGauge,
+    natural_hz: FloatGauge,
+    backslip: FloatGauge,
+    speed: FloatGauge,
+    odometry: FloatGauge,
+    link_frames: Gauge<i64>,
+    link_crc_errors: Gauge<i64>,
+    link_resyncs: Gauge<i64>,
+    reconnects: Counter,
+    failsafes: Counter,
+    faults: Counter,
+    states: Counter,
+    heartbeat_age: FloatGauge,
+}
+
+impl AgentMetrics {
+    pub fn new(robot_id: &str) -> AgentMetrics {
+        let mut registry = Registry::with_prefix("vibrobot_agent");
+        registry.register(
+            "build",
+            "The agent's version and robot id",
+            Info::new([
+                ("version", env!("CARGO_PKG_VERSION").to_owned()),
+                ("robot", robot_id.to_owned()),
+            ]),
+        );
+        let tick_lateness = Histogram::new(exponential_buckets(0.000_01, 2.0, 14));
+        registry.register_with_unit(
+            "tick_lateness",
+            "How late each control tick started after its deadline",
+            Unit::Seconds,
+            tick_lateness.clone(),
+        );
+        let mode = Family::<ModeLabel, Gauge>::default();
+        for m in MODES {
+            mode.get_or_create(&ModeLabel { mode: mode_name(m) }).set(0);
+        }
+        registry.register(
+            "mode",
+            "1 for the controller's current mode, 0 for the others",
+            mode.clone(),
+        );
+        let float = |registry: &mut Registry, name: &str, help: &str, unit: Option<Unit>| {
+            let gauge = FloatGauge::default();
+            match unit {
+                Some(unit) => registry.register_with_unit(name, help, unit, gauge.clone()),
+                None => registry.register(name, help, gauge.clone()),
+            }
+            gauge
+        };
+        let hertz = || Unit::Other("hertz".to_owned());
+        let drive_hz = float(
+            &mut registry,
+            "drive_frequency",
+            "Rotor frequency commanded to the motor",
+            Some(hertz()),
+        );
+        let natural_hz = float(
+            &mut registry,
+            "natural_frequency",
+            "The controller's estimate of the effective resonance",
+            Some(hertz()),
+        );
+        let backslip = float(
+            &mut registry,
+            "backslip_ratio",
+            "Backward slip per distance rolled, over the last second",
+            None,
+        );
+        let speed = float(
+            &mut registry,
+            "chassis_velocity",
+            "Chassis speed, forward positive",
+            Some(Unit::Other("meters_per_second".to_owned())),
+        );
+        let odometry = float(
+            &mut registry,
+            "odometry",
+            "Ground distance since start, signed",
+            Some(Unit::Meters),
+        );
+        let heartbeat_age = float(
+            &mut registry,
+            "heartbeat_age",
+            "Since the commanding station's last heartbeat (0 before any command)",
+            Some(Unit::Seconds),
+        );
+        let gauge = |registry: &mut Registry, name: &str, help: &str| {
+            let gauge = Gauge::<i64>::default();
+            registry.register(name, help, gauge.clone());
+            gauge
+        };
+        let link_frames = gauge(
+            &mut registry,
+            "link_frames",
+            "Serial link: valid frames from the board since start",
+        );
+        let link_crc_errors = gauge(
+            &mut registry,
+            "link_crc_errors",
+            "Serial link: frames rejected by their CRC since start",
+        );
+        let link_resyncs = gauge(
+            &mut registry,
+            "link_resyncs",
+            "Serial link: decoder resynchronisations since start",
+        );
+        let counter = |registry: &mut Registry, name: &str, help: &str| {
+            let counter = Counter::default();
+            registry.register(name, help, counter.clone());
+            counter
+        };
+        let reconnects = counter(
+            &mut registry,
+            "backend_reconnects",
+            "Times the backend came back after a fault",
+        );
+        let failsafes = counter(
+            &mut registry,
+            "failsafes",
+            "Failsafe stops (the commanding station went silent)",
+        );
+        let faults = counter(
+            &mut registry,
+            "faults",
+            "Fault stops (the backend failed, or its data was not finite)",
+        );
+        let states = counter(
+            &mut registry,
+            "states_published",
+            "State messages published",
+        );
+        AgentMetrics {
+            registry: Mutex::new(registry),
+            tick_lateness,
+            mode,
+            drive_hz,
+            natural_hz,
+            backslip,
+            speed,
+            odometry,
+            link_frames,
+            link_crc_errors,
+            link_resyncs,
+            reconnects,
+            failsafes,
+            faults,
+            states,
+            heartbeat_age,
+        }
+    }
+
+    pub fn tick(&self, lateness: Duration) {
+        self.tick_lateness.observe(lateness.as_secs_f64());
+    }
+
+    /// A published state.
+    pub fn state(&self, state: &State) {
+        self.states.inc();
+        for m in MODES {
+            self.mode
+                .get_or_create(&ModeLabel { mode: mode_name(m) })
+                .set(i64::from(m == state.mode));
+        }
+        self.drive_hz.set(state.drive_freq_hz);
+        self.natural_hz.set(state.natural_freq_hz);
+        self.backslip.set(state.backslip_ratio);
+        self.speed.set(state.chassis_velocity_m_s);
+        self.odometry.set(state.odometry_m);
+        let count = |n: u64| i64::try_from(n).unwrap_or(i64::MAX);
+        self.link_frames.set(count(state.link_frames));
+        self.link_crc_errors.set(count(state.link_crc_errors));
+        self.link_resyncs.set(count(state.link_resyncs));
+    }
+
+    pub fn events(&self, events: &[Event]) {
+        for event in events {
+            match event.kind {
+                EventKind::Failsafe => self.failsafes.inc(),
+                EventKind::Fault => self.faults.inc(),
+                EventKind::BackendRestored => self.reconnects.inc(),
+                _ => 0,
+            };
+        }
+    }
+
+    /// The commanding station's last heartbeat, in agent time, and the time now.
+    pub fn heartbeat(&self, last: Option<Duration>, now: Duration) {
+        let age = last.map_or(0.0, |last| now.saturating_sub(last).as_secs_f64());
+        self.heartbeat_age.set(age);
+    }
+
+    /// The exposition text.
+    pub fn encode(&self) -> Result<String, std::fmt::Error> {
+        let mut text = String::new();
+        let registry = self.registry.lock().unwrap_or_else(|p| p.into_inner());
+        prometheus_client::encoding::text::encode(&mut text, &registry)?;
+        Ok(text)
+    }
+}
