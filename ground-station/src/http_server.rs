@@ -136,12 +136,38 @@ impl Registry {
     }
 }
 
+/// What the server answers with: the API once it is up, a stand-in while the station
+/// starts (so that probes learn it is starting rather than find the port closed).
+#[derive(Debug, Clone)]
+pub struct Routes {
+    starting: Router,
+    live: Arc<std::sync::OnceLock<Router>>,
+}
+
+impl Routes {
+    /// `starting` until the returned cell is set, then what it holds.
+    pub fn staged(starting: Router) -> (Routes, Arc<std::sync::OnceLock<Router>>) {
+        let live = Arc::new(std::sync::OnceLock::new());
+        (
+            Routes {
+                starting,
+                live: live.clone(),
+            },
+            live,
+        )
+    }
+
+    fn current(&self) -> Router {
+        self.live.get().unwrap_or(&self.starting).clone()
+    }
+}
+
 /// Serves `router` on `listener` (TLS when `tls` is given) until `shutdown` resolves;
 /// then stops accepting, lets requests in flight finish for up to 5 s, and returns.
 pub async fn serve(
     listener: TcpListener,
     tls: Option<Arc<rustls::ServerConfig>>,
-    router: Router,
+    router: Routes,
     limits: HttpLimits,
     bucket: crate::api::BucketConfig,
     shutdown: impl Future<Output = ()> + Send + 'static,
@@ -215,7 +241,7 @@ pub async fn serve(
 async fn serve_connection(
     stream: TcpStream,
     acceptor: Option<tokio_rustls::TlsAcceptor>,
-    router: Router,
+    router: Routes,
     limits: HttpLimits,
     registry: &Registry,
     connection: &Arc<Connection>,
@@ -240,7 +266,7 @@ async fn serve_connection(
 
 async fn serve_http<T>(
     io: T,
-    router: Router,
+    router: Routes,
     limits: HttpLimits,
     registry: &Registry,
     connection: &Arc<Connection>,
@@ -258,7 +284,7 @@ async fn serve_http<T>(
         hyper::service::service_fn(move |mut request: hyper::Request<hyper::body::Incoming>| {
             request.extensions_mut().insert(ConnectInfo(peer));
             request.extensions_mut().insert(handle.clone());
-            let mut router = router.clone();
+            let mut router = router.current();
             async move { router.call(request.map(axum::body::Body::new)).await }
         });
     let mut builder = hyper::server::conn::http1::Builder::new();

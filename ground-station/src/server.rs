@@ -3,7 +3,7 @@
 use crate::api::{self, AppState, BucketConfig, RateLimiter};
 use crate::archive::Archive;
 use crate::fleet::Fleet;
-use crate::http_server::HttpLimits;
+use crate::http_server::{HttpLimits, Routes};
 use crate::link::{CommandError, StationLink};
 use std::future::Future;
 use std::net::SocketAddr;
@@ -78,8 +78,9 @@ pub struct StationHandle {
     pub archive: Option<Arc<Archive>>,
 }
 
-/// Runs the station on `listener` and `session` until `shutdown` resolves. `ready`
-/// receives the handle once the API accepts connections.
+/// Runs the station on `listener` and `session` until `shutdown` resolves. The API
+/// answers from the start: `/ready` is 503 until the station is up. `ready` receives
+/// the handle once the whole API is.
 pub async fn run(
     listener: tokio::net::TcpListener,
     session: zenoh::Session,
@@ -87,21 +88,100 @@ pub async fn run(
     shutdown: impl Future<Output = ()> + Send + 'static,
     ready: Option<tokio::sync::oneshot::Sender<StationHandle>>,
 ) -> Result<(), ServeError> {
+    let local_addr = listener.local_addr()?;
+    let per_connection = BucketConfig {
+        per_second: options.commands_per_s,
+        burst: options.command_burst,
+    };
+    let phase: api::starting::Phase = Arc::new(std::sync::Mutex::new(
+        "checking that no other station beats under its id".to_owned(),
+    ));
+    let (routes, live) = Routes::staged(api::starting::router(phase.clone()));
+    // A start-up that fails stops the API it opened.
+    let (abort, aborted) = tokio::sync::oneshot::channel::<()>();
+    let http = tokio::spawn(crate::http_server::serve(
+        listener,
+        options.tls.clone(),
+        routes,
+        options.http,
+        per_connection,
+        async move {
+            tokio::select! {
+                () = shutdown => {}
+                _ = aborted => {}
+            }
+        },
+    ));
+    let started = start(session, &options, per_connection, &phase).await;
+    let (app, archive) = match started {
+        Ok(started) => started,
+        Err(e) => {
+            let _ = abort.send(());
+            let _ = http.await;
+            return Err(e);
+        }
+    };
+    let fleet = app.fleet.clone();
+    let _ = live.set(api::router(app));
+    let scheme = if options.tls.is_some() {
+        "https"
+    } else {
+        "http"
+    };
+    info!(station = %options.station_id, namespace = %options.namespace, "API on {scheme}://{local_addr}/api/v1");
+    if let Some(ready) = ready {
+        let _ = ready.send(StationHandle {
+            fleet,
+            local_addr,
+            archive: archive.clone(),
+        });
+    }
+    let served = http
+        .await
+        .map_err(|e| ServeError::Http(std::io::Error::other(e.to_string())))?;
+    // A clean stop leaves a fully indexed file.
+    if let Some(archive) = archive {
+        if let Some(name) = archive.stop_mission().map_err(ServeError::Archive)? {
+            info!(mission = %name, "mission archive closed");
+        }
+    }
+    served?;
+    info!(station = %options.station_id, "station stopped");
+    Ok(())
+}
+
+fn set_phase(phase: &api::starting::Phase, what: &str) {
+    *phase.lock().unwrap_or_else(|p| p.into_inner()) = what.to_owned();
+}
+
+/// Everything before the API proper: the id probe, the archive, the Zenoh link.
+async fn start(
+    session: zenoh::Session,
+    options: &StationOptions,
+    per_connection: BucketConfig,
+    phase: &api::starting::Phase,
+) -> Result<(AppState, Option<Arc<Archive>>), ServeError> {
     crate::link::refuse_duplicate_station_id(&session, &options.namespace, &options.station_id)
         .await?;
     let fleet = Arc::new(Fleet::default());
     let archive = match &options.archive_dir {
         Some(dir) => {
-            let archive = Arc::new(
-                Archive::open(dir)
-                    .map_err(ServeError::Archive)?
-                    .with_split(options.split),
-            );
-            archive.start_mission().map_err(ServeError::Archive)?;
-            Some(archive)
+            set_phase(phase, "opening the archive (repairing truncated missions)");
+            let dir = dir.clone();
+            let split = options.split;
+            let archive = tokio::task::spawn_blocking(move || {
+                let archive = Archive::open(&dir)?.with_split(split);
+                archive.start_mission()?;
+                Ok::<_, String>(archive)
+            })
+            .await
+            .map_err(|e| ServeError::Archive(e.to_string()))?
+            .map_err(ServeError::Archive)?;
+            Some(Arc::new(archive))
         }
         None => None,
     };
+    set_phase(phase, "joining the fleet on Zenoh");
     let link = StationLink::start(
         session,
         &options.namespace,
@@ -111,15 +191,11 @@ pub async fn run(
         archive.clone(),
     )
     .await?;
-    let per_connection = BucketConfig {
-        per_second: options.commands_per_s,
-        burst: options.command_burst,
-    };
     let link = Arc::new(link);
     let metrics = Arc::new(crate::metrics::StationMetrics::default());
     metrics.attach(fleet.clone(), link.clone(), archive.clone());
     let app = AppState {
-        fleet: fleet.clone(),
+        fleet,
         link,
         token: options.token.as_str().into(),
         viewer_token: options.viewer_token.as_deref().map(Into::into),
@@ -137,35 +213,5 @@ pub async fn run(
         readiness: Arc::default(),
         metrics,
     };
-    let local_addr = listener.local_addr()?;
-    let scheme = if options.tls.is_some() {
-        "https"
-    } else {
-        "http"
-    };
-    info!(station = %options.station_id, namespace = %options.namespace, "API on {scheme}://{local_addr}/api/v1");
-    if let Some(ready) = ready {
-        let _ = ready.send(StationHandle {
-            fleet,
-            local_addr,
-            archive: archive.clone(),
-        });
-    }
-    crate::http_server::serve(
-        listener,
-        options.tls.clone(),
-        api::router(app),
-        options.http,
-        per_connection,
-        shutdown,
-    )
-    .await?;
-    // A clean stop leaves a fully indexed file.
-    if let Some(archive) = archive {
-        if let Some(name) = archive.stop_mission().map_err(ServeError::Archive)? {
-            info!(mission = %name, "mission archive closed");
-        }
-    }
-    info!(station = %options.station_id, "station stopped");
-    Ok(())
+    Ok((app, archive))
 }

@@ -9,6 +9,7 @@ mod rate_limit;
 mod ready;
 mod replays;
 pub(crate) mod robots;
+pub mod starting;
 pub(crate) mod ws;
 
 pub use auth::{constant_time_eq, read_token, station_token, Access, TokenError};
@@ -68,7 +69,7 @@ pub struct Health {
     security(()),
     responses((status = 200, description = "Liveness: the process answers", body = Health))
 )]
-async fn health() -> Json<Health> {
+pub(crate) async fn health() -> Json<Health> {
     Json(Health {
         status: "ok".to_owned(),
         version: env!("CARGO_PKG_VERSION").to_owned(),

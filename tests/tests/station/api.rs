@@ -573,3 +573,68 @@ async fn ready_is_503_with_the_reason_while_the_archive_cannot_write() {
     let (status, body) = ready(&rig).await;
     assert_eq!(status, StatusCode::OK, "{body}");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ready_is_503_while_the_station_starts_then_200() {
+    use fleet_link::loopback::{free_loopback_endpoint, loopback_session};
+    let hub_endpoint = free_loopback_endpoint().unwrap();
+    let _hub = loopback_session(Some(&hub_endpoint), None).await.unwrap();
+    let session = loopback_session(None, Some(&hub_endpoint)).await.unwrap();
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let base = format!("http://{}/api/v1", listener.local_addr().unwrap());
+    let scratch = vibrobot_tests::station::scratch_dir("gs-ready-start");
+    let options = ground_station::server::StationOptions {
+        namespace: "t-gs-ready-start".to_owned(),
+        archive_dir: Some(scratch.path().join("missions")),
+        ..ground_station::server::StationOptions::new("gs-a", TOKEN)
+    };
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(ground_station::server::run(
+        listener,
+        session,
+        options,
+        async {
+            let _ = stopped.await;
+        },
+        None,
+    ));
+    // Probe at once and keep probing: 503 with what it is doing, then 200, never back.
+    let http = reqwest::Client::new();
+    let mut seen = Vec::new();
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let response = http.get(format!("{base}/ready")).send().await.unwrap();
+        let status = response.status();
+        let body: Value = response.json().await.unwrap();
+        if seen.last().is_none_or(|(s, _)| *s != status) {
+            seen.push((status, body));
+        }
+        if status == StatusCode::OK {
+            break;
+        }
+        assert!(Instant::now() < deadline, "never ready: {seen:?}");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    assert_eq!(seen.len(), 2, "{seen:?}");
+    let (status, body) = &seen[0];
+    assert_eq!(*status, StatusCode::SERVICE_UNAVAILABLE);
+    assert_eq!(body["status"], "not_ready");
+    assert!(
+        body["reasons"][0]
+            .as_str()
+            .unwrap()
+            .starts_with("the station is starting"),
+        "{body}"
+    );
+    // Liveness holds throughout, and the API proper answers now.
+    let (status, _) = get(&http, &format!("{base}/health")).await;
+    assert_eq!(status, StatusCode::OK);
+    let (status, _) = get(&http, &format!("{base}/robots")).await;
+    assert_eq!(status, StatusCode::OK);
+    let _ = stop.send(());
+    tokio::time::timeout(WAIT, task)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+}

@@ -33,8 +33,10 @@ async fn demo_starts_serves_drives_and_stops_cleanly() {
     let http = reqwest::Client::new();
     let deadline = Instant::now() + Duration::from_secs(20);
     let token = loop {
+        // Ready, not merely alive: while it starts, the API answers 503 `starting`.
         if let Ok(token) = std::fs::read_to_string(dir.join(".token")) {
-            if http.get(format!("{base}/health")).send().await.is_ok() {
+            let ready = http.get(format!("{base}/ready")).send().await;
+            if ready.is_ok_and(|r| r.status() == reqwest::StatusCode::OK) {
                 break token.trim().to_owned();
             }
         }
