@@ -49,7 +49,13 @@ impl FoxgloveClient {
         token: Option<&str>,
         protocol: &str,
     ) -> Result<FoxgloveClient, tungstenite::Error> {
-        let request = request(base, token, protocol);
+        FoxgloveClient::connect_request(request(base, token, protocol)).await
+    }
+
+    /// With a handshake the caller adjusted (a query string, say).
+    pub async fn connect_request(
+        request: tungstenite::handshake::client::Request,
+    ) -> Result<FoxgloveClient, tungstenite::Error> {
         let (socket, response) =
             tokio::time::timeout(WAIT, tokio_tungstenite::connect_async(request))
                 .await

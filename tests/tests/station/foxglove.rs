@@ -484,3 +484,37 @@ async fn replayed_robots_are_channels_while_their_replay_runs() {
         }
     }
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn hz_throttles_one_foxglove_client_and_not_another() {
+    let rig = Rig::start("t-fg-hz", 1).await;
+    let mut throttled = {
+        let mut request = vibrobot_tests::foxglove::request(&rig.station.base, Some(TOKEN), SDK);
+        let uri = format!("{}?hz=5", request.uri());
+        *request.uri_mut() = uri.parse().unwrap();
+        FoxgloveClient::connect_request(request).await.unwrap()
+    };
+    let mut full = client(&rig).await;
+    for c in [&mut throttled, &mut full] {
+        let channel = c.channel("/robots/r1/state").await;
+        c.send(
+            json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": channel["id"]}]}),
+        )
+        .await;
+    }
+    let window = Duration::from_secs(3);
+    let count = |mut c: FoxgloveClient| async move {
+        let until = Instant::now() + window;
+        let mut n = 0;
+        while Instant::now() < until {
+            if let Some(Incoming::Data { .. }) = c.next_within(until - Instant::now()).await {
+                n += 1;
+            }
+        }
+        n as f64 / window.as_secs_f64()
+    };
+    let (slow_hz, full_hz) = tokio::join!(count(throttled), count(full));
+    eprintln!("Foxglove ?hz=5: {slow_hz:.2} Hz; plain: {full_hz:.2} Hz");
+    assert!((4.0..=6.0).contains(&slow_hz), "{slow_hz}");
+    assert!((45.0..=55.0).contains(&full_hz), "{full_hz}");
+}
