@@ -52,3 +52,22 @@ pub fn deployment_example(marker: &str) -> String {
         .unwrap_or_else(|| panic!("no TOML example with {marker:?} in docs/deployment.md"))
         .to_owned()
 }
+
+/// The samples of a Prometheus/OpenMetrics exposition, `name{labels}` -> value. Fails on
+/// text that does not end in `# EOF` or a line that is neither a comment nor a sample.
+#[allow(clippy::unwrap_used)]
+pub fn exposition_samples(text: &str) -> std::collections::BTreeMap<String, f64> {
+    assert!(text.trim_end().ends_with("# EOF"), "no # EOF:\n{text}");
+    text.lines()
+        .filter(|line| !line.starts_with('#') && !line.is_empty())
+        .map(|line| {
+            let (name, value) = line
+                .rsplit_once(' ')
+                .unwrap_or_else(|| panic!("not a sample: {line}"));
+            let value = value
+                .parse()
+                .unwrap_or_else(|_| panic!("not a number: {line}"));
+            (name.to_owned(), value)
+        })
+        .collect()
+}

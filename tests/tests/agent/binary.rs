@@ -329,17 +329,7 @@ fn logs_are_plain_text_off_a_terminal_and_a_bad_rust_log_is_said() {
     );
 }
 
-/// The samples of an exposition: `name{labels}` -> value.
-fn samples(text: &str) -> std::collections::BTreeMap<String, f64> {
-    assert!(text.trim_end().ends_with("# EOF"), "{text}");
-    text.lines()
-        .filter(|l| !l.starts_with('#') && !l.is_empty())
-        .map(|l| {
-            let (name, value) = l.rsplit_once(' ').unwrap();
-            (name.to_owned(), value.parse().unwrap())
-        })
-        .collect()
-}
+use vibrobot_tests::exposition_samples as samples;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_agent_serves_its_metrics_and_they_follow_a_drive_and_a_failsafe() {

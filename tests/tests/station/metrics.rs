@@ -3,7 +3,6 @@
 use futures_util::StreamExt;
 use reqwest::StatusCode;
 use serde_json::Value;
-use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use tokio_tungstenite::tungstenite::Message;
@@ -12,23 +11,7 @@ use vibrobot_tests::station::{post, wait_until, Rig, TOKEN, WAIT};
 const FORWARD: &str = r#"{"direction":"forward","speed":1.0}"#;
 const VIEWER: &str = "viewer-token-0123456789abcdef";
 
-/// The samples of an exposition: `name{labels}` → value. Fails on a line that is not a
-/// comment, a sample or `# EOF`.
-fn samples(text: &str) -> BTreeMap<String, f64> {
-    assert!(text.trim_end().ends_with("# EOF"), "no # EOF:\n{text}");
-    text.lines()
-        .filter(|line| !line.starts_with('#') && !line.is_empty())
-        .map(|line| {
-            let (name, value) = line
-                .rsplit_once(' ')
-                .unwrap_or_else(|| panic!("not a sample: {line}"));
-            (
-                name.to_owned(),
-                value.parse().unwrap_or_else(|_| panic!("{line}")),
-            )
-        })
-        .collect()
-}
+use vibrobot_tests::exposition_samples as samples;
 
 async fn scrape(rig: &Rig, token: Option<&str>) -> (StatusCode, String, String) {
     let url = rig.url("").replace("/api/v1", "/metrics");
