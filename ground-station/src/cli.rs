@@ -52,6 +52,8 @@ pub enum Cmd {
     },
     /// Run a bare Zenoh router for a site; robots and stations join it with --mode client
     Router(RouterArgs),
+    /// Drive and watch a robot from the keyboard, in this terminal (keys as teleop_twist_keyboard)
+    Teleop(TeleopArgs),
     /// Print the API's OpenAPI 3.1 document (as GET /api/v1/openapi.json serves it)
     Openapi,
     /// Print the Zenoh `access_control` section a fleet ACL file stands for (for zenohd)
@@ -102,6 +104,28 @@ pub struct ServeArgs {
     pub split_duration_s: Option<f64>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
+}
+
+#[derive(Debug, Clone, Default, Args)]
+pub struct TeleopArgs {
+    /// The station's API: http://HOST:PORT or https://HOST:PORT [default: http://127.0.0.1:8080]
+    #[arg(long, value_name = "URL")]
+    pub url: Option<String>,
+    /// File holding the API token (a viewer token watches only) [default: missions/.token]
+    #[arg(long, value_name = "FILE")]
+    pub token_file: Option<PathBuf>,
+    /// The robot to start with [default: the first the station shows]
+    #[arg(long, value_name = "ID")]
+    pub robot: Option<String>,
+    /// Keep driving after a drive key until k or space (no deadman)
+    #[arg(long)]
+    pub latch: bool,
+    /// Stop the robot when no drive key came for this long [default: 500]
+    #[arg(long, value_name = "MS")]
+    pub deadman_ms: Option<u64>,
+    /// PEM of the CA that signed an https station's certificate
+    #[arg(long, value_name = "CA.pem")]
+    pub ca_file: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Default, Args)]

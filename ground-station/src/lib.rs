@@ -17,4 +17,5 @@ pub mod ingest;
 pub mod link;
 pub mod metrics;
 pub mod server;
+pub mod teleop;
 pub mod tls;

@@ -53,3 +53,29 @@ pub fn server_config(cert: &Path, key: &Path) -> Result<Arc<rustls::ServerConfig
     config.alpn_protocols = vec![b"http/1.1".to_vec()];
     Ok(Arc::new(config))
 }
+
+/// A TLS client config that trusts the certificates of `ca_pem` (for `teleop`).
+pub fn tls_trusting(ca_pem: &[u8]) -> Result<Arc<rustls::ClientConfig>, String> {
+    let mut roots = rustls::RootCertStore::empty();
+    let mut found = 0;
+    for cert in rustls::pki_types::pem::PemObject::pem_slice_iter(ca_pem) {
+        let cert: rustls::pki_types::CertificateDer<'static> =
+            cert.map_err(|e| format!("not a PEM certificate: {e}"))?;
+        roots
+            .add(cert)
+            .map_err(|e| format!("not a usable CA certificate: {e}"))?;
+        found += 1;
+    }
+    if found == 0 {
+        return Err("holds no PEM certificate".to_owned());
+    }
+    // ring, as for the server (see `server_config`).
+    #[allow(deprecated)]
+    let provider = Arc::new(rustls::crypto::ring::default_provider());
+    let config = rustls::ClientConfig::builder_with_provider(provider)
+        .with_safe_default_protocol_versions()
+        .map_err(|e| e.to_string())?
+        .with_root_certificates(roots)
+        .with_no_client_auth();
+    Ok(Arc::new(config))
+}

@@ -56,3 +56,34 @@ fn a_key_another_command_owns_is_unknown_here() {
     assert!(stderr.contains("unknown key `bind`"), "{stderr}");
     assert!(stderr.contains("ground-station router"), "{stderr}");
 }
+
+#[test]
+fn teleop_refuses_bad_flags_in_one_line_before_touching_the_terminal() {
+    let dir = tempfile::tempdir().unwrap();
+    let token = dir.path().join("token");
+    std::fs::write(&token, "secret\n").unwrap();
+    let token = token.to_str().unwrap();
+    let missing = dir.path().join("missing").to_str().unwrap().to_owned();
+    let cases: [(&[&str], &str); 6] = [
+        (&["teleop", "--token-file", &missing], "--token-file"),
+        (&["teleop", "--token-file", token, "--url", "station:8080"], "http://"),
+        (&["teleop", "--token-file", token, "--url", "https://station"], "--ca-file"),
+        (&["teleop", "--token-file", token, "--deadman-ms", "20"], "--deadman-ms"),
+        (&["teleop", "--token-file", token, "--robot", "a/b"], "--robot"),
+        (&["teleop", "--token-file", token, "--ca-file", token, "--url", "https://s"], "PEM"),
+    ];
+    for (args, needle) in cases {
+        let out = station(args, &[]);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let stderr = one_line_error(&out).unwrap();
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+    }
+    // Good flags, but no terminal (as under CI): said, not a garbled screen.
+    let out = station(&["teleop", "--token-file", token], &[]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("needs a terminal"), "{stderr}");
+    let help = station(&["teleop", "--help"], &[]);
+    assert!(help.status.success());
+    assert!(String::from_utf8_lossy(&help.stdout).contains("--latch"));
+}

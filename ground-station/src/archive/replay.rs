@@ -2,7 +2,7 @@
 //! rate, optionally looped, paused, seeked and stopped while it runs.
 
 use super::Topic;
-use proto::{Event, EventKind, Level, Mode, State};
+use proto::{Event, State};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Mutex;
@@ -21,26 +21,6 @@ pub struct ReplayMessage {
     pub offset_ns: u64,
     pub robot_id: String,
     pub payload: Payload,
-}
-
-/// The events channel holds foxglove.Log; this turns one back into an `Event`.
-fn event_from_log(log: &serde_json::Value, publish_time: u64) -> Option<Event> {
-    let name = log["name"].as_str()?;
-    let kind_name = name.rsplit('/').next()?;
-    let kind: EventKind =
-        serde_json::from_value(serde_json::Value::String(kind_name.to_owned())).ok()?;
-    let level = match log["level"].as_u64()? {
-        0..=2 => Level::Info,
-        3 => Level::Warning,
-        _ => Level::Error,
-    };
-    Some(Event {
-        t_ns: publish_time,
-        kind,
-        level,
-        mode: Mode::Idle,
-        message: log["message"].as_str().unwrap_or_default().to_owned(),
-    })
 }
 
 /// Reads the states and events of `path` (of `robot` only, if given), in time order.
@@ -74,7 +54,7 @@ pub fn load(path: &Path, robot: Option<&str>) -> Result<Vec<ReplayMessage>, Stri
             _ => {
                 let log: serde_json::Value =
                     serde_json::from_slice(&message.data).unwrap_or_default();
-                match event_from_log(&log, message.publish_time) {
+                match super::schema::event_from_log(&log, message.publish_time) {
                     Some(event) => Payload::Event(event),
                     None => continue,
                 }

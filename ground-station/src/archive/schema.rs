@@ -83,3 +83,24 @@ pub fn event_as_log(robot_id: &str, event: &proto::Event, log_time_ns: u64) -> s
         "line": 0
     })
 }
+
+/// The inverse of [`event_as_log`]: an `Event` from a foxglove.Log (its mode unknown:
+/// `idle`), for replays and the teleop console.
+pub fn event_from_log(log: &serde_json::Value, publish_time: u64) -> Option<proto::Event> {
+    let name = log["name"].as_str()?;
+    let kind_name = name.rsplit('/').next()?;
+    let kind: proto::EventKind =
+        serde_json::from_value(serde_json::Value::String(kind_name.to_owned())).ok()?;
+    let level = match log["level"].as_u64()? {
+        0..=2 => proto::Level::Info,
+        3 => proto::Level::Warning,
+        _ => proto::Level::Error,
+    };
+    Some(proto::Event {
+        t_ns: publish_time,
+        kind,
+        level,
+        mode: proto::Mode::Idle,
+        message: log["message"].as_str().unwrap_or_default().to_owned(),
+    })
+}

@@ -14,6 +14,7 @@ mod session;
 mod teleop;
 
 pub use channels::{ChannelRegistry, Topic};
+pub use teleop::twist_command;
 
 use crate::api::error::ApiError;
 use crate::api::ws::FeedRate;

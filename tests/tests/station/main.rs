@@ -14,4 +14,5 @@ mod metrics;
 mod openapi;
 mod replay;
 mod router;
+mod teleop;
 mod zenoh_security;

@@ -5,6 +5,7 @@ mod archive_tools;
 mod demo;
 mod router;
 mod serve;
+mod teleop;
 
 use ground_station::cli::{Cli, Cmd};
 use std::process::ExitCode;
@@ -25,6 +26,7 @@ fn main() -> ExitCode {
             json,
         } => archive_tools::report_command(&file, plot.as_deref(), robot.as_deref(), json),
         Cmd::Acl { file } => router::acl_command(&file),
+        Cmd::Teleop(args) => teleop::command(args),
         Cmd::Openapi => {
             println!("{}", ground_station::api::openapi::document_json());
             ExitCode::SUCCESS
