@@ -66,11 +66,34 @@ fn teleop_refuses_bad_flags_in_one_line_before_touching_the_terminal() {
     let missing = dir.path().join("missing").to_str().unwrap().to_owned();
     let cases: [(&[&str], &str); 6] = [
         (&["teleop", "--token-file", &missing], "--token-file"),
-        (&["teleop", "--token-file", token, "--url", "station:8080"], "http://"),
-        (&["teleop", "--token-file", token, "--url", "https://station"], "--ca-file"),
-        (&["teleop", "--token-file", token, "--deadman-ms", "20"], "--deadman-ms"),
-        (&["teleop", "--token-file", token, "--robot", "a/b"], "--robot"),
-        (&["teleop", "--token-file", token, "--ca-file", token, "--url", "https://s"], "PEM"),
+        (
+            &["teleop", "--token-file", token, "--url", "station:8080"],
+            "http://",
+        ),
+        (
+            &["teleop", "--token-file", token, "--url", "https://station"],
+            "--ca-file",
+        ),
+        (
+            &["teleop", "--token-file", token, "--deadman-ms", "20"],
+            "--deadman-ms",
+        ),
+        (
+            &["teleop", "--token-file", token, "--robot", "a/b"],
+            "--robot",
+        ),
+        (
+            &[
+                "teleop",
+                "--token-file",
+                token,
+                "--ca-file",
+                token,
+                "--url",
+                "https://s",
+            ],
+            "PEM",
+        ),
     ];
     for (args, needle) in cases {
         let out = station(args, &[]);

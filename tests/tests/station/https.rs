@@ -242,3 +242,88 @@ async fn browsers_authenticate_websockets_by_subprotocol_or_query_from_allowed_o
     s.station.kill().await;
     s.agent.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_teleop_link_reaches_an_https_station_through_its_ca_and_drives() {
+    use ground_station::teleop::link::{self, Incoming, Outgoing, Target};
+    let s = start("gs-teleop-tls").await;
+    let pem = std::fs::read(&s.ca.cert_path).unwrap();
+    let target = |tls| Target {
+        url: format!("https://localhost:{}", s.port),
+        token: TOKEN.to_owned(),
+        tls,
+        hz: 20,
+    };
+    let (to_console, mut from_link) = tokio::sync::mpsc::channel(256);
+    let (to_link, from_console) = tokio::sync::mpsc::channel(16);
+    let task = tokio::spawn(link::run(
+        target(Some(ground_station::tls::tls_trusting(&pem).unwrap())),
+        to_console,
+        from_console,
+    ));
+    async fn next(from_link: &mut tokio::sync::mpsc::Receiver<Incoming>) -> Incoming {
+        tokio::time::timeout(WAIT, from_link.recv())
+            .await
+            .expect("the link said nothing")
+            .expect("the link ended")
+    }
+    assert!(matches!(
+        next(&mut from_link).await,
+        Incoming::Up { may_drive: true }
+    ));
+    loop {
+        if let Incoming::State(robot, _) = next(&mut from_link).await {
+            assert_eq!(robot, "r1");
+            break;
+        }
+    }
+    to_link
+        .send(Outgoing::Twist {
+            robot: "r1".into(),
+            x: 0.6,
+        })
+        .await
+        .unwrap();
+    wait_until("r1 drives", WAIT, || {
+        s.station
+            .handle
+            .fleet
+            .get("r1")
+            .and_then(|r| r.state)
+            .is_some_and(|st| st.speed_setpoint == 0.6)
+    })
+    .await;
+    // The console goes away: the station's cmd_vel deadman stops the robot.
+    drop(to_link);
+    tokio::time::timeout(WAIT, task).await.unwrap().unwrap();
+    wait_until("r1 stops", WAIT, || {
+        s.station
+            .handle
+            .fleet
+            .get("r1")
+            .and_then(|r| r.state)
+            .is_some_and(|st| st.speed_setpoint == 0.0)
+    })
+    .await;
+
+    // A CA that did not sign the station's certificate: refused, said, retried.
+    let other = vibrobot_tests::pki::TestCa::new(s._files.path(), "elsewhere");
+    let untrusted =
+        ground_station::tls::tls_trusting(&std::fs::read(&other.cert_path).unwrap()).unwrap();
+    let (to_console, mut from_link) = tokio::sync::mpsc::channel(16);
+    let (_to_link, from_console) = tokio::sync::mpsc::channel(16);
+    let task = tokio::spawn(link::run(target(Some(untrusted)), to_console, from_console));
+    match tokio::time::timeout(WAIT, from_link.recv())
+        .await
+        .unwrap()
+        .unwrap()
+    {
+        Incoming::Down { error, retry_in } => {
+            assert!(error.contains("TLS"), "{error}");
+            assert_eq!(retry_in, Duration::from_millis(500));
+        }
+        other => panic!("{other:?}"),
+    }
+    task.abort();
+    drop(s.agent);
+}
