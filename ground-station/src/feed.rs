@@ -4,7 +4,7 @@
 
 use crate::fleet::{Fleet, Frame, Lanes};
 use crate::metrics::{DropReason, Endpoint, StationMetrics};
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::broadcast::error::RecvError;
@@ -53,7 +53,8 @@ struct Throttle {
 #[derive(Debug)]
 pub struct ClientFeed {
     lanes: Lanes,
-    only: Option<Arc<str>>,
+    /// The robots this client follows; `None` for all.
+    only: Option<BTreeSet<Arc<str>>>,
     throttle: Option<Throttle>,
     due: VecDeque<Frame>,
     metrics: Arc<StationMetrics>,
@@ -61,11 +62,11 @@ pub struct ClientFeed {
 }
 
 impl ClientFeed {
-    /// Follows `fleet` from now on, only robot `only` if given, at most `hz` states per
-    /// robot and second if given.
+    /// Follows `fleet` from now on, only the robots `only` names if given, at most `hz`
+    /// states per robot and second if given.
     pub fn new(
         fleet: &Fleet,
-        only: Option<&str>,
+        only: Option<&[String]>,
         hz: Option<f64>,
         metrics: Arc<StationMetrics>,
         endpoint: Endpoint,
@@ -80,7 +81,7 @@ impl ClientFeed {
         });
         ClientFeed {
             lanes: fleet.subscribe(),
-            only: only.map(Into::into),
+            only: only.map(|ids| ids.iter().map(|id| Arc::from(id.as_str())).collect()),
             throttle,
             due: VecDeque::new(),
             metrics,
@@ -98,7 +99,10 @@ impl ClientFeed {
             metrics,
             endpoint,
         } = self;
-        let wanted = |frame: &Frame| only.as_deref().is_none_or(|id| id == &*frame.robot_id);
+        let wanted = |frame: &Frame| {
+            only.as_ref()
+                .is_none_or(|ids| ids.contains(&frame.robot_id))
+        };
         loop {
             if let Some(frame) = due.pop_front() {
                 return Next::Frame(frame);

@@ -108,6 +108,7 @@ fn routes(
     let protected = OpenApiRouter::new()
         .routes(routes!(network))
         .routes(routes!(robots::list))
+        .routes(routes!(robots::summary))
         .routes(routes!(robots::get))
         .routes(routes!(robots::events))
         .routes(routes!(robots::command))

@@ -62,18 +62,198 @@ impl From<DriveBody> for CommandKind {
     }
 }
 
+/// `GET /robots`'s filters and page.
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct RobotQuery {
+    pub online: Option<bool>,
+    pub mode: Option<proto::Mode>,
+    pub limit: Option<usize>,
+    pub after: Option<String>,
+}
+
+const ROBOT_QUERY_KEYS: [&str; 4] = ["online", "mode", "limit", "after"];
+
+impl RobotQuery {
+    /// From `?online=&mode=&limit=&after=`; a mistake is a 400 or 422 that names it.
+    pub fn parse(uri: &axum::http::Uri) -> Result<RobotQuery, ApiError> {
+        let Ok(axum::extract::Query(params)) =
+            axum::extract::Query::<Vec<(String, String)>>::try_from_uri(uri)
+        else {
+            return Err(ApiError::malformed("the query string is not valid"));
+        };
+        let mut query = RobotQuery::default();
+        for (key, value) in params {
+            match key.as_str() {
+                "online" => {
+                    query.online = Some(match value.as_str() {
+                        "true" => true,
+                        "false" => false,
+                        _ => {
+                            return Err(ApiError::out_of_range(
+                                "online",
+                                format!("must be true or false, got {value:?}"),
+                            ))
+                        }
+                    })
+                }
+                "mode" => {
+                    let mode = serde_json::from_value(serde_json::Value::String(value.clone())).map_err(|_| {
+                        ApiError::out_of_range(
+                            "mode",
+                            format!("must be idle, identifying, tracking, limiting, failsafe or fault, got {value:?}"),
+                        )
+                    })?;
+                    query.mode = Some(mode);
+                }
+                "limit" => {
+                    let limit = value
+                        .parse::<usize>()
+                        .ok()
+                        .filter(|n| (1..=crate::fleet::MAX_ROBOTS).contains(n))
+                        .ok_or_else(|| {
+                            ApiError::out_of_range(
+                                "limit",
+                                format!("must be 1 to {}, got {value:?}", crate::fleet::MAX_ROBOTS),
+                            )
+                        })?;
+                    query.limit = Some(limit);
+                }
+                "after" => {
+                    if !proto::keys::is_valid_id(&value) {
+                        return Err(ApiError::out_of_range(
+                            "after",
+                            format!("must be a robot id: {}", proto::keys::ID_RULE),
+                        ));
+                    }
+                    query.after = Some(value);
+                }
+                other => {
+                    return Err(ApiError::malformed(format!(
+                        "unknown query parameter {other:?}; GET /robots takes {}",
+                        ROBOT_QUERY_KEYS.join(", ")
+                    )))
+                }
+            }
+        }
+        Ok(query)
+    }
+
+    fn admits(&self, robot: &RobotView) -> bool {
+        self.online.is_none_or(|online| robot.online == online)
+            && self
+                .mode
+                .is_none_or(|mode| robot.state.as_ref().is_some_and(|s| s.mode == mode))
+            && self
+                .after
+                .as_deref()
+                .is_none_or(|after| robot.id.as_str() > after)
+    }
+}
+
 #[utoipa::path(
     get,
     path = "/robots",
     operation_id = "list_robots",
     tag = "robots",
+    params(
+        ("online" = Option<bool>, Query, description = "Only robots online (true) or offline (false)"),
+        ("mode" = Option<proto::Mode>, Query, description = "Only robots whose last state is in this mode"),
+        ("limit" = Option<usize>, Query, description = "At most this many (1 to 2048); a `Link: <…>; rel=\"next\"` header gives the next page"),
+        ("after" = Option<String>, Query, description = "Only ids after this one (the last id of the page before)"),
+    ),
     responses(
-        (status = 200, description = "Every robot seen, sorted by id", body = Vec<RobotView>),
+        (status = 200, description = "The robots seen, sorted by id, filtered and paged", body = Vec<RobotView>,
+            headers(("link" = String, description = "The next page, when there is one (RFC 8288, rel=\"next\")"))),
+        (status = 400, description = "An unknown query parameter (`malformed_body`)", body = crate::api::openapi::ErrorBody),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+        (status = 422, description = "A filter out of range (`value_out_of_range`)", body = crate::api::openapi::ErrorBody),
+    )
+)]
+pub async fn list(
+    State(app): State<AppState>,
+    uri: axum::http::Uri,
+) -> Result<axum::response::Response, ApiError> {
+    use axum::response::IntoResponse;
+    let query = RobotQuery::parse(&uri)?;
+    let mut robots: Vec<RobotView> = app
+        .fleet
+        .list()
+        .into_iter()
+        .filter(|r| query.admits(r))
+        .collect();
+    let more = query.limit.is_some_and(|limit| robots.len() > limit);
+    if let Some(limit) = query.limit {
+        robots.truncate(limit);
+    }
+    let mut response = Json(&robots).into_response();
+    if let (true, Some(last)) = (more, robots.last()) {
+        let mut next = format!(
+            "/api/v1/robots?limit={}&after={}",
+            query.limit.unwrap_or(0),
+            last.id
+        );
+        if let Some(online) = query.online {
+            next.push_str(&format!("&online={online}"));
+        }
+        if let Some(mode) = query.mode.and_then(|m| serde_json::to_value(m).ok()) {
+            next.push_str(&format!("&mode={}", mode.as_str().unwrap_or_default()));
+        }
+        if let Ok(value) = format!("<{next}>; rel=\"next\"").parse() {
+            response
+                .headers_mut()
+                .insert(axum::http::header::LINK, value);
+        }
+    }
+    Ok(response)
+}
+
+/// `GET /fleet/summary`.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+#[schema(example = json!({"robots": 3, "online": 2, "offline": 1, "by_mode": {"idle": 1, "identifying": 0, "tracking": 1, "limiting": 0, "failsafe": 0, "fault": 0}}))]
+pub struct FleetSummary {
+    pub robots: usize,
+    pub online: usize,
+    pub offline: usize,
+    /// Online robots by the mode of their last state (every mode, zeros included).
+    pub by_mode: std::collections::BTreeMap<String, usize>,
+}
+
+#[utoipa::path(
+    get,
+    path = "/fleet/summary",
+    operation_id = "fleet_summary",
+    tag = "robots",
+    responses(
+        (status = 200, description = "How many robots, and in which modes", body = FleetSummary),
         (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
     )
 )]
-pub async fn list(State(app): State<AppState>) -> Json<Vec<RobotView>> {
-    Json(app.fleet.list())
+pub async fn summary(State(app): State<AppState>) -> Json<FleetSummary> {
+    let robots = app.fleet.list();
+    let mut by_mode: std::collections::BTreeMap<String, usize> = [
+        "idle",
+        "identifying",
+        "tracking",
+        "limiting",
+        "failsafe",
+        "fault",
+    ]
+    .into_iter()
+    .map(|m| (m.to_owned(), 0))
+    .collect();
+    let online: Vec<&RobotView> = robots.iter().filter(|r| r.online).collect();
+    for robot in &online {
+        let mode = robot.state.as_ref().map_or(proto::Mode::Idle, |s| s.mode);
+        if let Some(name) = wire_name(mode) {
+            *by_mode.entry(name).or_default() += 1;
+        }
+    }
+    Json(FleetSummary {
+        robots: robots.len(),
+        online: online.len(),
+        offline: robots.len() - online.len(),
+        by_mode,
+    })
 }
 
 #[utoipa::path(

@@ -23,22 +23,53 @@ use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::mpsc;
 
-/// `?hz=N`: at most N states per robot and second for this client (latest wins).
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct FeedRate(pub(crate) Option<f64>);
+/// A feed's query: `?hz=N` (at most N states per robot and second for this client,
+/// latest wins) and, on `/ws`, `?robots=r1,r7` (only those robots).
+#[derive(Debug, Clone)]
+pub(crate) struct FeedQuery {
+    pub(crate) hz: Option<f64>,
+    pub(crate) robots: Option<Vec<String>>,
+}
 
-impl<S: Send + Sync> FromRequestParts<S> for FeedRate {
+/// `r1,r7`: robot ids, at most the fleet's size of them.
+fn parse_robots(text: &str) -> Result<Vec<String>, ApiError> {
+    let ids: Vec<String> = text
+        .split(',')
+        .map(str::trim)
+        .filter(|id| !id.is_empty())
+        .map(str::to_owned)
+        .collect();
+    if ids.is_empty() || ids.len() > crate::fleet::MAX_ROBOTS {
+        return Err(ApiError::out_of_range(
+            "robots",
+            format!(
+                "must list 1 to {} robot ids, comma-separated",
+                crate::fleet::MAX_ROBOTS
+            ),
+        ));
+    }
+    if let Some(bad) = ids.iter().find(|id| !proto::keys::is_valid_id(id)) {
+        return Err(ApiError::out_of_range(
+            "robots",
+            format!("{bad:?} is not a robot id: {}", proto::keys::ID_RULE),
+        ));
+    }
+    Ok(ids)
+}
+
+impl<S: Send + Sync> FromRequestParts<S> for FeedQuery {
     type Rejection = ApiError;
 
     async fn from_request_parts(parts: &mut Parts, _: &S) -> Result<Self, ApiError> {
         let Ok(Query(params)) = Query::<HashMap<String, String>>::try_from_uri(&parts.uri) else {
             return Err(ApiError::malformed("the query string is not valid"));
         };
-        params
+        let hz = params
             .get("hz")
             .map(|hz| crate::feed::parse_hz(hz).map_err(|e| ApiError::out_of_range("hz", e)))
-            .transpose()
-            .map(FeedRate)
+            .transpose()?;
+        let robots = params.get("robots").map(|r| parse_robots(r)).transpose()?;
+        Ok(FeedQuery { hz, robots })
     }
 }
 
@@ -48,7 +79,7 @@ impl<S: Send + Sync> FromRequestParts<S> for FeedRate {
     path = "/ws",
     operation_id = "fleet_feed",
     tag = "feeds",
-    params(("hz" = Option<f64>, Query, description = "At most this many states per robot and second for this client, the latest winning (0 < hz <= 1000); events are never throttled"), ("access_token" = Option<String>, Query, description = "The token, for clients that cannot send headers")),
+    params(("hz" = Option<f64>, Query, description = "At most this many states per robot and second for this client, the latest winning (0 < hz <= 1000); events are never throttled"), ("robots" = Option<String>, Query, description = "Only these robots, comma-separated ids (r1,r7)"), ("access_token" = Option<String>, Query, description = "The token, for clients that cannot send headers")),
     responses(
         (status = 101, description = "A WebSocket of `{\"type\":\"state\"|\"event\",\"robot_id\",...}` frames; the client may send `{\"type\":\"command\",\"robot_id\",\"direction\",\"speed\"}` or `{\"type\":\"stop\",\"robot_id\"}` and gets `ack` or `error` frames"),
         (status = 400, description = "Not a WebSocket handshake", body = crate::api::openapi::ErrorBody),
@@ -60,11 +91,12 @@ impl<S: Send + Sync> FromRequestParts<S> for FeedRate {
 pub async fn all(
     State(app): State<AppState>,
     peer: Peer,
-    FeedRate(hz): FeedRate,
+    query: FeedQuery,
     headers: HeaderMap,
     upgrade: WebSocketUpgrade,
 ) -> Response {
-    answer_protocol(upgrade, &headers).on_upgrade(move |socket| serve(app, socket, None, hz, peer))
+    answer_protocol(upgrade, &headers)
+        .on_upgrade(move |socket| serve(app, socket, None, query, peer))
 }
 
 /// One robot's feed.
@@ -87,15 +119,22 @@ pub async fn robot(
     State(app): State<AppState>,
     Path(id): Path<String>,
     peer: Peer,
-    FeedRate(hz): FeedRate,
+    FeedQuery { hz, .. }: FeedQuery,
     headers: HeaderMap,
     upgrade: WebSocketUpgrade,
 ) -> Result<Response, ApiError> {
     if app.fleet.online(&id).is_none() {
         return Err(ApiError::unknown_robot(&id));
     }
-    Ok(answer_protocol(upgrade, &headers)
-        .on_upgrade(move |socket| serve(app, socket, Some(id), hz, peer)))
+    Ok(
+        answer_protocol(upgrade, &headers).on_upgrade(move |socket| {
+            let query = FeedQuery {
+                hz,
+                robots: Some(vec![id.clone()]),
+            };
+            serve(app, socket, Some(id), query, peer)
+        }),
+    )
 }
 
 /// Who is on the other end of a WebSocket (this API's or Foxglove's).
@@ -163,15 +202,15 @@ async fn serve(
     app: AppState,
     socket: WebSocket,
     only: Option<String>,
-    hz: Option<f64>,
+    query: FeedQuery,
     peer: Peer,
 ) {
     let (mut sink, mut stream) = socket.split();
     let _counted = app.metrics.client(Endpoint::WebSocket);
     let mut feed = ClientFeed::new(
         &app.fleet,
-        only.as_deref(),
-        hz,
+        query.robots.as_deref(),
+        query.hz,
         app.metrics.clone(),
         Endpoint::WebSocket,
     );

@@ -17,7 +17,7 @@ pub use channels::{ChannelRegistry, Topic};
 pub use teleop::twist_command;
 
 use crate::api::error::ApiError;
-use crate::api::ws::FeedRate;
+use crate::api::ws::FeedQuery;
 use crate::api::AppState;
 use axum::extract::ws::WebSocketUpgrade;
 use axum::extract::State;
@@ -88,7 +88,7 @@ impl Hub {
 pub(crate) async fn upgrade(
     State(app): State<AppState>,
     peer: session::Peer,
-    FeedRate(hz): FeedRate,
+    FeedQuery { hz, .. }: FeedQuery,
     headers: HeaderMap,
     upgrade: WebSocketUpgrade,
 ) -> Result<Response, ApiError> {

@@ -15,4 +15,5 @@ mod openapi;
 mod replay;
 mod router;
 mod teleop;
+mod views;
 mod zenoh_security;

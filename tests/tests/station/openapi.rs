@@ -301,6 +301,38 @@ async fn real_answers_are_documented_and_match_their_schemas() {
     r.call(M::GET, "/metrics", "/metrics", None, None).await;
     r.call(M::GET, "/api/v1/robots", "/api/v1/robots", t, None)
         .await;
+    r.call(
+        M::GET,
+        "/api/v1/robots",
+        "/api/v1/robots?limit=1&online=true",
+        t,
+        None,
+    )
+    .await;
+    r.call(
+        M::GET,
+        "/api/v1/robots",
+        "/api/v1/robots?mode=flying",
+        t,
+        None,
+    )
+    .await;
+    r.call(
+        M::GET,
+        "/api/v1/robots",
+        "/api/v1/robots?colour=red",
+        t,
+        None,
+    )
+    .await;
+    r.call(
+        M::GET,
+        "/api/v1/fleet/summary",
+        "/api/v1/fleet/summary",
+        t,
+        None,
+    )
+    .await;
     let robot = "/api/v1/robots/{id}";
     r.call(M::GET, robot, "/api/v1/robots/r1", t, None).await;
     r.call(M::GET, robot, "/api/v1/robots/nobody", t, None)

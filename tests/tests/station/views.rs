@@ -1,0 +1,153 @@
+//! Views that scale: `GET /robots` filtered and paged, `GET /fleet/summary`, and
+//! `/ws?robots=` selecting robots.
+
+use futures_util::StreamExt;
+use reqwest::StatusCode;
+use serde_json::Value;
+use std::time::{Duration, Instant};
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+use tokio_tungstenite::tungstenite::Message;
+use vibrobot_tests::station::{get, post, wait_until, Rig, TOKEN, WAIT};
+
+fn ids(robots: &Value) -> Vec<&str> {
+    robots
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["id"].as_str().unwrap())
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn robots_are_filtered_paged_and_summed_up() {
+    let mut rig = Rig::start("t-gs-views", 3).await;
+    // r2 drives, r3 goes away, r1 idles.
+    let (status, _) = post(
+        &rig.http,
+        &rig.url("/robots/r2/command"),
+        r#"{"direction":"forward","speed":0.5}"#,
+    )
+    .await;
+    assert_eq!(status, StatusCode::OK);
+    rig.agents.pop().unwrap().stop().await;
+    wait_until("r3 offline", WAIT, || {
+        rig.station.handle.fleet.online("r3") == Some(false)
+    })
+    .await;
+    wait_until("r2 drives", WAIT, || {
+        rig.station
+            .handle
+            .fleet
+            .get("r2")
+            .and_then(|r| r.state)
+            .is_some_and(|s| s.mode != proto::Mode::Idle)
+    })
+    .await;
+    let list = |query: &str| {
+        let url = rig.url(&format!("/robots{query}"));
+        let http = rig.http.clone();
+        async move {
+            let response = http.get(url).bearer_auth(TOKEN).send().await.unwrap();
+            let status = response.status();
+            let link = response
+                .headers()
+                .get("link")
+                .map(|v| v.to_str().unwrap().to_owned());
+            (status, link, response.json::<Value>().await.unwrap())
+        }
+    };
+    let (_, link, all) = list("").await;
+    assert_eq!(ids(&all), ["r1", "r2", "r3"]);
+    assert!(link.is_none());
+    assert_eq!(ids(&list("?online=true").await.2), ["r1", "r2"]);
+    assert_eq!(ids(&list("?online=false").await.2), ["r3"]);
+    assert_eq!(ids(&list("?online=true&mode=idle").await.2), ["r1"]);
+    assert_eq!(ids(&list("?after=r1").await.2), ["r2", "r3"]);
+    // Pages of two: a Link to the next page until the last.
+    let (status, link, first) = list("?limit=2").await;
+    assert_eq!(status, StatusCode::OK);
+    assert_eq!(ids(&first), ["r1", "r2"]);
+    let link = link.expect("a next page");
+    assert_eq!(link, r#"</api/v1/robots?limit=2&after=r2>; rel="next""#);
+    let next = link
+        .trim_start_matches("</api/v1/robots")
+        .split('>')
+        .next()
+        .unwrap()
+        .to_owned();
+    let (_, link, second) = list(&next).await;
+    assert_eq!(ids(&second), ["r3"]);
+    assert!(link.is_none(), "the last page links nowhere");
+    // Filters survive into the next page's link.
+    let (_, link, _) = list("?online=true&limit=1").await;
+    assert!(link.unwrap().contains("online=true"));
+    for (query, expected, field) in [
+        ("?limit=0", StatusCode::UNPROCESSABLE_ENTITY, "limit"),
+        ("?limit=lots", StatusCode::UNPROCESSABLE_ENTITY, "limit"),
+        ("?mode=flying", StatusCode::UNPROCESSABLE_ENTITY, "mode"),
+        ("?online=yes", StatusCode::UNPROCESSABLE_ENTITY, "online"),
+        ("?after=a/b", StatusCode::UNPROCESSABLE_ENTITY, "after"),
+        ("?colour=red", StatusCode::BAD_REQUEST, "colour"),
+    ] {
+        let (status, _, body) = list(query).await;
+        assert_eq!(status, expected, "{query}: {body}");
+        assert!(
+            body["error"]["message"].as_str().unwrap().contains(field),
+            "{query}: {body}"
+        );
+    }
+
+    let (status, summary) = get(&rig.http, &rig.url("/fleet/summary")).await;
+    assert_eq!(status, StatusCode::OK);
+    assert_eq!(
+        (
+            summary["robots"].as_u64(),
+            summary["online"].as_u64(),
+            summary["offline"].as_u64()
+        ),
+        (Some(3), Some(2), Some(1))
+    );
+    let by_mode = summary["by_mode"].as_object().unwrap();
+    assert_eq!(by_mode.len(), 6, "{summary}");
+    assert_eq!(by_mode["idle"], 1, "{summary}");
+    let driving: u64 = ["identifying", "tracking", "limiting"]
+        .iter()
+        .map(|m| by_mode[*m].as_u64().unwrap())
+        .sum();
+    assert_eq!(driving, 1, "{summary}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_websocket_client_may_follow_only_the_robots_it_names() {
+    let rig = Rig::start("t-gs-ws-select", 3).await;
+    let open = |query: &str| {
+        let url = format!("{}{query}", rig.url("/ws").replace("http://", "ws://"));
+        async move {
+            let mut request = url.into_client_request().unwrap();
+            request
+                .headers_mut()
+                .insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
+            tokio_tungstenite::connect_async(request).await
+        }
+    };
+    let (mut socket, _) = open("?robots=r1,r3").await.unwrap();
+    let mut seen = std::collections::BTreeSet::new();
+    let until = Instant::now() + Duration::from_secs(2);
+    while Instant::now() < until {
+        if let Ok(Some(Ok(Message::Text(text)))) =
+            tokio::time::timeout(Duration::from_millis(500), socket.next()).await
+        {
+            let frame: Value = serde_json::from_str(&text).unwrap();
+            seen.insert(frame["robot_id"].as_str().unwrap().to_owned());
+        }
+    }
+    assert_eq!(seen.into_iter().collect::<Vec<_>>(), ["r1", "r3"]);
+    for bad in ["?robots=", "?robots=a/b", "?robots=r1,*"] {
+        match open(bad).await {
+            Err(tokio_tungstenite::tungstenite::Error::Http(response)) => {
+                assert_eq!(response.status(), 422, "{bad}")
+            }
+            other => panic!("{bad}: {other:?}"),
+        }
+    }
+}
