@@ -60,6 +60,13 @@ pub struct Cli {
     /// drive; more buys speed under load at the cost of odometry and energy [default: 0.02]
     #[arg(long, value_name = "RATIO")]
     pub backslip_limit: Option<f64>,
+    /// Simulate N robots in this process (ids PREFIX1..PREFIXN; --backend sim), each with
+    /// its own keys, presence, commands and failsafe, on one Zenoh session
+    #[arg(long, value_name = "N")]
+    pub fleet: Option<usize>,
+    /// The id prefix of --fleet's robots [default: r]
+    #[arg(long, value_name = "PREFIX")]
+    pub fleet_prefix: Option<String>,
     /// Serve Prometheus metrics at http://ADDR/metrics (a port alone means 127.0.0.1:PORT)
     /// [default: off]
     #[arg(long, value_name = "ADDR", value_parser = parse_metrics_bind)]

@@ -36,14 +36,53 @@ struct Setup {
     backend_name: &'static str,
     zenoh: zenoh::Config,
     controller: Controller,
+    /// `--fleet`'s robots after the first.
+    others: Vec<(Controller, AgentOptions)>,
     metrics_bind: Option<std::net::SocketAddr>,
+}
+
+/// The most robots one `--fleet` process simulates (a station holds 2048).
+const MAX_FLEET: usize = 2048;
+
+/// The id of `--fleet`'s robot `i` (from 1).
+fn fleet_id(cli: &Cli, i: usize) -> String {
+    format!("{}{i}", cli.fleet_prefix.as_deref().unwrap_or("r"))
 }
 
 impl Setup {
     fn from_cli(cli: Cli) -> anyhow::Result<Setup> {
-        let Some(id) = cli.id.clone() else {
+        if let Some(n) = cli.fleet {
+            if !(1..=MAX_FLEET).contains(&n) {
+                bail!("--fleet must be 1 to {MAX_FLEET}, got {n}");
+            }
+            if cli.backend != Some(BackendArg::Sim) {
+                bail!("--fleet simulates robots: it needs --backend sim");
+            }
+            if cli.id.is_some() {
+                bail!("--fleet names its robots PREFIX1..PREFIXN (--fleet-prefix): drop --id");
+            }
+            if cli.metrics_bind.is_some() {
+                bail!("--metrics-bind serves one robot's metrics: not with --fleet");
+            }
+        } else if cli.fleet_prefix.is_some() {
+            bail!("--fleet-prefix names the robots of --fleet N; without --fleet use --id");
+        }
+        let Some(id) = cli
+            .id
+            .clone()
+            .or_else(|| cli.fleet.map(|_| fleet_id(&cli, 1)))
+        else {
             bail!("--id is required (the robot's name in the fleet, e.g. --id r1)");
         };
+        if let Some(n) = cli.fleet {
+            let last = fleet_id(&cli, n);
+            if !proto::keys::is_valid_id(&id) || !proto::keys::is_valid_id(&last) {
+                bail!(
+                    "--fleet-prefix makes ids such as {last:?}, which must be {}",
+                    proto::keys::ID_RULE
+                );
+            }
+        }
         if !proto::keys::is_valid_id(&id) {
             bail!("--id {id:?} must be {}", proto::keys::ID_RULE);
         }
@@ -60,6 +99,7 @@ impl Setup {
             }
             controller_config.backslip_limit = limit;
         }
+        let mut sim_config: Option<SimConfig> = None;
         let backend: Box<dyn Backend> = match cli.backend {
             None => bail!("--backend is required: sim or serial"),
             Some(BackendArg::Serial) => {
@@ -80,6 +120,7 @@ impl Setup {
                     sensors: file.sensors,
                     ..SimConfig::default()
                 };
+                sim_config = Some(config.clone());
                 Box::new(SimBackend::new(Simulator::new(config)?))
             }
         };
@@ -106,12 +147,27 @@ impl Setup {
             ..AgentOptions::new(id)
         };
         let zenoh = cli.zenoh.to_config()?;
+        // The rest of the fleet: the same robot, each with its own simulator and noise.
+        let mut others = Vec::new();
+        if let (Some(n), Some(sim)) = (cli.fleet, sim_config.as_ref()) {
+            for i in 2..=n {
+                let mut config = sim.clone();
+                config.sensors.seed = config.sensors.seed.wrapping_add(i as u64);
+                let backend = Box::new(SimBackend::new(Simulator::new(config)?));
+                let options = AgentOptions {
+                    robot_id: fleet_id(&cli, i),
+                    ..options.clone()
+                };
+                others.push((Controller::new(backend, controller_config.clone()), options));
+            }
+        }
         Ok(Setup {
+            others,
             options,
             endpoints: fleet_link::describe_endpoints(&zenoh),
             zenoh,
             backend_name,
-            controller: Controller::new(backend, controller_config),
+            controller: Controller::new(backend, controller_config.clone()),
             metrics_bind: cli.metrics_bind,
         })
     }
@@ -143,13 +199,27 @@ impl Setup {
             "robot agent up; {}",
             self.endpoints
         );
-        link::run(
-            session.clone(),
-            self.controller,
-            self.options,
-            cli_support::shutdown_signal(),
-        )
-        .await?;
+        if self.others.is_empty() {
+            link::run(
+                session.clone(),
+                self.controller,
+                self.options,
+                cli_support::shutdown_signal(),
+            )
+            .await?;
+        } else {
+            let mut robots = vec![(self.controller, self.options)];
+            robots.extend(self.others);
+            let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(4));
+            info!(robots = robots.len(), threads, "simulated fleet up");
+            link::run_robots(
+                session.clone(),
+                robots,
+                link::Pools::fleet(threads),
+                cli_support::shutdown_signal(),
+            )
+            .await?;
+        }
         session
             .close()
             .await

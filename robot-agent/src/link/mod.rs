@@ -2,6 +2,8 @@
 //! happen, the command queryable answering an `Ack`, the liveliness token, and the
 //! heartbeat watchdog. Commands are applied by the control loop before their ack leaves.
 
+mod robot_loop;
+mod scheduler;
 mod station_clock;
 mod watchdog;
 
@@ -9,7 +11,9 @@ pub use station_clock::StationClocks;
 pub use watchdog::Watchdog;
 
 use crate::control::Controller;
-use proto::{keys, Ack, AckResult, Command, CommandKind, Event, Heartbeat, Level, Mode};
+use proto::{keys, Ack, AckResult, Command, CommandKind, Event, Heartbeat, Level};
+use robot_loop::RobotLoop;
+use scheduler::Scheduler;
 use std::future::Future;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -108,32 +112,127 @@ struct CommandRequest {
 /// Runs the agent on `session` until `shutdown` resolves; then stops the motor, publishes
 /// a last state and withdraws the liveliness token.
 ///
-/// The controller runs on a dedicated thread with its own deadline clock (tokio's timer
-/// has a 1 ms grain, too coarse for the control period); Zenoh callbacks and the
-/// queryable task reach it through channels.
+/// The controller runs on a dedicated thread with its own deadline clock (see
+/// `scheduler.rs`); Zenoh callbacks and the queryable task reach it through channels.
 pub async fn run(
     session: zenoh::Session,
     controller: Controller,
     options: AgentOptions,
     shutdown: impl Future<Output = ()>,
 ) -> Result<LoopStats, LinkError> {
-    let ns = &options.namespace;
-    let id = &options.robot_id;
-    refuse_duplicate_robot_id(&session, ns, id).await?;
-    let state_pub = session
-        .declare_publisher(keys::robot_state(ns, id))
+    let thread = format!("control-{}", options.robot_id);
+    let stats = run_robots(
+        session,
+        vec![(controller, options)],
+        Pools::single(thread),
+        shutdown,
+    )
+    .await?;
+    Ok(stats)
+}
+
+/// How the robots of one process are spread over control threads.
+#[derive(Debug, Clone)]
+pub struct Pools {
+    pub threads: usize,
+    /// See `Scheduler::spin`.
+    pub spin: Duration,
+    /// Thread names: this, then `-{k}` when there are several.
+    pub name: String,
+}
+
+impl Pools {
+    /// One robot on one precise thread (what the `robot-agent` program runs).
+    pub fn single(name: String) -> Pools {
+        Pools {
+            threads: 1,
+            spin: Duration::from_micros(200),
+            name,
+        }
+    }
+
+    /// A fleet: `threads` threads that sleep between deadlines (a spinning pool would
+    /// burn its cores whatever the fleet's size).
+    pub fn fleet(threads: usize) -> Pools {
+        Pools {
+            threads: threads.max(1),
+            spin: Duration::ZERO,
+            name: "control-pool".to_owned(),
+        }
+    }
+}
+
+/// Stations address robots by id alone: refuse to start robots whose id another process
+/// already holds (one liveliness query for all of them).
+async fn refuse_taken_ids(
+    session: &zenoh::Session,
+    ns: &str,
+    ids: &std::collections::BTreeSet<&str>,
+) -> Result<(), LinkError> {
+    if ids.len() == 1 {
+        if let Some(id) = ids.first() {
+            return refuse_duplicate_robot_id(session, ns, id).await;
+        }
+    }
+    let replies = session
+        .liveliness()
+        .get(keys::robot_presence(ns, "*"))
+        .timeout(PRESENCE_PROBE_TIMEOUT)
         .await
         .map_err(zenoh_error)?;
-    let event_pub = session
-        .declare_publisher(keys::robot_events(ns, id))
-        .await
-        .map_err(zenoh_error)?;
+    while let Ok(reply) = replies.recv_async().await {
+        let Ok(sample) = reply.result() else { continue };
+        if let Some(id) = keys::robot_id_in(ns, sample.key_expr().as_str()) {
+            if ids.contains(id) {
+                return Err(LinkError::DuplicateRobotId(id.to_owned()));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// What one robot holds on Zenoh while it runs.
+struct Declared {
+    queries: tokio::task::JoinHandle<()>,
+    token: zenoh::liveliness::LivelinessToken,
+}
+
+/// Runs every robot of `robots` (each with its own keys, presence token, command
+/// queryable, heartbeat watchdog and failsafe) on `session`, stepped by `pools`, until
+/// `shutdown`; then stops every motor, publishes the last states and withdraws the
+/// tokens. All robots share the namespace of the first.
+pub async fn run_robots(
+    session: zenoh::Session,
+    robots: Vec<(Controller, AgentOptions)>,
+    pools: Pools,
+    shutdown: impl Future<Output = ()>,
+) -> Result<LoopStats, LinkError> {
+    let Some((_, first)) = robots.first() else {
+        return Ok(LoopStats::default());
+    };
+    let ns = first.namespace.clone();
+    let period = first.control_period;
+    let lateness_samples = first.lateness_samples;
+    let ids: std::collections::BTreeSet<&str> =
+        robots.iter().map(|(_, o)| o.robot_id.as_str()).collect();
+    if ids.len() != robots.len() {
+        return Err(LinkError::Zenoh(
+            "two robots of this process share an id".into(),
+        ));
+    }
+    refuse_taken_ids(&session, &ns, &ids).await?;
+    let names: Vec<String> = ids.iter().map(|id| (*id).to_owned()).collect();
+    drop(ids);
     let start = Instant::now();
-    let watchdog = Arc::new(Mutex::new(Watchdog::new(options.failsafe_timeout)));
-    let heard = watchdog.clone();
+    let watchdogs: Vec<Arc<Mutex<Watchdog>>> = robots
+        .iter()
+        .map(|(_, o)| Arc::new(Mutex::new(Watchdog::new(o.failsafe_timeout))))
+        .collect();
+    // One subscriber for every robot's watchdog: a station's beat is news to all.
+    let heard = watchdogs.clone();
     let heartbeat_ns = ns.clone();
     let heartbeats = session
-        .declare_subscriber(keys::station_heartbeat(ns, "*"))
+        .declare_subscriber(keys::station_heartbeat(&ns, "*"))
         .callback(move |sample| {
             // Who beats is the key's station id, which the router's access control
             // vouches for; the id inside the payload is the sender's claim only.
@@ -144,54 +243,106 @@ pub async fn run(
             match proto::decode::<Heartbeat>(&sample.payload().to_bytes()) {
                 Ok(beat) => {
                     let now = start.elapsed();
-                    let mut watchdog = lock(&heard);
-                    watchdog.heard(station, now);
-                    watchdog.clocks.heard(station, beat.t_ns, now);
+                    for watchdog in &heard {
+                        let mut watchdog = lock(watchdog);
+                        watchdog.heard(station, now);
+                        watchdog.clocks.heard(station, beat.t_ns, now);
+                    }
                 }
                 Err(e) => debug!(station, "ignoring malformed heartbeat: {e}"),
             }
         })
         .await
         .map_err(zenoh_error)?;
-    let queryable = session
-        .declare_queryable(keys::robot_command(ns, id))
-        .await
-        .map_err(zenoh_error)?;
-    let token = session
-        .liveliness()
-        .declare_token(keys::robot_presence(ns, id))
-        .await
-        .map_err(zenoh_error)?;
-
-    let (command_tx, command_rx) = std::sync::mpsc::channel::<CommandRequest>();
-    let queries = tokio::spawn(serve_commands(queryable, command_tx));
+    let threads = pools.threads.min(robots.len()).max(1);
+    let mut senders = Vec::with_capacity(threads);
+    let mut receivers = Vec::with_capacity(threads);
+    for _ in 0..threads {
+        let (tx, rx) = std::sync::mpsc::channel::<(usize, CommandRequest)>();
+        senders.push(tx);
+        receivers.push(rx);
+    }
+    let mut loops: Vec<Vec<RobotLoop>> = (0..threads).map(|_| Vec::new()).collect();
+    let mut declared = Vec::with_capacity(robots.len());
+    for (i, ((controller, options), watchdog)) in robots.into_iter().zip(watchdogs).enumerate() {
+        let id = options.robot_id.clone();
+        let state_pub = session
+            .declare_publisher(keys::robot_state(&ns, &id))
+            .await
+            .map_err(zenoh_error)?;
+        let event_pub = session
+            .declare_publisher(keys::robot_events(&ns, &id))
+            .await
+            .map_err(zenoh_error)?;
+        let queryable = session
+            .declare_queryable(keys::robot_command(&ns, &id))
+            .await
+            .map_err(zenoh_error)?;
+        let token = session
+            .liveliness()
+            .declare_token(keys::robot_presence(&ns, &id))
+            .await
+            .map_err(zenoh_error)?;
+        let thread = i % threads;
+        let index = loops[thread].len();
+        let queries = tokio::spawn(serve_commands(queryable, senders[thread].clone(), index));
+        loops[thread].push(RobotLoop::new(
+            controller, watchdog, state_pub, event_pub, options,
+        ));
+        declared.push(Declared { queries, token });
+    }
+    drop(senders);
     let stop = Arc::new(AtomicBool::new(false));
-    let control = ControlLoop {
-        controller,
-        watchdog,
-        commands: command_rx,
-        state_pub,
-        event_pub,
-        options: options.clone(),
-        start,
-        stop: stop.clone(),
-    };
-    let thread = std::thread::Builder::new()
-        .name(format!("control-{id}"))
-        .spawn(move || control.run())
-        .map_err(|e| LinkError::Zenoh(format!("cannot start the control thread: {e}")))?;
+    let mut handles = Vec::with_capacity(threads);
+    for (k, (robots, commands)) in loops.into_iter().zip(receivers).enumerate() {
+        let scheduler = Scheduler {
+            robots,
+            commands,
+            period,
+            start,
+            stop: stop.clone(),
+            spin: pools.spin,
+            lateness_samples,
+        };
+        let name = if threads == 1 {
+            pools.name.clone()
+        } else {
+            format!("{}-{k}", pools.name)
+        };
+        let handle = std::thread::Builder::new()
+            .name(name)
+            .spawn(move || scheduler.run())
+            .map_err(|e| LinkError::Zenoh(format!("cannot start a control thread: {e}")))?;
+        handles.push(handle);
+    }
     shutdown.await;
     stop.store(true, Ordering::SeqCst);
-    let stats = tokio::task::spawn_blocking(move || thread.join())
-        .await
-        .map_err(|e| LinkError::Zenoh(format!("control thread lost: {e}")))?
-        .map_err(|_| LinkError::Zenoh("the control thread panicked".into()))?;
-    queries.abort();
-    drop(heartbeats);
-    if let Err(e) = token.undeclare().await {
-        warn!("could not withdraw the liveliness token: {e}");
+    let joined = tokio::task::spawn_blocking(move || {
+        handles
+            .into_iter()
+            .map(std::thread::JoinHandle::join)
+            .collect::<Vec<_>>()
+    })
+    .await
+    .map_err(|e| LinkError::Zenoh(format!("control threads lost: {e}")))?;
+    let mut stats = LoopStats::default();
+    for result in joined {
+        let part = result.map_err(|_| LinkError::Zenoh("a control thread panicked".into()))?;
+        stats.ticks += part.ticks;
+        stats.states_published += part.states_published;
+        stats.lateness_us.extend(part.lateness_us);
     }
-    info!(robot = %id, "motor stopped, agent exiting");
+    drop(heartbeats);
+    for robot in declared {
+        robot.queries.abort();
+        if let Err(e) = robot.token.undeclare().await {
+            warn!("could not withdraw a liveliness token: {e}");
+        }
+    }
+    match names.as_slice() {
+        [id] => info!(robot = %id, "motor stopped, agent exiting"),
+        _ => info!(robots = names.len(), "every motor stopped, agent exiting"),
+    }
     Ok(stats)
 }
 
@@ -199,140 +350,6 @@ fn lock(watchdog: &Mutex<Watchdog>) -> std::sync::MutexGuard<'_, Watchdog> {
     watchdog
         .lock()
         .unwrap_or_else(|poisoned| poisoned.into_inner())
-}
-
-/// The control thread's state.
-struct ControlLoop {
-    controller: Controller,
-    watchdog: Arc<Mutex<Watchdog>>,
-    commands: std::sync::mpsc::Receiver<CommandRequest>,
-    state_pub: zenoh::pubsub::Publisher<'static>,
-    event_pub: zenoh::pubsub::Publisher<'static>,
-    options: AgentOptions,
-    start: Instant,
-    stop: Arc<AtomicBool>,
-}
-
-impl ControlLoop {
-    fn run(mut self) -> LoopStats {
-        let period = self.options.control_period;
-        let telemetry_period = Duration::from_secs_f64(1.0 / self.options.telemetry_hz.max(0.1));
-        let mut next_tick = self.start + period;
-        let mut next_state = Duration::ZERO;
-        let mut stats = LoopStats::default();
-        let mut seq = 0u64;
-        while !self.stop.load(Ordering::SeqCst) {
-            self.wait_until(next_tick);
-            let lateness = next_tick.elapsed();
-            if stats.lateness_us.len() < self.options.lateness_samples {
-                stats
-                    .lateness_us
-                    .push(lateness.as_micros().min(u128::from(u32::MAX)) as u32);
-            }
-            // Skip missed periods rather than bursting to catch up.
-            next_tick += period;
-            while next_tick < Instant::now() {
-                next_tick += period;
-            }
-            stats.ticks += 1;
-            if let Some(metrics) = &self.options.metrics {
-                metrics.tick(lateness);
-            }
-            let now = self.start.elapsed();
-            while let Ok(request) = self.commands.try_recv() {
-                self.answer(request);
-            }
-            self.controller.tick(now);
-            self.watch(now);
-            let events = self.controller.drain_events();
-            if let Some(metrics) = &self.options.metrics {
-                metrics.events(&events);
-            }
-            publish_events(&self.event_pub, events);
-            if now >= next_state {
-                // A fixed schedule, so that the rate does not drift down to the control
-                // period's multiples; after a stall, start afresh.
-                next_state += telemetry_period;
-                if next_state < now {
-                    next_state = now + telemetry_period;
-                }
-                let state = self.controller.state(seq);
-                publish(&self.state_pub, &state);
-                if let Some(metrics) = &self.options.metrics {
-                    metrics.state(&state);
-                    metrics.heartbeat(lock(&self.watchdog).commander_heard(), now);
-                }
-                seq += 1;
-                stats.states_published += 1;
-            }
-        }
-        // Motor first, then the goodbye. Stop is always accepted.
-        let now = self.start.elapsed();
-        let _ = self.controller.command(&CommandKind::Stop);
-        self.controller.tick(now);
-        publish_events(&self.event_pub, self.controller.drain_events());
-        publish(&self.state_pub, &self.controller.state(seq));
-        stats
-    }
-
-    /// Waits for the next tick, answering commands the moment they arrive (an operator
-    /// should not wait for the period); sleeps until shortly before the deadline, then
-    /// spins, because a plain sleep wakes 50–150 µs late (timer slack).
-    fn wait_until(&mut self, deadline: Instant) {
-        const SPIN: Duration = Duration::from_micros(200);
-        loop {
-            let now = Instant::now();
-            if deadline <= now + SPIN {
-                break;
-            }
-            match self.commands.recv_timeout(deadline - now - SPIN) {
-                Ok(request) => self.answer(request),
-                Err(std::sync::mpsc::RecvTimeoutError::Timeout) => break,
-                Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
-                    std::thread::sleep(deadline.saturating_duration_since(Instant::now() + SPIN));
-                    break;
-                }
-            }
-        }
-        while Instant::now() < deadline {
-            std::hint::spin_loop();
-        }
-    }
-
-    fn answer(&mut self, request: CommandRequest) {
-        let now = self.start.elapsed();
-        let ack = apply_command(
-            &mut self.controller,
-            &mut lock(&self.watchdog),
-            &request.command,
-            now,
-        );
-        // The queryable side may have given up; nothing to do then.
-        let _ = request.reply.send(ack);
-    }
-
-    /// Failsafe when the commanding station has gone silent while the robot drives.
-    fn watch(&mut self, now: Duration) {
-        if matches!(
-            self.controller.mode(),
-            Mode::Idle | Mode::Failsafe | Mode::Fault
-        ) {
-            return;
-        }
-        let silent = lock(&self.watchdog)
-            .silent_commander(now)
-            .map(|(station, silence)| (station.to_owned(), silence));
-        if let Some((station, silence)) = silent {
-            let reason = format!(
-                "station {station} silent for {} ms (failsafe after {} ms)",
-                silence.as_millis(),
-                self.options.failsafe_timeout.as_millis()
-            );
-            warn!(robot = %self.options.robot_id, "{reason}: stopping the motor");
-            self.controller.enter_failsafe(reason);
-            self.controller.tick(now);
-        }
-    }
 }
 
 fn apply_command(
@@ -394,7 +411,8 @@ fn apply_command(
 /// Answers every command query with an ack from the control loop.
 async fn serve_commands(
     queryable: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>,
-    control: std::sync::mpsc::Sender<CommandRequest>,
+    control: std::sync::mpsc::Sender<(usize, CommandRequest)>,
+    robot: usize,
 ) {
     while let Ok(query) = queryable.recv_async().await {
         let bytes = query
@@ -415,7 +433,10 @@ async fn serve_commands(
                     result: AckResult::Rejected,
                     reason: Some(reason.to_owned()),
                 };
-                if control.send(CommandRequest { command, reply }).is_err() {
+                if control
+                    .send((robot, CommandRequest { command, reply }))
+                    .is_err()
+                {
                     rejected("the agent is shutting down")
                 } else {
                     match tokio::time::timeout(Duration::from_secs(1), answer).await {

@@ -86,7 +86,13 @@ fn bad_input_is_one_line_and_exit_code_2() {
     let missing = dir.join("missing.toml");
     let unknown_key = dir.join("unknown-key.toml");
     std::fs::write(&unknown_key, "id = \"r1\"\n\nfrobnicate = 3\n").unwrap();
-    let cases: [(&[&str], &str); 13] = [
+    let cases: [(&[&str], &str); 16] = [
+        (&["--backend", "serial", "--fleet", "3"], "--backend sim"),
+        (&["--backend", "sim", "--fleet", "0"], "--fleet"),
+        (
+            &["--backend", "sim", "--fleet", "2", "--fleet-prefix", "a/"],
+            "--fleet-prefix",
+        ),
         (
             &[
                 "--id",
@@ -445,4 +451,99 @@ async fn the_agent_serves_its_metrics_and_they_follow_a_drive_and_a_failsafe() {
         "{failed:?}"
     );
     assert_eq!(failed["vibrobot_agent_drive_frequency_hertz"], 0.0);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_fleet_process_runs_robots_that_each_answer_and_fail_safe_on_their_own() {
+    use vibrobot_tests::station::TestStation;
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let ns = "t-agent-fleet";
+    let child = agent_command()
+        .args(["--backend", "sim", "--fleet", "3", "--namespace", ns])
+        .args(["--listen", &endpoint, "--no-multicast-scouting"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut child = vibrobot_tests::process::Reaped(child);
+    let port: u16 = endpoint.rsplit(':').next().unwrap().parse().unwrap();
+    vibrobot_tests::process::wait_for_child_port(&mut child.0, port).unwrap();
+    let a = TestStation::start(&endpoint, ns, "gs-a", |_| {}).await;
+    let b = TestStation::start(&endpoint, ns, "gs-b", |_| {}).await;
+    for robot in ["r1", "r2", "r3"] {
+        a.wait_online(robot).await;
+        b.wait_online(robot).await;
+    }
+    let http = reqwest::Client::new();
+    let drive = r#"{"direction":"forward","speed":0.6}"#;
+    // Each robot answers its own commands: r1 and r2 from a, r3 from b.
+    for (station, robot) in [(&a, "r1"), (&a, "r2"), (&b, "r3")] {
+        let (status, ack) = vibrobot_tests::station::post(
+            &http,
+            &format!("{}/robots/{robot}/command", station.base),
+            drive,
+        )
+        .await;
+        assert_eq!(status, 200, "{robot}: {ack}");
+        assert_eq!(ack["result"], "accepted", "{robot}: {ack}");
+    }
+    let mode = |robot: &str| {
+        a.handle
+            .fleet
+            .get(robot)
+            .and_then(|r| r.state)
+            .map(|s| s.mode)
+    };
+    let deadline = Instant::now() + WAIT;
+    while ["r1", "r2", "r3"]
+        .iter()
+        .any(|r| mode(r) == Some(Mode::Idle))
+    {
+        assert!(Instant::now() < deadline, "not all drive");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    // b dies: only the robot it commanded fails safe.
+    b.kill().await;
+    let deadline = Instant::now() + WAIT;
+    while mode("r3") != Some(Mode::Failsafe) {
+        assert!(
+            Instant::now() < deadline,
+            "r3 did not fail safe: {:?}",
+            mode("r3")
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    for robot in ["r1", "r2"] {
+        assert!(
+            matches!(
+                mode(robot),
+                Some(Mode::Identifying | Mode::Tracking | Mode::Limiting)
+            ),
+            "{robot}: {:?}",
+            mode(robot)
+        );
+    }
+    // The process stops: every robot's motor, then every presence token.
+    let status = Command::new("kill")
+        .args(["-TERM", &child.0.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let deadline = Instant::now() + WAIT;
+    while ["r1", "r2", "r3"]
+        .iter()
+        .any(|r| a.handle.fleet.online(r) != Some(false))
+    {
+        assert!(Instant::now() < deadline, "robots still present");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    for robot in ["r1", "r2"] {
+        let state = a.handle.fleet.get(robot).unwrap().state.unwrap();
+        assert_eq!(
+            state.drive_freq_hz, 0.0,
+            "{robot}'s motor was not stopped: {state:?}"
+        );
+    }
+    assert!(child.0.wait().unwrap().success());
 }

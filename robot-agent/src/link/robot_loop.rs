@@ -1,0 +1,117 @@
+//! One robot's control loop, one tick at a time: commands in, the controller ticked,
+//! the watchdog checked, events and (at `telemetry_hz`) the state out. The scheduler
+//! (`scheduler.rs`) decides when each robot ticks; this knows nothing of threads.
+
+use super::{apply_command, lock, publish, publish_events, AgentOptions, CommandRequest, Watchdog};
+use crate::control::Controller;
+use proto::{CommandKind, Mode};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tracing::warn;
+
+pub(super) struct RobotLoop {
+    pub(super) controller: Controller,
+    pub(super) watchdog: Arc<Mutex<Watchdog>>,
+    pub(super) state_pub: zenoh::pubsub::Publisher<'static>,
+    pub(super) event_pub: zenoh::pubsub::Publisher<'static>,
+    pub(super) options: AgentOptions,
+    telemetry_period: Duration,
+    next_state: Duration,
+    seq: u64,
+    pub(super) states_published: u64,
+}
+
+impl RobotLoop {
+    pub(super) fn new(
+        controller: Controller,
+        watchdog: Arc<Mutex<Watchdog>>,
+        state_pub: zenoh::pubsub::Publisher<'static>,
+        event_pub: zenoh::pubsub::Publisher<'static>,
+        options: AgentOptions,
+    ) -> RobotLoop {
+        let telemetry_period = Duration::from_secs_f64(1.0 / options.telemetry_hz.max(0.1));
+        RobotLoop {
+            controller,
+            watchdog,
+            state_pub,
+            event_pub,
+            options,
+            telemetry_period,
+            next_state: Duration::ZERO,
+            seq: 0,
+            states_published: 0,
+        }
+    }
+
+    /// One control period at `now` (agent time), begun `lateness` after its deadline.
+    pub(super) fn step(&mut self, now: Duration, lateness: Duration) {
+        if let Some(metrics) = &self.options.metrics {
+            metrics.tick(lateness);
+        }
+        self.controller.tick(now);
+        self.watch(now);
+        let events = self.controller.drain_events();
+        if let Some(metrics) = &self.options.metrics {
+            metrics.events(&events);
+        }
+        publish_events(&self.event_pub, events);
+        if now >= self.next_state {
+            // A fixed schedule, so that the rate does not drift down to the control
+            // period's multiples; after a stall, start afresh.
+            self.next_state += self.telemetry_period;
+            if self.next_state < now {
+                self.next_state = now + self.telemetry_period;
+            }
+            let state = self.controller.state(self.seq);
+            publish(&self.state_pub, &state);
+            if let Some(metrics) = &self.options.metrics {
+                metrics.state(&state);
+                metrics.heartbeat(lock(&self.watchdog).commander_heard(), now);
+            }
+            self.seq += 1;
+            self.states_published += 1;
+        }
+    }
+
+    pub(super) fn answer(&mut self, request: CommandRequest, now: Duration) {
+        let ack = apply_command(
+            &mut self.controller,
+            &mut lock(&self.watchdog),
+            &request.command,
+            now,
+        );
+        // The queryable side may have given up; nothing to do then.
+        let _ = request.reply.send(ack);
+    }
+
+    /// Motor first, then the goodbye. Stop is always accepted.
+    pub(super) fn finish(&mut self, now: Duration) {
+        let _ = self.controller.command(&CommandKind::Stop);
+        self.controller.tick(now);
+        publish_events(&self.event_pub, self.controller.drain_events());
+        publish(&self.state_pub, &self.controller.state(self.seq));
+    }
+
+    /// Failsafe when the commanding station has gone silent while the robot drives.
+    fn watch(&mut self, now: Duration) {
+        if matches!(
+            self.controller.mode(),
+            Mode::Idle | Mode::Failsafe | Mode::Fault
+        ) {
+            return;
+        }
+        let silent = lock(&self.watchdog)
+            .silent_commander(now)
+            .map(|(station, silence)| (station.to_owned(), silence));
+        if let Some((station, silence)) = silent {
+            let reason = format!(
+                "station {station} silent for {} ms (failsafe after {} ms)",
+                silence.as_millis(),
+                self.options.failsafe_timeout.as_millis()
+            );
+            warn!(robot = %self.options.robot_id, "{reason}: stopping the motor");
+            self.controller.enter_failsafe(reason);
+            self.controller.tick(now);
+        }
+    }
+}

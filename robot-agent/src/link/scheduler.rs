@@ -1,0 +1,99 @@
+//! The deadline scheduler: one thread steps a set of robots, each every control period,
+//! earliest deadline first (tokio's timer has a 1 ms grain, too coarse for the period),
+//! answering commands the moment they arrive. A single agent is a set of one on its own
+//! thread; `--fleet N` spreads N robots over a fixed pool of these threads, their phases
+//! staggered so that their ticks do not all fall at once.
+
+use super::robot_loop::RobotLoop;
+use super::{CommandRequest, LoopStats};
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+pub(super) struct Scheduler {
+    pub(super) robots: Vec<RobotLoop>,
+    /// Commands for any of `robots`, by index.
+    pub(super) commands: Receiver<(usize, CommandRequest)>,
+    pub(super) period: Duration,
+    pub(super) start: Instant,
+    pub(super) stop: Arc<AtomicBool>,
+    /// Spin this long before a deadline instead of sleeping (a sleep wakes 50–150 µs
+    /// late): worth a core for one robot's precision, not for a pool's.
+    pub(super) spin: Duration,
+    pub(super) lateness_samples: usize,
+}
+
+impl Scheduler {
+    pub(super) fn run(mut self) -> LoopStats {
+        let n = self.robots.len().max(1) as u32;
+        let mut due: BinaryHeap<Reverse<(Instant, usize)>> = (0..self.robots.len())
+            .map(|i| Reverse((self.start + self.period + self.period * i as u32 / n, i)))
+            .collect();
+        let mut stats = LoopStats::default();
+        while !self.stop.load(Ordering::SeqCst) {
+            let Some(Reverse((deadline, robot))) = due.pop() else {
+                break;
+            };
+            self.wait_until(deadline);
+            let lateness = deadline.elapsed();
+            if stats.lateness_us.len() < self.lateness_samples {
+                stats
+                    .lateness_us
+                    .push(lateness.as_micros().min(u128::from(u32::MAX)) as u32);
+            }
+            stats.ticks += 1;
+            // Commands first, so that one that arrived this period counts at once.
+            while let Ok((to, request)) = self.commands.try_recv() {
+                self.answer(to, request);
+            }
+            self.robots[robot].step(self.start.elapsed(), lateness);
+            // Skip missed periods rather than bursting to catch up.
+            let mut next = deadline + self.period;
+            let now = Instant::now();
+            while next < now {
+                next += self.period;
+            }
+            due.push(Reverse((next, robot)));
+        }
+        let now = self.start.elapsed();
+        for robot in &mut self.robots {
+            robot.finish(now);
+            stats.states_published += robot.states_published;
+        }
+        stats
+    }
+
+    fn answer(&mut self, to: usize, request: CommandRequest) {
+        let now = self.start.elapsed();
+        if let Some(robot) = self.robots.get_mut(to) {
+            robot.answer(request, now);
+        }
+    }
+
+    /// Waits for `deadline`, answering commands as they arrive (an operator should not
+    /// wait for the period); sleeps until `spin` before it, then spins.
+    fn wait_until(&mut self, deadline: Instant) {
+        loop {
+            let now = Instant::now();
+            if deadline <= now + self.spin {
+                break;
+            }
+            match self.commands.recv_timeout(deadline - now - self.spin) {
+                Ok((to, request)) => self.answer(to, request),
+                Err(RecvTimeoutError::Timeout) => break,
+                Err(RecvTimeoutError::Disconnected) => {
+                    std::thread::sleep(
+                        deadline.saturating_duration_since(Instant::now() + self.spin),
+                    );
+                    break;
+                }
+            }
+        }
+        while Instant::now() < deadline {
+            std::hint::spin_loop();
+        }
+    }
+}
