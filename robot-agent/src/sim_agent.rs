@@ -100,3 +100,72 @@ impl SimAgent {
         self.task.await.ok().and_then(Result::ok)
     }
 }
+
+/// Simulated robots sharing one Zenoh session and a pool of control threads: what
+/// `robot-agent --fleet N` runs, in this process (the demo's robots).
+#[derive(Debug)]
+pub struct SimFleet {
+    pub ids: Vec<String>,
+    pub sims: Vec<SimHandle>,
+    stop: Option<oneshot::Sender<()>>,
+    task: JoinHandle<Result<link::LoopStats, LinkError>>,
+}
+
+impl SimFleet {
+    /// Starts robots `ids` as one Zenoh client of the router at `endpoint` (loopback),
+    /// on `threads` control threads; each simulator gets its own noise seed.
+    pub async fn spawn_client(
+        endpoint: &str,
+        namespace: &str,
+        ids: Vec<String>,
+        config: SimConfig,
+        threads: usize,
+    ) -> Result<SimFleet, DemoError> {
+        let session = zenoh::open(loopback_hub_config(ZenohMode::Client, endpoint)?)
+            .await
+            .map_err(|e| DemoError::Zenoh(e.to_string()))?;
+        let mut robots = Vec::with_capacity(ids.len());
+        let mut sims = Vec::with_capacity(ids.len());
+        for (i, id) in ids.iter().enumerate() {
+            let mut config = config.clone();
+            config.sensors.seed = config.sensors.seed.wrapping_add(i as u64);
+            let (controller, sim) = sim_controller(config)?;
+            let options = AgentOptions {
+                namespace: namespace.to_owned(),
+                ..AgentOptions::new(id.clone())
+            };
+            robots.push((controller, options));
+            sims.push(sim);
+        }
+        let (stop, stopped) = oneshot::channel::<()>();
+        let task = tokio::spawn(async move {
+            let result = link::run_robots(
+                session.clone(),
+                robots,
+                link::Pools::fleet(threads),
+                async {
+                    let _ = stopped.await;
+                },
+            )
+            .await;
+            let _ = session.close().await;
+            result
+        });
+        Ok(SimFleet {
+            ids,
+            sims,
+            stop: Some(stop),
+            task,
+        })
+    }
+
+    /// Stops every motor and the fleet; its loop statistics, or why it failed.
+    pub async fn stop(mut self) -> Result<link::LoopStats, LinkError> {
+        if let Some(stop) = self.stop.take() {
+            let _ = stop.send(());
+        }
+        self.task
+            .await
+            .map_err(|e| LinkError::Zenoh(format!("the fleet task was lost: {e}")))?
+    }
+}

@@ -12,18 +12,18 @@ pub use fleet::DemoFleet;
 mod fleet {
     use fleet_link::loopback::{free_loopback_endpoint, loopback_hub_config};
     use fleet_link::ZenohMode;
-    use robot_agent::sim_agent::SimAgent;
+    use robot_agent::sim_agent::SimFleet;
     use sim_backend::SimConfig;
 
-    /// The demo's robots, `r1..rN`.
+    /// The demo's robots, `r1..rN`: one simulated fleet, as `robot-agent --fleet N`.
     #[derive(Debug)]
     pub struct DemoFleet {
-        agents: Vec<SimAgent>,
+        fleet: SimFleet,
     }
 
     impl DemoFleet {
-        /// Opens the demo's router on a free loopback port and starts `robots` agents
-        /// as its clients, listening nowhere (peers would mesh: N² links for N robots).
+        /// Opens the demo's router on a free loopback port and starts `robots` simulated
+        /// robots on one client session of it (listening nowhere).
         pub async fn start(
             namespace: &str,
             robots: usize,
@@ -32,24 +32,22 @@ mod fleet {
             let hub = zenoh::open(loopback_hub_config(ZenohMode::Router, &endpoint)?)
                 .await
                 .map_err(|e| anyhow::anyhow!("cannot open the demo's Zenoh router: {e}"))?;
-            let mut agents = Vec::with_capacity(robots);
-            for i in 1..=robots {
-                let id = format!("r{i}");
-                let agent =
-                    SimAgent::spawn_client(&endpoint, namespace, &id, SimConfig::default()).await?;
-                agents.push(agent);
-            }
-            Ok((hub, DemoFleet { agents }))
+            let ids = (1..=robots).map(|i| format!("r{i}")).collect();
+            let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(4));
+            let fleet =
+                SimFleet::spawn_client(&endpoint, namespace, ids, SimConfig::default(), threads)
+                    .await?;
+            Ok((hub, DemoFleet { fleet }))
         }
 
         pub fn len(&self) -> usize {
-            self.agents.len()
+            self.fleet.ids.len()
         }
 
-        /// Stops every rotor, then every agent.
+        /// Stops every rotor, then the fleet.
         pub async fn stop(self) {
-            for agent in self.agents {
-                agent.stop().await;
+            if let Err(e) = self.fleet.stop().await {
+                tracing::warn!("the demo's robots: {e}");
             }
         }
     }
