@@ -213,8 +213,12 @@ impl StationLink {
                 .await
                 .map_err(z)?,
         );
+        // A dropped beat could fail robots safe under load: ahead of telemetry, never
+        // dropped.
         let publisher = session
             .declare_publisher(keys::station_heartbeat(namespace, station_id))
+            .priority(zenoh::qos::Priority::InteractiveHigh)
+            .congestion_control(zenoh::qos::CongestionControl::Block)
             .await
             .map_err(z)?;
         let id = station_id.to_owned();
@@ -304,6 +308,10 @@ impl StationLink {
             .session
             .get(keys::robot_command(&self.namespace, robot_id))
             .payload(payload)
+            // Commands (stops above all) go ahead of telemetry and are never dropped
+            // by a congested link: a loaded network must still carry the stop.
+            .priority(zenoh::qos::Priority::InteractiveHigh)
+            .congestion_control(zenoh::qos::CongestionControl::Block)
             .timeout(self.ack_timeout)
             .await
             .map_err(|e| CommandError::Zenoh(e.to_string()))?;

@@ -270,8 +270,11 @@ pub async fn run_robots(
             .declare_publisher(keys::robot_state(&ns, &id))
             .await
             .map_err(zenoh_error)?;
+        // Events are rare and say what happened: ahead of states, never dropped.
         let event_pub = session
             .declare_publisher(keys::robot_events(&ns, &id))
+            .priority(zenoh::qos::Priority::InteractiveLow)
+            .congestion_control(zenoh::qos::CongestionControl::Block)
             .await
             .map_err(zenoh_error)?;
         let queryable = session
@@ -448,6 +451,8 @@ async fn serve_commands(
         };
         match proto::encode(&ack) {
             Ok(payload) => {
+                // The ack takes its query's priority and congestion control (the
+                // station sends commands ahead of telemetry, never dropped).
                 if let Err(e) = query.reply(query.key_expr().clone(), payload).await {
                     warn!("could not reply to a command: {e}");
                 }
