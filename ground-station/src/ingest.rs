@@ -52,14 +52,8 @@ impl IngestSender {
     /// Hands `message` over without waiting; a full queue drops it (counted, and
     /// logged at most once per 10,000).
     pub fn offer(&self, message: Inbound) {
-        self.try_offer(message);
-    }
-
-    /// [`offer`](Self::offer), saying whether the message was taken.
-    pub fn try_offer(&self, message: Inbound) -> bool {
         match self.tx.try_send(message) {
-            Ok(()) => true,
-            Err(TrySendError::Disconnected(_)) => false,
+            Ok(()) | Err(TrySendError::Disconnected(_)) => {}
             Err(TrySendError::Full(_)) => {
                 let dropped = self.dropped.fetch_add(1, Ordering::Relaxed);
                 if dropped % 10_000 == 0 {
@@ -68,7 +62,6 @@ impl IngestSender {
                         dropped + 1
                     );
                 }
-                false
             }
         }
     }

@@ -10,7 +10,7 @@ use std::sync::Arc;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use tokio::task::JoinHandle;
 use tracing::{debug, error, warn};
-use zenoh::sample::Locality;
+use zenoh::sample::{Locality, SampleKind};
 
 /// What goes wrong on the station's Zenoh side: at start-up, or a command without an ack.
 #[derive(Debug, thiserror::Error)]
@@ -60,7 +60,6 @@ pub struct StationLink {
     ack_timeout: Duration,
     next_command_id: AtomicU64,
     heartbeat: JoinHandle<()>,
-    presence: JoinHandle<()>,
     duplicate_id_heartbeats: Arc<AtomicU64>,
     ingest_dropped: Arc<AtomicU64>,
     ingest: crate::ingest::IngestSender,
@@ -79,72 +78,6 @@ impl std::fmt::Debug for StationLink {
 impl Drop for StationLink {
     fn drop(&mut self) {
         self.heartbeat.abort();
-        self.presence.abort();
-    }
-}
-
-/// How often the station asks which robots hold a presence token. It asks rather than
-/// subscribes: for a liveliness subscriber Zenoh keeps a routing resource per token and
-/// matches every arriving state against all of them (the `fleet` bench, 1000 robots: a
-/// bare subscriber that also followed presence received 8 % of the states instead of
-/// 90 %).
-pub const PRESENCE_POLL: Duration = Duration::from_millis(250);
-
-/// Turns the answers to a presence query every [`PRESENCE_POLL`] into presence changes
-/// for the ingest. Only ids of the fleet's key space count, at most twice the fleet's
-/// size (anyone may declare tokens).
-async fn follow_presence(
-    session: zenoh::Session,
-    namespace: String,
-    ingest: crate::ingest::IngestSender,
-) {
-    let mut present: std::collections::BTreeSet<String> = std::collections::BTreeSet::new();
-    let mut interval = tokio::time::interval(PRESENCE_POLL);
-    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    loop {
-        interval.tick().await;
-        let replies = match session
-            .liveliness()
-            .get(keys::all_robots_presence(&namespace))
-            .timeout(PRESENCE_POLL * 4)
-            .await
-        {
-            Ok(replies) => replies,
-            Err(e) => {
-                debug!("presence query failed: {e}");
-                continue;
-            }
-        };
-        let mut now = std::collections::BTreeSet::new();
-        while let Ok(reply) = replies.recv_async().await {
-            let Ok(sample) = reply.result() else { continue };
-            if let Some(robot) = keys::robot_id_in(&namespace, sample.key_expr().as_str()) {
-                if now.len() < 2 * crate::fleet::MAX_ROBOTS {
-                    now.insert(robot.to_owned());
-                }
-            }
-        }
-        // A change the full ingest queue refused is offered again at the next poll.
-        let gone: Vec<String> = present.difference(&now).cloned().collect();
-        for robot in gone {
-            let taken = ingest.try_offer(Inbound::Presence {
-                robot: robot.clone(),
-                online: false,
-            });
-            if taken {
-                present.remove(&robot);
-            }
-        }
-        let new: Vec<String> = now.difference(&present).cloned().collect();
-        for robot in new {
-            let taken = ingest.try_offer(Inbound::Presence {
-                robot: robot.clone(),
-                online: true,
-            });
-            if taken {
-                present.insert(robot);
-            }
-        }
     }
 }
 
@@ -263,11 +196,23 @@ impl StationLink {
                 .await
                 .map_err(z)?,
         );
-        let presence = tokio::spawn(follow_presence(
-            session.clone(),
-            namespace.to_owned(),
-            ingest.clone(),
-        ));
+        let (ns, to_ingest) = (namespace.to_owned(), ingest.clone());
+        subscriptions.push(
+            session
+                .liveliness()
+                .declare_subscriber(keys::all_robots_presence(namespace))
+                .history(true)
+                .callback(move |sample| {
+                    if let Some(robot) = keys::robot_id_in(&ns, sample.key_expr().as_str()) {
+                        to_ingest.offer(Inbound::Presence {
+                            robot: robot.to_owned(),
+                            online: sample.kind() == SampleKind::Put,
+                        });
+                    }
+                })
+                .await
+                .map_err(z)?,
+        );
         // A dropped beat could fail robots safe under load: ahead of telemetry, never
         // dropped.
         let publisher = session
@@ -305,7 +250,6 @@ impl StationLink {
             ack_timeout,
             next_command_id: AtomicU64::new(1),
             heartbeat,
-            presence,
             duplicate_id_heartbeats,
             ingest_dropped,
             ingest,
