@@ -8,7 +8,8 @@
 //! against what N robots at 50 Hz publish, ingest drops and archive losses; then the
 //! HTTP round trip of 200 stops (each waits for its robot's ack), p50/p99.
 //!
-//! `FLEET_ROBOTS` (default 1000) and `FLEET_SECONDS` (default 30) change the run.
+//! `FLEET_ROBOTS` (default 1000) and `FLEET_SECONDS` (default 30) change the run;
+//! `FLEET_BARE_LIVELINESS=1` makes the bare subscriber follow presence too.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a failing setup is a bug in the bench
 
 use std::process::{Command, Stdio};
@@ -165,6 +166,20 @@ async fn main() {
         })
         .await
         .unwrap();
+    // FLEET_BARE_LIVELINESS=1: the bare subscriber also follows presence, as a station
+    // does (to tell what that costs Zenoh's routing per message).
+    let _presence = if env_or("FLEET_BARE_LIVELINESS", 0) == 1 {
+        Some(
+            bare.liveliness()
+                .declare_subscriber(proto::keys::robot_presence(NS, "*"))
+                .history(true)
+                .callback(|_| {})
+                .await
+                .unwrap(),
+        )
+    } else {
+        None
+    };
     tokio::time::sleep(Duration::from_secs(2)).await;
     let bare_before = counted.load(std::sync::atomic::Ordering::Relaxed);
     let metrics_before = get("/metrics").await.unwrap();
