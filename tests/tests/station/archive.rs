@@ -279,6 +279,23 @@ fn recover_reports_nothing_recoverable_with_exit_code_1() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("not an MCAP file"));
 }
 
+/// `ground-station report FILE --json` plus `more`, as one JSON object.
+fn report_json(file: &Path, more: &[&std::ffi::OsStr]) -> serde_json::Value {
+    let out = Command::new(vibrobot_tests::bins::path("ground-station"))
+        .arg("report")
+        .arg(file)
+        .arg("--json")
+        .args(more)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_report_matches_the_recorded_data() {
     let folder = rig::scratch_dir("gs-archive-report");
@@ -314,20 +331,7 @@ async fn the_report_matches_the_recorded_data() {
     let file = dir.join(stopped["name"].as_str().unwrap());
 
     let png = dir.join("mission.png");
-    let out = Command::new(vibrobot_tests::bins::path("ground-station"))
-        .arg("report")
-        .arg(&file)
-        .arg("--json")
-        .arg("--plot")
-        .arg(&png)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let report = report_json(&file, &[std::ffi::OsStr::new("--plot"), png.as_os_str()]);
     let r = &report["robots"][0];
     assert_eq!(r["robot_id"], "r1");
 
@@ -442,18 +446,7 @@ async fn markers_go_into_the_mission_file_and_the_report_lists_them() {
         assert_eq!(*log_time, marker["time_ns"].as_u64().unwrap());
     }
     // And the report lists them with their times.
-    let out = Command::new(vibrobot_tests::bins::path("ground-station"))
-        .arg("report")
-        .arg(&file)
-        .arg("--json")
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let report = report_json(&file, &[]);
     let listed = report["markers"].as_array().unwrap();
     assert_eq!(listed.len(), 2, "{report}");
     for (listed, marker) in listed.iter().zip(&written) {

@@ -284,27 +284,15 @@ async fn the_teleop_link_reaches_an_https_station_through_its_ca_and_drives() {
         })
         .await
         .unwrap();
-    wait_until("r1 drives", WAIT, || {
-        s.station
-            .handle
-            .fleet
-            .get("r1")
-            .and_then(|r| r.state)
-            .is_some_and(|st| st.speed_setpoint == 0.6)
-    })
-    .await;
+    let setpoint = || {
+        let state = s.station.handle.fleet.get("r1").and_then(|r| r.state);
+        state.map_or(f64::NAN, |st| st.speed_setpoint)
+    };
+    wait_until("r1 drives", WAIT, || setpoint() == 0.6).await;
     // The console goes away: the station's cmd_vel deadman stops the robot.
     drop(to_link);
     tokio::time::timeout(WAIT, task).await.unwrap().unwrap();
-    wait_until("r1 stops", WAIT, || {
-        s.station
-            .handle
-            .fleet
-            .get("r1")
-            .and_then(|r| r.state)
-            .is_some_and(|st| st.speed_setpoint == 0.0)
-    })
-    .await;
+    wait_until("r1 stops", WAIT, || setpoint() == 0.0).await;
 
     // A CA that did not sign the station's certificate: refused, said, retried.
     let other = vibrobot_tests::pki::TestCa::new(s._files.path(), "elsewhere");
