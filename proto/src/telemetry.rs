@@ -24,6 +24,30 @@ pub enum Mode {
     Fault,
 }
 
+impl Mode {
+    /// Every mode, in declaration order.
+    pub const ALL: [Mode; 6] = [
+        Mode::Idle,
+        Mode::Identifying,
+        Mode::Tracking,
+        Mode::Limiting,
+        Mode::Failsafe,
+        Mode::Fault,
+    ];
+
+    /// The mode's name on the wire (as serde writes it), for labels and messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Idle => "idle",
+            Mode::Identifying => "identifying",
+            Mode::Tracking => "tracking",
+            Mode::Limiting => "limiting",
+            Mode::Failsafe => "failsafe",
+            Mode::Fault => "fault",
+        }
+    }
+}
+
 /// Direction of travel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
 #[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
@@ -171,4 +195,20 @@ pub struct Heartbeat {
     pub seq: u64,
     /// Station time in nanoseconds since the Unix epoch.
     pub t_ns: u64,
+}
+
+#[cfg(test)]
+mod mode_tests {
+    use super::Mode;
+
+    #[test]
+    fn every_mode_is_listed_and_named_as_serde_writes_it() {
+        for mode in Mode::ALL {
+            let serde = serde_json::to_value(mode).unwrap();
+            assert_eq!(serde.as_str(), Some(mode.name()));
+        }
+        let mut names: alloc::vec::Vec<&str> = Mode::ALL.iter().map(|m| m.name()).collect();
+        names.dedup();
+        assert_eq!(names.len(), 6);
+    }
 }

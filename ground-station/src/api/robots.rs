@@ -97,12 +97,16 @@ impl RobotQuery {
                     })
                 }
                 "mode" => {
-                    let mode = serde_json::from_value(serde_json::Value::String(value.clone())).map_err(|_| {
-                        ApiError::out_of_range(
-                            "mode",
-                            format!("must be idle, identifying, tracking, limiting, failsafe or fault, got {value:?}"),
-                        )
-                    })?;
+                    let mode = serde_json::from_value(serde_json::Value::String(value.clone()))
+                        .map_err(|_| {
+                            ApiError::out_of_range(
+                                "mode",
+                                format!(
+                                    "must be one of {}, got {value:?}",
+                                    proto::Mode::ALL.map(proto::Mode::name).join(", ")
+                                ),
+                            )
+                        })?;
                     query.mode = Some(mode);
                 }
                 "limit" => {
@@ -230,23 +234,14 @@ pub struct FleetSummary {
 )]
 pub async fn summary(State(app): State<AppState>) -> Json<FleetSummary> {
     let robots = app.fleet.list();
-    let mut by_mode: std::collections::BTreeMap<String, usize> = [
-        "idle",
-        "identifying",
-        "tracking",
-        "limiting",
-        "failsafe",
-        "fault",
-    ]
-    .into_iter()
-    .map(|m| (m.to_owned(), 0))
-    .collect();
+    let mut by_mode: std::collections::BTreeMap<String, usize> = proto::Mode::ALL
+        .into_iter()
+        .map(|m| (m.name().to_owned(), 0))
+        .collect();
     let online: Vec<&RobotView> = robots.iter().filter(|r| r.online).collect();
     for robot in &online {
         let mode = robot.state.as_ref().map_or(proto::Mode::Idle, |s| s.mode);
-        if let Some(name) = wire_name(mode) {
-            *by_mode.entry(name).or_default() += 1;
-        }
+        *by_mode.entry(mode.name().to_owned()).or_default() += 1;
     }
     Json(FleetSummary {
         robots: robots.len(),

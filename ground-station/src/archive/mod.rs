@@ -232,14 +232,7 @@ impl Archive {
     /// mission is being recorded.
     pub fn mark(&self, label: &str) -> Option<(String, u64)> {
         let now = unix_ns();
-        let log = serde_json::json!({
-            "timestamp": { "sec": now / 1_000_000_000, "nsec": now % 1_000_000_000 },
-            "level": 2,
-            "message": label,
-            "name": "marker",
-            "file": "",
-            "line": 0
-        });
+        let log = schema::foxglove_log(now, 2, label, "marker");
         let json = serde_json::to_vec(&log).ok()?;
         self.record_json("", Topic::Markers, now, now, json, false)
             .map(|name| (name, now))

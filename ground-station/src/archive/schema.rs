@@ -74,11 +74,17 @@ pub fn event_as_log(robot_id: &str, event: &proto::Event, log_time_ns: u64) -> s
         proto::Level::Error => 4,
     };
     let kind = serde_json::to_value(event.kind).unwrap_or_default();
+    let name = format!("{robot_id}/{}", kind.as_str().unwrap_or("event"));
+    foxglove_log(log_time_ns, level, &event.message, &name)
+}
+
+/// A `foxglove.Log` (level 2 is info) stamped `time_ns`.
+pub fn foxglove_log(time_ns: u64, level: u8, message: &str, name: &str) -> serde_json::Value {
     serde_json::json!({
-        "timestamp": { "sec": log_time_ns / 1_000_000_000, "nsec": log_time_ns % 1_000_000_000 },
+        "timestamp": { "sec": time_ns / 1_000_000_000, "nsec": time_ns % 1_000_000_000 },
         "level": level,
-        "message": event.message,
-        "name": format!("{robot_id}/{}", kind.as_str().unwrap_or("event")),
+        "message": message,
+        "name": name,
         "file": "",
         "line": 0
     })

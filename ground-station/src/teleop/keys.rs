@@ -85,10 +85,6 @@ impl Deadman {
         }
         Some(heading)
     }
-
-    pub fn latched(&self) -> bool {
-        self.latch
-    }
 }
 
 #[cfg(test)]

@@ -59,10 +59,7 @@ fn numbers(robot: &Robot, now: Duration) -> Vec<Line<'static>> {
         || "offline".to_owned(),
         |at| format!("{} ms", now.saturating_sub(at).as_millis()),
     );
-    let mode = serde_json::to_value(s.mode)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_owned))
-        .unwrap_or_default();
+    let mode = s.mode.name();
     let direction = serde_json::to_value(s.direction)
         .ok()
         .and_then(|v| v.as_str().map(str::to_owned))

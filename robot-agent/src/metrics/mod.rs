@@ -19,26 +19,6 @@ use std::time::Duration;
 /// The content type of the exposition.
 pub const CONTENT_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
 
-const MODES: [Mode; 6] = [
-    Mode::Idle,
-    Mode::Identifying,
-    Mode::Tracking,
-    Mode::Limiting,
-    Mode::Failsafe,
-    Mode::Fault,
-];
-
-fn mode_name(mode: Mode) -> &'static str {
-    match mode {
-        Mode::Idle => "idle",
-        Mode::Identifying => "identifying",
-        Mode::Tracking => "tracking",
-        Mode::Limiting => "limiting",
-        Mode::Failsafe => "failsafe",
-        Mode::Fault => "fault",
-    }
-}
-
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 struct ModeLabel {
     mode: &'static str,
@@ -95,8 +75,8 @@ impl AgentMetrics {
             tick_lateness.clone(),
         );
         let mode = Family::<ModeLabel, Gauge>::default();
-        for m in MODES {
-            mode.get_or_create(&ModeLabel { mode: mode_name(m) }).set(0);
+        for m in Mode::ALL {
+            mode.get_or_create(&ModeLabel { mode: m.name() }).set(0);
         }
         registry.register(
             "mode",
@@ -220,9 +200,9 @@ impl AgentMetrics {
     /// A published state.
     pub fn state(&self, state: &State) {
         self.states.inc();
-        for m in MODES {
+        for m in Mode::ALL {
             self.mode
-                .get_or_create(&ModeLabel { mode: mode_name(m) })
+                .get_or_create(&ModeLabel { mode: m.name() })
                 .set(i64::from(m == state.mode));
         }
         self.drive_hz.set(state.drive_freq_hz);
