@@ -9,6 +9,7 @@
 pub mod api;
 pub mod archive;
 pub mod cli;
+mod declared_keys;
 pub mod feed;
 pub mod fleet;
 pub mod foxglove;

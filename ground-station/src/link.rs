@@ -197,6 +197,7 @@ impl StationLink {
                 .map_err(z)?,
         );
         let (ns, to_ingest) = (namespace.to_owned(), ingest.clone());
+        let declarer = crate::declared_keys::KeyDeclarer::start(session.clone(), namespace);
         subscriptions.push(
             session
                 .liveliness()
@@ -204,9 +205,13 @@ impl StationLink {
                 .history(true)
                 .callback(move |sample| {
                     if let Some(robot) = keys::robot_id_in(&ns, sample.key_expr().as_str()) {
+                        let online = sample.kind() == SampleKind::Put;
+                        if online {
+                            declarer.offer(robot);
+                        }
                         to_ingest.offer(Inbound::Presence {
                             robot: robot.to_owned(),
-                            online: sample.kind() == SampleKind::Put,
+                            online,
                         });
                     }
                 })
