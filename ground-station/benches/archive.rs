@@ -82,7 +82,7 @@ fn recorder(path: &std::path::Path, data: Vec<(String, u64, Vec<u8>)>) -> f64 {
     let start = Instant::now();
     let recorder = Recorder::create(path, 0, Default::default()).unwrap();
     for (robot, log_time, json) in data {
-        assert!(recorder.record_waiting(&robot, Topic::State, log_time, log_time, json));
+        assert!(recorder.record_waiting(robot.as_str(), Topic::State, log_time, log_time, json));
     }
     recorder.finish().unwrap();
     start.elapsed().as_secs_f64()

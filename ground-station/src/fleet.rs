@@ -1,6 +1,7 @@
 //! What the station knows of each robot: presence (liveliness), the latest state, recent
 //! events; and the live feed of frames that WebSocket clients follow.
 
+use axum::extract::ws::Utf8Bytes;
 use bytes::Bytes;
 use proto::{Event, State};
 use serde::Serialize;
@@ -48,8 +49,9 @@ pub struct Frame {
     pub kind: FrameKind,
     /// The robot's time of the message, ns.
     pub time_ns: u64,
-    /// The `/ws` frame: `{"type", "robot_id", ...fields}`.
-    pub json: Arc<str>,
+    /// The `/ws` frame: `{"type", "robot_id", ...fields}`, as every `/ws` client sends
+    /// it (a clone shares the bytes).
+    pub json: Utf8Bytes,
     /// The message alone, as Foxglove clients get it: the state's JSON, or the event
     /// as a `foxglove.Log`.
     pub payload: Bytes,
@@ -72,7 +74,20 @@ struct Robot {
     states_received: u64,
     events_received: u64,
     last_state_at: Option<Instant>,
+    /// The id as frames and the archive share it (made at the first state).
+    shared_id: Option<Arc<str>>,
 }
+
+/// A state the fleet took: the robot's shared id and the state's JSON, encoded once for
+/// the live feed, Foxglove and the archive.
+#[derive(Debug, Clone)]
+pub struct TakenState {
+    pub robot_id: Arc<str>,
+    pub json: Bytes,
+}
+
+/// A state's JSON is about 560 bytes: one allocation, no regrowth.
+const STATE_JSON_CAPACITY: usize = 768;
 
 /// One robot as the metrics see it.
 #[derive(Debug, Clone, PartialEq)]
@@ -193,23 +208,36 @@ impl Fleet {
         self.robots().get(robot_id).is_some_and(|r| r.present)
     }
 
-    /// Takes a state of a known robot; false (and nothing kept) for an unknown id.
-    pub fn update_state(&self, robot_id: &str, state: State) -> bool {
+    /// Takes a state of a known robot and puts it on the live feed; `None` (and
+    /// nothing kept) for an unknown id.
+    pub fn update_state(&self, robot_id: &str, state: State) -> Option<TakenState> {
         let time_ns = state.t_ns;
-        let payload = serde_json::to_vec(&state).ok();
-        let known = self
-            .with_known(robot_id, |robot| {
-                robot.state = Some(state);
-                robot.states_received += 1;
-                robot.last_state_at = Some(Instant::now());
-            })
-            .is_some();
-        if let (true, Some(payload)) = (known, payload) {
-            // The /ws frame is the state's own JSON with two fields put in front.
-            let json = frame_around("state", robot_id, &payload);
-            self.broadcast(robot_id, FrameKind::State, time_ns, json, payload);
-        }
-        known
+        let mut json = Vec::with_capacity(STATE_JSON_CAPACITY);
+        serde_json::to_writer(&mut json, &state).ok()?;
+        let shared_id = self.with_known(robot_id, |robot| {
+            robot.state = Some(state);
+            robot.states_received += 1;
+            robot.last_state_at = Some(Instant::now());
+            robot
+                .shared_id
+                .get_or_insert_with(|| Arc::from(robot_id))
+                .clone()
+        })?;
+        let json = Bytes::from(json);
+        // The /ws frame is the state's own JSON with two fields put in front.
+        let frame = frame_around("state", robot_id, &json);
+        // No subscriber is not an error: nobody is watching.
+        let _ = self.states.send(Frame {
+            robot_id: shared_id.clone(),
+            kind: FrameKind::State,
+            time_ns,
+            json: frame.into(),
+            payload: json.clone(),
+        });
+        Some(TakenState {
+            robot_id: shared_id,
+            json,
+        })
     }
 
     /// Takes an event of a known robot (its message cut to `MAX_EVENT_MESSAGE` bytes);
@@ -231,27 +259,16 @@ impl Fleet {
             })
             .is_some();
         if let (true, Some((json, log))) = (known, frame) {
-            self.broadcast(robot_id, FrameKind::Event, time_ns, json, log.into_bytes());
+            self.broadcast_event(robot_id, time_ns, json, log.into_bytes());
         }
         known
     }
 
-    fn broadcast(
-        &self,
-        robot_id: &str,
-        kind: FrameKind,
-        time_ns: u64,
-        json: String,
-        payload: Vec<u8>,
-    ) {
-        let lane = match kind {
-            FrameKind::State => &self.states,
-            FrameKind::Event => &self.events,
-        };
+    fn broadcast_event(&self, robot_id: &str, time_ns: u64, json: String, payload: Vec<u8>) {
         // No subscriber is not an error: nobody is watching.
-        let _ = lane.send(Frame {
+        let _ = self.events.send(Frame {
             robot_id: robot_id.into(),
-            kind,
+            kind: FrameKind::Event,
             time_ns,
             json: json.into(),
             payload: payload.into(),
@@ -352,13 +369,29 @@ fn frame_around(kind: &str, robot_id: &str, own: &[u8]) -> String {
         .ok()
         .and_then(|text| text.strip_prefix('{'))
         .unwrap_or("}");
-    let id = serde_json::Value::from(robot_id);
     let separator = if fields.trim_start().starts_with('}') {
         ""
     } else {
         ","
     };
-    format!("{{\"type\":\"{kind}\",\"robot_id\":{id}{separator}{fields}")
+    let mut frame = String::with_capacity(32 + kind.len() + 2 * robot_id.len() + own.len());
+    frame.push_str("{\"type\":\"");
+    frame.push_str(kind);
+    frame.push_str("\",\"robot_id\":");
+    if robot_id
+        .bytes()
+        .all(|b| b.is_ascii_alphanumeric() || b"-_.".contains(&b))
+    {
+        frame.push('"');
+        frame.push_str(robot_id);
+        frame.push('"');
+    } else {
+        // Escaped as JSON wants (valid ids need none).
+        frame.push_str(&serde_json::Value::from(robot_id).to_string());
+    }
+    frame.push_str(separator);
+    frame.push_str(fields);
+    frame
 }
 
 #[cfg(test)]
@@ -371,7 +404,14 @@ mod tests {
         let mut feed = fleet.subscribe();
         fleet.set_online("r2", true);
         fleet.set_online("r1", true);
-        assert!(fleet.update_state("r1", State::default()));
+        let state = State {
+            seq: 7,
+            ..State::default()
+        };
+        let taken = fleet.update_state("r1", state.clone()).unwrap();
+        // What the archive records is the state's own JSON, and the frames share it.
+        assert_eq!(&*taken.robot_id, "r1");
+        assert_eq!(serde_json::from_slice::<State>(&taken.json).unwrap(), state);
         fleet.set_online("r1", false);
         let ids: Vec<_> = fleet.list().into_iter().map(|r| r.id).collect();
         assert_eq!(ids, ["r1", "r2"]);
@@ -382,6 +422,21 @@ mod tests {
         assert_eq!(v["type"], "state");
         assert_eq!(v["robot_id"], "r1");
         assert_eq!(v["mode"], "idle");
+        assert_eq!(v["seq"], 7);
+        assert_eq!(frame.payload, taken.json);
+        assert!(Arc::ptr_eq(&frame.robot_id, &taken.robot_id));
+    }
+
+    #[test]
+    fn frames_escape_ids_that_json_would_not_take_as_they_are() {
+        for id in ["r1", "replay.r-1_x", "a\"b\\c", "é"] {
+            let frame = frame_around("state", id, br#"{"seq":1}"#);
+            let v: serde_json::Value = serde_json::from_str(&frame).unwrap();
+            assert_eq!(v["robot_id"], id, "{frame}");
+            assert_eq!(v["seq"], 1);
+        }
+        let empty = frame_around("event", "r1", b"{}");
+        assert_eq!(empty, r#"{"type":"event","robot_id":"r1"}"#);
     }
 
     fn event(message: &str) -> Event {
@@ -397,7 +452,7 @@ mod tests {
     #[test]
     fn ids_without_presence_and_past_the_cap_stay_out() {
         let fleet = Fleet::default();
-        assert!(!fleet.update_state("forged", State::default()));
+        assert!(fleet.update_state("forged", State::default()).is_none());
         assert!(!fleet.push_event("forged", event("x")));
         assert_eq!(fleet.online("forged"), None);
         assert_eq!(fleet.refused(), 2);

@@ -102,12 +102,11 @@ pub fn apply(message: Inbound, fleet: &Fleet, archive: Option<&Archive>) {
             received_ns,
             state,
         } => {
-            if fleet.knows(&robot) {
-                if let Some(archive) = archive {
-                    archive.record(&robot, Topic::State, received_ns, state.t_ns, &state);
-                }
+            let t_ns = state.t_ns;
+            // Encoded once, by the fleet: the archive records the same bytes.
+            if let (Some(taken), Some(archive)) = (fleet.update_state(&robot, state), archive) {
+                archive.record_encoded(taken.robot_id, Topic::State, received_ns, t_ns, taken.json);
             }
-            fleet.update_state(&robot, state);
         }
         Inbound::Event {
             robot,

@@ -199,14 +199,14 @@ impl Setup {
             "robot agent up; {}",
             self.endpoints
         );
-        if self.others.is_empty() {
+        let stats = if self.others.is_empty() {
             link::run(
                 session.clone(),
                 self.controller,
                 self.options,
                 cli_support::shutdown_signal(),
             )
-            .await?;
+            .await?
         } else {
             let mut robots = vec![(self.controller, self.options)];
             robots.extend(self.others);
@@ -218,8 +218,17 @@ impl Setup {
                 link::Pools::fleet(threads),
                 cli_support::shutdown_signal(),
             )
-            .await?;
-        }
+            .await?
+        };
+        let quantile = |q| stats.lateness.quantile_us(q).unwrap_or(0);
+        info!(
+            ticks = stats.ticks,
+            states = stats.states_published,
+            lateness_p50_us = quantile(0.5),
+            lateness_p99_us = quantile(0.99),
+            lateness_max_us = stats.lateness.max_us(),
+            "control ticks since start"
+        );
         session
             .close()
             .await

@@ -241,9 +241,13 @@ pub async fn start(
                 return;
             }
             match &m.payload {
-                Payload::State(state) => fleet.update_state(&id, state.clone()),
-                Payload::Event(event) => fleet.push_event(&id, event.clone()),
-            };
+                Payload::State(state) => {
+                    fleet.update_state(&id, state.clone());
+                }
+                Payload::Event(event) => {
+                    fleet.push_event(&id, event.clone());
+                }
+            }
         })
         .await;
         control.stop();

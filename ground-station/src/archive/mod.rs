@@ -13,6 +13,7 @@ pub mod schema;
 pub use recorder::{Recorder, RecorderStats, Topic, CHUNK_BYTES, FLUSH_EVERY};
 pub use schema::CommandRecord;
 
+use bytes::Bytes;
 use serde::Serialize;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -208,10 +209,30 @@ impl Archive {
     ) {
         match serde_json::to_vec(message) {
             Ok(json) => {
-                self.record_json(robot_id, topic, log_time, publish_time, json, false);
+                self.record_json(
+                    Arc::from(robot_id),
+                    topic,
+                    log_time,
+                    publish_time,
+                    Bytes::from(json),
+                    false,
+                );
             }
             Err(e) => warn!("cannot encode an archive message: {e}"),
         }
+    }
+
+    /// Archives a message already encoded as JSON (a state the fleet took), sharing its
+    /// bytes and id rather than copying them.
+    pub fn record_encoded(
+        &self,
+        robot_id: Arc<str>,
+        topic: Topic,
+        log_time: u64,
+        publish_time: u64,
+        json: Bytes,
+    ) {
+        self.record_json(robot_id, topic, log_time, publish_time, json, false);
     }
 
     /// Archives already-encoded JSON, waiting while the writer is behind (importers and
@@ -224,7 +245,14 @@ impl Archive {
         publish_time: u64,
         json: Vec<u8>,
     ) {
-        self.record_json(robot_id, topic, log_time, publish_time, json, true);
+        self.record_json(
+            Arc::from(robot_id),
+            topic,
+            log_time,
+            publish_time,
+            Bytes::from(json),
+            true,
+        );
     }
 
     /// Writes an operator's marker (a `foxglove.Log` on `/markers`, stamped now) into
@@ -234,19 +262,26 @@ impl Archive {
         let now = unix_ns();
         let log = schema::foxglove_log(now, 2, label, "marker");
         let json = serde_json::to_vec(&log).ok()?;
-        self.record_json("", Topic::Markers, now, now, json, false)
-            .map(|name| (name, now))
+        self.record_json(
+            Arc::from(""),
+            Topic::Markers,
+            now,
+            now,
+            Bytes::from(json),
+            false,
+        )
+        .map(|name| (name, now))
     }
 
     /// Queues one message into the current mission (then maybe splits); `None` if none
     /// is being recorded, else (for a marker) the name of the mission it went to.
     fn record_json(
         &self,
-        robot_id: &str,
+        robot_id: Arc<str>,
         topic: Topic,
         log_time: u64,
         publish_time: u64,
-        json: Vec<u8>,
+        json: Bytes,
         wait: bool,
     ) -> Option<String> {
         let mut guard = self.current();
@@ -257,8 +292,8 @@ impl Archive {
         } else {
             String::new()
         };
-        if topic != Topic::Markers && !current.robots.contains(robot_id) {
-            current.robots.insert(robot_id.to_owned());
+        if topic != Topic::Markers && !current.robots.contains(&*robot_id) {
+            current.robots.insert(robot_id.to_string());
         }
         current.bytes += json.len() as u64;
         if wait {

@@ -5,6 +5,7 @@
 
 use super::queue::{BatchQueue, PushError};
 use super::schema;
+use bytes::Bytes;
 use mcap::records::MessageHeader;
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -69,21 +70,28 @@ impl Topic {
 
 #[derive(Debug)]
 struct Job {
-    robot_id: String,
+    /// Shared with the fleet's frames: no copy per message.
+    robot_id: Arc<str>,
     topic: Topic,
     log_time: u64,
     publish_time: u64,
-    json: Vec<u8>,
+    json: Bytes,
 }
 
 impl Job {
-    fn new(robot_id: &str, topic: Topic, log_time: u64, publish_time: u64, json: Vec<u8>) -> Job {
+    fn new(
+        robot_id: impl Into<Arc<str>>,
+        topic: Topic,
+        log_time: u64,
+        publish_time: u64,
+        json: impl Into<Bytes>,
+    ) -> Job {
         Job {
-            robot_id: robot_id.to_owned(),
+            robot_id: robot_id.into(),
             topic,
             log_time,
             publish_time,
-            json,
+            json: json.into(),
         }
     }
 }
@@ -148,6 +156,11 @@ impl Recorder {
             File::create(path).map_err(|e| format!("cannot create {}: {e}", path.display()))?;
         let writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
+            // Level 1 on this thread: telemetry JSON compresses about as well as at the
+            // default level 3 for half the CPU, and zstd's helper threads would compete
+            // with ingest for the station's cores (measured in docs/benchmarks.md).
+            .compression_level(1)
+            .compression_threads(0)
             .chunk_size(Some(CHUNK_BYTES))
             .profile("vibrobot")
             .create(BufWriter::new(file))
@@ -179,11 +192,11 @@ impl Recorder {
     /// Queues one message; a full queue loses it (counted, and logged every 1000th).
     pub fn record(
         &self,
-        robot_id: &str,
+        robot_id: impl Into<Arc<str>>,
         topic: Topic,
         log_time: u64,
         publish_time: u64,
-        json: Vec<u8>,
+        json: impl Into<Bytes>,
     ) {
         let job = Job::new(robot_id, topic, log_time, publish_time, json);
         match self.queue.push(job, false) {
@@ -201,11 +214,11 @@ impl Recorder {
     /// lose anything and may be slowed down, such as importers and benchmarks).
     pub fn record_waiting(
         &self,
-        robot_id: &str,
+        robot_id: impl Into<Arc<str>>,
         topic: Topic,
         log_time: u64,
         publish_time: u64,
-        json: Vec<u8>,
+        json: impl Into<Bytes>,
     ) -> bool {
         let job = Job::new(robot_id, topic, log_time, publish_time, json);
         self.queue.push(job, true).is_ok()
@@ -291,7 +304,7 @@ fn channel_for(
     schemas: &mut BTreeMap<&'static str, u16>,
     job: &Job,
 ) -> Result<u16, String> {
-    let (robot_id, topic) = (job.robot_id.as_str(), job.topic);
+    let (robot_id, topic) = (&*job.robot_id, job.topic);
     // Looked up by &str: no allocation per message.
     if let Some(id) = channels.get(robot_id).and_then(|ids| ids[topic as usize]) {
         return Ok(id);

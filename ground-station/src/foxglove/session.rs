@@ -17,7 +17,7 @@ use crate::fleet::{Frame, FrameKind};
 use crate::metrics::{DropReason, Endpoint};
 use axum::extract::ws::{CloseFrame, Message, WebSocket};
 use futures_util::stream::SplitSink;
-use futures_util::{SinkExt, StreamExt};
+use futures_util::{FutureExt, SinkExt, StreamExt};
 use proto::CommandKind;
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::sync::Arc;
@@ -29,6 +29,8 @@ pub const MAX_CLIENT_MESSAGE: usize = 64 * 1024;
 /// Subscriptions and client channels one client may hold.
 const MAX_SUBSCRIPTIONS: usize = 4 * crate::fleet::MAX_ROBOTS;
 const MAX_CLIENT_CHANNELS: usize = 64;
+/// Messages written at most per flush (see `api::ws`).
+const WRITE_BATCH: usize = 64;
 /// How often the client's channels are brought up to date with the fleet, and the
 /// cmd_vel deadman checked.
 const TICK: Duration = Duration::from_millis(100);
@@ -103,22 +105,33 @@ pub async fn serve(app: AppState, socket: WebSocket, hz: Option<f64>, peer: Peer
     let mut tick = tokio::time::interval(TICK);
     let mut ping = tokio::time::interval(PING_EVERY);
     ping.tick().await;
-    loop {
+    'session: loop {
         let step = tokio::select! {
-            next = feed.next() => match next {
-                Next::Frame(frame) => client.forward(&mut sink, &frame).await,
-                Next::StatesLost(lost) => {
-                    client.dropped += lost;
-                    Ok(())
+            next = feed.next() => {
+                // What is ready now goes out in one write, not a write per message.
+                let (mut next, mut batched, mut step) = (Some(next), 0, Ok(()));
+                while let Some(item) = next.take() {
+                    match item {
+                        Next::Frame(frame) => step = client.forward(&mut sink, &frame).await,
+                        Next::StatesLost(lost) => client.dropped += lost,
+                        Next::EventsOverflowed(lost) => {
+                            client.app.metrics.frames_dropped(Endpoint::Foxglove, DropReason::SlowClient, lost);
+                            let close = CloseFrame { code: CLOSE_TOO_SLOW, reason: CLOSE_TOO_SLOW_REASON.into() };
+                            let _ = sink.send(Message::Close(Some(close))).await;
+                            break 'session;
+                        }
+                        Next::Closed => break 'session,
+                    }
+                    batched += 1;
+                    if step.is_ok() && batched < WRITE_BATCH {
+                        next = feed.next().now_or_never();
+                    }
                 }
-                Next::EventsOverflowed(lost) => {
-                    client.app.metrics.frames_dropped(Endpoint::Foxglove, DropReason::SlowClient, lost);
-                    let close = CloseFrame { code: CLOSE_TOO_SLOW, reason: CLOSE_TOO_SLOW_REASON.into() };
-                    let _ = sink.send(Message::Close(Some(close))).await;
-                    break;
+                match step {
+                    Ok(()) => sink.flush().await,
+                    failed => failed,
                 }
-                Next::Closed => break,
-            },
+            }
             message = stream.next() => match message {
                 Some(Ok(Message::Text(text))) => client.on_text(&mut sink, text.as_str()).await,
                 Some(Ok(Message::Binary(data))) => client.on_binary(&mut sink, &data).await,
@@ -262,7 +275,8 @@ impl Client {
             return Ok(());
         };
         let data = protocol::message_data(subscription, frame.time_ns, &frame.payload);
-        sink.send(Message::Binary(data.into())).await
+        // Flushed by the caller once its batch is written.
+        sink.feed(Message::Binary(data.into())).await
     }
 
     async fn on_tick(&mut self, sink: &mut Sink) -> Result<(), axum::Error> {

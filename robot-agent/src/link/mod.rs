@@ -2,11 +2,13 @@
 //! happen, the command queryable answering an `Ack`, the liveliness token, and the
 //! heartbeat watchdog. Commands are applied by the control loop before their ack leaves.
 
+mod lateness;
 mod robot_loop;
 mod scheduler;
 mod station_clock;
 mod watchdog;
 
+pub use lateness::LatenessHistogram;
 pub use station_clock::StationClocks;
 pub use watchdog::Watchdog;
 
@@ -101,6 +103,8 @@ pub struct LoopStats {
     /// How late each tick started, in microseconds (the first
     /// `AgentOptions::lateness_samples` ticks).
     pub lateness_us: Vec<u32>,
+    /// How late every tick started.
+    pub lateness: LatenessHistogram,
     pub states_published: u64,
 }
 
@@ -334,6 +338,7 @@ pub async fn run_robots(
         stats.ticks += part.ticks;
         stats.states_published += part.states_published;
         stats.lateness_us.extend(part.lateness_us);
+        stats.lateness.merge(&part.lateness);
     }
     drop(heartbeats);
     for robot in declared {

@@ -44,6 +44,7 @@ impl Scheduler {
                     .lateness_us
                     .push(lateness.as_micros().min(u128::from(u32::MAX)) as u32);
             }
+            stats.lateness.record_us(lateness.as_micros() as u64);
             stats.ticks += 1;
             // Commands first, so that one that arrived this period counts at once.
             while let Ok((to, request)) = self.commands.try_recv() {
