@@ -26,7 +26,7 @@ pub struct Setting {
 }
 
 /// Values tried, in order, on a flag that lists no possible values.
-const CANDIDATES: &[&str] = &["1", "2.5", "127.0.0.1:1", "tcp/127.0.0.1:1", "r1"];
+const CANDIDATES: &[&str] = &["1", "2.5", "127.0.0.1:1", "tcp/127.0.0.1:1", "r1", "-0.5,2"];
 
 /// Every setting of `command`, each proven to be read from a config file and from its
 /// variable; the first that is not is the error.

@@ -29,8 +29,8 @@ pub use actuator::{ActuatorCommand, ClutchMode};
 pub use codec::{decode, encode, DecodeError, EncodeError};
 pub use sensor::{ImplausibleSample, SensorSample};
 pub use telemetry::{
-    Ack, AckResult, BackendKind, Command, CommandKind, Direction, Event, EventKind, Heartbeat,
-    Level, Mode, State,
+    Ack, AckResult, BackendKind, Command, CommandKind, Direction, Event, EventKind, Goal,
+    Heartbeat, Level, Mode, Refusal, State,
 };
 
 /// Version of the message layouts in this crate. Bumped whenever a change is not

@@ -106,6 +106,30 @@ pub struct State {
     pub link_crc_errors: u64,
     /// Serial link: times the decoder skipped to the next delimiter.
     pub link_resyncs: u64,
+    // Appended in wave 2 (#15).
+    /// Electrical power the motor draws, W (filtered; 0 at rest).
+    pub electrical_power_w: f64,
+    /// Ground distance per electrical energy at the moment, m/J (0 at rest).
+    pub metres_per_joule: f64,
+    /// The goal of the drive under way, if it has one.
+    pub goal: Option<Goal>,
+    /// What is left of `goal`: metres or seconds (0 without one).
+    pub goal_remaining: f64,
+    /// Where the robot is along its track: idler odometry since the zero (the start,
+    /// or the last `zero` command), m. Travel limits are in these terms.
+    pub position_m: f64,
+}
+
+/// Where a drive ends by itself: the robot stops there, whatever the link does.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum Goal {
+    /// After this much ground travelled (measured by the idler, which sees slip), m.
+    DistanceM(f64),
+    /// After driving this long, s.
+    DurationS(f64),
 }
 
 /// What an event is about.
@@ -123,6 +147,11 @@ pub enum EventKind {
     CommandRejected,
     /// The backend (motor board) is back after a fault.
     BackendRestored,
+    // Appended in wave 2 (#15).
+    /// A drive's goal was reached; the robot stopped by itself.
+    GoalReached,
+    /// The robot stopped at one of its travel limits.
+    TravelLimit,
 }
 
 /// Severity, as foxglove.Log levels.
@@ -154,6 +183,16 @@ pub enum CommandKind {
     Drive { direction: Direction, speed: f64 },
     /// Stop the motor; always accepted by a live robot.
     Stop,
+    // Appended in wave 2 (#15): an agent that does not know them refuses to decode
+    // them rather than drive without the goal.
+    /// `Drive` that ends by itself at `until`.
+    DriveUntil {
+        direction: Direction,
+        speed: f64,
+        until: Goal,
+    },
+    /// Makes where the robot stands now position 0 (travel limits count from it).
+    ZeroPosition,
 }
 
 /// A command as sent in a query to `NS/robots/{id}/cmd`.
@@ -186,6 +225,43 @@ pub struct Ack {
     pub result: AckResult,
     /// Why a command was rejected, in words a person understands.
     pub reason: Option<String>,
+    /// Why, for programs (appended in wave 2).
+    pub refusal: Option<Refusal>,
+}
+
+impl Ack {
+    pub fn accepted(command_id: u64) -> Ack {
+        Ack {
+            command_id,
+            result: AckResult::Accepted,
+            reason: None,
+            refusal: None,
+        }
+    }
+
+    pub fn rejected(command_id: u64, refusal: Option<Refusal>, reason: impl Into<String>) -> Ack {
+        Ack {
+            command_id,
+            result: AckResult::Rejected,
+            reason: Some(reason.into()),
+            refusal,
+        }
+    }
+}
+
+/// A rejected command's reason as a code.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Refusal {
+    /// A value the robot does not take (speed, goal).
+    OutOfRange,
+    /// The drive would leave the travel limits.
+    OutsideTravelLimits,
+    /// The robot has a fault.
+    Fault,
+    /// Older than the station's last heartbeat, or from a station the robot does not obey.
+    Stale,
 }
 
 /// A station's 10 Hz sign of life.

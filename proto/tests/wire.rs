@@ -67,6 +67,53 @@ fn command_golden_bytes_end_with_the_send_time() {
 }
 
 #[test]
+fn goal_and_zero_commands_are_appended_variants_with_golden_bytes() {
+    let command = |kind| proto::Command {
+        command_id: 5,
+        station_id: "gs".into(),
+        kind,
+        sent_unix_ns: 300,
+    };
+    let until = command(proto::CommandKind::DriveUntil {
+        direction: proto::Direction::Reverse,
+        speed: 1.0,
+        until: proto::Goal::DurationS(2.0),
+    });
+    let bytes = encode(&until).unwrap();
+    #[rustfmt::skip]
+    let expected = [
+        0x05, 0x02, b'g', b's',
+        0x02,                                           // CommandKind::DriveUntil, after Stop
+        0x01,                                           // Direction::Reverse
+        0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0xF0, 0x3F, // speed 1.0
+        0x01,                                           // Goal::DurationS
+        0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x40, // 2.0
+        0xAC, 0x02,
+    ];
+    assert_eq!(bytes, expected);
+    assert_eq!(decode::<proto::Command>(&bytes).unwrap(), until);
+    let zero = command(proto::CommandKind::ZeroPosition);
+    let bytes = encode(&zero).unwrap();
+    assert_eq!(bytes, [0x05, 0x02, b'g', b's', 0x03, 0xAC, 0x02]);
+    assert_eq!(decode::<proto::Command>(&bytes).unwrap(), zero);
+}
+
+#[test]
+fn an_ack_ends_with_its_refusal_code() {
+    let ack = proto::Ack::rejected(7, Some(proto::Refusal::OutsideTravelLimits), "x");
+    let bytes = encode(&ack).unwrap();
+    #[rustfmt::skip]
+    let expected = [
+        0x07,             // command_id
+        0x01,             // AckResult::Rejected
+        0x01, 0x01, b'x', // Some("x")
+        0x01, 0x01,       // Some(Refusal::OutsideTravelLimits), appended last
+    ];
+    assert_eq!(bytes, expected);
+    assert_eq!(decode::<proto::Ack>(&bytes).unwrap(), ack);
+}
+
+#[test]
 fn trailing_bytes_are_rejected() {
     let mut bytes = encode(&ActuatorCommand::default()).unwrap();
     bytes.push(0);

@@ -1,6 +1,7 @@
 //! The `robot-agent` program's flags (interfaces §2): one definition, which the
 //! configuration file and the `VIBROBOT_*` variables are layered through.
 
+use crate::control::TravelLimits;
 use clap::{Parser, ValueEnum};
 use fleet_link::ZenohArgs;
 use std::net::SocketAddr;
@@ -14,6 +15,19 @@ fn parse_metrics_bind(text: &str) -> Result<SocketAddr, String> {
     text.parse().map_err(|_| {
         format!("{text:?} is not a port or an address such as 127.0.0.1:9464 or 0.0.0.0:9464")
     })
+}
+
+/// `MIN_M,MAX_M`, e.g. `-0.5,2.0`.
+fn parse_travel_limits(text: &str) -> Result<TravelLimits, String> {
+    let (min, max) = text
+        .split_once(',')
+        .ok_or_else(|| format!("{text:?} is not MIN_M,MAX_M such as -0.5,2.0"))?;
+    let number = |part: &str| {
+        part.trim()
+            .parse::<f64>()
+            .map_err(|_| format!("{part:?} in {text:?} is not a number of metres"))
+    };
+    TravelLimits::new(number(min)?, number(max)?)
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -71,6 +85,11 @@ pub struct Cli {
     /// [default: off]
     #[arg(long, value_name = "ADDR", value_parser = parse_metrics_bind)]
     pub metrics_bind: Option<SocketAddr>,
+    /// A fence along the track, metres from the position's zero (the start, or the last
+    /// POST /robots/{id}/zero): the robot stops at a limit and refuses to drive beyond
+    /// it, e.g. -0.5,2.0 [default: none]
+    #[arg(long, value_name = "MIN_M,MAX_M", value_parser = parse_travel_limits, allow_hyphen_values = true)]
+    pub travel_limits: Option<TravelLimits>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
     /// TOML file whose keys mirror these flags

@@ -99,6 +99,7 @@ impl Setup {
             }
             controller_config.backslip_limit = limit;
         }
+        controller_config.travel_limits = cli.travel_limits;
         let mut sim_config: Option<SimConfig> = None;
         let backend: Box<dyn Backend> = match cli.backend {
             None => bail!("--backend is required: sim or serial"),

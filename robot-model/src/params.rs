@@ -123,6 +123,8 @@ pub struct MotorParams {
     pub viscous_friction_nm_s_rad: f64,
     /// Torque per ampere, to report the motor current.
     pub torque_constant_nm_a: f64,
+    /// Winding resistance: the copper loss R·I² on top of the mechanical power.
+    pub winding_resistance_ohm: f64,
 }
 
 impl Default for MotorParams {
@@ -136,6 +138,7 @@ impl Default for MotorParams {
             speed_gain_nm_s_rad: 0.05,
             viscous_friction_nm_s_rad: 2.0e-5,
             torque_constant_nm_a: 0.02,
+            winding_resistance_ohm: 1.2,
         }
     }
 }
@@ -153,6 +156,7 @@ impl MotorParams {
             self.viscous_friction_nm_s_rad,
         )?;
         positive("motor.torque_constant_nm_a", self.torque_constant_nm_a)?;
+        non_negative("motor.winding_resistance_ohm", self.winding_resistance_ohm)?;
         Ok(())
     }
 }

@@ -113,6 +113,7 @@ fn routes(
         .routes(routes!(robots::events))
         .routes(routes!(robots::command))
         .routes(routes!(robots::stop))
+        .routes(routes!(robots::zero))
         .routes(routes!(ws::robot))
         .routes(routes!(ws::all))
         .routes(routes!(crate::foxglove::upgrade))

@@ -28,17 +28,23 @@ pub struct AckView {
     pub result: AckResult,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
+    /// A rejection's reason as a code, for programs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub refusal: Option<proto::Refusal>,
 }
 
 /// What `POST /robots/{id}/command` takes.
 // Read by `parse_drive`, which tells a 400 from a 422 as serde alone would not.
 #[derive(Debug, utoipa::ToSchema)]
-#[schema(example = json!({"direction": "forward", "speed": 0.5}))]
+#[schema(example = json!({"direction": "forward", "speed": 0.5, "until": {"distance_m": 1.5}}))]
 pub struct DriveBody {
     pub direction: DriveDirection,
     /// 0 to 1 of the robot's best speed; 0 stops.
     #[schema(minimum = 0.0, maximum = 1.0)]
     pub speed: f64,
+    /// Where the robot stops by itself: `{"distance_m": D}` (ground travelled, 0 < D ≤
+    /// 10000) or `{"duration_s": T}` (0 < T ≤ 86400).
+    pub until: Option<proto::Goal>,
 }
 
 /// Which way a command drives.
@@ -55,11 +61,49 @@ impl From<DriveBody> for CommandKind {
             DriveDirection::Forward => Direction::Forward,
             DriveDirection::Reverse => Direction::Reverse,
         };
-        CommandKind::Drive {
-            direction,
-            speed: body.speed,
+        match body.until {
+            None => CommandKind::Drive {
+                direction,
+                speed: body.speed,
+            },
+            Some(until) => CommandKind::DriveUntil {
+                direction,
+                speed: body.speed,
+                until,
+            },
         }
     }
+}
+
+/// `{"distance_m": D}` or `{"duration_s": T}`; missing or mistyped is 400, out of
+/// range 422 (the robot checks again).
+fn parse_until(value: &serde_json::Value) -> Result<proto::Goal, ApiError> {
+    let object = value.as_object().filter(|o| o.len() == 1).ok_or_else(|| {
+        ApiError::malformed("\"until\" must be {\"distance_m\": D} or {\"duration_s\": T}")
+    })?;
+    let (key, number) = object
+        .iter()
+        .next()
+        .ok_or_else(|| ApiError::malformed("\"until\" is empty"))?;
+    let number = number
+        .as_f64()
+        .ok_or_else(|| ApiError::malformed(format!("\"until.{key}\" must be a number")))?;
+    let (goal, max) = match key.as_str() {
+        "distance_m" => (proto::Goal::DistanceM(number), 10_000.0),
+        "duration_s" => (proto::Goal::DurationS(number), 86_400.0),
+        other => {
+            return Err(ApiError::malformed(format!(
+                "\"until\" takes distance_m or duration_s, not {other:?}"
+            )))
+        }
+    };
+    if !(number > 0.0 && number <= max) {
+        return Err(ApiError::out_of_range(
+            &format!("until.{key}"),
+            format!("must be above 0 and at most {max}, got {number}"),
+        ));
+    }
+    Ok(goal)
 }
 
 /// `GET /robots`'s filters and page.
@@ -309,7 +353,7 @@ pub async fn events(
         (status = 403, description = "A viewer token may not command (`viewer_token`)", body = crate::api::openapi::ErrorBody),
         (status = 404, description = "No robot with this id has been seen (`unknown_robot`)", body = crate::api::openapi::ErrorBody),
         (status = 413, description = "The body is over 4 KiB (`body_too_large`)", body = crate::api::openapi::ErrorBody),
-        (status = 422, description = "A value out of range; the message starts with the field (`value_out_of_range`)", body = crate::api::openapi::ErrorBody),
+        (status = 422, description = "A value out of range, the message starting with the field (`value_out_of_range`); or the robot refused a drive beyond its travel limits (`outside_travel_limits`)", body = crate::api::openapi::ErrorBody),
         (status = 429, description = "Too many commands on this connection or token (`rate_limited`)", body = crate::api::openapi::ErrorBody),
         (status = 502, description = "Zenoh failed or the ack was unreadable (`link_error`)", body = crate::api::openapi::ErrorBody),
         (status = 503, description = "The robot is offline (`robot_offline`)", body = crate::api::openapi::ErrorBody),
@@ -356,11 +400,41 @@ pub async fn stop(
         .map(Json)
 }
 
+/// Makes where the robot stands position 0: its travel limits count from here.
+#[utoipa::path(
+    post,
+    path = "/robots/{id}/zero",
+    operation_id = "zero_robot_position",
+    tag = "robots",
+    params(("id" = String, Path, description = "The robot's id", example = "r1")),
+    responses(
+        (status = 200, description = "The robot's ack", body = AckView),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+        (status = 403, description = "A viewer token may not command (`viewer_token`)", body = crate::api::openapi::ErrorBody),
+        (status = 404, description = "No robot with this id has been seen (`unknown_robot`)", body = crate::api::openapi::ErrorBody),
+        (status = 429, description = "Too many commands on this connection or token (`rate_limited`)", body = crate::api::openapi::ErrorBody),
+        (status = 502, description = "Zenoh failed or the ack was unreadable (`link_error`)", body = crate::api::openapi::ErrorBody),
+        (status = 503, description = "The robot is offline (`robot_offline`)", body = crate::api::openapi::ErrorBody),
+        (status = 504, description = "No ack within the ack timeout (`no_ack`)", body = crate::api::openapi::ErrorBody),
+    )
+)]
+pub async fn zero(
+    State(app): State<AppState>,
+    Path(id): Path<String>,
+    ConnectInfo(client): ConnectInfo<SocketAddr>,
+    Extension(connection): Extension<Arc<Connection>>,
+) -> Result<Json<AckView>, ApiError> {
+    let kind = CommandKind::ZeroPosition;
+    rate_limit(&app, &connection, kind)?;
+    send(&app, &id, kind, &client.to_string()).await.map(Json)
+}
+
 /// Whether `kind` only stops the robot (`stop`, or a drive at speed 0).
 pub fn is_stop(kind: CommandKind) -> bool {
     match kind {
         CommandKind::Stop => true,
-        CommandKind::Drive { speed, .. } => speed == 0.0,
+        CommandKind::Drive { speed, .. } | CommandKind::DriveUntil { speed, .. } => speed == 0.0,
+        CommandKind::ZeroPosition => false,
     }
 }
 
@@ -432,7 +506,13 @@ pub fn parse_drive_value(value: &serde_json::Value) -> Result<CommandKind, ApiEr
             format!("must be between 0.0 and 1.0, got {speed}"),
         ));
     }
-    Ok(DriveBody { direction, speed }.into())
+    let until = object.get("until").map(parse_until).transpose()?;
+    Ok(DriveBody {
+        direction,
+        speed,
+        until,
+    }
+    .into())
 }
 
 /// Sends `kind` to robot `id` for `client`, waits for the ack, and archives both.
@@ -476,10 +556,19 @@ pub async fn send(
         record: command_record(app, kind, client, &outcome),
     });
     match outcome {
+        // The fence is the robot's answer, not a fault of the request: 422 with the
+        // robot's reason, as for any value the drive cannot take.
+        Ok(ack) if ack.refusal == Some(proto::Refusal::OutsideTravelLimits) => Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "outside_travel_limits",
+            ack.reason
+                .unwrap_or_else(|| "the drive would leave the travel limits".into()),
+        )),
         Ok(ack) => Ok(AckView {
             command_id: ack.command_id,
             result: ack.result,
             reason: ack.reason,
+            refusal: ack.refusal,
         }),
         Err(e @ CommandError::NoAck(..)) => Err(ApiError::new(
             StatusCode::GATEWAY_TIMEOUT,
@@ -515,9 +604,17 @@ fn command_record(
         ),
         Err(e) => (0, "no_ack".to_owned(), Some(e.to_string())),
     };
-    let (kind_name, direction, speed) = match kind {
-        CommandKind::Stop => ("stop", None, None),
-        CommandKind::Drive { direction, speed } => ("drive", wire_name(direction), Some(speed)),
+    let (kind_name, direction, speed, until) = match kind {
+        CommandKind::Stop => ("stop", None, None, None),
+        CommandKind::ZeroPosition => ("zero", None, None, None),
+        CommandKind::Drive { direction, speed } => {
+            ("drive", wire_name(direction), Some(speed), None)
+        }
+        CommandKind::DriveUntil {
+            direction,
+            speed,
+            until,
+        } => ("drive", wire_name(direction), Some(speed), Some(until)),
     };
     CommandRecord {
         command_id,
@@ -528,6 +625,7 @@ fn command_record(
         speed,
         result,
         reason,
+        until,
     }
 }
 
@@ -547,10 +645,14 @@ mod tests {
             Just("null".to_owned()),
             Just("[]".to_owned()),
             Just("{}".to_owned()),
+            Just(r#"{"distance_m":1.5}"#.to_owned()),
+            Just(r#"{"duration_s":-2}"#.to_owned()),
+            Just(r#"{"furlongs":1}"#.to_owned()),
         ];
         let key = prop_oneof![
             Just("direction".to_owned()),
             Just("speed".to_owned()),
+            Just("until".to_owned()),
             Just("type".to_owned()),
             "[a-z_]{0,10}",
         ];
@@ -568,7 +670,14 @@ mod tests {
         fn any_body_is_a_command_or_a_400_or_422(body in drive_bodies()) {
             match parse_drive(body.as_bytes()) {
                 Ok(CommandKind::Drive { speed, .. }) => prop_assert!((0.0..=1.0).contains(&speed)),
-                Ok(CommandKind::Stop) => prop_assert!(false, "a body never parses as a stop"),
+                Ok(CommandKind::DriveUntil { speed, until, .. }) => {
+                    prop_assert!((0.0..=1.0).contains(&speed));
+                    let value = match until {
+                        proto::Goal::DistanceM(v) | proto::Goal::DurationS(v) => v,
+                    };
+                    prop_assert!(value > 0.0 && value.is_finite(), "{body}");
+                }
+                Ok(other) => prop_assert!(false, "a body never parses as {other:?}"),
                 Err(e) => prop_assert!(
                     e.status == StatusCode::BAD_REQUEST || e.status == StatusCode::UNPROCESSABLE_ENTITY,
                     "{} for {body}", e.status
@@ -607,5 +716,43 @@ mod tests {
         let (code, message) = status(r#"{"direction":"sideways","speed":0.5}"#).unwrap_err();
         assert_eq!(code, StatusCode::UNPROCESSABLE_ENTITY);
         assert!(message.starts_with("direction:"), "{message}");
+    }
+
+    #[test]
+    fn a_goal_is_one_of_distance_or_duration_within_range() {
+        let parse = |body: &str| parse_drive(body.as_bytes()).map_err(|e| (e.status, e.message));
+        assert_eq!(
+            parse(r#"{"direction":"forward","speed":0.5,"until":{"distance_m":1.5}}"#).unwrap(),
+            CommandKind::DriveUntil {
+                direction: Direction::Forward,
+                speed: 0.5,
+                until: proto::Goal::DistanceM(1.5)
+            }
+        );
+        assert_eq!(
+            parse(r#"{"direction":"reverse","speed":1,"until":{"duration_s":3}}"#).unwrap(),
+            CommandKind::DriveUntil {
+                direction: Direction::Reverse,
+                speed: 1.0,
+                until: proto::Goal::DurationS(3.0)
+            }
+        );
+        let (code, message) =
+            parse(r#"{"direction":"forward","speed":0.5,"until":{"distance_m":0}}"#).unwrap_err();
+        assert_eq!(code, StatusCode::UNPROCESSABLE_ENTITY);
+        assert!(message.starts_with("until.distance_m:"), "{message}");
+        for malformed in [
+            r#"{"direction":"forward","speed":0.5,"until":{}}"#,
+            r#"{"direction":"forward","speed":0.5,"until":{"distance_m":1,"duration_s":1}}"#,
+            r#"{"direction":"forward","speed":0.5,"until":{"miles":1}}"#,
+            r#"{"direction":"forward","speed":0.5,"until":{"distance_m":"far"}}"#,
+            r#"{"direction":"forward","speed":0.5,"until":3}"#,
+        ] {
+            assert_eq!(
+                parse(malformed).unwrap_err().0,
+                StatusCode::BAD_REQUEST,
+                "{malformed}"
+            );
+        }
     }
 }

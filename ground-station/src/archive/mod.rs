@@ -15,7 +15,7 @@ pub use schema::CommandRecord;
 
 use bytes::Bytes;
 use serde::Serialize;
-use std::collections::BTreeSet;
+use std::collections::{BTreeSet, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
@@ -67,7 +67,8 @@ pub struct MissionSummary {
 struct Current {
     name: String,
     recorder: Recorder,
-    robots: BTreeSet<String>,
+    /// Looked up for every message: hashed, sorted only when listed.
+    robots: HashSet<String>,
     started: std::time::Instant,
     /// JSON bytes queued so far (the file is smaller: compressed).
     bytes: u64,
@@ -180,7 +181,7 @@ impl Archive {
         *current = Some(Current {
             name: name.clone(),
             recorder,
-            robots: BTreeSet::new(),
+            robots: HashSet::new(),
             started: std::time::Instant::now(),
             bytes: 0,
         });
@@ -355,7 +356,13 @@ impl Archive {
                 started: Some(rfc3339(current.recorder.started_unix_ns)),
                 ended: None,
                 size_bytes,
-                robots: current.robots.iter().cloned().collect(),
+                robots: current
+                    .robots
+                    .iter()
+                    .cloned()
+                    .collect::<BTreeSet<_>>()
+                    .into_iter()
+                    .collect(),
                 recording: true,
                 messages: stats.written.load(Ordering::Relaxed),
                 lost_messages: stats.lost.load(Ordering::Relaxed),

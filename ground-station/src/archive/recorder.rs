@@ -7,7 +7,7 @@ use super::queue::{BatchQueue, PushError};
 use super::schema;
 use bytes::Bytes;
 use mcap::records::MessageHeader;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
@@ -17,7 +17,10 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 use tracing::warn;
 
-pub const CHUNK_BYTES: u64 = 256 * 1024;
+/// At most this much message data per chunk. Chunks close every [`FLUSH_EVERY`] anyway;
+/// a large bound keeps a busy fleet's chunks whole between flushes, and every chunk
+/// writes one message index per channel in it (a thousand robots: a thousand indexes).
+pub const CHUNK_BYTES: u64 = 4 * 1024 * 1024;
 pub const FLUSH_EVERY: Duration = Duration::from_millis(100);
 /// Messages buffered between the station and the writer thread.
 pub const QUEUE: usize = 16_384;
@@ -249,7 +252,7 @@ fn write_loop(
     counters: &Counters,
     path: &Path,
 ) -> Result<(), String> {
-    let mut channels: BTreeMap<String, [Option<u16>; 4]> = BTreeMap::new();
+    let mut channels: HashMap<Arc<str>, [Option<u16>; 4]> = HashMap::new();
     let mut schemas: BTreeMap<&'static str, u16> = BTreeMap::new();
     let mut sequence: u32 = 0;
     let mut last_flush = Instant::now();
@@ -300,7 +303,7 @@ fn write_loop(
 
 fn channel_for(
     writer: &mut mcap::Writer<BufWriter<File>>,
-    channels: &mut BTreeMap<String, [Option<u16>; 4]>,
+    channels: &mut HashMap<Arc<str>, [Option<u16>; 4]>,
     schemas: &mut BTreeMap<&'static str, u16>,
     job: &Job,
 ) -> Result<u16, String> {
@@ -332,7 +335,7 @@ fn channel_for(
     let id = writer
         .add_channel(schema_id, &topic.name(robot_id), "json", &metadata)
         .map_err(|e| e.to_string())?;
-    channels.entry(robot_id.to_owned()).or_default()[topic as usize] = Some(id);
+    channels.entry(job.robot_id.clone()).or_default()[topic as usize] = Some(id);
     Ok(id)
 }
 

@@ -11,13 +11,15 @@ pub struct CommandRecord {
     pub station_id: String,
     /// Who asked the station: the HTTP or WebSocket client's address.
     pub client: String,
-    /// "drive" or "stop".
+    /// "drive", "stop" or "zero".
     pub kind: String,
     pub direction: Option<String>,
     pub speed: Option<f64>,
     /// "accepted", "rejected", or "no_ack".
     pub result: String,
     pub reason: Option<String>,
+    /// A drive's goal, if it had one.
+    pub until: Option<proto::Goal>,
 }
 
 pub fn state_schema() -> Vec<u8> {

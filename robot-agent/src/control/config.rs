@@ -31,6 +31,10 @@ pub struct ControllerConfig {
     pub phase_gain_per_s: f64,
     /// Back-slip above this makes the guard back off.
     pub backslip_limit: f64,
+    /// Motor winding resistance, for the electrical power (copper loss R·I²).
+    pub winding_resistance_ohm: f64,
+    /// The fence along the track, in position (odometry since the zero); none: no fence.
+    pub travel_limits: Option<super::TravelLimits>,
 }
 
 impl ControllerConfig {
@@ -52,6 +56,8 @@ impl ControllerConfig {
             ramp_hz_per_s: 8.0,
             phase_gain_per_s: 1.5,
             backslip_limit: 0.02,
+            winding_resistance_ohm: motor.winding_resistance_ohm,
+            travel_limits: None,
         }
     }
 }

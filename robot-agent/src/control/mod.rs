@@ -16,12 +16,16 @@
 //!   rising while the motor lags or runs at its power limit.
 
 mod config;
+mod fence;
+mod goal;
 mod guard;
 mod identify;
 mod lockin;
 mod slip;
 
 pub use config::ControllerConfig;
+pub use fence::TravelLimits;
+pub use goal::ActiveGoal;
 pub use guard::{BackslipGuard, GuardStep};
 pub use identify::{Identifier, Resonance};
 pub use lockin::LockIn;
@@ -29,8 +33,8 @@ pub use slip::SlipMonitor;
 
 use crate::backend::Backend;
 use proto::{
-    ActuatorCommand, ClutchMode, CommandKind, Direction, Event, EventKind, Level, Mode,
-    SensorSample, State,
+    ActuatorCommand, ClutchMode, CommandKind, Direction, Event, EventKind, Goal, Level, Mode,
+    Refusal, SensorSample, State,
 };
 use std::f64::consts::TAU;
 use std::time::Duration;
@@ -45,6 +49,24 @@ const SETTLE_S: f64 = 1.0;
 const MOVED_TOLERANCE: f64 = 0.04;
 const STANDSTILL_ROTOR_HZ: f64 = 0.5;
 const STANDSTILL_SPEED_M_S: f64 = 0.01;
+/// How long the robot keeps moving after its drive is cut at creep, at the speed it
+/// had: the rotor spins down and the last impulses still roll it. Learnt at every
+/// stop at a goal or a limit; this is the first guess (the simulator's robots).
+const FIRST_COAST_S: f64 = 0.1;
+/// Near a goal or a travel limit the drive slows to this speed (below the knee, so by
+/// frequency, away from resonance): cut from full speed above resonance, the rotor
+/// spins down through resonance and the robot coasts ten times further, and less
+/// predictably.
+const APPROACH_SPEED: f64 = 0.2;
+/// The slow-down is planned for the ramp down to creep plus this, plus a margin.
+const APPROACH_SETTLE_S: f64 = 0.6;
+const APPROACH_MARGIN_M: f64 = 0.015;
+/// Creeping slower than this (a load holds the robot back), the approach speed rises
+/// by `APPROACH_RAISE_PER_S` until it moves again.
+const CREEP_MIN_M_S: f64 = 0.008;
+const APPROACH_RAISE_PER_S: f64 = 0.15;
+/// Electrical power below this is "at rest" for metres per joule.
+const MIN_POWER_W: f64 = 0.05;
 
 /// Why the controller refused an operator's command (the ack's reason).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -55,6 +77,23 @@ pub enum CommandRefused {
     Speed(f64),
     #[error("direction must be forward or reverse to drive")]
     NoDirection,
+    #[error("{0}")]
+    Goal(String),
+    #[error("outside_travel_limits: {0}")]
+    OutsideTravelLimits(String),
+}
+
+impl CommandRefused {
+    /// The code an ack carries.
+    pub fn code(&self) -> Refusal {
+        match self {
+            CommandRefused::Fault(_) => Refusal::Fault,
+            CommandRefused::OutsideTravelLimits(_) => Refusal::OutsideTravelLimits,
+            CommandRefused::Speed(_) | CommandRefused::NoDirection | CommandRefused::Goal(_) => {
+                Refusal::OutOfRange
+            }
+        }
+    }
 }
 
 /// Why the motor is held stopped regardless of the operator's target.
@@ -72,6 +111,8 @@ struct Measured {
     chassis_velocity_m_s: f64,
     odometry_m: f64,
     power_w: f64,
+    /// What the motor draws from its supply: k_t·I·ω + R·I².
+    electrical_power_w: f64,
     clutch: ClutchMode,
     t_ns: u64,
 }
@@ -107,6 +148,29 @@ pub struct Controller {
     mode: Mode,
     now_s: f64,
     events: Vec<Event>,
+    goal: Option<ActiveGoal>,
+    /// Odometry at the position's zero.
+    zero_m: f64,
+    coast: Coast,
+    /// While approaching a goal or a limit: the speed allowed.
+    approach_cap: Option<f64>,
+}
+
+/// Learns how far the robot coasts once its drive is cut.
+#[derive(Debug, Clone, Copy)]
+struct Coast {
+    seconds: f64,
+    /// A stop being watched: position and speed when the drive was cut.
+    watching: Option<(f64, f64)>,
+}
+
+impl Default for Coast {
+    fn default() -> Self {
+        Coast {
+            seconds: FIRST_COAST_S,
+            watching: None,
+        }
+    }
 }
 
 impl std::fmt::Debug for Controller {
@@ -149,7 +213,31 @@ impl Controller {
             mode: Mode::Idle,
             now_s: 0.0,
             events: Vec::new(),
+            goal: None,
+            zero_m: 0.0,
+            coast: Coast::default(),
+            approach_cap: None,
         }
+    }
+
+    /// Where the robot is along its track: odometry since the zero.
+    pub fn position_m(&self) -> f64 {
+        self.measured.odometry_m - self.zero_m
+    }
+
+    /// Puts up (or takes down) the fence along the track, in position terms.
+    pub fn set_travel_limits(&mut self, limits: Option<TravelLimits>) {
+        self.config.travel_limits = limits;
+    }
+
+    /// The goal being driven to, if any.
+    pub fn goal(&self) -> Option<ActiveGoal> {
+        self.goal
+    }
+
+    /// How long the robot coasts after a stop, as learnt so far.
+    pub fn coast_s(&self) -> f64 {
+        self.coast.seconds
     }
 
     pub fn mode(&self) -> Mode {
@@ -177,29 +265,112 @@ impl Controller {
     pub fn command(&mut self, kind: &CommandKind) -> Result<(), CommandRefused> {
         match *kind {
             CommandKind::Stop => {
-                self.speed = 0.0;
-                self.direction = Direction::None;
+                self.halt();
                 Ok(())
             }
-            CommandKind::Drive { direction, speed } => {
-                if let Some(Hold::Fault(reason)) = &self.hold {
-                    return Err(CommandRefused::Fault(reason.clone()));
-                }
-                if !(speed.is_finite() && (0.0..=1.0).contains(&speed)) {
-                    return Err(CommandRefused::Speed(speed));
-                }
-                if direction == Direction::None && speed > 0.0 {
-                    return Err(CommandRefused::NoDirection);
-                }
-                self.speed = speed;
-                self.direction = if speed == 0.0 {
-                    Direction::None
-                } else {
-                    direction
-                };
+            CommandKind::ZeroPosition => {
+                self.zero_m = self.measured.odometry_m;
                 Ok(())
+            }
+            CommandKind::Drive { direction, speed } => self.start_drive(direction, speed, None),
+            CommandKind::DriveUntil {
+                direction,
+                speed,
+                until,
+            } => self.start_drive(direction, speed, Some(until)),
+        }
+    }
+
+    fn start_drive(
+        &mut self,
+        direction: Direction,
+        speed: f64,
+        until: Option<Goal>,
+    ) -> Result<(), CommandRefused> {
+        if let Some(Hold::Fault(reason)) = &self.hold {
+            return Err(CommandRefused::Fault(reason.clone()));
+        }
+        if !(speed.is_finite() && (0.0..=1.0).contains(&speed)) {
+            return Err(CommandRefused::Speed(speed));
+        }
+        if direction == Direction::None && speed > 0.0 {
+            return Err(CommandRefused::NoDirection);
+        }
+        if let Some(goal) = until {
+            goal::check(goal).map_err(CommandRefused::Goal)?;
+        }
+        if speed == 0.0 {
+            self.halt();
+            return Ok(());
+        }
+        if let Some(fence) = self.config.travel_limits {
+            let distance = match until {
+                Some(Goal::DistanceM(d)) => Some(d),
+                _ => None,
+            };
+            if let Some(why) = fence.refusal(self.position_m(), goal::sign_of(direction), distance)
+            {
+                return Err(CommandRefused::OutsideTravelLimits(why));
             }
         }
+        self.speed = speed;
+        self.direction = direction;
+        // A new drive replaces any goal; a plain drive has none.
+        self.goal = until.map(|g| ActiveGoal::new(g, self.position_m(), self.now_s, direction));
+        Ok(())
+    }
+
+    /// Stops the drive and forgets its goal.
+    fn halt(&mut self) {
+        self.speed = 0.0;
+        self.direction = Direction::None;
+        self.goal = None;
+        self.approach_cap = None;
+    }
+
+    /// Stops at a goal or a limit, watching the coast to learn from it.
+    fn halt_at_mark(&mut self) {
+        if self.measured.chassis_velocity_m_s.abs() > 0.001 {
+            self.coast.watching = Some((self.position_m(), self.measured.chassis_velocity_m_s));
+        }
+        self.halt();
+    }
+
+    /// Metres to the nearest place ahead where the robot must stop by itself.
+    fn room_ahead_m(&self) -> Option<f64> {
+        let position = self.position_m();
+        let goal = self.goal.and_then(|g| g.room_m(position));
+        let fence = self
+            .config
+            .travel_limits
+            .map(|f| f.room_m(position, goal::sign_of(self.direction)));
+        match (goal, fence) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        }
+    }
+
+    /// The speed allowed near a goal or a limit: creep, from far enough out that the
+    /// drive has ramped down by the time it gets there; raised while a load stalls it.
+    fn approach(&mut self, dt: f64) -> Option<f64> {
+        let Some(room) = self.room_ahead_m() else {
+            self.approach_cap = None;
+            return None;
+        };
+        let c = &self.config;
+        let creep_hz =
+            c.min_drive_hz + APPROACH_SPEED / c.knee_speed * (self.knee_hz() - c.min_drive_hz);
+        let ramp_down_s = (self.drive_hz - creep_hz).max(0.0) / c.ramp_hz_per_s;
+        let v = self.measured.chassis_velocity_m_s.abs();
+        let needed = v * (ramp_down_s + APPROACH_SETTLE_S) + APPROACH_MARGIN_M;
+        if room > needed && self.approach_cap.is_none() {
+            return None;
+        }
+        let cap = self.approach_cap.get_or_insert(APPROACH_SPEED);
+        if v < CREEP_MIN_M_S && self.drive_hz <= creep_hz + 0.5 {
+            *cap = (*cap + APPROACH_RAISE_PER_S * dt).min(1.0);
+        }
+        Some(*cap)
     }
 
     /// Stops the motor until `clear_failsafe` (the commanding station went silent).
@@ -208,8 +379,8 @@ impl Controller {
             let reason = reason.into();
             self.push_event(EventKind::Failsafe, Level::Error, reason.clone());
             self.hold = Some(Hold::Failsafe(reason));
-            self.speed = 0.0;
-            self.direction = Direction::None;
+            // A goal never resumes after a failsafe: it is forgotten with the drive.
+            self.halt();
         }
     }
 
@@ -261,6 +432,8 @@ impl Controller {
             Err(reason) => self.fault(reason),
         }
         self.samples = samples;
+        self.enforce_goal_and_limits();
+        self.learn_coast();
         self.steer(dt);
         let command = ActuatorCommand {
             rotor_speed_hz: self.drive_hz as f32,
@@ -277,8 +450,7 @@ impl Controller {
             self.push_event(EventKind::Fault, Level::Error, reason.clone());
         }
         self.hold = Some(Hold::Fault(reason));
-        self.speed = 0.0;
-        self.direction = Direction::None;
+        self.halt();
     }
 
     /// Everything learnt from the backend's readings, except where the robot is: after a
@@ -328,6 +500,9 @@ impl Controller {
             * f64::from(s.rotor_speed_hz)
             * TAU;
         ema(&mut m.power_w, power, 0.1);
+        let current = f64::from(s.motor_current_a);
+        let electrical = (power + self.config.winding_resistance_ohm * current * current).max(0.0);
+        ema(&mut m.electrical_power_w, electrical, 0.25);
         m.odometry_m += f64::from(s.idler_velocity_m_s) * dt;
         let direction = match s.clutch {
             ClutchMode::Reverse => -1.0,
@@ -383,6 +558,63 @@ impl Controller {
                 s.reference_hz = Some(s.candidate_hz);
             }
             _ => {}
+        }
+    }
+
+    /// Stops the drive at its goal or a travel limit, before it is carried past.
+    fn enforce_goal_and_limits(&mut self) {
+        if self.speed == 0.0 {
+            return;
+        }
+        let (position, v, coast) = (
+            self.position_m(),
+            self.measured.chassis_velocity_m_s,
+            self.coast.seconds,
+        );
+        if let Some(goal) = self.goal {
+            if goal.reached(position, self.now_s, v, coast) {
+                let message = match goal.goal {
+                    Goal::DistanceM(d) => format!(
+                        "goal of {d} m reached: stopping at {position:.3} m (travelled {:.3} m before the coast)",
+                        d - goal.remaining(position, self.now_s)
+                    ),
+                    Goal::DurationS(t) => format!("goal of {t} s reached: stopping"),
+                };
+                self.halt_at_mark();
+                self.push_event(EventKind::GoalReached, Level::Info, message);
+                return;
+            }
+        }
+        if let Some(fence) = self.config.travel_limits {
+            let sign = goal::sign_of(self.direction);
+            if fence.must_stop(position, sign, v, coast) {
+                let limit = if sign > 0.0 { fence.max_m } else { fence.min_m };
+                let message =
+                    format!("stopping at {position:.3} m for the travel limit at {limit} m");
+                self.halt_at_mark();
+                self.push_event(EventKind::TravelLimit, Level::Warning, message);
+            }
+        }
+    }
+
+    /// Once a watched stop comes to rest: how long, at the speed it had, the robot
+    /// went on moving.
+    fn learn_coast(&mut self) {
+        let Some((from, speed)) = self.coast.watching else {
+            return;
+        };
+        if self.speed > 0.0 || self.hold.is_some() {
+            self.coast.watching = None;
+            return;
+        }
+        let at_rest = self.measured.rotor_hz.abs() < STANDSTILL_ROTOR_HZ
+            && self.measured.chassis_velocity_m_s.abs() < 0.002;
+        if at_rest {
+            self.coast.watching = None;
+            let seconds = (self.position_m() - from) / speed;
+            if seconds.is_finite() && (0.0..=2.0).contains(&seconds) {
+                self.coast.seconds += 0.5 * (seconds - self.coast.seconds);
+            }
         }
     }
 
@@ -456,7 +688,10 @@ impl Controller {
         if self.drive_hz < c.min_drive_hz {
             self.drive_hz = c.min_drive_hz;
         }
-        let scaled = self.speed * self.guard.scale();
+        let mut scaled = self.speed * self.guard.scale();
+        if let Some(cap) = self.approach(dt) {
+            scaled = scaled.min(cap);
+        }
         let settled = self.lockin.settled();
         let phase = self.lockin.phase_lag_rad();
         let mut step = if scaled >= c.knee_speed {
@@ -594,6 +829,17 @@ impl Controller {
             link_frames: health.frames_received,
             link_crc_errors: health.crc_errors,
             link_resyncs: health.resyncs,
+            electrical_power_w: self.measured.electrical_power_w,
+            metres_per_joule: if self.measured.electrical_power_w > MIN_POWER_W {
+                self.measured.chassis_velocity_m_s.abs() / self.measured.electrical_power_w
+            } else {
+                0.0
+            },
+            goal: self.goal.map(|g| g.goal),
+            goal_remaining: self
+                .goal
+                .map_or(0.0, |g| g.remaining(self.position_m(), self.now_s).max(0.0)),
+            position_m: self.position_m(),
         }
     }
 }

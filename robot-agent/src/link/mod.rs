@@ -13,7 +13,7 @@ pub use station_clock::StationClocks;
 pub use watchdog::Watchdog;
 
 use crate::control::Controller;
-use proto::{keys, Ack, AckResult, Command, CommandKind, Event, Heartbeat, Level};
+use proto::{keys, Ack, Command, CommandKind, Event, Heartbeat, Level, Refusal};
 use robot_loop::RobotLoop;
 use scheduler::Scheduler;
 use std::future::Future;
@@ -368,14 +368,17 @@ fn apply_command(
 ) -> Ack {
     if !keys::is_valid_id(&command.station_id) {
         // Never logged as given: it could carry newlines or terminal escapes.
-        return Ack {
-            command_id: command.command_id,
-            result: AckResult::Rejected,
-            reason: Some(format!("the station id must be {}", keys::ID_RULE)),
-        };
+        return Ack::rejected(
+            command.command_id,
+            Some(Refusal::Stale),
+            format!("the station id must be {}", keys::ID_RULE),
+        );
     }
     // Drive commands only: a stop is always welcome, however late.
-    let drives = matches!(command.kind, CommandKind::Drive { speed, .. } if speed > 0.0);
+    let drives = match command.kind {
+        CommandKind::Drive { speed, .. } | CommandKind::DriveUntil { speed, .. } => speed > 0.0,
+        CommandKind::Stop | CommandKind::ZeroPosition => false,
+    };
     let late = watchdog
         .clocks
         .age(&command.station_id, command.sent_unix_ns, now)
@@ -387,11 +390,7 @@ fn apply_command(
             MAX_COMMAND_AGE.as_millis()
         );
         warn!(station = %command.station_id, id = command.command_id, "{reason}");
-        return Ack {
-            command_id: command.command_id,
-            result: AckResult::Rejected,
-            reason: Some(reason),
-        };
+        return Ack::rejected(command.command_id, Some(Refusal::Stale), reason);
     }
     let result = controller.command(&command.kind);
     match result {
@@ -399,19 +398,15 @@ fn apply_command(
             watchdog.commanded_by(&command.station_id, now);
             controller.clear_failsafe();
             info!(station = %command.station_id, id = command.command_id, "command {:?} accepted", command.kind);
-            Ack {
-                command_id: command.command_id,
-                result: AckResult::Accepted,
-                reason: None,
-            }
+            Ack::accepted(command.command_id)
         }
         Err(refused) => {
             info!(station = %command.station_id, id = command.command_id, "command rejected: {refused}");
-            Ack {
-                command_id: command.command_id,
-                result: AckResult::Rejected,
-                reason: Some(refused.to_string()),
-            }
+            Ack::rejected(
+                command.command_id,
+                Some(refused.code()),
+                refused.to_string(),
+            )
         }
     }
 }
@@ -428,19 +423,11 @@ async fn serve_commands(
             .map(|p| p.to_bytes().into_owned())
             .unwrap_or_default();
         let ack = match proto::decode::<Command>(&bytes) {
-            Err(e) => Ack {
-                command_id: 0,
-                result: AckResult::Rejected,
-                reason: Some(format!("malformed command: {e}")),
-            },
+            Err(e) => Ack::rejected(0, None, format!("malformed command: {e}")),
             Ok(command) => {
                 let command_id = command.command_id;
                 let (reply, answer) = oneshot::channel();
-                let rejected = |reason: &str| Ack {
-                    command_id,
-                    result: AckResult::Rejected,
-                    reason: Some(reason.to_owned()),
-                };
+                let rejected = |reason: &str| Ack::rejected(command_id, None, reason);
                 if control
                     .send((robot, CommandRequest { command, reply }))
                     .is_err()

@@ -43,6 +43,10 @@ pub struct Response {
     /// Fundamental amplitude of k·x_r + c·ẋ_r.
     pub transmitted_force_n: f64,
     pub mean_speed_m_s: f64,
+    /// Backward skid per distance the wheels rolled (0 with the chassis held).
+    pub backslip_ratio: f64,
+    /// Mean electrical power of the motor, k_t·I·ω + R·I² with I = τ/k_t, W.
+    pub electrical_power_w: f64,
 }
 
 /// `vibrosim tow`.
@@ -128,7 +132,10 @@ pub fn response(
     for _ in 0..settle_cycles * steps {
         sim.advance(h);
     }
-    let (x_start, theta_start, t_start) = (sim.state().x, sim.state().theta, sim.time_s());
+    let start = *sim.state();
+    let (x_start, theta_start, t_start) = (start.x, start.theta, sim.time_s());
+    let motor = sim.config().motor;
+    let mut energy_j = 0.0;
     let mut rotor_turns = 0.0;
     let mut stroke = LockIn::default();
     let mut force = LockIn::default();
@@ -139,8 +146,16 @@ pub fn response(
         rotor_turns += (y.theta - before).rem_euclid(TAU) / TAU;
         let (s, c) = y.theta.sin_cos();
         stroke.add(y.xr, s, c);
-        force.add(sim.derived().transmitted_force_n, s, c);
+        let derived = sim.derived();
+        force.add(derived.transmitted_force_n, s, c);
+        let current = derived.motor_torque_nm / motor.torque_constant_nm_a;
+        let power =
+            derived.motor_torque_nm * y.omega + motor.winding_resistance_ohm * current * current;
+        energy_j += power.max(0.0) * h;
     }
+    let end = *sim.state();
+    let rolled = end.wheel_travel - start.wheel_travel;
+    let skidded = end.skid_travel - start.skid_travel;
     let _ = theta_start;
     let elapsed = sim.time_s() - t_start;
     let (amplitude, phase) = stroke.amplitude_phase();
@@ -155,8 +170,14 @@ pub fn response(
         mean_speed_m_s: if hold_chassis {
             0.0
         } else {
-            (sim.state().x - x_start) / elapsed
+            (end.x - x_start) / elapsed
         },
+        backslip_ratio: if rolled.abs() > 1e-9 {
+            skidded / rolled.abs()
+        } else {
+            0.0
+        },
+        electrical_power_w: energy_j / elapsed,
     })
 }
 

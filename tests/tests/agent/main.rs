@@ -6,6 +6,7 @@
 
 mod binary;
 mod controller;
+mod goals;
 mod link;
 #[cfg(unix)]
 mod serial;

@@ -266,11 +266,7 @@ async fn an_answer_that_is_not_the_commands_ack_is_not_a_200() {
         .unwrap();
     let answering = tokio::spawn(async move {
         while let Ok(query) = queryable.recv_async().await {
-            let ack = proto::Ack {
-                command_id: 999_999,
-                result: proto::AckResult::Accepted,
-                reason: None,
-            };
+            let ack = proto::Ack::accepted(999_999);
             let _ = query
                 .reply(query.key_expr().clone(), proto::encode(&ack).unwrap())
                 .await;

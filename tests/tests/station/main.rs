@@ -8,6 +8,7 @@ mod api;
 mod archive;
 mod binary;
 mod foxglove;
+mod goals;
 mod hardening;
 mod https;
 mod metrics;

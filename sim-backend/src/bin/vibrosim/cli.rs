@@ -36,6 +36,12 @@ pub struct CommonArgs {
     /// Print one JSON object instead of text
     #[arg(long, global = true)]
     pub json: bool,
+    /// A drag the robot tows, N (a constant force backwards) [default: 0]
+    #[arg(long, global = true, value_name = "F")]
+    pub load_n: Option<f64>,
+    /// Ground inclination in degrees, positive uphill in the forward direction [default: 0]
+    #[arg(long, global = true, value_name = "DEG", allow_negative_numbers = true)]
+    pub slope_deg: Option<f64>,
     /// Longest integration step in seconds (default 0.001)
     #[arg(long, global = true, value_name = "S")]
     pub max_step_s: Option<f64>,
@@ -87,6 +93,9 @@ pub enum Command {
     /// One steady-state quantity over a range of drive frequencies, as text, CSV or a PNG plot
     #[command(allow_negative_numbers = true)]
     Sweep(SweepArgs),
+    /// The best constant drive frequency under the load: fastest steady speed within the
+    /// back-slip limit (the least power among speeds within 1 %), its speed, back-slip and power
+    Optimum(OptimumArgs),
     /// The paper's Table 1, measured vs simulated, with errors
     Table1,
     /// A serial motor board emulated on the simulator, in real time (DC motor unless --motor)
@@ -117,6 +126,22 @@ pub struct BoardArgs {
     /// Seed of the fault injection
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub seed: u64,
+}
+
+#[derive(Debug, Args, Default)]
+pub struct OptimumArgs {
+    /// Back-slip allowed, as a share of the distance rolled [default: 0.02]
+    #[arg(long, value_name = "RATIO")]
+    pub backslip_limit: Option<f64>,
+    /// First frequency searched, Hz [default: 5]
+    #[arg(long, value_name = "A")]
+    pub from_hz: Option<f64>,
+    /// Last frequency searched, Hz [default: the motor's speed limit]
+    #[arg(long, value_name = "B")]
+    pub to_hz: Option<f64>,
+    /// Coarse step, Hz (then refined five times finer around the best) [default: 0.25]
+    #[arg(long, value_name = "S")]
+    pub step_hz: Option<f64>,
 }
 
 #[derive(Debug, Args, Default)]

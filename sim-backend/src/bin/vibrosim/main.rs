@@ -66,6 +66,11 @@ fn run(cli: &Cli) -> Result<(), Failure> {
                 );
                 println!("transmitted force    {:.4} N", r.transmitted_force_n);
                 println!("mean speed           {:.5} m/s", r.mean_speed_m_s);
+                println!(
+                    "back-slip            {:.2} % of distance rolled",
+                    100.0 * r.backslip_ratio
+                );
+                println!("electrical power     {:.3} W", r.electrical_power_w);
                 Ok(())
             }
         }
@@ -83,6 +88,7 @@ fn run(cli: &Cli) -> Result<(), Failure> {
             }
         }
         Command::Sweep(args) => run_sweep(&config, args, json, &options),
+        Command::Optimum(args) => run_optimum(&config, args, json, &options),
         Command::Table1 => run_table1(json),
         Command::Board(args) => run_board(cli.common.motor.is_some(), config, args),
     }
@@ -121,8 +127,83 @@ fn sim_config(cli: &Cli) -> Result<SimConfig, Failure> {
             .unwrap_or(sim_backend::sim::DEFAULT_MAX_STEP_S),
         ..SimConfig::default()
     };
+    let config = SimConfig {
+        load: match cli.common.load_n {
+            None => config.load,
+            Some(f) if f.is_finite() && (0.0..=1000.0).contains(&f) => {
+                sim_backend::Load::Constant { force_n: -f }
+            }
+            Some(f) => {
+                return Err(Failure::Input(format!(
+                    "--load-n must be a drag between 0 and 1000 N, got {f}"
+                )))
+            }
+        },
+        slope_rad: match cli.common.slope_deg {
+            None => config.slope_rad,
+            Some(a) if a.is_finite() && (-30.0..=30.0).contains(&a) => a.to_radians(),
+            Some(a) => {
+                return Err(Failure::Input(format!(
+                    "--slope-deg must be between -30 and 30 degrees, got {a}"
+                )))
+            }
+        },
+        ..config
+    };
     config.validate().map_err(input)?;
     Ok(config)
+}
+
+fn run_optimum(
+    config: &SimConfig,
+    args: &cli::OptimumArgs,
+    json: bool,
+    options: &MeasureOptions,
+) -> Result<(), Failure> {
+    let limit = args.backslip_limit.unwrap_or(0.02);
+    if !(limit.is_finite() && limit > 0.0 && limit <= 1.0) {
+        return Err(Failure::Input(format!(
+            "--backslip-limit must be above 0 and at most 1 (a share of the distance rolled), got {limit}"
+        )));
+    }
+    let freqs = frequency_grid(
+        args.from_hz.unwrap_or(5.0),
+        args.to_hz.unwrap_or(config.motor.max_speed_hz),
+        args.step_hz.unwrap_or(0.25),
+    )
+    .map_err(input)?;
+    let bar = ProgressBar::new(freqs.len() as u64 + 8);
+    if let Ok(style) = ProgressStyle::with_template("{bar:40} {pos}/{len} frequencies, {eta} left")
+    {
+        bar.set_style(style);
+    }
+    let best = sim_backend::analysis::optimum(config, &freqs, limit, options, &mut |done, _| {
+        bar.set_position(done as u64)
+    })
+    .map_err(input)?;
+    bar.finish_and_clear();
+    if json {
+        return print_json(&serde_json::json!({
+            "backslip_limit": limit,
+            "load_n": match config.load { sim_backend::Load::Constant { force_n } => -force_n, _ => 0.0 },
+            "slope_deg": config.slope_rad.to_degrees(),
+            "optimum": best,
+        }));
+    }
+    match best {
+        Some(o) => {
+            println!("best constant drive  {:.3} Hz (back-slip limit {:.1} %)", o.freq_hz, 100.0 * limit);
+            println!("mean speed           {:.5} m/s", o.mean_speed_m_s);
+            println!("back-slip            {:.2} % of distance rolled", 100.0 * o.backslip_ratio);
+            println!("electrical power     {:.3} W", o.electrical_power_w);
+            println!("metres per joule     {:.5} m/J", o.metres_per_joule);
+        }
+        None => println!(
+            "no drive frequency moves the robot forward within {:.1} % back-slip: the load is too much for this ground",
+            100.0 * limit
+        ),
+    }
+    Ok(())
 }
 
 fn run_sweep(

@@ -1,0 +1,333 @@
+//! Goals and travel limits, enforced by the controller itself, on the simulator and a
+//! virtual clock: where the robot really ends (the simulator's chassis, not the
+//! controller's odometry) against where it was told to stop.
+
+use proto::{CommandKind, Direction, EventKind, Goal};
+use robot_agent::backend::{SimBackend, SimHandle};
+use robot_agent::control::{CommandRefused, Controller, ControllerConfig, TravelLimits};
+use robot_model::surface;
+use sim_backend::{Load, SimConfig, Simulator};
+use std::time::Duration;
+
+const TICK: Duration = Duration::from_millis(10);
+
+struct Rig {
+    controller: Controller,
+    sim: SimHandle,
+    now: Duration,
+    events: Vec<proto::Event>,
+}
+
+impl Rig {
+    fn new(sim_config: SimConfig, limits: Option<TravelLimits>) -> Rig {
+        let mut config =
+            ControllerConfig::for_robot(&sim_config.robot, &sim_config.motor, &sim_config.sensors);
+        config.travel_limits = limits;
+        let backend = SimBackend::new(Simulator::new(sim_config).unwrap());
+        let sim = backend.handle();
+        Rig {
+            controller: Controller::new(Box::new(backend), config),
+            sim,
+            now: Duration::ZERO,
+            events: Vec::new(),
+        }
+    }
+
+    fn on(surface_name: &str) -> Rig {
+        Rig::new(
+            SimConfig {
+                surface: surface::preset(surface_name).unwrap(),
+                ..SimConfig::default()
+            },
+            None,
+        )
+    }
+
+    fn command(&mut self, kind: CommandKind) -> Result<(), CommandRefused> {
+        self.controller.command(&kind)
+    }
+
+    fn tick(&mut self) {
+        self.now += TICK;
+        self.controller.tick(self.now);
+        self.events.extend(self.controller.drain_events());
+    }
+
+    fn run(&mut self, seconds: f64) {
+        for _ in 0..(seconds / TICK.as_secs_f64()).round() as usize {
+            self.tick();
+        }
+    }
+
+    /// Runs until the robot cuts its drive by itself (its speed set-point drops to 0;
+    /// the rotor set-point alone is 0 while the clutches switch), `max_s` at most; the
+    /// time it took.
+    fn run_until_stopped(&mut self, max_s: f64) -> f64 {
+        let start = self.now;
+        while self.controller.state(0).speed_setpoint > 0.0 || self.now == start {
+            assert!(
+                (self.now - start).as_secs_f64() < max_s,
+                "still driving after {max_s} s"
+            );
+            self.tick();
+        }
+        (self.now - start).as_secs_f64()
+    }
+
+    /// Where the chassis really is.
+    fn x(&self) -> f64 {
+        self.sim.lock().state().x
+    }
+
+    fn reached(&self, kind: EventKind) -> bool {
+        self.events.iter().any(|e| e.kind == kind)
+    }
+}
+
+fn drive_until(direction: Direction, speed: f64, until: Goal) -> CommandKind {
+    CommandKind::DriveUntil {
+        direction,
+        speed,
+        until,
+    }
+}
+
+#[test]
+fn distance_goals_end_within_2_cm_at_three_speeds_on_two_surfaces() {
+    const GOAL_M: f64 = 0.25;
+    for surface_name in ["pv", "tarmac"] {
+        for speed in [0.4, 0.7, 1.0] {
+            let mut rig = Rig::on(surface_name);
+            let x0 = rig.x();
+            rig.command(drive_until(
+                Direction::Forward,
+                speed,
+                Goal::DistanceM(GOAL_M),
+            ))
+            .unwrap();
+            rig.tick();
+            let state = rig.controller.state(0);
+            assert_eq!(state.goal, Some(Goal::DistanceM(GOAL_M)));
+            assert!(state.goal_remaining > 0.2, "{}", state.goal_remaining);
+            rig.run_until_stopped(60.0);
+            assert!(rig.reached(EventKind::GoalReached), "{:?}", rig.events);
+            assert_eq!(rig.controller.goal(), None);
+            rig.run(2.0); // the coast
+            let travelled = rig.x() - x0;
+            let error = travelled - GOAL_M;
+            eprintln!(
+                "{surface_name} speed {speed}: travelled {travelled:.4} m for {GOAL_M} m ({:+.1} mm), coast {:.3} s",
+                1000.0 * error,
+                rig.controller.coast_s()
+            );
+            assert!(
+                error.abs() <= 0.02_f64.max(0.02 * GOAL_M),
+                "{surface_name} at speed {speed}: travelled {travelled:.4} m for a {GOAL_M} m goal"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_reverse_distance_goal_counts_backwards() {
+    let mut rig = Rig::on("pv");
+    let x0 = rig.x();
+    rig.command(drive_until(Direction::Reverse, 1.0, Goal::DistanceM(0.2)))
+        .unwrap();
+    rig.run_until_stopped(60.0);
+    rig.run(2.0);
+    let travelled = x0 - rig.x();
+    assert!(
+        (travelled - 0.2).abs() <= 0.02,
+        "reversed {travelled:.4} m for 0.2 m"
+    );
+}
+
+#[test]
+fn duration_goals_end_within_one_control_period() {
+    for seconds in [0.5, 2.0, 3.33] {
+        let mut rig = Rig::on("tarmac");
+        rig.command(drive_until(
+            Direction::Forward,
+            0.8,
+            Goal::DurationS(seconds),
+        ))
+        .unwrap();
+        let took = rig.run_until_stopped(10.0);
+        assert!(
+            took >= seconds - 1e-9 && took <= seconds + TICK.as_secs_f64() + 1e-9,
+            "a {seconds} s goal stopped after {took} s"
+        );
+        assert!(rig.reached(EventKind::GoalReached));
+    }
+}
+
+#[test]
+fn a_failsafe_mid_goal_stops_and_the_goal_never_resumes() {
+    let mut rig = Rig::on("pv");
+    rig.command(drive_until(Direction::Forward, 1.0, Goal::DistanceM(1.0)))
+        .unwrap();
+    rig.run(3.0);
+    let moved = rig.x();
+    assert!(moved > 0.01, "moved only {moved} m");
+    rig.controller.enter_failsafe("station silent");
+    rig.run(2.0);
+    rig.controller.clear_failsafe(); // the station is back
+    rig.run(5.0);
+    assert_eq!(rig.controller.drive_hz(), 0.0);
+    assert_eq!(rig.controller.goal(), None);
+    assert_eq!(rig.controller.state(0).goal, None);
+    assert!(!rig.reached(EventKind::GoalReached));
+    let still = rig.x();
+    rig.run(2.0);
+    assert!(
+        (rig.x() - still).abs() < 1e-3,
+        "the robot moved on after the failsafe"
+    );
+}
+
+#[test]
+fn goals_out_of_range_are_refused_and_a_stop_clears_a_goal() {
+    let mut rig = Rig::on("pv");
+    for bad in [
+        Goal::DistanceM(0.0),
+        Goal::DistanceM(f64::NAN),
+        Goal::DurationS(-1.0),
+    ] {
+        let refused = rig
+            .command(drive_until(Direction::Forward, 0.5, bad))
+            .unwrap_err();
+        assert!(refused.to_string().starts_with("until."), "{refused}");
+    }
+    rig.command(drive_until(Direction::Forward, 0.5, Goal::DurationS(30.0)))
+        .unwrap();
+    rig.run(1.0);
+    rig.command(CommandKind::Stop).unwrap();
+    assert_eq!(rig.controller.goal(), None);
+}
+
+/// The chassis' stall force: the most it pulls against a dynamometer.
+fn stall_force(config: &SimConfig) -> f64 {
+    (0..=12)
+        .map(|i| {
+            sim_backend::analysis::tow(
+                config,
+                10.0 + f64::from(i) * 0.5,
+                &sim_backend::analysis::MeasureOptions::default(),
+            )
+            .unwrap()
+            .towing_force_n
+        })
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn the_fence_stops_the_robot_under_load_refuses_beyond_and_lets_it_back() {
+    let free = SimConfig::default();
+    let towing = SimConfig {
+        load: Load::Constant {
+            force_n: -0.4 * stall_force(&free),
+        },
+        ..free
+    };
+    let fence = TravelLimits::new(-0.1, 0.15).unwrap();
+    let mut rig = Rig::new(towing, Some(fence));
+    rig.command(CommandKind::Drive {
+        direction: Direction::Forward,
+        speed: 1.0,
+    })
+    .unwrap();
+    rig.run_until_stopped(120.0);
+    assert!(rig.reached(EventKind::TravelLimit), "{:?}", rig.events);
+    rig.run(2.0);
+    let x = rig.x();
+    assert!(
+        (x - 0.15).abs() <= 0.02,
+        "stopped at {x:.4} m for a limit at 0.15 m"
+    );
+    // Beyond the limit: refused, saying why; a goal that would pass it too.
+    let refused = rig
+        .command(CommandKind::Drive {
+            direction: Direction::Forward,
+            speed: 0.5,
+        })
+        .unwrap_err();
+    assert!(
+        matches!(refused, CommandRefused::OutsideTravelLimits(_)),
+        "{refused}"
+    );
+    assert_eq!(refused.code(), proto::Refusal::OutsideTravelLimits);
+    // Back inside is allowed, as far as the lower limit and no further.
+    rig.command(drive_until(Direction::Reverse, 1.0, Goal::DistanceM(0.1)))
+        .unwrap();
+    rig.run_until_stopped(60.0);
+    rig.run(2.0);
+    assert!(rig.x() < x - 0.07, "backed only to {:.4} m", rig.x());
+    let past_lower = rig
+        .command(drive_until(Direction::Reverse, 1.0, Goal::DistanceM(0.5)))
+        .unwrap_err();
+    assert!(
+        past_lower.to_string().contains("lower travel limit"),
+        "{past_lower}"
+    );
+}
+
+#[test]
+fn zero_moves_the_fence_with_the_robot() {
+    let fence = TravelLimits::new(-0.05, 0.1).unwrap();
+    let mut rig = Rig::new(SimConfig::default(), Some(fence));
+    rig.command(CommandKind::Drive {
+        direction: Direction::Forward,
+        speed: 1.0,
+    })
+    .unwrap();
+    rig.run_until_stopped(60.0);
+    rig.run(2.0);
+    assert!(rig.controller.position_m() > 0.08);
+    rig.command(CommandKind::ZeroPosition).unwrap();
+    assert!(rig.controller.position_m().abs() < 1e-9);
+    // The fence now counts from here: forward is open again.
+    rig.command(CommandKind::Drive {
+        direction: Direction::Forward,
+        speed: 1.0,
+    })
+    .unwrap();
+    let x = rig.x();
+    rig.run_until_stopped(60.0);
+    rig.run(2.0);
+    assert!(
+        (rig.x() - x - 0.1).abs() <= 0.02,
+        "went {:.4} m past the new zero",
+        rig.x() - x
+    );
+}
+
+#[test]
+fn the_state_reports_electrical_power_and_metres_per_joule() {
+    let mut rig = Rig::on("pv");
+    let idle = rig.controller.state(0);
+    assert_eq!(idle.metres_per_joule, 0.0);
+    rig.command(CommandKind::Drive {
+        direction: Direction::Forward,
+        speed: 1.0,
+    })
+    .unwrap();
+    rig.run(6.0);
+    let x0 = rig.x();
+    rig.run(2.0);
+    let speed = (rig.x() - x0) / 2.0;
+    let state = rig.controller.state(0);
+    // Above the mechanical power the torque makes (copper loss on top), below the limit.
+    assert!(
+        state.electrical_power_w > 0.1 && state.electrical_power_w < 20.0,
+        "{} W",
+        state.electrical_power_w
+    );
+    let expected = speed / state.electrical_power_w;
+    assert!(
+        (state.metres_per_joule - expected).abs() < 0.3 * expected,
+        "{} m/J for {speed} m/s at {} W",
+        state.metres_per_joule,
+        state.electrical_power_w
+    );
+}
