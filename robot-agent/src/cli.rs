@@ -78,6 +78,10 @@ pub struct Cli {
     /// its own keys, presence, commands and failsafe, on one Zenoh session
     #[arg(long, value_name = "N")]
     pub fleet: Option<usize>,
+    /// Simulate the fleet FLEET.toml describes: groups of robots, each with a count, a
+    /// robot.toml, a surface and an id prefix (--backend sim; instead of --fleet)
+    #[arg(long, value_name = "FLEET.toml")]
+    pub fleet_file: Option<PathBuf>,
     /// The id prefix of --fleet's robots [default: r]
     #[arg(long, value_name = "PREFIX")]
     pub fleet_prefix: Option<String>,

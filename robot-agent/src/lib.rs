@@ -10,6 +10,7 @@
 pub mod backend;
 pub mod cli;
 pub mod control;
+pub mod fleet_file;
 pub mod link;
 pub mod metrics;
 pub mod sim_agent;

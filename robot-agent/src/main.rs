@@ -50,7 +50,29 @@ fn fleet_id(cli: &Cli, i: usize) -> String {
 }
 
 impl Setup {
-    fn from_cli(cli: Cli) -> anyhow::Result<Setup> {
+    fn from_cli(mut cli: Cli) -> anyhow::Result<Setup> {
+        // A fleet file: its first robot is set up as the agent's own, the rest as others.
+        let members = match &cli.fleet_file {
+            None => None,
+            Some(path) => {
+                if cli.fleet.is_some() || cli.fleet_prefix.is_some() {
+                    bail!("--fleet-file names its robots itself: drop --fleet and --fleet-prefix");
+                }
+                if cli.id.is_some() || cli.robot.is_some() || cli.surface.is_some() {
+                    bail!("--fleet-file gives each group its robot and surface: drop --id, --robot and --surface");
+                }
+                if cli.backend != Some(BackendArg::Sim) {
+                    bail!("--fleet-file simulates robots: it needs --backend sim");
+                }
+                if cli.metrics_bind.is_some() {
+                    bail!("--metrics-bind serves one robot's metrics: not with --fleet-file");
+                }
+                let members = robot_agent::fleet_file::load(path, MAX_FLEET)?;
+                cli.id = members.first().map(|m| m.id.clone());
+                cli.surface = members.first().and_then(|m| m.surface.clone());
+                Some(members)
+            }
+        };
         if let Some(n) = cli.fleet {
             if !(1..=MAX_FLEET).contains(&n) {
                 bail!("--fleet must be 1 to {MAX_FLEET}, got {n}");
@@ -86,20 +108,27 @@ impl Setup {
         if !proto::keys::is_valid_id(&id) {
             bail!("--id {id:?} must be {}", proto::keys::ID_RULE);
         }
-        let file = match &cli.robot {
-            Some(path) => RobotFile::load(path)?,
-            None => RobotFile::default(),
+        let file = match (&members, &cli.robot) {
+            (Some(members), _) => members[0].robot.clone(),
+            (None, Some(path)) => RobotFile::load(path)?,
+            (None, None) => RobotFile::default(),
         };
         file.validate(cli.surface.as_deref())?;
-        let mut controller_config =
-            ControllerConfig::for_robot(&file.robot, &file.motor, &file.sensors);
         if let Some(limit) = cli.backslip_limit {
             if !(limit > 0.0 && limit <= 1.0) {
                 bail!("--backslip-limit must be above 0 and at most 1 (a share of the distance rolled), got {limit}");
             }
-            controller_config.backslip_limit = limit;
         }
-        controller_config.travel_limits = cli.travel_limits;
+        // The agent's settings on top of a robot's own description.
+        let tuned = |file: &RobotFile| {
+            let mut config = ControllerConfig::for_robot(&file.robot, &file.motor, &file.sensors);
+            if let Some(limit) = cli.backslip_limit {
+                config.backslip_limit = limit;
+            }
+            config.travel_limits = cli.travel_limits;
+            config
+        };
+        let controller_config = tuned(&file);
         let mut sim_config: Option<SimConfig> = None;
         let backend: Box<dyn Backend> = match cli.backend {
             None => bail!("--backend is required: sim or serial"),
@@ -150,6 +179,22 @@ impl Setup {
         let zenoh = cli.zenoh.to_config()?;
         // The rest of the fleet: the same robot, each with its own simulator and noise.
         let mut others = Vec::new();
+        for (i, member) in members.iter().flatten().enumerate().skip(1) {
+            let mut config = SimConfig {
+                robot: member.robot.robot,
+                motor: member.robot.motor,
+                surface: member.robot.surface(member.surface.as_deref())?,
+                sensors: member.robot.sensors,
+                ..SimConfig::default()
+            };
+            config.sensors.seed = config.sensors.seed.wrapping_add(i as u64);
+            let backend = Box::new(SimBackend::new(Simulator::new(config)?));
+            let options = AgentOptions {
+                robot_id: member.id.clone(),
+                ..options.clone()
+            };
+            others.push((Controller::new(backend, tuned(&member.robot)), options));
+        }
         if let (Some(n), Some(sim)) = (cli.fleet, sim_config.as_ref()) {
             for i in 2..=n {
                 let mut config = sim.clone();

@@ -547,3 +547,106 @@ async fn a_fleet_process_runs_robots_that_each_answer_and_fail_safe_on_their_own
     }
     assert!(child.0.wait().unwrap().success());
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_fleet_file_runs_groups_of_different_robots_under_their_own_ids() {
+    use vibrobot_tests::station::TestStation;
+    let scratch = scratch_dir("robot-agent-fleet-file");
+    let dir = scratch.path();
+    std::fs::copy(
+        concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/table1-b.toml"),
+        dir.join("b.toml"),
+    )
+    .unwrap();
+    let fleet = dir.join("fleet.toml");
+    std::fs::write(
+        &fleet,
+        "[[robots]]\ncount = 1\nprefix = \"a\"\n\n[[robots]]\ncount = 1\nrobot = \"b.toml\"\nsurface = \"tarmac\"\nprefix = \"b\"\n",
+    )
+    .unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let ns = "t-agent-fleet-file";
+    let child = agent_command()
+        .args(["--backend", "sim", "--namespace", ns])
+        .arg("--fleet-file")
+        .arg(&fleet)
+        .args(["--listen", &endpoint, "--no-multicast-scouting"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut child = vibrobot_tests::process::Reaped(child);
+    let port: u16 = endpoint.rsplit(':').next().unwrap().parse().unwrap();
+    vibrobot_tests::process::wait_for_child_port(&mut child.0, port).unwrap();
+    let station = TestStation::start(&endpoint, ns, "gs-a", |_| {}).await;
+    let http = reqwest::Client::new();
+    for robot in ["a1", "b1"] {
+        station.wait_online(robot).await;
+        let (status, ack) = vibrobot_tests::station::post(
+            &http,
+            &format!("{}/robots/{robot}/command", station.base),
+            r#"{"direction":"forward","speed":1.0}"#,
+        )
+        .await;
+        assert_eq!(status, 200, "{robot}: {ack}");
+    }
+    // Each robot identifies its own resonance: the heavier B's free-free mode is lower.
+    let natural = |robot: &str| {
+        station
+            .handle
+            .fleet
+            .get(robot)
+            .and_then(|r| r.state)
+            .filter(|s| s.mode == Mode::Tracking)
+            .map(|s| s.natural_freq_hz)
+    };
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        if let (Some(a), Some(b)) = (natural("a1"), natural("b1")) {
+            if a > b + 1.0 {
+                break;
+            }
+        }
+        assert!(
+            Instant::now() < deadline,
+            "a1 {:?} Hz, b1 {:?} Hz",
+            natural("a1"),
+            natural("b1")
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let status = Command::new("kill")
+        .args(["-TERM", &child.0.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    assert!(child.0.wait().unwrap().success());
+}
+
+#[test]
+fn a_bad_fleet_file_is_one_line_and_exit_code_2() {
+    let scratch = scratch_dir("robot-agent-bad-fleet-file");
+    let fleet = scratch.path().join("fleet.toml");
+    std::fs::write(&fleet, "[[robots]]\ncount = 1\nsurface = \"ice\"\n").unwrap();
+    let fleet = fleet.to_str().unwrap();
+    for (args, expected) in [
+        (
+            vec!["--backend", "sim", "--fleet-file", fleet],
+            "unknown surface",
+        ),
+        (
+            vec!["--backend", "sim", "--fleet-file", fleet, "--fleet", "2"],
+            "--fleet-file",
+        ),
+        (
+            vec!["--backend", "sim", "--fleet-file", "/nonexistent/f.toml"],
+            "cannot read",
+        ),
+    ] {
+        let output = agent_command().args(&args).output().unwrap();
+        assert_eq!(output.status.code(), Some(2), "{args:?}");
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+        assert!(stderr.contains(expected), "{args:?}: {stderr}");
+    }
+}
