@@ -7,7 +7,8 @@
 //! - [`agent`]: an agent in process and a minimal station speaking the agent's keys;
 //! - [`bins`]: the workspace's programs; [`process`] waiting for and reaping children;
 //! - [`relay`]: a TCP relay that injects link faults; [`stats`]: benchmark statistics;
-//! - [`python`]: standard Python checkers (the OpenAPI validator), installed on first use.
+//! - [`python`]: standard Python checkers (the OpenAPI validator), installed on first use;
+//! - [`quality`]: the controller against the offline optimum, surfaces × loads × robots.
 //!
 //! Test-only: no product crate may depend on it.
 
@@ -17,6 +18,7 @@ pub mod foxglove;
 pub mod pki;
 pub mod process;
 pub mod python;
+pub mod quality;
 pub mod relay;
 pub mod station;
 pub mod stats;

@@ -1,67 +1,103 @@
-//! The back-slip guard: how much of the asked drive the ground allows now.
+//! The back-slip guard: the highest drive frequency the ground allows now.
 //!
 //! The wheel encoder counts only what the wheels roll; the idler sees where the chassis
-//! goes. When rolled minus travelled exceeds the limit, the guard cuts the drive below
-//! the level where the ground gave way, keeps backing off while it still slips, returns
-//! to just under that level, and then probes slowly above it.
+//! goes. Under a load the speed rises with the drive frequency until the backward
+//! stroke plus the load overcome static friction; past that the robot slides back and
+//! loses more than it gains, so the best drive sits just under that frequency. The
+//! guard keeps a ceiling there, in hertz: when rolled minus travelled exceeds the limit
+//! it puts the ceiling under the frequency the drive had when the slip began, keeps
+//! lowering it while the ground still gives way, then probes upwards: slowly just after
+//! a slip (the boundary is near), faster once the ground has held for a while (it may
+//! have improved: a better surface, a lighter load). In hertz rather than as a share of
+//! the operator's speed, because the boundary is a frequency whatever the phase, and a
+//! share cut through the phase loop overshot it by whole hertz.
 
-/// How fast the guard probes above the last slip level (drive scale per second).
-const PROBE_RATE_PER_S: f64 = 0.03;
-/// How fast it backs off while slipping, and returns below the slip level.
-const RECOVER_RATE_PER_S: f64 = 0.3;
-/// The cut on a new slip, and the floor it never goes below.
-const CUT: f64 = 0.8;
-const FLOOR: f64 = 0.2;
+use std::collections::VecDeque;
+
+/// How far under the slip's starting frequency the ceiling goes.
+const BACKOFF_HZ: f64 = 0.25;
+/// How fast the ceiling drops while the ground still gives way.
+const RECOVER_HZ_PER_S: f64 = 1.0;
+/// Probing upwards starts at this rate after a slip and doubles every `DOUBLING_S`
+/// the ground holds, up to the fastest: slow next to the boundary, quick to find
+/// better ground.
+const PROBE_NEAR_HZ_PER_S: f64 = 0.12;
+const PROBE_FAR_HZ_PER_S: f64 = 1.5;
+const DOUBLING_S: f64 = 1.0;
+/// A slip counts from this share of the limit: the probing crosses the boundary now
+/// and then, and the average must stay within the limit.
+const TRIGGER: f64 = 0.6;
+/// The drive frequencies remembered, to find where a slip began: the short window's
+/// length (ticks of 10 ms).
+const HISTORY: usize = 30;
 
 /// What the guard decided this tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum GuardStep {
-    /// A new slip: the drive was cut; `ratio` is the back-slip that caused it.
+    /// A new slip: the ceiling came down; `ratio` is the back-slip that caused it.
     Slipped {
         ratio: f64,
     },
     Steady,
 }
 
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct BackslipGuard {
-    /// Share of the asked drive allowed now, in [FLOOR, 1].
-    scale: f64,
-    /// Drive scale at which the ground last gave way.
-    level: f64,
+    /// The drive's ceiling; `None` while the ground has never given way (or the probe
+    /// has passed the motor's limit).
+    ceiling_hz: Option<f64>,
     slipping: bool,
-}
-
-impl Default for BackslipGuard {
-    fn default() -> Self {
-        BackslipGuard {
-            scale: 1.0,
-            level: 1.0,
-            slipping: false,
-        }
-    }
+    since_slip_s: f64,
+    history: VecDeque<f64>,
 }
 
 impl BackslipGuard {
-    /// The share of the asked drive to apply.
-    pub fn scale(&self) -> f64 {
-        self.scale
+    /// The highest drive frequency allowed now.
+    pub fn ceiling_hz(&self) -> Option<f64> {
+        self.ceiling_hz
     }
 
-    /// One tick of `dt` seconds with the back-slip `ratio` over the last second and the
-    /// `recent` one, against `limit`.
-    pub fn step(&mut self, ratio: f64, recent: f64, limit: f64, dt: f64) -> GuardStep {
-        if !self.slipping && ratio > limit {
+    /// One tick of `dt` seconds: the back-slip `ratio` over the last second and the
+    /// `recent` one against `limit`, with the drive at `drive_hz`, never cutting below
+    /// `floor_hz` nor keeping a ceiling above `max_hz`.
+    pub fn step(
+        &mut self,
+        ratio: f64,
+        recent: f64,
+        limit: f64,
+        drive_hz: f64,
+        (floor_hz, max_hz): (f64, f64),
+        dt: f64,
+    ) -> GuardStep {
+        if self.history.len() == HISTORY {
+            self.history.pop_front();
+        }
+        self.history.push_back(drive_hz);
+        self.since_slip_s += dt;
+        // A slip shows first in the short window; a strong one there need not wait for
+        // the second-long one.
+        if !self.slipping && (ratio > TRIGGER * limit || recent > 2.0 * limit) {
             self.slipping = true;
-            self.level = self.scale.min(self.level);
-            self.scale = CUT * self.level;
-            return GuardStep::Slipped { ratio };
+            self.since_slip_s = 0.0;
+            let began_at = self
+                .history
+                .front()
+                .copied()
+                .unwrap_or(drive_hz)
+                .min(drive_hz);
+            let ceiling = (began_at - BACKOFF_HZ).max(floor_hz);
+            self.ceiling_hz = Some(self.ceiling_hz.map_or(ceiling, |c| c.min(ceiling)));
+            return GuardStep::Slipped {
+                ratio: ratio.max(recent),
+            };
         }
         if self.slipping {
+            self.since_slip_s = 0.0;
             if recent > limit {
-                // Still giving way after the cut: keep backing off.
-                self.scale = (self.scale - RECOVER_RATE_PER_S * dt).max(FLOOR);
-                self.level = self.level.min(self.scale / CUT);
+                // Still giving way under the new ceiling: keep lowering it.
+                if let Some(c) = &mut self.ceiling_hz {
+                    *c = (*c - RECOVER_HZ_PER_S * dt).max(floor_hz);
+                }
                 return GuardStep::Steady;
             }
             if ratio > 0.5 * limit {
@@ -69,12 +105,11 @@ impl BackslipGuard {
             }
             self.slipping = false;
         }
-        let below = 0.95 * self.level;
-        if self.scale < below {
-            self.scale = (self.scale + RECOVER_RATE_PER_S * dt).min(below);
-        } else {
-            self.level = (self.level + PROBE_RATE_PER_S * dt).min(1.0);
-            self.scale = (self.scale + PROBE_RATE_PER_S * dt).min(1.0);
+        if let Some(c) = self.ceiling_hz {
+            let rate = (PROBE_NEAR_HZ_PER_S * (self.since_slip_s / DOUBLING_S).exp2())
+                .min(PROBE_FAR_HZ_PER_S);
+            let raised = c + rate * dt;
+            self.ceiling_hz = (raised < max_hz).then_some(raised);
         }
         GuardStep::Steady
     }
@@ -84,34 +119,55 @@ impl BackslipGuard {
 mod tests {
     use super::*;
 
+    const LIMITS: (f64, f64) = (3.0, 20.0);
+
     #[test]
-    fn a_slip_cuts_the_drive_then_it_returns_below_and_probes_above() {
+    fn a_slip_puts_the_ceiling_under_where_it_began_then_it_probes_up() {
         let mut guard = BackslipGuard::default();
         let dt = 0.01;
-        assert_eq!(guard.step(0.0, 0.0, 0.02, dt), GuardStep::Steady);
-        assert_eq!(guard.scale(), 1.0);
+        // The drive climbs through 12 Hz without slip: no ceiling.
+        for i in 0..50 {
+            let f = 11.0 + 0.02 * f64::from(i);
+            assert_eq!(guard.step(0.0, 0.0, 0.02, f, LIMITS, dt), GuardStep::Steady);
+        }
+        assert_eq!(guard.ceiling_hz(), None);
+        // Slip at 12 Hz: the ceiling goes under where the drive was 0.3 s before.
         assert_eq!(
-            guard.step(0.05, 0.05, 0.02, dt),
+            guard.step(0.05, 0.05, 0.02, 12.0, LIMITS, dt),
             GuardStep::Slipped { ratio: 0.05 }
         );
-        assert!((guard.scale() - 0.8).abs() < 1e-12);
-        // Still slipping: it backs off further, never below the floor.
-        for _ in 0..1000 {
-            guard.step(0.05, 0.05, 0.02, dt);
+        let first = guard.ceiling_hz().unwrap();
+        assert!((first - (11.4 - BACKOFF_HZ)).abs() < 0.03, "{first}");
+        // Still slipping: it keeps lowering, never below the floor.
+        for _ in 0..2000 {
+            guard.step(0.05, 0.05, 0.02, 5.0, LIMITS, dt);
         }
-        assert_eq!(guard.scale(), FLOOR);
-        // The ground holds again: back to just under the slip level, then probing.
-        for _ in 0..10 {
-            guard.step(0.0, 0.0, 0.02, dt);
+        assert_eq!(guard.ceiling_hz(), Some(3.0));
+        // The ground holds: slow probing first, then faster, until it no longer binds.
+        for _ in 0..100 {
+            guard.step(0.0, 0.0, 0.02, 3.0, LIMITS, dt);
         }
-        let returned = guard.scale();
-        assert!(
-            returned > FLOOR && returned <= 0.95 * 0.25 + 1e-9,
-            "{returned}"
+        // ∫ 0.12·2^t dt over the first second: 0.12/ln 2.
+        let after_1_s = guard.ceiling_hz().unwrap();
+        let expected = 3.0 + PROBE_NEAR_HZ_PER_S / std::f64::consts::LN_2;
+        assert!((after_1_s - expected).abs() < 0.01, "{after_1_s}");
+        for _ in 0..3000 {
+            guard.step(0.0, 0.0, 0.02, 3.0, LIMITS, dt);
+        }
+        assert_eq!(
+            guard.ceiling_hz(),
+            None,
+            "the probe passed the motor's limit"
         );
-        for _ in 0..1000 {
-            guard.step(0.0, 0.0, 0.02, dt);
-        }
-        assert!(guard.scale() > returned, "it probes upwards");
+    }
+
+    #[test]
+    fn a_strong_slip_in_the_short_window_counts_at_once() {
+        let mut guard = BackslipGuard::default();
+        assert!(matches!(
+            guard.step(0.01, 0.05, 0.02, 12.0, LIMITS, 0.01),
+            GuardStep::Slipped { .. }
+        ));
+        assert!(guard.ceiling_hz().unwrap() < 12.0);
     }
 }

@@ -646,7 +646,7 @@ impl Controller {
             self.guard_backslip(dt);
             if self.settling.reference_hz.is_none() {
                 Mode::Identifying
-            } else if self.limited || self.guard.scale() < 0.98 {
+            } else if self.limited || self.guard_binds() {
                 Mode::Limiting
             } else {
                 Mode::Tracking
@@ -688,7 +688,7 @@ impl Controller {
         if self.drive_hz < c.min_drive_hz {
             self.drive_hz = c.min_drive_hz;
         }
-        let mut scaled = self.speed * self.guard.scale();
+        let mut scaled = self.speed;
         if let Some(cap) = self.approach(dt) {
             scaled = scaled.min(cap);
         }
@@ -719,11 +719,22 @@ impl Controller {
                 self.limited = true;
             }
         }
-        let next = self.drive_hz + step;
+        let mut next = self.drive_hz + step;
         if next > c.max_speed_hz {
             self.limited = true;
         }
+        if let Some(ceiling) = self.guard.ceiling_hz() {
+            // Down to the ground's ceiling at once if need be: it is slipping there.
+            next = next.min(ceiling.max(self.drive_hz - 4.0 * ramp));
+        }
         self.drive_hz = next.clamp(c.min_drive_hz, c.max_speed_hz);
+    }
+
+    /// Whether the back-slip guard holds the drive below where it would go.
+    fn guard_binds(&self) -> bool {
+        self.guard
+            .ceiling_hz()
+            .is_some_and(|c| self.drive_hz >= c - 0.05)
     }
 
     /// Where the stroke lags by `knee_phase_rad`: learned while tracking near it,
@@ -764,16 +775,16 @@ impl Controller {
         (slope_r / fn_hz).clamp(0.03, 1.5)
     }
 
-    /// The back-slip guard. Slip sets in sharply above some drive level and the slip
-    /// window lags, so a plain integral loop either cycles or crawls. Instead the guard
-    /// remembers the level at which the ground gave way, cuts below it at once, returns
-    /// quickly to just under it, and probes above it slowly (the ground may have
-    /// improved).
+    /// The back-slip guard (see `guard.rs`): slip sets in sharply above some drive
+    /// frequency and the slip window lags, so the guard keeps a ceiling just under where
+    /// the ground gave way and probes above it.
     fn guard_backslip(&mut self, dt: f64) {
         let step = self.guard.step(
             self.slip.ratio(),
             self.slip.recent_ratio(),
             self.config.backslip_limit,
+            self.drive_hz,
+            (self.config.min_drive_hz, self.config.max_speed_hz),
             dt,
         );
         if let GuardStep::Slipped { ratio } = step {

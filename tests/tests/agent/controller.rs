@@ -388,5 +388,7 @@ fn a_looser_backslip_limit_trades_slip_for_speed_under_tow() {
     );
     assert!(guarded_slip < 0.05, "{guarded_slip}");
     assert!(loose_slip < 0.25, "{loose_slip}");
-    assert!(loose > 2.0 * guarded, "{guarded:.4} -> {loose:.4} m/s");
+    // (Twice as fast with the guard that cut the drive as a share of the speed; the
+    // ceiling in hertz made the guarded run itself faster: 0.031 → 0.036 m/s.)
+    assert!(loose > 1.5 * guarded, "{guarded:.4} -> {loose:.4} m/s");
 }

@@ -8,6 +8,7 @@ mod binary;
 mod controller;
 mod goals;
 mod link;
+mod quality;
 #[cfg(unix)]
 mod serial;
 mod testkit;
