@@ -241,6 +241,32 @@ async fn a_published_command_drives_and_a_bad_one_is_an_error_that_changes_nothi
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_published_command_may_carry_a_goal_the_robot_ends_by_itself() {
+    let rig = Rig::start("t-fg-goal", 1).await;
+    let mut client = client(&rig).await;
+    client.next_op("serverInfo").await;
+    client
+        .send(json!({"op": "advertise", "channels": [
+            {"id": 1, "topic": "/robots/r1/command", "encoding": "json", "schemaName": "vibrobot.Drive"}
+        ]}))
+        .await;
+    client
+        .publish(
+            1,
+            br#"{"direction":"forward","speed":1.0,"until":{"duration_s":0.6}}"#,
+        )
+        .await;
+    wait_for_state(&rig, "r1", "the goal under way", |s| {
+        s["goal"]["duration_s"] == 0.6 && s["speed_setpoint"] == 1.0
+    })
+    .await;
+    wait_for_state(&rig, "r1", "the goal reached", |s| {
+        s["goal"].is_null() && s["speed_setpoint"] == 0.0
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_cmd_vel_stream_drives_and_its_silence_stops_the_robot() {
     let rig = Rig::start("t-fg-twist", 1).await;
     let mut client = client(&rig).await;
