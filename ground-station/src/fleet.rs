@@ -17,9 +17,12 @@ const RECENT_EVENTS: usize = 200;
 pub const MAX_ROBOTS: usize = 2048;
 /// Longest event message kept (bytes); longer ones are cut, and say so.
 pub const MAX_EVENT_MESSAGE: usize = 1024;
-/// States buffered per live client before a slow one starts losing them (the ingest
-/// thread delivers in bursts after a stall; 4096 frames of 100 robots are 0.8 s).
-pub const FEED_CAPACITY: usize = 4096;
+/// States buffered per live client before a slow one starts losing them: a third of a
+/// second of a 1000-robot fleet at 50 Hz, as much as the ingest queue holds (the ingest
+/// thread delivers in bursts after a stall; 4096 was 82 ms of such a fleet, and a busy
+/// machine's client tasks fell that far behind). The ring keeps its last frames alive:
+/// about 20 MB at full rate.
+pub const FEED_CAPACITY: usize = 16_384;
 /// Events buffered per live client, in a lane of their own: a slow client loses states
 /// first; one that lets this many events pile up is closed rather than lose one.
 pub const EVENT_LANE_CAPACITY: usize = 1024;

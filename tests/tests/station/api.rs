@@ -329,7 +329,8 @@ async fn a_slow_websocket_client_loses_frames_and_is_told_while_a_fast_one_gets_
         .declare_publisher(proto::keys::robot_state(&rig.ns, "burst"))
         .await
         .unwrap();
-    let burst = 20_000u64;
+    // Twice what a client's state lane holds, and then some for the socket buffers.
+    let burst = 2 * ground_station::fleet::FEED_CAPACITY as u64 + 8_000;
     let fast_reader = tokio::spawn(async move {
         let mut count = 0u64;
         // r1's own states keep the socket busy, so a lost burst frame must not leave this
@@ -358,7 +359,8 @@ async fn a_slow_websocket_client_loses_frames_and_is_told_while_a_fast_one_gets_
             ..proto::State::default()
         };
         publisher.put(proto::encode(&state).unwrap()).await.unwrap();
-        if seq % 500 == 0 {
+        // About 50,000 states/s: a thousand robots at 50 Hz.
+        if seq % 250 == 0 {
             tokio::time::sleep(Duration::from_millis(5)).await;
         }
     }
@@ -382,16 +384,23 @@ async fn a_slow_websocket_client_loses_frames_and_is_told_while_a_fast_one_gets_
     let mut dropped = 0u64;
     let mut slow_states = 0u64;
     let mut slow_events = 0u64;
-    // r1 keeps publishing, so read for a bounded time rather than until silence.
-    let until = tokio::time::Instant::now() + Duration::from_secs(3);
-    while let Ok(Some(Ok(Message::Text(text)))) = tokio::time::timeout_at(until, slow.next()).await
-    {
+    // r1 keeps publishing, so read until the event (or for a bounded time) rather than
+    // until silence; a loaded machine needs seconds to drain what the socket holds.
+    let until = tokio::time::Instant::now() + Duration::from_secs(10);
+    while let Ok(Some(Ok(message))) = tokio::time::timeout_at(until, slow.next()).await {
+        // The station's pings come in between.
+        let Message::Text(text) = message else {
+            continue;
+        };
         let frame: Value = serde_json::from_str(&text).unwrap();
         match frame["type"].as_str() {
             Some("dropped") => dropped = frame["total"].as_u64().unwrap(),
             Some("state") if frame["robot_id"] == "burst" => slow_states += 1,
             Some("event") if frame["robot_id"] == "burst" => slow_events += 1,
             _ => {}
+        }
+        if slow_events > 0 && dropped > 0 && slow_states + dropped >= burst * 9 / 10 {
+            break;
         }
     }
     assert_eq!(slow_events, 1, "the slow client lost the event");

@@ -371,7 +371,8 @@ async fn a_client_that_never_reads_does_not_slow_a_fast_one_and_is_told_what_it_
             .await;
     }
     tokio::time::sleep(Duration::from_millis(300)).await;
-    let burst = 20_000u64;
+    // Twice what a client's state lane holds, and then some for the socket buffers.
+    let burst = 2 * ground_station::fleet::FEED_CAPACITY as u64 + 8_000;
     let fast_reader = tokio::spawn(async move {
         let mut count = 0u64;
         let mut warned = false;
@@ -393,7 +394,8 @@ async fn a_client_that_never_reads_does_not_slow_a_fast_one_and_is_told_what_it_
             ..proto::State::default()
         };
         publisher.put(proto::encode(&state).unwrap()).await.unwrap();
-        if seq % 500 == 0 {
+        // About 50,000 states/s: a thousand robots at 50 Hz.
+        if seq % 250 == 0 {
             tokio::time::sleep(Duration::from_millis(5)).await;
         }
     }
@@ -401,7 +403,7 @@ async fn a_client_that_never_reads_does_not_slow_a_fast_one_and_is_told_what_it_
     // Now the slow client reads what it was left with: a warning of the loss.
     let mut slow_count = 0u64;
     let mut warning = None;
-    let until = Instant::now() + Duration::from_secs(5);
+    let until = Instant::now() + Duration::from_secs(10);
     while Instant::now() < until && warning.is_none() {
         match slow.next_within(Duration::from_secs(2)).await {
             Some(Incoming::Data { .. }) => slow_count += 1,
