@@ -62,6 +62,7 @@ pub struct StationLink {
     heartbeat: JoinHandle<()>,
     duplicate_id_heartbeats: Arc<AtomicU64>,
     ingest_dropped: Arc<AtomicU64>,
+    malformed: Arc<AtomicU64>,
     ingest: crate::ingest::IngestSender,
     _subscriptions: Vec<zenoh::pubsub::Subscriber<()>>,
 }
@@ -152,7 +153,10 @@ impl StationLink {
         // The callbacks decode and hand over; the ingest thread does the rest.
         let (ingest, ingest_dropped) =
             crate::ingest::start(fleet, archive).map_err(CommandError::Ingest)?;
-        let (ns, to_ingest) = (namespace.to_owned(), ingest.clone());
+        // Undecodable states and events: garbage, or a robot on another version of the
+        // wire (a reader refuses fields it does not know). Counted, so it shows.
+        let malformed = Arc::new(AtomicU64::new(0));
+        let (ns, to_ingest, bad) = (namespace.to_owned(), ingest.clone(), malformed.clone());
         subscriptions.push(
             session
                 .declare_subscriber(keys::all_robots_state(namespace))
@@ -168,13 +172,16 @@ impl StationLink {
                             received_ns,
                             state,
                         }),
-                        Err(e) => debug!(?key, "ignoring malformed state: {e}"),
+                        Err(e) => {
+                            bad.fetch_add(1, Ordering::Relaxed);
+                            debug!(?key, "ignoring malformed state: {e}");
+                        }
                     }
                 })
                 .await
                 .map_err(z)?,
         );
-        let (ns, to_ingest) = (namespace.to_owned(), ingest.clone());
+        let (ns, to_ingest, bad) = (namespace.to_owned(), ingest.clone(), malformed.clone());
         subscriptions.push(
             session
                 .declare_subscriber(keys::all_robots_events(namespace))
@@ -190,7 +197,10 @@ impl StationLink {
                             received_ns,
                             event,
                         }),
-                        Err(e) => debug!(?key, "ignoring malformed event: {e}"),
+                        Err(e) => {
+                            bad.fetch_add(1, Ordering::Relaxed);
+                            debug!(?key, "ignoring malformed event: {e}");
+                        }
                     }
                 })
                 .await
@@ -257,6 +267,7 @@ impl StationLink {
             heartbeat,
             duplicate_id_heartbeats,
             ingest_dropped,
+            malformed,
             ingest,
             _subscriptions: subscriptions,
         })
@@ -288,6 +299,11 @@ impl StationLink {
             duplicate_id_heartbeats: self.duplicate_id_heartbeats.load(Ordering::Relaxed),
             ingest_dropped: self.ingest_dropped.load(Ordering::Relaxed),
         }
+    }
+
+    /// States and events that could not be decoded, since start.
+    pub fn malformed(&self) -> u64 {
+        self.malformed.load(Ordering::Relaxed)
     }
 
     /// Messages the ingest queue has dropped since start.

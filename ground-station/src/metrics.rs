@@ -374,6 +374,13 @@ impl Collector for Snapshot {
         )?;
         counter(
             &mut encoder,
+            "messages_malformed",
+            "States and events that could not be decoded: garbage, or a robot on another version of the wire",
+            None,
+            sources.link.malformed(),
+        )?;
+        counter(
+            &mut encoder,
             "ingest_dropped",
             "Messages dropped because the ingest queue was full",
             None,

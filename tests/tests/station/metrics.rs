@@ -248,3 +248,34 @@ async fn hz_5_gets_5_states_a_second_while_another_client_gets_50_and_both_get_e
     );
     assert_eq!(slow_events, full_events, "events are never throttled");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn undecodable_states_and_events_are_counted() {
+    let rig = Rig::start("t-gs-malformed", 0).await;
+    let malformed = |text: &str| samples(text)["vibrobot_messages_malformed_total"];
+    let (_, _, text) = scrape(&rig, Some(TOKEN)).await;
+    assert_eq!(malformed(&text), 0.0);
+    // Garbage, and a state one field longer than this station's: both undecodable.
+    let mut longer = proto::encode(&proto::State::default()).unwrap();
+    longer.push(0);
+    for (key, payload) in [
+        (proto::keys::robot_state(&rig.ns, "x1"), vec![0xFF; 3]),
+        (proto::keys::robot_state(&rig.ns, "x1"), longer),
+        (
+            proto::keys::robot_events(&rig.ns, "x1"),
+            b"not an event".to_vec(),
+        ),
+    ] {
+        rig.hub.put(key, payload).await.unwrap();
+    }
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let (_, _, text) = scrape(&rig, Some(TOKEN)).await;
+        let count = malformed(&text);
+        if count == 3.0 {
+            break;
+        }
+        assert!(count < 3.0 && Instant::now() < deadline, "{count} counted");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
