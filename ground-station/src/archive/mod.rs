@@ -210,14 +210,7 @@ impl Archive {
     ) {
         match serde_json::to_vec(message) {
             Ok(json) => {
-                self.record_json(
-                    Arc::from(robot_id),
-                    topic,
-                    log_time,
-                    publish_time,
-                    Bytes::from(json),
-                    false,
-                );
+                self.record_json(robot_id, topic, log_time, publish_time, json, false);
             }
             Err(e) => warn!("cannot encode an archive message: {e}"),
         }
@@ -246,14 +239,7 @@ impl Archive {
         publish_time: u64,
         json: Vec<u8>,
     ) {
-        self.record_json(
-            Arc::from(robot_id),
-            topic,
-            log_time,
-            publish_time,
-            Bytes::from(json),
-            true,
-        );
+        self.record_json(robot_id, topic, log_time, publish_time, json, true);
     }
 
     /// Writes an operator's marker (a `foxglove.Log` on `/markers`, stamped now) into
@@ -263,28 +249,22 @@ impl Archive {
         let now = unix_ns();
         let log = schema::foxglove_log(now, 2, label, "marker");
         let json = serde_json::to_vec(&log).ok()?;
-        self.record_json(
-            Arc::from(""),
-            Topic::Markers,
-            now,
-            now,
-            Bytes::from(json),
-            false,
-        )
-        .map(|name| (name, now))
+        self.record_json("", Topic::Markers, now, now, json, false)
+            .map(|name| (name, now))
     }
 
     /// Queues one message into the current mission (then maybe splits); `None` if none
     /// is being recorded, else (for a marker) the name of the mission it went to.
     fn record_json(
         &self,
-        robot_id: Arc<str>,
+        robot_id: impl Into<Arc<str>>,
         topic: Topic,
         log_time: u64,
         publish_time: u64,
-        json: Bytes,
+        json: impl Into<Bytes>,
         wait: bool,
     ) -> Option<String> {
+        let (robot_id, json): (Arc<str>, Bytes) = (robot_id.into(), json.into());
         let mut guard = self.current();
         let current = guard.as_mut()?;
         // Only a marker's caller wants the name: no allocation per state.

@@ -456,18 +456,9 @@ async fn the_agent_serves_its_metrics_and_they_follow_a_drive_and_a_failsafe() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_fleet_process_runs_robots_that_each_answer_and_fail_safe_on_their_own() {
     use vibrobot_tests::station::TestStation;
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let ns = "t-agent-fleet";
-    let child = agent_command()
-        .args(["--backend", "sim", "--fleet", "3", "--namespace", ns])
-        .args(["--listen", &endpoint, "--no-multicast-scouting"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut child = vibrobot_tests::process::Reaped(child);
-    let port: u16 = endpoint.rsplit(':').next().unwrap().parse().unwrap();
-    vibrobot_tests::process::wait_for_child_port(&mut child.0, port).unwrap();
+    let (mut child, endpoint) =
+        listening_agent(&["--backend", "sim", "--fleet", "3", "--namespace", ns]);
     let a = TestStation::start(&endpoint, ns, "gs-a", |_| {}).await;
     let b = TestStation::start(&endpoint, ns, "gs-b", |_| {}).await;
     for robot in ["r1", "r2", "r3"] {
@@ -564,20 +555,10 @@ async fn a_fleet_file_runs_groups_of_different_robots_under_their_own_ids() {
         "[[robots]]\ncount = 1\nprefix = \"a\"\n\n[[robots]]\ncount = 1\nrobot = \"b.toml\"\nsurface = \"tarmac\"\nprefix = \"b\"\n",
     )
     .unwrap();
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let ns = "t-agent-fleet-file";
-    let child = agent_command()
-        .args(["--backend", "sim", "--namespace", ns])
-        .arg("--fleet-file")
-        .arg(&fleet)
-        .args(["--listen", &endpoint, "--no-multicast-scouting"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut child = vibrobot_tests::process::Reaped(child);
-    let port: u16 = endpoint.rsplit(':').next().unwrap().parse().unwrap();
-    vibrobot_tests::process::wait_for_child_port(&mut child.0, port).unwrap();
+    let fleet = fleet.to_str().unwrap();
+    let (mut child, endpoint) =
+        listening_agent(&["--backend", "sim", "--namespace", ns, "--fleet-file", fleet]);
     let station = TestStation::start(&endpoint, ns, "gs-a", |_| {}).await;
     let http = reqwest::Client::new();
     for robot in ["a1", "b1"] {
@@ -649,4 +630,21 @@ fn a_bad_fleet_file_is_one_line_and_exit_code_2() {
         assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
         assert!(stderr.contains(expected), "{args:?}: {stderr}");
     }
+}
+
+/// The `robot-agent` program with `args`, listening on a free loopback port (once it
+/// listens): the process and the endpoint.
+fn listening_agent(args: &[&str]) -> (vibrobot_tests::process::Reaped, String) {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let child = agent_command()
+        .args(args)
+        .args(["--listen", &endpoint, "--no-multicast-scouting"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut child = vibrobot_tests::process::Reaped(child);
+    let port: u16 = endpoint.rsplit(':').next().unwrap().parse().unwrap();
+    vibrobot_tests::process::wait_for_child_port(&mut child.0, port).unwrap();
+    (child, endpoint)
 }

@@ -19,6 +19,18 @@ async fn client(rig: &Rig) -> FoxgloveClient {
 }
 
 /// The state of `robot` as the station knows it, as JSON.
+/// A client that has advertised r1's command channel as channel 1.
+async fn commanding_client(rig: &Rig) -> FoxgloveClient {
+    let mut client = client(rig).await;
+    client.next_op("serverInfo").await;
+    client
+        .send(json!({"op": "advertise", "channels": [
+            {"id": 1, "topic": "/robots/r1/command", "encoding": "json", "schemaName": "vibrobot.Drive"}
+        ]}))
+        .await;
+    client
+}
+
 fn state_of(rig: &Rig, robot: &str) -> Value {
     let view = rig.station.handle.fleet.get(robot).unwrap();
     serde_json::to_value(view.state).unwrap()
@@ -209,13 +221,7 @@ async fn subscribed_states_arrive_valid_against_their_schema_and_stop_on_unsubsc
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_published_command_drives_and_a_bad_one_is_an_error_that_changes_nothing() {
     let rig = Rig::start("t-fg-cmd", 1).await;
-    let mut client = client(&rig).await;
-    client.next_op("serverInfo").await;
-    client
-        .send(json!({"op": "advertise", "channels": [
-            {"id": 1, "topic": "/robots/r1/command", "encoding": "json", "schemaName": "vibrobot.Drive"}
-        ]}))
-        .await;
+    let mut client = commanding_client(&rig).await;
     client
         .publish(1, br#"{"direction":"sideways","speed":0.5}"#)
         .await;
@@ -243,13 +249,7 @@ async fn a_published_command_drives_and_a_bad_one_is_an_error_that_changes_nothi
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_published_command_may_carry_a_goal_the_robot_ends_by_itself() {
     let rig = Rig::start("t-fg-goal", 1).await;
-    let mut client = client(&rig).await;
-    client.next_op("serverInfo").await;
-    client
-        .send(json!({"op": "advertise", "channels": [
-            {"id": 1, "topic": "/robots/r1/command", "encoding": "json", "schemaName": "vibrobot.Drive"}
-        ]}))
-        .await;
+    let mut client = commanding_client(&rig).await;
     client
         .publish(
             1,
