@@ -15,7 +15,7 @@ use axum::extract::{ConnectInfo, Path, Query, State};
 use axum::http::request::Parts;
 use axum::http::HeaderMap;
 use axum::response::Response;
-use futures_util::{FutureExt, SinkExt, StreamExt};
+use futures_util::{SinkExt, StreamExt};
 use proto::CommandKind;
 use std::collections::HashMap;
 use std::net::SocketAddr;
@@ -198,38 +198,6 @@ pub(crate) const CLOSE_TOO_SLOW: u16 = 1013;
 pub(crate) const CLOSE_TOO_SLOW_REASON: &str =
     "events lost: this client reads too slowly (states are dropped first; events never)";
 
-/// Frames written at most per flush: a busy feed is sent in large writes, and the loop
-/// still looks at commands between batches.
-const WRITE_BATCH: usize = 64;
-
-/// What to do with the next item of the feed.
-enum Outgoing {
-    Frame(Message),
-    /// Send this and end the session.
-    Close(Message),
-    Done,
-}
-
-fn frame_for(next: Next, app: &AppState, dropped: &mut u64) -> Outgoing {
-    match next {
-        Next::Frame(frame) => Outgoing::Frame(Message::Text(frame.json)),
-        Next::StatesLost(lost) => {
-            *dropped += lost;
-            let notice = serde_json::json!({ "type": "dropped", "count": lost, "total": *dropped });
-            Outgoing::Frame(Message::Text(notice.to_string().into()))
-        }
-        Next::EventsOverflowed(lost) => {
-            app.metrics
-                .frames_dropped(Endpoint::WebSocket, DropReason::SlowClient, lost);
-            Outgoing::Close(Message::Close(Some(CloseFrame {
-                code: CLOSE_TOO_SLOW,
-                reason: CLOSE_TOO_SLOW_REASON.into(),
-            })))
-        }
-        Next::Closed => Outgoing::Done,
-    }
-}
-
 async fn serve(
     app: AppState,
     socket: WebSocket,
@@ -259,32 +227,27 @@ async fn serve(
                     return;
                 }
             }
-            next = feed.next() => {
-                // What is ready now goes out in one write, not a write per frame.
-                let mut next = Some(next);
-                let mut batched = 0;
-                while let Some(item) = next.take() {
-                    match frame_for(item, &app, &mut dropped) {
-                        Outgoing::Frame(message) => {
-                            if sink.feed(message).await.is_err() {
-                                return;
-                            }
-                        }
-                        Outgoing::Close(message) => {
-                            let _ = sink.send(message).await;
-                            return;
-                        }
-                        Outgoing::Done => return,
-                    }
-                    batched += 1;
-                    if batched < WRITE_BATCH {
-                        next = feed.next().now_or_never();
+            next = feed.next() => match next {
+                Next::Frame(frame) => {
+                    if sink.send(Message::Text(frame.json)).await.is_err() {
+                        return;
                     }
                 }
-                if sink.flush().await.is_err() {
+                Next::StatesLost(lost) => {
+                    dropped += lost;
+                    let notice = serde_json::json!({ "type": "dropped", "count": lost, "total": dropped });
+                    if sink.send(Message::Text(notice.to_string().into())).await.is_err() {
+                        return;
+                    }
+                }
+                Next::EventsOverflowed(lost) => {
+                    app.metrics.frames_dropped(Endpoint::WebSocket, DropReason::SlowClient, lost);
+                    let close = CloseFrame { code: CLOSE_TOO_SLOW, reason: CLOSE_TOO_SLOW_REASON.into() };
+                    let _ = sink.send(Message::Close(Some(close))).await;
                     return;
                 }
-            }
+                Next::Closed => return,
+            },
             Some(reply) = replies.recv() => {
                 if sink.send(Message::Text(reply.into())).await.is_err() {
                     return;
