@@ -138,6 +138,26 @@ impl Rig {
     pub fn url(&self, path: &str) -> String {
         format!("{}{path}", self.station.base)
     }
+
+    /// A WebSocket to the API's `path` (`/ws`, `/robots/{id}/ws`) with the station token,
+    /// within [`crate::WAIT`].
+    pub async fn websocket(
+        &self,
+        path: &str,
+    ) -> tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>
+    {
+        use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+        let url = self.url(path).replace("http://", "ws://");
+        let mut request = url.as_str().into_client_request().unwrap();
+        request
+            .headers_mut()
+            .insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
+        tokio::time::timeout(crate::WAIT, tokio_tungstenite::connect_async(request))
+            .await
+            .unwrap()
+            .unwrap()
+            .0
+    }
 }
 
 /// `POST` with the token; returns status and JSON body.

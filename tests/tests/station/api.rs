@@ -194,14 +194,7 @@ async fn an_offline_robot_is_503_and_a_silent_one_504() {
 async fn a_websocket_client_follows_the_state_and_commands() {
     let rig = Rig::start("t-gs-ws", 1).await;
     let url = rig.url("/robots/r1/ws").replace("http://", "ws://");
-    let mut request = url.as_str().into_client_request().unwrap();
-    request
-        .headers_mut()
-        .insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
-    let (mut socket, _) = tokio::time::timeout(WAIT, tokio_tungstenite::connect_async(request))
-        .await
-        .unwrap()
-        .unwrap();
+    let mut socket = rig.websocket("/robots/r1/ws").await;
 
     let command = r#"{"type":"command","direction":"forward","speed":0.6}"#;
     socket.send(Message::Text(command.into())).await.unwrap();

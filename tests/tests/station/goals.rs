@@ -9,7 +9,6 @@ use robot_agent::sim_agent::sim_controller;
 use serde_json::Value;
 use sim_backend::SimConfig;
 use std::time::{Duration, Instant};
-use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use tokio_tungstenite::tungstenite::Message;
 use vibrobot_tests::station::{post, Rig, TOKEN};
 
@@ -99,15 +98,7 @@ async fn a_distance_goal_over_rest_shows_in_the_state_and_ends_with_an_event() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_duration_goal_over_the_websocket_is_acked_and_stops_the_robot() {
     let rig = Rig::start("t-goal-ws", 1).await;
-    let url = rig.url("/robots/r1/ws").replace("http://", "ws://");
-    let mut request = url.as_str().into_client_request().unwrap();
-    request
-        .headers_mut()
-        .insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
-    let (mut socket, _) = tokio::time::timeout(WAIT, tokio_tungstenite::connect_async(request))
-        .await
-        .unwrap()
-        .unwrap();
+    let mut socket = rig.websocket("/robots/r1/ws").await;
     let command =
         r#"{"type":"command","direction":"forward","speed":0.8,"until":{"duration_s":0.5}}"#;
     socket.send(Message::Text(command.into())).await.unwrap();
