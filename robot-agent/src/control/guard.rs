@@ -15,7 +15,7 @@
 use std::collections::VecDeque;
 
 /// How far under the slip's starting frequency the ceiling goes.
-const BACKOFF_HZ: f64 = 0.25;
+const BACKOFF_HZ: f64 = 0.1;
 /// How fast the ceiling drops while the ground still gives way.
 const RECOVER_HZ_PER_S: f64 = 1.0;
 /// Probing upwards starts at this rate after a slip and doubles every `DOUBLING_S`
@@ -24,6 +24,10 @@ const RECOVER_HZ_PER_S: f64 = 1.0;
 const PROBE_NEAR_HZ_PER_S: f64 = 0.12;
 const PROBE_FAR_HZ_PER_S: f64 = 1.5;
 const DOUBLING_S: f64 = 1.0;
+/// Once the ceiling is this far past where the last slip began and the ground still
+/// holds, the ground has changed: the probe doubles every `PAST_DOUBLING_S` instead.
+const PAST_BOUNDARY_HZ: f64 = 0.15;
+const PAST_DOUBLING_S: f64 = 0.25;
 /// A slip counts from this share of the limit: the probing crosses the boundary now
 /// and then, and the average must stay within the limit.
 const TRIGGER: f64 = 0.6;
@@ -48,6 +52,9 @@ pub struct BackslipGuard {
     ceiling_hz: Option<f64>,
     slipping: bool,
     since_slip_s: f64,
+    /// Where the last slip began, and how long the ceiling has been past it.
+    boundary_hz: Option<f64>,
+    past_boundary_s: f64,
     history: VecDeque<f64>,
 }
 
@@ -85,6 +92,8 @@ impl BackslipGuard {
                 .copied()
                 .unwrap_or(drive_hz)
                 .min(drive_hz);
+            self.boundary_hz = Some(began_at);
+            self.past_boundary_s = 0.0;
             let ceiling = (began_at - BACKOFF_HZ).max(floor_hz);
             self.ceiling_hz = Some(self.ceiling_hz.map_or(ceiling, |c| c.min(ceiling)));
             return GuardStep::Slipped {
@@ -106,8 +115,11 @@ impl BackslipGuard {
             self.slipping = false;
         }
         if let Some(c) = self.ceiling_hz {
-            let rate = (PROBE_NEAR_HZ_PER_S * (self.since_slip_s / DOUBLING_S).exp2())
-                .min(PROBE_FAR_HZ_PER_S);
+            if self.boundary_hz.is_some_and(|b| c > b + PAST_BOUNDARY_HZ) {
+                self.past_boundary_s += dt;
+            }
+            let doublings = self.since_slip_s / DOUBLING_S + self.past_boundary_s / PAST_DOUBLING_S;
+            let rate = (PROBE_NEAR_HZ_PER_S * doublings.exp2()).min(PROBE_FAR_HZ_PER_S);
             let raised = c + rate * dt;
             self.ceiling_hz = (raised < max_hz).then_some(raised);
         }
@@ -158,6 +170,34 @@ mod tests {
             guard.ceiling_hz(),
             None,
             "the probe passed the motor's limit"
+        );
+    }
+
+    #[test]
+    fn past_where_the_last_slip_began_the_ground_has_changed_and_the_probe_hurries() {
+        let mut guard = BackslipGuard::default();
+        let dt = 0.01;
+        for _ in 0..HISTORY {
+            guard.step(0.0, 0.0, 0.02, 12.0, LIMITS, dt);
+        }
+        guard.step(0.05, 0.05, 0.02, 12.0, LIMITS, dt);
+        // The ground holds from now on (better ground): the probe climbs slowly up to
+        // where the slip began, then quickly.
+        let mut seconds = 0.0;
+        while guard.ceiling_hz().unwrap() < 12.0 + PAST_BOUNDARY_HZ {
+            guard.step(0.0, 0.0, 0.02, 12.0, LIMITS, dt);
+            seconds += dt;
+        }
+        assert!(seconds > 1.0, "back to the old boundary in {seconds:.2} s");
+        let there = guard.ceiling_hz().unwrap();
+        for _ in 0..100 {
+            guard.step(0.0, 0.0, 0.02, 12.0, LIMITS, dt);
+        }
+        // Doubling only every second from there, it would rise 0.4 Hz in the next.
+        let risen = guard.ceiling_hz().unwrap() - there;
+        assert!(
+            risen > 1.0,
+            "rose {risen:.2} Hz in the second past the boundary"
         );
     }
 

@@ -9,8 +9,10 @@
 //!   speed maps linearly onto frequency, from `min_drive_hz` up to the knee frequency.
 //! - The effective resonance (held, rolling, loaded, heavier) is identified continuously
 //!   from the readings (see `identify`); it schedules the loop gain and is published.
-//! - The back-slip guard lowers the target phase while the idler sees the chassis slide
-//!   back more than `backslip_limit` of what the wheels roll.
+//! - The back-slip guard keeps a ceiling on the drive frequency while the idler sees the
+//!   chassis slide back more than `backslip_limit` of what the wheels roll (`guard`).
+//! - At speed 1.0 the phase target is a first guess that the extremum seeker moves
+//!   towards the fastest drive, the cheaper one where two are as fast (`seek`).
 //! - Reversing stops the rotor, waits for standstill, switches the clutches, restarts.
 //! - Set-points stay within the motor's speed limit, ramp at `ramp_hz_per_s`, and stop
 //!   rising while the motor lags or runs at its power limit.
@@ -21,6 +23,7 @@ mod goal;
 mod guard;
 mod identify;
 mod lockin;
+mod seek;
 mod slip;
 
 pub use config::ControllerConfig;
@@ -29,6 +32,7 @@ pub use goal::ActiveGoal;
 pub use guard::{BackslipGuard, GuardStep};
 pub use identify::{Identifier, Resonance};
 pub use lockin::LockIn;
+pub use seek::Seeker;
 pub use slip::SlipMonitor;
 
 use crate::backend::Backend;
@@ -65,6 +69,8 @@ const APPROACH_MARGIN_M: f64 = 0.015;
 /// by `APPROACH_RAISE_PER_S` until it moves again.
 const CREEP_MIN_M_S: f64 = 0.008;
 const APPROACH_RAISE_PER_S: f64 = 0.15;
+/// At full speed the seeker starts once the phase is this close to its target.
+const SEEK_ENGAGE_RAD: f64 = 0.1;
 /// Electrical power below this is "at rest" for metres per joule.
 const MIN_POWER_W: f64 = 0.05;
 
@@ -142,6 +148,7 @@ pub struct Controller {
     drive_hz: f64,
     clutch_request: ClutchMode,
     guard: BackslipGuard,
+    seeker: Seeker,
     learned_knee_hz: Option<f64>,
     limited: bool,
     hold: Option<Hold>,
@@ -207,6 +214,7 @@ impl Controller {
             drive_hz: 0.0,
             clutch_request: ClutchMode::Forward,
             guard: BackslipGuard::default(),
+            seeker: Seeker::default(),
             learned_knee_hz: None,
             limited: false,
             hold: None,
@@ -468,6 +476,7 @@ impl Controller {
         self.settling = Settling::default();
         self.learned_knee_hz = None;
         self.guard = BackslipGuard::default();
+        self.seeker = Seeker::default();
         self.drive_hz = 0.0;
     }
 
@@ -504,6 +513,13 @@ impl Controller {
         let electrical = (power + self.config.winding_resistance_ohm * current * current).max(0.0);
         ema(&mut m.electrical_power_w, electrical, 0.25);
         m.odometry_m += f64::from(s.idler_velocity_m_s) * dt;
+        self.seeker.sample(
+            s.t_ns as f64 * 1e-9,
+            f64::from(s.rotor_angle_rad),
+            goal::sign_of(self.direction) * f64::from(s.idler_velocity_m_s) * dt,
+            electrical,
+            dt,
+        );
         let direction = match s.clutch {
             ClutchMode::Reverse => -1.0,
             _ => 1.0,
@@ -629,6 +645,12 @@ impl Controller {
     /// The frequency loop and the mode.
     fn steer(&mut self, dt: f64) {
         self.limited = false;
+        let driving = self.hold.is_none()
+            && self.speed > 0.0
+            && self.measured.clutch == self.requested_clutch();
+        if !driving {
+            self.seeker.disengage();
+        }
         let mode = if let Some(hold) = &self.hold {
             self.drive_hz = 0.0;
             match hold {
@@ -697,9 +719,20 @@ impl Controller {
         let mut step = if scaled >= c.knee_speed {
             if settled {
                 let share = (scaled - c.knee_speed) / (1.0 - c.knee_speed);
-                let target = c.knee_phase_rad + share * (c.full_speed_phase_rad - c.knee_phase_rad);
+                let mut target =
+                    c.knee_phase_rad + share * (c.full_speed_phase_rad - c.knee_phase_rad);
                 let slope = self.phase_slope_rad_per_hz();
                 self.learn_knee(phase, slope);
+                if scaled >= 1.0 {
+                    // Full speed: as fast as the ground allows, found by trying.
+                    if (target - phase).abs() < SEEK_ENGAGE_RAD {
+                        self.seeker.engage(self.now_s);
+                    }
+                    self.seeker.take_step(slope);
+                    target += self.seeker.offset_rad();
+                } else {
+                    self.seeker.disengage();
+                }
                 (c.phase_gain_per_s * (target - phase) / slope * dt).clamp(-ramp, ramp)
             } else {
                 // No phase yet: spin up.
@@ -710,6 +743,9 @@ impl Controller {
                 c.min_drive_hz + scaled / c.knee_speed * (self.knee_hz() - c.min_drive_hz);
             (target_hz - self.drive_hz).clamp(-ramp, ramp)
         };
+        // The seeker's steps go straight into the drive, as fast as it ramps: the phase
+        // loop alone would take a second to get there.
+        step = self.seeker.feed_forward(step, ramp);
         if step > 0.0 {
             // The motor cannot follow (Sommerfeld) or runs at its power limit: hold.
             let lagging = self.drive_hz > self.measured.rotor_hz + 1.0;
@@ -728,6 +764,10 @@ impl Controller {
             next = next.min(ceiling.max(self.drive_hz - 4.0 * ramp));
         }
         self.drive_hz = next.clamp(c.min_drive_hz, c.max_speed_hz);
+        if self.limited || self.guard_binds() {
+            // Not the seeker's doing: what it measures now says nothing of its last step.
+            self.seeker.disturbed(self.now_s);
+        }
     }
 
     /// Whether the back-slip guard holds the drive below where it would go.
@@ -793,6 +833,7 @@ impl Controller {
                 100.0 * ratio
             );
             self.push_event(EventKind::BackSlip, Level::Warning, message);
+            self.seeker.disturbed(self.now_s);
         }
     }
 

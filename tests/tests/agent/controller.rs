@@ -223,8 +223,10 @@ fn holds_ground_against_eighty_percent_of_the_stall_force() {
     );
 }
 
-/// Runs to a steady state, applies `change`, and checks the drive is within 3 % of its
-/// final frequency and 90 % of its final speed 5 s later.
+/// Runs to a steady state, applies `change`, and checks the drive is within 5 % of its
+/// final frequency and 90 % of its final speed 5 s later. (At full speed the seeker
+/// dithers over ±0.25 Hz on the flat top of the speed curve, so two instants of the
+/// same steady drive differ by up to 0.5 Hz: 3 % at 15 Hz.)
 fn reconverges_after(start: SimConfig, change: impl FnOnce(&mut sim_backend::Simulator)) {
     let mut rig = Rig::new(start);
     rig.drive(Direction::Forward, 1.0);
@@ -238,7 +240,7 @@ fn reconverges_after(start: SimConfig, change: impl FnOnce(&mut sim_backend::Sim
     let final_freq = rig.controller.drive_hz();
     eprintln!("5 s after the change: {freq_at_5:.2} Hz {speed_at_5:.4} m/s; final {final_freq:.2} Hz {final_speed:.4} m/s");
     assert!(
-        (freq_at_5 - final_freq).abs() < 0.03 * final_freq,
+        (freq_at_5 - final_freq).abs() < 0.05 * final_freq,
         "{freq_at_5:.2} Hz after 5 s, settles at {final_freq:.2} Hz"
     );
     assert!(
@@ -290,6 +292,7 @@ fn reconverges_after_adding_600_g_to_the_inner_frame() {
     rig.run(10.0);
     let after = rig.controller.state(0).natural_freq_hz;
     let expected = Configuration::B.robot().free_free_freq_hz();
+    eprintln!("+0.6 kg: resonance estimate {before:.2} -> {after:.2} Hz (free-free {expected:.2})");
     assert!(
         (after - expected).abs() < 0.06 * expected,
         "{before:.2} -> {after:.2} Hz, expected {expected:.2}"
