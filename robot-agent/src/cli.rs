@@ -94,6 +94,11 @@ pub struct Cli {
     /// it, e.g. -0.5,2.0 [default: none]
     #[arg(long, value_name = "MIN_M,MAX_M", value_parser = parse_travel_limits, allow_hyphen_values = true)]
     pub travel_limits: Option<TravelLimits>,
+    /// Run the control threads under SCHED_FIFO at priority N (1–99), ahead of every
+    /// ordinary thread; needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of N, else the
+    /// agent warns and runs at the normal priority [default: off]
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=99))]
+    pub realtime_priority: Option<u8>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
     /// TOML file whose keys mirror these flags

@@ -174,6 +174,7 @@ impl Setup {
             telemetry_hz,
             failsafe_timeout: Duration::from_millis(failsafe_ms),
             metrics,
+            realtime_priority: cli.realtime_priority,
             ..AgentOptions::new(id)
         };
         let zenoh = cli.zenoh.to_config()?;
@@ -254,6 +255,7 @@ impl Setup {
             )
             .await?
         } else {
+            let realtime_priority = self.options.realtime_priority;
             let mut robots = vec![(self.controller, self.options)];
             robots.extend(self.others);
             let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(4));
@@ -261,7 +263,10 @@ impl Setup {
             link::run_robots(
                 session.clone(),
                 robots,
-                link::Pools::fleet(threads),
+                link::Pools {
+                    realtime_priority,
+                    ..link::Pools::fleet(threads)
+                },
                 cli_support::shutdown_signal(),
             )
             .await?

@@ -3,6 +3,7 @@
 //! heartbeat watchdog. Commands are applied by the control loop before their ack leaves.
 
 mod lateness;
+pub mod realtime;
 mod robot_loop;
 mod scheduler;
 mod station_clock;
@@ -38,6 +39,9 @@ pub struct AgentOptions {
     pub lateness_samples: usize,
     /// Where the control loop's numbers go for `--metrics-bind`; `None` keeps none.
     pub metrics: Option<Arc<crate::metrics::AgentMetrics>>,
+    /// `SCHED_FIFO` priority for the control thread (`--realtime-priority`); `None`: the
+    /// normal scheduler.
+    pub realtime_priority: Option<u8>,
 }
 
 impl AgentOptions {
@@ -50,6 +54,7 @@ impl AgentOptions {
             control_period: Duration::from_millis(10),
             lateness_samples: 0,
             metrics: None,
+            realtime_priority: None,
         }
     }
 }
@@ -124,14 +129,11 @@ pub async fn run(
     options: AgentOptions,
     shutdown: impl Future<Output = ()>,
 ) -> Result<LoopStats, LinkError> {
-    let thread = format!("control-{}", options.robot_id);
-    let stats = run_robots(
-        session,
-        vec![(controller, options)],
-        Pools::single(thread),
-        shutdown,
-    )
-    .await?;
+    let pools = Pools {
+        realtime_priority: options.realtime_priority,
+        ..Pools::single(format!("control-{}", options.robot_id))
+    };
+    let stats = run_robots(session, vec![(controller, options)], pools, shutdown).await?;
     Ok(stats)
 }
 
@@ -143,6 +145,8 @@ pub struct Pools {
     pub spin: Duration,
     /// Thread names: this, then `-{k}` when there are several.
     pub name: String,
+    /// `SCHED_FIFO` priority for the control threads (see `realtime`).
+    pub realtime_priority: Option<u8>,
 }
 
 impl Pools {
@@ -152,6 +156,7 @@ impl Pools {
             threads: 1,
             spin: Duration::from_micros(200),
             name,
+            realtime_priority: None,
         }
     }
 
@@ -162,6 +167,7 @@ impl Pools {
             threads: threads.max(1),
             spin: Duration::ZERO,
             name: "control-pool".to_owned(),
+            realtime_priority: None,
         }
     }
 }
@@ -316,9 +322,22 @@ pub async fn run_robots(
         } else {
             format!("{}-{k}", pools.name)
         };
+        let realtime_priority = pools.realtime_priority;
         let handle = std::thread::Builder::new()
             .name(name)
-            .spawn(move || scheduler.run())
+            .spawn(move || {
+                if let Some(priority) = realtime_priority {
+                    // The robot still runs without it, at the normal priority: say why.
+                    match realtime::enter(priority) {
+                        Ok(()) => info!(
+                            priority,
+                            "control thread at real-time priority (SCHED_FIFO)"
+                        ),
+                        Err(e) => warn!("{e}"),
+                    }
+                }
+                scheduler.run()
+            })
             .map_err(|e| LinkError::Zenoh(format!("cannot start a control thread: {e}")))?;
         handles.push(handle);
     }

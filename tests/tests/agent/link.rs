@@ -256,3 +256,62 @@ async fn a_command_from_a_station_id_out_of_the_character_set_is_rejected() {
     assert_eq!(agent.sim.lock().rotor_setpoint_hz(), 0.0);
     agent.shut_down().await;
 }
+
+/// The scheduling policy of this process's thread named `name` (`/proc`), if it runs.
+fn thread_policy(name: &str) -> Option<u32> {
+    for task in std::fs::read_dir("/proc/self/task").ok()?.flatten() {
+        let comm = std::fs::read_to_string(task.path().join("comm")).unwrap_or_default();
+        if comm.trim_end() != name {
+            continue;
+        }
+        let stat = std::fs::read_to_string(task.path().join("stat")).ok()?;
+        // Fields after the `(comm)`, which may hold spaces: the 3rd onwards; the policy
+        // is the 41st.
+        let (_, rest) = stat.rsplit_once(')')?;
+        return rest.split_whitespace().nth(41 - 3)?.parse().ok();
+    }
+    None
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_control_thread_runs_under_sched_fifo_when_asked_and_allowed() {
+    use robot_agent::link::{self, realtime, AgentOptions};
+    use robot_agent::sim_agent::sim_controller;
+    // Whether this machine lets the process (root, CAP_SYS_NICE, RLIMIT_RTPRIO) do it.
+    let allowed = std::thread::spawn(|| realtime::enter(10).is_ok())
+        .join()
+        .unwrap();
+    let (controller, _sim) = sim_controller(Default::default()).unwrap();
+    let session = vibrobot_tests::agent::session(None, None).await;
+    let options = AgentOptions {
+        namespace: "t-realtime".into(),
+        realtime_priority: Some(10),
+        ..AgentOptions::new("rt1")
+    };
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let agent = tokio::spawn(link::run(session.clone(), controller, options, async {
+        let _ = stopped.await;
+    }));
+    let started = Instant::now();
+    let policy = loop {
+        if let Some(policy) = thread_policy("control-rt1") {
+            break policy;
+        }
+        assert!(started.elapsed() < WAIT, "no control thread");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    const SCHED_OTHER: u32 = 0;
+    const SCHED_FIFO: u32 = 1;
+    // Allowed: FIFO; not allowed: the agent runs on at the normal priority.
+    let expected = if allowed { SCHED_FIFO } else { SCHED_OTHER };
+    // The thread sets its policy first thing; give it the moment it needs.
+    let mut policy = policy;
+    while policy != expected && started.elapsed() < WAIT {
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        policy = thread_policy("control-rt1").unwrap_or(policy);
+    }
+    assert_eq!(policy, expected, "allowed: {allowed}");
+    let _ = stop.send(());
+    timeout(WAIT, agent).await.unwrap().unwrap().unwrap();
+    session.close().await.unwrap();
+}
