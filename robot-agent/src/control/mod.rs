@@ -330,6 +330,7 @@ impl Controller {
 
     /// Stops the drive and forgets its goal.
     fn halt(&mut self) {
+        self.seeker.disengage();
         self.speed = 0.0;
         self.direction = Direction::None;
         self.goal = None;
@@ -645,12 +646,6 @@ impl Controller {
     /// The frequency loop and the mode.
     fn steer(&mut self, dt: f64) {
         self.limited = false;
-        let driving = self.hold.is_none()
-            && self.speed > 0.0
-            && self.measured.clutch == self.requested_clutch();
-        if !driving {
-            self.seeker.disengage();
-        }
         let mode = if let Some(hold) = &self.hold {
             self.drive_hz = 0.0;
             match hold {
@@ -689,6 +684,7 @@ impl Controller {
     /// Stop, wait for standstill, then switch the clutches; the backend engages them.
     fn switch_clutch(&mut self) {
         self.drive_hz = 0.0;
+        self.seeker.disengage();
         self.lockin.reset();
         self.identifier.clear();
         self.slip.reset();
