@@ -49,6 +49,11 @@ fn fleet_id(cli: &Cli, i: usize) -> String {
     format!("{}{i}", cli.fleet_prefix.as_deref().unwrap_or("r"))
 }
 
+/// Why a simulated fleet does not take `--realtime-priority`.
+const FLEET_NOT_REALTIME: &str = "a fleet's control pool under SCHED_FIFO starves the \
+     agent's own Zenoh link (measured at 1000 robots on 2 cores: 1.8 % of the states got \
+     through and every stop failed)";
+
 impl Setup {
     fn from_cli(mut cli: Cli) -> anyhow::Result<Setup> {
         // A fleet file: its first robot is set up as the agent's own, the rest as others.
@@ -66,6 +71,9 @@ impl Setup {
                 }
                 if cli.metrics_bind.is_some() {
                     bail!("--metrics-bind serves one robot's metrics: not with --fleet-file");
+                }
+                if cli.realtime_priority.is_some() {
+                    bail!("--realtime-priority is for one robot's control thread: {FLEET_NOT_REALTIME}");
                 }
                 let members = robot_agent::fleet_file::load(path, MAX_FLEET)?;
                 cli.id = members.first().map(|m| m.id.clone());
@@ -85,6 +93,11 @@ impl Setup {
             }
             if cli.metrics_bind.is_some() {
                 bail!("--metrics-bind serves one robot's metrics: not with --fleet");
+            }
+            if cli.realtime_priority.is_some() {
+                bail!(
+                    "--realtime-priority is for one robot's control thread: {FLEET_NOT_REALTIME}"
+                );
             }
         } else if cli.fleet_prefix.is_some() {
             bail!("--fleet-prefix names the robots of --fleet N; without --fleet use --id");
@@ -255,7 +268,6 @@ impl Setup {
             )
             .await?
         } else {
-            let realtime_priority = self.options.realtime_priority;
             let mut robots = vec![(self.controller, self.options)];
             robots.extend(self.others);
             let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(4));
@@ -263,10 +275,7 @@ impl Setup {
             link::run_robots(
                 session.clone(),
                 robots,
-                link::Pools {
-                    realtime_priority,
-                    ..link::Pools::fleet(threads)
-                },
+                link::Pools::fleet(threads),
                 cli_support::shutdown_signal(),
             )
             .await?

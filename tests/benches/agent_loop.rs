@@ -5,6 +5,10 @@
 //! Reports process CPU (target under 5 % of one core) and the control period's lateness
 //! p50/p99/max (target p99 under 200 µs); then runs the `robot-agent` program itself in
 //! its own process, driven the same way, for its CPU and memory (RSS) on a robot computer.
+//!
+//! `AGENT_BUSY=N` runs N busy processes (`yes`) beside the in-process loop, a robot
+//! computer with other work; `AGENT_REALTIME_PRIORITY=P` puts its control thread under
+//! `SCHED_FIFO` at P (`--realtime-priority`).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a failing setup is a bug in the bench
 
 use fleet_link::loopback::{free_loopback_endpoint, loopback_session};
@@ -33,12 +37,19 @@ fn main() {
         let agent_session = loopback_session(Some(&endpoint), None).await.unwrap();
         let station = loopback_session(None, Some(&endpoint)).await.unwrap();
         let (controller, _) = sim_controller(SimConfig::default()).unwrap();
+        let realtime_priority = std::env::var("AGENT_REALTIME_PRIORITY")
+            .ok()
+            .map(|p| p.parse::<u8>().expect("AGENT_REALTIME_PRIORITY is 1-99"));
+        let busy = Busy::start(
+            std::env::var("AGENT_BUSY").map_or(0, |n| n.parse().expect("AGENT_BUSY is a count")),
+        );
         let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
         let agent = tokio::spawn(link::run(
             agent_session,
             controller,
             AgentOptions {
                 lateness_samples: 1_000_000,
+                realtime_priority,
                 ..AgentOptions::new("bench")
             },
             async {
@@ -54,12 +65,16 @@ fn main() {
             .map(|(end, start)| end - start);
         let _ = stop.send(());
         let stats = agent.await.unwrap().unwrap();
+        let busy_processes = busy.stop();
         let mut lateness = stats.lateness_us.clone();
         // Skip the start-up second.
         let skip = lateness.len().min(100);
         lateness.drain(..skip);
         lateness.sort_unstable();
-        println!("robot-agent loop, one simulated robot in real time, {seconds:.0} s");
+        println!(
+            "robot-agent loop, one simulated robot in real time, {seconds:.0} s; \
+             {busy_processes} busy processes beside it; realtime priority {realtime_priority:?}"
+        );
         println!(
             "  control ticks             {:>10} ({:.1} Hz)",
             stats.ticks,
@@ -90,6 +105,42 @@ fn main() {
         station.close().await.unwrap();
         the_agent_program(seconds).await;
     });
+}
+
+/// Busy processes competing for the cores while the loop is measured.
+struct Busy(Vec<std::process::Child>);
+
+impl Busy {
+    fn start(n: usize) -> Busy {
+        Busy(
+            (0..n)
+                .map(|_| {
+                    std::process::Command::new("yes")
+                        .stdout(std::process::Stdio::null())
+                        .spawn()
+                        .unwrap()
+                })
+                .collect(),
+        )
+    }
+
+    /// Ends them; how many there were.
+    fn stop(mut self) -> usize {
+        let n = self.0.len();
+        self.0.drain(..).for_each(|mut child| {
+            let _ = child.kill();
+            let _ = child.wait();
+        });
+        n
+    }
+}
+
+impl Drop for Busy {
+    fn drop(&mut self) {
+        for child in &mut self.0 {
+            let _ = child.kill();
+        }
+    }
 }
 
 /// The `robot-agent` program itself, in its own process, driven at full speed: what it

@@ -18,8 +18,7 @@
 //! The single `robot-agent` program's CPU and memory are the `agent_loop` bench's.
 //!
 //! `FLEET_PARTS` (default `fleet,synthetic`), `FLEET_ROBOTS` (default 1000),
-//! `FLEET_SECONDS` (default 30), `FLEET_RATES` (default `5000,20000,50000`),
-//! `FLEET_REALTIME_PRIORITY` (the agent's `--realtime-priority`; default off).
+//! `FLEET_SECONDS` (default 30), `FLEET_RATES` (default `5000,20000,50000`).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a failing setup is a bug in the bench
 
 use futures_util::StreamExt;
@@ -246,14 +245,9 @@ async fn fleet() {
     let site = Site::start();
     let agent_log = site.dir.path().join("agent.log");
     let started = Instant::now();
-    // FLEET_REALTIME_PRIORITY=N: the agent's control threads under SCHED_FIFO.
-    let realtime: Vec<String> = std::env::var("FLEET_REALTIME_PRIORITY")
-        .map(|n| vec!["--realtime-priority".to_owned(), n])
-        .unwrap_or_default();
     let mut agent = Reaped(
         Command::new(release("robot-agent"))
             .args(["--backend", "sim", "--fleet", &robots.to_string()])
-            .args(&realtime)
             .args(site.client_args())
             .env("RUST_LOG", "info")
             .env("NO_COLOR", "1")

@@ -86,8 +86,34 @@ fn bad_input_is_one_line_and_exit_code_2() {
     let missing = dir.join("missing.toml");
     let unknown_key = dir.join("unknown-key.toml");
     std::fs::write(&unknown_key, "id = \"r1\"\n\nfrobnicate = 3\n").unwrap();
-    let cases: [(&[&str], &str); 16] = [
+    let cases: [(&[&str], &str); 19] = [
         (&["--backend", "serial", "--fleet", "3"], "--backend sim"),
+        (
+            &[
+                "--backend",
+                "sim",
+                "--fleet",
+                "3",
+                "--realtime-priority",
+                "10",
+            ],
+            "--realtime-priority",
+        ),
+        (
+            &[
+                "--backend",
+                "sim",
+                "--fleet-file",
+                "fleet.toml",
+                "--realtime-priority",
+                "10",
+            ],
+            "--realtime-priority",
+        ),
+        (
+            &["--id", "r1", "--backend", "sim", "--realtime-priority", "0"],
+            "--realtime-priority",
+        ),
         (&["--backend", "sim", "--fleet", "0"], "--fleet"),
         (
             &["--backend", "sim", "--fleet", "2", "--fleet-prefix", "a/"],
