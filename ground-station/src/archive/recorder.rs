@@ -1,5 +1,5 @@
 //! One mission file being written: a writer thread fed by a bounded batch queue, chunks
-//! of at most 256 KiB (zstd), a chunk closed and written out at least every 100 ms so
+//! of at most 4 MiB (zstd), a chunk closed and written out at least every 100 ms so
 //! that a crash (SIGKILL, power cut after the OS wrote it) loses at most about 0.1 s,
 //! and a full index on `finish`.
 
