@@ -96,6 +96,9 @@ async fn the_scraped_counters_read_exactly_what_happened() {
 
     let fleet = &rig.station.handle.fleet;
     let events = || fleet.events("r1").unwrap().len() as f64;
+    // The drives and the stop changed r1's mode. Those events need not have arrived
+    // with the command replies: on a loaded CI machine none had after the 500 ms.
+    wait_until("r1's mode events", WAIT, || events() >= 2.0).await;
     let (before, events_before) = (fleet.states_received("r1"), events());
     let (status, _, text) = scrape(&rig, Some(TOKEN)).await;
     let (after, events_after) = (fleet.states_received("r1"), events());
@@ -123,10 +126,9 @@ async fn the_scraped_counters_read_exactly_what_happened() {
         (before as f64..=after as f64).contains(&r1_states),
         "{before} <= {r1_states} <= {after}"
     );
-    // The drives and the stop changed r1's mode: events.
     let r1_events = value(r#"vibrobot_robot_events_received_total{robot="r1"}"#);
     assert!(
-        events_before >= 2.0 && (events_before..=events_after).contains(&r1_events),
+        (events_before..=events_after).contains(&r1_events),
         "{events_before} <= {r1_events} <= {events_after}"
     );
     let age = value(r#"vibrobot_robot_state_age_seconds{robot="r1"}"#);
