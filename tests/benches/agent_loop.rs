@@ -16,6 +16,7 @@ use proto::{keys, Command, CommandKind, Direction, Heartbeat};
 use robot_agent::link::{self, AgentOptions};
 use robot_agent::sim_agent::sim_controller;
 use sim_backend::SimConfig;
+use std::io::{Read, Seek};
 use std::time::{Duration, Instant};
 use vibrobot_tests::stats::{cpu_s, memory_mib, percentile};
 
@@ -147,6 +148,8 @@ impl Drop for Busy {
 /// costs on a robot computer.
 async fn the_agent_program(seconds: f64) {
     let endpoint = free_loopback_endpoint().unwrap();
+    // Its log, for the tick lateness it reports when it stops.
+    let mut log = tempfile::tempfile().unwrap();
     let mut agent = std::process::Command::new(vibrobot_tests::bins::path("robot-agent"))
         .args([
             "--id",
@@ -157,7 +160,7 @@ async fn the_agent_program(seconds: f64) {
             &endpoint,
         ])
         .arg("--no-multicast-scouting")
-        .stderr(std::process::Stdio::null())
+        .stderr(log.try_clone().unwrap())
         .spawn()
         .unwrap();
     let pid = agent.id().to_string();
@@ -180,6 +183,16 @@ async fn the_agent_program(seconds: f64) {
     match rss.zip(peak) {
         Some((rss, peak)) => println!("  RSS {rss:.1} MiB, peak {peak:.1} MiB"),
         None => println!("  RSS unavailable (no /proc)"),
+    }
+    let mut text = String::new();
+    log.seek(std::io::SeekFrom::Start(0)).unwrap();
+    log.read_to_string(&mut text).unwrap();
+    match text
+        .lines()
+        .find(|l| l.contains("control ticks since start"))
+    {
+        Some(line) => println!("  its own report: {}", line.trim()),
+        None => println!("  it did not report its ticks; its log:\n{text}"),
     }
 }
 

@@ -7,6 +7,7 @@ pub mod realtime;
 mod robot_loop;
 mod scheduler;
 mod station_clock;
+mod timer_slack;
 mod watchdog;
 
 pub use lateness::LatenessHistogram;
@@ -141,8 +142,6 @@ pub async fn run(
 #[derive(Debug, Clone)]
 pub struct Pools {
     pub threads: usize,
-    /// See `Scheduler::spin`.
-    pub spin: Duration,
     /// Thread names: this, then `-{k}` when there are several.
     pub name: String,
     /// `SCHED_FIFO` priority for the control threads (see `realtime`).
@@ -150,22 +149,19 @@ pub struct Pools {
 }
 
 impl Pools {
-    /// One robot on one precise thread (what the `robot-agent` program runs).
+    /// One robot on its own thread (what the `robot-agent` program runs).
     pub fn single(name: String) -> Pools {
         Pools {
             threads: 1,
-            spin: Duration::from_micros(200),
             name,
             realtime_priority: None,
         }
     }
 
-    /// A fleet: `threads` threads that sleep between deadlines (a spinning pool would
-    /// burn its cores whatever the fleet's size).
+    /// A fleet: `threads` threads, each stepping its share of the robots.
     pub fn fleet(threads: usize) -> Pools {
         Pools {
             threads: threads.max(1),
-            spin: Duration::ZERO,
             name: "control-pool".to_owned(),
             realtime_priority: None,
         }
@@ -314,7 +310,6 @@ pub async fn run_robots(
             period,
             start,
             stop: stop.clone(),
-            spin: pools.spin,
             lateness_samples,
         };
         let name = if threads == 1 {
@@ -326,6 +321,9 @@ pub async fn run_robots(
         let handle = std::thread::Builder::new()
             .name(name)
             .spawn(move || {
+                if !timer_slack::tighten() {
+                    debug!("the control thread keeps the kernel's default timer slack");
+                }
                 if let Some(priority) = realtime_priority {
                     // The robot still runs without it, at the normal priority: say why.
                     match realtime::enter(priority) {

@@ -20,9 +20,6 @@ pub(super) struct Scheduler {
     pub(super) period: Duration,
     pub(super) start: Instant,
     pub(super) stop: Arc<AtomicBool>,
-    /// Spin this long before a deadline instead of sleeping (a sleep wakes 50–150 µs
-    /// late): worth a core for one robot's precision, not for a pool's.
-    pub(super) spin: Duration,
     pub(super) lateness_samples: usize,
 }
 
@@ -74,27 +71,24 @@ impl Scheduler {
         }
     }
 
-    /// Waits for `deadline`, answering commands as they arrive (an operator should not
-    /// wait for the period); sleeps until `spin` before it, then spins.
+    /// Sleeps until `deadline`, answering commands as they arrive (an operator should
+    /// not wait for the period). It does not spin: with the thread's timer slack at
+    /// 1 µs (`timer_slack.rs`) a sleep wakes ~0.1 ms late on the machines measured, and
+    /// spinning through the last 0.2 ms had been over half of a single agent's CPU.
     fn wait_until(&mut self, deadline: Instant) {
         loop {
             let now = Instant::now();
-            if deadline <= now + self.spin {
-                break;
+            if deadline <= now {
+                return;
             }
-            match self.commands.recv_timeout(deadline - now - self.spin) {
+            match self.commands.recv_timeout(deadline - now) {
                 Ok((to, request)) => self.answer(to, request),
-                Err(RecvTimeoutError::Timeout) => break,
+                Err(RecvTimeoutError::Timeout) => return,
                 Err(RecvTimeoutError::Disconnected) => {
-                    std::thread::sleep(
-                        deadline.saturating_duration_since(Instant::now() + self.spin),
-                    );
-                    break;
+                    std::thread::sleep(deadline.saturating_duration_since(Instant::now()));
+                    return;
                 }
             }
-        }
-        while Instant::now() < deadline {
-            std::hint::spin_loop();
         }
     }
 }

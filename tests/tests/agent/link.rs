@@ -257,20 +257,65 @@ async fn a_command_from_a_station_id_out_of_the_character_set_is_rejected() {
     agent.shut_down().await;
 }
 
-/// The scheduling policy of this process's thread named `name` (`/proc`), if it runs.
-fn thread_policy(name: &str) -> Option<u32> {
+/// `file` of this process's thread named `name` (`/proc/<tid>/`: `task/<tid>/` lacks
+/// some, `timerslack_ns` among them), if it runs.
+fn thread_file(name: &str, file: &str) -> Option<String> {
     for task in std::fs::read_dir("/proc/self/task").ok()?.flatten() {
         let comm = std::fs::read_to_string(task.path().join("comm")).unwrap_or_default();
-        if comm.trim_end() != name {
-            continue;
+        if comm.trim_end() == name {
+            let tid = task.file_name();
+            return std::fs::read_to_string(std::path::Path::new("/proc").join(tid).join(file))
+                .ok();
         }
-        let stat = std::fs::read_to_string(task.path().join("stat")).ok()?;
-        // Fields after the `(comm)`, which may hold spaces: the 3rd onwards; the policy
-        // is the 41st.
-        let (_, rest) = stat.rsplit_once(')')?;
-        return rest.split_whitespace().nth(41 - 3)?.parse().ok();
     }
     None
+}
+
+/// The scheduling policy of this process's thread named `name`, if it runs.
+fn thread_policy(name: &str) -> Option<u32> {
+    let stat = thread_file(name, "stat")?;
+    // Fields after the `(comm)`, which may hold spaces: the 3rd onwards; the policy is
+    // the 41st.
+    let (_, rest) = stat.rsplit_once(')')?;
+    rest.split_whitespace().nth(41 - 3)?.parse().ok()
+}
+
+/// The control thread sleeps to each deadline rather than spinning to it; with the
+/// kernel's default 50 µs timer slack those sleeps would wake late.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_control_thread_sleeps_with_a_one_microsecond_timer_slack() {
+    use robot_agent::link::{self, AgentOptions};
+    use robot_agent::sim_agent::sim_controller;
+    let (controller, _sim) = sim_controller(Default::default()).unwrap();
+    let session = vibrobot_tests::agent::session(None, None).await;
+    let options = AgentOptions {
+        namespace: "t-timer-slack".into(),
+        ..AgentOptions::new("slack1")
+    };
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let agent = tokio::spawn(link::run(session.clone(), controller, options, async {
+        let _ = stopped.await;
+    }));
+    let slack_ns = |text: String| text.trim().parse::<u64>().ok();
+    let started = Instant::now();
+    // The thread sets it first thing; give it the moment it needs.
+    let slack = loop {
+        let slack = thread_file("control-slack1", "timerslack_ns").and_then(slack_ns);
+        if slack == Some(1_000) || started.elapsed() > WAIT {
+            break slack;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    assert_eq!(slack, Some(1_000), "the control thread's timer slack in ns");
+    let own = std::fs::read_to_string("/proc/self/timerslack_ns").unwrap();
+    assert_ne!(
+        slack_ns(own),
+        Some(1_000),
+        "only the control thread's changes"
+    );
+    let _ = stop.send(());
+    timeout(WAIT, agent).await.unwrap().unwrap().unwrap();
+    session.close().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
