@@ -15,7 +15,7 @@ use axum::extract::{ConnectInfo, Path, Query, State};
 use axum::http::request::Parts;
 use axum::http::HeaderMap;
 use axum::response::Response;
-use futures_util::{SinkExt, StreamExt};
+use futures_util::{FutureExt, SinkExt, StreamExt};
 use proto::CommandKind;
 use std::collections::HashMap;
 use std::net::SocketAddr;
@@ -190,7 +190,29 @@ pub(crate) const STOPS_IN_FLIGHT: usize = 64;
 fn answer_protocol(upgrade: WebSocketUpgrade, headers: &HeaderMap) -> WebSocketUpgrade {
     let mut known = vec![super::auth::WS_PROTOCOL.to_owned()];
     known.extend(super::auth::offered_token_protocol(headers).map(str::to_owned));
-    upgrade.protocols(known)
+    sized(upgrade).protocols(known)
+}
+
+/// Frames written at most per flush: a busy feed goes out in large writes, and the loop
+/// still looks at the client's commands between batches.
+const WRITE_BATCH: usize = 64;
+
+/// Largest text or binary message a client may send on `/ws` or to Foxglove: commands,
+/// stops and subscriptions are small. A larger one ends the socket instead of being
+/// buffered (tungstenite's own default is 64 MiB).
+const MAX_CLIENT_MESSAGE: usize = 64 * 1024;
+
+/// Each socket's read buffer. tungstenite zero-fills the free part of it before every
+/// read attempt, and a serve loop polls for a read between its batches: at tungstenite's
+/// default 128 KiB that zeroing was 5.5 % of the station's CPU at 50,000 states/s.
+const READ_BUFFER: usize = 4 * 1024;
+
+/// The limits and buffers every WebSocket of the station (`/ws`, Foxglove) has.
+pub(crate) fn sized(upgrade: WebSocketUpgrade) -> WebSocketUpgrade {
+    upgrade
+        .read_buffer_size(READ_BUFFER)
+        .max_message_size(MAX_CLIENT_MESSAGE)
+        .max_frame_size(MAX_CLIENT_MESSAGE)
 }
 
 /// Close code of a client whose event lane overflowed (RFC 6455: try again later).
@@ -227,27 +249,42 @@ async fn serve(
                     return;
                 }
             }
-            next = feed.next() => match next {
-                Next::Frame(frame) => {
-                    if sink.send(Message::Text(frame.json)).await.is_err() {
+            next = feed.next() => {
+                // What is ready now goes out in one write, not a write (a send syscall)
+                // per frame: per-frame writes were a third of the station's CPU at
+                // 50,000 states/s with one viewer.
+                let mut next = Some(next);
+                let mut batched = 0;
+                while let Some(item) = next.take() {
+                    let message = match item {
+                        Next::Frame(frame) => Message::Text(frame.json),
+                        Next::StatesLost(lost) => {
+                            dropped += lost;
+                            let notice = serde_json::json!({ "type": "dropped", "count": lost, "total": dropped });
+                            Message::Text(notice.to_string().into())
+                        }
+                        Next::EventsOverflowed(lost) => {
+                            app.metrics.frames_dropped(Endpoint::WebSocket, DropReason::SlowClient, lost);
+                            let close = CloseFrame { code: CLOSE_TOO_SLOW, reason: CLOSE_TOO_SLOW_REASON.into() };
+                            let _ = sink.send(Message::Close(Some(close))).await;
+                            return;
+                        }
+                        Next::Closed => return,
+                    };
+                    if sink.feed(message).await.is_err() {
                         return;
                     }
-                }
-                Next::StatesLost(lost) => {
-                    dropped += lost;
-                    let notice = serde_json::json!({ "type": "dropped", "count": lost, "total": dropped });
-                    if sink.send(Message::Text(notice.to_string().into())).await.is_err() {
-                        return;
+                    batched += 1;
+                    if batched < WRITE_BATCH {
+                        // Cancel-safe (`ClientFeed::next`): nothing is lost when it is
+                        // not ready.
+                        next = feed.next().now_or_never();
                     }
                 }
-                Next::EventsOverflowed(lost) => {
-                    app.metrics.frames_dropped(Endpoint::WebSocket, DropReason::SlowClient, lost);
-                    let close = CloseFrame { code: CLOSE_TOO_SLOW, reason: CLOSE_TOO_SLOW_REASON.into() };
-                    let _ = sink.send(Message::Close(Some(close))).await;
+                if sink.flush().await.is_err() {
                     return;
                 }
-                Next::Closed => return,
-            },
+            }
             Some(reply) = replies.recv() => {
                 if sink.send(Message::Text(reply.into())).await.is_err() {
                     return;

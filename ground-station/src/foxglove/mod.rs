@@ -106,8 +106,7 @@ pub(crate) async fn upgrade(
             ),
         ));
     };
-    Ok(upgrade
+    Ok(crate::api::ws::sized(upgrade)
         .protocols([protocol])
-        .max_message_size(session::MAX_CLIENT_MESSAGE)
         .on_upgrade(move |socket| session::serve(app, socket, hz, peer)))
 }

@@ -24,8 +24,6 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
 
-/// Largest text or binary message a client may send (commands and Twists are tiny).
-pub const MAX_CLIENT_MESSAGE: usize = 64 * 1024;
 /// Subscriptions and client channels one client may hold.
 const MAX_SUBSCRIPTIONS: usize = 4 * crate::fleet::MAX_ROBOTS;
 const MAX_CLIENT_CHANNELS: usize = 64;

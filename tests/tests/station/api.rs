@@ -294,10 +294,13 @@ async fn a_slow_websocket_client_loses_frames_and_is_told_while_a_fast_one_gets_
     };
     let mut fast = connect().await;
     // The slow client's socket buffers little, so that it falls behind for sure (with
-    // the kernel's default buffers a loaded machine could absorb the whole burst).
+    // the kernel's default buffers, autotuned to 32 MiB, a loaded machine could absorb
+    // the whole burst). Not below loopback's 64 KiB segment, though: a receive window
+    // smaller than one segment makes TCP trickle a few frames a second into it (zero
+    // window probes), and the station's batched writes then took minutes to drain.
     let mut slow = {
         let socket = tokio::net::TcpSocket::new_v4().unwrap();
-        socket.set_recv_buffer_size(4096).unwrap();
+        socket.set_recv_buffer_size(256 * 1024).unwrap();
         let stream = socket.connect(rig.station.handle.local_addr).await.unwrap();
         let mut request = url.as_str().into_client_request().unwrap();
         request
@@ -359,9 +362,13 @@ async fn a_slow_websocket_client_loses_frames_and_is_told_while_a_fast_one_gets_
     }
     // An event after the burst: events have their own lane, so the slow client that
     // lost states still gets it.
+    // Published as robots publish events (`robot-agent`'s link): blocking rather than
+    // dropped when Zenoh's queue is full, which right after a burst it may be.
     let events = rig
         .hub
         .declare_publisher(proto::keys::robot_events(&rig.ns, "burst"))
+        .priority(zenoh::qos::Priority::InteractiveLow)
+        .congestion_control(zenoh::qos::CongestionControl::Block)
         .await
         .unwrap();
     let event = proto::Event {
@@ -373,6 +380,21 @@ async fn a_slow_websocket_client_loses_frames_and_is_told_while_a_fast_one_gets_
     };
     events.put(proto::encode(&event).unwrap()).await.unwrap();
     let fast_count = fast_reader.await.unwrap();
+    vibrobot_tests::station::wait_until("the station has the event", WAIT, || {
+        rig.station
+            .handle
+            .fleet
+            .events("burst")
+            .is_some_and(|e| !e.is_empty())
+    })
+    .await;
+    // What reached the station: Zenoh may drop some of a burst on a loaded machine
+    // before the station sees it, which says nothing of the station's clients.
+    let received = rig.station.handle.fleet.states_received("burst");
+    assert!(
+        received >= burst / 2,
+        "the station took in only {received} of the {burst} states"
+    );
     // Now the slow client reads what it was left with: a notice of the loss.
     let mut dropped = 0u64;
     let mut slow_states = 0u64;
@@ -392,20 +414,27 @@ async fn a_slow_websocket_client_loses_frames_and_is_told_while_a_fast_one_gets_
             Some("event") if frame["robot_id"] == "burst" => slow_events += 1,
             _ => {}
         }
-        if slow_events > 0 && dropped > 0 && slow_states + dropped >= burst * 9 / 10 {
+        if slow_events > 0 && dropped > 0 && slow_states + dropped >= received * 9 / 10 {
             break;
         }
     }
-    assert_eq!(slow_events, 1, "the slow client lost the event");
-    eprintln!("fast client {fast_count}/{burst} states; slow client {slow_states}, told {dropped} dropped");
+    assert_eq!(
+        slow_events, 1,
+        "the slow client lost the event (it read {slow_states} burst states, was told of \
+         {dropped} dropped)"
+    );
+    eprintln!(
+        "station took in {received}/{burst} states; fast client {fast_count}; \
+         slow client {slow_states}, told {dropped} dropped"
+    );
     assert!(
-        fast_count >= burst * 99 / 100,
-        "fast client got {fast_count} of {burst}"
+        fast_count >= received * 99 / 100,
+        "fast client got {fast_count} of the {received} the station took in"
     );
     assert!(dropped > 0, "the slow client was not told of its losses");
     assert!(
-        slow_states + dropped >= burst * 9 / 10,
-        "{slow_states} + {dropped}"
+        slow_states + dropped >= received * 9 / 10,
+        "{slow_states} + {dropped} of {received}"
     );
 }
 

@@ -401,3 +401,59 @@ async fn the_missions_route_never_follows_a_link_out_of_the_archive() {
         "{missions}"
     );
 }
+
+/// A client message over 64 KiB ends that socket instead of being buffered (tungstenite
+/// alone would take 64 MiB); the station and other sockets carry on.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_websocket_message_over_64_kib_ends_that_socket_and_no_other() {
+    let rig = Rig::start("t-hard-wsbig", 1).await;
+    let mut big = rig.websocket("/ws").await;
+    let mut other = rig.websocket("/ws").await;
+    let padding = "x".repeat(65 * 1024);
+    let huge = format!(r#"{{"type":"stop","robot_id":"r1","padding":"{padding}"}}"#);
+    // Sending may itself fail once the station has closed: only the outcome counts.
+    let _ = big.send(Message::Text(huge.into())).await;
+    let ended = tokio::time::timeout(WAIT, async {
+        loop {
+            match big.next().await {
+                Some(Ok(Message::Close(_))) | Some(Err(_)) | None => break,
+                Some(Ok(_)) => {}
+            }
+        }
+    })
+    .await;
+    assert!(ended.is_ok(), "the socket that sent 65 KiB is still open");
+    // The other socket still gets frames and may still command.
+    let stop = r#"{"type":"stop","robot_id":"r1"}"#;
+    other.send(Message::Text(stop.into())).await.unwrap();
+    let acked = tokio::time::timeout(WAIT, async {
+        loop {
+            if let Some(Ok(Message::Text(text))) = other.next().await {
+                let frame: Value = serde_json::from_str(text.as_str()).unwrap();
+                if frame["type"] == "ack" {
+                    break frame;
+                }
+            }
+        }
+    })
+    .await
+    .expect("the other socket got no ack");
+    assert_eq!(acked["result"], "accepted", "{acked}");
+    // A message just under the limit is answered as usual.
+    let padding = "x".repeat(60 * 1024);
+    let near = format!(r#"{{"type":"stop","robot_id":"r1","padding":"{padding}"}}"#);
+    other.send(Message::Text(near.into())).await.unwrap();
+    let answered = tokio::time::timeout(WAIT, async {
+        loop {
+            if let Some(Ok(Message::Text(text))) = other.next().await {
+                let frame: Value = serde_json::from_str(text.as_str()).unwrap();
+                if frame["type"] == "ack" || frame["type"] == "error" {
+                    break frame;
+                }
+            }
+        }
+    })
+    .await
+    .expect("a 60 KiB message got no answer");
+    assert_eq!(answered["type"], "ack", "{answered}");
+}
