@@ -17,6 +17,8 @@ use robot_agent::link::{self, AgentOptions};
 use robot_agent::sim_agent::sim_controller;
 use sim_backend::SimConfig;
 use std::io::{Read, Seek};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use vibrobot_tests::stats::{cpu_s, memory_mib, percentile};
 
@@ -165,10 +167,22 @@ async fn the_agent_program(seconds: f64) {
         .unwrap();
     let pid = agent.id().to_string();
     let station = loopback_session(None, Some(&endpoint)).await.unwrap();
+    // A station takes the states, as one would: without a subscriber Zenoh drops them
+    // at the publisher and the agent never sends them.
+    let states = Arc::new(AtomicU64::new(0));
+    let counted = states.clone();
+    let _subscriber = station
+        .declare_subscriber(keys::robot_state(keys::DEFAULT_NAMESPACE, "footprint"))
+        .callback(move |_| {
+            counted.fetch_add(1, Ordering::Relaxed);
+        })
+        .await
+        .unwrap();
     let beats = command_full_speed(&station, "footprint").await;
-    let cpu_start = cpu_s(&pid);
+    let (cpu_start, states_start) = (cpu_s(&pid), states.load(Ordering::Relaxed));
     let wall = beat_for(&beats, seconds).await;
     let cpu = cpu_s(&pid).zip(cpu_start).map(|(end, start)| end - start);
+    let states_taken = states.load(Ordering::Relaxed) - states_start;
     let (rss, peak) = (memory_mib(&pid, "VmRSS:"), memory_mib(&pid, "VmHWM:"));
     let _ = std::process::Command::new("kill")
         .args(["-TERM", &pid])
@@ -176,6 +190,10 @@ async fn the_agent_program(seconds: f64) {
     let _ = agent.wait();
     station.close().await.unwrap();
     println!("robot-agent program (sim backend, driving, 50 Hz telemetry), {seconds:.0} s");
+    println!(
+        "  states taken by the station {states_taken} ({:.1} Hz)",
+        states_taken as f64 / wall
+    );
     match cpu {
         Some(cpu) => println!("  CPU {:.2} % of one core", 100.0 * cpu / wall),
         None => println!("  CPU unavailable (no /proc)"),
