@@ -138,10 +138,19 @@ pub async fn run(
     Ok(stats)
 }
 
+/// A fleet's `Pools::gather`: 5 % of the default 10 ms period (and never more than 5 %
+/// of the period: the scheduler caps it).
+pub const FLEET_GATHER: Duration = Duration::from_micros(500);
+
 /// How the robots of one process are spread over control threads.
 #[derive(Debug, Clone)]
 pub struct Pools {
     pub threads: usize,
+    /// Robots due within this of each other are stepped in one wake-up, up to this
+    /// early. A fleet's thousand robots are staggered over the period, one due every
+    /// 20 µs on each thread: woken for each, a thread spent as long going to sleep and
+    /// waking as stepping. Zero for a single robot.
+    pub gather: Duration,
     /// Thread names: this, then `-{k}` when there are several.
     pub name: String,
     /// `SCHED_FIFO` priority for the control threads (see `realtime`).
@@ -153,6 +162,7 @@ impl Pools {
     pub fn single(name: String) -> Pools {
         Pools {
             threads: 1,
+            gather: Duration::ZERO,
             name,
             realtime_priority: None,
         }
@@ -162,6 +172,7 @@ impl Pools {
     pub fn fleet(threads: usize) -> Pools {
         Pools {
             threads: threads.max(1),
+            gather: FLEET_GATHER,
             name: "control-pool".to_owned(),
             realtime_priority: None,
         }
@@ -310,6 +321,7 @@ pub async fn run_robots(
             period,
             start,
             stop: stop.clone(),
+            gather: pools.gather,
             lateness_samples,
         };
         let name = if threads == 1 {

@@ -20,6 +20,9 @@ pub(super) struct Scheduler {
     pub(super) period: Duration,
     pub(super) start: Instant,
     pub(super) stop: Arc<AtomicBool>,
+    /// Robots due within this of the one a wake-up is for are stepped in the same
+    /// wake-up, up to this early (see `Pools::gather`).
+    pub(super) gather: Duration,
     pub(super) lateness_samples: usize,
 }
 
@@ -29,12 +32,15 @@ impl Scheduler {
         let mut due: BinaryHeap<Reverse<(Instant, usize)>> = (0..self.robots.len())
             .map(|i| Reverse((self.start + self.period + self.period * i as u32 / n, i)))
             .collect();
+        // Never more than 5 % of the period early, whatever the period.
+        let gather = self.gather.min(self.period / 20);
         let mut stats = LoopStats::default();
         while !self.stop.load(Ordering::SeqCst) {
             let Some(Reverse((deadline, robot))) = due.pop() else {
                 break;
             };
-            self.wait_until(deadline);
+            self.wait_until(deadline.checked_sub(gather).unwrap_or(deadline));
+            // Zero for a robot stepped early: only late ticks count as lateness.
             let lateness = deadline.elapsed();
             if stats.lateness_us.len() < self.lateness_samples {
                 stats

@@ -360,3 +360,47 @@ async fn the_control_thread_runs_under_sched_fifo_when_asked_and_allowed() {
     timeout(WAIT, agent).await.unwrap().unwrap().unwrap();
     session.close().await.unwrap();
 }
+
+/// A fleet's pool steps the robots due close together in one wake-up, early by up to
+/// `FLEET_GATHER`: still once a period each, never more.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_fleet_pool_steps_each_robot_once_a_period() {
+    use robot_agent::link::{self, AgentOptions, Pools};
+    use robot_agent::sim_agent::sim_controller;
+    const ROBOTS: u64 = 40;
+    let session = vibrobot_tests::agent::session(None, None).await;
+    let robots = (1..=ROBOTS)
+        .map(|i| {
+            let (controller, _sim) = sim_controller(Default::default()).unwrap();
+            let options = AgentOptions {
+                namespace: "t-pool-period".into(),
+                ..AgentOptions::new(format!("p{i}"))
+            };
+            (controller, options)
+        })
+        .collect();
+    let period = AgentOptions::new("x").control_period;
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let started = Instant::now();
+    let fleet = tokio::spawn(link::run_robots(
+        session.clone(),
+        robots,
+        Pools::fleet(2),
+        async {
+            let _ = stopped.await;
+        },
+    ));
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let _ = stop.send(());
+    let stats = timeout(WAIT, fleet).await.unwrap().unwrap().unwrap();
+    let periods = started.elapsed().as_secs_f64() / period.as_secs_f64();
+    let most = ROBOTS * (periods.ceil() as u64 + 1);
+    assert!(
+        stats.ticks <= most,
+        "{} ticks for {ROBOTS} robots in {periods:.0} periods (at most {most})",
+        stats.ticks
+    );
+    // A loaded machine may skip periods; none stepping at all would be a broken pool.
+    assert!(stats.ticks >= ROBOTS * 10, "{} ticks", stats.ticks);
+    session.close().await.unwrap();
+}
