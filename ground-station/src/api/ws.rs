@@ -22,6 +22,7 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::mpsc;
+use tokio_util::task::AbortOnDropHandle;
 
 /// A feed's query: `?hz=N` (at most N states per robot and second for this client,
 /// latest wins) and, on `/ws`, `?robots=r1,r7` (only those robots).
@@ -193,6 +194,11 @@ fn answer_protocol(upgrade: WebSocketUpgrade, headers: &HeaderMap) -> WebSocketU
     sized(upgrade).protocols(known)
 }
 
+/// Acks and error frames waiting for the writer: room for a burst of refusals (the
+/// rate limit answers each command it refuses), bounded for a client that sends and
+/// never reads.
+const REPLIES_WAITING: usize = 1024;
+
 /// Frames written at most per flush: a busy feed goes out in large writes, and the loop
 /// still looks at the client's commands between batches.
 const WRITE_BATCH: usize = 64;
@@ -227,7 +233,7 @@ async fn serve(
     query: FeedQuery,
     peer: Peer,
 ) {
-    let (mut sink, mut stream) = socket.split();
+    let (mut sink, stream) = socket.split();
     let _counted = app.metrics.client(Endpoint::WebSocket);
     let mut feed = ClientFeed::new(
         &app.fleet,
@@ -236,9 +242,17 @@ async fn serve(
         app.metrics.clone(),
         Endpoint::WebSocket,
     );
-    let (replies_tx, mut replies) = mpsc::channel::<String>(COMMANDS_IN_FLIGHT);
-    let in_flight = Arc::new(tokio::sync::Semaphore::new(COMMANDS_IN_FLIGHT));
-    let stops_in_flight = Arc::new(tokio::sync::Semaphore::new(STOPS_IN_FLIGHT));
+    let (replies_tx, mut replies) = mpsc::channel::<String>(REPLIES_WAITING);
+    // The client's messages are read on a task of their own: a client that stops
+    // reading fills its socket, the writes below wait for it, and its stop must still
+    // be read. Dropping the handle (the session ends) ends the reader.
+    let mut reader = AbortOnDropHandle::new(tokio::spawn(read_client(
+        app.clone(),
+        stream,
+        only,
+        peer,
+        replies_tx,
+    )));
     let mut dropped: u64 = 0;
     let mut ping = tokio::time::interval(PING_EVERY);
     ping.tick().await;
@@ -290,45 +304,63 @@ async fn serve(
                     return;
                 }
             }
-            message = stream.next() => match message {
-                Some(Ok(Message::Text(text))) => {
-                    // Parsed, checked and rate-limited here; only the wait for the ack
-                    // runs apart, so the feed is not held up. A socket may have only so
-                    // many commands waiting (stops have their own, larger allowance).
-                    let checked = check_client_message(&app, only.as_deref(), text.as_str(), &peer);
-                    let permit = checked.and_then(|(robot_id, kind)| {
-                        let pool = if is_stop(kind) { &stops_in_flight } else { &in_flight };
-                        match pool.clone().try_acquire_owned() {
-                            Ok(permit) => Ok((robot_id, kind, permit)),
-                            Err(_) => Err(super::error::ApiError::new(
-                                axum::http::StatusCode::TOO_MANY_REQUESTS,
-                                "rate_limited",
-                                "too many commands waiting for their acks on this socket",
-                            )),
-                        }
-                    });
-                    match permit {
-                        Err(e) => {
-                            if sink.send(Message::Text(error_frame(&e).into())).await.is_err() {
-                                return;
-                            }
-                        }
-                        Ok((robot_id, kind, permit)) => {
-                            let (app, replies, client) = (app.clone(), replies_tx.clone(), peer.client);
-                            tokio::spawn(async move {
-                                let reply = match send(&app, &robot_id, kind, &format!("ws:{client}")).await {
-                                    Ok(ack) => ack_frame(&robot_id, &ack),
-                                    Err(e) => error_frame(&e),
-                                };
-                                drop(permit);
-                                let _ = replies.send(reply).await;
-                            });
-                        }
-                    }
-                }
-                Some(Ok(Message::Close(_))) | None | Some(Err(_)) => return,
-                Some(Ok(_)) => {}
-            },
+            // The client closed, or its socket failed.
+            _ = &mut reader => return,
+        }
+    }
+}
+
+/// Reads the client's messages until it closes: each checked and rate-limited here,
+/// then sent on a task of its own, whose ack (or error) goes to the writer through
+/// `replies`. A socket may have only so many commands waiting (stops have their own,
+/// larger allowance). Never waits for the writer: an error frame the writer has no room
+/// for is dropped (the client is not reading), a command is sent regardless.
+async fn read_client(
+    app: AppState,
+    mut stream: futures_util::stream::SplitStream<WebSocket>,
+    only: Option<String>,
+    peer: Peer,
+    replies: mpsc::Sender<String>,
+) {
+    let in_flight = Arc::new(tokio::sync::Semaphore::new(COMMANDS_IN_FLIGHT));
+    let stops_in_flight = Arc::new(tokio::sync::Semaphore::new(STOPS_IN_FLIGHT));
+    loop {
+        let text = match stream.next().await {
+            Some(Ok(Message::Text(text))) => text,
+            Some(Ok(Message::Close(_))) | None | Some(Err(_)) => return,
+            Some(Ok(_)) => continue,
+        };
+        let checked = check_client_message(&app, only.as_deref(), text.as_str(), &peer);
+        let permit = checked.and_then(|(robot_id, kind)| {
+            let pool = if is_stop(kind) {
+                &stops_in_flight
+            } else {
+                &in_flight
+            };
+            match pool.clone().try_acquire_owned() {
+                Ok(permit) => Ok((robot_id, kind, permit)),
+                Err(_) => Err(super::error::ApiError::new(
+                    axum::http::StatusCode::TOO_MANY_REQUESTS,
+                    "rate_limited",
+                    "too many commands waiting for their acks on this socket",
+                )),
+            }
+        });
+        match permit {
+            Err(e) => {
+                let _ = replies.try_send(error_frame(&e));
+            }
+            Ok((robot_id, kind, permit)) => {
+                let (app, replies, client) = (app.clone(), replies.clone(), peer.client);
+                tokio::spawn(async move {
+                    let reply = match send(&app, &robot_id, kind, &format!("ws:{client}")).await {
+                        Ok(ack) => ack_frame(&robot_id, &ack),
+                        Err(e) => error_frame(&e),
+                    };
+                    drop(permit);
+                    let _ = replies.send(reply).await;
+                });
+            }
         }
     }
 }

@@ -457,3 +457,61 @@ async fn a_websocket_message_over_64_kib_ends_that_socket_and_no_other() {
     .expect("a 60 KiB message got no answer");
     assert_eq!(answered["type"], "ack", "{answered}");
 }
+
+/// A client that stops reading (a frozen browser tab, a phone gone under a bridge)
+/// fills its socket with states; the station must still read its stop. A serve loop
+/// blocked on writing to that socket never would.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_websocket_client_that_never_reads_can_still_stop_its_robot() {
+    let rig = Rig::start("t-hard-wsdeaf", 1).await;
+    let url = format!("{}/ws", rig.station.base.replacen("http://", "ws://", 1));
+    let mut request = url.into_client_request().unwrap();
+    request
+        .headers_mut()
+        .insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
+    let socket = tokio::net::TcpSocket::new_v4().unwrap();
+    socket.set_recv_buffer_size(4096).unwrap();
+    let stream = socket.connect(rig.station.handle.local_addr).await.unwrap();
+    let (mut deaf, _) = tokio_tungstenite::client_async(request, stream)
+        .await
+        .unwrap();
+    let drive = r#"{"type":"command","robot_id":"r1","direction":"forward","speed":0.6}"#;
+    deaf.send(Message::Text(drive.into())).await.unwrap();
+    let sim = rig.agents[0].sim.clone();
+    vibrobot_tests::station::wait_until("r1 driving", WAIT, || {
+        sim.lock().rotor_setpoint_hz() > 0.0
+    })
+    .await;
+    // States from a second robot until the deaf client's socket is surely full.
+    let _presence = rig
+        .hub
+        .liveliness()
+        .declare_token(proto::keys::robot_presence(&rig.ns, "chatty"))
+        .await
+        .unwrap();
+    rig.station.wait_online("chatty").await;
+    let publisher = rig
+        .hub
+        .declare_publisher(proto::keys::robot_state(&rig.ns, "chatty"))
+        .await
+        .unwrap();
+    for seq in 0..20_000u64 {
+        let state = proto::State {
+            seq,
+            ..proto::State::default()
+        };
+        publisher.put(proto::encode(&state).unwrap()).await.unwrap();
+        if seq % 250 == 0 {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    }
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert!(sim.lock().rotor_setpoint_hz() > 0.0, "r1 stopped by itself");
+    deaf.send(Message::Text(r#"{"type":"stop","robot_id":"r1"}"#.into()))
+        .await
+        .unwrap();
+    vibrobot_tests::station::wait_until("r1 stopped by the deaf client", WAIT, || {
+        sim.lock().rotor_setpoint_hz() == 0.0
+    })
+    .await;
+}
