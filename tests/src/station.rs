@@ -135,6 +135,31 @@ impl Rig {
         }
     }
 
+    /// A robot the test plays itself, on the hub: its presence token (without one the
+    /// station refuses its states), held until dropped, and its state publisher; the
+    /// station has seen it come online.
+    pub async fn played_robot(
+        &self,
+        id: &str,
+    ) -> (
+        zenoh::liveliness::LivelinessToken,
+        zenoh::pubsub::Publisher<'static>,
+    ) {
+        let token = self
+            .hub
+            .liveliness()
+            .declare_token(proto::keys::robot_presence(&self.ns, id))
+            .await
+            .unwrap();
+        self.station.wait_online(id).await;
+        let publisher = self
+            .hub
+            .declare_publisher(proto::keys::robot_state(&self.ns, id))
+            .await
+            .unwrap();
+        (token, publisher)
+    }
+
     pub fn url(&self, path: &str) -> String {
         format!("{}{path}", self.station.base)
     }

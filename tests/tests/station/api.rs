@@ -311,20 +311,8 @@ async fn a_slow_websocket_client_loses_frames_and_is_told_while_a_fast_one_gets_
             .unwrap()
             .0
     };
-    // A burst far beyond what a client that does not read can buffer, from a robot
-    // with a presence token (without one, states are refused).
-    let _presence = rig
-        .hub
-        .liveliness()
-        .declare_token(proto::keys::robot_presence(&rig.ns, "burst"))
-        .await
-        .unwrap();
-    rig.station.wait_online("burst").await;
-    let publisher = rig
-        .hub
-        .declare_publisher(proto::keys::robot_state(&rig.ns, "burst"))
-        .await
-        .unwrap();
+    // A burst far beyond what a client that does not read can buffer.
+    let (_presence, publisher) = rig.played_robot("burst").await;
     // Twice what a client's state lane holds, and then some for the socket buffers.
     let burst = 2 * ground_station::fleet::FEED_CAPACITY as u64 + 8_000;
     let fast_reader = tokio::spawn(async move {

@@ -483,18 +483,7 @@ async fn a_websocket_client_that_never_reads_can_still_stop_its_robot() {
     })
     .await;
     // States from a second robot until the deaf client's socket is surely full.
-    let _presence = rig
-        .hub
-        .liveliness()
-        .declare_token(proto::keys::robot_presence(&rig.ns, "chatty"))
-        .await
-        .unwrap();
-    rig.station.wait_online("chatty").await;
-    let publisher = rig
-        .hub
-        .declare_publisher(proto::keys::robot_state(&rig.ns, "chatty"))
-        .await
-        .unwrap();
+    let (_presence, publisher) = rig.played_robot("chatty").await;
     for seq in 0..20_000u64 {
         let state = proto::State {
             seq,
