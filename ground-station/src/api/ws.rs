@@ -313,8 +313,8 @@ async fn serve(
 /// Reads the client's messages until it closes: each checked and rate-limited here,
 /// then sent on a task of its own, whose ack (or error) goes to the writer through
 /// `replies`. A socket may have only so many commands waiting (stops have their own,
-/// larger allowance). Never waits for the writer: an error frame the writer has no room
-/// for is dropped (the client is not reading), a command is sent regardless.
+/// larger allowance). Never waits for the writer: an ack or error frame the writer has
+/// no room for is dropped (the client is not reading), a command is sent regardless.
 async fn read_client(
     app: AppState,
     mut stream: futures_util::stream::SplitStream<WebSocket>,
@@ -358,7 +358,9 @@ async fn read_client(
                         Err(e) => error_frame(&e),
                     };
                     drop(permit);
-                    let _ = replies.send(reply).await;
+                    // Not waiting either: a client that sends stops and never reads
+                    // would otherwise leave a task per stop behind.
+                    let _ = replies.try_send(reply);
                 });
             }
         }
