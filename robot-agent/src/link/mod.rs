@@ -148,8 +148,8 @@ pub struct Pools {
     pub threads: usize,
     /// Robots due within this of each other are stepped in one wake-up, up to this
     /// early. A fleet's thousand robots are staggered over the period, one due every
-    /// 20 µs on each thread: woken for each, a thread spent as long going to sleep and
-    /// waking as stepping. Zero for a single robot.
+    /// 20 µs on each thread, and a tick is ~7 µs of work: rather than sleep 20 µs at a
+    /// time, a thread wakes about every 0.5 ms. Zero for a single robot.
     pub gather: Duration,
     /// Thread names: this, then `-{k}` when there are several.
     pub name: String,
