@@ -297,7 +297,7 @@ async fn a_slow_websocket_client_loses_frames_and_is_told_while_a_fast_one_gets_
     // the kernel's default buffers, autotuned to 32 MiB, a loaded machine could absorb
     // the whole burst). Not below loopback's 64 KiB segment, though: a receive window
     // smaller than one segment makes TCP trickle a few frames a second into it (zero
-    // window probes), and the station's batched writes then took minutes to drain.
+    // window probes), and the station's batched writes would have taken minutes to drain.
     let mut slow = {
         let socket = tokio::net::TcpSocket::new_v4().unwrap();
         socket.set_recv_buffer_size(256 * 1024).unwrap();
