@@ -12,6 +12,7 @@ mod channels;
 pub mod protocol;
 mod session;
 mod teleop;
+mod write_deadline;
 
 pub use channels::{ChannelRegistry, Topic};
 pub use teleop::twist_command;

@@ -4,6 +4,7 @@
 
 use super::protocol::{self, ClientMessage, ServerMessage};
 use super::teleop::{twist_command, CmdVelStreams, Target};
+use super::write_deadline::WriteDeadline;
 use super::Hub;
 use crate::api::auth::Access;
 use crate::api::robots::{parse_drive_value, rate_limit, send};
@@ -40,7 +41,7 @@ const DROP_WARNING_EVERY: Duration = Duration::from_secs(1);
 #[error("{0}")]
 struct Refused(String);
 
-type Sink = SplitSink<WebSocket, Message>;
+type Sink = WriteDeadline<SplitSink<WebSocket, Message>>;
 
 /// A robot this client was told about: its channels and what it subscribed to.
 #[derive(Debug, Default)]
@@ -70,7 +71,9 @@ struct Client {
 }
 
 pub async fn serve(app: AppState, socket: WebSocket, hz: Option<f64>, peer: Peer) {
-    let (mut sink, mut stream) = socket.split();
+    let (sink, mut stream) = socket.split();
+    // A client that stops reading must not hold this loop (and its cmd_vel timeout).
+    let mut sink = WriteDeadline::new(sink);
     let _counted = app.metrics.client(Endpoint::Foxglove);
     let mut feed = ClientFeed::new(
         &app.fleet,

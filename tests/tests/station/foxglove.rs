@@ -546,3 +546,54 @@ async fn hz_throttles_one_foxglove_client_and_not_another() {
     assert!((4.0..=6.0).contains(&slow_hz), "{slow_hz}");
     assert!((45.0..=55.0).contains(&full_hz), "{full_hz}");
 }
+
+/// A Foxglove client that stops reading (a frozen panel) fills its socket. Its session
+/// must not then wait on that socket for ever: the `cmd_vel` it was driving by must
+/// still stop the robot.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_client_that_stops_reading_cannot_keep_a_cmd_vel_robot_driving() {
+    let rig = Rig::start("t-fg-deaf", 1).await;
+    let (_presence, publisher) = rig.played_robot("chatty").await;
+    let mut client = client(&rig).await;
+    client.next_op("serverInfo").await;
+    let channel = client.channel("/robots/chatty/state").await;
+    client
+        .send(json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": channel["id"]}]}))
+        .await;
+    client
+        .send(json!({"op": "advertise", "channels": [
+            {"id": 4, "topic": "/robots/r1/cmd_vel", "encoding": "json", "schemaName": "geometry_msgs/Twist"}
+        ]}))
+        .await;
+    let twist = br#"{"linear":{"x":0.6,"y":0,"z":0},"angular":{"x":0,"y":0,"z":0}}"#;
+    for _ in 0..5 {
+        client.publish(4, twist).await;
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    wait_for_state(&rig, "r1", "driving by cmd_vel", |s| {
+        s["speed_setpoint"] == 0.6
+    })
+    .await;
+    // The client reads nothing from here on; the states it subscribed to fill its
+    // socket, while it keeps sending Twists a little longer, then goes silent.
+    for seq in 0..20_000u64 {
+        let state = proto::State {
+            seq,
+            ..proto::State::default()
+        };
+        publisher.put(proto::encode(&state).unwrap()).await.unwrap();
+        if seq % 250 == 0 {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+            if seq % 5000 == 0 {
+                client.publish(4, twist).await;
+            }
+        }
+    }
+    wait_for_state(
+        &rig,
+        "r1",
+        "stopped although its client stopped reading",
+        |s| s["speed_setpoint"] == 0.0,
+    )
+    .await;
+}
