@@ -185,6 +185,21 @@ impl Rig {
     }
 }
 
+/// `count` states (sequence numbers from 0) on `publisher`, at about 50,000 a second (a
+/// thousand robots at 50 Hz): enough to fill a socket nobody reads.
+pub async fn publish_burst(publisher: &zenoh::pubsub::Publisher<'_>, count: u64) {
+    for seq in 0..count {
+        let state = proto::State {
+            seq,
+            ..proto::State::default()
+        };
+        publisher.put(proto::encode(&state).unwrap()).await.unwrap();
+        if seq % 250 == 0 {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    }
+}
+
 /// `POST` with the token; returns status and JSON body.
 pub async fn post(http: &reqwest::Client, url: &str, body: &str) -> (StatusCode, Value) {
     post_as(http, url, TOKEN, body).await

@@ -575,19 +575,10 @@ async fn a_client_that_stops_reading_cannot_keep_a_cmd_vel_robot_driving() {
     })
     .await;
     // The client reads nothing from here on; the states it subscribed to fill its
-    // socket, while it keeps sending Twists a little longer, then goes silent.
-    for seq in 0..20_000u64 {
-        let state = proto::State {
-            seq,
-            ..proto::State::default()
-        };
-        publisher.put(proto::encode(&state).unwrap()).await.unwrap();
-        if seq % 250 == 0 {
-            tokio::time::sleep(Duration::from_millis(5)).await;
-            if seq % 5000 == 0 {
-                client.publish(4, twist).await;
-            }
-        }
+    // socket, while it sends Twists a little longer, then goes silent.
+    for _ in 0..4 {
+        vibrobot_tests::station::publish_burst(&publisher, 5_000).await;
+        client.publish(4, twist).await;
     }
     wait_for_state(
         &rig,

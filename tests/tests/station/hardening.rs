@@ -484,16 +484,7 @@ async fn a_websocket_client_that_never_reads_can_still_stop_its_robot() {
     .await;
     // States from a second robot until the deaf client's socket is surely full.
     let (_presence, publisher) = rig.played_robot("chatty").await;
-    for seq in 0..20_000u64 {
-        let state = proto::State {
-            seq,
-            ..proto::State::default()
-        };
-        publisher.put(proto::encode(&state).unwrap()).await.unwrap();
-        if seq % 250 == 0 {
-            tokio::time::sleep(Duration::from_millis(5)).await;
-        }
-    }
+    vibrobot_tests::station::publish_burst(&publisher, 20_000).await;
     tokio::time::sleep(Duration::from_millis(500)).await;
     assert!(sim.lock().rotor_setpoint_hz() > 0.0, "r1 stopped by itself");
     deaf.send(Message::Text(r#"{"type":"stop","robot_id":"r1"}"#.into()))
