@@ -52,7 +52,7 @@ impl<S: Sink<Message, Error = axum::Error> + Unpin> WriteDeadline<S> {
                 self.stalled = None;
                 Poll::Ready(Err(axum::Error::new(std::io::Error::new(
                     std::io::ErrorKind::TimedOut,
-                    "the client has not read for 2 s",
+                    format!("the client has not read for {WRITE_DEADLINE:?}"),
                 ))))
             }
             Poll::Pending => Poll::Pending,

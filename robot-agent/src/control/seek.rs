@@ -95,6 +95,7 @@ impl Seeker {
         self.offset_rad
     }
 
+    #[cfg(test)]
     pub fn engaged(&self) -> bool {
         self.engaged
     }
