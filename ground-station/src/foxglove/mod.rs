@@ -9,10 +9,10 @@
 //! reads too slowly loses frames of its own and is told, and slows nobody else.
 
 mod channels;
+mod outgoing;
 pub mod protocol;
 mod session;
 mod teleop;
-mod write_deadline;
 
 pub use channels::{ChannelRegistry, Topic};
 pub use teleop::twist_command;

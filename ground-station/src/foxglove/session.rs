@@ -1,10 +1,11 @@
 //! One Foxglove client: advertise what is visible, forward what it subscribed to, take
-//! what it publishes. One task per client; everything it sends goes through it, so a
-//! slow socket slows this client alone (its feed receiver lags and drops).
+//! what it publishes. One task per client, which never waits on the client's socket:
+//! what it sends is queued for a writer (`outgoing.rs`), so a slow socket costs this
+//! client alone its Message Data, and a client that stops reading is still heard.
 
+use super::outgoing::{Gone, Outgoing};
 use super::protocol::{self, ClientMessage, ServerMessage};
 use super::teleop::{twist_command, CmdVelStreams, Target};
-use super::write_deadline::WriteDeadline;
 use super::Hub;
 use crate::api::auth::Access;
 use crate::api::robots::{parse_drive_value, rate_limit, send};
@@ -17,8 +18,7 @@ use crate::feed::{ClientFeed, Next};
 use crate::fleet::{Frame, FrameKind};
 use crate::metrics::{DropReason, Endpoint};
 use axum::extract::ws::{CloseFrame, Message, WebSocket};
-use futures_util::stream::SplitSink;
-use futures_util::{FutureExt, SinkExt, StreamExt};
+use futures_util::{FutureExt, StreamExt};
 use proto::CommandKind;
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::sync::Arc;
@@ -28,8 +28,10 @@ use tokio::sync::mpsc;
 /// Subscriptions and client channels one client may hold.
 const MAX_SUBSCRIPTIONS: usize = 4 * crate::fleet::MAX_ROBOTS;
 const MAX_CLIENT_CHANNELS: usize = 64;
-/// Messages written at most per flush (see `api::ws`).
-const WRITE_BATCH: usize = 64;
+/// Feed frames handled at most per turn of the session loop.
+const FEED_BATCH: usize = 64;
+/// How long a closing session's last messages may take to go out.
+const CLOSE_GRACE: Duration = Duration::from_secs(1);
 /// How often the client's channels are brought up to date with the fleet, and the
 /// cmd_vel deadman checked.
 const TICK: Duration = Duration::from_millis(100);
@@ -40,8 +42,6 @@ const DROP_WARNING_EVERY: Duration = Duration::from_secs(1);
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
 struct Refused(String);
-
-type Sink = WriteDeadline<SplitSink<WebSocket, Message>>;
 
 /// A robot this client was told about: its channels and what it subscribed to.
 #[derive(Debug, Default)]
@@ -72,8 +72,7 @@ struct Client {
 
 pub async fn serve(app: AppState, socket: WebSocket, hz: Option<f64>, peer: Peer) {
     let (sink, mut stream) = socket.split();
-    // A client that stops reading must not hold this loop (and its cmd_vel timeout).
-    let mut sink = WriteDeadline::new(sink);
+    let (out, writer) = Outgoing::start(sink);
     let _counted = app.metrics.client(Endpoint::Foxglove);
     let mut feed = ClientFeed::new(
         &app.fleet,
@@ -100,72 +99,77 @@ pub async fn serve(app: AppState, socket: WebSocket, hz: Option<f64>, peer: Peer
         in_flight: Arc::new(tokio::sync::Semaphore::new(COMMANDS_IN_FLIGHT)),
         stops_in_flight: Arc::new(tokio::sync::Semaphore::new(STOPS_IN_FLIGHT)),
     };
-    if client.greet(&mut sink).await.is_err() {
+    if client.greet(&out).is_err() {
         return;
     }
     let mut tick = tokio::time::interval(TICK);
     let mut ping = tokio::time::interval(PING_EVERY);
     ping.tick().await;
-    'session: loop {
+    let ended: Result<(), Gone> = 'session: loop {
         let step = tokio::select! {
-            next = feed.next() => {
-                // What is ready now goes out in one write, not a write per message.
-                let (mut next, mut batched, mut step) = (Some(next), 0, Ok(()));
+            // A slow client's states wait, and are thinned, in its feed's lane.
+            next = feed.next(), if out.has_data_room() => {
+                // What is ready now is handled in this turn, not a turn per message.
+                let (mut next, mut handled, mut step) = (Some(next), 0, Ok(()));
                 while let Some(item) = next.take() {
                     match item {
-                        Next::Frame(frame) => step = client.forward(&mut sink, &frame).await,
+                        Next::Frame(frame) => step = client.forward(&out, &frame),
                         Next::StatesLost(lost) => client.dropped += lost,
                         Next::EventsOverflowed(lost) => {
                             client.app.metrics.frames_dropped(Endpoint::Foxglove, DropReason::SlowClient, lost);
                             let close = CloseFrame { code: CLOSE_TOO_SLOW, reason: CLOSE_TOO_SLOW_REASON.into() };
-                            let _ = sink.send(Message::Close(Some(close))).await;
-                            break 'session;
+                            break 'session out.send(Message::Close(Some(close)));
                         }
-                        Next::Closed => break 'session,
+                        Next::Closed => break 'session Ok(()),
                     }
-                    batched += 1;
-                    if step.is_ok() && batched < WRITE_BATCH {
+                    handled += 1;
+                    if step.is_ok() && handled < FEED_BATCH && out.has_data_room() {
                         next = feed.next().now_or_never();
                     }
                 }
-                match step {
-                    Ok(()) => sink.flush().await,
-                    failed => failed,
-                }
+                step
             }
             message = stream.next() => match message {
-                Some(Ok(Message::Text(text))) => client.on_text(&mut sink, text.as_str()).await,
-                Some(Ok(Message::Binary(data))) => client.on_binary(&mut sink, &data).await,
-                Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break,
+                Some(Ok(Message::Text(text))) => client.on_text(&out, text.as_str()),
+                Some(Ok(Message::Binary(data))) => client.on_binary(&out, &data),
+                Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break Ok(()),
                 Some(Ok(_)) => Ok(()),
             },
-            _ = tick.tick() => client.on_tick(&mut sink).await,
+            () = out.data_room(), if !out.has_data_room() => Ok(()),
+            _ = tick.tick() => client.on_tick(&out),
             Some((robot, outcome)) = outcome_rx.recv() => match outcome {
                 Ok(()) => Ok(()),
                 Err(why) => {
                     client.cmd_vel.forget(&robot);
-                    status(&mut sink, protocol::ERROR, format!("{robot}: {why}")).await
+                    status(&out, protocol::ERROR, format!("{robot}: {why}"))
                 }
             },
-            _ = ping.tick() => sink.send(Message::Ping(Vec::new().into())).await,
+            _ = ping.tick() => out.send(Message::Ping(Vec::new().into())),
+            () = out.closed() => Err(Gone::Closed),
         };
         if step.is_err() {
-            break;
+            break step;
         }
+    };
+    if let Err(Gone::Behind) = ended {
+        tracing::info!(client = %client.peer.client, "Foxglove client disconnected: {}", Gone::Behind);
     }
     // Whatever this client was driving by cmd_vel stops with it.
     for robot in client.cmd_vel.release_all() {
         client.dispatch(&robot, CommandKind::Stop);
     }
+    // What is queued (a close) goes out if the client reads; a deaf one is not waited for.
+    drop(out);
+    let _ = tokio::time::timeout(CLOSE_GRACE, writer).await;
 }
 
-async fn status(sink: &mut Sink, level: u8, message: String) -> Result<(), axum::Error> {
+fn status(out: &Outgoing, level: u8, message: String) -> Result<(), Gone> {
     let text = ServerMessage::Status { level, message }.to_text();
-    sink.send(Message::Text(text.into())).await
+    out.send(Message::Text(text.into()))
 }
 
 impl Client {
-    async fn greet(&mut self, sink: &mut Sink) -> Result<(), axum::Error> {
+    fn greet(&mut self, out: &Outgoing) -> Result<(), Gone> {
         let capabilities: &[&str] = &["clientPublish"];
         let info = ServerMessage::ServerInfo {
             name: &self.hub.name,
@@ -181,21 +185,21 @@ impl Client {
             session_id: &self.hub.session_id,
         }
         .to_text();
-        sink.send(Message::Text(info.into())).await?;
+        out.send(Message::Text(info.into()))?;
         // The spec wants at least one advertise at connection, even with no channels.
-        let advertised = self.refresh(sink).await?;
+        let advertised = self.refresh(out)?;
         if !advertised {
             let empty = ServerMessage::Advertise {
                 channels: Vec::new(),
             };
-            sink.send(Message::Text(empty.to_text().into())).await?;
+            out.send(Message::Text(empty.to_text().into()))?;
         }
         Ok(())
     }
 
     /// Advertises robots that appeared and unadvertises those that left; true when it
     /// advertised anything.
-    async fn refresh(&mut self, sink: &mut Sink) -> Result<bool, axum::Error> {
+    fn refresh(&mut self, out: &Outgoing) -> Result<bool, Gone> {
         let visible: HashSet<Arc<str>> = self
             .app
             .fleet
@@ -225,7 +229,7 @@ impl Client {
                 }
             }
             let text = ServerMessage::Unadvertise { channel_ids }.to_text();
-            sink.send(Message::Text(text.into())).await?;
+            out.send(Message::Text(text.into()))?;
         }
         let new: Vec<Arc<str>> = visible
             .iter()
@@ -259,11 +263,11 @@ impl Client {
             );
         }
         let text = ServerMessage::Advertise { channels }.to_text();
-        sink.send(Message::Text(text.into())).await?;
+        out.send(Message::Text(text.into()))?;
         Ok(true)
     }
 
-    async fn forward(&mut self, sink: &mut Sink, frame: &Frame) -> Result<(), axum::Error> {
+    fn forward(&mut self, out: &Outgoing, frame: &Frame) -> Result<(), Gone> {
         let slot = match frame.kind {
             FrameKind::State => 0,
             FrameKind::Event => 1,
@@ -275,13 +279,24 @@ impl Client {
         else {
             return Ok(());
         };
-        let data = protocol::message_data(subscription, frame.time_ns, &frame.payload);
-        // Flushed by the caller once its batch is written.
-        sink.feed(Message::Binary(data.into())).await
+        let data = Message::Binary(
+            protocol::message_data(subscription, frame.time_ns, &frame.payload).into(),
+        );
+        // The loop took this frame because there was room; should there be none, a
+        // state may be thinned for a slow client, an event never (interfaces.md).
+        if matches!(frame.kind, FrameKind::Event) {
+            return out.send(data);
+        }
+        if !out.offer(data)? {
+            self.dropped += 1;
+            let metrics = &self.app.metrics;
+            metrics.frames_dropped(Endpoint::Foxglove, DropReason::SlowClient, 1);
+        }
+        Ok(())
     }
 
-    async fn on_tick(&mut self, sink: &mut Sink) -> Result<(), axum::Error> {
-        self.refresh(sink).await?;
+    fn on_tick(&mut self, out: &Outgoing) -> Result<(), Gone> {
+        self.refresh(out)?;
         for robot in self.cmd_vel.expired(Instant::now()) {
             self.dispatch(&robot, CommandKind::Stop);
         }
@@ -296,24 +311,24 @@ impl Client {
                 "this client reads too slowly: {lost} messages dropped ({} in all)",
                 self.dropped
             );
-            status(sink, protocol::WARNING, message).await?;
+            status(out, protocol::WARNING, message)?;
         }
         Ok(())
     }
 
-    async fn on_text(&mut self, sink: &mut Sink, text: &str) -> Result<(), axum::Error> {
+    fn on_text(&mut self, out: &Outgoing, text: &str) -> Result<(), Gone> {
         let message = match serde_json::from_str::<ClientMessage>(text) {
             Ok(message) => message,
             Err(e) => {
                 let why = format!("not a message this server takes ({e}); it supports subscribe, unsubscribe, advertise and unadvertise");
-                return status(sink, protocol::ERROR, why).await;
+                return status(out, protocol::ERROR, why);
             }
         };
         match message {
             ClientMessage::Subscribe { subscriptions } => {
                 for s in subscriptions {
                     if let Err(why) = self.subscribe(s.id, s.channel_id) {
-                        status(sink, protocol::ERROR, why.to_string()).await?;
+                        status(out, protocol::ERROR, why.to_string())?;
                     }
                 }
             }
@@ -325,7 +340,7 @@ impl Client {
             ClientMessage::Advertise { channels } => {
                 for channel in channels {
                     if let Err(why) = self.accept_channel(channel) {
-                        status(sink, protocol::ERROR, why.to_string()).await?;
+                        status(out, protocol::ERROR, why.to_string())?;
                     }
                 }
             }
@@ -410,15 +425,15 @@ impl Client {
         Ok(())
     }
 
-    async fn on_binary(&mut self, sink: &mut Sink, data: &[u8]) -> Result<(), axum::Error> {
+    fn on_binary(&mut self, out: &Outgoing, data: &[u8]) -> Result<(), Gone> {
         let Some((channel, payload)) = protocol::client_message_data(data) else {
             let why =
                 "a binary message must be Client Message Data (opcode 1, channel id, payload)";
-            return status(sink, protocol::ERROR, why.to_owned()).await;
+            return status(out, protocol::ERROR, why.to_owned());
         };
         let Some(target) = self.publishing.get(&channel).cloned() else {
             let why = format!("channel {channel} was not advertised by this client");
-            return status(sink, protocol::ERROR, why).await;
+            return status(out, protocol::ERROR, why);
         };
         let kind = match &target {
             Target::Command(_) => serde_json::from_slice::<serde_json::Value>(payload)
@@ -430,7 +445,7 @@ impl Client {
             Ok(kind) => kind,
             Err(why) => {
                 let why = format!("{}: {why}; nothing was sent", target.robot());
-                return status(sink, protocol::ERROR, why).await;
+                return status(out, protocol::ERROR, why);
             }
         };
         let kind = match &target {
@@ -443,7 +458,7 @@ impl Client {
         if let Err(e) = rate_limit(&self.app, &self.peer.connection, kind) {
             let why = format!("{}: {}", target.robot(), e.message);
             self.cmd_vel.forget(target.robot());
-            return status(sink, protocol::ERROR, why).await;
+            return status(out, protocol::ERROR, why);
         }
         self.dispatch(target.robot(), kind);
         Ok(())

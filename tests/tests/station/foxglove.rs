@@ -548,8 +548,8 @@ async fn hz_throttles_one_foxglove_client_and_not_another() {
 }
 
 /// A Foxglove client that stops reading (a frozen panel) fills its socket. Its session
-/// must not then wait on that socket for ever: the `cmd_vel` it was driving by must
-/// still stop the robot.
+/// must not then wait on that socket: the `cmd_vel` it was driving by must still stop
+/// the robot when it goes silent.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_client_that_stops_reading_cannot_keep_a_cmd_vel_robot_driving() {
     let rig = Rig::start("t-fg-deaf", 1).await;
@@ -586,5 +586,41 @@ async fn a_client_that_stops_reading_cannot_keep_a_cmd_vel_robot_driving() {
         "stopped although its client stopped reading",
         |s| s["speed_setpoint"] == 0.0,
     )
+    .await;
+}
+
+/// A Foxglove client that stops reading, its socket full, must still be heard: its
+/// stop stops the robot. A session that waits on the full socket never reads it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_client_that_never_reads_can_still_stop_its_robot() {
+    let rig = Rig::start("t-fg-deafstop", 1).await;
+    let (_presence, publisher) = rig.played_robot("chatty").await;
+    let socket = tokio::net::TcpSocket::new_v4().unwrap();
+    socket.set_recv_buffer_size(4096).unwrap();
+    let stream = socket.connect(rig.station.handle.local_addr).await.unwrap();
+    let mut deaf = FoxgloveClient::connect_on(stream, &rig.station.base, Some(TOKEN), SDK).await;
+    let channel = deaf.channel("/robots/chatty/state").await;
+    deaf.send(json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": channel["id"]}]}))
+        .await;
+    deaf.send(json!({"op": "advertise", "channels": [
+        {"id": 1, "topic": "/robots/r1/command", "encoding": "json", "schemaName": "vibrobot.Drive"}
+    ]}))
+    .await;
+    deaf.publish(1, br#"{"direction":"forward","speed":0.6}"#)
+        .await;
+    let sim = rig.agents[0].sim.clone();
+    vibrobot_tests::station::wait_until("r1 driving", WAIT, || {
+        sim.lock().rotor_setpoint_hz() > 0.0
+    })
+    .await;
+    // From here on the client reads nothing; chatty's states fill its socket.
+    vibrobot_tests::station::publish_burst(&publisher, 20_000).await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert!(sim.lock().rotor_setpoint_hz() > 0.0, "r1 stopped by itself");
+    deaf.publish(1, br#"{"direction":"forward","speed":0}"#)
+        .await;
+    vibrobot_tests::station::wait_until("r1 stopped by the deaf client", WAIT, || {
+        sim.lock().rotor_setpoint_hz() == 0.0
+    })
     .await;
 }
