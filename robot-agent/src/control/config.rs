@@ -14,7 +14,9 @@ pub struct ControllerConfig {
     pub max_speed_hz: f64,
     pub max_power_w: f64,
     pub torque_constant_nm_a: f64,
-    pub encoder_counts_per_m: f64,
+    /// The idler's noise per sample: how much of a bin's balance the slip monitor
+    /// takes for noise.
+    pub idler_noise_m_s: f64,
     /// Stroke lag at speed 1.0: just left of the effective resonance (π/2).
     pub full_speed_phase_rad: f64,
     /// Speed at which the operating point switches from frequency to phase.
@@ -47,7 +49,7 @@ impl ControllerConfig {
             max_speed_hz: motor.max_speed_hz,
             max_power_w: motor.max_power_w,
             torque_constant_nm_a: motor.torque_constant_nm_a,
-            encoder_counts_per_m: sensors.wheel_encoder_counts_per_m,
+            idler_noise_m_s: sensors.idler_velocity_noise_m_s,
             full_speed_phase_rad: 1.40,
             knee_speed: 0.3,
             knee_phase_rad: 0.5,

@@ -1,16 +1,16 @@
 //! The back-slip guard: the highest drive frequency the ground allows now.
 //!
-//! The wheel encoder counts only what the wheels roll; the idler sees where the chassis
-//! goes. Under a load the speed rises with the drive frequency until the backward
-//! stroke plus the load overcome static friction; past that the robot slides back and
-//! loses more than it gains, so the best drive sits just under that frequency. The
-//! guard keeps a ceiling there, in hertz: when rolled minus travelled exceeds the limit
-//! it puts the ceiling under the frequency the drive had when the slip began, keeps
-//! lowering it while the ground still gives way, then probes upwards: slowly just after
-//! a slip (the boundary is near), faster once the ground has held for a while (it may
-//! have improved: a better surface, a lighter load). In hertz rather than as a share of
-//! the operator's speed, because the boundary is a frequency whatever the phase, and a
-//! share cut through the phase loop overshot it by whole hertz.
+//! Under a load the speed rises with the drive frequency until the backward stroke plus
+//! the load overcome static friction; past that the robot slides back and loses more
+//! than it gains, so the best drive sits just under that frequency. The guard keeps a
+//! ceiling there, in hertz: when the back-slip (`slip.rs`) exceeds the limit it puts the
+//! ceiling under the frequency the drive had when the slip began, keeps lowering it
+//! while the ground still gives way, then probes upwards: slowly just after a slip (the
+//! boundary is near), faster once the ground has held for a while, has room to spare or
+//! holds past the old boundary (it may have improved: a better surface, a lighter
+//! load). In hertz rather than as a share of the operator's speed, because the boundary
+//! is a frequency whatever the phase, and a share cut through the phase loop overshot
+//! it by whole hertz.
 
 use std::collections::VecDeque;
 
@@ -28,12 +28,16 @@ const DOUBLING_S: f64 = 1.0;
 /// holds, the ground has changed: the probe doubles every `PAST_DOUBLING_S` instead.
 const PAST_BOUNDARY_HZ: f64 = 0.15;
 const PAST_DOUBLING_S: f64 = 0.25;
-/// A slip counts from this share of the limit: the probing crosses the boundary now
-/// and then, and the average must stay within the limit.
-const TRIGGER: f64 = 0.6;
+/// While the last second's back-slip is under `CLEAN_SHARE` of the limit the ground has
+/// room to spare: the probe doubles every `CLEAN_DOUBLING_S` as well.
+const CLEAN_SHARE: f64 = 0.25;
+const CLEAN_DOUBLING_S: f64 = 0.25;
+/// A slip counts from this share of the limit over a second (or twice the limit over
+/// the last 0.1 s).
+const TRIGGER: f64 = 1.0;
 /// The drive frequencies remembered, to find where a slip began: the short window's
 /// length (ticks of 10 ms).
-const HISTORY: usize = 30;
+const HISTORY: usize = 10;
 
 /// What the guard decided this tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -55,6 +59,8 @@ pub struct BackslipGuard {
     /// Where the last slip began, and how long the ceiling has been past it.
     boundary_hz: Option<f64>,
     past_boundary_s: f64,
+    /// How long the back-slip has been under `CLEAN_SHARE` of the limit since the last slip.
+    clean_s: f64,
     history: VecDeque<f64>,
 }
 
@@ -94,6 +100,7 @@ impl BackslipGuard {
                 .min(drive_hz);
             self.boundary_hz = Some(began_at);
             self.past_boundary_s = 0.0;
+            self.clean_s = 0.0;
             let ceiling = (began_at - BACKOFF_HZ).max(floor_hz);
             self.ceiling_hz = Some(self.ceiling_hz.map_or(ceiling, |c| c.min(ceiling)));
             return GuardStep::Slipped {
@@ -118,7 +125,12 @@ impl BackslipGuard {
             if self.boundary_hz.is_some_and(|b| c > b + PAST_BOUNDARY_HZ) {
                 self.past_boundary_s += dt;
             }
-            let doublings = self.since_slip_s / DOUBLING_S + self.past_boundary_s / PAST_DOUBLING_S;
+            if ratio < CLEAN_SHARE * limit {
+                self.clean_s += dt;
+            }
+            let doublings = self.since_slip_s / DOUBLING_S
+                + self.past_boundary_s / PAST_DOUBLING_S
+                + self.clean_s / CLEAN_DOUBLING_S;
             let rate = (PROBE_NEAR_HZ_PER_S * doublings.exp2()).min(PROBE_FAR_HZ_PER_S);
             let raised = c + rate * dt;
             self.ceiling_hz = (raised < max_hz).then_some(raised);
@@ -132,6 +144,8 @@ mod tests {
     use super::*;
 
     const LIMITS: (f64, f64) = (3.0, 20.0);
+    /// A ground that holds but has no room to spare: 0.3 of the 2 % limit.
+    const HELD: f64 = 0.006;
 
     #[test]
     fn a_slip_puts_the_ceiling_under_where_it_began_then_it_probes_up() {
@@ -143,28 +157,29 @@ mod tests {
             assert_eq!(guard.step(0.0, 0.0, 0.02, f, LIMITS, dt), GuardStep::Steady);
         }
         assert_eq!(guard.ceiling_hz(), None);
-        // Slip at 12 Hz: the ceiling goes under where the drive was 0.3 s before.
+        // Slip at 12 Hz: the ceiling goes under where the drive was 0.1 s before.
         assert_eq!(
             guard.step(0.05, 0.05, 0.02, 12.0, LIMITS, dt),
             GuardStep::Slipped { ratio: 0.05 }
         );
         let first = guard.ceiling_hz().unwrap();
-        assert!((first - (11.4 - BACKOFF_HZ)).abs() < 0.03, "{first}");
+        assert!((first - (11.8 - BACKOFF_HZ)).abs() < 0.03, "{first}");
         // Still slipping: it keeps lowering, never below the floor.
         for _ in 0..2000 {
             guard.step(0.05, 0.05, 0.02, 5.0, LIMITS, dt);
         }
         assert_eq!(guard.ceiling_hz(), Some(3.0));
-        // The ground holds: slow probing first, then faster, until it no longer binds.
+        // The ground holds, slipping a little (0.3 of the limit): slow probing first,
+        // then faster, until it no longer binds.
         for _ in 0..100 {
-            guard.step(0.0, 0.0, 0.02, 3.0, LIMITS, dt);
+            guard.step(HELD, HELD, 0.02, 3.0, LIMITS, dt);
         }
         // ∫ 0.12·2^t dt over the first second: 0.12/ln 2.
         let after_1_s = guard.ceiling_hz().unwrap();
         let expected = 3.0 + PROBE_NEAR_HZ_PER_S / std::f64::consts::LN_2;
         assert!((after_1_s - expected).abs() < 0.01, "{after_1_s}");
         for _ in 0..3000 {
-            guard.step(0.0, 0.0, 0.02, 3.0, LIMITS, dt);
+            guard.step(HELD, HELD, 0.02, 3.0, LIMITS, dt);
         }
         assert_eq!(
             guard.ceiling_hz(),
@@ -181,17 +196,17 @@ mod tests {
             guard.step(0.0, 0.0, 0.02, 12.0, LIMITS, dt);
         }
         guard.step(0.05, 0.05, 0.02, 12.0, LIMITS, dt);
-        // The ground holds from now on (better ground): the probe climbs slowly up to
-        // where the slip began, then quickly.
+        // The ground holds from now on (better ground, slipping a little): the probe
+        // climbs slowly up to where the slip began, then quickly.
         let mut seconds = 0.0;
         while guard.ceiling_hz().unwrap() < 12.0 + PAST_BOUNDARY_HZ {
-            guard.step(0.0, 0.0, 0.02, 12.0, LIMITS, dt);
+            guard.step(HELD, HELD, 0.02, 12.0, LIMITS, dt);
             seconds += dt;
         }
         assert!(seconds > 1.0, "back to the old boundary in {seconds:.2} s");
         let there = guard.ceiling_hz().unwrap();
         for _ in 0..100 {
-            guard.step(0.0, 0.0, 0.02, 12.0, LIMITS, dt);
+            guard.step(HELD, HELD, 0.02, 12.0, LIMITS, dt);
         }
         // Doubling only every second from there, it would rise 0.4 Hz in the next.
         let risen = guard.ceiling_hz().unwrap() - there;
@@ -199,6 +214,28 @@ mod tests {
             risen > 1.0,
             "rose {risen:.2} Hz in the second past the boundary"
         );
+    }
+
+    #[test]
+    fn a_ground_with_room_to_spare_is_probed_quickly() {
+        let rise_in_a_second = |ratio: f64| {
+            let mut guard = BackslipGuard::default();
+            let dt = 0.01;
+            guard.step(0.05, 0.05, 0.02, 12.0, LIMITS, dt);
+            let start = guard.ceiling_hz().unwrap();
+            for _ in 0..100 {
+                guard.step(ratio, ratio, 0.02, 12.0, LIMITS, dt);
+            }
+            guard.ceiling_hz().unwrap() - start
+        };
+        let held = rise_in_a_second(HELD);
+        let clean = rise_in_a_second(0.0);
+        // 0.12 Hz/s doubling every second: 0.12/ln 2 in the first.
+        assert!(
+            (held - PROBE_NEAR_HZ_PER_S / std::f64::consts::LN_2).abs() < 0.01,
+            "{held}"
+        );
+        assert!(clean > 4.0 * held, "{clean} against {held}");
     }
 
     #[test]

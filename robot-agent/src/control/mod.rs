@@ -202,7 +202,7 @@ impl Controller {
                 config.oscillating_mass_kg,
                 IDENTIFY_WINDOW_S,
             ),
-            slip: SlipMonitor::new(config.encoder_counts_per_m),
+            slip: SlipMonitor::new(config.idler_noise_m_s),
             config,
             samples: Vec::with_capacity(64),
             measured: Measured::default(),
@@ -526,7 +526,7 @@ impl Controller {
             _ => 1.0,
         };
         self.slip.update(
-            s.wheel_encoder_count,
+            f64::from(s.rotor_angle_rad),
             f64::from(s.idler_velocity_m_s),
             dt,
             direction,

@@ -1,37 +1,54 @@
-//! Back-slip: the wheel encoder counts only what the wheels roll, the idler sees where the
-//! chassis really goes. Rolled minus travelled, over the last second, is the back-slip.
+//! Back-slip: how far the chassis slides back per distance it goes forward, from the
+//! idler alone, resolved by the rotor's angle.
+//!
+//! Under stick-slip the chassis moves in one jerk forward per revolution and, past the
+//! ground's limit, slides back at another angle of the same revolution. So the idler's
+//! travel is summed into bins of rotor angle over a window: a bin that went backward
+//! on balance is back-slip, one that went forward is progress. Noise averages out in a
+//! bin (2 mm/s per sample is 0.02 mm in a second's bin), where the old measure, wheel
+//! encoder minus idler, had the encoder's 0.5 mm count as its floor: at the 2–3 cm/s of
+//! a loaded robot that is 2 % of a second's travel, the size of the limit (a true 1.4 %
+//! read as 0.0 %, 5.7 % as 0.9 %).
 
 use std::collections::VecDeque;
+use std::f64::consts::TAU;
 
+/// Rotor-angle bins: a slide lasts about a twentieth of a revolution.
+const BINS: usize = 24;
 const BUCKET_S: f64 = 0.1;
 const WINDOW_BUCKETS: usize = 10;
-/// Below this rolled distance per window the ratio uses it as the denominator, so that a
-/// robot pushed back without rolling shows a large ratio rather than a division by zero.
-const MIN_ROLLED_M: f64 = 0.02;
-const SLIP_DEADBAND_M: f64 = 0.001;
+/// Below this forward distance per window the ratio uses it as the denominator, so that a
+/// robot pushed back without going forward shows a large ratio rather than a division
+/// by zero.
+const MIN_FORWARD_M: f64 = 0.02;
+/// A bin's backward balance counts beyond this many standard deviations of its noise:
+/// noise alone would otherwise read as back-slip in every bin where the chassis stands.
+const NOISE_DEADBAND_SIGMAS: f64 = 1.0;
 
 #[derive(Debug, Clone, Default)]
 struct Bucket {
-    rolled_m: f64,
-    travelled_m: f64,
+    /// Travel in the driving direction, per bin of rotor angle.
+    travel_m: [f64; BINS],
+    samples: [u32; BINS],
     duration_s: f64,
 }
 
 #[derive(Debug, Clone)]
 pub struct SlipMonitor {
-    counts_per_m: f64,
-    last_count: Option<i32>,
+    /// The idler's noise per sample (m/s).
+    idler_noise_m_s: f64,
     last_velocity: Option<f64>,
+    last_dt_s: f64,
     buckets: VecDeque<Bucket>,
     current: Bucket,
 }
 
 impl SlipMonitor {
-    pub fn new(counts_per_m: f64) -> Self {
+    pub fn new(idler_noise_m_s: f64) -> Self {
         SlipMonitor {
-            counts_per_m,
-            last_count: None,
+            idler_noise_m_s,
             last_velocity: None,
+            last_dt_s: 0.0,
             buckets: VecDeque::with_capacity(WINDOW_BUCKETS + 1),
             current: Bucket::default(),
         }
@@ -40,23 +57,21 @@ impl SlipMonitor {
     /// Feeds one sample; `direction` is +1 driving forward, −1 in reverse.
     pub fn update(
         &mut self,
-        encoder_count: i32,
+        rotor_angle_rad: f64,
         idler_velocity_m_s: f64,
         dt_s: f64,
         direction: f64,
     ) {
-        let rolled_counts = match self.last_count.replace(encoder_count) {
-            Some(last) => f64::from(encoder_count.wrapping_sub(last)),
-            None => 0.0,
-        };
-        self.current.rolled_m += direction * rolled_counts / self.counts_per_m;
         // Trapezoids: the chassis speed has kinks at every stick and release.
         let previous = self
             .last_velocity
             .replace(idler_velocity_m_s)
             .unwrap_or(idler_velocity_m_s);
-        self.current.travelled_m += direction * 0.5 * (previous + idler_velocity_m_s) * dt_s;
+        let bin = ((rotor_angle_rad.rem_euclid(TAU) / TAU) * BINS as f64) as usize % BINS;
+        self.current.travel_m[bin] += direction * 0.5 * (previous + idler_velocity_m_s) * dt_s;
+        self.current.samples[bin] += 1;
         self.current.duration_s += dt_s;
+        self.last_dt_s = dt_s;
         if self.current.duration_s >= BUCKET_S {
             self.buckets.push_back(std::mem::take(&mut self.current));
             if self.buckets.len() > WINDOW_BUCKETS {
@@ -70,24 +85,34 @@ impl SlipMonitor {
         self.current = Bucket::default();
     }
 
-    /// Backward slip per distance rolled over the last second, 0..1.
+    /// Backward slide per distance forward over the last second, 0..1.
     pub fn ratio(&self) -> f64 {
         self.ratio_over(WINDOW_BUCKETS)
     }
 
-    /// The same over the last 0.3 s: quicker to show that slip has stopped.
+    /// The same over the last 0.1 s (a revolution or two): quick to show a slip begin
+    /// and end.
     pub fn recent_ratio(&self) -> f64 {
-        self.ratio_over(3)
+        self.ratio_over(1)
     }
 
     fn ratio_over(&self, buckets: usize) -> f64 {
-        let recent = || self.buckets.iter().rev().take(buckets);
-        let rolled: f64 = recent().map(|b| b.rolled_m).sum();
-        let travelled: f64 = recent().map(|b| b.travelled_m).sum();
+        let mut travel = [0.0; BINS];
+        let mut samples = [0u32; BINS];
+        for bucket in self.buckets.iter().rev().take(buckets) {
+            for bin in 0..BINS {
+                travel[bin] += bucket.travel_m[bin];
+                samples[bin] += bucket.samples[bin];
+            }
+        }
+        let (mut forward, mut backward) = (0.0, 0.0);
+        for (travel, samples) in travel.iter().zip(samples) {
+            let noise = self.idler_noise_m_s * self.last_dt_s * f64::from(samples).sqrt();
+            forward += travel.max(0.0);
+            backward += (-travel - NOISE_DEADBAND_SIGMAS * noise).max(0.0);
+        }
         let share = buckets as f64 / WINDOW_BUCKETS as f64;
-        // Encoder quantisation and idler noise amount to well under a millimetre a second.
-        let slipped = (rolled - travelled - share * SLIP_DEADBAND_M).max(0.0);
-        (slipped / rolled.max(share * MIN_ROLLED_M)).min(1.0)
+        (backward / forward.max(share * MIN_FORWARD_M)).min(1.0)
     }
 }
 
@@ -95,24 +120,69 @@ impl SlipMonitor {
 mod tests {
     use super::*;
 
+    /// `seconds` at 10 revolutions a second: forward at `forward` m/s over the first
+    /// half of each revolution, then standing, backward at `back` m/s over a twentieth,
+    /// standing again.
+    fn drive(m: &mut SlipMonitor, seconds: f64, forward: f64, back: f64) {
+        let dt = 0.002;
+        for i in 0..(seconds / dt) as usize {
+            let turns = i as f64 * dt * 10.0;
+            let angle = TAU * turns.fract();
+            let v = match turns.fract() {
+                f if f < 0.5 => forward,
+                f if (0.6..0.65).contains(&f) => -back,
+                _ => 0.0,
+            };
+            m.update(angle, v, dt, 1.0);
+        }
+    }
+
     #[test]
-    fn rolling_without_slip_is_zero_and_sliding_back_shows() {
-        let mut m = SlipMonitor::new(1000.0);
-        // 0.1 m/s rolling for 1.2 s: encoder and idler agree.
+    fn going_forward_without_slip_is_zero_and_sliding_back_shows() {
+        let mut m = SlipMonitor::new(0.0);
+        drive(&mut m, 1.2, 0.1, 0.0);
+        assert!(m.ratio() < 1e-9, "{}", m.ratio());
+        // Back as fast for a tenth as long as forward: 10 % back-slip.
+        drive(&mut m, 1.2, 0.1, 0.1);
+        assert!((m.ratio() - 0.1).abs() < 0.01, "{}", m.ratio());
+        // A tenth as fast again: 1 %, which the encoder's counts could not resolve
+        // (to within the 2 ms samples' share of the slide's edges).
+        drive(&mut m, 1.2, 0.1, 0.01);
+        assert!((m.ratio() - 0.01).abs() < 0.003, "{}", m.ratio());
+        assert!(
+            (m.recent_ratio() - 0.01).abs() < 0.003,
+            "{}",
+            m.recent_ratio()
+        );
+    }
+
+    #[test]
+    fn noise_while_the_chassis_stands_is_not_slip_and_in_reverse_back_is_forward() {
+        let mut m = SlipMonitor::new(0.002);
+        let mut seed = 1u64;
+        let mut noise = move || {
+            // A sum of uniforms: near enough to Gaussian, σ = 2 mm/s.
+            (0..12)
+                .map(|_| {
+                    seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
+                    (seed >> 11) as f64 / (1u64 << 53) as f64
+                })
+                .sum::<f64>()
+                - 6.0
+        };
+        // Forward over half of each revolution, standing over the other half.
         for i in 0..600 {
-            m.update((i as f64 * 0.2) as i32, 0.1, 0.002, 1.0);
+            let turns = (i as f64 * 0.02).fract();
+            let v = if turns < 0.5 { 0.04 } else { 0.0 };
+            m.update(TAU * turns, v + 0.002 * noise(), 0.002, 1.0);
         }
-        assert!(m.ratio() < 0.02, "{}", m.ratio());
-        // Now every second sample slides back as far as the wheels rolled.
-        let mut count = 120;
+        assert!(m.ratio() < 0.002, "{}", m.ratio());
+        // Reversing, the chassis going backward is progress.
+        let mut m = SlipMonitor::new(0.0);
         for i in 0..600 {
-            if i % 2 == 0 {
-                count += 1;
-                m.update(count, 0.5, 0.002, 1.0);
-            } else {
-                m.update(count, -0.25, 0.002, 1.0);
-            }
+            let angle = TAU * (i as f64 * 0.02).fract();
+            m.update(angle, -0.05, 0.002, -1.0);
         }
-        assert!((m.ratio() - 0.5).abs() < 0.05, "{}", m.ratio());
+        assert!(m.ratio() < 1e-9, "{}", m.ratio());
     }
 }
