@@ -1,19 +1,29 @@
-//! The station's one ingest loop. Zenoh callbacks only decode and `try_send` an
-//! [`Inbound`] into a bounded channel; one thread owns what follows: the fleet view and
-//! the archive, mission rotation included (which joins a writer thread, and must never
-//! run inside a Zenoh callback). A full channel drops the message and counts it; Zenoh
-//! is never blocked.
+//! The station's one ingest loop. Zenoh callbacks only decode and offer an [`Inbound`]
+//! to a bounded queue; one thread owns what follows: the fleet view and the archive,
+//! mission rotation included (which joins a writer thread, and must never run inside a
+//! Zenoh callback). A full queue drops the message and counts it; Zenoh is never
+//! blocked. The thread takes everything queued per wake-up: at 50,000 states a second a
+//! wake-up per message cost the Zenoh threads and this one more than the work.
 
 use crate::archive::{self, Archive, Topic};
+use crate::batch_queue::{BatchQueue, PushError};
 use crate::fleet::Fleet;
 use proto::{Event, State};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::sync::Arc;
+use std::time::Duration;
 use tracing::warn;
 
 /// Messages waiting for the ingest thread: 3 s of a 100-robot fleet at 50 Hz.
 pub const INGEST_QUEUE: usize = 16_384;
+
+/// How long the ingest thread lets messages gather after a batch: what the fleet view
+/// and the live clients lag by at most.
+const GATHER: Duration = Duration::from_millis(2);
+
+/// How long the ingest thread sleeps with nothing queued before looking again; it is
+/// woken by the first message, so this only bounds a missed close.
+const IDLE_WAIT: Duration = Duration::from_secs(1);
 
 /// What the Zenoh side hands over, already decoded, with the station's receive time.
 #[derive(Debug)]
@@ -41,20 +51,40 @@ pub enum Inbound {
     },
 }
 
-/// The callbacks' end of the channel. Cheap to clone.
+/// The callbacks' end of the queue. Cheap to clone; the ingest thread ends when the
+/// last clone is gone.
 #[derive(Debug, Clone)]
 pub struct IngestSender {
-    tx: SyncSender<Inbound>,
+    queue: Arc<BatchQueue<Inbound>>,
     dropped: Arc<AtomicU64>,
+    _closes: Arc<CloseOnDrop>,
+}
+
+/// Closes the queue when the last sender is dropped.
+#[derive(Debug)]
+struct CloseOnDrop(Arc<BatchQueue<Inbound>>);
+
+impl Drop for CloseOnDrop {
+    fn drop(&mut self) {
+        self.0.close();
+    }
 }
 
 impl IngestSender {
+    fn new(queue: Arc<BatchQueue<Inbound>>, dropped: Arc<AtomicU64>) -> IngestSender {
+        IngestSender {
+            _closes: Arc::new(CloseOnDrop(queue.clone())),
+            queue,
+            dropped,
+        }
+    }
+
     /// Hands `message` over without waiting; a full queue drops it (counted, and
     /// logged at most once per 10,000).
     pub fn offer(&self, message: Inbound) {
-        match self.tx.try_send(message) {
-            Ok(()) | Err(TrySendError::Disconnected(_)) => {}
-            Err(TrySendError::Full(_)) => {
+        match self.queue.push(message, false) {
+            Ok(()) | Err(PushError::Closed(_)) => {}
+            Err(PushError::Full(_)) => {
                 let dropped = self.dropped.fetch_add(1, Ordering::Relaxed);
                 if dropped % 10_000 == 0 {
                     warn!(
@@ -72,26 +102,30 @@ pub fn start(
     fleet: Arc<Fleet>,
     archive: Option<Arc<Archive>>,
 ) -> std::io::Result<(IngestSender, Arc<AtomicU64>)> {
-    let (tx, rx) = sync_channel(INGEST_QUEUE);
+    let queue = Arc::new(BatchQueue::new(INGEST_QUEUE));
     let dropped = Arc::new(AtomicU64::new(0));
+    let taken = queue.clone();
     std::thread::Builder::new()
         .name("ingest".into())
-        .spawn(move || run(&rx, &fleet, archive.as_deref()))?;
-    Ok((
-        IngestSender {
-            tx,
-            dropped: dropped.clone(),
-        },
-        dropped,
-    ))
+        .spawn(move || run(&taken, &fleet, archive.as_deref()))?;
+    Ok((IngestSender::new(queue, dropped.clone()), dropped))
 }
 
-fn run(rx: &Receiver<Inbound>, fleet: &Fleet, archive: Option<&Archive>) {
-    while let Ok(message) = rx.recv() {
-        apply(message, fleet, archive);
+fn run(queue: &BatchQueue<Inbound>, fleet: &Fleet, archive: Option<&Archive>) {
+    // Swapped with the queue's own, so both keep their capacity.
+    let mut batch = Vec::new();
+    while queue.take(&mut batch, IDLE_WAIT) {
+        let busy = !batch.is_empty();
+        for message in batch.drain(..) {
+            apply(message, fleet, archive);
+        }
+        if busy {
+            // Let the next batch gather, so a busy fleet costs the Zenoh threads a
+            // wake-up of this one per batch, not per message.
+            std::thread::sleep(GATHER);
+        }
     }
 }
-
 /// One message into the fleet and, for robots the fleet knows (they hold a presence
 /// token), the mission.
 pub fn apply(message: Inbound, fleet: &Fleet, archive: Option<&Archive>) {
@@ -141,11 +175,7 @@ mod tests {
 
     #[test]
     fn a_full_queue_drops_and_counts_without_blocking() {
-        let (tx, _rx) = sync_channel(2);
-        let sender = IngestSender {
-            tx,
-            dropped: Arc::new(AtomicU64::new(0)),
-        };
+        let sender = IngestSender::new(Arc::new(BatchQueue::new(2)), Arc::new(AtomicU64::new(0)));
         for _ in 0..5 {
             sender.offer(Inbound::Presence {
                 robot: "r1".into(),
@@ -153,6 +183,27 @@ mod tests {
             });
         }
         assert_eq!(sender.dropped.load(Ordering::Relaxed), 3);
+    }
+
+    #[test]
+    fn the_queue_closes_when_the_last_sender_is_gone() {
+        let queue = Arc::new(BatchQueue::new(4));
+        let sender = IngestSender::new(queue.clone(), Arc::new(AtomicU64::new(0)));
+        let second = sender.clone();
+        drop(sender);
+        second.offer(Inbound::Presence {
+            robot: "r1".into(),
+            online: true,
+        });
+        let mut batch = Vec::new();
+        assert!(queue.take(&mut batch, Duration::ZERO));
+        assert_eq!(batch.len(), 1, "a sender still open took the message");
+        batch.clear();
+        drop(second);
+        assert!(
+            !queue.take(&mut batch, Duration::from_secs(5)),
+            "the ingest thread would wait on a queue nobody can fill"
+        );
     }
 
     #[test]

@@ -8,6 +8,7 @@
 
 pub mod api;
 pub mod archive;
+mod batch_queue;
 pub mod cli;
 mod declared_keys;
 pub mod feed;

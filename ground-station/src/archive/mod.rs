@@ -3,7 +3,6 @@
 //! schemas (events as `foxglove.Log`); `log_time` is the station's receive time and
 //! `publish_time` the robot's, both in ns.
 
-mod queue;
 mod recorder;
 pub mod recover;
 pub mod replay;

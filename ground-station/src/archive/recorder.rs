@@ -3,8 +3,8 @@
 //! that a crash (SIGKILL, power cut after the OS wrote it) loses at most about 0.1 s,
 //! and a full index on `finish`.
 
-use super::queue::{BatchQueue, PushError};
 use super::schema;
+use crate::batch_queue::{BatchQueue, PushError};
 use bytes::Bytes;
 use mcap::records::MessageHeader;
 use std::collections::{BTreeMap, HashMap};
@@ -24,6 +24,9 @@ pub const CHUNK_BYTES: u64 = 4 * 1024 * 1024;
 pub const FLUSH_EVERY: Duration = Duration::from_millis(100);
 /// Messages buffered between the station and the writer thread.
 pub const QUEUE: usize = 16_384;
+/// How long the writer lets the queue fill after a batch: at 50,000 messages a second
+/// 500 of them, far from `QUEUE`.
+const GATHER: Duration = Duration::from_millis(10);
 
 /// Which of a robot's channels a message goes to, or the mission's own markers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -289,6 +292,9 @@ fn write_loop(
                 }
             }
         }
+        // Let the next batch gather: a writer woken for every message costs the ingest
+        // thread a wake-up each (50,000 a second for a thousand robots).
+        std::thread::sleep(GATHER);
         if last_flush.elapsed() >= FLUSH_EVERY {
             last_flush = Instant::now();
             if !failed {

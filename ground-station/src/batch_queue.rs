@@ -1,7 +1,7 @@
-//! A bounded queue that hands the consumer everything queued at once. The recorder's
-//! writer thread takes a whole batch per wake-up instead of one message, so a busy
-//! station pays one thread wake-up per batch, not per message (with a per-message
-//! channel the wake-ups cost more than the compression).
+//! A bounded queue that hands the consumer everything queued at once. The ingest thread
+//! and the recorder's writer thread take a whole batch per wake-up instead of one
+//! message, so a busy station pays one thread wake-up per batch, not per message (with a
+//! per-message channel the wake-ups cost more than the compression).
 
 use std::sync::{Condvar, Mutex, MutexGuard};
 use std::time::Duration;
