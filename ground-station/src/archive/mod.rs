@@ -3,6 +3,7 @@
 //! schemas (events as `foxglove.Log`); `log_time` is the station's receive time and
 //! `publish_time` the robot's, both in ns.
 
+mod position;
 mod recorder;
 pub mod recover;
 pub mod replay;

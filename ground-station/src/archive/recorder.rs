@@ -3,6 +3,7 @@
 //! that a crash (SIGKILL, power cut after the OS wrote it) loses at most about 0.1 s,
 //! and a full index on `finish`.
 
+use super::position::Positioned;
 use super::schema;
 use crate::batch_queue::{BatchQueue, PushError};
 use bytes::Bytes;
@@ -27,6 +28,10 @@ pub const QUEUE: usize = 16_384;
 /// How long the writer lets the queue fill after a batch: at 50,000 messages a second
 /// 500 of them, far from `QUEUE`.
 const GATHER: Duration = Duration::from_millis(10);
+
+/// The file as the MCAP writer sees it: buffered, and knowing its position without
+/// asking the kernel (`position.rs`).
+type ArchiveFile = Positioned<BufWriter<File>>;
 
 /// Which of a robot's channels a message goes to, or the mission's own markers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -169,7 +174,10 @@ impl Recorder {
             .compression_threads(0)
             .chunk_size(Some(CHUNK_BYTES))
             .profile("vibrobot")
-            .create(BufWriter::new(file))
+            .create(
+                Positioned::new(BufWriter::new(file))
+                    .map_err(|e| format!("cannot start {}: {e}", path.display()))?,
+            )
             .map_err(|e| format!("cannot start {}: {e}", path.display()))?;
         let queue = Arc::new(BatchQueue::new(QUEUE));
         let counters = Counters {
@@ -250,7 +258,7 @@ impl Drop for Recorder {
 }
 
 fn write_loop(
-    mut writer: mcap::Writer<BufWriter<File>>,
+    mut writer: mcap::Writer<ArchiveFile>,
     queue: &BatchQueue<Job>,
     counters: &Counters,
     path: &Path,
@@ -308,7 +316,7 @@ fn write_loop(
 }
 
 fn channel_for(
-    writer: &mut mcap::Writer<BufWriter<File>>,
+    writer: &mut mcap::Writer<ArchiveFile>,
     channels: &mut HashMap<Arc<str>, [Option<u16>; 4]>,
     schemas: &mut BTreeMap<&'static str, u16>,
     job: &Job,
