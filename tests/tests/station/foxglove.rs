@@ -412,10 +412,19 @@ async fn a_client_that_never_reads_does_not_slow_a_fast_one_and_is_told_what_it_
             None => break,
         }
     }
-    eprintln!("fast {fast_count}/{burst}; slow read {slow_count} before {warning:?}");
+    // What reached the station: Zenoh may drop some of a burst on a loaded machine
+    // before the station sees it, which says nothing of the station's clients.
+    let received = rig.station.handle.fleet.states_received("burst");
+    eprintln!(
+        "station took in {received}/{burst}; fast {fast_count}; slow read {slow_count} before {warning:?}"
+    );
     assert!(
-        fast_count >= burst * 99 / 100,
-        "fast client got {fast_count} of {burst}"
+        received >= burst / 2,
+        "the station took in only {received} of the {burst} states"
+    );
+    assert!(
+        fast_count >= received * 99 / 100,
+        "fast client got {fast_count} of the {received} the station took in"
     );
     assert!(!fast_warned, "the fast client was told it lost frames");
     let warning = warning.expect("the slow client is told what it lost");
