@@ -5,7 +5,7 @@ use axum::extract::ws::Utf8Bytes;
 use bytes::Bytes;
 use proto::{Event, State};
 use serde::Serialize;
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::{HashMap, VecDeque};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use tokio::sync::broadcast;
@@ -106,7 +106,9 @@ pub struct RobotCounts {
 /// The fleet registry. Cheap to share; every method takes `&self`.
 #[derive(Debug)]
 pub struct Fleet {
-    robots: Mutex<BTreeMap<String, Robot>>,
+    /// By id; hashed, not ordered: a thousand robots' states look their robot up 50,000
+    /// times a second, the sorted views are asked for rarely and sort what they return.
+    robots: Mutex<HashMap<String, Robot>>,
     states: broadcast::Sender<Frame>,
     events: broadcast::Sender<Frame>,
     /// States and events refused: from an id with no presence token, or past the cap.
@@ -116,7 +118,7 @@ pub struct Fleet {
 impl Default for Fleet {
     fn default() -> Self {
         Fleet {
-            robots: Mutex::new(BTreeMap::new()),
+            robots: Mutex::new(HashMap::new()),
             states: broadcast::channel(FEED_CAPACITY).0,
             events: broadcast::channel(EVENT_LANE_CAPACITY).0,
             refused: std::sync::atomic::AtomicU64::new(0),
@@ -125,14 +127,17 @@ impl Default for Fleet {
 }
 
 /// Makes room for one more robot in a full table: the offline robot first, else none.
-fn make_room(robots: &mut BTreeMap<String, Robot>) -> bool {
+fn make_room(robots: &mut HashMap<String, Robot>) -> bool {
     if robots.len() < MAX_ROBOTS {
         return true;
     }
+    // The first by id, so which one goes does not depend on the hash.
     let offline = robots
         .iter()
-        .find(|(_, r)| !r.online)
-        .map(|(id, _)| id.clone());
+        .filter(|(_, r)| !r.online)
+        .map(|(id, _)| id)
+        .min()
+        .cloned();
     match offline {
         Some(id) => {
             robots.remove(&id);
@@ -143,7 +148,7 @@ fn make_room(robots: &mut BTreeMap<String, Robot>) -> bool {
 }
 
 impl Fleet {
-    fn robots(&self) -> MutexGuard<'_, BTreeMap<String, Robot>> {
+    fn robots(&self) -> MutexGuard<'_, HashMap<String, Robot>> {
         self.robots
             .lock()
             .unwrap_or_else(|poisoned| poisoned.into_inner())
@@ -282,7 +287,8 @@ impl Fleet {
     /// that sent a state in the last [`REPLAY_LINGER`].
     pub fn visible(&self) -> Vec<String> {
         let now = Instant::now();
-        self.robots()
+        let mut visible = self
+            .robots()
             .iter()
             .filter(|(id, r)| {
                 r.online
@@ -291,19 +297,24 @@ impl Fleet {
                             .is_some_and(|at| now.duration_since(at) < REPLAY_LINGER))
             })
             .map(|(id, _)| id.clone())
-            .collect()
+            .collect::<Vec<_>>();
+        visible.sort_unstable();
+        visible
     }
 
     /// Every robot ever seen, sorted by id.
     pub fn list(&self) -> Vec<RobotView> {
-        self.robots()
+        let mut list = self
+            .robots()
             .iter()
             .map(|(id, r)| RobotView {
                 id: id.clone(),
                 online: r.online,
                 state: r.state.clone(),
             })
-            .collect()
+            .collect::<Vec<_>>();
+        list.sort_unstable_by(|a, b| a.id.cmp(&b.id));
+        list
     }
 
     pub fn get(&self, robot_id: &str) -> Option<RobotView> {
@@ -329,7 +340,8 @@ impl Fleet {
     /// Every robot's counters, sorted by id (for `/metrics`).
     pub fn counts(&self) -> Vec<RobotCounts> {
         let now = Instant::now();
-        self.robots()
+        let mut counts = self
+            .robots()
             .iter()
             .map(|(id, r)| RobotCounts {
                 id: id.clone(),
@@ -338,7 +350,9 @@ impl Fleet {
                 events_received: r.events_received,
                 state_age: r.last_state_at.map(|at| now.duration_since(at)),
             })
-            .collect()
+            .collect::<Vec<_>>();
+        counts.sort_unstable_by(|a, b| a.id.cmp(&b.id));
+        counts
     }
 
     pub fn states_received(&self, robot_id: &str) -> u64 {
