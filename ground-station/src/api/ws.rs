@@ -201,7 +201,7 @@ const REPLIES_WAITING: usize = 1024;
 
 /// Frames written at most per flush: a busy feed goes out in large writes, and the loop
 /// still looks at the client's commands between batches.
-const WRITE_BATCH: usize = 64;
+const WRITE_BATCH: usize = 256;
 
 /// Largest text or binary message a client may send on `/ws` or to Foxglove: commands,
 /// stops and subscriptions are small. A larger one ends the socket instead of being
