@@ -41,6 +41,9 @@ pub struct SlipMonitor {
     last_dt_s: f64,
     buckets: VecDeque<Bucket>,
     current: Bucket,
+    /// `(second, recent)` as of the last completed bucket: they change only then, and
+    /// a fleet asks for them every tick of every robot.
+    ratios: (f64, f64),
 }
 
 impl SlipMonitor {
@@ -51,6 +54,7 @@ impl SlipMonitor {
             last_dt_s: 0.0,
             buckets: VecDeque::with_capacity(WINDOW_BUCKETS + 1),
             current: Bucket::default(),
+            ratios: (0.0, 0.0),
         }
     }
 
@@ -77,23 +81,25 @@ impl SlipMonitor {
             if self.buckets.len() > WINDOW_BUCKETS {
                 self.buckets.pop_front();
             }
+            self.ratios = (self.ratio_over(WINDOW_BUCKETS), self.ratio_over(1));
         }
     }
 
     pub fn reset(&mut self) {
         self.buckets.clear();
         self.current = Bucket::default();
+        self.ratios = (0.0, 0.0);
     }
 
     /// Backward slide per distance forward over the last second, 0..1.
     pub fn ratio(&self) -> f64 {
-        self.ratio_over(WINDOW_BUCKETS)
+        self.ratios.0
     }
 
     /// The same over the last 0.1 s (a revolution or two): quick to show a slip begin
     /// and end.
     pub fn recent_ratio(&self) -> f64 {
-        self.ratio_over(1)
+        self.ratios.1
     }
 
     fn ratio_over(&self, buckets: usize) -> f64 {
