@@ -477,12 +477,20 @@ mod tests {
             fleet.set_online(&format!("r{i}"), true);
         }
         assert_eq!(fleet.list().len(), MAX_ROBOTS);
-        // An offline robot makes room for a new one.
+        // An offline robot makes room for a new one: the first by id, whatever the
+        // table's order.
+        fleet.set_online("r1", false);
         fleet.set_online("r0", false);
         fleet.set_online("newcomer", true);
         assert_eq!(fleet.online("newcomer"), Some(true));
         assert_eq!(fleet.online("r0"), None);
-        assert_eq!(fleet.list().len(), MAX_ROBOTS);
+        assert_eq!(fleet.online("r1"), Some(false));
+        let list = fleet.list();
+        assert_eq!(list.len(), MAX_ROBOTS);
+        assert!(
+            list.windows(2).all(|w| w[0].id < w[1].id),
+            "not sorted by id"
+        );
     }
 
     #[test]
