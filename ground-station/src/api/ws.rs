@@ -199,9 +199,10 @@ fn answer_protocol(upgrade: WebSocketUpgrade, headers: &HeaderMap) -> WebSocketU
 /// never reads.
 const REPLIES_WAITING: usize = 1024;
 
-/// Frames written at most per flush: a busy feed goes out in large writes, and the loop
-/// still looks at the client's commands between batches.
-const WRITE_BATCH: usize = 256;
+/// Frames written at most per flush, on `/ws` and to Foxglove clients: a busy feed goes
+/// out in large writes (a viewer wakes to ~100 ready frames at 50,000 states/s), and
+/// other frames (acks, pings) are not kept waiting behind an unbounded one.
+pub(crate) const WRITE_BATCH: usize = 256;
 
 /// Largest text or binary message a client may send on `/ws` or to Foxglove: commands,
 /// stops and subscriptions are small. A larger one ends the socket instead of being

@@ -165,6 +165,9 @@ impl Recorder {
     ) -> Result<Recorder, String> {
         let file =
             File::create(path).map_err(|e| format!("cannot create {}: {e}", path.display()))?;
+        let cannot_start =
+            |e: &dyn std::fmt::Display| format!("cannot start {}: {e}", path.display());
+        let file = Positioned::new(BufWriter::new(file)).map_err(|e| cannot_start(&e))?;
         let writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             // Level 1 on this thread: telemetry JSON compresses about as well as at the
@@ -174,11 +177,8 @@ impl Recorder {
             .compression_threads(0)
             .chunk_size(Some(CHUNK_BYTES))
             .profile("vibrobot")
-            .create(
-                Positioned::new(BufWriter::new(file))
-                    .map_err(|e| format!("cannot start {}: {e}", path.display()))?,
-            )
-            .map_err(|e| format!("cannot start {}: {e}", path.display()))?;
+            .create(file)
+            .map_err(|e| cannot_start(&e))?;
         let queue = Arc::new(BatchQueue::new(QUEUE));
         let counters = Counters {
             file: Arc::default(),
@@ -270,6 +270,7 @@ fn write_loop(
     let mut failed = false;
     let mut batch = Vec::with_capacity(QUEUE);
     while queue.take(&mut batch, FLUSH_EVERY.saturating_sub(last_flush.elapsed())) {
+        let busy = !batch.is_empty();
         for job in batch.drain(..) {
             if failed {
                 counters.lost();
@@ -300,9 +301,11 @@ fn write_loop(
                 }
             }
         }
-        // Let the next batch gather: a writer woken for every message costs the ingest
-        // thread a wake-up each (50,000 a second for a thousand robots).
-        std::thread::sleep(GATHER);
+        if busy {
+            // Let the next batch gather: a writer woken for every message costs the
+            // ingest thread a wake-up each (50,000 a second for a thousand robots).
+            std::thread::sleep(GATHER);
+        }
         if last_flush.elapsed() >= FLUSH_EVERY {
             last_flush = Instant::now();
             if !failed {

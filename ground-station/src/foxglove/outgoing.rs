@@ -11,6 +11,7 @@
 //! places are for what must not be dropped: advertisements, statuses, pings, a close.
 //! A client that fills those as well is so far behind that its session ends.
 
+use crate::api::ws::WRITE_BATCH;
 use axum::extract::ws::Message;
 use futures_util::{Sink, SinkExt};
 use std::sync::Arc;
@@ -18,12 +19,10 @@ use tokio::sync::mpsc::{self, error::TrySendError};
 use tokio::sync::Notify;
 use tokio_util::task::AbortOnDropHandle;
 
-/// Message Data waiting for the socket before more is dropped.
+/// Message Data waiting for the socket before the session takes no more from the feed.
 pub const DATA_ROOM: usize = 256;
 /// Places kept for messages that are never dropped.
 pub const CONTROL_RESERVE: usize = 1024;
-/// Messages written at most per flush: one wake-up and one send for a burst, not one each.
-const WRITE_BATCH: usize = 64;
 
 /// Why nothing more can be sent to this client.
 #[derive(Debug, thiserror::Error)]
