@@ -6,6 +6,10 @@
 use std::sync::{Condvar, Mutex, MutexGuard};
 use std::time::Duration;
 
+/// Places allocated up front; a burst grows the queue (and the consumer's batch, which
+/// is swapped with it, keeps what it grew to).
+const INITIAL_CAPACITY: usize = 4096;
+
 #[derive(Debug)]
 pub struct BatchQueue<T> {
     inner: Mutex<Inner<T>>,
@@ -35,7 +39,8 @@ impl<T> BatchQueue<T> {
     pub fn new(capacity: usize) -> Self {
         BatchQueue {
             inner: Mutex::new(Inner {
-                items: Vec::with_capacity(capacity),
+                // Grown as a burst needs it: a deep queue costs memory only once used.
+                items: Vec::with_capacity(capacity.min(INITIAL_CAPACITY)),
                 consumer_waiting: false,
                 producers_waiting: 0,
                 closed: false,

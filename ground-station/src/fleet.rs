@@ -3,9 +3,10 @@
 
 use axum::extract::ws::Utf8Bytes;
 use bytes::Bytes;
+use foldhash::HashMap;
 use proto::{Event, State};
 use serde::Serialize;
-use std::collections::{HashMap, VecDeque};
+use std::collections::VecDeque;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use tokio::sync::broadcast;
@@ -118,7 +119,7 @@ pub struct Fleet {
 impl Default for Fleet {
     fn default() -> Self {
         Fleet {
-            robots: Mutex::new(HashMap::new()),
+            robots: Mutex::new(HashMap::default()),
             states: broadcast::channel(FEED_CAPACITY).0,
             events: broadcast::channel(EVENT_LANE_CAPACITY).0,
             refused: std::sync::atomic::AtomicU64::new(0),
@@ -221,7 +222,7 @@ impl Fleet {
     pub fn update_state(&self, robot_id: &str, state: State) -> Option<TakenState> {
         let time_ns = state.t_ns;
         let mut json = Vec::with_capacity(STATE_JSON_CAPACITY);
-        serde_json::to_writer(&mut json, &state).ok()?;
+        crate::state_json::write_state(&state, &mut json);
         let shared_id = self.with_known(robot_id, |robot| {
             robot.state = Some(state);
             robot.states_received += 1;

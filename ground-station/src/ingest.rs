@@ -14,8 +14,11 @@ use std::sync::Arc;
 use std::time::Duration;
 use tracing::warn;
 
-/// Messages waiting for the ingest thread: 3 s of a 100-robot fleet at 50 Hz.
-pub const INGEST_QUEUE: usize = 16_384;
+/// Messages waiting for the ingest thread: 1.3 s of a 1000-robot fleet at 50 Hz. A
+/// station starved of CPU for a quarter of a second (a noisy host) gets the backlog
+/// from Zenoh in one burst: 14,000 states were seen at once, and 16,384 places dropped
+/// some.
+pub const INGEST_QUEUE: usize = 65_536;
 
 /// How long the ingest thread lets messages gather after a batch: what the fleet view
 /// and the live clients lag by at most.

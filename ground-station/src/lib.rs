@@ -19,5 +19,6 @@ pub mod ingest;
 pub mod link;
 pub mod metrics;
 pub mod server;
+mod state_json;
 pub mod teleop;
 pub mod tls;

@@ -14,8 +14,9 @@ pub use recorder::{Recorder, RecorderStats, Topic, CHUNK_BYTES, FLUSH_EVERY};
 pub use schema::CommandRecord;
 
 use bytes::Bytes;
+use foldhash::HashSet;
 use serde::Serialize;
-use std::collections::{BTreeSet, HashSet};
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
@@ -181,7 +182,7 @@ impl Archive {
         *current = Some(Current {
             name: name.clone(),
             recorder,
-            robots: HashSet::new(),
+            robots: HashSet::default(),
             started: std::time::Instant::now(),
             bytes: 0,
         });

@@ -7,8 +7,9 @@ use super::position::Positioned;
 use super::schema;
 use crate::batch_queue::{BatchQueue, PushError};
 use bytes::Bytes;
+use foldhash::HashMap;
 use mcap::records::MessageHeader;
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
@@ -23,8 +24,9 @@ use tracing::warn;
 /// writes one message index per channel in it (a thousand robots: a thousand indexes).
 pub const CHUNK_BYTES: u64 = 4 * 1024 * 1024;
 pub const FLUSH_EVERY: Duration = Duration::from_millis(100);
-/// Messages buffered between the station and the writer thread.
-pub const QUEUE: usize = 16_384;
+/// Messages buffered between the station and the writer thread: 1.3 s of a 1000-robot
+/// fleet, as much as the ingest queue before it.
+pub const QUEUE: usize = 65_536;
 /// How long the writer lets the queue fill after a batch: at 50,000 messages a second
 /// 500 of them, far from `QUEUE`.
 const GATHER: Duration = Duration::from_millis(10);
@@ -263,12 +265,12 @@ fn write_loop(
     counters: &Counters,
     path: &Path,
 ) -> Result<(), String> {
-    let mut channels: HashMap<Arc<str>, [Option<u16>; 4]> = HashMap::new();
+    let mut channels: HashMap<Arc<str>, [Option<u16>; 4]> = HashMap::default();
     let mut schemas: BTreeMap<&'static str, u16> = BTreeMap::new();
     let mut sequence: u32 = 0;
     let mut last_flush = Instant::now();
     let mut failed = false;
-    let mut batch = Vec::with_capacity(QUEUE);
+    let mut batch = Vec::new();
     while queue.take(&mut batch, FLUSH_EVERY.saturating_sub(last_flush.elapsed())) {
         let busy = !batch.is_empty();
         for job in batch.drain(..) {
