@@ -3,6 +3,7 @@
 
 use axum::extract::ws::Utf8Bytes;
 use bytes::Bytes;
+use compact_str::CompactString;
 use foldhash::HashMap;
 use proto::{Event, State};
 use serde::Serialize;
@@ -109,7 +110,8 @@ pub struct RobotCounts {
 pub struct Fleet {
     /// By id; hashed, not ordered: a thousand robots' states look their robot up 50,000
     /// times a second, the sorted views are asked for rarely and sort what they return.
-    robots: Mutex<HashMap<String, Robot>>,
+    /// Short ids sit in the table itself, so a lookup does not miss the cache twice.
+    robots: Mutex<HashMap<CompactString, Robot>>,
     states: broadcast::Sender<Frame>,
     events: broadcast::Sender<Frame>,
     /// States and events refused: from an id with no presence token, or past the cap.
@@ -128,7 +130,7 @@ impl Default for Fleet {
 }
 
 /// Makes room for one more robot in a full table: the offline robot first, else none.
-fn make_room(robots: &mut HashMap<String, Robot>) -> bool {
+fn make_room(robots: &mut HashMap<CompactString, Robot>) -> bool {
     if robots.len() < MAX_ROBOTS {
         return true;
     }
@@ -149,7 +151,7 @@ fn make_room(robots: &mut HashMap<String, Robot>) -> bool {
 }
 
 impl Fleet {
-    fn robots(&self) -> MutexGuard<'_, HashMap<String, Robot>> {
+    fn robots(&self) -> MutexGuard<'_, HashMap<CompactString, Robot>> {
         self.robots
             .lock()
             .unwrap_or_else(|poisoned| poisoned.into_inner())
@@ -163,7 +165,7 @@ impl Fleet {
             robot.present = true;
         } else if online && make_room(&mut robots) {
             robots.insert(
-                robot_id.to_owned(),
+                robot_id.into(),
                 Robot {
                     online,
                     present: true,
@@ -184,7 +186,7 @@ impl Fleet {
         let room = make_room(&mut robots);
         if room {
             robots.insert(
-                robot_id.to_owned(),
+                robot_id.into(),
                 Robot {
                     present: true,
                     ..Robot::default()
@@ -297,7 +299,7 @@ impl Fleet {
                         && r.last_state_at
                             .is_some_and(|at| now.duration_since(at) < REPLAY_LINGER))
             })
-            .map(|(id, _)| id.clone())
+            .map(|(id, _)| id.to_string())
             .collect::<Vec<_>>();
         visible.sort_unstable();
         visible
@@ -309,7 +311,7 @@ impl Fleet {
             .robots()
             .iter()
             .map(|(id, r)| RobotView {
-                id: id.clone(),
+                id: id.to_string(),
                 online: r.online,
                 state: r.state.clone(),
             })
@@ -345,7 +347,7 @@ impl Fleet {
             .robots()
             .iter()
             .map(|(id, r)| RobotCounts {
-                id: id.clone(),
+                id: id.to_string(),
                 online: r.online,
                 states_received: r.states_received,
                 events_received: r.events_received,

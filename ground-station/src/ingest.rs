@@ -8,6 +8,7 @@
 use crate::archive::{self, Archive, Topic};
 use crate::batch_queue::{BatchQueue, PushError};
 use crate::fleet::Fleet;
+use compact_str::CompactString;
 use proto::{Event, State};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -32,22 +33,22 @@ const IDLE_WAIT: Duration = Duration::from_secs(1);
 #[derive(Debug)]
 pub enum Inbound {
     State {
-        robot: String,
+        robot: CompactString,
         received_ns: u64,
         state: State,
     },
     Event {
-        robot: String,
+        robot: CompactString,
         received_ns: u64,
         event: Event,
     },
     Presence {
-        robot: String,
+        robot: CompactString,
         online: bool,
     },
     /// A command this station sent and what came of it, for the archive only.
     Command {
-        robot: String,
+        robot: CompactString,
         received_ns: u64,
         sent_ns: u64,
         record: archive::CommandRecord,

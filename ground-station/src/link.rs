@@ -168,7 +168,7 @@ impl StationLink {
                     };
                     match proto::decode::<State>(&sample.payload().to_bytes()) {
                         Ok(state) => to_ingest.offer(Inbound::State {
-                            robot: robot.to_owned(),
+                            robot: robot.into(),
                             received_ns,
                             state,
                         }),
@@ -193,7 +193,7 @@ impl StationLink {
                     };
                     match proto::decode::<Event>(&sample.payload().to_bytes()) {
                         Ok(event) => to_ingest.offer(Inbound::Event {
-                            robot: robot.to_owned(),
+                            robot: robot.into(),
                             received_ns,
                             event,
                         }),
@@ -220,7 +220,7 @@ impl StationLink {
                             declarer.offer(robot);
                         }
                         to_ingest.offer(Inbound::Presence {
-                            robot: robot.to_owned(),
+                            robot: robot.into(),
                             online,
                         });
                     }

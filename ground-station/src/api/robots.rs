@@ -550,7 +550,7 @@ pub async fn send(
     // Archived by the ingest thread, like everything else: a mission split must never
     // run inside a request.
     app.link.ingest(crate::ingest::Inbound::Command {
-        robot: id.to_owned(),
+        robot: id.into(),
         received_ns: unix_ns(),
         sent_ns: sent,
         record: command_record(app, kind, client, &outcome),

@@ -14,6 +14,7 @@ pub use recorder::{Recorder, RecorderStats, Topic, CHUNK_BYTES, FLUSH_EVERY};
 pub use schema::CommandRecord;
 
 use bytes::Bytes;
+use compact_str::CompactString;
 use foldhash::HashSet;
 use serde::Serialize;
 use std::collections::BTreeSet;
@@ -69,7 +70,7 @@ struct Current {
     name: String,
     recorder: Recorder,
     /// Looked up for every message: hashed, sorted only when listed.
-    robots: HashSet<String>,
+    robots: HashSet<CompactString>,
     started: std::time::Instant,
     /// JSON bytes queued so far (the file is smaller: compressed).
     bytes: u64,
@@ -275,7 +276,7 @@ impl Archive {
             String::new()
         };
         if topic != Topic::Markers && !current.robots.contains(&*robot_id) {
-            current.robots.insert(robot_id.to_string());
+            current.robots.insert(CompactString::from(&*robot_id));
         }
         current.bytes += json.len() as u64;
         if wait {
@@ -340,7 +341,7 @@ impl Archive {
                 robots: current
                     .robots
                     .iter()
-                    .cloned()
+                    .map(|id| id.to_string())
                     .collect::<BTreeSet<_>>()
                     .into_iter()
                     .collect(),
