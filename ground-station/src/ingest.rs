@@ -190,6 +190,23 @@ mod tests {
     }
 
     #[test]
+    fn a_starved_stations_backlog_arrives_at_once_and_is_all_taken() {
+        // A thousand robots at 50 Hz for 0.4 s, handed over in one burst while the
+        // ingest thread takes nothing (Zenoh delivering after the station was starved
+        // of the CPU): the 16,384 places of before dropped 3,616 of these.
+        let dropped = Arc::new(AtomicU64::new(0));
+        let sender = IngestSender::new(Arc::new(BatchQueue::new(INGEST_QUEUE)), dropped.clone());
+        for n in 0..20_000 {
+            sender.offer(Inbound::State {
+                robot: format!("r{}", n % 1000 + 1).into(),
+                received_ns: n,
+                state: State::default(),
+            });
+        }
+        assert_eq!(dropped.load(Ordering::Relaxed), 0);
+    }
+
+    #[test]
     fn the_queue_closes_when_the_last_sender_is_gone() {
         let queue = Arc::new(BatchQueue::new(4));
         let sender = IngestSender::new(queue.clone(), Arc::new(AtomicU64::new(0)));
