@@ -6,6 +6,10 @@
 //! and its back-slip), then after a step (onto the next surface, or +0.6 kg on the
 //! inner frame for the last) the speed over the third second against the new optimum.
 //! The `quality` bench prints the table; `tests/agent/quality.rs` holds it to account.
+//!
+//! The sensors' noise is seeded, so a matrix is one draw of it: [`matrix`] is the
+//! default seed's (the one the controller was tuned on), [`matrix_for_seed`] another's.
+//! The cells move by a few points from seed to seed (docs/controller.md).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a failing setup is a bug in the test
 
 use proto::{CommandKind, Direction};
@@ -127,8 +131,14 @@ fn with_load(config: &SimConfig, drag_n: f64) -> SimConfig {
     }
 }
 
-/// Every cell, computed on as many threads as there are cores.
+/// Every cell with the sensors' default noise seed.
 pub fn matrix() -> Vec<Cell> {
+    matrix_for_seed(robot_model::SensorConfig::default().seed)
+}
+
+/// Every cell with the sensors' noise drawn from `seed`, computed on as many threads
+/// as there are cores.
+pub fn matrix_for_seed(seed: u64) -> Vec<Cell> {
     let jobs: Vec<(Configuration, usize, f64)> = [Configuration::A, Configuration::B]
         .into_iter()
         .flat_map(|c| (0..SURFACES.len()).flat_map(move |k| [0.0, 0.4, 0.8].map(|l| (c, k, l))))
@@ -145,7 +155,7 @@ pub fn matrix() -> Vec<Cell> {
                         let Some(&(configuration, k, load)) = jobs.get(i) else {
                             return done;
                         };
-                        done.push((i, cell(configuration, k, load)));
+                        done.push((i, cell(configuration, k, load, seed)));
                     }
                 })
             })
@@ -159,13 +169,14 @@ pub fn matrix() -> Vec<Cell> {
     cells.into_iter().map(|(_, c)| c).collect()
 }
 
-fn cell(configuration: Configuration, k: usize, load_share: f64) -> Cell {
+fn cell(configuration: Configuration, k: usize, load_share: f64, seed: u64) -> Cell {
     let name = SURFACES[k];
-    let base = SimConfig {
+    let mut base = SimConfig {
         robot: configuration.robot(),
         surface: surface::preset(name).unwrap(),
         ..SimConfig::default()
     };
+    base.sensors.seed = seed;
     let free_best = best(&base).unwrap();
     let load_n = load_share * stall_force(&base, free_best.freq_hz);
     let config = with_load(&base, load_n);
