@@ -10,6 +10,12 @@ mod teleop;
 use ground_station::cli::{Cli, Cmd};
 use std::process::ExitCode;
 
+/// mimalloc rather than glibc's malloc: every state's JSON is allocated by the ingest
+/// thread and freed by the archive writer or a client's task, and glibc's arenas made
+/// those cross-thread frees 7 % of the station at 50,000 states a second.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() -> ExitCode {
     let cli: Cli = match cli_support::parse_or_exit("ground-station") {
         Ok(cli) => cli,
