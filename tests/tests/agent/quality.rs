@@ -7,7 +7,7 @@
 //! (an ill-conditioned optimum, and the seeker after added mass), and ≥ 55 % there. It fails if the controller gets worse (with the encoder's
 //! back-slip measure of before, A towing 80 % on PV reaches 92 %).
 
-use vibrobot_tests::quality::{matrix, table, BACKSLIP_LIMIT};
+use vibrobot_tests::quality::{matrix, matrix_for_seed, table, BACKSLIP_LIMIT};
 
 #[test]
 fn the_controller_drives_near_the_offline_optimum_on_every_ground_and_load() {
@@ -54,4 +54,29 @@ fn the_controller_drives_near_the_offline_optimum_on_every_ground_and_load() {
         short_after_a_step.len() <= 2,
         "under 90 % of the new optimum 3 s after a step: {short_after_a_step:?}"
     );
+}
+
+/// Running free, the controller meets the targets whatever the noise draws
+/// (loaded cells move by a few points with the seed and are held above on seed 0
+/// only; docs/controller.md has the ranges).
+#[test]
+fn running_free_it_meets_the_targets_on_other_noise_seeds_too() {
+    for seed in 1..=3 {
+        for cell in matrix_for_seed(seed).iter().filter(|c| c.load_share == 0.0) {
+            let what = format!("seed {seed}: {:?} on {}", cell.configuration, cell.surface);
+            let share = cell.share().unwrap_or_else(|| panic!("{what}: no optimum"));
+            assert!(
+                share >= 0.97,
+                "{what}: {:.1} % of the optimum",
+                100.0 * share
+            );
+            let after = cell.after_share().unwrap_or(1.0);
+            assert!(
+                after >= 0.9,
+                "{what}, {}: {:.1} % of the new optimum",
+                cell.step,
+                100.0 * after
+            );
+        }
+    }
 }
