@@ -130,6 +130,7 @@ fn run(queue: &BatchQueue<Inbound>, fleet: &Fleet, archive: Option<&Archive>) {
         }
     }
 }
+
 /// One message into the fleet and, for robots the fleet knows (they hold a presence
 /// token), the mission.
 pub fn apply(message: Inbound, fleet: &Fleet, archive: Option<&Archive>) {

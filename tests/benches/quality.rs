@@ -47,10 +47,7 @@ fn main() {
             .iter()
             .filter(|c| c.load_share > 0.0)
             .filter_map(Cell::share);
-        let short_after = cells
-            .iter()
-            .filter(|c| c.after_share().is_some_and(|s| s < 0.9))
-            .count();
+        let short_after = cells.iter().filter(|c| c.short_after_the_step()).count();
         let over_limit = cells.iter().filter(|c| c.backslip > BACKSLIP_LIMIT).count();
         println!(
             "  seed {seed}: under load ≥ {:.1} %; {short_after} cell(s) under 90 % after the step; {over_limit} cell(s) over the back-slip limit",

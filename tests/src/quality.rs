@@ -24,6 +24,8 @@ use std::time::Duration;
 const TICK: Duration = Duration::from_millis(10);
 /// The controller's default back-slip limit, which the optimum is searched within.
 pub const BACKSLIP_LIMIT: f64 = 0.02;
+/// The target three seconds after a step: this share of the new optimum.
+pub const AFTER_STEP_TARGET: f64 = 0.9;
 const SURFACES: [&str; 3] = ["pv", "tarmac", "cement"];
 
 /// One cell of the matrix.
@@ -53,6 +55,11 @@ impl Cell {
     pub fn after_share(&self) -> Option<f64> {
         self.after_optimum
             .map(|o| self.after_speed / o.mean_speed_m_s)
+    }
+
+    /// Under the 90 % of the new optimum three seconds after the step.
+    pub fn short_after_the_step(&self) -> bool {
+        self.after_share().is_some_and(|s| s < AFTER_STEP_TARGET)
     }
 }
 

@@ -7,7 +7,7 @@
 //! (an ill-conditioned optimum, and the seeker after added mass), and ≥ 55 % there. It fails if the controller gets worse (with the encoder's
 //! back-slip measure of before, A towing 80 % on PV reaches 92 %).
 
-use vibrobot_tests::quality::{matrix, matrix_for_seed, table, BACKSLIP_LIMIT};
+use vibrobot_tests::quality::{matrix, matrix_for_seed, table, AFTER_STEP_TARGET, BACKSLIP_LIMIT};
 
 #[test]
 fn the_controller_drives_near_the_offline_optimum_on_every_ground_and_load() {
@@ -42,7 +42,7 @@ fn the_controller_drives_near_the_offline_optimum_on_every_ground_and_load() {
     }
     let short_after_a_step: Vec<String> = cells
         .iter()
-        .filter(|c| c.after_share().unwrap_or(1.0) < 0.9)
+        .filter(|c| c.short_after_the_step())
         .map(|c| {
             format!(
                 "{:?} on {} towing {:.2} N, {}",
@@ -72,7 +72,7 @@ fn running_free_it_meets_the_targets_on_other_noise_seeds_too() {
             );
             let after = cell.after_share().unwrap_or(1.0);
             assert!(
-                after >= 0.9,
+                after >= AFTER_STEP_TARGET,
                 "{what}, {}: {:.1} % of the new optimum",
                 cell.step,
                 100.0 * after
