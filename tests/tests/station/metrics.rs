@@ -81,10 +81,18 @@ async fn the_scraped_counters_read_exactly_what_happened() {
     })
     .await;
     let command = |robot: &str| format!("/robots/{robot}/command");
+    let fleet = &rig.station.handle.fleet;
+    let events = || fleet.events("r1").unwrap().len() as f64;
+    let events_at_rest = events();
     for _ in 0..3 {
         let (status, body) = post(&rig.http, &rig.url(&command("r1")), FORWARD).await;
         assert_eq!(status, StatusCode::OK, "{body}");
     }
+    // The agent applies commands on its next control tick. On a loaded CI machine that
+    // tick came after the stop below, so r1 never left idle and sent no mode event:
+    // the stop goes only once the drive has shown up.
+    wait_until("r1's drive event", WAIT, || events() > events_at_rest).await;
+    let events_driving = events();
     let (status, _) = post(&rig.http, &rig.url(&command("r2")), FORWARD).await;
     assert_eq!(status, StatusCode::SERVICE_UNAVAILABLE, "r2 is offline");
     let (status, _) = post(&rig.http, &rig.url(&command("r1")), FORWARD).await;
@@ -94,11 +102,8 @@ async fn the_scraped_counters_read_exactly_what_happened() {
     // Let the throttle hold back some states.
     tokio::time::sleep(Duration::from_millis(500)).await;
 
-    let fleet = &rig.station.handle.fleet;
-    let events = || fleet.events("r1").unwrap().len() as f64;
-    // The drives and the stop changed r1's mode. Those events need not have arrived
-    // with the command replies: on a loaded CI machine none had after the 500 ms.
-    wait_until("r1's mode events", WAIT, || events() >= 2.0).await;
+    // The stop changed r1's mode. That event need not have arrived with the reply.
+    wait_until("r1's stop event", WAIT, || events() > events_driving).await;
     let (before, events_before) = (fleet.states_received("r1"), events());
     let (status, _, text) = scrape(&rig, Some(TOKEN)).await;
     let (after, events_after) = (fleet.states_received("r1"), events());
