@@ -3,12 +3,14 @@
 //! schemas (events as `foxglove.Log`); `log_time` is the station's receive time and
 //! `publish_time` the robot's, both in ns.
 
+mod index_budget;
 mod position;
 mod recorder;
 pub mod recover;
 pub mod replay;
 pub mod report;
 pub mod schema;
+mod summary;
 
 pub use recorder::{Recorder, RecorderStats, Topic, CHUNK_BYTES, FLUSH_EVERY};
 pub use schema::CommandRecord;
@@ -83,11 +85,21 @@ pub struct Split {
     pub max_duration: Option<std::time::Duration>,
 }
 
+/// A mission file is closed and the mission goes on in a new one once the MCAP
+/// writer's in-memory index for it reaches this (`recorder::ChunkIndexBudget`), whatever
+/// `Split` says: about 4 minutes of a thousand robots, 36 of a hundred, 6 hours of one,
+/// each file's summary then ~22 MB.
+pub const INDEX_BUDGET_BYTES: u64 = 64 * 1024 * 1024;
+
 /// The archive directory and the mission being recorded, if any.
 pub struct Archive {
     dir: PathBuf,
     current: Mutex<Option<Current>>,
     split: Split,
+    index_budget: u64,
+    /// Files closed by a split, their summaries still being written: `finish` takes
+    /// ~0.3 s for a thousand robots' file, which the ingest thread must not wait for.
+    finishing: Mutex<Vec<std::thread::JoinHandle<()>>>,
     /// Written, lost and bytes over every file since the station started.
     totals: Arc<RecorderStats>,
 }
@@ -128,8 +140,16 @@ impl Archive {
             dir: dir.to_owned(),
             current: Mutex::new(None),
             split: Split::default(),
+            index_budget: INDEX_BUDGET_BYTES,
+            finishing: Mutex::default(),
             totals: Arc::default(),
         })
+    }
+
+    /// Closes a file once its writer's index reaches `bytes` (`INDEX_BUDGET_BYTES`).
+    pub fn with_index_budget(mut self, bytes: u64) -> Archive {
+        self.index_budget = bytes;
+        self
     }
 
     /// Splits missions into files of at most `split` (message bytes or duration).
@@ -161,13 +181,42 @@ impl Archive {
     /// Starts a new mission file, finishing the current one. Returns its name.
     pub fn start_mission(&self) -> Result<String, String> {
         let mut current = self.current();
-        self.rotate(&mut current)
-    }
-
-    fn rotate(&self, current: &mut Option<Current>) -> Result<String, String> {
         if let Some(old) = current.take() {
             old.recorder.finish()?;
         }
+        self.rotate(&mut current)
+    }
+
+    /// Closes the current file in the background (a split) and goes on in a new one.
+    fn split_now(&self, current: &mut Option<Current>) -> Result<String, String> {
+        if let Some(old) = current.take() {
+            let mut finishing = self.finishing();
+            finishing.retain(|f| !f.is_finished());
+            let name = old.name;
+            let finish = move || {
+                if let Err(e) = old.recorder.finish() {
+                    warn!(file = %name, "cannot finish the mission file: {e}");
+                }
+            };
+            match std::thread::Builder::new()
+                .name("mcap-finish".into())
+                .spawn(finish)
+            {
+                Ok(thread) => finishing.push(thread),
+                // The closure, and with it the recorder, is dropped: its Drop closes the
+                // queue and the writer thread still writes the summary.
+                Err(e) => warn!("cannot start a thread to finish the mission file: {e}"),
+            }
+        }
+        self.rotate(current)
+    }
+
+    fn finishing(&self) -> std::sync::MutexGuard<'_, Vec<std::thread::JoinHandle<()>>> {
+        self.finishing.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Starts a new file; `current` must be empty.
+    fn rotate(&self, current: &mut Option<Current>) -> Result<String, String> {
         let started = unix_ns();
         let stamp = rfc3339(started).replace([':', '-'], "");
         // Milliseconds too, so that names sort by start even when a split follows fast.
@@ -192,13 +241,20 @@ impl Archive {
 
     /// Finishes the current mission (a fully indexed file). Returns its name.
     pub fn stop_mission(&self) -> Result<Option<String>, String> {
-        match self.current().take() {
+        let stopped = match self.current().take() {
             Some(old) => {
                 old.recorder.finish()?;
                 Ok(Some(old.name))
             }
             None => Ok(None),
+        };
+        // The files of earlier splits are whole too once the mission has stopped.
+        for thread in std::mem::take(&mut *self.finishing()) {
+            if thread.join().is_err() {
+                warn!("a thread finishing a mission file panicked");
+            }
         }
+        stopped
     }
 
     /// Archives one message of `robot_id`, if a mission is being recorded.
@@ -288,13 +344,21 @@ impl Archive {
                 .recorder
                 .record(robot_id, topic, log_time, publish_time, json);
         }
+        let indexed = current.recorder.stats().index_bytes.load(Ordering::Relaxed);
         let full = self.split.max_bytes.is_some_and(|max| current.bytes >= max)
             || self
                 .split
                 .max_duration
                 .is_some_and(|max| current.started.elapsed() >= max);
-        if full {
-            if let Err(e) = self.rotate(&mut guard) {
+        if indexed >= self.index_budget {
+            info!(
+                file = %current.name,
+                index_bytes = indexed,
+                "the mission file's index reached its budget: the mission goes on in a new file"
+            );
+        }
+        if full || indexed >= self.index_budget {
+            if let Err(e) = self.split_now(&mut guard) {
                 warn!("cannot start the next mission file: {e}");
             }
         }
@@ -350,9 +414,7 @@ impl Archive {
                 lost_messages: stats.lost.load(Ordering::Relaxed),
             });
         }
-        // Only the file's summary section is read, never the whole file: listing a
-        // directory of 1 GB missions must not read gigabytes.
-        let (stats, robots) = summary_section(&path).unwrap_or_default();
+        let (stats, robots) = summary::read(&path).unwrap_or_default();
         let (started, ended, messages) = match stats {
             Some(stats) => (
                 Some(rfc3339(stats.message_start_time)),
@@ -396,44 +458,6 @@ impl Archive {
     }
 }
 
-/// The largest summary section read (a mission's is a few KiB per robot).
-const MAX_SUMMARY_BYTES: u64 = 16 << 20;
-
-/// Statistics and robot ids from the summary section at the end of an MCAP file: the
-/// footer (the last 37 bytes) says where the section starts; only that much is read.
-fn summary_section(path: &Path) -> Option<(Option<mcap::records::Statistics>, BTreeSet<String>)> {
-    use std::io::{Read, Seek, SeekFrom};
-    const FOOTER_AND_MAGIC: u64 = 1 + 8 + 8 + 8 + 4 + 8;
-    let mut file = std::fs::File::open(path).ok()?;
-    let len = file.metadata().ok()?.len();
-    if len < FOOTER_AND_MAGIC + 8 {
-        return None;
-    }
-    let mut footer = [0u8; FOOTER_AND_MAGIC as usize];
-    file.seek(SeekFrom::Start(len - FOOTER_AND_MAGIC)).ok()?;
-    file.read_exact(&mut footer).ok()?;
-    if footer[0] != 0x02 || &footer[29..] != mcap::MAGIC {
-        return None;
-    }
-    let summary_start = u64::from_le_bytes(footer[9..17].try_into().ok()?);
-    if summary_start == 0 || summary_start >= len || len - summary_start > MAX_SUMMARY_BYTES {
-        return None;
-    }
-    let mut tail = vec![0u8; usize::try_from(len - summary_start - 8).ok()?];
-    file.seek(SeekFrom::Start(summary_start)).ok()?;
-    file.read_exact(&mut tail).ok()?;
-    let mut stats = None;
-    let mut robots = BTreeSet::new();
-    for record in mcap::read::LinearReader::sans_magic(&tail) {
-        match record.ok()? {
-            mcap::records::Record::Statistics(s) => stats = Some(s),
-            mcap::records::Record::Channel(c) => robots.extend(c.metadata.get("robot_id").cloned()),
-            _ => {}
-        }
-    }
-    Some((stats, robots))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -465,6 +489,38 @@ mod tests {
             );
             assert!(m.name.starts_with("mission-"));
         }
+    }
+
+    #[test]
+    fn a_file_whose_index_reaches_its_budget_is_closed_and_the_mission_goes_on() {
+        let scratch = tempfile::tempdir().unwrap();
+        let dir = scratch.path().join("missions");
+        // 50 robots a chunk: ~1 kB of index each, so the fourth chunk starts a new file.
+        let archive = Archive::open(&dir).unwrap().with_index_budget(3_000);
+        archive.start_mission().unwrap();
+        let state = proto::State::default();
+        for round in 0..6u64 {
+            for robot in 0..50 {
+                archive.record(&format!("r{robot}"), Topic::State, round, round, &state);
+            }
+            std::thread::sleep(FLUSH_EVERY + FLUSH_EVERY / 2);
+        }
+        archive.stop_mission().unwrap();
+        let missions = archive.list();
+        assert!(missions.len() >= 2, "{} file(s)", missions.len());
+        let total: u64 = missions.iter().map(|m| m.messages).sum();
+        assert_eq!(total, 300, "nothing lost at the split");
+        let mut robots = BTreeSet::new();
+        for m in &missions {
+            assert!(
+                recover::is_complete(&dir.join(&m.name)).unwrap(),
+                "{}",
+                m.name
+            );
+            assert!(m.messages > 0, "{} is empty", m.name);
+            robots.extend(m.robots.iter().cloned());
+        }
+        assert_eq!(robots.len(), 50);
     }
 
     #[test]

@@ -3,6 +3,7 @@
 //! that a crash (SIGKILL, power cut after the OS wrote it) loses at most about 0.1 s,
 //! and a full index on `finish`.
 
+use super::index_budget::ChunkIndexBudget;
 use super::position::Positioned;
 use super::schema;
 use crate::batch_queue::{BatchQueue, PushError};
@@ -116,6 +117,9 @@ pub struct RecorderStats {
     pub lost: AtomicU64,
     /// Message bytes written (before compression).
     pub bytes: AtomicU64,
+    /// What the MCAP writer holds in memory for this file's summary until it closes
+    /// (`ChunkIndexBudget`); the file's own counter only.
+    pub index_bytes: AtomicU64,
 }
 
 impl RecorderStats {
@@ -268,6 +272,7 @@ fn write_loop(
     let mut channels: HashMap<Arc<str>, [Option<u16>; 4]> = HashMap::default();
     let mut schemas: BTreeMap<&'static str, u16> = BTreeMap::new();
     let mut sequence: u32 = 0;
+    let mut index = ChunkIndexBudget::new();
     let mut last_flush = Instant::now();
     let mut failed = false;
     let mut batch = Vec::new();
@@ -291,11 +296,15 @@ fn write_loop(
                             },
                             &job.json,
                         )
+                        .map(|()| channel_id)
                         .map_err(|e| e.to_string())
                 },
             );
             match result {
-                Ok(()) => counters.written(job.json.len()),
+                Ok(channel_id) => {
+                    index.message(channel_id, job.json.len());
+                    counters.written(job.json.len());
+                }
                 Err(e) => {
                     warn!(file = %path.display(), "archive write failed, recording stops: {e}");
                     counters.lost();
@@ -314,9 +323,20 @@ fn write_loop(
                 if let Err(e) = writer.flush() {
                     warn!(file = %path.display(), "archive flush failed: {e}");
                 }
+                index.chunk_closed();
+                counters
+                    .file
+                    .index_bytes
+                    .store(index.kept_bytes, Ordering::Relaxed);
             }
         }
     }
+    // The open chunk is closed by `finish`, and its index written with the others.
+    index.chunk_closed();
+    counters
+        .file
+        .index_bytes
+        .store(index.kept_bytes, Ordering::Relaxed);
     writer.finish().map(|_| ()).map_err(|e| e.to_string())
 }
 
@@ -373,5 +393,43 @@ mod topic_tests {
         );
         assert_eq!(Topic::parse("/robots/r1/other"), None);
         assert_eq!(Topic::parse("/elsewhere/r1/state"), None);
+    }
+}
+
+#[cfg(test)]
+mod index_tests {
+    use super::*;
+
+    #[test]
+    fn the_index_estimate_is_what_the_writer_kept_for_the_summary() {
+        let scratch = tempfile::tempdir().unwrap();
+        let path = scratch.path().join("m.mcap");
+        let recorder = Recorder::create(&path, 0, Arc::default()).unwrap();
+        let stats = recorder.counters.file.clone();
+        let robots: Vec<Arc<str>> = (0..40).map(|i| format!("r{i}").into()).collect();
+        // Rounds a flush apart: one chunk each, a few robots' events in some.
+        for round in 0..4u64 {
+            for (i, robot) in robots.iter().enumerate() {
+                recorder.record(robot.clone(), Topic::State, round, round, "{}");
+                if i % 7 == round as usize {
+                    recorder.record(robot.clone(), Topic::Events, round, round, "{}");
+                }
+            }
+            std::thread::sleep(FLUSH_EVERY + FLUSH_EVERY / 2);
+        }
+        recorder.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        assert!(
+            summary.chunk_indexes.len() >= 4,
+            "{}",
+            summary.chunk_indexes.len()
+        );
+        let kept: u64 = summary
+            .chunk_indexes
+            .iter()
+            .map(|c| ChunkIndexBudget::bytes_of_chunk(c.message_index_offsets.len() as u64))
+            .sum();
+        assert_eq!(stats.index_bytes.load(Ordering::Relaxed), kept);
     }
 }
