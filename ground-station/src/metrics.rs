@@ -432,6 +432,15 @@ impl Collector for Snapshot {
                     .current_file_size()
                     .map_or(0, |size| i64::try_from(size).unwrap_or(i64::MAX)),
             )?;
+            gauge(
+                &mut encoder,
+                "archive_index",
+                "The MCAP writer's in-memory index of the file being recorded, estimated; the file splits at 64 MiB",
+                Some(&Unit::Bytes),
+                archive
+                    .current_index_bytes()
+                    .map_or(0, |size| i64::try_from(size).unwrap_or(i64::MAX)),
+            )?;
         }
         Ok(())
     }

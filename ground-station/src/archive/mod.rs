@@ -86,7 +86,7 @@ pub struct Split {
 }
 
 /// A mission file is closed and the mission goes on in a new one once the MCAP
-/// writer's in-memory index for it reaches this (`recorder::ChunkIndexBudget`), whatever
+/// writer's in-memory index for it reaches this (`index_budget.rs`), whatever
 /// `Split` says: about 4 minutes of a thousand robots, 36 of a hundred, 6 hours of one,
 /// each file's summary then ~22 MB.
 pub const INDEX_BUDGET_BYTES: u64 = 64 * 1024 * 1024;
@@ -450,6 +450,13 @@ impl Archive {
     pub fn current_file_size(&self) -> Option<u64> {
         let name = self.current_name()?;
         std::fs::metadata(self.dir.join(name)).ok().map(|m| m.len())
+    }
+
+    /// The estimate of the MCAP writer's index of the file being recorded.
+    pub fn current_index_bytes(&self) -> Option<u64> {
+        self.current()
+            .as_ref()
+            .map(|c| c.recorder.stats().index_bytes.load(Ordering::Relaxed))
     }
 
     /// The name of the mission being recorded.

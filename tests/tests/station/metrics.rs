@@ -156,6 +156,9 @@ async fn the_scraped_counters_read_exactly_what_happened() {
     );
     assert!(value("vibrobot_archive_written_bytes_total") > written * 100.0);
     assert!(value("vibrobot_archive_file_size_bytes") > 0.0);
+    // Two robots' chunks every 100 ms for over half a second: a few closed chunks.
+    let index = value("vibrobot_archive_index_bytes");
+    assert!((600.0..1e6).contains(&index), "{index}");
     let (_, network) = vibrobot_tests::station::get(&rig.http, &rig.url("/network")).await;
     let peers = network["peers"].as_array().unwrap().len() as f64;
     assert!(peers >= 1.0, "the hub at least: {network}");
