@@ -29,9 +29,12 @@ pub enum CommandError {
     Ingest(std::io::Error),
 }
 
-/// How long a starting station listens for another one beating under its id: three
-/// heartbeat periods.
-const DUPLICATE_PROBE: Duration = Duration::from_millis(300);
+/// How long a starting station listens for another one beating under its id, once it
+/// has a link: five heartbeat periods.
+const DUPLICATE_PROBE: Duration = Duration::from_millis(500);
+/// How long it waits for that first link (a duplicate is only heard over one); a station
+/// nobody connects to starts this much later.
+const LINK_WAIT: Duration = Duration::from_secs(1);
 
 /// Warn at most this often while another station beats under our id.
 const DUPLICATE_WARN_EVERY_NS: u64 = 10_000_000_000;
@@ -101,11 +104,23 @@ pub async fn refuse_duplicate_station_id(
         .allowed_origin(Locality::Remote)
         .await
         .map_err(|e| CommandError::Zenoh(e.to_string()))?;
+    // On a loaded machine the link came up, and the first heartbeat arrived, 100 ms after
+    // a fixed window from the start had closed, and two stations beat under one id.
+    let link_deadline = tokio::time::Instant::now() + LINK_WAIT;
+    while !has_link(session).await && tokio::time::Instant::now() < link_deadline {
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
     tokio::time::sleep(DUPLICATE_PROBE).await;
     match heard.try_recv() {
         Ok(Some(_)) => Err(CommandError::DuplicateStationId(station_id.to_owned())),
         _ => Ok(()),
     }
+}
+
+/// Whether the session has a router or a peer to hear from.
+async fn has_link(session: &zenoh::Session) -> bool {
+    let info = session.info();
+    info.routers_zid().await.next().is_some() || info.peers_zid().await.next().is_some()
 }
 
 impl StationLink {

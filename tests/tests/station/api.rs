@@ -498,6 +498,42 @@ async fn a_viewer_token_watches_but_never_commands() {
     );
 }
 
+/// CI, two test runs side by side: the second station's link to the first came up late,
+/// its first heartbeat arrived 100 ms after a fixed 300 ms probe had closed, and both
+/// beat as one id. The probe now listens once there is a link.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_duplicate_probe_listens_once_the_link_is_up() {
+    use fleet_link::loopback::{free_loopback_endpoint, loopback_session};
+    use ground_station::link::{refuse_duplicate_station_id, CommandError};
+    let endpoint = free_loopback_endpoint().unwrap();
+    // A station starting where nobody has connected yet.
+    let starting = loopback_session(Some(&endpoint), None).await.unwrap();
+    let probe = tokio::spawn(async move {
+        refuse_duplicate_station_id(&starting, "t-gs-late-link", "gs-b").await
+    });
+    // The other gs-b joins 400 ms later and beats at 10 Hz.
+    tokio::time::sleep(Duration::from_millis(400)).await;
+    let other = loopback_session(None, Some(&endpoint)).await.unwrap();
+    let key = proto::keys::station_heartbeat("t-gs-late-link", "gs-b");
+    let beating = tokio::spawn(async move {
+        for seq in 0.. {
+            let beat = proto::Heartbeat {
+                station_id: "gs-b".into(),
+                seq,
+                t_ns: 1,
+            };
+            let _ = other.put(&key, proto::encode(&beat).unwrap()).await;
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    });
+    let found = tokio::time::timeout(WAIT, probe).await.unwrap().unwrap();
+    beating.abort();
+    assert!(
+        matches!(found, Err(CommandError::DuplicateStationId(_))),
+        "the probe missed the other gs-b: {found:?}"
+    );
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_second_station_with_the_same_id_is_refused_and_a_late_one_is_reported() {
     use ground_station::link::CommandError;
