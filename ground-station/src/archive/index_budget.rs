@@ -13,6 +13,10 @@ use super::recorder::CHUNK_BYTES;
 const CHUNK_INDEX_BYTES: u64 = 288;
 const CHUNK_INDEX_ENTRY_BYTES: u64 = 28;
 
+/// What a message record adds to a chunk beside its data (opcode, length, channel,
+/// sequence, two times), which the writer counts against `CHUNK_BYTES`.
+const MESSAGE_RECORD_BYTES: u64 = 1 + 8 + 2 + 4 + 8 + 8;
+
 /// Counts the channels of the open chunk, to estimate the index it will leave behind.
 #[derive(Debug, Default)]
 pub(super) struct ChunkIndexBudget {
@@ -43,7 +47,7 @@ impl ChunkIndexBudget {
             self.last_chunk[slot] = self.chunk;
             self.channels_in_chunk += 1;
         }
-        self.bytes_in_chunk += len as u64;
+        self.bytes_in_chunk += len as u64 + MESSAGE_RECORD_BYTES;
         // The writer closes a chunk by itself once it holds `CHUNK_BYTES`.
         if self.bytes_in_chunk >= CHUNK_BYTES {
             self.chunk_closed();
@@ -63,5 +67,35 @@ impl ChunkIndexBudget {
     /// The index a chunk of `channels` channels leaves in memory.
     pub(super) fn bytes_of_chunk(channels: u64) -> u64 {
         CHUNK_INDEX_BYTES + CHUNK_INDEX_ENTRY_BYTES * channels
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_chunk_counts_each_channel_once_and_a_full_one_closes_by_itself() {
+        let mut index = ChunkIndexBudget::new();
+        for _ in 0..3 {
+            for channel in [1, 7, 7, 300] {
+                index.message(channel, 10);
+            }
+        }
+        index.chunk_closed();
+        assert_eq!(index.kept_bytes, ChunkIndexBudget::bytes_of_chunk(3));
+        // An empty chunk leaves nothing.
+        index.chunk_closed();
+        assert_eq!(index.kept_bytes, ChunkIndexBudget::bytes_of_chunk(3));
+        // 4 MiB on one channel: the writer closed a chunk in between.
+        let len = 64 * 1024;
+        for _ in 0..(CHUNK_BYTES / len as u64 + 1) {
+            index.message(2, len);
+        }
+        index.chunk_closed();
+        assert_eq!(
+            index.kept_bytes,
+            ChunkIndexBudget::bytes_of_chunk(3) + 2 * ChunkIndexBudget::bytes_of_chunk(1)
+        );
     }
 }
