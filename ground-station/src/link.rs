@@ -104,8 +104,8 @@ pub async fn refuse_duplicate_station_id(
         .allowed_origin(Locality::Remote)
         .await
         .map_err(|e| CommandError::Zenoh(e.to_string()))?;
-    // On a loaded machine the link came up, and the first heartbeat arrived, 100 ms after
-    // a fixed window from the start had closed, and two stations beat under one id.
+    // A duplicate is only heard over a link: a window that closed before the first link
+    // came up (a router slow to answer) heard nobody.
     let link_deadline = tokio::time::Instant::now() + LINK_WAIT;
     while !has_link(session).await && tokio::time::Instant::now() < link_deadline {
         tokio::time::sleep(Duration::from_millis(10)).await;

@@ -498,9 +498,8 @@ async fn a_viewer_token_watches_but_never_commands() {
     );
 }
 
-/// CI, two test runs side by side: the second station's link to the first came up late,
-/// its first heartbeat arrived 100 ms after a fixed 300 ms probe had closed, and both
-/// beat as one id. The probe now listens once there is a link.
+/// A probe that listened for a fixed 300 ms from the start heard nobody when its first
+/// link came up later than that. It now listens once there is a link.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_duplicate_probe_listens_once_the_link_is_up() {
     use fleet_link::loopback::{free_loopback_endpoint, loopback_session};

@@ -534,6 +534,21 @@ fn a_second_station_under_the_same_id_exits_at_once_and_leaves_no_mission() {
             Err(e) => panic!("the first station {e}"),
         }
     };
+    // The first must be up, beating, before the second starts: two stations starting at
+    // once both hear nobody (the first's own probe took 1.5 s here, its port open all
+    // along), which the runtime warning covers, not this exit.
+    let (up_tx, up_rx) = std::sync::mpsc::channel();
+    let first_log = std::io::BufReader::new(first.stderr.take().unwrap());
+    std::thread::spawn(move || {
+        for line in std::io::BufRead::lines(first_log).map_while(Result::ok) {
+            if line.contains("API on http") {
+                let _ = up_tx.send(());
+            }
+        }
+    });
+    up_rx
+        .recv_timeout(Duration::from_secs(20))
+        .expect("the first station came up");
     let mut second = serve(second_port, "second", ["--connect", &zenoh_endpoint])
         .spawn()
         .unwrap();
