@@ -32,9 +32,9 @@ pub enum CommandError {
 /// How long a starting station listens for another one beating under its id, once it
 /// has a link: five heartbeat periods.
 const DUPLICATE_PROBE: Duration = Duration::from_millis(500);
-/// How long it waits for that first link (a duplicate is only heard over one); a station
-/// nobody connects to starts this much later.
-const LINK_WAIT: Duration = Duration::from_secs(1);
+/// How long it waits for that first link (a duplicate is only heard over one), where it
+/// connects somewhere (`StationOptions::link_wait`).
+pub const LINK_WAIT: Duration = Duration::from_secs(1);
 
 /// Warn at most this often while another station beats under our id.
 const DUPLICATE_WARN_EVERY_NS: u64 = 10_000_000_000;
@@ -98,6 +98,7 @@ pub async fn refuse_duplicate_station_id(
     session: &zenoh::Session,
     namespace: &str,
     station_id: &str,
+    link_wait: Duration,
 ) -> Result<(), CommandError> {
     let heard = session
         .declare_subscriber(keys::station_heartbeat(namespace, station_id))
@@ -106,7 +107,7 @@ pub async fn refuse_duplicate_station_id(
         .map_err(|e| CommandError::Zenoh(e.to_string()))?;
     // A duplicate is only heard over a link: a window that closed before the first link
     // came up (a router slow to answer) heard nobody.
-    let link_deadline = tokio::time::Instant::now() + LINK_WAIT;
+    let link_deadline = tokio::time::Instant::now() + link_wait;
     while !has_link(session).await && tokio::time::Instant::now() < link_deadline {
         tokio::time::sleep(Duration::from_millis(10)).await;
     }

@@ -37,6 +37,9 @@ pub struct StationOptions {
     /// Browser origins (`https://ops.example.com`) allowed to open WebSockets besides
     /// the station's own.
     pub allowed_origins: Vec<String>,
+    /// How long the duplicate-id probe waits for a first Zenoh link before it listens
+    /// (`link::LINK_WAIT`); zero where none is expected (a listening station, the demo).
+    pub link_wait: Duration,
 }
 
 impl StationOptions {
@@ -56,6 +59,7 @@ impl StationOptions {
             split: crate::archive::Split::default(),
             tls: None,
             allowed_origins: Vec::new(),
+            link_wait: crate::link::LINK_WAIT,
         }
     }
 }
@@ -161,8 +165,13 @@ async fn start(
     per_connection: BucketConfig,
     phase: &api::starting::Phase,
 ) -> Result<(AppState, Option<Arc<Archive>>), ServeError> {
-    crate::link::refuse_duplicate_station_id(&session, &options.namespace, &options.station_id)
-        .await?;
+    crate::link::refuse_duplicate_station_id(
+        &session,
+        &options.namespace,
+        &options.station_id,
+        options.link_wait,
+    )
+    .await?;
     let fleet = Arc::new(Fleet::default());
     let archive = match &options.archive_dir {
         Some(dir) => {

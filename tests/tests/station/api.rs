@@ -503,12 +503,12 @@ async fn a_viewer_token_watches_but_never_commands() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_duplicate_probe_listens_once_the_link_is_up() {
     use fleet_link::loopback::{free_loopback_endpoint, loopback_session};
-    use ground_station::link::{refuse_duplicate_station_id, CommandError};
+    use ground_station::link::{refuse_duplicate_station_id, CommandError, LINK_WAIT};
     let endpoint = free_loopback_endpoint().unwrap();
     // A station starting where nobody has connected yet.
     let starting = loopback_session(Some(&endpoint), None).await.unwrap();
     let probe = tokio::spawn(async move {
-        refuse_duplicate_station_id(&starting, "t-gs-late-link", "gs-b").await
+        refuse_duplicate_station_id(&starting, "t-gs-late-link", "gs-b", LINK_WAIT).await
     });
     // The other gs-b joins 400 ms later and beats at 10 Hz.
     tokio::time::sleep(Duration::from_millis(400)).await;

@@ -135,7 +135,18 @@ impl Plan {
                 "--viewer-token-file holds the station's own token; give viewers a different one"
             );
         }
+        // Only a station that connects somewhere waits for its link before the duplicate
+        // probe; one that only listens (and the demo, on its own network) would wait for
+        // nothing.
+        let connects = args.zenoh.mode == Some(fleet_link::ZenohMode::Client)
+            || !args.zenoh.connect.is_empty()
+            || args.zenoh.zenoh_config.is_some();
         let options = StationOptions {
+            link_wait: if connects && demo_robots.is_none() {
+                ground_station::link::LINK_WAIT
+            } else {
+                std::time::Duration::ZERO
+            },
             namespace,
             viewer_token,
             archive_dir: Some(archive_dir),
