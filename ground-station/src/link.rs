@@ -92,8 +92,9 @@ fn unix_ns() -> u64 {
 }
 
 /// Robots tell stations apart by id only: a second station beating under ours would keep
-/// alive a robot whose commanding station is gone. Before a station beats, it listens for
-/// three heartbeat periods and refuses to start if someone already beats under its id.
+/// alive a robot whose commanding station is gone. Before a station beats, it waits up to
+/// `link_wait` for a first link, listens for five heartbeat periods, and refuses to start
+/// if someone already beats under its id.
 pub async fn refuse_duplicate_station_id(
     session: &zenoh::Session,
     namespace: &str,
