@@ -51,8 +51,8 @@ fn read_within(
             footer_at - offsets_start,
             max_group_bytes,
         )?;
-        for record in records(&offsets) {
-            if let Record::SummaryOffset(o) = record? {
+        for record in mcap::read::LinearReader::sans_magic(&offsets) {
+            if let Record::SummaryOffset(o) = record.ok()? {
                 if o.group_opcode == op::STATISTICS || o.group_opcode == op::CHANNEL {
                     groups.push((o.group_start, o.group_length));
                 }
@@ -68,8 +68,8 @@ fn read_within(
             return None;
         }
         let group = read_range(&mut file, start, length, max_group_bytes)?;
-        for record in records(&group) {
-            match record? {
+        for record in mcap::read::LinearReader::sans_magic(&group) {
+            match record.ok()? {
                 Record::Statistics(s) => stats = Some(s),
                 Record::Channel(c) => robots.extend(c.metadata.get("robot_id").cloned()),
                 _ => {}
@@ -88,28 +88,6 @@ fn read_range(file: &mut File, start: u64, length: u64, max: u64) -> Option<Vec<
     file.seek(SeekFrom::Start(start)).ok()?;
     file.read_exact(&mut bytes).ok()?;
     Some(bytes)
-}
-
-/// The records of `bytes`, one after the other (opcode, u64 length, body); `None` for
-/// one that does not parse or runs past the end.
-fn records(bytes: &[u8]) -> impl Iterator<Item = Option<Record<'_>>> {
-    let mut rest = bytes;
-    std::iter::from_fn(move || {
-        if rest.is_empty() {
-            return None;
-        }
-        let parsed = (|| {
-            let (&opcode, after) = rest.split_first()?;
-            let length = u64::from_le_bytes(after.get(..8)?.try_into().ok()?);
-            let body = after.get(8..8usize.checked_add(usize::try_from(length).ok()?)?)?;
-            rest = &after[8 + body.len()..];
-            mcap::parse_record(opcode, body).ok()
-        })();
-        if parsed.is_none() {
-            rest = &[];
-        }
-        Some(parsed)
-    })
 }
 
 #[cfg(test)]
