@@ -435,7 +435,10 @@ impl Collector for Snapshot {
             gauge(
                 &mut encoder,
                 "archive_index",
-                "The MCAP writer's in-memory index of the file being recorded, estimated; the file splits at 64 MiB",
+                &format!(
+                    "The MCAP writer's in-memory index of the file being recorded, estimated; the file splits at {} MiB",
+                    crate::archive::INDEX_BUDGET_BYTES >> 20
+                ),
                 Some(&Unit::Bytes),
                 archive
                     .current_index_bytes()
