@@ -512,21 +512,9 @@ async fn the_duplicate_probe_listens_once_the_link_is_up() {
     });
     // The other gs-b joins 400 ms later and beats at 10 Hz.
     tokio::time::sleep(Duration::from_millis(400)).await;
-    let other = loopback_session(None, Some(&endpoint)).await.unwrap();
-    let key = proto::keys::station_heartbeat("t-gs-late-link", "gs-b");
-    let beating = tokio::spawn(async move {
-        for seq in 0.. {
-            let beat = proto::Heartbeat {
-                station_id: "gs-b".into(),
-                seq,
-                t_ns: 1,
-            };
-            let _ = other.put(&key, proto::encode(&beat).unwrap()).await;
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        }
-    });
+    let _other =
+        vibrobot_tests::agent::Station::connect_to(&endpoint, "t-gs-late-link", "gs-b").await;
     let found = tokio::time::timeout(WAIT, probe).await.unwrap().unwrap();
-    beating.abort();
     assert!(
         matches!(found, Err(CommandError::DuplicateStationId(_))),
         "the probe missed the other gs-b: {found:?}"
