@@ -4,7 +4,9 @@
 //! telemetry over a real Zenoh session, driven by a station that beats at 10 Hz.
 //! Reports process CPU (target under 5 % of one core) and the control period's lateness
 //! p50/p99/max (target p99 under 200 µs); then runs the `robot-agent` program itself in
-//! its own process, driven the same way, for its CPU and memory (RSS) on a robot computer.
+//! its own process, driven the same way, for its CPU and memory (RSS) on a robot computer:
+//! with the sim backend, then with the serial backend to a `vibrosim board` (its own
+//! process) on a pseudo-terminal, as deployed on a robot with a motor board.
 //!
 //! `AGENT_BUSY=N` runs N busy processes (`yes`) beside the in-process loop, a robot
 //! computer with other work; `AGENT_REALTIME_PRIORITY=P` puts its control thread under
@@ -106,8 +108,19 @@ fn main() {
             memory_mib("self", "VmHWM:").unwrap_or(f64::NAN)
         );
         station.close().await.unwrap();
-        the_agent_program(seconds).await;
+        the_agent_program(seconds, Backend::Sim).await;
+        the_agent_program(seconds, Backend::Serial).await;
     });
+}
+
+/// What the measured `robot-agent` program drives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Backend {
+    /// The simulator in its own process: the physics counts as the agent's.
+    Sim,
+    /// A motor board (`vibrosim board`, its own process) on a pseudo-terminal, as on a
+    /// robot: the agent decodes the board's 500 frames a second.
+    Serial,
 }
 
 /// Busy processes competing for the cores while the loop is measured.
@@ -148,19 +161,20 @@ impl Drop for Busy {
 
 /// The `robot-agent` program itself, in its own process, driven at full speed: what it
 /// costs on a robot computer.
-async fn the_agent_program(seconds: f64) {
+async fn the_agent_program(seconds: f64, backend: Backend) {
     let endpoint = free_loopback_endpoint().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let pty = dir.path().join("board");
+    let board = (backend == Backend::Serial).then(|| Board::start(&pty));
     // Its log, for the tick lateness it reports when it stops.
     let mut log = tempfile::tempfile().unwrap();
-    let mut agent = std::process::Command::new(vibrobot_tests::bins::path("robot-agent"))
-        .args([
-            "--id",
-            "footprint",
-            "--backend",
-            "sim",
-            "--listen",
-            &endpoint,
-        ])
+    let mut command = std::process::Command::new(vibrobot_tests::bins::path("robot-agent"));
+    command.args(["--id", "footprint", "--listen", &endpoint]);
+    match backend {
+        Backend::Sim => command.args(["--backend", "sim"]),
+        Backend::Serial => command.args(["--backend", "serial", "--device"]).arg(&pty),
+    };
+    let mut agent = command
         .arg("--no-multicast-scouting")
         .stderr(log.try_clone().unwrap())
         .spawn()
@@ -188,8 +202,15 @@ async fn the_agent_program(seconds: f64) {
         .args(["-TERM", &pid])
         .status();
     let _ = agent.wait();
+    drop(board);
     station.close().await.unwrap();
-    println!("robot-agent program (sim backend, driving, 50 Hz telemetry), {seconds:.0} s");
+    println!(
+        "robot-agent program, {}, driving, 50 Hz telemetry, {seconds:.0} s",
+        match backend {
+            Backend::Sim => "sim backend",
+            Backend::Serial => "serial backend to a vibrosim board on a pty",
+        }
+    );
     println!(
         "  states taken by the station {states_taken} ({:.1} Hz)",
         states_taken as f64 / wall
@@ -211,6 +232,38 @@ async fn the_agent_program(seconds: f64) {
     {
         Some(line) => println!("  its own report: {}", line.trim()),
         None => println!("  it did not report its ticks; its log:\n{text}"),
+    }
+}
+
+/// An emulated motor board on a pseudo-terminal, in its own process.
+struct Board(std::process::Child);
+
+impl Board {
+    fn start(pty: &std::path::Path) -> Board {
+        let child = std::process::Command::new(vibrobot_tests::bins::path("vibrosim"))
+            .arg("board")
+            .arg("--pty")
+            .arg(pty)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let start = Instant::now();
+        while !pty.exists() {
+            assert!(
+                start.elapsed() < Duration::from_secs(10),
+                "vibrosim board made no pty"
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        Board(child)
+    }
+}
+
+impl Drop for Board {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
     }
 }
 

@@ -1,19 +1,21 @@
 //! The serial motor board as a backend (docs/serial-protocol.md).
 //!
-//! An I/O thread owns the connection: it opens the device, says `Hello`, waits for
-//! `HelloAck`, then decodes samples until the line fails or falls silent, and reopens
-//! it with backoff. The control thread only queues commands and drains samples, so a
-//! lost board never blocks the control loop; the controller sees the loss as a fault.
+//! An I/O thread makes the connection: it opens the device, says `Hello` and waits for
+//! `HelloAck`, then hands the line to the control thread and sleeps until the line is
+//! lost, to reopen it with backoff. Once connected, the control thread reads the line
+//! itself at every tick, without blocking (a poll of zero timeout), and decodes what
+//! came since the last: a thread woken for each of the board's 500 frames a second cost
+//! more than the whole control loop (docs/benchmarks.md). So a lost board never blocks
+//! the control loop either; the controller sees the loss as a fault.
 
 use super::{Backend, BackendError, BackendKind, Health};
 use proto::frame::{encode_frame, DecoderStats, FrameDecoder, MAX_FRAME};
 use proto::serial::{BoardMessage, HostMessage, SERIAL_PROTOCOL_VERSION};
 use proto::{ActuatorCommand, SensorSample};
-use std::collections::VecDeque;
 use std::io::{ErrorKind, Read, Write};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use tracing::{info, warn};
 
@@ -24,12 +26,27 @@ pub const SILENCE_LIMIT: Duration = Duration::from_millis(150);
 const HANDSHAKE_TIMEOUT: Duration = Duration::from_millis(500);
 const BACKOFF_MIN: Duration = Duration::from_millis(100);
 const BACKOFF_MAX: Duration = Duration::from_secs(2);
-/// Samples kept while the controller is not reading (10 s at 500 Hz).
-const QUEUE_LIMIT: usize = 5000;
+/// How long the handshake's reads wait for bytes.
+const HANDSHAKE_READ_TIMEOUT: Duration = Duration::from_millis(5);
+/// The most a tick reads (64 reads of 1 KiB, 6.4 MB/s at 100 ticks a second: far more
+/// than any baud rate carries), so a flooding line cannot hold the control loop.
+const READS_PER_TICK: usize = 64;
+/// How often the I/O thread looks at the stop flag while the line is up, should a
+/// notification be missed.
+const IDLE_CHECK: Duration = Duration::from_secs(1);
+
+/// A connected line, read by the control thread.
+struct Link {
+    reader: Box<dyn serialport::SerialPort>,
+    decoder: FrameDecoder,
+    last_sample: Instant,
+}
 
 #[derive(Default)]
 struct Shared {
-    samples: VecDeque<SensorSample>,
+    link: Option<Link>,
+    /// Samples that came with the handshake's answer, before the line was handed over.
+    early: Vec<SensorSample>,
     writer: Option<Box<dyn serialport::SerialPort>>,
     connected: bool,
     /// Why the board is not connected, for the fault event.
@@ -39,18 +56,38 @@ struct Shared {
     last_fault: Option<proto::serial::FaultCode>,
 }
 
-fn lock(shared: &Mutex<Shared>) -> MutexGuard<'_, Shared> {
-    shared
-        .lock()
-        .unwrap_or_else(|poisoned| poisoned.into_inner())
+impl Shared {
+    /// The line failed: drop it, say why, and let the I/O thread reopen it.
+    fn lose(&mut self, reason: String) {
+        self.link = None;
+        self.writer = None;
+        self.connected = false;
+        self.lost = Some(reason);
+    }
+}
+
+/// The shared state, and the signal that the line was lost (or the backend dropped).
+#[derive(Default)]
+struct Line {
+    shared: Mutex<Shared>,
+    changed: Condvar,
+}
+
+impl Line {
+    fn lock(&self) -> MutexGuard<'_, Shared> {
+        self.shared
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
 }
 
 /// A motor board on a serial line.
 pub struct SerialBackend {
-    shared: Arc<Mutex<Shared>>,
+    line: Arc<Line>,
     stop: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
     seq: u32,
+    buf: Box<[u8; 1024]>,
 }
 
 impl std::fmt::Debug for SerialBackend {
@@ -65,21 +102,20 @@ impl SerialBackend {
     /// Starts talking to the board at `device`; returns at once, connecting in the
     /// background (the controller reports a fault until the board answers).
     pub fn open(device: &Path, baud: u32) -> SerialBackend {
-        let shared = Arc::new(Mutex::new(Shared {
-            lost: Some(format!("connecting to {}", device.display())),
-            ..Shared::default()
-        }));
+        let line = Arc::new(Line::default());
+        line.lock().lost = Some(format!("connecting to {}", device.display()));
         let stop = Arc::new(AtomicBool::new(false));
-        let (s, halt, path) = (shared.clone(), stop.clone(), device.to_owned());
+        let (l, halt, path) = (line.clone(), stop.clone(), device.to_owned());
         let thread = std::thread::Builder::new()
             .name("serial-io".into())
-            .spawn(move || io_loop(&path, baud, &s, &halt))
+            .spawn(move || io_loop(&path, baud, &l, &halt))
             .ok();
         SerialBackend {
-            shared,
+            line,
             stop,
             thread,
             seq: 0,
+            buf: Box::new([0; 1024]),
         }
     }
 
@@ -87,7 +123,7 @@ impl SerialBackend {
     pub fn wait_connected(&self, timeout: Duration) -> bool {
         let deadline = Instant::now() + timeout;
         while Instant::now() < deadline {
-            if lock(&self.shared).connected {
+            if self.line.lock().connected {
                 return true;
             }
             std::thread::sleep(Duration::from_millis(5));
@@ -100,20 +136,20 @@ impl Drop for SerialBackend {
     fn drop(&mut self) {
         // Tell the board to stop before going away (best effort).
         self.seq = self.seq.wrapping_add(1);
-        send(&self.shared, &HostMessage::Stop { seq: self.seq });
+        send(&mut self.line.lock(), &HostMessage::Stop { seq: self.seq });
         self.stop.store(true, Ordering::SeqCst);
+        self.line.changed.notify_all();
         if let Some(thread) = self.thread.take() {
             let _ = thread.join();
         }
     }
 }
 
-fn send(shared: &Mutex<Shared>, message: &HostMessage) -> bool {
+fn send(s: &mut Shared, message: &HostMessage) -> bool {
     let mut frame = [0u8; MAX_FRAME];
     let Ok(bytes) = encode_frame(message, &mut frame) else {
         return false;
     };
-    let mut s = lock(shared);
     let Some(writer) = s.writer.as_mut() else {
         return false;
     };
@@ -124,105 +160,145 @@ fn send(shared: &Mutex<Shared>, message: &HostMessage) -> bool {
     written
 }
 
-fn io_loop(path: &Path, baud: u32, shared: &Arc<Mutex<Shared>>, stop: &AtomicBool) {
+fn io_loop(path: &Path, baud: u32, line: &Line, stop: &AtomicBool) {
     let mut backoff = BACKOFF_MIN;
     while !stop.load(Ordering::SeqCst) {
-        match serve_connection(path, baud, shared, stop) {
-            Ok(()) => return,
-            Err(reason) => {
-                let mut s = lock(shared);
-                if s.connected {
-                    warn!(device = %path.display(), "motor board lost: {reason}");
-                    backoff = BACKOFF_MIN;
+        match connect(path, baud, line, stop) {
+            Ok(true) => {
+                // The control thread reads the line now; sleep until it is lost.
+                let mut s = line.lock();
+                while s.connected && !stop.load(Ordering::SeqCst) {
+                    s = line
+                        .changed
+                        .wait_timeout(s, IDLE_CHECK)
+                        .map_or_else(|poisoned| poisoned.into_inner().0, |(s, _)| s);
                 }
-                s.connected = false;
-                s.writer = None;
-                s.lost = Some(reason);
+                if let Some(reason) = s.lost.as_ref().filter(|_| !s.connected) {
+                    warn!(device = %path.display(), "motor board lost: {reason}");
+                }
+                backoff = BACKOFF_MIN;
             }
+            Ok(false) => return,
+            Err(reason) => line.lock().lose(reason),
+        }
+        if stop.load(Ordering::SeqCst) {
+            return;
         }
         std::thread::sleep(backoff);
         backoff = (backoff * 2).min(BACKOFF_MAX);
     }
 }
 
-/// One connection, from open to failure. `Ok` only when asked to stop.
-fn serve_connection(
-    path: &Path,
-    baud: u32,
-    shared: &Mutex<Shared>,
-    stop: &AtomicBool,
-) -> Result<(), String> {
+/// Opens the line and shakes hands; on `Ok(true)` the line is handed to the control
+/// thread, `Ok(false)` when asked to stop first.
+fn connect(path: &Path, baud: u32, line: &Line, stop: &AtomicBool) -> Result<bool, String> {
     let mut port = serialport::new(path.to_string_lossy(), baud)
-        .timeout(Duration::from_millis(5))
+        .timeout(HANDSHAKE_READ_TIMEOUT)
         .open()
         .map_err(|e| format!("cannot open {}: {e}", path.display()))?;
     let writer = port
         .try_clone()
         .map_err(|e| format!("cannot share {}: {e}", path.display()))?;
-    lock(shared).writer = Some(writer);
+    {
+        let mut s = line.lock();
+        s.writer = Some(writer);
+        send(
+            &mut s,
+            &HostMessage::Hello {
+                protocol_version: SERIAL_PROTOCOL_VERSION,
+            },
+        );
+    }
     let mut decoder = FrameDecoder::default();
     let mut buf = [0u8; 1024];
     let hello_sent = Instant::now();
-    send(
-        shared,
-        &HostMessage::Hello {
-            protocol_version: SERIAL_PROTOCOL_VERSION,
-        },
-    );
-    let mut greeted = false;
-    let mut last_sample = Instant::now();
     while !stop.load(Ordering::SeqCst) {
-        match port.read(&mut buf) {
-            Ok(0) => return Err("the device closed".into()),
-            Ok(n) => {
-                let mut samples = Vec::new();
-                let mut acked = false;
-                let mut fault = None;
-                decoder.feed(&buf[..n], |message: BoardMessage| match message {
-                    BoardMessage::HelloAck { .. } => acked = true,
-                    // Samples before the handshake's answer are stale: ignored.
-                    BoardMessage::Sample { sample, .. } if greeted || acked => samples.push(sample),
-                    BoardMessage::Sample { .. } => {}
-                    BoardMessage::Fault { code } => fault = Some(code),
-                });
-                // A board that reports the impossible is not to be controlled on: drop
-                // the line and start afresh, as for a lost board.
-                if let Some(bad) = samples.iter().find_map(|s| s.check().err()) {
-                    return Err(format!("the board sent an {bad}"));
-                }
-                let mut s = lock(shared);
-                s.decoder = decoder.stats();
-                if acked && !greeted {
-                    greeted = true;
-                    s.connected = true;
-                    s.lost = None;
-                    last_sample = Instant::now();
-                    info!(device = %path.display(), "motor board connected");
-                }
-                if fault.is_some() {
-                    s.last_fault = fault;
-                }
-                if greeted && !samples.is_empty() {
-                    last_sample = Instant::now();
-                    s.samples.extend(samples);
-                    let excess = s.samples.len().saturating_sub(QUEUE_LIMIT);
-                    s.samples.drain(..excess);
-                }
-            }
-            Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::WouldBlock => {}
-            Err(e) => return Err(format!("read failed: {e}")),
-        }
-        if !greeted && hello_sent.elapsed() > HANDSHAKE_TIMEOUT {
+        if hello_sent.elapsed() > HANDSHAKE_TIMEOUT {
             return Err("the board did not answer Hello".into());
         }
-        if greeted && last_sample.elapsed() > SILENCE_LIMIT {
-            return Err(format!(
-                "no sample for {} ms",
-                last_sample.elapsed().as_millis()
-            ));
+        let n = match port.read(&mut buf) {
+            Ok(0) => return Err("the device closed".into()),
+            Ok(n) => n,
+            Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::WouldBlock => {
+                continue
+            }
+            Err(e) => return Err(format!("read failed: {e}")),
+        };
+        let mut acked = false;
+        let mut early = Vec::new();
+        let mut fault = None;
+        decoder.feed(&buf[..n], |message: BoardMessage| match message {
+            BoardMessage::HelloAck { .. } => acked = true,
+            // Samples before the handshake's answer are stale: ignored.
+            BoardMessage::Sample { sample, .. } if acked => early.push(sample),
+            BoardMessage::Sample { .. } => {}
+            BoardMessage::Fault { code } => fault = Some(code),
+        });
+        if let Some(bad) = early.iter().find_map(|s| s.check().err()) {
+            return Err(format!("the board sent an {bad}"));
+        }
+        let mut s = line.lock();
+        s.decoder = decoder.stats();
+        if fault.is_some() {
+            s.last_fault = fault;
+        }
+        if acked {
+            // Reads from the control thread must not wait: a poll of zero timeout.
+            port.set_timeout(Duration::ZERO)
+                .map_err(|e| format!("cannot set {}'s timeout: {e}", path.display()))?;
+            s.early = early;
+            s.link = Some(Link {
+                reader: port,
+                decoder,
+                last_sample: Instant::now(),
+            });
+            s.connected = true;
+            s.lost = None;
+            info!(device = %path.display(), "motor board connected");
+            return Ok(true);
         }
     }
-    Ok(())
+    Ok(false)
+}
+
+/// Reads what the line holds now into `out`, without waiting; `Err` says why the line
+/// is lost.
+fn drain(
+    link: &mut Link,
+    buf: &mut [u8],
+    out: &mut Vec<SensorSample>,
+) -> Result<Option<proto::serial::FaultCode>, String> {
+    let first = out.len();
+    let mut fault = None;
+    for _ in 0..READS_PER_TICK {
+        let n = match link.reader.read(buf) {
+            Ok(0) => return Err("the device closed".into()),
+            Ok(n) => n,
+            Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::WouldBlock => break,
+            Err(e) => return Err(format!("read failed: {e}")),
+        };
+        link.decoder
+            .feed(&buf[..n], |message: BoardMessage| match message {
+                BoardMessage::Sample { sample, .. } => out.push(sample),
+                BoardMessage::HelloAck { .. } => {}
+                BoardMessage::Fault { code } => fault = Some(code),
+            });
+    }
+    // A board that reports the impossible is not to be controlled on: drop the line
+    // and start afresh, as for a lost board.
+    if let Some(bad) = out[first..].iter().find_map(|s| s.check().err()) {
+        out.truncate(first);
+        return Err(format!("the board sent an {bad}"));
+    }
+    if out.len() > first {
+        link.last_sample = Instant::now();
+    } else if link.last_sample.elapsed() > SILENCE_LIMIT {
+        return Err(format!(
+            "no sample for {} ms",
+            link.last_sample.elapsed().as_millis()
+        ));
+    }
+    Ok(fault)
 }
 
 impl Backend for SerialBackend {
@@ -238,27 +314,38 @@ impl Backend for SerialBackend {
             ttl_ms,
             command: *command,
         };
-        if send(&self.shared, &message) {
+        let mut s = self.line.lock();
+        if send(&mut s, &message) {
             Ok(())
         } else {
-            Err(self.lost())
+            Err(disconnected(&s))
         }
     }
 
     fn read(&mut self, _now: Duration, out: &mut Vec<SensorSample>) -> Result<(), BackendError> {
-        let mut s = lock(&self.shared);
-        out.extend(s.samples.drain(..));
+        let mut s = self.line.lock();
+        out.append(&mut s.early);
+        if let Some(link) = s.link.as_mut() {
+            let drained = drain(link, &mut self.buf[..], out);
+            s.decoder = link.decoder.stats();
+            match drained {
+                Ok(Some(fault)) => s.last_fault = Some(fault),
+                Ok(None) => {}
+                Err(reason) => {
+                    s.lose(reason);
+                    self.line.changed.notify_all();
+                }
+            }
+        }
         if s.connected {
             Ok(())
         } else {
-            Err(BackendError::Disconnected(
-                s.lost.clone().unwrap_or_else(|| "not connected".into()),
-            ))
+            Err(disconnected(&s))
         }
     }
 
     fn health(&self) -> Health {
-        let s = lock(&self.shared);
+        let s = self.line.lock();
         Health {
             connected: s.connected,
             fault: s.lost.clone(),
@@ -270,13 +357,6 @@ impl Backend for SerialBackend {
     }
 }
 
-impl SerialBackend {
-    fn lost(&self) -> BackendError {
-        BackendError::Disconnected(
-            lock(&self.shared)
-                .lost
-                .clone()
-                .unwrap_or_else(|| "not connected".into()),
-        )
-    }
+fn disconnected(s: &Shared) -> BackendError {
+    BackendError::Disconnected(s.lost.clone().unwrap_or_else(|| "not connected".into()))
 }
