@@ -32,9 +32,15 @@ const PAST_DOUBLING_S: f64 = 0.25;
 /// room to spare: the probe doubles every `CLEAN_DOUBLING_S` as well.
 const CLEAN_SHARE: f64 = 0.25;
 const CLEAN_DOUBLING_S: f64 = 0.25;
-/// A slip counts from this share of the limit over a second (or twice the limit over
-/// the last 0.1 s).
+/// A slip counts from this share of the limit over a second, or from `RECENT_TRIGGER`
+/// times the limit over the last 0.1 s.
 const TRIGGER: f64 = 1.0;
+/// The short window reads a revolution or two, noisier than the second-long one, but a
+/// slip shows there first: at 1.75 times the limit rather than twice, the guard cuts a
+/// bucket sooner after the probe crosses the boundary, and the slip stays smaller (over
+/// noise seeds 0–7 of the quality matrix no cell passed the 2 % limit, against six
+/// cells at twice; docs/controller.md).
+const RECENT_TRIGGER: f64 = 1.75;
 /// The drive frequencies remembered, to find where a slip began: the short window's
 /// length (ticks of 10 ms).
 const HISTORY: usize = 10;
@@ -89,7 +95,7 @@ impl BackslipGuard {
         self.since_slip_s += dt;
         // A slip shows first in the short window; a strong one there need not wait for
         // the second-long one.
-        if !self.slipping && (ratio > TRIGGER * limit || recent > 2.0 * limit) {
+        if !self.slipping && (ratio > TRIGGER * limit || recent > RECENT_TRIGGER * limit) {
             self.slipping = true;
             self.since_slip_s = 0.0;
             let began_at = self
@@ -236,6 +242,22 @@ mod tests {
             "{held}"
         );
         assert!(clean > 4.0 * held, "{clean} against {held}");
+    }
+
+    #[test]
+    fn a_slip_of_under_twice_the_limit_in_the_short_window_counts_at_once() {
+        // 1.8 times the 2 % limit over the last 0.1 s, the last second still clean.
+        let mut guard = BackslipGuard::default();
+        assert!(matches!(
+            guard.step(0.005, 0.036, 0.02, 12.0, LIMITS, 0.01),
+            GuardStep::Slipped { .. }
+        ));
+        // Under 1.75 times it waits for the second-long window.
+        let mut guard = BackslipGuard::default();
+        assert_eq!(
+            guard.step(0.005, 0.034, 0.02, 12.0, LIMITS, 0.01),
+            GuardStep::Steady
+        );
     }
 
     #[test]
