@@ -16,8 +16,11 @@ use std::collections::VecDeque;
 
 /// How far under the slip's starting frequency the ceiling goes.
 const BACKOFF_HZ: f64 = 0.1;
-/// How fast the ceiling drops while the ground still gives way.
-const RECOVER_HZ_PER_S: f64 = 1.0;
+/// How fast the ceiling drops while the ground still gives way. The slip outlasts the
+/// cut by a bucket or two of the short window's lag, so part of that drop overshoots
+/// into ground that holds: at 0.8 Hz/s rather than 1 the ceiling ends nearer the
+/// boundary (docs/controller.md; 0.7 and under let the heavier loads pass the limit).
+const RECOVER_HZ_PER_S: f64 = 0.8;
 /// Probing upwards starts at this rate after a slip and doubles every `DOUBLING_S`
 /// the ground holds, up to the fastest: slow next to the boundary, quick to find
 /// better ground.
@@ -36,11 +39,11 @@ const CLEAN_DOUBLING_S: f64 = 0.25;
 /// times the limit over the last 0.1 s.
 const TRIGGER: f64 = 1.0;
 /// The short window reads a revolution or two, noisier than the second-long one, but a
-/// slip shows there first: at 1.75 times the limit rather than twice, the guard cuts a
+/// slip shows there first: at 1.5 times the limit rather than twice, the guard cuts a
 /// bucket sooner after the probe crosses the boundary, and the slip stays smaller (over
-/// noise seeds 0–7 of the quality matrix no cell passed the 2 % limit, against six
-/// cells at twice; docs/controller.md).
-const RECENT_TRIGGER: f64 = 1.75;
+/// 16 noise seeds of the quality matrix, with the slower drop above, one cell passed
+/// the 2 % limit against nine before; docs/controller.md).
+const RECENT_TRIGGER: f64 = 1.5;
 /// The drive frequencies remembered, to find where a slip began: the short window's
 /// length (ticks of 10 ms).
 const HISTORY: usize = 10;
@@ -246,16 +249,16 @@ mod tests {
 
     #[test]
     fn a_slip_of_under_twice_the_limit_in_the_short_window_counts_at_once() {
-        // 1.8 times the 2 % limit over the last 0.1 s, the last second still clean.
+        // 1.6 times the 2 % limit over the last 0.1 s, the last second still clean.
         let mut guard = BackslipGuard::default();
         assert!(matches!(
-            guard.step(0.005, 0.036, 0.02, 12.0, LIMITS, 0.01),
+            guard.step(0.005, 0.032, 0.02, 12.0, LIMITS, 0.01),
             GuardStep::Slipped { .. }
         ));
-        // Under 1.75 times it waits for the second-long window.
+        // Under 1.5 times it waits for the second-long window.
         let mut guard = BackslipGuard::default();
         assert_eq!(
-            guard.step(0.005, 0.034, 0.02, 12.0, LIMITS, 0.01),
+            guard.step(0.005, 0.029, 0.02, 12.0, LIMITS, 0.01),
             GuardStep::Steady
         );
     }

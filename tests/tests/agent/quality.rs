@@ -2,7 +2,7 @@
 //! optimum on surfaces × loads × robots, on the virtual clock, with the sensors' default
 //! noise seed (the `quality` bench shows how the cells move on others). It holds the
 //! controller to what it reaches (docs/controller.md has the table): ≥ 97 % running free, ≥ 94 %
-//! under any load (the issue asks 95; two cells are at 94.81 and 94.96 %), within the
+//! under any load (the issue asks 95; two cells are at 94.67 and 94.63 %), within the
 //! back-slip limit; after a step ≥ 90 % in all but two cells, which the doc explains
 //! (an ill-conditioned optimum, and the seeker after added mass), and ≥ 55 % there. It fails if the controller gets worse (with the encoder's
 //! back-slip measure of before, A towing 80 % on PV reaches 92 %).
