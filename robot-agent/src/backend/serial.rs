@@ -10,7 +10,7 @@
 
 use super::{Backend, BackendError, BackendKind, Health};
 use proto::frame::{encode_frame, DecoderStats, FrameDecoder, MAX_FRAME};
-use proto::serial::{BoardMessage, HostMessage, SERIAL_PROTOCOL_VERSION};
+use proto::serial::{BoardMessage, FaultCode, HostMessage, SERIAL_PROTOCOL_VERSION};
 use proto::{ActuatorCommand, SensorSample};
 use std::io::{ErrorKind, Read, Write};
 use std::path::Path;
@@ -53,7 +53,6 @@ struct Shared {
     lost: Option<String>,
     decoder: DecoderStats,
     frames_sent: u64,
-    last_fault: Option<proto::serial::FaultCode>,
 }
 
 impl Shared {
@@ -226,22 +225,23 @@ fn connect(path: &Path, baud: u32, line: &Line, stop: &AtomicBool) -> Result<boo
         };
         let mut acked = false;
         let mut early = Vec::new();
-        let mut fault = None;
+        let mut refused = false;
         decoder.feed(&buf[..n], |message: BoardMessage| match message {
             BoardMessage::HelloAck { .. } => acked = true,
             // Samples before the handshake's answer are stale: ignored.
             BoardMessage::Sample { sample, .. } if acked => early.push(sample),
             BoardMessage::Sample { .. } => {}
-            BoardMessage::Fault { code } => fault = Some(code),
+            // Any other fault is the last session's: the motor is stopped already.
+            BoardMessage::Fault { code } => refused |= code == FaultCode::VersionMismatch,
         });
+        if refused {
+            return Err(fault_reason(FaultCode::VersionMismatch));
+        }
         if let Some(bad) = early.iter().find_map(|s| s.check().err()) {
             return Err(format!("the board sent an {bad}"));
         }
         let mut s = line.lock();
         s.decoder = decoder.stats();
-        if fault.is_some() {
-            s.last_fault = fault;
-        }
         if acked {
             // Reads from the control thread must not wait: a poll of zero timeout.
             port.set_timeout(Duration::ZERO)
@@ -261,13 +261,28 @@ fn connect(path: &Path, baud: u32, line: &Line, stop: &AtomicBool) -> Result<boo
     Ok(false)
 }
 
-/// Reads what the line holds now into `out`, without waiting; `Err` says why the line
-/// is lost.
+/// A board's fault in words a person understands.
+fn fault_reason(code: FaultCode) -> String {
+    match code {
+        FaultCode::WatchdogExpired => {
+            "the board stopped the motor: no drive command came within its time-to-live".into()
+        }
+        FaultCode::VersionMismatch => {
+            format!("the board does not speak serial protocol version {SERIAL_PROTOCOL_VERSION}")
+        }
+        FaultCode::MotorDriver => {
+            "the board's motor driver reported a fault (overcurrent or overtemperature)".into()
+        }
+    }
+}
+
+/// Reads what the line holds now into `out`, without waiting: `Ok` with the last fault
+/// the board reported meanwhile, if any; `Err` says why the line is lost.
 fn drain(
     link: &mut Link,
     buf: &mut [u8],
     out: &mut Vec<SensorSample>,
-) -> Result<Option<proto::serial::FaultCode>, String> {
+) -> Result<Option<FaultCode>, String> {
     let first = out.len();
     let mut fault = None;
     for _ in 0..READS_PER_TICK {
@@ -329,7 +344,9 @@ impl Backend for SerialBackend {
             let drained = drain(link, &mut self.buf[..], out);
             s.decoder = link.decoder.stats();
             match drained {
-                Ok(Some(fault)) => s.last_fault = Some(fault),
+                // The board stopped the motor by itself: the controller stops too and
+                // says why; the line stays up.
+                Ok(Some(code)) => return Err(BackendError::Fault(fault_reason(code))),
                 Ok(None) => {}
                 Err(reason) => {
                     s.lose(reason);

@@ -430,7 +430,7 @@ impl Controller {
                     self.push_event(
                         EventKind::BackendRestored,
                         Level::Info,
-                        "backend connected again".into(),
+                        "backend healthy again: stopped until the next command".into(),
                     );
                 }
                 for sample in &samples {

@@ -172,6 +172,42 @@ fn an_unplugged_board_faults_within_300_ms_and_comes_back() {
     assert!(c.drive_hz() > 3.0, "drives again after reconnecting");
 }
 
+/// A board that stopped the motor by itself (here its watchdog: the host went quiet for
+/// longer than a command lives) says so with a `Fault` frame; the robot must not drive
+/// on as if nothing had happened. Before, the frame was dropped and the next drive
+/// command restarted the motor unannounced.
+#[test]
+fn a_fault_the_board_reports_stops_the_robot_with_the_boards_reason() {
+    let board = Board::start("board-fault", Faults::default());
+    let backend = SerialBackend::open(&board.path, 921_600);
+    assert!(backend.wait_connected(Duration::from_secs(5)));
+    let mut c = controller(Box::new(backend));
+    let start = Instant::now();
+    c.command(&drive(0.6)).unwrap();
+    let events = run_real_time(&mut c, start, 1.0);
+    assert!(
+        !events.iter().any(|e| e.kind == EventKind::Fault),
+        "{events:?}"
+    );
+    // The host stalls for three times a command's 100 ms life: the board stops the motor.
+    std::thread::sleep(Duration::from_millis(300));
+    board.wait_for("watchdog", Duration::from_secs(1));
+    let events = run_real_time(&mut c, start, 0.5);
+    let fault = events
+        .iter()
+        .find(|e| e.kind == EventKind::Fault)
+        .unwrap_or_else(|| panic!("no fault event: {events:?}"));
+    assert!(fault.message.contains("time-to-live"), "{}", fault.message);
+    // Stopped, and it stays stopped until the operator drives again.
+    assert_eq!(c.drive_hz(), 0.0);
+    assert_eq!(c.state(0).speed_setpoint, 0.0);
+    run_real_time(&mut c, start, 0.5);
+    assert_eq!(c.drive_hz(), 0.0, "a board fault never resumes by itself");
+    c.command(&drive(0.6)).unwrap();
+    run_real_time(&mut c, start, 1.0);
+    assert!(c.drive_hz() > 3.0, "drives again when told to");
+}
+
 /// CRC-valid samples full of NaN are a fault, not readings: nothing of them reaches the
 /// filters, and once the board reads true again the robot drives as before.
 #[test]
