@@ -208,6 +208,57 @@ fn a_fault_the_board_reports_stops_the_robot_with_the_boards_reason() {
     assert!(c.drive_hz() > 3.0, "drives again when told to");
 }
 
+/// A board that does not speak our protocol says so (`Fault{VersionMismatch}` in answer
+/// to `Hello`); the backend's fault must say that, not that the board never answered.
+#[test]
+fn a_board_refusing_the_protocol_version_is_named_as_such() {
+    use proto::frame::{encode_frame, FrameDecoder, MAX_FRAME};
+    use proto::serial::{BoardMessage, FaultCode, HostMessage};
+    use serialport::SerialPort;
+    use std::io::{Read, Write};
+    let (mut board, host_end) = serialport::TTYPort::pair().expect("a pseudo-terminal");
+    let path = host_end.name().expect("the pty's name");
+    let backend = SerialBackend::open(std::path::Path::new(&path), 921_600);
+    // Wait for the host's Hello, then refuse it.
+    board
+        .set_timeout(Duration::from_millis(100))
+        .expect("a read timeout");
+    let mut decoder = FrameDecoder::default();
+    let mut greeted = false;
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while !greeted && Instant::now() < deadline {
+        let mut buf = [0u8; 256];
+        if let Ok(n) = board.read(&mut buf) {
+            decoder.feed(&buf[..n], |message: HostMessage| {
+                greeted |= matches!(message, HostMessage::Hello { .. });
+            });
+        }
+    }
+    assert!(greeted, "the host never said Hello");
+    let mut frame = [0u8; MAX_FRAME];
+    let refusal = BoardMessage::Fault {
+        code: FaultCode::VersionMismatch,
+    };
+    board
+        .write_all(encode_frame(&refusal, &mut frame).expect("a frame"))
+        .expect("written");
+    let deadline = Instant::now() + Duration::from_secs(2);
+    let mut fault = None;
+    while Instant::now() < deadline {
+        fault = backend.health().fault;
+        if fault
+            .as_deref()
+            .is_some_and(|f| !f.starts_with("connecting"))
+        {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let fault = fault.expect("a fault");
+    assert!(fault.contains("protocol version 1"), "{fault}");
+    assert!(!backend.health().connected);
+}
+
 /// CRC-valid samples full of NaN are a fault, not readings: nothing of them reaches the
 /// filters, and once the board reads true again the robot drives as before.
 #[test]
