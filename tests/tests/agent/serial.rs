@@ -51,6 +51,18 @@ impl Board {
     }
 }
 
+impl Board {
+    /// A controller on a serial backend to this board, past the handshake.
+    fn connected_controller(&self) -> Controller {
+        let backend = SerialBackend::open(&self.path, 921_600);
+        assert!(
+            backend.wait_connected(Duration::from_secs(5)),
+            "no handshake"
+        );
+        controller(Box::new(backend))
+    }
+}
+
 impl Drop for Board {
     fn drop(&mut self) {
         self.control.stop();
@@ -108,12 +120,7 @@ fn over_the_serial_link_the_robot_drives_like_the_in_process_simulator() {
     let expected = (odometry_at(&mut reference, 12.0) - start_odo) / 4.0;
 
     let board = Board::start("drive", Faults::default());
-    let backend = SerialBackend::open(&board.path, 921_600);
-    assert!(
-        backend.wait_connected(Duration::from_secs(5)),
-        "no handshake"
-    );
-    let mut serial = controller(Box::new(backend));
+    let mut serial = board.connected_controller();
     let start = Instant::now();
     serial.command(&drive(0.8)).unwrap();
     run_real_time(&mut serial, start, 8.0);
@@ -134,9 +141,7 @@ fn over_the_serial_link_the_robot_drives_like_the_in_process_simulator() {
 #[test]
 fn an_unplugged_board_faults_within_300_ms_and_comes_back() {
     let board = Board::start("unplug", Faults::default());
-    let backend = SerialBackend::open(&board.path, 921_600);
-    assert!(backend.wait_connected(Duration::from_secs(5)));
-    let mut c = controller(Box::new(backend));
+    let mut c = board.connected_controller();
     let start = Instant::now();
     c.command(&drive(0.6)).unwrap();
     run_real_time(&mut c, start, 1.0);
@@ -179,9 +184,7 @@ fn an_unplugged_board_faults_within_300_ms_and_comes_back() {
 #[test]
 fn a_fault_the_board_reports_stops_the_robot_with_the_boards_reason() {
     let board = Board::start("board-fault", Faults::default());
-    let backend = SerialBackend::open(&board.path, 921_600);
-    assert!(backend.wait_connected(Duration::from_secs(5)));
-    let mut c = controller(Box::new(backend));
+    let mut c = board.connected_controller();
     let start = Instant::now();
     c.command(&drive(0.6)).unwrap();
     let events = run_real_time(&mut c, start, 1.0);
@@ -264,9 +267,7 @@ fn a_board_refusing_the_protocol_version_is_named_as_such() {
 #[test]
 fn a_board_sending_nan_faults_and_a_healthy_board_drives_again() {
     let board = Board::start("nan", Faults::default());
-    let backend = SerialBackend::open(&board.path, 921_600);
-    assert!(backend.wait_connected(Duration::from_secs(5)));
-    let mut c = controller(Box::new(backend));
+    let mut c = board.connected_controller();
     let start = Instant::now();
     c.command(&drive(0.8)).unwrap();
     run_real_time(&mut c, start, 2.0);
@@ -312,9 +313,7 @@ fn a_noisy_line_is_counted_and_survived() {
         ..Faults::default()
     };
     let board = Board::start("noisy", faults);
-    let backend = SerialBackend::open(&board.path, 921_600);
-    assert!(backend.wait_connected(Duration::from_secs(5)));
-    let mut c = controller(Box::new(backend));
+    let mut c = board.connected_controller();
     let start = Instant::now();
     c.command(&drive(0.8)).unwrap();
     let events = run_real_time(&mut c, start, 3.0);
