@@ -22,6 +22,7 @@ use std::io::{Read, Seek};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+use vibrobot_tests::process::Reaped;
 use vibrobot_tests::stats::{cpu_s, memory_mib, percentile};
 
 /// CPU seconds used by this process so far (Linux: utime + stime from /proc).
@@ -165,7 +166,7 @@ async fn the_agent_program(seconds: f64, backend: Backend) {
     let endpoint = free_loopback_endpoint().unwrap();
     let dir = tempfile::tempdir().unwrap();
     let pty = dir.path().join("board");
-    let board = (backend == Backend::Serial).then(|| Board::start(&pty));
+    let board = (backend == Backend::Serial).then(|| start_board(&pty));
     // Its log, for the tick lateness it reports when it stops.
     let mut log = tempfile::tempfile().unwrap();
     let mut command = std::process::Command::new(vibrobot_tests::bins::path("robot-agent"));
@@ -235,36 +236,28 @@ async fn the_agent_program(seconds: f64, backend: Backend) {
     }
 }
 
-/// An emulated motor board on a pseudo-terminal, in its own process.
-struct Board(std::process::Child);
-
-impl Board {
-    fn start(pty: &std::path::Path) -> Board {
-        let child = std::process::Command::new(vibrobot_tests::bins::path("vibrosim"))
+/// An emulated motor board on a pseudo-terminal, in its own process, killed when the
+/// returned guard drops.
+fn start_board(pty: &std::path::Path) -> Reaped {
+    let board = Reaped(
+        std::process::Command::new(vibrobot_tests::bins::path("vibrosim"))
             .arg("board")
             .arg("--pty")
             .arg(pty)
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::null())
             .spawn()
-            .unwrap();
-        let start = Instant::now();
-        while !pty.exists() {
-            assert!(
-                start.elapsed() < Duration::from_secs(10),
-                "vibrosim board made no pty"
-            );
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        Board(child)
+            .unwrap(),
+    );
+    let start = Instant::now();
+    while !pty.exists() {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "vibrosim board made no pty"
+        );
+        std::thread::sleep(Duration::from_millis(10));
     }
-}
-
-impl Drop for Board {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
+    board
 }
 
 /// Commands `robot` to full speed forward as station "bench-gs", retrying until its
