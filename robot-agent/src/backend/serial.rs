@@ -44,11 +44,9 @@ struct Link {
 
 #[derive(Default)]
 struct Shared {
+    /// `Some` exactly while the board is connected.
     link: Option<Link>,
-    /// Samples that came with the handshake's answer, before the line was handed over.
-    early: Vec<SensorSample>,
     writer: Option<Box<dyn serialport::SerialPort>>,
-    connected: bool,
     /// Why the board is not connected, for the fault event.
     lost: Option<String>,
     decoder: DecoderStats,
@@ -56,11 +54,14 @@ struct Shared {
 }
 
 impl Shared {
+    fn connected(&self) -> bool {
+        self.link.is_some()
+    }
+
     /// The line failed: drop it, say why, and let the I/O thread reopen it.
     fn lose(&mut self, reason: String) {
         self.link = None;
         self.writer = None;
-        self.connected = false;
         self.lost = Some(reason);
     }
 }
@@ -122,7 +123,7 @@ impl SerialBackend {
     pub fn wait_connected(&self, timeout: Duration) -> bool {
         let deadline = Instant::now() + timeout;
         while Instant::now() < deadline {
-            if self.line.lock().connected {
+            if self.line.lock().connected() {
                 return true;
             }
             std::thread::sleep(Duration::from_millis(5));
@@ -166,13 +167,13 @@ fn io_loop(path: &Path, baud: u32, line: &Line, stop: &AtomicBool) {
             Ok(true) => {
                 // The control thread reads the line now; sleep until it is lost.
                 let mut s = line.lock();
-                while s.connected && !stop.load(Ordering::SeqCst) {
+                while s.connected() && !stop.load(Ordering::SeqCst) {
                     s = line
                         .changed
                         .wait_timeout(s, IDLE_CHECK)
                         .map_or_else(|poisoned| poisoned.into_inner().0, |(s, _)| s);
                 }
-                if let Some(reason) = s.lost.as_ref().filter(|_| !s.connected) {
+                if let Some(reason) = s.lost.as_ref().filter(|_| !s.connected()) {
                     warn!(device = %path.display(), "motor board lost: {reason}");
                 }
                 backoff = BACKOFF_MIN;
@@ -224,12 +225,11 @@ fn connect(path: &Path, baud: u32, line: &Line, stop: &AtomicBool) -> Result<boo
             Err(e) => return Err(format!("read failed: {e}")),
         };
         let mut acked = false;
-        let mut early = Vec::new();
         let mut refused = false;
         decoder.feed(&buf[..n], |message: BoardMessage| match message {
             BoardMessage::HelloAck { .. } => acked = true,
-            // Samples before the handshake's answer are stale: ignored.
-            BoardMessage::Sample { sample, .. } if acked => early.push(sample),
+            // Samples read with the handshake (before its answer, or with it) are
+            // dropped: the control thread's reads start on the line handed over.
             BoardMessage::Sample { .. } => {}
             // Any other fault is the last session's: the motor is stopped already.
             BoardMessage::Fault { code } => refused |= code == FaultCode::VersionMismatch,
@@ -237,22 +237,17 @@ fn connect(path: &Path, baud: u32, line: &Line, stop: &AtomicBool) -> Result<boo
         if refused {
             return Err(fault_reason(FaultCode::VersionMismatch));
         }
-        if let Some(bad) = early.iter().find_map(|s| s.check().err()) {
-            return Err(format!("the board sent an {bad}"));
-        }
         let mut s = line.lock();
         s.decoder = decoder.stats();
         if acked {
             // Reads from the control thread must not wait: a poll of zero timeout.
             port.set_timeout(Duration::ZERO)
                 .map_err(|e| format!("cannot set {}'s timeout: {e}", path.display()))?;
-            s.early = early;
             s.link = Some(Link {
                 reader: port,
                 decoder,
                 last_sample: Instant::now(),
             });
-            s.connected = true;
             s.lost = None;
             info!(device = %path.display(), "motor board connected");
             return Ok(true);
@@ -339,7 +334,6 @@ impl Backend for SerialBackend {
 
     fn read(&mut self, _now: Duration, out: &mut Vec<SensorSample>) -> Result<(), BackendError> {
         let mut s = self.line.lock();
-        out.append(&mut s.early);
         if let Some(link) = s.link.as_mut() {
             let drained = drain(link, &mut self.buf[..], out);
             s.decoder = link.decoder.stats();
@@ -354,7 +348,7 @@ impl Backend for SerialBackend {
                 }
             }
         }
-        if s.connected {
+        if s.connected() {
             Ok(())
         } else {
             Err(disconnected(&s))
@@ -364,7 +358,7 @@ impl Backend for SerialBackend {
     fn health(&self) -> Health {
         let s = self.line.lock();
         Health {
-            connected: s.connected,
+            connected: s.connected(),
             fault: s.lost.clone(),
             frames_received: s.decoder.frames,
             frames_sent: s.frames_sent,
