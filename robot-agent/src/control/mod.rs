@@ -520,6 +520,7 @@ impl Controller {
             goal::sign_of(self.direction) * f64::from(s.idler_velocity_m_s) * dt,
             electrical,
             dt,
+            self.drive_hz,
         );
         let direction = match s.clutch {
             ClutchMode::Reverse => -1.0,

@@ -32,6 +32,11 @@ const SETTLE_S: f64 = 0.25;
 const MEASURE_S: f64 = 0.4;
 /// How far the seeker may move the phase target from the fixed one.
 const MAX_OFFSET_RAD: f64 = 0.5;
+/// A window whose drive moved by more than a step measured the phase loop on its way
+/// somewhere (the resonance moved: 0.6 kg added under a heavy load takes the drive down
+/// a hertz in half a second), not the last step: it is void. Half a step voided the
+/// windows of the phase loop's own settling after spin-up and cost two points there.
+const STILL_HZ: f64 = STEP_HZ;
 
 /// What one measurement window saw.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -46,6 +51,9 @@ struct Window {
     t_s: f64,
     travelled_m: f64,
     energy_j: f64,
+    /// The lowest and highest drive frequency seen since it began.
+    low_hz: f64,
+    high_hz: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -127,10 +135,22 @@ impl Seeker {
     }
 
     /// One sensor sample: time, rotor angle, the step travelled in the driven
-    /// direction, and the electrical power.
-    pub fn sample(&mut self, t_s: f64, angle_rad: f64, travelled_m: f64, power_w: f64, dt: f64) {
+    /// direction, the electrical power, and the drive frequency commanded meanwhile.
+    pub fn sample(
+        &mut self,
+        t_s: f64,
+        angle_rad: f64,
+        travelled_m: f64,
+        power_w: f64,
+        dt: f64,
+        drive_hz: f64,
+    ) {
         if !self.engaged {
             return;
+        }
+        if let Some(window) = &mut self.window {
+            window.low_hz = window.low_hz.min(drive_hz);
+            window.high_hz = window.high_hz.max(drive_hz);
         }
         self.travelled_m += travelled_m;
         self.energy_j += power_w * dt;
@@ -145,6 +165,8 @@ impl Seeker {
             t_s,
             travelled_m: self.travelled_m,
             energy_j: self.energy_j,
+            low_hz: drive_hz,
+            high_hz: drive_hz,
         };
         let Some(start) = self.window else {
             self.window = Some(here);
@@ -154,12 +176,18 @@ impl Seeker {
         if span < MEASURE_S {
             return;
         }
+        self.window = None;
+        if start.high_hz - start.low_hz > STILL_HZ {
+            // The phase loop moved the drive (the resonance moved, the ground changed):
+            // this window compares with nothing, and the next starts the comparison.
+            self.previous = None;
+            return;
+        }
         let reading = Reading {
             speed_m_s: (here.travelled_m - start.travelled_m) / span,
             power_w: (here.energy_j - start.energy_j) / span,
         };
         self.decide(reading);
-        self.window = None;
         self.settle_until_s = t_s + SETTLE_S;
     }
 
@@ -228,7 +256,7 @@ mod tests {
             t += dt;
             angle = (angle + std::f64::consts::TAU * f * dt) % std::f64::consts::TAU;
             let (speed, power) = curve(f);
-            seeker.sample(t, angle, speed * dt, power, dt);
+            seeker.sample(t, angle, speed * dt, power, dt, f);
             f += seeker.take_step(SLOPE);
         }
         (seeker, f)
@@ -250,6 +278,38 @@ mod tests {
         let curve = |f: f64| (0.1 * (1.0 - 0.1 * (13.0 - f).max(0.0)), 0.2 * f);
         let (_, f) = seek(curve, 14.6, 12.0);
         assert!((f - 13.0).abs() <= 2.0 * STEP_HZ + 1e-9, "ended at {f} Hz");
+    }
+
+    #[test]
+    fn a_window_in_which_the_phase_loop_moved_the_drive_compares_with_nothing() {
+        // The speed follows the drive; during the first window the phase loop takes the
+        // drive down 0.6 Hz (the resonance moved): that window is no baseline, and the
+        // seeker takes no step on it.
+        let mut seeker = Seeker::default();
+        seeker.engage(0.0);
+        let (dt, f0) = (0.001, 10.0);
+        let mut angle: f64 = 0.0;
+        let mut t: f64 = 0.0;
+        let mut decided_at = None;
+        while t < 2.0 {
+            t += dt;
+            let f = if t < 1.0 {
+                f0 - 0.6 * t.min(0.8) / 0.8
+            } else {
+                f0 - 0.6
+            };
+            angle = (angle + std::f64::consts::TAU * f * dt) % std::f64::consts::TAU;
+            seeker.sample(t, angle, 0.01 * f * dt, 1.0, dt, f);
+            if decided_at.is_none() && seeker.take_step(SLOPE) != 0.0 {
+                decided_at = Some(t);
+            }
+        }
+        // Settling 0.25 s, a void window to ~0.7 s, a still one of ≥ 0.4 s after it.
+        let decided_at = decided_at.expect("a still window is a baseline");
+        assert!(
+            decided_at > 1.0,
+            "stepped at {decided_at} s on a moving window"
+        );
     }
 
     #[test]

@@ -4,7 +4,7 @@
 //! controller to what it reaches (docs/controller.md has the table): ≥ 97 % running free, ≥ 94 %
 //! under any load (the issue asks 95; two cells are at 94.67 and 94.63 %), within the
 //! back-slip limit; after a step ≥ 90 % in all but two cells, which the doc explains
-//! (an ill-conditioned optimum, and the seeker after added mass), and ≥ 55 % there. It fails if the controller gets worse (with the encoder's
+//! (an ill-conditioned optimum, ≥ 55 %, and the seeker after added mass, ≥ 88 %). It fails if the controller gets worse (with the encoder's
 //! back-slip measure of before, A towing 80 % on PV reaches 92 %).
 
 use vibrobot_tests::quality::{matrix, matrix_for_seed, table, AFTER_STEP_TARGET, BACKSLIP_LIMIT};
@@ -37,6 +37,28 @@ fn the_controller_drives_near_the_offline_optimum_on_every_ground_and_load() {
             after >= after_floor,
             "{what}, {}: {:.0} % of the new optimum",
             cell.step,
+            100.0 * after
+        );
+    }
+    // Past the one ill-conditioned optimum, every loaded cell is back near 90 % (B
+    // towing 80 % on cement with 0.6 kg added was at 85 % while the seeker compared
+    // windows the phase loop was still moving the drive in).
+    let mut loaded_after: Vec<(f64, String)> = cells
+        .iter()
+        .filter(|c| c.load_share > 0.0)
+        .map(|c| {
+            let what = format!(
+                "{:?} on {} towing {:.2} N, {}",
+                c.configuration, c.surface, c.load_n, c.step
+            );
+            (c.after_share().unwrap_or(1.0), what)
+        })
+        .collect();
+    loaded_after.sort_by(|a, b| a.0.total_cmp(&b.0));
+    for (after, what) in loaded_after.iter().skip(1) {
+        assert!(
+            *after >= 0.88,
+            "{what}: {:.1} % of the new optimum",
             100.0 * after
         );
     }
