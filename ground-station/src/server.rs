@@ -71,7 +71,10 @@ pub enum ServeError {
     #[error("HTTP server: {0}")]
     Http(#[from] std::io::Error),
     #[error("mission archive: {0}")]
-    Archive(String),
+    Archive(#[from] crate::archive::ArchiveError),
+    /// The blocking task that opens the archive did not finish (it panicked).
+    #[error("opening the mission archive: {0}")]
+    OpeningArchive(#[from] tokio::task::JoinError),
 }
 
 /// A running station's shared parts, for tests and the demo.
@@ -145,7 +148,7 @@ pub async fn run(
         .map_err(|e| ServeError::Http(std::io::Error::other(e.to_string())))?;
     // A clean stop leaves a fully indexed file.
     if let Some(archive) = archive {
-        if let Some(name) = archive.stop_mission().map_err(ServeError::Archive)? {
+        if let Some(name) = archive.stop_mission()? {
             info!(mission = %name, "mission archive closed");
         }
     }
@@ -181,11 +184,9 @@ async fn start(
             let archive = tokio::task::spawn_blocking(move || {
                 let archive = Archive::open(&dir)?.with_split(split);
                 archive.start_mission()?;
-                Ok::<_, String>(archive)
+                Ok::<_, crate::archive::ArchiveError>(archive)
             })
-            .await
-            .map_err(|e| ServeError::Archive(e.to_string()))?
-            .map_err(ServeError::Archive)?;
+            .await??;
             Some(Arc::new(archive))
         }
         None => None,

@@ -3,7 +3,23 @@
 //! the curves are drawn without labels.
 
 use plotters::prelude::*;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// A plot that could not be drawn or written.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot draw {}: {reason}", path.display())]
+pub struct PlotError {
+    pub path: PathBuf,
+    /// What the drawing library said (its error type is generic over the backend).
+    pub reason: String,
+}
+
+fn failed(out: &Path) -> impl Fn(&dyn std::fmt::Display) -> PlotError + '_ {
+    move |e| PlotError {
+        path: out.to_owned(),
+        reason: e.to_string(),
+    }
+}
 
 const FONT_CANDIDATES: [&str; 5] = [
     "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
@@ -41,8 +57,8 @@ pub fn line_plot(
     x_label: &str,
     y_label: &str,
     points: &[(f64, f64)],
-) -> Result<(), String> {
-    let fail = |e: &dyn std::fmt::Display| format!("cannot draw {}: {e}", out.display());
+) -> Result<(), PlotError> {
+    let fail = failed(out);
     let has_font = register_font();
     if !has_font {
         eprintln!("warning: no TrueType font found (set VIBROBOT_FONT); plotting without labels");
@@ -106,8 +122,8 @@ pub fn stacked_plot(
     title: &str,
     x_label: &str,
     panels: &[Panel<'_>],
-) -> Result<(), String> {
-    let fail = |e: &dyn std::fmt::Display| format!("cannot draw {}: {e}", out.display());
+) -> Result<(), PlotError> {
+    let fail = failed(out);
     let has_font = register_font();
     let height = 80 + 260 * panels.len().max(1) as u32;
     let root = BitMapBackend::new(out, (1000, height)).into_drawing_area();

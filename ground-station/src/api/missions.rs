@@ -28,8 +28,12 @@ fn unknown(name: &str) -> ApiError {
     )
 }
 
-fn failed(e: String) -> ApiError {
-    ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "archive_error", e)
+fn failed(e: impl std::fmt::Display) -> ApiError {
+    ApiError::new(
+        StatusCode::INTERNAL_SERVER_ERROR,
+        "archive_error",
+        e.to_string(),
+    )
 }
 
 #[utoipa::path(
@@ -47,7 +51,7 @@ pub async fn list(State(app): State<AppState>) -> Result<Json<Vec<MissionSummary
     let archive = archive(&app)?.clone();
     let list = tokio::task::spawn_blocking(move || archive.list())
         .await
-        .map_err(|e| failed(e.to_string()))?;
+        .map_err(failed)?;
     Ok(Json(list))
 }
 
@@ -70,14 +74,13 @@ pub async fn start(
 ) -> Result<(StatusCode, Json<MissionSummary>), ApiError> {
     let archive = archive(&app)?.clone();
     let summary = tokio::task::spawn_blocking(move || {
-        let name = archive.start_mission()?;
+        let name = archive.start_mission().map_err(failed)?;
         archive
             .summary(&name)
-            .ok_or_else(|| "the new mission vanished".to_owned())
+            .ok_or_else(|| failed("the new mission vanished"))
     })
     .await
-    .map_err(|e| failed(e.to_string()))?
-    .map_err(failed)?;
+    .map_err(failed)??;
     Ok((StatusCode::CREATED, Json(summary)))
 }
 
@@ -98,10 +101,10 @@ pub async fn stop(State(app): State<AppState>) -> Result<Json<MissionSummary>, A
     let archive = archive(&app)?.clone();
     let summary = tokio::task::spawn_blocking(move || {
         let name = archive.stop_mission()?;
-        Ok::<_, String>(name.and_then(|n| archive.summary(&n)))
+        Ok::<_, crate::archive::ArchiveError>(name.and_then(|n| archive.summary(&n)))
     })
     .await
-    .map_err(|e| failed(e.to_string()))?
+    .map_err(failed)?
     .map_err(failed)?;
     summary.map(Json).ok_or_else(no_current_mission)
 }
@@ -135,7 +138,7 @@ pub async fn summary(
         let name = name.clone();
         tokio::task::spawn_blocking(move || archive.summary(&name))
             .await
-            .map_err(|e| failed(e.to_string()))?
+            .map_err(failed)?
     };
     found.map(Json).ok_or_else(|| unknown(&name))
 }
@@ -159,14 +162,8 @@ pub async fn download(
     Path(name): Path<String>,
 ) -> Result<Response, ApiError> {
     let path = archive(&app)?.path(&name).ok_or_else(|| unknown(&name))?;
-    let file = tokio::fs::File::open(&path)
-        .await
-        .map_err(|e| failed(e.to_string()))?;
-    let length = file
-        .metadata()
-        .await
-        .map_err(|e| failed(e.to_string()))?
-        .len();
+    let file = tokio::fs::File::open(&path).await.map_err(failed)?;
+    let length = file.metadata().await.map_err(failed)?.len();
     let body = Body::from_stream(tokio_util::io::ReaderStream::with_capacity(file, 64 * 1024));
     Response::builder()
         .header(header::CONTENT_TYPE, "application/octet-stream")
@@ -176,7 +173,7 @@ pub async fn download(
             format!("attachment; filename=\"{name}\""),
         )
         .body(body)
-        .map_err(|e| failed(e.to_string()))
+        .map_err(failed)
 }
 
 /// Longest marker label (bytes).
@@ -247,7 +244,7 @@ pub async fn mark(
         // A split may follow the write: never on the async threads.
         tokio::task::spawn_blocking(move || archive.mark(&label))
             .await
-            .map_err(|e| failed(e.to_string()))?
+            .map_err(failed)?
     };
     let (mission, time_ns) = written.ok_or_else(no_current_mission)?;
     Ok((

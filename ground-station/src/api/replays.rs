@@ -207,7 +207,13 @@ pub async fn start(
                 e.to_string(),
             )
         })?
-        .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "unreadable_mission", e))?;
+        .map_err(|e| {
+            ApiError::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "unreadable_mission",
+                e.to_string(),
+            )
+        })?;
     let control = Arc::new(ReplayControl::default());
     let id = app.replays.next_id.fetch_add(1, Ordering::Relaxed) + 1;
     let entry = Running {

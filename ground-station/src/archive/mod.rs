@@ -3,6 +3,7 @@
 //! schemas (events as `foxglove.Log`); `log_time` is the station's receive time and
 //! `publish_time` the robot's, both in ns.
 
+mod error;
 mod index_budget;
 mod position;
 mod recorder;
@@ -12,6 +13,7 @@ pub mod report;
 pub mod schema;
 mod summary;
 
+pub use error::ArchiveError;
 pub use recorder::{Recorder, RecorderStats, Topic, CHUNK_BYTES, FLUSH_EVERY};
 pub use schema::CommandRecord;
 
@@ -123,11 +125,9 @@ fn valid_name(name: &str) -> bool {
 impl Archive {
     /// Opens `dir` (created if missing) and makes any truncated mission whole (the
     /// original is kept as `NAME.mcap.truncated`).
-    pub fn open(dir: &Path) -> Result<Archive, String> {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
-        let entries =
-            std::fs::read_dir(dir).map_err(|e| format!("cannot list {}: {e}", dir.display()))?;
+    pub fn open(dir: &Path) -> Result<Archive, ArchiveError> {
+        std::fs::create_dir_all(dir).map_err(|e| ArchiveError::io("create", dir, e))?;
+        let entries = std::fs::read_dir(dir).map_err(|e| ArchiveError::io("list", dir, e))?;
         for entry in entries.flatten() {
             let path = entry.path();
             if path.extension().is_some_and(|e| e == "mcap")
@@ -179,7 +179,7 @@ impl Archive {
     }
 
     /// Starts a new mission file, finishing the current one. Returns its name.
-    pub fn start_mission(&self) -> Result<String, String> {
+    pub fn start_mission(&self) -> Result<String, ArchiveError> {
         let mut current = self.current();
         if let Some(old) = current.take() {
             old.recorder.finish()?;
@@ -188,7 +188,7 @@ impl Archive {
     }
 
     /// Closes the current file in the background (a split) and goes on in a new one.
-    fn split_now(&self, current: &mut Option<Current>) -> Result<String, String> {
+    fn split_now(&self, current: &mut Option<Current>) -> Result<String, ArchiveError> {
         if let Some(old) = current.take() {
             let mut finishing = self.finishing();
             finishing.retain(|f| !f.is_finished());
@@ -216,7 +216,7 @@ impl Archive {
     }
 
     /// Starts a new file; `current` must be empty.
-    fn rotate(&self, current: &mut Option<Current>) -> Result<String, String> {
+    fn rotate(&self, current: &mut Option<Current>) -> Result<String, ArchiveError> {
         let started = unix_ns();
         let stamp = rfc3339(started).replace([':', '-'], "");
         // Milliseconds too, so that names sort by start even when a split follows fast.
@@ -240,7 +240,7 @@ impl Archive {
     }
 
     /// Finishes the current mission (a fully indexed file). Returns its name.
-    pub fn stop_mission(&self) -> Result<Option<String>, String> {
+    pub fn stop_mission(&self) -> Result<Option<String>, ArchiveError> {
         let stopped = match self.current().take() {
             Some(old) => {
                 old.recorder.finish()?;

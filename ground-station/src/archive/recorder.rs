@@ -3,6 +3,7 @@
 //! that a crash (SIGKILL, power cut after the OS wrote it) loses at most about 0.1 s,
 //! and a full index on `finish`.
 
+use super::error::ArchiveError;
 use super::index_budget::ChunkIndexBudget;
 use super::position::Positioned;
 use super::schema;
@@ -159,7 +160,7 @@ pub struct Recorder {
     pub started_unix_ns: u64,
     queue: Arc<BatchQueue<Job>>,
     counters: Counters,
-    thread: Option<JoinHandle<Result<(), String>>>,
+    thread: Option<JoinHandle<Result<(), ArchiveError>>>,
 }
 
 impl Recorder {
@@ -168,12 +169,10 @@ impl Recorder {
         path: &Path,
         started_unix_ns: u64,
         totals: Arc<RecorderStats>,
-    ) -> Result<Recorder, String> {
-        let file =
-            File::create(path).map_err(|e| format!("cannot create {}: {e}", path.display()))?;
-        let cannot_start =
-            |e: &dyn std::fmt::Display| format!("cannot start {}: {e}", path.display());
-        let file = Positioned::new(BufWriter::new(file)).map_err(|e| cannot_start(&e))?;
+    ) -> Result<Recorder, ArchiveError> {
+        let file = File::create(path).map_err(|e| ArchiveError::io("create", path, e))?;
+        let file = Positioned::new(BufWriter::new(file))
+            .map_err(|e| ArchiveError::io("start", path, e))?;
         let writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             // Level 1 on this thread: telemetry JSON compresses about as well as at the
@@ -184,7 +183,7 @@ impl Recorder {
             .chunk_size(Some(CHUNK_BYTES))
             .profile("vibrobot")
             .create(file)
-            .map_err(|e| cannot_start(&e))?;
+            .map_err(|e| ArchiveError::mcap(path, e))?;
         let queue = Arc::new(BatchQueue::new(QUEUE));
         let counters = Counters {
             file: Arc::default(),
@@ -194,7 +193,7 @@ impl Recorder {
         let thread = std::thread::Builder::new()
             .name("mcap-writer".into())
             .spawn(move || write_loop(writer, &q, &c, &p))
-            .map_err(|e| format!("cannot start the writer thread: {e}"))?;
+            .map_err(ArchiveError::Spawn)?;
         Ok(Recorder {
             path: path.to_owned(),
             started_unix_ns,
@@ -245,12 +244,12 @@ impl Recorder {
     }
 
     /// Writes what is queued, the summary and the index, and closes the file.
-    pub fn finish(mut self) -> Result<(), String> {
+    pub fn finish(mut self) -> Result<(), ArchiveError> {
         self.queue.close();
         match self.thread.take().map(JoinHandle::join) {
             Some(Ok(result)) => result,
-            Some(Err(_)) => Err("the archive writer thread panicked".to_owned()),
-            None => Err("the archive writer thread is gone".to_owned()),
+            Some(Err(_)) => Err(ArchiveError::WriterThread("panicked")),
+            None => Err(ArchiveError::WriterThread("is gone")),
         }
     }
 }
@@ -268,7 +267,7 @@ fn write_loop(
     queue: &BatchQueue<Job>,
     counters: &Counters,
     path: &Path,
-) -> Result<(), String> {
+) -> Result<(), ArchiveError> {
     let mut channels: HashMap<Arc<str>, [Option<u16>; 4]> = HashMap::default();
     let mut schemas: BTreeMap<&'static str, u16> = BTreeMap::new();
     let mut sequence: u32 = 0;
@@ -297,7 +296,6 @@ fn write_loop(
                             &job.json,
                         )
                         .map(|()| channel_id)
-                        .map_err(|e| e.to_string())
                 },
             );
             match result {
@@ -337,7 +335,10 @@ fn write_loop(
         .file
         .index_bytes
         .store(index.kept_bytes, Ordering::Relaxed);
-    writer.finish().map(|_| ()).map_err(|e| e.to_string())
+    writer
+        .finish()
+        .map(|_| ())
+        .map_err(|e| ArchiveError::mcap(path, e))
 }
 
 fn channel_for(
@@ -345,7 +346,7 @@ fn channel_for(
     channels: &mut HashMap<Arc<str>, [Option<u16>; 4]>,
     schemas: &mut BTreeMap<&'static str, u16>,
     job: &Job,
-) -> Result<u16, String> {
+) -> Result<u16, mcap::McapError> {
     let (robot_id, topic) = (&*job.robot_id, job.topic);
     // Looked up by &str: no allocation per message.
     if let Some(id) = channels.get(robot_id).and_then(|ids| ids[topic as usize]) {
@@ -360,9 +361,7 @@ fn channel_for(
     let schema_id = match schemas.get(name) {
         Some(&id) => id,
         None => {
-            let id = writer
-                .add_schema(name, "jsonschema", &data())
-                .map_err(|e| e.to_string())?;
+            let id = writer.add_schema(name, "jsonschema", &data())?;
             schemas.insert(name, id);
             id
         }
@@ -371,9 +370,7 @@ fn channel_for(
     if topic != Topic::Markers {
         metadata.insert("robot_id".to_owned(), robot_id.to_owned());
     }
-    let id = writer
-        .add_channel(schema_id, &topic.name(robot_id), "json", &metadata)
-        .map_err(|e| e.to_string())?;
+    let id = writer.add_channel(schema_id, &topic.name(robot_id), "json", &metadata)?;
     channels.entry(job.robot_id.clone()).or_default()[topic as usize] = Some(id);
     Ok(id)
 }

@@ -1,6 +1,7 @@
 //! Making a truncated mission file whole: every complete message re-written with its
 //! schema and channel into a fresh, fully indexed file.
 
+use super::ArchiveError;
 use mcap::records::MessageHeader;
 use std::collections::BTreeMap;
 use std::io::BufWriter;
@@ -32,22 +33,22 @@ pub fn is_complete(path: &Path) -> std::io::Result<bool> {
 }
 
 /// Copies every readable message of `input` into a new indexed `output`.
-pub fn recover(input: &Path, output: &Path) -> Result<Recovered, String> {
-    let buf = std::fs::read(input).map_err(|e| format!("cannot read {}: {e}", input.display()))?;
+pub fn recover(input: &Path, output: &Path) -> Result<Recovered, ArchiveError> {
+    let buf = std::fs::read(input).map_err(|e| ArchiveError::io("read", input, e))?;
     if buf.len() < MAGIC.len() || &buf[..MAGIC.len()] != MAGIC {
-        return Err(format!("{} is not an MCAP file", input.display()));
+        return Err(ArchiveError::NotMcap(input.to_owned()));
     }
     let stream =
         mcap::MessageStream::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into())
-            .map_err(|e| format!("{}: {e}", input.display()))?;
-    let file = std::fs::File::create(output)
-        .map_err(|e| format!("cannot create {}: {e}", output.display()))?;
+            .map_err(|e| ArchiveError::mcap(input, e))?;
+    let file = std::fs::File::create(output).map_err(|e| ArchiveError::io("create", output, e))?;
+    let written = |e| ArchiveError::mcap(output, e);
     let mut writer = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         .chunk_size(Some(super::recorder::CHUNK_BYTES))
         .profile("vibrobot")
         .create(BufWriter::new(file))
-        .map_err(|e| e.to_string())?;
+        .map_err(written)?;
     let mut schemas: BTreeMap<u16, u16> = BTreeMap::new();
     let mut channels: BTreeMap<u16, u16> = BTreeMap::new();
     let mut recovered = Recovered {
@@ -73,7 +74,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<Recovered, String> {
                         None => {
                             let id = writer
                                 .add_schema(&schema.name, &schema.encoding, &schema.data)
-                                .map_err(|e| e.to_string())?;
+                                .map_err(written)?;
                             schemas.insert(schema.id, id);
                             id
                         }
@@ -86,7 +87,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<Recovered, String> {
                         &channel.message_encoding,
                         &channel.metadata,
                     )
-                    .map_err(|e| e.to_string())?;
+                    .map_err(written)?;
                 channels.insert(channel.id, id);
                 id
             }
@@ -101,9 +102,9 @@ pub fn recover(input: &Path, output: &Path) -> Result<Recovered, String> {
                 },
                 &message.data,
             )
-            .map_err(|e| e.to_string())?;
+            .map_err(written)?;
         recovered.messages += 1;
     }
-    writer.finish().map_err(|e| e.to_string())?;
+    writer.finish().map_err(written)?;
     Ok(recovered)
 }

@@ -1,7 +1,7 @@
 //! Replaying a mission: its states and events, paced by their receive times at a chosen
 //! rate, optionally looped, paused, seeked and stopped while it runs.
 
-use super::Topic;
+use super::{ArchiveError, Topic};
 use proto::{Event, State};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -24,14 +24,16 @@ pub struct ReplayMessage {
 }
 
 /// Reads the states and events of `path` (of `robot` only, if given), in time order.
-pub fn load(path: &Path, robot: Option<&str>) -> Result<Vec<ReplayMessage>, String> {
-    let buf = std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    let stream = mcap::MessageStream::new(&buf).map_err(|e| format!("{}: {e}", path.display()))?;
+pub fn load(path: &Path, robot: Option<&str>) -> Result<Vec<ReplayMessage>, ArchiveError> {
+    let buf = std::fs::read(path).map_err(|e| ArchiveError::io("read", path, e))?;
+    let stream = mcap::MessageStream::new(&buf).map_err(|e| ArchiveError::mcap(path, e))?;
     let mut messages = Vec::new();
     let mut first: Option<u64> = None;
     for message in stream {
-        let message =
-            message.map_err(|e| format!("{}: {e} (try ground-station recover)", path.display()))?;
+        let message = message.map_err(|source| ArchiveError::Damaged {
+            path: path.to_owned(),
+            source,
+        })?;
         let Some((robot_id, topic)) = Topic::parse(&message.channel.topic) else {
             continue;
         };
@@ -69,11 +71,10 @@ pub fn load(path: &Path, robot: Option<&str>) -> Result<Vec<ReplayMessage>, Stri
     }
     messages.sort_by_key(|m| m.offset_ns);
     if messages.is_empty() {
-        return Err(format!(
-            "{} holds no states or events{}",
-            path.display(),
-            robot.map(|r| format!(" of robot {r}")).unwrap_or_default()
-        ));
+        return Err(ArchiveError::Empty {
+            path: path.to_owned(),
+            robot: robot.map(|r| format!(" of robot {r}")).unwrap_or_default(),
+        });
     }
     Ok(messages)
 }

@@ -1,5 +1,6 @@
 //! `ground-station report`: a mission summarised in numbers and a plot.
 
+use super::ArchiveError;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -64,15 +65,17 @@ struct Acc {
 }
 
 /// Reads `path` (any complete or recovered mission) and summarises every robot in it.
-pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), String> {
-    let buf = std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    let stream = mcap::MessageStream::new(&buf).map_err(|e| format!("{}: {e}", path.display()))?;
+pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), ArchiveError> {
+    let buf = std::fs::read(path).map_err(|e| ArchiveError::io("read", path, e))?;
+    let stream = mcap::MessageStream::new(&buf).map_err(|e| ArchiveError::mcap(path, e))?;
     let mut robots: BTreeMap<String, Acc> = BTreeMap::new();
     let mut markers = Vec::new();
     let mut first_ns: Option<u64> = None;
     for message in stream {
-        let message =
-            message.map_err(|e| format!("{}: {e} (try ground-station recover)", path.display()))?;
+        let message = message.map_err(|source| ArchiveError::Damaged {
+            path: path.to_owned(),
+            source,
+        })?;
         first_ns = Some(first_ns.map_or(message.log_time, |t| t.min(message.log_time)));
         let topic = message.channel.topic.as_str();
         let Some((robot, channel)) = super::Topic::parse(topic) else {
@@ -89,8 +92,13 @@ pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), String>
         let acc = robots.entry(robot.to_owned()).or_default();
         match channel {
             super::Topic::State => {
-                let state: proto::State = serde_json::from_slice(&message.data)
-                    .map_err(|e| format!("{topic}: unreadable state: {e}"))?;
+                let state: proto::State =
+                    serde_json::from_slice(&message.data).map_err(|source| {
+                        ArchiveError::UnreadableState {
+                            topic: topic.to_owned(),
+                            source,
+                        }
+                    })?;
                 acc.states.push(state);
             }
             super::Topic::Events => {
@@ -230,9 +238,9 @@ fn summarise(robot_id: &str, acc: &Acc) -> (RobotReport, Series) {
 }
 
 /// Speed, drive frequency and stroke over time, one robot, into `out`.
-pub fn plot(robot_id: &str, series: &Series, out: &Path) -> Result<(), String> {
+pub fn plot(robot_id: &str, series: &Series, out: &Path) -> Result<(), ArchiveError> {
     use sim_backend::plot::{stacked_plot, Panel};
-    stacked_plot(
+    Ok(stacked_plot(
         out,
         &format!("mission of robot {robot_id}"),
         "mission time [s]",
@@ -250,5 +258,5 @@ pub fn plot(robot_id: &str, series: &Series, out: &Path) -> Result<(), String> {
                 points: &series.stroke,
             },
         ],
-    )
+    )?)
 }

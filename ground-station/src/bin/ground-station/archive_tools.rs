@@ -65,7 +65,7 @@ pub fn replay_command(args: ReplayArgs) -> ExitCode {
     }
     let messages = match replay::load(&args.file, args.robot.as_deref()) {
         Ok(m) => m,
-        Err(e) => return fail(e, 2),
+        Err(e) => return fail(e.to_string(), 2),
     };
     let (ns, config) = match (args.zenoh.namespace(), args.zenoh.to_config()) {
         (Ok(ns), Ok(config)) => (proto::keys::replay_namespace(&ns), config),

@@ -261,7 +261,7 @@ fn run_sweep(
             &format!("{} [{}]", quantity.column(), quantity.unit()),
             &xy,
         )
-        .map_err(Failure::Runtime)?;
+        .map_err(|e| Failure::Runtime(e.to_string()))?;
     }
     if json {
         print_json(
