@@ -27,7 +27,7 @@ fn parse_travel_limits(text: &str) -> Result<TravelLimits, String> {
             .parse::<f64>()
             .map_err(|_| format!("{part:?} in {text:?} is not a number of metres"))
     };
-    TravelLimits::new(number(min)?, number(max)?)
+    TravelLimits::new(number(min)?, number(max)?).map_err(|e| e.to_string())
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

@@ -8,6 +8,15 @@ const AT_LIMIT_M: f64 = 0.02;
 /// The coast is planned to end this short of the limit.
 const STOP_SHORT_M: f64 = 0.005;
 
+/// Limits that cannot fence a track.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum BadTravelLimits {
+    #[error("travel limits must be finite numbers of metres, got {0},{1}")]
+    NotFinite(f64, f64),
+    #[error("the lower travel limit ({0} m) must be below the upper one ({1} m)")]
+    Inverted(f64, f64),
+}
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TravelLimits {
     pub min_m: f64,
@@ -16,16 +25,12 @@ pub struct TravelLimits {
 
 impl TravelLimits {
     /// `MIN_M,MAX_M`, both finite, the minimum below the maximum.
-    pub fn new(min_m: f64, max_m: f64) -> Result<TravelLimits, String> {
+    pub fn new(min_m: f64, max_m: f64) -> Result<TravelLimits, BadTravelLimits> {
         if !(min_m.is_finite() && max_m.is_finite()) {
-            return Err(format!(
-                "travel limits must be finite numbers of metres, got {min_m},{max_m}"
-            ));
+            return Err(BadTravelLimits::NotFinite(min_m, max_m));
         }
         if min_m >= max_m {
-            return Err(format!(
-                "the lower travel limit ({min_m} m) must be below the upper one ({max_m} m)"
-            ));
+            return Err(BadTravelLimits::Inverted(min_m, max_m));
         }
         Ok(TravelLimits { min_m, max_m })
     }
@@ -80,10 +85,11 @@ mod tests {
     #[test]
     fn limits_must_be_finite_and_ordered() {
         assert!(TravelLimits::new(-0.5, 2.0).is_ok());
-        assert!(TravelLimits::new(1.0, 1.0).unwrap_err().contains("below"));
-        assert!(TravelLimits::new(f64::NAN, 1.0)
-            .unwrap_err()
-            .contains("finite"));
+        let inverted = TravelLimits::new(1.0, 1.0).unwrap_err();
+        assert_eq!(inverted, BadTravelLimits::Inverted(1.0, 1.0));
+        assert!(inverted.to_string().contains("below"));
+        let not_finite = TravelLimits::new(f64::NAN, 1.0).unwrap_err();
+        assert!(not_finite.to_string().contains("finite"));
     }
 
     #[test]

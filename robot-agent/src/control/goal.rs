@@ -9,18 +9,25 @@ use proto::{Direction, Goal};
 /// typo cannot ask for years.
 pub const MAX_GOAL_DISTANCE_M: f64 = 10_000.0;
 pub const MAX_GOAL_DURATION_S: f64 = 86_400.0;
-/// Checks a goal from outside; the error names the field.
-pub fn check(goal: Goal) -> Result<(), String> {
-    let (name, value, max) = match goal {
+/// A goal from outside that is out of range; it names the field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field} must be above 0 and at most {max}, got {value}")]
+pub struct GoalOutOfRange {
+    pub field: &'static str,
+    pub value: f64,
+    pub max: f64,
+}
+
+/// Checks a goal from outside.
+pub fn check(goal: Goal) -> Result<(), GoalOutOfRange> {
+    let (field, value, max) = match goal {
         Goal::DistanceM(d) => ("until.distance_m", d, MAX_GOAL_DISTANCE_M),
         Goal::DurationS(t) => ("until.duration_s", t, MAX_GOAL_DURATION_S),
     };
     if value.is_finite() && value > 0.0 && value <= max {
         Ok(())
     } else {
-        Err(format!(
-            "{name} must be above 0 and at most {max}, got {value}"
-        ))
+        Err(GoalOutOfRange { field, value, max })
     }
 }
 
@@ -88,9 +95,9 @@ mod tests {
         assert!(check(Goal::DurationS(MAX_GOAL_DURATION_S)).is_ok());
         for bad in [0.0, -1.0, f64::NAN, f64::INFINITY, 1e9] {
             let e = check(Goal::DistanceM(bad)).unwrap_err();
-            assert!(e.starts_with("until.distance_m must be"), "{e}");
+            assert!(e.to_string().starts_with("until.distance_m must be"), "{e}");
             let e = check(Goal::DurationS(bad)).unwrap_err();
-            assert!(e.starts_with("until.duration_s must be"), "{e}");
+            assert!(e.to_string().starts_with("until.duration_s must be"), "{e}");
         }
     }
 

@@ -83,8 +83,8 @@ pub enum CommandRefused {
     Speed(f64),
     #[error("direction must be forward or reverse to drive")]
     NoDirection,
-    #[error("{0}")]
-    Goal(String),
+    #[error(transparent)]
+    Goal(#[from] goal::GoalOutOfRange),
     #[error("outside_travel_limits: {0}")]
     OutsideTravelLimits(String),
 }
