@@ -305,7 +305,7 @@ impl Controller {
             return Err(CommandRefused::NoDirection);
         }
         if let Some(goal) = until {
-            goal::check(goal).map_err(CommandRefused::Goal)?;
+            goal::check(goal)?;
         }
         if speed == 0.0 {
             self.halt();

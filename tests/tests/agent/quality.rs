@@ -7,7 +7,17 @@
 //! (an ill-conditioned optimum, ≥ 55 %, and the seeker after added mass, ≥ 88 %). It fails if the controller gets worse (with the encoder's
 //! back-slip measure of before, A towing 80 % on PV reaches 92 %).
 
-use vibrobot_tests::quality::{matrix, matrix_for_seed, table, AFTER_STEP_TARGET, BACKSLIP_LIMIT};
+use vibrobot_tests::quality::{
+    matrix, matrix_for_seed, table, Cell, AFTER_STEP_TARGET, BACKSLIP_LIMIT,
+};
+
+/// A cell and its step, for a failure's message.
+fn stepped(c: &Cell) -> String {
+    format!(
+        "{:?} on {} towing {:.2} N, {}",
+        c.configuration, c.surface, c.load_n, c.step
+    )
+}
 
 #[test]
 fn the_controller_drives_near_the_offline_optimum_on_every_ground_and_load() {
@@ -46,13 +56,7 @@ fn the_controller_drives_near_the_offline_optimum_on_every_ground_and_load() {
     let mut loaded_after: Vec<(f64, String)> = cells
         .iter()
         .filter(|c| c.load_share > 0.0)
-        .map(|c| {
-            let what = format!(
-                "{:?} on {} towing {:.2} N, {}",
-                c.configuration, c.surface, c.load_n, c.step
-            );
-            (c.after_share().unwrap_or(1.0), what)
-        })
+        .map(|c| (c.after_share().unwrap_or(1.0), stepped(c)))
         .collect();
     loaded_after.sort_by(|a, b| a.0.total_cmp(&b.0));
     for (after, what) in loaded_after.iter().skip(1) {
@@ -65,12 +69,7 @@ fn the_controller_drives_near_the_offline_optimum_on_every_ground_and_load() {
     let short_after_a_step: Vec<String> = cells
         .iter()
         .filter(|c| c.short_after_the_step())
-        .map(|c| {
-            format!(
-                "{:?} on {} towing {:.2} N, {}",
-                c.configuration, c.surface, c.load_n, c.step
-            )
-        })
+        .map(stepped)
         .collect();
     assert!(
         short_after_a_step.len() <= 2,
