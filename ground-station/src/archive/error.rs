@@ -59,3 +59,82 @@ impl ArchiveError {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::{recover, replay, report, Recorder, Topic};
+    use super::*;
+    use std::sync::Arc;
+
+    /// A mission of r1 whose states are not states.
+    fn mission(dir: &Path) -> PathBuf {
+        let path = dir.join("m.mcap");
+        let recorder = Recorder::create(&path, 0, Arc::default()).unwrap();
+        for t in 0..50u64 {
+            assert!(recorder.record_waiting("r1", Topic::State, t, t, "{}"));
+        }
+        recorder.finish().unwrap();
+        path
+    }
+
+    #[test]
+    fn the_readers_say_which_file_and_what_is_wrong_with_it() {
+        let scratch = tempfile::tempdir().unwrap();
+        let path = mission(scratch.path());
+
+        let gone = replay::load(&scratch.path().join("gone.mcap"), None).unwrap_err();
+        assert!(
+            matches!(gone, ArchiveError::Io { action: "read", .. }),
+            "{gone:?}"
+        );
+        assert!(gone.to_string().starts_with("cannot read "), "{gone}");
+        assert!(gone.to_string().contains("gone.mcap"), "{gone}");
+
+        let empty = replay::load(&path, Some("r1")).unwrap_err();
+        assert!(matches!(empty, ArchiveError::Empty { .. }), "{empty:?}");
+        assert!(
+            empty
+                .to_string()
+                .ends_with("holds no states or events of robot r1"),
+            "{empty}"
+        );
+
+        let unreadable = report::report(&path).unwrap_err();
+        assert!(
+            matches!(unreadable, ArchiveError::UnreadableState { .. }),
+            "{unreadable:?}"
+        );
+        assert!(
+            unreadable
+                .to_string()
+                .starts_with("/robots/r1/state: unreadable state"),
+            "{unreadable}"
+        );
+
+        let bytes = std::fs::read(&path).unwrap();
+        let cut = scratch.path().join("cut.mcap");
+        std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+        let damaged = replay::load(&cut, None).unwrap_err();
+        assert!(
+            matches!(damaged, ArchiveError::Damaged { .. }),
+            "{damaged:?}"
+        );
+        assert!(
+            damaged
+                .to_string()
+                .ends_with("(try ground-station recover)"),
+            "{damaged}"
+        );
+
+        let text = scratch.path().join("notes.mcap");
+        std::fs::write(&text, "not a mission").unwrap();
+        let not_mcap = recover::recover(&text, &scratch.path().join("out.mcap")).unwrap_err();
+        assert!(matches!(not_mcap, ArchiveError::NotMcap(_)), "{not_mcap:?}");
+        assert!(
+            not_mcap
+                .to_string()
+                .ends_with("notes.mcap is not an MCAP file"),
+            "{not_mcap}"
+        );
+    }
+}
