@@ -4,7 +4,7 @@ mod serial;
 mod sim;
 
 pub use proto::BackendKind;
-pub use serial::SerialBackend;
+pub use serial::{LineLost, SerialBackend};
 pub use sim::{SimBackend, SimHandle};
 
 use proto::{ActuatorCommand, SensorSample};
@@ -27,7 +27,7 @@ pub struct Health {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum BackendError {
     #[error("motor board disconnected: {0}")]
-    Disconnected(String),
+    Disconnected(LineLost),
     #[error("motor board fault: {0}")]
     Fault(String),
 }

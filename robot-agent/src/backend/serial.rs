@@ -13,7 +13,7 @@ use proto::frame::{encode_frame, DecoderStats, FrameDecoder, MAX_FRAME};
 use proto::serial::{BoardMessage, FaultCode, HostMessage, SERIAL_PROTOCOL_VERSION};
 use proto::{ActuatorCommand, SensorSample};
 use std::io::{ErrorKind, Read, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
@@ -35,6 +35,38 @@ const READS_PER_TICK: usize = 64;
 /// notification be missed.
 const IDLE_CHECK: Duration = Duration::from_secs(1);
 
+/// Why the line to the board is down, for the fault event and the log. The OS's and
+/// the serial library's words are kept as text: their error types are neither `Clone`
+/// nor comparable, and a loss is reported at every tick until the line is back.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LineLost {
+    #[error("cannot open {}: {reason}", path.display())]
+    Open { path: PathBuf, reason: String },
+    /// The port could not be cloned into a writer, or its timeout not set.
+    #[error("cannot {what} {}: {reason}", path.display())]
+    Configure {
+        what: &'static str,
+        path: PathBuf,
+        reason: String,
+    },
+    #[error("the board did not answer Hello")]
+    NoAnswer,
+    #[error("{}", fault_reason(*.0))]
+    Refused(FaultCode),
+    #[error("the device closed")]
+    Closed,
+    #[error("read failed: {0}")]
+    Read(String),
+    #[error("the board sent an {0}")]
+    Implausible(proto::ImplausibleSample),
+    #[error("no sample for {ms} ms")]
+    Silent { ms: u128 },
+    #[error("connecting to {}", .0.display())]
+    Connecting(PathBuf),
+    #[error("not connected")]
+    NotConnected,
+}
+
 /// A connected line, read by the control thread.
 struct Link {
     reader: Box<dyn serialport::SerialPort>,
@@ -48,7 +80,7 @@ struct Shared {
     link: Option<Link>,
     writer: Option<Box<dyn serialport::SerialPort>>,
     /// Why the board is not connected, for the fault event.
-    lost: Option<String>,
+    lost: Option<LineLost>,
     decoder: DecoderStats,
     frames_sent: u64,
 }
@@ -59,7 +91,7 @@ impl Shared {
     }
 
     /// The line failed: drop it, say why, and let the I/O thread reopen it.
-    fn lose(&mut self, reason: String) {
+    fn lose(&mut self, reason: LineLost) {
         self.link = None;
         self.writer = None;
         self.lost = Some(reason);
@@ -103,7 +135,7 @@ impl SerialBackend {
     /// background (the controller reports a fault until the board answers).
     pub fn open(device: &Path, baud: u32) -> SerialBackend {
         let line = Arc::new(Line::default());
-        line.lock().lost = Some(format!("connecting to {}", device.display()));
+        line.lock().lost = Some(LineLost::Connecting(device.to_owned()));
         let stop = Arc::new(AtomicBool::new(false));
         let (l, halt, path) = (line.clone(), stop.clone(), device.to_owned());
         let thread = std::thread::Builder::new()
@@ -191,14 +223,22 @@ fn io_loop(path: &Path, baud: u32, line: &Line, stop: &AtomicBool) {
 
 /// Opens the line and shakes hands; on `Ok(true)` the line is handed to the control
 /// thread, `Ok(false)` when asked to stop first.
-fn connect(path: &Path, baud: u32, line: &Line, stop: &AtomicBool) -> Result<bool, String> {
+fn connect(path: &Path, baud: u32, line: &Line, stop: &AtomicBool) -> Result<bool, LineLost> {
+    let configure = |what| {
+        move |e: serialport::Error| LineLost::Configure {
+            what,
+            path: path.to_owned(),
+            reason: e.to_string(),
+        }
+    };
     let mut port = serialport::new(path.to_string_lossy(), baud)
         .timeout(HANDSHAKE_READ_TIMEOUT)
         .open()
-        .map_err(|e| format!("cannot open {}: {e}", path.display()))?;
-    let writer = port
-        .try_clone()
-        .map_err(|e| format!("cannot share {}: {e}", path.display()))?;
+        .map_err(|e| LineLost::Open {
+            path: path.to_owned(),
+            reason: e.to_string(),
+        })?;
+    let writer = port.try_clone().map_err(configure("share"))?;
     {
         let mut s = line.lock();
         s.writer = Some(writer);
@@ -214,15 +254,15 @@ fn connect(path: &Path, baud: u32, line: &Line, stop: &AtomicBool) -> Result<boo
     let hello_sent = Instant::now();
     while !stop.load(Ordering::SeqCst) {
         if hello_sent.elapsed() > HANDSHAKE_TIMEOUT {
-            return Err("the board did not answer Hello".into());
+            return Err(LineLost::NoAnswer);
         }
         let n = match port.read(&mut buf) {
-            Ok(0) => return Err("the device closed".into()),
+            Ok(0) => return Err(LineLost::Closed),
             Ok(n) => n,
             Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::WouldBlock => {
                 continue
             }
-            Err(e) => return Err(format!("read failed: {e}")),
+            Err(e) => return Err(LineLost::Read(e.to_string())),
         };
         let mut acked = false;
         let mut refused = false;
@@ -235,14 +275,14 @@ fn connect(path: &Path, baud: u32, line: &Line, stop: &AtomicBool) -> Result<boo
             BoardMessage::Fault { code } => refused |= code == FaultCode::VersionMismatch,
         });
         if refused {
-            return Err(fault_reason(FaultCode::VersionMismatch));
+            return Err(LineLost::Refused(FaultCode::VersionMismatch));
         }
         let mut s = line.lock();
         s.decoder = decoder.stats();
         if acked {
             // Reads from the control thread must not wait: a poll of zero timeout.
             port.set_timeout(Duration::ZERO)
-                .map_err(|e| format!("cannot set {}'s timeout: {e}", path.display()))?;
+                .map_err(configure("set the timeout of"))?;
             s.link = Some(Link {
                 reader: port,
                 decoder,
@@ -277,15 +317,15 @@ fn drain(
     link: &mut Link,
     buf: &mut [u8],
     out: &mut Vec<SensorSample>,
-) -> Result<Option<FaultCode>, String> {
+) -> Result<Option<FaultCode>, LineLost> {
     let first = out.len();
     let mut fault = None;
     for _ in 0..READS_PER_TICK {
         let n = match link.reader.read(buf) {
-            Ok(0) => return Err("the device closed".into()),
+            Ok(0) => return Err(LineLost::Closed),
             Ok(n) => n,
             Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::WouldBlock => break,
-            Err(e) => return Err(format!("read failed: {e}")),
+            Err(e) => return Err(LineLost::Read(e.to_string())),
         };
         link.decoder
             .feed(&buf[..n], |message: BoardMessage| match message {
@@ -298,15 +338,14 @@ fn drain(
     // and start afresh, as for a lost board.
     if let Some(bad) = out[first..].iter().find_map(|s| s.check().err()) {
         out.truncate(first);
-        return Err(format!("the board sent an {bad}"));
+        return Err(LineLost::Implausible(bad));
     }
     if out.len() > first {
         link.last_sample = Instant::now();
     } else if link.last_sample.elapsed() > SILENCE_LIMIT {
-        return Err(format!(
-            "no sample for {} ms",
-            link.last_sample.elapsed().as_millis()
-        ));
+        return Err(LineLost::Silent {
+            ms: link.last_sample.elapsed().as_millis(),
+        });
     }
     Ok(fault)
 }
@@ -359,7 +398,7 @@ impl Backend for SerialBackend {
         let s = self.line.lock();
         Health {
             connected: s.connected(),
-            fault: s.lost.clone(),
+            fault: s.lost.as_ref().map(LineLost::to_string),
             frames_received: s.decoder.frames,
             frames_sent: s.frames_sent,
             crc_errors: s.decoder.crc_errors,
@@ -369,5 +408,5 @@ impl Backend for SerialBackend {
 }
 
 fn disconnected(s: &Shared) -> BackendError {
-    BackendError::Disconnected(s.lost.clone().unwrap_or_else(|| "not connected".into()))
+    BackendError::Disconnected(s.lost.clone().unwrap_or(LineLost::NotConnected))
 }
