@@ -18,6 +18,42 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Mutex};
 use std::time::{Duration, Instant};
 
+/// Why the board cannot start or go on.
+#[derive(Debug, thiserror::Error)]
+pub enum BoardError {
+    #[error("cannot {action} {}: {source}", path.display())]
+    Io {
+        action: &'static str,
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// A terminal call the board makes on its device failed.
+    #[error("cannot {what}: {source}")]
+    Terminal {
+        what: &'static str,
+        source: nix::Error,
+    },
+    #[error("{} exists and is not a pseudo-terminal link; give --pty a new path", .0.display())]
+    NotAPtyLink(PathBuf),
+    #[error(transparent)]
+    Robot(#[from] robot_model::params::ParamError),
+}
+
+fn terminal(what: &'static str) -> impl Fn(nix::Error) -> BoardError {
+    move |source| BoardError::Terminal { what, source }
+}
+
+fn io_at<'a>(
+    action: &'static str,
+    path: &'a Path,
+) -> impl FnOnce(std::io::Error) -> BoardError + 'a {
+    move |source| BoardError::Io {
+        action,
+        path: path.to_owned(),
+        source,
+    }
+}
+
 /// The board's sample period (500 Hz).
 const PERIOD: Duration = Duration::from_millis(2);
 /// How long a disconnect injected by `--disconnect-rate` lasts.
@@ -115,32 +151,33 @@ impl BoardControl {
     }
 }
 
-fn set_nonblocking(fd: &impl AsRawFd) -> Result<(), String> {
+fn set_nonblocking(fd: &impl AsRawFd) -> Result<(), BoardError> {
     use nix::fcntl::{fcntl, FcntlArg, OFlag};
-    let flags = fcntl(fd.as_raw_fd(), FcntlArg::F_GETFL).map_err(|e| e.to_string())?;
+    let blocking = terminal("make the device non-blocking");
+    let flags = fcntl(fd.as_raw_fd(), FcntlArg::F_GETFL).map_err(&blocking)?;
     let flags = OFlag::from_bits_truncate(flags) | OFlag::O_NONBLOCK;
-    fcntl(fd.as_raw_fd(), FcntlArg::F_SETFL(flags)).map_err(|e| e.to_string())?;
+    fcntl(fd.as_raw_fd(), FcntlArg::F_SETFL(flags)).map_err(&blocking)?;
     Ok(())
 }
 
-fn open(port: &Port) -> Result<Link, String> {
+fn open(port: &Port) -> Result<Link, BoardError> {
     match port {
         Port::Device(path) => {
             let file = std::fs::OpenOptions::new()
                 .read(true)
                 .write(true)
                 .open(path)
-                .map_err(|e| format!("cannot open {}: {e}", path.display()))?;
+                .map_err(io_at("open", path))?;
             make_raw(&file)?;
             set_nonblocking(&file)?;
             Ok(Link { file, _slave: None })
         }
         Port::Pty(link_path) => {
-            let pty = nix::pty::openpty(None, None)
-                .map_err(|e| format!("cannot create a pseudo-terminal: {e}"))?;
+            let pty =
+                nix::pty::openpty(None, None).map_err(terminal("create a pseudo-terminal"))?;
             make_raw(&pty.slave)?;
-            let device = nix::unistd::ttyname(&pty.slave)
-                .map_err(|e| format!("pseudo-terminal has no name: {e}"))?;
+            let device =
+                nix::unistd::ttyname(&pty.slave).map_err(terminal("name the pseudo-terminal"))?;
             relink(&device, link_path)?;
             let file = File::from(pty.master);
             set_nonblocking(&file)?;
@@ -153,17 +190,17 @@ fn open(port: &Port) -> Result<Link, String> {
 }
 
 /// Raw mode: bytes pass unchanged, no echo, no line discipline.
-fn make_raw(fd: &impl std::os::fd::AsFd) -> Result<(), String> {
+fn make_raw(fd: &impl std::os::fd::AsFd) -> Result<(), BoardError> {
     use nix::sys::termios::{cfmakeraw, tcgetattr, tcsetattr, SetArg};
-    let mut termios = tcgetattr(fd).map_err(|e| format!("cannot read terminal settings: {e}"))?;
+    let mut termios = tcgetattr(fd).map_err(terminal("read terminal settings"))?;
     cfmakeraw(&mut termios);
-    tcsetattr(fd, SetArg::TCSANOW, &termios).map_err(|e| format!("cannot set raw mode: {e}"))
+    tcsetattr(fd, SetArg::TCSANOW, &termios).map_err(terminal("set raw mode"))
 }
 
 /// Whether the board may put its pseudo-terminal's link at `link`: nothing is there, or a
 /// link to a pseudo-terminal (one a board made before). Anything else is the user's and
 /// is never deleted.
-pub fn check_pty_link(link: &Path) -> Result<(), String> {
+pub fn check_pty_link(link: &Path) -> Result<(), BoardError> {
     let Ok(meta) = link.symlink_metadata() else {
         return Ok(());
     };
@@ -172,21 +209,16 @@ pub fn check_pty_link(link: &Path) -> Result<(), String> {
     if ours {
         Ok(())
     } else {
-        Err(format!(
-            "{} exists and is not a pseudo-terminal link; give --pty a new path",
-            link.display()
-        ))
+        Err(BoardError::NotAPtyLink(link.to_owned()))
     }
 }
 
-fn relink(device: &Path, link: &Path) -> Result<(), String> {
+fn relink(device: &Path, link: &Path) -> Result<(), BoardError> {
     check_pty_link(link)?;
     if link.symlink_metadata().is_ok() {
-        std::fs::remove_file(link)
-            .map_err(|e| format!("cannot replace {}: {e}", link.display()))?;
+        std::fs::remove_file(link).map_err(io_at("replace", link))?;
     }
-    std::os::unix::fs::symlink(device, link)
-        .map_err(|e| format!("cannot link {}: {e}", link.display()))
+    std::os::unix::fs::symlink(device, link).map_err(io_at("link", link))
 }
 
 /// Runs the board until `control.stop()` (or the process ends).
@@ -195,8 +227,8 @@ pub fn run(
     config: SimConfig,
     faults: Faults,
     control: &BoardControl,
-) -> Result<(), String> {
-    let mut sim = Simulator::new(config).map_err(|e| e.to_string())?;
+) -> Result<(), BoardError> {
+    let mut sim = Simulator::new(config)?;
     let mut noise = NoiseSource::new(faults.seed);
     let mut chance = |p: f64| {
         let draw = (noise.next_u64() >> 11) as f64 / (1u64 << 53) as f64;

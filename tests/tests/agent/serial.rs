@@ -16,7 +16,7 @@ struct Board {
     path: PathBuf,
     control: Arc<BoardControl>,
     events: Receiver<BoardEvent>,
-    thread: Option<std::thread::JoinHandle<Result<(), String>>>,
+    thread: Option<std::thread::JoinHandle<Result<(), board::BoardError>>>,
 }
 
 impl Board {

@@ -319,7 +319,7 @@ fn run_board(
     }
     let port = match (&args.pty, &args.device) {
         (Some(path), _) => {
-            sim_backend::board::check_pty_link(path).map_err(Failure::Input)?;
+            sim_backend::board::check_pty_link(path).map_err(input)?;
             sim_backend::board::Port::Pty(path.clone())
         }
         (None, Some(device)) => sim_backend::board::Port::Device(device.clone()),
@@ -341,7 +341,8 @@ fn run_board(
             let _ = std::io::stdout().flush();
         }
     });
-    sim_backend::board::run(&port, config, faults, &control).map_err(Failure::Runtime)
+    sim_backend::board::run(&port, config, faults, &control)
+        .map_err(|e| Failure::Runtime(e.to_string()))
 }
 
 fn run_table1(json: bool) -> Result<(), Failure> {
