@@ -16,6 +16,15 @@ pub enum TlsError {
     File { path: PathBuf, message: String },
     #[error("--tls-cert and --tls-key do not make a usable pair: {0}")]
     Config(String),
+    /// A CA file (what `teleop` trusts) that cannot serve.
+    #[error("not a PEM certificate: {0}")]
+    NotPem(String),
+    #[error("not a usable CA certificate: {0}")]
+    UnusableCa(String),
+    #[error("holds no PEM certificate")]
+    NoCertificate,
+    #[error("cannot make a TLS client: {0}")]
+    Client(String),
 }
 
 /// A rustls server config from PEM files: a certificate chain and its private key.
@@ -55,26 +64,26 @@ pub fn server_config(cert: &Path, key: &Path) -> Result<Arc<rustls::ServerConfig
 }
 
 /// A TLS client config that trusts the certificates of `ca_pem` (for `teleop`).
-pub fn tls_trusting(ca_pem: &[u8]) -> Result<Arc<rustls::ClientConfig>, String> {
+pub fn tls_trusting(ca_pem: &[u8]) -> Result<Arc<rustls::ClientConfig>, TlsError> {
     let mut roots = rustls::RootCertStore::empty();
     let mut found = 0;
     for cert in rustls::pki_types::pem::PemObject::pem_slice_iter(ca_pem) {
         let cert: rustls::pki_types::CertificateDer<'static> =
-            cert.map_err(|e| format!("not a PEM certificate: {e}"))?;
+            cert.map_err(|e| TlsError::NotPem(e.to_string()))?;
         roots
             .add(cert)
-            .map_err(|e| format!("not a usable CA certificate: {e}"))?;
+            .map_err(|e| TlsError::UnusableCa(e.to_string()))?;
         found += 1;
     }
     if found == 0 {
-        return Err("holds no PEM certificate".to_owned());
+        return Err(TlsError::NoCertificate);
     }
     // ring, as for the server (see `server_config`).
     #[allow(deprecated)]
     let provider = Arc::new(rustls::crypto::ring::default_provider());
     let config = rustls::ClientConfig::builder_with_provider(provider)
         .with_safe_default_protocol_versions()
-        .map_err(|e| e.to_string())?
+        .map_err(|e| TlsError::Client(e.to_string()))?
         .with_root_certificates(roots)
         .with_no_client_auth();
     Ok(Arc::new(config))
