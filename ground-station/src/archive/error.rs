@@ -58,6 +58,13 @@ impl ArchiveError {
             source,
         }
     }
+
+    pub(crate) fn damaged(path: &Path, source: mcap::McapError) -> Self {
+        ArchiveError::Damaged {
+            path: path.to_owned(),
+            source,
+        }
+    }
 }
 
 #[cfg(test)]

@@ -30,10 +30,7 @@ pub fn load(path: &Path, robot: Option<&str>) -> Result<Vec<ReplayMessage>, Arch
     let mut messages = Vec::new();
     let mut first: Option<u64> = None;
     for message in stream {
-        let message = message.map_err(|source| ArchiveError::Damaged {
-            path: path.to_owned(),
-            source,
-        })?;
+        let message = message.map_err(|e| ArchiveError::damaged(path, e))?;
         let Some((robot_id, topic)) = Topic::parse(&message.channel.topic) else {
             continue;
         };

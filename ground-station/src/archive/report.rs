@@ -72,10 +72,7 @@ pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), Archive
     let mut markers = Vec::new();
     let mut first_ns: Option<u64> = None;
     for message in stream {
-        let message = message.map_err(|source| ArchiveError::Damaged {
-            path: path.to_owned(),
-            source,
-        })?;
+        let message = message.map_err(|e| ArchiveError::damaged(path, e))?;
         first_ns = Some(first_ns.map_or(message.log_time, |t| t.min(message.log_time)));
         let topic = message.channel.topic.as_str();
         let Some((robot, channel)) = super::Topic::parse(topic) else {
