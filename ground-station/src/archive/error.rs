@@ -84,64 +84,47 @@ mod tests {
         path
     }
 
+    /// `e` is the variant `kind` says and its message ends with `words`.
+    fn ends_saying(e: &ArchiveError, kind: bool, words: &str) {
+        assert!(kind, "{e:?}");
+        assert!(e.to_string().ends_with(words), "{e}");
+    }
+
     #[test]
     fn the_readers_say_which_file_and_what_is_wrong_with_it() {
         let scratch = tempfile::tempdir().unwrap();
         let path = mission(scratch.path());
 
         let gone = replay::load(&scratch.path().join("gone.mcap"), None).unwrap_err();
-        assert!(
-            matches!(gone, ArchiveError::Io { action: "read", .. }),
-            "{gone:?}"
-        );
+        let read = matches!(gone, ArchiveError::Io { action: "read", .. });
+        assert!(read, "{gone:?}");
         assert!(gone.to_string().starts_with("cannot read "), "{gone}");
         assert!(gone.to_string().contains("gone.mcap"), "{gone}");
 
         let empty = replay::load(&path, Some("r1")).unwrap_err();
-        assert!(matches!(empty, ArchiveError::Empty { .. }), "{empty:?}");
-        assert!(
-            empty
-                .to_string()
-                .ends_with("holds no states or events of robot r1"),
-            "{empty}"
-        );
+        let kind = matches!(empty, ArchiveError::Empty { .. });
+        ends_saying(&empty, kind, "holds no states or events of robot r1");
 
         let unreadable = report::report(&path).unwrap_err();
+        let kind = matches!(unreadable, ArchiveError::UnreadableState { .. });
+        assert!(kind, "{unreadable:?}");
+        let words = unreadable.to_string();
         assert!(
-            matches!(unreadable, ArchiveError::UnreadableState { .. }),
-            "{unreadable:?}"
-        );
-        assert!(
-            unreadable
-                .to_string()
-                .starts_with("/robots/r1/state: unreadable state"),
-            "{unreadable}"
+            words.starts_with("/robots/r1/state: unreadable state"),
+            "{words}"
         );
 
         let bytes = std::fs::read(&path).unwrap();
         let cut = scratch.path().join("cut.mcap");
         std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
         let damaged = replay::load(&cut, None).unwrap_err();
-        assert!(
-            matches!(damaged, ArchiveError::Damaged { .. }),
-            "{damaged:?}"
-        );
-        assert!(
-            damaged
-                .to_string()
-                .ends_with("(try ground-station recover)"),
-            "{damaged}"
-        );
+        let kind = matches!(damaged, ArchiveError::Damaged { .. });
+        ends_saying(&damaged, kind, "(try ground-station recover)");
 
         let text = scratch.path().join("notes.mcap");
         std::fs::write(&text, "not a mission").unwrap();
         let not_mcap = recover::recover(&text, &scratch.path().join("out.mcap")).unwrap_err();
-        assert!(matches!(not_mcap, ArchiveError::NotMcap(_)), "{not_mcap:?}");
-        assert!(
-            not_mcap
-                .to_string()
-                .ends_with("notes.mcap is not an MCAP file"),
-            "{not_mcap}"
-        );
+        let kind = matches!(not_mcap, ArchiveError::NotMcap(_));
+        ends_saying(&not_mcap, kind, "notes.mcap is not an MCAP file");
     }
 }
