@@ -12,6 +12,8 @@
 //! - Whole revolutions, because under stick-slip the chassis moves in one jerk per
 //!   revolution: a window of a fractional number of them reads ±6 % from the same
 //!   drive, a window of whole ones reads the same speed twice.
+//! - Steps that keep paying grow (0.2, 0.4, 0.6 Hz): after a step of load or mass the top
+//!   can be a hertz away, and single steps of 0.2 Hz take some four seconds to get there.
 //! - The energy rule: a step that changes the speed by less than [`SAME_SPEED`] counts
 //!   as "the same speed", and then the cheaper of the two points wins (a step that drew
 //!   more power is undone, one that drew less is kept going).
@@ -37,6 +39,14 @@ const MAX_OFFSET_RAD: f64 = 0.5;
 /// a hertz in half a second), not the last step: it is void. Half a step voided the
 /// windows of the phase loop's own settling after spin-up and cost two points there.
 const STILL_HZ: f64 = STEP_HZ;
+/// Steps in one direction that keep paying grow, one step at a time, up to this many
+/// (a load or mass step can move the top a hertz from where the phase loop leaves the
+/// drive, five single steps away).
+const MAX_STRIDE: f64 = 3.0;
+/// A step pays, and the next grows, when it gained at least this much. Twice the "same
+/// speed": a free robot still gathering speed after spin-up gains a per cent a window
+/// whatever the step, and growing on that took it past resonance (18.5 Hz, 1.9 rad).
+const GROW_GAIN: f64 = 2.0 * SAME_SPEED;
 
 /// What one measurement window saw.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -62,6 +72,8 @@ pub struct Seeker {
     offset_rad: f64,
     /// +1 seeking upwards in frequency, −1 downwards.
     heading: f64,
+    /// The next step, in steps: grows while the speed keeps improving.
+    stride: f64,
     /// The last finished window; `None` after a reset or a disturbance.
     previous: Option<Reading>,
     /// Measuring starts at the first revolution after this.
@@ -84,6 +96,7 @@ impl Default for Seeker {
         Seeker {
             offset_rad: 0.0,
             heading: 1.0,
+            stride: 1.0,
             previous: None,
             settle_until_s: 0.0,
             window: None,
@@ -204,9 +217,16 @@ impl Seeker {
             if worse {
                 self.heading = -self.heading;
             }
+            self.stride = if !worse && gain >= GROW_GAIN {
+                (self.stride + 1.0).min(MAX_STRIDE)
+            } else {
+                1.0
+            };
+        } else {
+            self.stride = 1.0;
         }
         self.previous = Some(now);
-        self.pending_hz = self.heading * STEP_HZ;
+        self.pending_hz = self.heading * STEP_HZ * self.stride;
     }
 
     /// The step to take now, in hertz, with the loop's phase slope (rad/Hz) to turn it
@@ -246,29 +266,56 @@ mod tests {
     const SLOPE: f64 = 0.2;
 
     /// Drives the seeker over a speed curve (speed and power as functions of the drive
-    /// frequency), revolution by revolution; returns the frequency it ends near.
-    fn seek(curve: impl Fn(f64) -> (f64, f64), start_hz: f64, seconds: f64) -> (Seeker, f64) {
+    /// frequency), revolution by revolution; returns it and the drive frequency from
+    /// `from_s` on: where it ended and the lowest and highest it visited.
+    fn seek(
+        curve: impl Fn(f64) -> (f64, f64),
+        start_hz: f64,
+        seconds: f64,
+        from_s: f64,
+    ) -> (Seeker, f64, (f64, f64)) {
         let mut seeker = Seeker::default();
         seeker.engage(0.0);
         let (mut t, mut f, dt) = (0.0, start_hz, 0.001);
         let mut angle: f64 = 0.0;
+        let mut visited = (f64::INFINITY, f64::NEG_INFINITY);
         while t < seconds {
             t += dt;
             angle = (angle + std::f64::consts::TAU * f * dt) % std::f64::consts::TAU;
             let (speed, power) = curve(f);
             seeker.sample(t, angle, speed * dt, power, dt, f);
             f += seeker.take_step(SLOPE);
+            if t >= from_s {
+                visited = (visited.0.min(f), visited.1.max(f));
+            }
         }
-        (seeker, f)
+        (seeker, f, visited)
     }
 
     #[test]
     fn it_climbs_to_the_top_of_the_curve_and_stays_there() {
-        // Peak at 14 Hz, 4 % per hertz² around it.
-        let curve = |f: f64| (0.1 * (1.0 - 0.04 * (f - 14.0).powi(2)), 1.0);
-        let (seeker, f) = seek(curve, 12.6, 10.0);
-        assert!((f - 14.0).abs() <= 2.0 * STEP_HZ + 1e-9, "ended at {f} Hz");
+        // Peak at 14 Hz, 10 % per hertz² around it; the same power everywhere, so on the
+        // top (steps within 1 % of each other) it walks until a step loses 1 %.
+        let curve = |f: f64| (0.1 * (1.0 - 0.1 * (f - 14.0).powi(2)), 1.0);
+        let (seeker, _, (low, high)) = seek(curve, 12.6, 12.0, 5.0);
+        let near = MAX_STRIDE * STEP_HZ + 1e-9;
+        assert!(
+            14.0 - low <= near && high - 14.0 <= near,
+            "from 5 s on between {low} and {high} Hz"
+        );
         assert!(seeker.offset_rad() > 0.0);
+    }
+
+    #[test]
+    fn steps_that_keep_paying_grow_so_a_far_top_is_reached_sooner() {
+        // The top 2.4 Hz above the start (a step of load or mass moved it): a step of
+        // 0.2 Hz a window would need some nine seconds; growing steps need under five.
+        let curve = |f: f64| (0.1 * (1.0 - 0.04 * (f - 14.0).powi(2)), 1.0);
+        let (_, f, _) = seek(curve, 11.6, 5.0, 5.0);
+        assert!(
+            (f - 14.0).abs() <= MAX_STRIDE * STEP_HZ + 1e-9,
+            "at {f} Hz after 5 s"
+        );
     }
 
     #[test]
@@ -276,7 +323,7 @@ mod tests {
         // Flat from 13 Hz up, power rising with frequency: it settles at the flat's foot,
         // not anywhere along it.
         let curve = |f: f64| (0.1 * (1.0 - 0.1 * (13.0 - f).max(0.0)), 0.2 * f);
-        let (_, f) = seek(curve, 14.6, 12.0);
+        let (_, f, _) = seek(curve, 14.6, 12.0, 12.0);
         assert!((f - 13.0).abs() <= 2.0 * STEP_HZ + 1e-9, "ended at {f} Hz");
     }
 
@@ -315,7 +362,7 @@ mod tests {
     #[test]
     fn it_stays_within_its_bounds_and_a_disturbance_voids_the_window() {
         // Speed that rises for ever: the offset stops at its bound.
-        let (seeker, _) = seek(|f| (0.01 * f, 1.0), 10.0, 20.0);
+        let (seeker, _, _) = seek(|f| (0.01 * f, 1.0), 10.0, 20.0, 20.0);
         assert!(seeker.offset_rad() <= MAX_OFFSET_RAD + 1e-9);
         assert!(seeker.offset_rad() > MAX_OFFSET_RAD - 2.0 * SLOPE * STEP_HZ);
         let mut seeker = Seeker::default();

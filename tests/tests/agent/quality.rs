@@ -3,9 +3,10 @@
 //! noise seed (the `quality` bench shows how the cells move on others). It holds the
 //! controller to what it reaches (docs/controller.md has the table): ≥ 97 % running free, ≥ 94 %
 //! under any load (the issue asks 95; two cells are at 94.67 and 94.63 %), within the
-//! back-slip limit; after a step ≥ 90 % in all but two cells, which the doc explains
-//! (an ill-conditioned optimum, ≥ 55 %, and the seeker after added mass, ≥ 88 %). It fails if the controller gets worse (with the encoder's
-//! back-slip measure of before, A towing 80 % on PV reaches 92 %).
+//! back-slip limit; after a step ≥ 90 % in all but one cell, an ill-conditioned optimum
+//! (≥ 55 %) the doc explains. It fails if the controller gets worse (with the encoder's
+//! back-slip measure of before, A towing 80 % on PV reaches 92 %; with steps that do not
+//! grow, B towing 80 % on cement is at 89 % after 0.6 kg is added).
 
 use vibrobot_tests::quality::{
     matrix, matrix_for_seed, table, Cell, AFTER_STEP_TARGET, BACKSLIP_LIMIT,
@@ -50,9 +51,10 @@ fn the_controller_drives_near_the_offline_optimum_on_every_ground_and_load() {
             100.0 * after
         );
     }
-    // Past the one ill-conditioned optimum, every loaded cell is back near 90 % (B
+    // Past the one ill-conditioned optimum, every loaded cell is back at 90 % (B
     // towing 80 % on cement with 0.6 kg added was at 85 % while the seeker compared
-    // windows the phase loop was still moving the drive in).
+    // windows the phase loop was still moving the drive in, 89 % while its steps did
+    // not grow).
     let mut loaded_after: Vec<(f64, String)> = cells
         .iter()
         .filter(|c| c.load_share > 0.0)
@@ -61,7 +63,7 @@ fn the_controller_drives_near_the_offline_optimum_on_every_ground_and_load() {
     loaded_after.sort_by(|a, b| a.0.total_cmp(&b.0));
     for (after, what) in loaded_after.iter().skip(1) {
         assert!(
-            *after >= 0.88,
+            *after >= AFTER_STEP_TARGET,
             "{what}: {:.1} % of the new optimum",
             100.0 * after
         );
@@ -72,7 +74,7 @@ fn the_controller_drives_near_the_offline_optimum_on_every_ground_and_load() {
         .map(stepped)
         .collect();
     assert!(
-        short_after_a_step.len() <= 2,
+        short_after_a_step.len() <= 1,
         "under 90 % of the new optimum 3 s after a step: {short_after_a_step:?}"
     );
 }
