@@ -11,6 +11,7 @@ use std::collections::VecDeque;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use tokio::sync::broadcast;
+use tracing::warn;
 
 /// Events kept per robot for `GET /robots/{id}/events`.
 const RECENT_EVENTS: usize = 200;
@@ -251,38 +252,46 @@ impl Fleet {
         })
     }
 
-    /// Takes an event of a known robot (its message cut to `MAX_EVENT_MESSAGE` bytes);
-    /// false for an unknown id.
-    pub fn push_event(&self, robot_id: &str, mut event: Event) -> bool {
+    /// Takes an event of a known robot (its message cut to `MAX_EVENT_MESSAGE` bytes)
+    /// and puts it on the live feed; returns its `foxglove.Log` (stamped with the
+    /// robot's time) for the archive to record the same bytes, or `None` (and nothing
+    /// kept) for an unknown id.
+    pub fn push_event(&self, robot_id: &str, mut event: Event) -> Option<Bytes> {
         truncate_message(&mut event.message);
-        let frame = serde_json::to_vec(&event).ok().map(|own| {
-            let log = crate::archive::schema::event_as_log(robot_id, &event, event.t_ns);
-            (frame_around("event", robot_id, &own), log.to_string())
-        });
         let time_ns = event.t_ns;
-        let known = self
-            .with_known(robot_id, |robot| {
-                if robot.events.len() == RECENT_EVENTS {
-                    robot.events.pop_front();
-                }
-                robot.events.push_back(event);
-                robot.events_received += 1;
-            })
-            .is_some();
-        if let (true, Some((json, log))) = (known, frame) {
-            self.broadcast_event(robot_id, time_ns, json, log.into_bytes());
+        let own = serde_json::to_vec(&event);
+        let log = Bytes::from(
+            crate::archive::schema::event_as_log(robot_id, &event, time_ns).to_string(),
+        );
+        self.with_known(robot_id, |robot| {
+            if robot.events.len() == RECENT_EVENTS {
+                robot.events.pop_front();
+            }
+            robot.events.push_back(event);
+            robot.events_received += 1;
+        })?;
+        match own {
+            Ok(own) => {
+                self.broadcast_event(
+                    robot_id,
+                    time_ns,
+                    frame_around("event", robot_id, &own),
+                    log.clone(),
+                );
+            }
+            Err(e) => warn!("cannot encode an event of {robot_id} for the live feed: {e}"),
         }
-        known
+        Some(log)
     }
 
-    fn broadcast_event(&self, robot_id: &str, time_ns: u64, json: String, payload: Vec<u8>) {
+    fn broadcast_event(&self, robot_id: &str, time_ns: u64, json: String, payload: Bytes) {
         // No subscriber is not an error: nobody is watching.
         let _ = self.events.send(Frame {
             robot_id: robot_id.into(),
             kind: FrameKind::Event,
             time_ns,
             json: json.into(),
-            payload: payload.into(),
+            payload,
         });
     }
 
@@ -473,7 +482,7 @@ mod tests {
     fn ids_without_presence_and_past_the_cap_stay_out() {
         let fleet = Fleet::default();
         assert!(fleet.update_state("forged", State::default()).is_none());
-        assert!(!fleet.push_event("forged", event("x")));
+        assert!(fleet.push_event("forged", event("x")).is_none());
         assert_eq!(fleet.online("forged"), None);
         assert_eq!(fleet.refused(), 2);
         for i in 0..MAX_ROBOTS + 100 {
@@ -500,7 +509,9 @@ mod tests {
     fn long_event_messages_are_cut() {
         let fleet = Fleet::default();
         fleet.set_online("r1", true);
-        assert!(fleet.push_event("r1", event(&"é".repeat(1 << 19))));
+        assert!(fleet
+            .push_event("r1", event(&"é".repeat(1 << 19)))
+            .is_some());
         let kept = &fleet.events("r1").unwrap()[0].message;
         assert!(kept.len() <= MAX_EVENT_MESSAGE, "{}", kept.len());
         assert!(kept.ends_with("[cut]"));

@@ -150,16 +150,19 @@ pub fn apply(message: Inbound, fleet: &Fleet, archive: Option<&Archive>) {
         Inbound::Event {
             robot,
             received_ns,
-            mut event,
+            event,
         } => {
-            crate::fleet::truncate_message(&mut event.message);
-            if fleet.knows(&robot) {
-                if let Some(archive) = archive {
-                    let log = archive::schema::event_as_log(&robot, &event, received_ns);
-                    archive.record(&robot, Topic::Events, received_ns, event.t_ns, &log);
-                }
+            let t_ns = event.t_ns;
+            // Cut and encoded once, by the fleet: the archive records the live feed's log.
+            if let (Some(log), Some(archive)) = (fleet.push_event(&robot, event), archive) {
+                archive.record_encoded(
+                    Arc::from(robot.as_str()),
+                    Topic::Events,
+                    received_ns,
+                    t_ns,
+                    log,
+                );
             }
-            fleet.push_event(&robot, event);
         }
         Inbound::Command {
             robot,

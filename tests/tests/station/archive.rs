@@ -96,9 +96,14 @@ async fn the_archive_holds_exactly_what_was_published() {
     assert!(events
         .iter()
         .any(|(_, _, log)| log["message"].as_str().unwrap().contains("identifying")));
-    assert!(events
-        .iter()
-        .all(|(_, _, log)| log["timestamp"]["sec"].is_u64() && log["level"].is_u64()));
+    // Each stamped with the robot's time, as the live feed stamps it (it was the
+    // station's receipt in the archive and the robot's time live).
+    for (_, publish_time, log) in events {
+        let stamp = log["timestamp"]["sec"].as_u64().unwrap() * 1_000_000_000
+            + log["timestamp"]["nsec"].as_u64().unwrap();
+        assert_eq!(stamp, *publish_time, "{log}");
+        assert!(log["level"].is_u64(), "{log}");
+    }
     let commands = &topics["/robots/r1/commands"];
     assert_eq!(commands.len(), 1);
     let command = &commands[0].2;
