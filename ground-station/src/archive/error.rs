@@ -31,9 +31,12 @@ pub enum ArchiveError {
         topic: String,
         source: serde_json::Error,
     },
-    /// Nothing to replay: `robot` is " of robot ID" when one was asked for.
-    #[error("{} holds no states or events{robot}", path.display())]
-    Empty { path: PathBuf, robot: String },
+    /// Nothing to replay (of `robot`, when one was asked for).
+    #[error("{} holds no states or events{}", path.display(), of_robot(robot.as_deref()))]
+    Empty {
+        path: PathBuf,
+        robot: Option<String>,
+    },
     /// The thread that writes a mission file ended without saying how.
     #[error("the archive writer thread {0}")]
     WriterThread(&'static str),
@@ -41,6 +44,11 @@ pub enum ArchiveError {
     Spawn(std::io::Error),
     #[error(transparent)]
     Plot(#[from] sim_backend::plot::PlotError),
+}
+
+/// " of robot ID", or nothing.
+fn of_robot(robot: Option<&str>) -> String {
+    robot.map(|r| format!(" of robot {r}")).unwrap_or_default()
 }
 
 impl ArchiveError {
@@ -104,6 +112,14 @@ mod tests {
         let empty = replay::load(&path, Some("r1")).unwrap_err();
         let kind = matches!(empty, ArchiveError::Empty { .. });
         ends_saying(&empty, kind, "holds no states or events of robot r1");
+        let nothing = scratch.path().join("nothing.mcap");
+        Recorder::create(&nothing, 0, Arc::default())
+            .unwrap()
+            .finish()
+            .unwrap();
+        let empty = replay::load(&nothing, None).unwrap_err();
+        let kind = matches!(empty, ArchiveError::Empty { robot: None, .. });
+        ends_saying(&empty, kind, "nothing.mcap holds no states or events");
 
         let unreadable = report::report(&path).unwrap_err();
         let kind = matches!(unreadable, ArchiveError::UnreadableState { .. });

@@ -70,7 +70,7 @@ pub fn load(path: &Path, robot: Option<&str>) -> Result<Vec<ReplayMessage>, Arch
     if messages.is_empty() {
         return Err(ArchiveError::Empty {
             path: path.to_owned(),
-            robot: robot.map(|r| format!(" of robot {r}")).unwrap_or_default(),
+            robot: robot.map(str::to_owned),
         });
     }
     Ok(messages)
