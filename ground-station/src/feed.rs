@@ -178,6 +178,7 @@ mod tests {
                     seq,
                     ..proto::State::default()
                 },
+                seq,
             );
         }
         fleet.push_event(
@@ -189,6 +190,7 @@ mod tests {
                 mode: proto::Mode::Fault,
                 message: "x".into(),
             },
+            10,
         );
         let mut got = Vec::new();
         for _ in 0..2 {
@@ -209,7 +211,7 @@ mod tests {
         let metrics = Arc::new(StationMetrics::default());
         let mut feed = ClientFeed::new(&fleet, None, None, metrics, Endpoint::Foxglove);
         for _ in 0..crate::fleet::FEED_CAPACITY + 10 {
-            fleet.update_state("r1", proto::State::default());
+            fleet.update_state("r1", proto::State::default(), 0);
         }
         let event = |n: usize| proto::Event {
             t_ns: n as u64,
@@ -218,14 +220,14 @@ mod tests {
             mode: proto::Mode::Idle,
             message: String::new(),
         };
-        fleet.push_event("r1", event(0));
+        fleet.push_event("r1", event(0), 0);
         // The event comes first, then the news that states were lost.
         assert!(
             matches!(feed.next().await, Next::Frame(f) if f.kind == crate::fleet::FrameKind::Event)
         );
         assert!(matches!(feed.next().await, Next::StatesLost(10)));
         for n in 0..crate::fleet::EVENT_LANE_CAPACITY + 1 {
-            fleet.push_event("r1", event(n));
+            fleet.push_event("r1", event(n), n as u64);
         }
         assert!(matches!(feed.next().await, Next::EventsOverflowed(1)));
     }

@@ -53,7 +53,8 @@ pub enum FrameKind {
 pub struct Frame {
     pub robot_id: Arc<str>,
     pub kind: FrameKind,
-    /// The robot's time of the message, ns.
+    /// When the station took the message in, ns since the Unix epoch (the archive's
+    /// `log_time`): one timeline for every robot, whatever its own clock says.
     pub time_ns: u64,
     /// The `/ws` frame: `{"type", "robot_id", ...fields}`, as every `/ws` client sends
     /// it (a clone shares the bytes).
@@ -220,10 +221,14 @@ impl Fleet {
         self.robots().get(robot_id).is_some_and(|r| r.present)
     }
 
-    /// Takes a state of a known robot and puts it on the live feed; `None` (and
-    /// nothing kept) for an unknown id.
-    pub fn update_state(&self, robot_id: &str, state: State) -> Option<TakenState> {
-        let time_ns = state.t_ns;
+    /// Takes a state of a known robot, received at `received_ns`, and puts it on the
+    /// live feed; `None` (and nothing kept) for an unknown id.
+    pub fn update_state(
+        &self,
+        robot_id: &str,
+        state: State,
+        received_ns: u64,
+    ) -> Option<TakenState> {
         let mut json = Vec::with_capacity(STATE_JSON_CAPACITY);
         crate::state_json::write_state(&state, &mut json);
         let shared_id = self.with_known(robot_id, |robot| {
@@ -242,7 +247,7 @@ impl Fleet {
         let _ = self.states.send(Frame {
             robot_id: shared_id.clone(),
             kind: FrameKind::State,
-            time_ns,
+            time_ns: received_ns,
             json: frame.into(),
             payload: json.clone(),
         });
@@ -256,12 +261,11 @@ impl Fleet {
     /// and puts it on the live feed; returns its `foxglove.Log` (stamped with the
     /// robot's time) for the archive to record the same bytes, or `None` (and nothing
     /// kept) for an unknown id.
-    pub fn push_event(&self, robot_id: &str, mut event: Event) -> Option<Bytes> {
+    pub fn push_event(&self, robot_id: &str, mut event: Event, received_ns: u64) -> Option<Bytes> {
         truncate_message(&mut event.message);
-        let time_ns = event.t_ns;
         let own = serde_json::to_vec(&event);
         let log = Bytes::from(
-            crate::archive::schema::event_as_log(robot_id, &event, time_ns).to_string(),
+            crate::archive::schema::event_as_log(robot_id, &event, event.t_ns).to_string(),
         );
         self.with_known(robot_id, |robot| {
             if robot.events.len() == RECENT_EVENTS {
@@ -274,7 +278,7 @@ impl Fleet {
             Ok(own) => {
                 self.broadcast_event(
                     robot_id,
-                    time_ns,
+                    received_ns,
                     frame_around("event", robot_id, &own),
                     log.clone(),
                 );
@@ -437,7 +441,7 @@ mod tests {
             seq: 7,
             ..State::default()
         };
-        let taken = fleet.update_state("r1", state.clone()).unwrap();
+        let taken = fleet.update_state("r1", state.clone(), 1).unwrap();
         // What the archive records is the state's own JSON, and the frames share it.
         assert_eq!(&*taken.robot_id, "r1");
         assert_eq!(serde_json::from_slice::<State>(&taken.json).unwrap(), state);
@@ -481,8 +485,8 @@ mod tests {
     #[test]
     fn ids_without_presence_and_past_the_cap_stay_out() {
         let fleet = Fleet::default();
-        assert!(fleet.update_state("forged", State::default()).is_none());
-        assert!(fleet.push_event("forged", event("x")).is_none());
+        assert!(fleet.update_state("forged", State::default(), 1).is_none());
+        assert!(fleet.push_event("forged", event("x"), 1).is_none());
         assert_eq!(fleet.online("forged"), None);
         assert_eq!(fleet.refused(), 2);
         for i in 0..MAX_ROBOTS + 100 {
@@ -510,7 +514,7 @@ mod tests {
         let fleet = Fleet::default();
         fleet.set_online("r1", true);
         assert!(fleet
-            .push_event("r1", event(&"é".repeat(1 << 19)))
+            .push_event("r1", event(&"é".repeat(1 << 19)), 1)
             .is_some());
         let kept = &fleet.events("r1").unwrap()[0].message;
         assert!(kept.len() <= MAX_EVENT_MESSAGE, "{}", kept.len());

@@ -143,7 +143,9 @@ pub fn apply(message: Inbound, fleet: &Fleet, archive: Option<&Archive>) {
         } => {
             let t_ns = state.t_ns;
             // Encoded once, by the fleet: the archive records the same bytes.
-            if let (Some(taken), Some(archive)) = (fleet.update_state(&robot, state), archive) {
+            if let (Some(taken), Some(archive)) =
+                (fleet.update_state(&robot, state, received_ns), archive)
+            {
                 archive.record_encoded(taken.robot_id, Topic::State, received_ns, t_ns, taken.json);
             }
         }
@@ -154,7 +156,9 @@ pub fn apply(message: Inbound, fleet: &Fleet, archive: Option<&Archive>) {
         } => {
             let t_ns = event.t_ns;
             // Cut and encoded once, by the fleet: the archive records the live feed's log.
-            if let (Some(log), Some(archive)) = (fleet.push_event(&robot, event), archive) {
+            if let (Some(log), Some(archive)) =
+                (fleet.push_event(&robot, event, received_ns), archive)
+            {
                 archive.record_encoded(
                     Arc::from(robot.as_str()),
                     Topic::Events,

@@ -246,12 +246,14 @@ pub async fn start(
             if !fleet.admit_replayed(&id) {
                 return;
             }
+            // Taken in now, as a robot's message would be.
+            let now = crate::archive::unix_ns();
             match &m.payload {
                 Payload::State(state) => {
-                    fleet.update_state(&id, state.clone());
+                    fleet.update_state(&id, state.clone(), now);
                 }
                 Payload::Event(event) => {
-                    fleet.push_event(&id, event.clone());
+                    fleet.push_event(&id, event.clone(), now);
                 }
             }
         })

@@ -177,6 +177,7 @@ async fn robots_are_advertised_when_they_appear_and_unadvertised_when_they_leave
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn subscribed_states_arrive_valid_against_their_schema_and_stop_on_unsubscribe() {
+    let started_at = ground_station::archive::unix_ns();
     let rig = Rig::start("t-fg-sub", 1).await;
     let mut client = client(&rig).await;
     let channel = client.channel("/robots/r1/state").await;
@@ -196,7 +197,14 @@ async fn subscribed_states_arrive_valid_against_their_schema_and_stop_on_unsubsc
                 let value: Value = serde_json::from_slice(&payload).unwrap();
                 check_schema(&schema, &value).unwrap();
                 let state: proto::State = serde_json::from_value(value).unwrap();
-                assert_eq!(state.t_ns, time_ns, "stamped with the robot's time");
+                // Stamped with the station's receipt, on the wall clock (as the archive's
+                // log_time), not with the robot's clock (since its agent started).
+                let received_by_now = ground_station::archive::unix_ns();
+                assert!(
+                    (started_at..=received_by_now).contains(&time_ns),
+                    "stamp {time_ns} outside {started_at}..={received_by_now} (the robot's t_ns is {})",
+                    state.t_ns
+                );
                 checked += 1;
             }
             Incoming::Json(_) => {}
