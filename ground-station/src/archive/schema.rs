@@ -92,6 +92,14 @@ pub fn foxglove_log(time_ns: u64, level: u8, message: &str, name: &str) -> serde
     })
 }
 
+/// A `foxglove.Log`'s own `timestamp`, ns: for an event, the robot's time.
+pub fn log_stamp_ns(log: &serde_json::Value) -> Option<u64> {
+    let stamp = &log["timestamp"];
+    let sec = stamp["sec"].as_u64()?;
+    sec.checked_mul(1_000_000_000)?
+        .checked_add(stamp["nsec"].as_u64()?)
+}
+
 /// The inverse of [`event_as_log`]: an `Event` from a foxglove.Log (its mode unknown:
 /// `idle`), for replays and the teleop console.
 pub fn event_from_log(log: &serde_json::Value, publish_time: u64) -> Option<proto::Event> {

@@ -7,7 +7,7 @@
 //! state and events, and publishes the Twists the console asks for.
 
 use super::console::MAX_ROBOTS;
-use crate::archive::schema::event_from_log;
+use crate::archive::schema::{event_from_log, log_stamp_ns};
 use futures_util::{SinkExt, StreamExt};
 use proto::{Event, State};
 use std::collections::HashMap;
@@ -285,7 +285,10 @@ fn on_binary(session: &Session, data: &[u8]) -> Option<Incoming> {
         Some(Incoming::State(robot.clone(), Box::new(state)))
     } else {
         let log: serde_json::Value = serde_json::from_slice(payload).ok()?;
-        event_from_log(&log, time_ns).map(|event| Incoming::Event(robot.clone(), event))
+        // The Log's own stamp is the robot's time (the frame's is the station's receipt):
+        // the console shows events in robot seconds, as the state's `t_ns`.
+        let robot_ns = log_stamp_ns(&log).unwrap_or(time_ns);
+        event_from_log(&log, robot_ns).map(|event| Incoming::Event(robot.clone(), event))
     }
 }
 
@@ -457,6 +460,26 @@ mod tests {
             on_binary(&session, &frame[..12]).is_none(),
             "short frames are ignored"
         );
+        // An event: the robot's time from the Log, not the station's stamp on the frame.
+        let event = proto::Event {
+            t_ns: 2_500_000_000,
+            kind: proto::EventKind::Failsafe,
+            level: proto::Level::Error,
+            mode: proto::Mode::Failsafe,
+            message: "heartbeat lost".into(),
+        };
+        let log = crate::archive::schema::event_as_log("r1", &event, event.t_ns).to_string();
+        let events_sub = reply["subscriptions"][1]["id"].as_u64().unwrap() as u32;
+        let received_ns = 1_797_000_000_000_000_000;
+        let frame_of_event =
+            crate::foxglove::protocol::message_data(events_sub, received_ns, log.as_bytes());
+        match on_binary(&session, &frame_of_event) {
+            Some(Incoming::Event(robot, got)) => {
+                assert_eq!(robot, "r1");
+                assert_eq!((got.t_ns, got.kind), (event.t_ns, event.kind));
+            }
+            other => panic!("{other:?}"),
+        }
         tell.clear();
         on_text(
             &mut session,
