@@ -5,6 +5,7 @@
 use super::error::ApiError;
 use super::AppState;
 use crate::archive::replay::{self, Payload, ReplayControl, ReplayOptions};
+use crate::archive::ArchiveError;
 use axum::body::Bytes;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
@@ -88,6 +89,9 @@ pub(crate) enum ReplayAction {
 pub const MAX_OFFSET_S: f64 = 366.0 * 86_400.0;
 /// Replays kept at once; finished ones make room.
 pub const MAX_REPLAYS: usize = 16;
+/// States and events one replay may hold (~230 bytes each: 230 MB, 16 replays 3.7 GB):
+/// 5.5 hours of one robot at 50 Hz, 20 s of a thousand.
+pub const MAX_REPLAY_MESSAGES: usize = 1_000_000;
 
 /// An offset in seconds from outside: finite, zero or more, at most `MAX_OFFSET_S`.
 fn offset(field: &str, seconds: f64) -> Result<Duration, ApiError> {
@@ -117,6 +121,40 @@ fn running(app: &AppState) -> std::sync::MutexGuard<'_, BTreeMap<u64, Running>> 
         .running
         .lock()
         .unwrap_or_else(|p| p.into_inner())
+}
+
+/// A replay's place among the running ones, taken before its file is read.
+struct Slot {
+    replays: Arc<Replays>,
+    id: Option<u64>,
+}
+
+impl Slot {
+    /// The replay starts: the place is its own.
+    fn keep(mut self) {
+        self.id = None;
+    }
+}
+
+impl Drop for Slot {
+    fn drop(&mut self) {
+        if let Some(id) = self.id {
+            self.replays
+                .running
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .remove(&id);
+        }
+    }
+}
+
+/// Why a mission file cannot be replayed, as the client is told.
+fn not_replayable(e: ArchiveError) -> ApiError {
+    let code = match e {
+        ArchiveError::TooLarge { .. } => "mission_too_large",
+        _ => "unreadable_mission",
+    };
+    ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, code, e.to_string())
 }
 
 fn unknown(id: u64) -> ApiError {
@@ -154,7 +192,7 @@ pub async fn list(State(app): State<AppState>) -> Json<Vec<ReplayView>> {
         (status = 403, description = "A viewer token may not command (`viewer_token`)", body = crate::api::openapi::ErrorBody),
         (status = 404, description = "No archive (`no_archive`), or no such mission (`unknown_mission`)", body = crate::api::openapi::ErrorBody),
         (status = 413, description = "The body is over 4 KiB (`body_too_large`)", body = crate::api::openapi::ErrorBody),
-        (status = 422, description = "A value out of range (`value_out_of_range`), or the file cannot be read (`unreadable_mission`)", body = crate::api::openapi::ErrorBody),
+        (status = 422, description = "A value out of range (`value_out_of_range`), the file cannot be read (`unreadable_mission`), or it holds more than 1,000,000 states and events of the robots asked for (`mission_too_large`)", body = crate::api::openapi::ErrorBody),
         (status = 429, description = "16 replays are running (`too_many_replays`)", body = crate::api::openapi::ErrorBody),
     )
 )]
@@ -197,23 +235,6 @@ pub async fn start(
             format!("no mission {:?}", body.mission),
         )
     })?;
-    let robot = body.robot.clone();
-    let messages = tokio::task::spawn_blocking(move || replay::load(&path, robot.as_deref()))
-        .await
-        .map_err(|e| {
-            ApiError::new(
-                StatusCode::INTERNAL_SERVER_ERROR,
-                "replay_error",
-                e.to_string(),
-            )
-        })?
-        .map_err(|e| {
-            ApiError::new(
-                StatusCode::UNPROCESSABLE_ENTITY,
-                "unreadable_mission",
-                e.to_string(),
-            )
-        })?;
     let control = Arc::new(ReplayControl::default());
     let id = app.replays.next_id.fetch_add(1, Ordering::Relaxed) + 1;
     let entry = Running {
@@ -222,6 +243,8 @@ pub async fn start(
         control: control.clone(),
     };
     let shown = view(id, &entry);
+    // The slot is taken before the file is read: a burst of starts reads it at most
+    // MAX_REPLAYS times, not once per request.
     {
         let mut all = running(&app);
         all.retain(|_, r| !r.control.is_stopped());
@@ -234,6 +257,25 @@ pub async fn start(
         }
         all.insert(id, entry);
     }
+    // Given back if the file cannot be replayed, or the client goes away meanwhile.
+    let slot = Slot {
+        replays: app.replays.clone(),
+        id: Some(id),
+    };
+    let robot = body.robot.clone();
+    let messages = tokio::task::spawn_blocking(move || {
+        replay::load(&path, robot.as_deref(), MAX_REPLAY_MESSAGES)
+    })
+    .await
+    .map_err(|e| {
+        ApiError::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            "replay_error",
+            e.to_string(),
+        )
+    })?
+    .map_err(not_replayable)?;
+    slot.keep();
     let options = ReplayOptions {
         rate,
         looped: body.looped,

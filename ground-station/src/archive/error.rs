@@ -37,6 +37,18 @@ pub enum ArchiveError {
         path: PathBuf,
         robot: Option<String>,
     },
+    /// More states and events than one replay may hold in memory.
+    #[error(
+        "{} holds more than {limit} states and events{}: too many to replay at once{}",
+        path.display(),
+        of_robot(robot.as_deref()),
+        if robot.is_none() { " (replay one robot)" } else { "" }
+    )]
+    TooLarge {
+        path: PathBuf,
+        limit: usize,
+        robot: Option<String>,
+    },
     /// The thread that writes a mission file ended without saying how.
     #[error("the archive writer thread {0}")]
     WriterThread(&'static str),
@@ -103,13 +115,13 @@ mod tests {
         let scratch = tempfile::tempdir().unwrap();
         let path = mission(scratch.path());
 
-        let gone = replay::load(&scratch.path().join("gone.mcap"), None).unwrap_err();
+        let gone = replay::load(&scratch.path().join("gone.mcap"), None, usize::MAX).unwrap_err();
         let read = matches!(gone, ArchiveError::Io { action: "read", .. });
         assert!(read, "{gone:?}");
         assert!(gone.to_string().starts_with("cannot read "), "{gone}");
         assert!(gone.to_string().contains("gone.mcap"), "{gone}");
 
-        let empty = replay::load(&path, Some("r1")).unwrap_err();
+        let empty = replay::load(&path, Some("r1"), usize::MAX).unwrap_err();
         let kind = matches!(empty, ArchiveError::Empty { .. });
         ends_saying(&empty, kind, "holds no states or events of robot r1");
         let nothing = scratch.path().join("nothing.mcap");
@@ -117,9 +129,30 @@ mod tests {
             .unwrap()
             .finish()
             .unwrap();
-        let empty = replay::load(&nothing, None).unwrap_err();
+        let empty = replay::load(&nothing, None, usize::MAX).unwrap_err();
         let kind = matches!(empty, ArchiveError::Empty { robot: None, .. });
         ends_saying(&empty, kind, "nothing.mcap holds no states or events");
+
+        let ten = scratch.path().join("ten.mcap");
+        let recorder = Recorder::create(&ten, 0, Arc::default()).unwrap();
+        let state = serde_json::to_vec(&proto::State::default()).unwrap();
+        for t in 0..10u64 {
+            assert!(recorder.record_waiting("r1", Topic::State, t, t, state.clone()));
+        }
+        recorder.finish().unwrap();
+        assert_eq!(replay::load(&ten, None, 10).unwrap().len(), 10);
+        let large = replay::load(&ten, None, 9).unwrap_err();
+        assert!(
+            large.to_string().ends_with("at once (replay one robot)"),
+            "{large}"
+        );
+        let large = replay::load(&ten, Some("r1"), 9).unwrap_err();
+        let kind = matches!(large, ArchiveError::TooLarge { limit: 9, .. });
+        ends_saying(
+            &large,
+            kind,
+            "holds more than 9 states and events of robot r1: too many to replay at once",
+        );
 
         let unreadable = report::report(&path).unwrap_err();
         let kind = matches!(unreadable, ArchiveError::UnreadableState { .. });
@@ -133,7 +166,7 @@ mod tests {
         let bytes = std::fs::read(&path).unwrap();
         let cut = scratch.path().join("cut.mcap");
         std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-        let damaged = replay::load(&cut, None).unwrap_err();
+        let damaged = replay::load(&cut, None, usize::MAX).unwrap_err();
         let kind = matches!(damaged, ArchiveError::Damaged { .. });
         ends_saying(&damaged, kind, "(try ground-station recover)");
 

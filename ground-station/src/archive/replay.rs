@@ -3,9 +3,10 @@
 
 use super::{ArchiveError, Topic};
 use proto::{Event, State};
+use std::collections::HashSet;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 /// One message to replay.
@@ -19,16 +20,24 @@ pub enum Payload {
 pub struct ReplayMessage {
     /// Receive time relative to the first message of the mission.
     pub offset_ns: u64,
-    pub robot_id: String,
+    /// Shared by the robot's messages: no allocation per message.
+    pub robot_id: Arc<str>,
     pub payload: Payload,
 }
 
-/// Reads the states and events of `path` (of `robot` only, if given), in time order.
-pub fn load(path: &Path, robot: Option<&str>) -> Result<Vec<ReplayMessage>, ArchiveError> {
+/// Reads the states and events of `path` (of `robot` only, if given), in time order; at
+/// most `max_messages` of them (a replay holds them all in memory, ~230 bytes each), or
+/// [`ArchiveError::TooLarge`].
+pub fn load(
+    path: &Path,
+    robot: Option<&str>,
+    max_messages: usize,
+) -> Result<Vec<ReplayMessage>, ArchiveError> {
     let buf = std::fs::read(path).map_err(|e| ArchiveError::io("read", path, e))?;
     let stream = mcap::MessageStream::new(&buf).map_err(|e| ArchiveError::mcap(path, e))?;
     let mut messages = Vec::new();
     let mut first: Option<u64> = None;
+    let mut ids: HashSet<Arc<str>> = HashSet::new();
     for message in stream {
         let message = message.map_err(|e| ArchiveError::damaged(path, e))?;
         let Some((robot_id, topic)) = Topic::parse(&message.channel.topic) else {
@@ -59,10 +68,25 @@ pub fn load(path: &Path, robot: Option<&str>) -> Result<Vec<ReplayMessage>, Arch
                 }
             }
         };
+        if messages.len() == max_messages {
+            return Err(ArchiveError::TooLarge {
+                path: path.to_owned(),
+                limit: max_messages,
+                robot: robot.map(str::to_owned),
+            });
+        }
         let start = *first.get_or_insert(message.log_time);
+        let robot_id = match ids.get(robot_id) {
+            Some(id) => id.clone(),
+            None => {
+                let id: Arc<str> = Arc::from(robot_id);
+                ids.insert(id.clone());
+                id
+            }
+        };
         messages.push(ReplayMessage {
             offset_ns: message.log_time.saturating_sub(start),
-            robot_id: robot_id.to_owned(),
+            robot_id,
             payload,
         });
     }

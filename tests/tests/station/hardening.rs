@@ -206,6 +206,45 @@ async fn huge_replay_offsets_are_422_and_leave_no_replay() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_replay_takes_its_place_before_its_file_is_read_and_a_failed_one_gives_it_back() {
+    let scratch = vibrobot_tests::station::scratch_dir("hard-replay-slots");
+    let dir = scratch.path().to_owned();
+    let rig = Rig::start_with("t-hard-slots", 1, |o| o.archive_dir = Some(dir.clone())).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let (status, mission) = post(&rig.http, &rig.url("/missions"), "").await;
+    assert_eq!(status, StatusCode::CREATED, "{mission}");
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let (status, stopped) = post(&rig.http, &rig.url("/missions/current/stop"), "").await;
+    assert_eq!(status, StatusCode::OK, "{stopped}");
+    let good = stopped["name"].as_str().unwrap().to_owned();
+    let bad = "mission-20260101T000000Z-000.mcap";
+    std::fs::write(dir.join(bad), b"not an mcap file at all").unwrap();
+    let start = |name: &str| format!(r#"{{"mission":"{name}","loop":true}}"#);
+
+    // A file that cannot be replayed gives its place back, every time.
+    for _ in 0..20 {
+        let (status, body) = post(&rig.http, &rig.url("/replays"), &start(bad)).await;
+        assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{body}");
+        assert_eq!(body["error"]["code"], "unreadable_mission", "{body}");
+    }
+    let (_, replays) = get(&rig.http, &rig.url("/replays")).await;
+    assert_eq!(
+        replays,
+        serde_json::json!([]),
+        "a failed start kept a place"
+    );
+    for _ in 0..ground_station::api::MAX_REPLAYS {
+        let (status, body) = post(&rig.http, &rig.url("/replays"), &start(&good)).await;
+        assert_eq!(status, StatusCode::CREATED, "{body}");
+    }
+    // All places taken: refused before the file is read (it was read first, and this
+    // said "unreadable", each refused start reading a whole file).
+    let (status, body) = post(&rig.http, &rig.url("/replays"), &start(bad)).await;
+    assert_eq!(status, StatusCode::TOO_MANY_REQUESTS, "{body}");
+    assert_eq!(body["error"]["code"], "too_many_replays", "{body}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn forged_robot_ids_do_not_enter_the_fleet_and_wildcards_drive_nothing() {
     let rig = Rig::start("t-hard-forged", 2).await;
     let forger = &rig.hub;

@@ -36,7 +36,7 @@ pub(crate) async fn recorded_mission(ns: &str, seconds: u64) -> (Rig, PathBuf, t
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_replay_at_rate_4_takes_a_quarter_of_the_recorded_span() {
     let (_rig, file, _folder) = recorded_mission("t-rate", 4).await;
-    let messages = replay::load(&file, Some("r1")).unwrap();
+    let messages = replay::load(&file, Some("r1"), usize::MAX).unwrap();
     let span = messages.last().unwrap().offset_ns as f64 * 1e-9;
     assert!(span > 3.0, "{span}");
     let control = ReplayControl::default();
@@ -75,7 +75,7 @@ async fn a_replay_at_rate_4_takes_a_quarter_of_the_recorded_span() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_replay_command_republishes_under_the_replay_namespace() {
     let (rig, file, _folder) = recorded_mission("t-cli", 2).await;
-    let recorded: Vec<State> = replay::load(&file, Some("r1"))
+    let recorded: Vec<State> = replay::load(&file, Some("r1"), usize::MAX)
         .unwrap()
         .into_iter()
         .filter_map(|m| match m.payload {

@@ -63,7 +63,8 @@ pub fn replay_command(args: ReplayArgs) -> ExitCode {
     if args.rate > 1000.0 {
         return fail(format!("--rate must be at most 1000, got {}", args.rate), 2);
     }
-    let messages = match replay::load(&args.file, args.robot.as_deref()) {
+    // The user's own process and file: no cap but the machine's memory.
+    let messages = match replay::load(&args.file, args.robot.as_deref(), usize::MAX) {
         Ok(m) => m,
         Err(e) => return fail(e.to_string(), 2),
     };
