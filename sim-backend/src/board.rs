@@ -69,6 +69,9 @@ pub struct Faults {
     pub corrupt_rate: f64,
     pub stall_rate: f64,
     pub disconnect_rate: f64,
+    /// Motor-driver trips (overcurrent) per second while the motor runs: the board
+    /// stops the motor and says `Fault{MotorDriver}`; the next `Drive` may run it again.
+    pub driver_fault_rate: f64,
     pub seed: u64,
 }
 
@@ -344,6 +347,15 @@ pub fn run(
                     "no valid command within its time-to-live: motor stopped",
                 );
             }
+        }
+
+        if sim.rotor_setpoint_hz() > 0.0 && chance(faults.driver_fault_rate * per_tick) {
+            sim.set_rotor_speed_hz(0.0);
+            command_expires = None;
+            replies.push(BoardMessage::Fault {
+                code: FaultCode::MotorDriver,
+            });
+            control.report("driver_fault", "the motor driver tripped: motor stopped");
         }
 
         sim.advance(per_tick);

@@ -211,6 +211,48 @@ fn a_fault_the_board_reports_stops_the_robot_with_the_boards_reason() {
     assert!(c.drive_hz() > 3.0, "drives again when told to");
 }
 
+/// A board whose motor driver trips (overcurrent) stops the motor and says
+/// `Fault{MotorDriver}`: the robot stops with that reason and stays stopped until told
+/// to drive again. (The board emulator could not trip before: this fault was untested.)
+#[test]
+fn a_motor_driver_trip_stops_the_robot_saying_so_until_the_next_command() {
+    let faults = Faults {
+        driver_fault_rate: 2.0,
+        seed: 3,
+        ..Faults::default()
+    };
+    let board = Board::start("board-driver", faults);
+    let mut c = board.connected_controller();
+    let start = Instant::now();
+    c.command(&drive(0.6)).unwrap();
+    let mut events = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(8);
+    while !events
+        .iter()
+        .any(|e: &proto::Event| e.kind == EventKind::Fault)
+    {
+        assert!(
+            Instant::now() < deadline,
+            "the driver never tripped: {events:?}"
+        );
+        events.extend(run_real_time(&mut c, start, 0.1));
+    }
+    board.wait_for("driver_fault", Duration::from_secs(1));
+    let fault = events.iter().find(|e| e.kind == EventKind::Fault).unwrap();
+    assert!(fault.message.contains("motor driver"), "{}", fault.message);
+    run_real_time(&mut c, start, 0.5);
+    assert_eq!(c.drive_hz(), 0.0, "a driver trip never resumes by itself");
+    assert_eq!(c.state(0).speed_setpoint, 0.0);
+    // Told again, it spins up (until the driver trips again).
+    c.command(&drive(0.6)).unwrap();
+    let mut highest: f64 = 0.0;
+    for _ in 0..30 {
+        run_real_time(&mut c, start, 0.01);
+        highest = highest.max(c.drive_hz());
+    }
+    assert!(highest > 0.5, "did not drive again: {highest} Hz");
+}
+
 /// A board that does not speak our protocol says so (`Fault{VersionMismatch}` in answer
 /// to `Hello`); the backend's fault must say that, not that the board never answered.
 #[test]

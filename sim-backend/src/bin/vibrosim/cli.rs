@@ -123,6 +123,9 @@ pub struct BoardArgs {
     /// Disconnects (1 s unplugged) per second
     #[arg(long, value_name = "R", default_value_t = 0.0)]
     pub disconnect_rate: f64,
+    /// Motor-driver trips (motor stopped, Fault MotorDriver) per second while it runs
+    #[arg(long, value_name = "R", default_value_t = 0.0)]
+    pub driver_fault_rate: f64,
     /// Seed of the fault injection
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub seed: u64,

@@ -310,6 +310,7 @@ fn run_board(
     for (name, r) in [
         ("--stall-rate", args.stall_rate),
         ("--disconnect-rate", args.disconnect_rate),
+        ("--driver-fault-rate", args.driver_fault_rate),
     ] {
         if !(r.is_finite() && r >= 0.0) {
             return Err(Failure::Input(format!(
@@ -330,6 +331,7 @@ fn run_board(
         corrupt_rate: args.corrupt_rate,
         stall_rate: args.stall_rate,
         disconnect_rate: args.disconnect_rate,
+        driver_fault_rate: args.driver_fault_rate,
         seed: args.seed,
     };
     let (control, events) = sim_backend::board::BoardControl::new();
