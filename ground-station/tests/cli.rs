@@ -28,6 +28,23 @@ fn a_variable_beats_the_file_and_a_flag_beats_both() {
 }
 
 #[test]
+fn a_negative_number_is_a_value_out_of_range_not_an_unknown_argument() {
+    for (args, words) in [
+        (
+            ["replay", "x.mcap", "--rate", "-1"],
+            "--rate must be a positive number, got -1",
+        ),
+        (
+            ["replay", "x.mcap", "--start-offset-s", "-1"],
+            "--start-offset-s must be between 0 and",
+        ),
+    ] {
+        let stderr = one_line_error(&station(&args, &[])).unwrap();
+        assert!(stderr.contains(words), "{args:?}: {stderr}");
+    }
+}
+
+#[test]
 fn a_bad_value_in_the_file_names_the_key_and_its_line() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("station.toml");

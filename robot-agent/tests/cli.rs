@@ -24,6 +24,16 @@ fn a_bad_variable_is_refused_by_the_flags_own_check() {
 }
 
 #[test]
+fn a_negative_number_is_a_value_out_of_range_not_an_unknown_argument() {
+    let output = agent(&["--id", "r1", "--backslip-limit", "-1"], &[]);
+    let stderr = one_line_error(&output).unwrap();
+    assert!(
+        stderr.contains("--backslip-limit must be above 0") && stderr.contains("got -1"),
+        "{stderr}"
+    );
+}
+
+#[test]
 fn an_unknown_config_key_names_the_key_and_the_file() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("agent.toml");

@@ -158,7 +158,7 @@ fn bad_input_is_one_line_and_exit_code_2() {
     std::fs::write(&bad_surface, "[surface]\nmu_kinetic = 0.9\n").unwrap();
     let precious = dir.path().join("precious.txt");
     std::fs::write(&precious, "keep me").unwrap();
-    let cases: [(Vec<&str>, &str); 10] = [
+    let cases: [(Vec<&str>, &str); 11] = [
         (vec!["response", "--freq-hz", "1e308"], "between"),
         (vec!["tow", "--freq-hz", "1e-300"], "between"),
         (vec!["response", "--freq-hz", "NaN"], "between"),
@@ -191,6 +191,17 @@ fn bad_input_is_one_line_and_exit_code_2() {
             "unknown surface",
         ),
         (vec!["response", "--freq-hz", "-3"], "between"),
+        // A negative rate is a number out of range, not an unknown argument.
+        (
+            vec![
+                "board",
+                "--pty",
+                "/tmp/vb-none",
+                "--driver-fault-rate",
+                "-1",
+            ],
+            "--driver-fault-rate must be zero or a positive rate per second, got -1",
+        ),
         (vec!["response"], "--freq-hz"),
         (
             vec![

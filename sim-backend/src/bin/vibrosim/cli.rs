@@ -99,6 +99,7 @@ pub enum Command {
     /// The paper's Table 1, measured vs simulated, with errors
     Table1,
     /// A serial motor board emulated on the simulator, in real time (DC motor unless --motor)
+    #[command(allow_negative_numbers = true)]
     Board(BoardArgs),
 }
 
