@@ -14,7 +14,7 @@ pub fn parse_or_exit<T: clap::Parser>(program: &str) -> Result<T, ExitCode> {
 
 /// Parses `argv` with the process's environment: what [`parse_or_exit`] does, for tests.
 pub fn parse_from<T: clap::Parser>(argv: &[OsString]) -> Result<T, LayerError> {
-    let command = layered::with_env(T::command());
+    let command = layered::with_env(layered::negative_numbers_allowed(T::command()));
     let matches = layered::matches_from(&command, argv)?;
     Ok(T::from_arg_matches(&matches)?)
 }

@@ -84,8 +84,8 @@ fn is_setting(arg: &Arg) -> bool {
 /// `command` with a `VIBROBOT_*` variable on every setting of it and of its subcommands
 /// (shown in `--help`, values hidden: some are secrets' paths).
 pub fn with_env(command: Command) -> Command {
-    let mut command = command.mut_args(|arg| {
-        match arg.get_long().map(env_name) {
+    everywhere(command, |command| {
+        command.mut_args(|arg| match arg.get_long().map(env_name) {
             Some(name) if is_setting(&arg) => {
                 let repeatable = matches!(arg.get_action(), ArgAction::Append);
                 let arg = arg.env(name).hide_env_values(true);
@@ -97,14 +97,25 @@ pub fn with_env(command: Command) -> Command {
                 }
             }
             _ => arg,
-        }
-    });
+        })
+    })
+}
+
+/// `command` and its subcommands taking `--flag -1` as the flag's value, for the flag's
+/// own range check to refuse with what it takes, instead of "unexpected argument '-1'".
+pub fn negative_numbers_allowed(command: Command) -> Command {
+    everywhere(command, |command| command.allow_negative_numbers(true))
+}
+
+/// `change` made to `command` and, in turn, to each of its subcommands.
+fn everywhere(command: Command, change: fn(Command) -> Command) -> Command {
+    let mut command = change(command);
     let names: Vec<String> = command
         .get_subcommands()
         .map(|sub| sub.get_name().to_owned())
         .collect();
     for name in names {
-        command = command.mut_subcommand(name, with_env);
+        command = command.mut_subcommand(name, |sub| everywhere(sub, change));
     }
     command
 }

@@ -25,12 +25,9 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 pub enum Cmd {
     /// Serve the REST/WebSocket API for the robots on the Zenoh network
-    // A negative number given to a flag is a value out of range, not an unknown argument.
-    #[command(allow_negative_numbers = true)]
     Serve(ServeArgs),
     /// `serve` plus N simulated robot agents in this process, all on loopback
     #[cfg(feature = "demo")]
-    #[command(allow_negative_numbers = true)]
     Demo {
         #[command(flatten)]
         serve: ServeArgs,
@@ -39,7 +36,6 @@ pub enum Cmd {
         robots: Option<usize>,
     },
     /// Republish an archived mission's states and events on Zenoh under NS/replay (never commandable)
-    #[command(allow_negative_numbers = true)]
     Replay(ReplayArgs),
     /// Summarise an archived mission: distance, speeds, frequencies, force, back-slip, failsafes
     Report {
@@ -57,7 +53,6 @@ pub enum Cmd {
     /// Run a bare Zenoh router for a site; robots and stations join it with --mode client
     Router(RouterArgs),
     /// Drive and watch a robot from the keyboard, in this terminal (keys as teleop_twist_keyboard)
-    #[command(allow_negative_numbers = true)]
     Teleop(TeleopArgs),
     /// Print the API's OpenAPI 3.1 document (as GET /api/v1/openapi.json serves it)
     Openapi,

@@ -42,8 +42,6 @@ pub enum BackendArg {
 #[command(
     name = "robot-agent",
     version,
-    // `--backslip-limit -1` is a number out of range, not an unknown argument.
-    allow_negative_numbers = true,
     about = "Runs the resonance controller of a vibration-propelled robot and links it to ground stations over Zenoh",
     after_help = "Every flag is also a key of --config FILE.toml (dashes as underscores) and a\nVIBROBOT_* variable; flags win over variables, variables over the file.\n\nExample:\n  robot-agent --id r1 --backend sim --surface tarmac --listen tcp/0.0.0.0:7447"
 )]

@@ -40,7 +40,7 @@ pub struct CommonArgs {
     #[arg(long, global = true, value_name = "F")]
     pub load_n: Option<f64>,
     /// Ground inclination in degrees, positive uphill in the forward direction [default: 0]
-    #[arg(long, global = true, value_name = "DEG", allow_negative_numbers = true)]
+    #[arg(long, global = true, value_name = "DEG")]
     pub slope_deg: Option<f64>,
     /// Longest integration step in seconds (default 0.001)
     #[arg(long, global = true, value_name = "S")]
@@ -85,13 +85,10 @@ impl From<QuantityArg> for Quantity {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Periodic steady state at one drive frequency: stroke amplitude, phase, transmitted force, mean speed
-    #[command(allow_negative_numbers = true)]
     Response(ResponseArgs),
     /// Mean towing force in the paper's soft spring-damper dynamometer
-    #[command(allow_negative_numbers = true)]
     Tow(TowArgs),
     /// One steady-state quantity over a range of drive frequencies, as text, CSV or a PNG plot
-    #[command(allow_negative_numbers = true)]
     Sweep(SweepArgs),
     /// The best constant drive frequency under the load: fastest steady speed within the
     /// back-slip limit (the least power among speeds within 1 %), its speed, back-slip and power
@@ -99,7 +96,6 @@ pub enum Command {
     /// The paper's Table 1, measured vs simulated, with errors
     Table1,
     /// A serial motor board emulated on the simulator, in real time (DC motor unless --motor)
-    #[command(allow_negative_numbers = true)]
     Board(BoardArgs),
 }
 
