@@ -264,9 +264,7 @@ impl Fleet {
     pub fn push_event(&self, robot_id: &str, mut event: Event, received_ns: u64) -> Option<Bytes> {
         truncate_message(&mut event.message);
         let own = serde_json::to_vec(&event);
-        let log = Bytes::from(
-            crate::archive::schema::event_as_log(robot_id, &event, event.t_ns).to_string(),
-        );
+        let log = Bytes::from(crate::archive::schema::event_as_log(robot_id, &event).to_string());
         self.with_known(robot_id, |robot| {
             if robot.events.len() == RECENT_EVENTS {
                 robot.events.pop_front();

@@ -116,11 +116,10 @@ fn view(id: u64, r: &Running) -> ReplayView {
     }
 }
 
-fn running(app: &AppState) -> std::sync::MutexGuard<'_, BTreeMap<u64, Running>> {
-    app.replays
-        .running
-        .lock()
-        .unwrap_or_else(|p| p.into_inner())
+impl Replays {
+    fn running(&self) -> std::sync::MutexGuard<'_, BTreeMap<u64, Running>> {
+        self.running.lock().unwrap_or_else(|p| p.into_inner())
+    }
 }
 
 /// A replay's place among the running ones, taken before its file is read.
@@ -139,11 +138,7 @@ impl Slot {
 impl Drop for Slot {
     fn drop(&mut self) {
         if let Some(id) = self.id {
-            self.replays
-                .running
-                .lock()
-                .unwrap_or_else(|p| p.into_inner())
-                .remove(&id);
+            self.replays.running().remove(&id);
         }
     }
 }
@@ -176,7 +171,13 @@ fn unknown(id: u64) -> ApiError {
     )
 )]
 pub async fn list(State(app): State<AppState>) -> Json<Vec<ReplayView>> {
-    Json(running(&app).iter().map(|(id, r)| view(*id, r)).collect())
+    Json(
+        app.replays
+            .running()
+            .iter()
+            .map(|(id, r)| view(*id, r))
+            .collect(),
+    )
 }
 
 #[utoipa::path(
@@ -246,7 +247,7 @@ pub async fn start(
     // The slot is taken before the file is read: a burst of starts reads it at most
     // MAX_REPLAYS times, not once per request.
     {
-        let mut all = running(&app);
+        let mut all = app.replays.running();
         all.retain(|_, r| !r.control.is_stopped());
         if all.len() >= MAX_REPLAYS {
             return Err(ApiError::new(
@@ -329,7 +330,7 @@ pub async fn act(
     Path((id, action)): Path<(u64, String)>,
     body: Bytes,
 ) -> Result<Json<ReplayView>, ApiError> {
-    let all = running(&app);
+    let all = app.replays.running();
     let entry = all.get(&id).ok_or_else(|| unknown(id))?;
     match action.as_str() {
         "pause" => entry.control.pause(),

@@ -68,8 +68,8 @@ pub fn foxglove_log_schema() -> Vec<u8> {
     serde_json::to_vec(&schema).unwrap_or_default()
 }
 
-/// An event as a foxglove.Log message stamped with `log_time_ns`.
-pub fn event_as_log(robot_id: &str, event: &proto::Event, log_time_ns: u64) -> serde_json::Value {
+/// An event as a foxglove.Log message, stamped with the robot's time (`t_ns`).
+pub fn event_as_log(robot_id: &str, event: &proto::Event) -> serde_json::Value {
     let level = match event.level {
         proto::Level::Info => 2,
         proto::Level::Warning => 3,
@@ -77,7 +77,7 @@ pub fn event_as_log(robot_id: &str, event: &proto::Event, log_time_ns: u64) -> s
     };
     let kind = serde_json::to_value(event.kind).unwrap_or_default();
     let name = format!("{robot_id}/{}", kind.as_str().unwrap_or("event"));
-    foxglove_log(log_time_ns, level, &event.message, &name)
+    foxglove_log(event.t_ns, level, &event.message, &name)
 }
 
 /// A `foxglove.Log` (level 2 is info) stamped `time_ns`.

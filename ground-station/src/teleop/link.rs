@@ -468,7 +468,7 @@ mod tests {
             mode: proto::Mode::Failsafe,
             message: "heartbeat lost".into(),
         };
-        let log = crate::archive::schema::event_as_log("r1", &event, event.t_ns).to_string();
+        let log = crate::archive::schema::event_as_log("r1", &event).to_string();
         let events_sub = reply["subscriptions"][1]["id"].as_u64().unwrap() as u32;
         let received_ns = 1_797_000_000_000_000_000;
         let frame_of_event =

@@ -99,9 +99,8 @@ async fn the_archive_holds_exactly_what_was_published() {
     // Each stamped with the robot's time, as the live feed stamps it (it was the
     // station's receipt in the archive and the robot's time live).
     for (_, publish_time, log) in events {
-        let stamp = log["timestamp"]["sec"].as_u64().unwrap() * 1_000_000_000
-            + log["timestamp"]["nsec"].as_u64().unwrap();
-        assert_eq!(stamp, *publish_time, "{log}");
+        let stamp = ground_station::archive::schema::log_stamp_ns(log);
+        assert_eq!(stamp, Some(*publish_time), "{log}");
         assert!(log["level"].is_u64(), "{log}");
     }
     let commands = &topics["/robots/r1/commands"];
