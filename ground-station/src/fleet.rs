@@ -216,11 +216,6 @@ impl Fleet {
         self.refused.load(std::sync::atomic::Ordering::Relaxed)
     }
 
-    /// Whether messages from `robot_id` are taken (it has, or had, a presence token).
-    pub fn knows(&self, robot_id: &str) -> bool {
-        self.robots().get(robot_id).is_some_and(|r| r.present)
-    }
-
     /// Takes a state of a known robot, received at `received_ns`, and puts it on the
     /// live feed; `None` (and nothing kept) for an unknown id.
     pub fn update_state(
@@ -383,7 +378,7 @@ impl Fleet {
 }
 
 /// Cuts `message` to at most `MAX_EVENT_MESSAGE` bytes, on a character boundary.
-pub fn truncate_message(message: &mut String) {
+fn truncate_message(message: &mut String) {
     if message.len() > MAX_EVENT_MESSAGE {
         let mut end = MAX_EVENT_MESSAGE - " [cut]".len();
         while !message.is_char_boundary(end) {
