@@ -44,6 +44,13 @@ const TRIGGER: f64 = 1.0;
 /// 16 noise seeds of the quality matrix, with the slower drop above, one cell passed
 /// the 2 % limit against nine before; docs/controller.md).
 const RECENT_TRIGGER: f64 = 1.5;
+/// After a slip the ceiling holds while the last second's back-slip is over half the
+/// limit (the slip itself is still in that window), but no longer than that window
+/// once the ground holds: where the back-slip sits between half the limit and the limit
+/// over a wide band of frequencies (towing 40 % on tarmac it reads 1.8–2.0 % from 14.5
+/// to 16.25 Hz, while the speed still rises 50 %), holding until it fell under half
+/// the limit kept the ceiling down for good.
+const HELD_S: f64 = 1.0;
 /// The drive frequencies remembered, to find where a slip began: the short window's
 /// length (ticks of 10 ms).
 const HISTORY: usize = 10;
@@ -70,6 +77,8 @@ pub struct BackslipGuard {
     past_boundary_s: f64,
     /// How long the back-slip has been under `CLEAN_SHARE` of the limit since the last slip.
     clean_s: f64,
+    /// How long the ground has held under the ceiling since the slip.
+    held_s: f64,
     history: VecDeque<f64>,
 }
 
@@ -110,6 +119,7 @@ impl BackslipGuard {
             self.boundary_hz = Some(began_at);
             self.past_boundary_s = 0.0;
             self.clean_s = 0.0;
+            self.held_s = 0.0;
             let ceiling = (began_at - BACKOFF_HZ).max(floor_hz);
             self.ceiling_hz = Some(self.ceiling_hz.map_or(ceiling, |c| c.min(ceiling)));
             return GuardStep::Slipped {
@@ -123,9 +133,11 @@ impl BackslipGuard {
                 if let Some(c) = &mut self.ceiling_hz {
                     *c = (*c - RECOVER_HZ_PER_S * dt).max(floor_hz);
                 }
+                self.held_s = 0.0;
                 return GuardStep::Steady;
             }
-            if ratio > 0.5 * limit {
+            self.held_s += dt;
+            if ratio > 0.5 * limit && (self.held_s < HELD_S || ratio > TRIGGER * limit) {
                 return GuardStep::Steady;
             }
             self.slipping = false;
@@ -271,5 +283,43 @@ mod tests {
             GuardStep::Slipped { .. }
         ));
         assert!(guard.ceiling_hz().unwrap() < 12.0);
+    }
+
+    #[test]
+    fn a_ground_that_holds_at_most_of_the_limit_is_probed_again_after_a_second() {
+        // Slip at 15 Hz, then the ground holds at 0.7 of the limit over the last second
+        // and under the limit in the short window: a band where the back-slip stays
+        // near the limit while the speed still rises.
+        let mut guard = BackslipGuard::default();
+        let dt = 0.01;
+        for _ in 0..HISTORY {
+            guard.step(0.0, 0.0, 0.02, 15.0, LIMITS, dt);
+        }
+        guard.step(0.05, 0.05, 0.02, 15.0, LIMITS, dt);
+        let cut = guard.ceiling_hz().unwrap();
+        for _ in 0..90 {
+            guard.step(0.014, 0.015, 0.02, 15.0, LIMITS, dt);
+        }
+        assert_eq!(
+            guard.ceiling_hz(),
+            Some(cut),
+            "held for the window's second"
+        );
+        for _ in 0..200 {
+            guard.step(0.014, 0.015, 0.02, 15.0, LIMITS, dt);
+        }
+        let probed = guard.ceiling_hz().unwrap() - cut;
+        assert!(
+            probed > 0.1,
+            "probed {probed:.3} Hz in the two seconds after"
+        );
+        // Over the limit over the last second, it still holds however long.
+        let mut guard = BackslipGuard::default();
+        guard.step(0.05, 0.05, 0.02, 15.0, LIMITS, dt);
+        let cut = guard.ceiling_hz().unwrap();
+        for _ in 0..300 {
+            guard.step(0.021, 0.015, 0.02, 15.0, LIMITS, dt);
+        }
+        assert_eq!(guard.ceiling_hz(), Some(cut));
     }
 }
