@@ -55,12 +55,19 @@ impl ApiError {
         )
     }
 
+    /// No robot `id` is known. An id that no robot can have says so, and is quoted
+    /// only in part: a path can carry kilobytes of it.
     pub fn unknown_robot(id: &str) -> Self {
-        Self::new(
-            StatusCode::NOT_FOUND,
-            "unknown_robot",
-            format!("no robot {id:?} has been seen"),
-        )
+        let message = if proto::keys::is_valid_id(id) {
+            format!("no robot {id:?} has been seen")
+        } else {
+            format!(
+                "{} is not a robot id: {}",
+                quoted_in_part(id),
+                proto::keys::ID_RULE
+            )
+        };
+        Self::new(StatusCode::NOT_FOUND, "unknown_robot", message)
     }
 
     pub fn robot_offline(id: &str) -> Self {
@@ -168,4 +175,15 @@ pub async fn json_errors(response: Response) -> Response {
         }
     }
     json
+}
+
+/// `text` quoted, cut after [`proto::keys::MAX_ID_LEN`] characters.
+fn quoted_in_part(text: &str) -> String {
+    let mut chars = text.chars();
+    let head: String = chars.by_ref().take(proto::keys::MAX_ID_LEN).collect();
+    if chars.next().is_some() {
+        format!("{head:?}…")
+    } else {
+        format!("{head:?}")
+    }
 }

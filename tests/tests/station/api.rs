@@ -131,6 +131,14 @@ async fn bad_requests_get_the_contract_statuses_as_json() {
     assert_eq!(body["error"]["code"], "unknown_robot");
     let (status, _) = get(http, &rig.url("/robots/nobody")).await;
     assert_eq!(status, StatusCode::NOT_FOUND);
+    // An id no robot can have says so, quoting only its start.
+    let long = "a".repeat(3000);
+    let (status, body) = post(http, &rig.url(&format!("/robots/{long}/command")), FORWARD).await;
+    assert_eq!(status, StatusCode::NOT_FOUND);
+    assert_eq!(body["error"]["code"], "unknown_robot");
+    let message = body["error"]["message"].as_str().unwrap();
+    assert!(message.contains("is not a robot id: 1 to 64"), "{message}");
+    assert!(message.len() < 200, "{message}");
     let huge = format!(
         r#"{{"direction":"forward","speed":0.5,"pad":"{}"}}"#,
         "x".repeat(10_000)
