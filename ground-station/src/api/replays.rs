@@ -264,8 +264,14 @@ pub async fn start(
         id: Some(id),
     };
     let robot = body.robot.clone();
+    // The mission being recorded replays what it holds so far.
+    let ending = if archive.current_name().as_deref() == Some(body.mission.as_str()) {
+        replay::Ending::Recording
+    } else {
+        replay::Ending::Complete
+    };
     let messages = tokio::task::spawn_blocking(move || {
-        replay::load(&path, robot.as_deref(), MAX_REPLAY_MESSAGES)
+        replay::load(&path, robot.as_deref(), MAX_REPLAY_MESSAGES, ending)
     })
     .await
     .map_err(|e| {

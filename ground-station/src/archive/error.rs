@@ -115,13 +115,20 @@ mod tests {
         let scratch = tempfile::tempdir().unwrap();
         let path = mission(scratch.path());
 
-        let gone = replay::load(&scratch.path().join("gone.mcap"), None, usize::MAX).unwrap_err();
+        let gone = replay::load(
+            &scratch.path().join("gone.mcap"),
+            None,
+            usize::MAX,
+            replay::Ending::Complete,
+        )
+        .unwrap_err();
         let read = matches!(gone, ArchiveError::Io { action: "read", .. });
         assert!(read, "{gone:?}");
         assert!(gone.to_string().starts_with("cannot read "), "{gone}");
         assert!(gone.to_string().contains("gone.mcap"), "{gone}");
 
-        let empty = replay::load(&path, Some("r1"), usize::MAX).unwrap_err();
+        let empty =
+            replay::load(&path, Some("r1"), usize::MAX, replay::Ending::Complete).unwrap_err();
         let kind = matches!(empty, ArchiveError::Empty { .. });
         ends_saying(&empty, kind, "holds no states or events of robot r1");
         let nothing = scratch.path().join("nothing.mcap");
@@ -129,7 +136,7 @@ mod tests {
             .unwrap()
             .finish()
             .unwrap();
-        let empty = replay::load(&nothing, None, usize::MAX).unwrap_err();
+        let empty = replay::load(&nothing, None, usize::MAX, replay::Ending::Complete).unwrap_err();
         let kind = matches!(empty, ArchiveError::Empty { robot: None, .. });
         ends_saying(&empty, kind, "nothing.mcap holds no states or events");
 
@@ -140,13 +147,18 @@ mod tests {
             assert!(recorder.record_waiting("r1", Topic::State, t, t, state.clone()));
         }
         recorder.finish().unwrap();
-        assert_eq!(replay::load(&ten, None, 10).unwrap().len(), 10);
-        let large = replay::load(&ten, None, 9).unwrap_err();
+        assert_eq!(
+            replay::load(&ten, None, 10, replay::Ending::Complete)
+                .unwrap()
+                .len(),
+            10
+        );
+        let large = replay::load(&ten, None, 9, replay::Ending::Complete).unwrap_err();
         assert!(
             large.to_string().ends_with("at once (replay one robot)"),
             "{large}"
         );
-        let large = replay::load(&ten, Some("r1"), 9).unwrap_err();
+        let large = replay::load(&ten, Some("r1"), 9, replay::Ending::Complete).unwrap_err();
         let kind = matches!(large, ArchiveError::TooLarge { limit: 9, .. });
         ends_saying(
             &large,
@@ -166,7 +178,7 @@ mod tests {
         let bytes = std::fs::read(&path).unwrap();
         let cut = scratch.path().join("cut.mcap");
         std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-        let damaged = replay::load(&cut, None, usize::MAX).unwrap_err();
+        let damaged = replay::load(&cut, None, usize::MAX, replay::Ending::Complete).unwrap_err();
         let kind = matches!(damaged, ArchiveError::Damaged { .. });
         ends_saying(&damaged, kind, "(try ground-station recover)");
 

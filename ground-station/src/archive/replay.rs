@@ -25,6 +25,16 @@ pub struct ReplayMessage {
     pub payload: Payload,
 }
 
+/// How a mission file is expected to end.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ending {
+    /// Closed: a record cut short is damage.
+    Complete,
+    /// Still being recorded: it ends in the middle of a record (the writer's next
+    /// chunk), and what comes before is what has been recorded so far.
+    Recording,
+}
+
 /// Reads the states and events of `path` (of `robot` only, if given), in time order; at
 /// most `max_messages` of them (a replay holds them all in memory, ~230 bytes each), or
 /// [`ArchiveError::TooLarge`].
@@ -32,14 +42,25 @@ pub fn load(
     path: &Path,
     robot: Option<&str>,
     max_messages: usize,
+    ending: Ending,
 ) -> Result<Vec<ReplayMessage>, ArchiveError> {
     let buf = std::fs::read(path).map_err(|e| ArchiveError::io("read", path, e))?;
-    let stream = mcap::MessageStream::new(&buf).map_err(|e| ArchiveError::mcap(path, e))?;
+    let stream = match ending {
+        Ending::Complete => mcap::MessageStream::new(&buf),
+        Ending::Recording => {
+            mcap::MessageStream::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into())
+        }
+    }
+    .map_err(|e| ArchiveError::mcap(path, e))?;
     let mut messages = Vec::new();
     let mut first: Option<u64> = None;
     let mut ids: HashSet<Arc<str>> = HashSet::new();
     for message in stream {
-        let message = message.map_err(|e| ArchiveError::damaged(path, e))?;
+        let message = match message {
+            Ok(message) => message,
+            Err(_) if ending == Ending::Recording => break,
+            Err(e) => return Err(ArchiveError::damaged(path, e)),
+        };
         let Some((robot_id, topic)) = Topic::parse(&message.channel.topic) else {
             continue;
         };

@@ -13,17 +13,8 @@ use vibrobot_tests::station::{post, scratch_dir, Rig, TOKEN, WAIT};
 /// A rig whose station recorded `seconds` of r1 driving; returns it, the mission file and
 /// the folder that holds it (removed when dropped).
 pub(crate) async fn recorded_mission(ns: &str, seconds: u64) -> (Rig, PathBuf, tempfile::TempDir) {
-    let folder = scratch_dir(&format!("gs-replay-{ns}"));
+    let (rig, folder) = recording_r1_driving(ns).await;
     let dir = folder.path().to_path_buf();
-    let archive_dir = dir.clone();
-    let rig = Rig::start_with(ns, 1, move |o| o.archive_dir = Some(archive_dir)).await;
-    let (status, _) = post(
-        &rig.http,
-        &rig.url("/robots/r1/command"),
-        r#"{"direction":"forward","speed":0.7}"#,
-    )
-    .await;
-    assert_eq!(status, StatusCode::OK);
     tokio::time::sleep(Duration::from_secs(seconds)).await;
     let (_, stopped) = post(&rig.http, &rig.url("/missions/current/stop"), "").await;
     let file = dir.join(stopped["name"].as_str().unwrap());
@@ -33,10 +24,37 @@ pub(crate) async fn recorded_mission(ns: &str, seconds: u64) -> (Rig, PathBuf, t
     (rig, file, folder)
 }
 
+/// A rig whose station records into a scratch folder (removed when dropped), r1 driving.
+async fn recording_r1_driving(ns: &str) -> (Rig, tempfile::TempDir) {
+    let folder = scratch_dir(&format!("gs-replay-{ns}"));
+    let archive_dir = folder.path().to_path_buf();
+    let rig = Rig::start_with(ns, 1, move |o| o.archive_dir = Some(archive_dir)).await;
+    let (status, _) = post(
+        &rig.http,
+        &rig.url("/robots/r1/command"),
+        r#"{"direction":"forward","speed":0.7}"#,
+    )
+    .await;
+    assert_eq!(status, StatusCode::OK);
+    (rig, folder)
+}
+
+/// Starts replaying mission `name` at rate 1 into the rig's station; returns its id.
+async fn start_replay(rig: &Rig, name: &str) -> u64 {
+    let (status, started) = post(
+        &rig.http,
+        &rig.url("/replays"),
+        &format!(r#"{{"mission":"{name}","rate":1.0}}"#),
+    )
+    .await;
+    assert_eq!(status, StatusCode::CREATED, "{started}");
+    started["id"].as_u64().unwrap()
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_replay_at_rate_4_takes_a_quarter_of_the_recorded_span() {
     let (_rig, file, _folder) = recorded_mission("t-rate", 4).await;
-    let messages = replay::load(&file, Some("r1"), usize::MAX).unwrap();
+    let messages = replay::load(&file, Some("r1"), usize::MAX, replay::Ending::Complete).unwrap();
     let span = messages.last().unwrap().offset_ns as f64 * 1e-9;
     assert!(span > 3.0, "{span}");
     let control = ReplayControl::default();
@@ -75,14 +93,15 @@ async fn a_replay_at_rate_4_takes_a_quarter_of_the_recorded_span() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_replay_command_republishes_under_the_replay_namespace() {
     let (rig, file, _folder) = recorded_mission("t-cli", 2).await;
-    let recorded: Vec<State> = replay::load(&file, Some("r1"), usize::MAX)
-        .unwrap()
-        .into_iter()
-        .filter_map(|m| match m.payload {
-            Payload::State(s) => Some(s),
-            Payload::Event(_) => None,
-        })
-        .collect();
+    let recorded: Vec<State> =
+        replay::load(&file, Some("r1"), usize::MAX, replay::Ending::Complete)
+            .unwrap()
+            .into_iter()
+            .filter_map(|m| match m.payload {
+                Payload::State(s) => Some(s),
+                Payload::Event(_) => None,
+            })
+            .collect();
     let replayed = rig
         .hub
         .declare_subscriber(keys::robot_state("t-cli/replay", "r1"))
@@ -167,14 +186,7 @@ async fn a_station_replays_into_its_websocket_view_and_the_replay_is_not_command
         .headers_mut()
         .insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
     let (mut socket, _) = tokio_tungstenite::connect_async(request).await.unwrap();
-    let (status, started) = post(
-        &rig.http,
-        &rig.url("/replays"),
-        &format!(r#"{{"mission":"{name}","rate":1.0}}"#),
-    )
-    .await;
-    assert_eq!(status, StatusCode::CREATED, "{started}");
-    let id = started["id"].as_u64().unwrap();
+    let id = start_replay(&rig, &name).await;
 
     let playing = replay_frames(&mut socket, Duration::from_millis(800)).await;
     assert!(playing >= 25, "{playing} replayed states in 0.8 s");
@@ -225,4 +237,34 @@ async fn a_station_replays_into_its_websocket_view_and_the_replay_is_not_command
     .await;
     assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
     let _ = WAIT;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_mission_being_recorded_replays_what_it_holds_so_far() {
+    let (rig, _folder) = recording_r1_driving("t-live").await;
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let (_, missions) = vibrobot_tests::station::get(&rig.http, &rig.url("/missions")).await;
+    let recording = missions
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["recording"] == true)
+        .unwrap_or_else(|| panic!("no mission being recorded: {missions}"));
+    let name = recording["name"].as_str().unwrap().to_owned();
+    // Its file ends in the middle of the writer's next chunk: a closed file that ended
+    // so would be damaged (422 unreadable_mission), this one is still being written.
+    start_replay(&rig, &name).await;
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let (status, robot) =
+            vibrobot_tests::station::get(&rig.http, &rig.url("/robots/replay.r1")).await;
+        if status == StatusCode::OK && robot["state"].is_object() {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no replayed state: {status} {robot}"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
 }

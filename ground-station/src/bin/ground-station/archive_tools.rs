@@ -64,7 +64,12 @@ pub fn replay_command(args: ReplayArgs) -> ExitCode {
         return fail(format!("--rate must be at most 1000, got {}", args.rate), 2);
     }
     // The user's own process and file: no cap but the machine's memory.
-    let messages = match replay::load(&args.file, args.robot.as_deref(), usize::MAX) {
+    let messages = match replay::load(
+        &args.file,
+        args.robot.as_deref(),
+        usize::MAX,
+        replay::Ending::Complete,
+    ) {
         Ok(m) => m,
         Err(e) => return fail(e.to_string(), 2),
     };
