@@ -31,7 +31,7 @@ pub struct Replays {
 }
 
 #[derive(Debug, Serialize, utoipa::ToSchema)]
-#[schema(example = json!({"id": 1, "mission": "mission-20261215T101500Z-042.mcap", "rate": 1.0, "position_s": 2.5, "paused": false, "finished": false}))]
+#[schema(example = json!({"id": 1, "mission": "mission-20261215T101500Z-042.mcap", "rate": 1.0, "position_s": 2.5, "paused": false, "finished": false, "loading": false}))]
 pub struct ReplayView {
     pub id: u64,
     pub mission: String,
@@ -39,6 +39,8 @@ pub struct ReplayView {
     pub position_s: f64,
     pub paused: bool,
     pub finished: bool,
+    /// Its place is taken and its file still being read: it has not started.
+    pub loading: bool,
 }
 
 /// What `POST /replays` takes.
@@ -113,6 +115,7 @@ fn view(id: u64, r: &Running) -> ReplayView {
         position_s: r.control.position().as_secs_f64(),
         paused: r.control.is_paused(),
         finished: r.control.is_stopped(),
+        loading: r.control.is_loading(),
     }
 }
 
@@ -283,6 +286,11 @@ pub async fn start(
     })?
     .map_err(not_replayable)?;
     slot.keep();
+    control.mark_loaded();
+    let shown = ReplayView {
+        loading: control.is_loading(),
+        ..shown
+    };
     let options = ReplayOptions {
         rate,
         looped: body.looped,

@@ -124,6 +124,8 @@ pub fn load(
 /// Steers a running replay.
 #[derive(Debug, Default)]
 pub struct ReplayControl {
+    /// Its file has been read: it plays (or waits, paused) from now on.
+    loaded: AtomicBool,
     paused: AtomicBool,
     stopped: AtomicBool,
     seek_to_ns: Mutex<Option<u64>>,
@@ -131,6 +133,13 @@ pub struct ReplayControl {
 }
 
 impl ReplayControl {
+    pub fn mark_loaded(&self) {
+        self.loaded.store(true, Ordering::SeqCst);
+    }
+    /// Still reading its file.
+    pub fn is_loading(&self) -> bool {
+        !self.loaded.load(Ordering::SeqCst) && !self.is_stopped()
+    }
     pub fn pause(&self) {
         self.paused.store(true, Ordering::SeqCst);
     }
@@ -221,5 +230,24 @@ pub async fn play(
             .store(message.offset_ns, Ordering::SeqCst);
         sent += 1;
         index += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_replay_is_loading_until_its_file_is_read_or_it_is_stopped() {
+        let control = ReplayControl::default();
+        assert!(control.is_loading());
+        control.mark_loaded();
+        assert!(!control.is_loading());
+        let given_up = ReplayControl::default();
+        given_up.stop();
+        assert!(
+            !given_up.is_loading(),
+            "a stopped replay is finished, not loading"
+        );
     }
 }

@@ -237,6 +237,13 @@ async fn a_replay_takes_its_place_before_its_file_is_read_and_a_failed_one_gives
         let (status, body) = post(&rig.http, &rig.url("/replays"), &start(&good)).await;
         assert_eq!(status, StatusCode::CREATED, "{body}");
     }
+    let (_, replays) = get(&rig.http, &rig.url("/replays")).await;
+    let replays = replays.as_array().unwrap();
+    assert_eq!(replays.len(), ground_station::api::MAX_REPLAYS);
+    assert!(
+        replays.iter().all(|r| r["loading"] == false),
+        "started replays still loading: {replays:?}"
+    );
     // All places taken: refused before the file is read (it was read first, and this
     // said "unreadable", each refused start reading a whole file).
     let (status, body) = post(&rig.http, &rig.url("/replays"), &start(bad)).await;

@@ -48,6 +48,7 @@ async fn start_replay(rig: &Rig, name: &str) -> u64 {
     )
     .await;
     assert_eq!(status, StatusCode::CREATED, "{started}");
+    assert_eq!(started["loading"], false, "{started}");
     started["id"].as_u64().unwrap()
 }
 
