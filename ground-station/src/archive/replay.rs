@@ -37,7 +37,8 @@ pub enum Ending {
 
 /// Reads the states and events of `path` (of `robot` only, if given), in time order; at
 /// most `max_messages` of them (a replay holds them all in memory, ~230 bytes each), or
-/// [`ArchiveError::TooLarge`].
+/// [`ArchiveError::TooLarge`]. `ending` says whether a record cut short at the end is
+/// damage or the file's next chunk on its way.
 pub fn load(
     path: &Path,
     robot: Option<&str>,

@@ -47,8 +47,8 @@ const RECENT_TRIGGER: f64 = 1.5;
 /// After a slip the ceiling holds while the last second's back-slip is over half the
 /// limit (the slip itself is still in that window), but no longer than that window
 /// once the ground holds: where the back-slip sits between half the limit and the limit
-/// over a wide band of frequencies (towing 40 % on tarmac it reads 1.8–2.0 % from 14.5
-/// to 16.25 Hz, while the speed still rises 50 %), holding until it fell under half
+/// over a wide band of frequencies (towing 40 % on tarmac it is 1.8–2.0 % from 14.5 to
+/// 16.25 Hz, while the speed still rises 50 %), holding until it fell under half
 /// the limit kept the ceiling down for good.
 const HELD_S: f64 = 1.0;
 /// The drive frequencies remembered, to find where a slip began: the short window's
