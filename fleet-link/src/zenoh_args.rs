@@ -82,6 +82,47 @@ pub enum ZenohConfigError {
         "namespace {0:?} must be one or more /-separated words of letters, digits, '-', '_' or '.'"
     )]
     Namespace(String),
+    #[error("--{flag} {endpoint:?}: {reason}; an endpoint is tcp/HOST:PORT or tls/HOST:PORT, e.g. tcp/192.168.1.10:7447")]
+    Endpoint {
+        flag: &'static str,
+        endpoint: String,
+        reason: String,
+    },
+}
+
+/// The transports this build of Zenoh has (the workspace enables only these).
+const TRANSPORTS: [&str; 2] = ["tcp", "tls"];
+
+/// Checks a `--connect` or `--listen` endpoint before Zenoh sees it: Zenoh takes any
+/// address after the protocol and only fails (or retries for ever) when it dials it.
+/// A listener may ask for port 0 (any free one); a connection may not.
+fn check_endpoint(flag: &'static str, endpoint: &str) -> Result<(), ZenohConfigError> {
+    let refuse = |reason: String| {
+        Err(ZenohConfigError::Endpoint {
+            flag,
+            endpoint: endpoint.to_owned(),
+            reason,
+        })
+    };
+    // Zenoh's own suffixes: `?metadata` and `#config`.
+    let locator = endpoint.split(['?', '#']).next().unwrap_or_default();
+    let Some((protocol, address)) = locator.split_once('/') else {
+        return refuse("no protocol".into());
+    };
+    if !TRANSPORTS.contains(&protocol) {
+        return refuse(format!("this build speaks no {protocol:?}"));
+    }
+    let Some((host, port)) = address.rsplit_once(':') else {
+        return refuse("no port".into());
+    };
+    if host.is_empty() || host.contains('/') {
+        return refuse("no host".into());
+    }
+    let lowest = if flag == "listen" { 0 } else { 1 };
+    match port.parse::<u32>() {
+        Ok(p) if (lowest..=65535).contains(&p) => Ok(()),
+        _ => refuse(format!("the port must be {lowest} to 65535, got {port:?}")),
+    }
 }
 
 impl ZenohArgs {
@@ -120,6 +161,12 @@ impl ZenohArgs {
         let list = |endpoints: &[String]| {
             serde_json::to_string(endpoints).unwrap_or_else(|_| "[]".to_owned())
         };
+        for endpoint in &self.connect {
+            check_endpoint("connect", endpoint)?;
+        }
+        for endpoint in &self.listen {
+            check_endpoint("listen", endpoint)?;
+        }
         if !self.connect.is_empty() {
             set("connect/endpoints", list(&self.connect))?;
         }
@@ -337,6 +384,57 @@ mod tests {
         );
         // " at " that is not a location stays.
         assert_eq!(plain_zenoh_error("look at this"), "look at this");
+    }
+
+    #[test]
+    fn an_endpoint_zenoh_could_never_reach_is_refused_in_a_sentence() {
+        let refused = |connect: &str, listen: &str| {
+            let args = ZenohArgs {
+                connect: (!connect.is_empty())
+                    .then(|| connect.to_owned())
+                    .into_iter()
+                    .collect(),
+                listen: (!listen.is_empty())
+                    .then(|| listen.to_owned())
+                    .into_iter()
+                    .collect(),
+                ..ZenohArgs::default()
+            };
+            args.to_config().err().map(|e| e.to_string())
+        };
+        for (connect, listen, says) in [
+            ("bogus", "", "--connect \"bogus\": no protocol"),
+            ("udp/10.0.0.1:7447", "", "this build speaks no \"udp\""),
+            ("tcp/10.0.0.1", "", "no port"),
+            ("tcp/:7447", "", "no host"),
+            (
+                "tcp/1.2.3.4:99999",
+                "",
+                "the port must be 1 to 65535, got \"99999\"",
+            ),
+            ("tcp/1.2.3.4:0", "", "the port must be 1 to 65535"),
+            (
+                "",
+                "tcp/0.0.0.0:x",
+                "--listen \"tcp/0.0.0.0:x\": the port must be 0 to 65535",
+            ),
+        ] {
+            let message =
+                refused(connect, listen).unwrap_or_else(|| panic!("{connect} {listen} taken"));
+            assert!(message.contains(says), "{message}");
+            assert!(message.ends_with("e.g. tcp/192.168.1.10:7447"), "{message}");
+            assert!(!message.contains(".rs:"), "{message}");
+        }
+        for (connect, listen) in [
+            ("tcp/10.0.0.1:7447", "tcp/[::]:0"),
+            ("tcp/robot-7.local:7447", "tcp/0.0.0.0:7447"),
+            (
+                "tcp/[fe80::1]:7447?prio=1",
+                "tcp/127.0.0.1:7450#so_sndbuf=65000",
+            ),
+        ] {
+            assert_eq!(refused(connect, listen), None, "{connect} {listen}");
+        }
     }
 
     #[test]
