@@ -95,8 +95,12 @@ const TRANSPORTS: [&str; 2] = ["tcp", "tls"];
 
 /// Checks a `--connect` or `--listen` endpoint before Zenoh sees it: Zenoh takes any
 /// address after the protocol and only fails (or retries for ever) when it dials it.
-/// A listener may ask for port 0 (any free one); a connection may not.
-fn check_endpoint(flag: &'static str, endpoint: &str) -> Result<(), ZenohConfigError> {
+/// A listener may ask for port 0 (any free one); a connection may not: `lowest_port`.
+fn check_endpoint(
+    flag: &'static str,
+    endpoint: &str,
+    lowest_port: u32,
+) -> Result<(), ZenohConfigError> {
     let refuse = |reason: String| {
         Err(ZenohConfigError::Endpoint {
             flag,
@@ -118,10 +122,11 @@ fn check_endpoint(flag: &'static str, endpoint: &str) -> Result<(), ZenohConfigE
     if host.is_empty() || host.contains('/') {
         return refuse("no host".into());
     }
-    let lowest = if flag == "listen" { 0 } else { 1 };
     match port.parse::<u32>() {
-        Ok(p) if (lowest..=65535).contains(&p) => Ok(()),
-        _ => refuse(format!("the port must be {lowest} to 65535, got {port:?}")),
+        Ok(p) if (lowest_port..=65535).contains(&p) => Ok(()),
+        _ => refuse(format!(
+            "the port must be {lowest_port} to 65535, got {port:?}"
+        )),
     }
 }
 
@@ -162,10 +167,10 @@ impl ZenohArgs {
             serde_json::to_string(endpoints).unwrap_or_else(|_| "[]".to_owned())
         };
         for endpoint in &self.connect {
-            check_endpoint("connect", endpoint)?;
+            check_endpoint("connect", endpoint, 1)?;
         }
         for endpoint in &self.listen {
-            check_endpoint("listen", endpoint)?;
+            check_endpoint("listen", endpoint, 0)?;
         }
         if !self.connect.is_empty() {
             set("connect/endpoints", list(&self.connect))?;
