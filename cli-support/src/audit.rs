@@ -252,18 +252,64 @@ pub fn check_program(command: Command, doc: &str) -> Result<Vec<Setting>, String
     }
 }
 
-/// Runs `program` with `args` and the extra variables `env`: a program's own tests.
+/// How long [`run`] lets a program take: one that took its bad input and ran (a network
+/// program retrying for ever) is killed, and its test fails instead of hanging.
+pub const RUN_LIMIT: std::time::Duration = std::time::Duration::from_secs(20);
+
+/// Runs `program` with `args` and the extra variables `env`: a program's own tests. A
+/// program still running after [`RUN_LIMIT`] is killed (its status then has no code).
 pub fn run(
     program: &Path,
     args: &[&str],
     env: &[(&str, &str)],
 ) -> std::io::Result<std::process::Output> {
+    use std::io::Read;
+    use std::process::Stdio;
     let mut command = std::process::Command::new(program);
-    command.args(args);
+    command.args(args).stdin(Stdio::null());
+    command.stdout(Stdio::piped()).stderr(Stdio::piped());
     for (name, value) in env {
         command.env(name, value);
     }
-    command.output()
+    let mut child = command.spawn()?;
+    // Drained on their own threads: a full pipe would stall the program.
+    let drain = |pipe: Option<Box<dyn Read + Send>>| {
+        std::thread::spawn(move || {
+            let mut bytes = Vec::new();
+            if let Some(mut pipe) = pipe {
+                let _ = pipe.read_to_end(&mut bytes);
+            }
+            bytes
+        })
+    };
+    let stdout = drain(
+        child
+            .stdout
+            .take()
+            .map(|p| Box::new(p) as Box<dyn Read + Send>),
+    );
+    let stderr = drain(
+        child
+            .stderr
+            .take()
+            .map(|p| Box::new(p) as Box<dyn Read + Send>),
+    );
+    let deadline = std::time::Instant::now() + RUN_LIMIT;
+    let status = loop {
+        if let Some(status) = child.try_wait()? {
+            break status;
+        }
+        if std::time::Instant::now() > deadline {
+            child.kill()?;
+            break child.wait()?;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    };
+    Ok(std::process::Output {
+        status,
+        stdout: stdout.join().unwrap_or_default(),
+        stderr: stderr.join().unwrap_or_default(),
+    })
 }
 
 /// The stderr of a run that must have failed as bad input: exit code 2, one line.

@@ -39,23 +39,21 @@ fn an_endpoint_that_cannot_be_reached_is_refused_at_start_in_a_sentence() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("agent.toml");
     std::fs::write(&file, "connect = [\"tcp/10.0.0.1:74470\"]\n").unwrap();
-    // An agent that took it would run, retrying for ever: it gets 10 s.
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_robot-agent"))
-        .args(["--id", "r1", "--backend", "sim", "--no-multicast-scouting"])
-        .args(["--config", file.to_str().unwrap()])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
-    while child.try_wait().unwrap().is_none() {
-        if std::time::Instant::now() > deadline {
-            child.kill().unwrap();
-            panic!("the agent took the endpoint and ran");
-        }
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
-    let stderr = one_line_error(&child.wait_with_output().unwrap()).unwrap();
+    // An agent that took it would run, retrying for ever: `run` kills it at its limit.
+    let config = file.to_str().unwrap();
+    let output = agent(
+        &[
+            "--id",
+            "r1",
+            "--backend",
+            "sim",
+            "--no-multicast-scouting",
+            "--config",
+            config,
+        ],
+        &[],
+    );
+    let stderr = one_line_error(&output).unwrap();
     assert!(
         stderr.contains("the port must be 1 to 65535, got \"74470\""),
         "{stderr}"
