@@ -10,6 +10,14 @@ fn agent(args: &[&str], env: &[(&str, &str)]) -> Output {
     run(Path::new(env!("CARGO_BIN_EXE_robot-agent")), args, env).unwrap()
 }
 
+/// An `agent.toml` holding `text`, in a folder removed when the first is dropped.
+fn agent_toml(text: &str) -> (tempfile::TempDir, std::path::PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("agent.toml");
+    std::fs::write(&file, text).unwrap();
+    (dir, file)
+}
+
 #[test]
 fn a_bad_variable_is_refused_by_the_flags_own_check() {
     let output = agent(
@@ -36,9 +44,7 @@ fn a_negative_number_is_a_value_out_of_range_not_an_unknown_argument() {
 #[test]
 fn an_endpoint_that_cannot_be_reached_is_refused_at_start_in_a_sentence() {
     // From a config file, as a robot computer's agent.toml would give it.
-    let dir = tempfile::tempdir().unwrap();
-    let file = dir.path().join("agent.toml");
-    std::fs::write(&file, "connect = [\"tcp/10.0.0.1:74470\"]\n").unwrap();
+    let (_dir, file) = agent_toml("connect = [\"tcp/10.0.0.1:74470\"]\n");
     // An agent that took it would run, retrying for ever: `run` kills it at its limit.
     let config = file.to_str().unwrap();
     let output = agent(
@@ -62,9 +68,7 @@ fn an_endpoint_that_cannot_be_reached_is_refused_at_start_in_a_sentence() {
 
 #[test]
 fn an_unknown_config_key_names_the_key_and_the_file() {
-    let dir = tempfile::tempdir().unwrap();
-    let file = dir.path().join("agent.toml");
-    std::fs::write(&file, "id = \"r1\"\ntelemetry_hertz = 20\n").unwrap();
+    let (_dir, file) = agent_toml("id = \"r1\"\ntelemetry_hertz = 20\n");
     let output = agent(&["--config", file.to_str().unwrap()], &[]);
     let stderr = one_line_error(&output).unwrap();
     assert!(stderr.contains("`telemetry_hertz`"), "{stderr}");
