@@ -39,11 +39,12 @@ const CLEAN_DOUBLING_S: f64 = 0.25;
 /// times the limit over the last 0.1 s.
 const TRIGGER: f64 = 1.0;
 /// The short window reads a revolution or two, noisier than the second-long one, but a
-/// slip shows there first: at 1.5 times the limit rather than twice, the guard cuts a
-/// bucket sooner after the probe crosses the boundary, and the slip stays smaller (over
-/// 16 noise seeds of the quality matrix, with the slower drop above, one cell passed
-/// the 2 % limit against nine before; docs/controller.md).
-const RECENT_TRIGGER: f64 = 1.5;
+/// slip shows there first. Since its bins are taken per sample (`slip.rs`), a true 2 %
+/// reads 1.8 ± 0.15 % there rather than ± 0.8 %, so it counts from 1.1 times the limit:
+/// at 1.5 times, as while it was noisy, loads of 40 % sat past the limit (2.2 %), the
+/// second-long window's lag letting the probe through; at 1.0, noise cut the heaviest
+/// loads short (docs/controller.md).
+const RECENT_TRIGGER: f64 = 1.1;
 /// After a slip the ceiling holds while the last second's back-slip is over half the
 /// limit (the slip itself is still in that window), but no longer than that window
 /// once the ground holds: where the back-slip sits between half the limit and the limit
@@ -260,17 +261,17 @@ mod tests {
     }
 
     #[test]
-    fn a_slip_of_under_twice_the_limit_in_the_short_window_counts_at_once() {
-        // 1.6 times the 2 % limit over the last 0.1 s, the last second still clean.
+    fn a_slip_just_over_the_limit_in_the_short_window_counts_at_once() {
+        // 1.2 times the 2 % limit over the last 0.1 s, the last second still clean.
         let mut guard = BackslipGuard::default();
         assert!(matches!(
-            guard.step(0.005, 0.032, 0.02, 12.0, LIMITS, 0.01),
+            guard.step(0.005, 0.024, 0.02, 12.0, LIMITS, 0.01),
             GuardStep::Slipped { .. }
         ));
-        // Under 1.5 times it waits for the second-long window.
+        // At the limit it waits for the second-long window.
         let mut guard = BackslipGuard::default();
         assert_eq!(
-            guard.step(0.005, 0.029, 0.02, 12.0, LIMITS, 0.01),
+            guard.step(0.005, 0.02, 0.02, 12.0, LIMITS, 0.01),
             GuardStep::Steady
         );
     }

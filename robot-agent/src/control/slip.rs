@@ -9,6 +9,13 @@
 //! encoder minus idler, had the encoder's 0.5 mm count as its floor: at the 2–3 cm/s of
 //! a loaded robot that is 2 % of a second's travel, the size of the limit (a true 1.4 %
 //! read as 0.0 %, 5.7 % as 0.9 %).
+//!
+//! A window is a whole number of buckets, not of revolutions: 0.1 s at 14.5 Hz holds
+//! 1.45 of them, so some angles are in it twice and others once. Each bin's travel is
+//! therefore taken per sample it holds (as if every angle had been seen equally often):
+//! summed as it came, the slide of one revolution against the progress of two read half
+//! the back-slip, and that of two against one twice it, the short window's reading
+//! swinging ±0.8 % around a true 2 % (docs/controller.md).
 
 use std::collections::VecDeque;
 use std::f64::consts::TAU;
@@ -21,9 +28,12 @@ const WINDOW_BUCKETS: usize = 10;
 /// robot pushed back without going forward shows a large ratio rather than a division
 /// by zero.
 const MIN_FORWARD_M: f64 = 0.02;
-/// A bin's backward balance counts beyond this many standard deviations of its noise:
-/// noise alone would otherwise read as back-slip in every bin where the chassis stands.
-const NOISE_DEADBAND_SIGMAS: f64 = 1.0;
+/// A bin's backward balance counts, in full, only beyond this many standard deviations
+/// of its noise: noise alone would otherwise read as back-slip in every bin where the
+/// chassis stands. In full, because subtracting the noise from every bin that counts
+/// (a dead band) read a true slip about a tenth low, and the guard then let it pass the
+/// limit by as much.
+const NOISE_THRESHOLD_SIGMAS: f64 = 2.0;
 
 #[derive(Debug, Clone, Default)]
 struct Bucket {
@@ -111,11 +121,20 @@ impl SlipMonitor {
                 samples[bin] += bucket.samples[bin];
             }
         }
+        // Each bin weighs as if it held its share of the window's samples.
+        let samples_per_bin = f64::from(samples.iter().sum::<u32>()) / BINS as f64;
         let (mut forward, mut backward) = (0.0, 0.0);
         for (travel, samples) in travel.iter().zip(samples) {
+            if samples == 0 {
+                continue;
+            }
+            let weight = samples_per_bin / f64::from(samples);
             let noise = self.idler_noise_m_s * self.last_dt_s * f64::from(samples).sqrt();
-            forward += travel.max(0.0);
-            backward += (-travel - NOISE_DEADBAND_SIGMAS * noise).max(0.0);
+            if *travel > 0.0 {
+                forward += weight * travel;
+            } else if -travel > NOISE_THRESHOLD_SIGMAS * noise {
+                backward += weight * -travel;
+            }
         }
         let share = buckets as f64 / WINDOW_BUCKETS as f64;
         (backward / forward.max(share * MIN_FORWARD_M)).min(1.0)
@@ -126,21 +145,107 @@ impl SlipMonitor {
 mod tests {
     use super::*;
 
-    /// `seconds` at 10 revolutions a second: forward at `forward` m/s over the first
-    /// half of each revolution, then standing, backward at `back` m/s over a twentieth,
-    /// standing again.
+    /// The chassis at `turns` revolutions of the rotor: forward at `forward` m/s over the
+    /// first half of each, then standing, backward at `back` m/s over `slide` of it
+    /// from 0.6, standing again.
+    fn stick_slip_velocity(turns: f64, forward: f64, back: f64, slide: f64) -> f64 {
+        match turns.fract() {
+            f if f < 0.5 => forward,
+            f if (0.6..0.6 + slide).contains(&f) => -back,
+            _ => 0.0,
+        }
+    }
+
+    /// `seconds` of that at 10 revolutions a second, sliding over a twentieth, sampled
+    /// every 2 ms.
     fn drive(m: &mut SlipMonitor, seconds: f64, forward: f64, back: f64) {
         let dt = 0.002;
         for i in 0..(seconds / dt) as usize {
             let turns = i as f64 * dt * 10.0;
             let angle = TAU * turns.fract();
-            let v = match turns.fract() {
-                f if f < 0.5 => forward,
-                f if (0.6..0.65).contains(&f) => -back,
-                _ => 0.0,
-            };
-            m.update(angle, v, dt, 1.0);
+            m.update(
+                angle,
+                stick_slip_velocity(turns, forward, back, 0.05),
+                dt,
+                1.0,
+            );
         }
+    }
+
+    /// Gaussian enough (a sum of twelve uniforms), deterministic.
+    fn standard_noise(seed: u64) -> impl FnMut() -> f64 {
+        let mut state = seed;
+        move || {
+            (0..12)
+                .map(|_| {
+                    state = state.wrapping_mul(6364136223846793005).wrapping_add(1);
+                    (state >> 11) as f64 / (1u64 << 53) as f64
+                })
+                .sum::<f64>()
+                - 6.0
+        }
+    }
+
+    #[test]
+    fn a_window_holding_a_fraction_of_a_revolution_more_reads_the_same_slip() {
+        // At 14.5 revolutions a second the 0.1 s window holds 1.45 of them: the slide
+        // of one against the progress of two, or the other way round. 10 % back-slip,
+        // sliding over a fifth of a revolution (seven samples).
+        let mut m = SlipMonitor::new(0.0);
+        let dt = 0.002;
+        let mut readings = Vec::new();
+        let mut completed = 0.0;
+        for i in 0..1500 {
+            let turns = i as f64 * dt * 14.5;
+            m.update(
+                TAU * turns.fract(),
+                stick_slip_velocity(turns, 0.1, 0.025, 0.2),
+                dt,
+                1.0,
+            );
+            if m.recent_ratio() != completed && i > 600 {
+                completed = m.recent_ratio();
+                readings.push(completed);
+            }
+        }
+        assert!(readings.len() >= 15, "{readings:?}");
+        let (low, high) = readings
+            .iter()
+            .fold((1.0f64, 0.0f64), |(l, h), r| (l.min(*r), h.max(*r)));
+        assert!(
+            low > 0.085 && high < 0.115,
+            "0.1 s windows read {:.1}–{:.1} %",
+            100.0 * low,
+            100.0 * high
+        );
+        assert!((m.ratio() - 0.1).abs() < 0.01, "{}", m.ratio());
+    }
+
+    #[test]
+    fn noise_adds_no_bias_to_a_slip_it_does_not_hide() {
+        // 2 % back-slip at 4 cm/s, sliding over a fifth of a revolution. With the
+        // idler's 2 mm/s of noise a second's slide bins hold a few times their noise,
+        // and over 16 draws they read, on average, what they read without it.
+        let dt = 0.002;
+        let reading = |noise_m_s: f64, seed: u64| {
+            let mut m = SlipMonitor::new(noise_m_s);
+            let mut noise = standard_noise(seed);
+            for i in 0..600 {
+                let turns = i as f64 * dt * 10.0;
+                let v = stick_slip_velocity(turns, 0.04, 0.002, 0.2) + noise_m_s * noise();
+                m.update(TAU * turns.fract(), v, dt, 1.0);
+            }
+            m.ratio()
+        };
+        let clean = reading(0.0, 0);
+        assert!((clean - 0.02).abs() < 0.001, "{clean}");
+        let noisy = (0..16).map(|seed| reading(0.002, seed)).sum::<f64>() / 16.0;
+        assert!(
+            (noisy - clean).abs() < 0.002,
+            "{:.2} % with noise, {:.2} % without",
+            100.0 * noisy,
+            100.0 * clean
+        );
     }
 
     #[test]
@@ -165,17 +270,7 @@ mod tests {
     #[test]
     fn noise_while_the_chassis_stands_is_not_slip_and_in_reverse_back_is_forward() {
         let mut m = SlipMonitor::new(0.002);
-        let mut seed = 1u64;
-        let mut noise = move || {
-            // A sum of uniforms: near enough to Gaussian, σ = 2 mm/s.
-            (0..12)
-                .map(|_| {
-                    seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
-                    (seed >> 11) as f64 / (1u64 << 53) as f64
-                })
-                .sum::<f64>()
-                - 6.0
-        };
+        let mut noise = standard_noise(1);
         // Forward over half of each revolution, standing over the other half.
         for i in 0..600 {
             let turns = (i as f64 * 0.02).fract();

@@ -1,9 +1,9 @@
 //! The quality matrix (`vibrobot_tests::quality`): the controller against the offline
 //! optimum on surfaces × loads × robots, on the virtual clock, with the sensors' default
 //! noise seed (the `quality` bench shows how the cells move on others). It holds the
-//! controller to what it reaches (docs/controller.md has the table): ≥ 97 % running free, ≥ 94 %
-//! under any load (the issue asks 95; two cells are at 94.67 and 94.63 %), within the
-//! back-slip limit; after a step ≥ 90 % in all but one cell, an ill-conditioned optimum
+//! controller to what it reaches (docs/controller.md has the table): ≥ 97 % running free,
+//! ≥ 95 % under any load, as the issue asks (94.67 and 94.63 % in two cells until the slip
+//! monitor took its bins per sample, 2026-12-20), within the back-slip limit; after a step ≥ 90 % in all but one cell, an ill-conditioned optimum
 //! (≥ 55 %) the doc explains. It fails if the controller gets worse (with the encoder's
 //! back-slip measure of before, A towing 80 % on PV reaches 92 %; with steps that do not
 //! grow, B towing 80 % on cement is at 89 % after 0.6 kg is added).
@@ -31,7 +31,7 @@ fn the_controller_drives_near_the_offline_optimum_on_every_ground_and_load() {
             cell.configuration, cell.surface, cell.load_n
         );
         let share = cell.share().unwrap_or_else(|| panic!("{what}: no optimum"));
-        let floor = if cell.load_share == 0.0 { 0.97 } else { 0.94 };
+        let floor = if cell.load_share == 0.0 { 0.97 } else { 0.95 };
         assert!(
             share >= floor,
             "{what}: {:.0} % of the optimum",
