@@ -18,7 +18,11 @@ pub enum ArchiveError {
         source: mcap::McapError,
     },
     /// A message could not be read: the file ends mid-record or is damaged.
-    #[error("{}: {source} (try ground-station recover)", path.display())]
+    #[error(
+        "{}: {source} (cut short, or still being recorded: ground-station recover writes a \
+         complete copy of what it holds)",
+        path.display()
+    )]
     Damaged {
         path: PathBuf,
         source: mcap::McapError,
@@ -180,7 +184,11 @@ mod tests {
         std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
         let damaged = replay::load(&cut, None, usize::MAX, replay::Ending::Complete).unwrap_err();
         let kind = matches!(damaged, ArchiveError::Damaged { .. });
-        ends_saying(&damaged, kind, "(try ground-station recover)");
+        ends_saying(
+            &damaged,
+            kind,
+            "(cut short, or still being recorded: ground-station recover writes a complete copy of what it holds)",
+        );
 
         let text = scratch.path().join("notes.mcap");
         std::fs::write(&text, "not a mission").unwrap();

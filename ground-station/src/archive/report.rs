@@ -35,6 +35,10 @@ pub struct Report {
     pub robots: Vec<RobotReport>,
     /// The operators' markers, in time order.
     pub markers: Vec<MarkerReport>,
+    /// False when the file cannot be read to its end (a mission still being recorded
+    /// ends in the middle of its next chunk; a crash leaves one cut short): the report
+    /// covers what comes before.
+    pub complete: bool,
 }
 
 /// A marker set with `POST /missions/current/markers`.
@@ -64,15 +68,24 @@ struct Acc {
     commands: u64,
 }
 
-/// Reads `path` (any complete or recovered mission) and summarises every robot in it.
+/// Reads `path` and summarises every robot in it: a complete or recovered mission, or
+/// one still being recorded or cut short, up to where it can no longer be read
+/// ([`Report::complete`] says which).
 pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), ArchiveError> {
     let buf = std::fs::read(path).map_err(|e| ArchiveError::io("read", path, e))?;
-    let stream = mcap::MessageStream::new(&buf).map_err(|e| ArchiveError::mcap(path, e))?;
+    let stream =
+        mcap::MessageStream::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into())
+            .map_err(|e| ArchiveError::mcap(path, e))?;
     let mut robots: BTreeMap<String, Acc> = BTreeMap::new();
     let mut markers = Vec::new();
     let mut first_ns: Option<u64> = None;
+    // A file being written, or cut short by a crash, has no end magic yet.
+    let mut complete = buf.ends_with(super::recover::MAGIC);
     for message in stream {
-        let message = message.map_err(|e| ArchiveError::damaged(path, e))?;
+        let Ok(message) = message else {
+            complete = false;
+            break;
+        };
         first_ns = Some(first_ns.map_or(message.log_time, |t| t.min(message.log_time)));
         let topic = message.channel.topic.as_str();
         let Some((robot, channel)) = super::Topic::parse(topic) else {
@@ -126,6 +139,7 @@ pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), Archive
             file: path.display().to_string(),
             robots: reports,
             markers: marker_reports(markers, first_ns.unwrap_or(0)),
+            complete,
         },
         series,
     ))
@@ -256,4 +270,34 @@ pub fn plot(robot_id: &str, series: &Series, out: &Path) -> Result<(), ArchiveEr
             },
         ],
     )?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{Recorder, Topic};
+    use super::*;
+    use std::sync::Arc;
+
+    #[test]
+    fn a_file_cut_short_is_reported_up_to_the_cut_and_said_to_be_incomplete() {
+        let scratch = tempfile::tempdir().unwrap();
+        let path = scratch.path().join("m.mcap");
+        let recorder = Recorder::create(&path, 0, Arc::default()).unwrap();
+        let state = serde_json::to_vec(&proto::State::default()).unwrap();
+        for t in 0..20u64 {
+            assert!(recorder.record_waiting("r1", Topic::State, t, t, state.clone()));
+        }
+        recorder.finish().unwrap();
+        let (whole, _) = report(&path).unwrap();
+        assert!(whole.complete);
+        assert_eq!(whole.robots[0].states, 20);
+
+        // Cut inside a chunk, as a crash or the writer's next chunk leaves it.
+        let bytes = std::fs::read(&path).unwrap();
+        let cut = scratch.path().join("cut.mcap");
+        std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+        let (part, _) = report(&cut).unwrap();
+        assert!(!part.complete);
+        assert!(part.robots.iter().all(|r| r.states <= 20));
+    }
 }

@@ -233,6 +233,25 @@ async fn sigkill_loses_at_most_0_2_s_and_recover_makes_it_whole() {
         !ground_station::archive::recover::is_complete(&file).unwrap(),
         "a killed station cannot finish its file"
     );
+    // Its report covers what the file holds, and says the file is not whole.
+    let report = Command::new(vibrobot_tests::bins::path("ground-station"))
+        .arg("report")
+        .arg(&file)
+        .arg("--json")
+        .output()
+        .unwrap();
+    let warning = String::from_utf8_lossy(&report.stderr);
+    assert!(report.status.success(), "{warning}");
+    assert!(
+        warning.contains("cannot be read to its end") && warning.contains("ground-station recover"),
+        "{warning}"
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&report.stdout).unwrap();
+    assert_eq!(summary["complete"], false, "{summary}");
+    assert!(
+        summary["robots"][0]["states"].as_u64().unwrap() > 100,
+        "{summary}"
+    );
 
     let out = dir.join("repaired.mcap");
     let status = Command::new(vibrobot_tests::bins::path("ground-station"))
@@ -336,6 +355,7 @@ async fn the_report_matches_the_recorded_data() {
 
     let png = dir.join("mission.png");
     let report = report_json(&file, &[std::ffi::OsStr::new("--plot"), png.as_os_str()]);
+    assert_eq!(report["complete"], true, "a stopped mission is whole");
     let r = &report["robots"][0];
     assert_eq!(r["robot_id"], "r1");
 

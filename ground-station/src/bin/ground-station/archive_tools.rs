@@ -145,6 +145,15 @@ pub fn report_command(
             return ExitCode::from(2);
         }
     };
+    if !summary.complete {
+        eprintln!(
+            "ground-station: warning: {} cannot be read to its end (a mission still being \
+             recorded ends in the middle of its next chunk, a crash leaves one cut short): \
+             this reports what comes before; `ground-station recover {}` writes a complete copy",
+            file.display(),
+            file.display()
+        );
+    }
     if let Some(out) = plot {
         let chosen = robot
             .map(str::to_owned)
