@@ -12,7 +12,7 @@
 //! prefix = "b"             # ids b1..b400; default "r", numbered on across groups
 //! ```
 
-use robot_model::{ConfigError, RobotFile};
+use robot_model::{ConfigError, RobotFile, SyntaxError};
 use serde::Deserialize;
 use std::collections::{BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
@@ -67,7 +67,8 @@ pub fn load(path: &Path, max: usize) -> Result<Vec<Member>, FleetFileError> {
         path: path.to_owned(),
         reason,
     })?;
-    let file: FileText = toml::from_str(&text).map_err(|e| invalid(e.message().to_owned()))?;
+    let file: FileText =
+        toml::from_str(&text).map_err(|e| invalid(SyntaxError::new(&text, &e).to_string()))?;
     if file.robots.is_empty() {
         return Err(invalid("no [[robots]] group".into()));
     }
@@ -171,7 +172,15 @@ mod tests {
                 "[[robots]]\ncount = 11\nprefix = \"x\"\n[[robots]]\ncount = 1\nprefix = \"x1\"\n",
                 "in two groups",
             ),
-            ("[[robots]]\ncount = 1\ncolour = \"red\"\n", "unknown field"),
+            (
+                "[[robots]]\ncount = 1\ncolour = \"red\"\n",
+                "fleet.toml: line 3: unknown field `colour`",
+            ),
+            // Not TOML: one line that says where.
+            (
+                "robots = [\n  { count = 2\n",
+                "fleet.toml: line 2: invalid inline table expected `}`",
+            ),
             ("robots = []\n", "no [[robots]]"),
         ];
         for (text, expected) in cases {
@@ -181,6 +190,7 @@ mod tests {
                     let message = e.to_string();
                     assert!(message.contains("fleet.toml"), "{message}");
                     assert!(message.contains(expected), "{text}: {message}");
+                    assert!(!message.contains('\n'), "one line: {message}");
                 }
                 Ok(members) => panic!("{text} loaded {} robots", members.len()),
             }

@@ -87,14 +87,15 @@ impl RobotFile {
     }
 }
 
-/// A `robot.toml` text that is not valid TOML or names an unknown key, as one line:
-/// `line N: message`.
+/// A `robot.toml` (or fleet file) text that is not valid TOML or names an unknown key,
+/// as one line: `line N: message`.
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
 pub struct SyntaxError(String);
 
 impl SyntaxError {
-    fn new(text: &str, error: &toml::de::Error) -> Self {
+    /// `error` from parsing `text` (any TOML file: the fleet file says it the same way).
+    pub fn new(text: &str, error: &toml::de::Error) -> Self {
         let message = error.message().replace('\n', " ");
         match error.span() {
             Some(span) => {
