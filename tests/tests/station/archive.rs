@@ -252,6 +252,20 @@ async fn sigkill_loses_at_most_0_2_s_and_recover_makes_it_whole() {
         summary["robots"][0]["states"].as_u64().unwrap() > 100,
         "{summary}"
     );
+    // And it replays what it holds, with the same warning.
+    let replay = tokio::process::Command::new(vibrobot_tests::bins::path("ground-station"))
+        .arg("replay")
+        .arg(&file)
+        .args(["--rate", "1000", "--namespace", "t-killed"])
+        .args(["--no-multicast-scouting", "--listen", "tcp/127.0.0.1:0"])
+        .output();
+    let replay = tokio::time::timeout(Duration::from_secs(30), replay)
+        .await
+        .expect("the replay of a cut file ends")
+        .unwrap();
+    let said = String::from_utf8_lossy(&replay.stderr);
+    assert!(replay.status.success(), "{said}");
+    assert!(said.contains("cannot be read to its end"), "{said}");
 
     let out = dir.join("repaired.mcap");
     let status = Command::new(vibrobot_tests::bins::path("ground-station"))

@@ -38,6 +38,17 @@ pub fn recover_command(file: &Path, output: Option<&Path>) -> ExitCode {
     }
 }
 
+/// The warning for a file with no end: what `doing` does with it, and how to make it whole.
+fn not_whole_warning(file: &Path, doing: &str) -> String {
+    format!(
+        "ground-station: warning: {} cannot be read to its end (a mission still being \
+         recorded ends in the middle of its next chunk, a crash leaves one cut short): this \
+         {doing} what comes before; `ground-station recover {}` writes a complete copy",
+        file.display(),
+        file.display()
+    )
+}
+
 pub fn replay_command(args: ReplayArgs) -> ExitCode {
     use ground_station::archive::replay::{self, Payload, ReplayControl, ReplayOptions};
     let fail = |e: String, code: u8| {
@@ -63,13 +74,17 @@ pub fn replay_command(args: ReplayArgs) -> ExitCode {
     if args.rate > 1000.0 {
         return fail(format!("--rate must be at most 1000, got {}", args.rate), 2);
     }
+    // A mission still being recorded (or cut short by a crash) has no end yet: it
+    // replays what it holds, as the station's own replays of the current mission do.
+    let ending = match ground_station::archive::recover::is_complete(&args.file) {
+        Ok(false) => {
+            eprintln!("{}", not_whole_warning(&args.file, "replays"));
+            replay::Ending::Recording
+        }
+        Ok(true) | Err(_) => replay::Ending::Complete,
+    };
     // The user's own process and file: no cap but the machine's memory.
-    let messages = match replay::load(
-        &args.file,
-        args.robot.as_deref(),
-        usize::MAX,
-        replay::Ending::Complete,
-    ) {
+    let messages = match replay::load(&args.file, args.robot.as_deref(), usize::MAX, ending) {
         Ok(m) => m,
         Err(e) => return fail(e.to_string(), 2),
     };
@@ -146,13 +161,7 @@ pub fn report_command(
         }
     };
     if !summary.complete {
-        eprintln!(
-            "ground-station: warning: {} cannot be read to its end (a mission still being \
-             recorded ends in the middle of its next chunk, a crash leaves one cut short): \
-             this reports what comes before; `ground-station recover {}` writes a complete copy",
-            file.display(),
-            file.display()
-        );
+        eprintln!("{}", not_whole_warning(file, "reports"));
     }
     if let Some(out) = plot {
         let chosen = robot
