@@ -32,15 +32,65 @@ pub fn is_complete(path: &Path) -> std::io::Result<bool> {
     Ok(&tail == MAGIC)
 }
 
+/// Whether `bytes` end like a complete MCAP file (a file still being written, or cut
+/// short by a crash, has no end magic yet).
+pub(crate) fn ends_whole(bytes: &[u8]) -> bool {
+    bytes.len() >= 2 * MAGIC.len() && bytes.ends_with(MAGIC)
+}
+
+/// The messages of an MCAP file up to the first that cannot be read: a file still being
+/// recorded, or cut short by a crash, yields what comes before. Every reader that takes
+/// such a file (recover, report, the replay of a mission being recorded) reads it so.
+pub(crate) struct Readable<'a> {
+    stream: mcap::MessageStream<'a>,
+    cut_short: bool,
+}
+
+impl<'a> Readable<'a> {
+    /// `bytes` are the file at `path`; an error only when they are no MCAP at all.
+    pub(crate) fn new(bytes: &'a [u8], path: &Path) -> Result<Self, ArchiveError> {
+        let stream = mcap::MessageStream::new_with_options(
+            bytes,
+            mcap::read::Options::IgnoreEndMagic.into(),
+        )
+        .map_err(|e| ArchiveError::mcap(path, e))?;
+        Ok(Readable {
+            stream,
+            cut_short: false,
+        })
+    }
+
+    /// The reading stopped at a record it could not read (some data lost), rather than
+    /// at the end.
+    pub(crate) fn cut_short(&self) -> bool {
+        self.cut_short
+    }
+}
+
+impl<'a> Iterator for Readable<'a> {
+    type Item = mcap::Message<'a>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.cut_short {
+            return None;
+        }
+        match self.stream.next()? {
+            Ok(message) => Some(message),
+            Err(_) => {
+                self.cut_short = true;
+                None
+            }
+        }
+    }
+}
+
 /// Copies every readable message of `input` into a new indexed `output`.
 pub fn recover(input: &Path, output: &Path) -> Result<Recovered, ArchiveError> {
     let buf = std::fs::read(input).map_err(|e| ArchiveError::io("read", input, e))?;
     if buf.len() < MAGIC.len() || &buf[..MAGIC.len()] != MAGIC {
         return Err(ArchiveError::NotMcap(input.to_owned()));
     }
-    let stream =
-        mcap::MessageStream::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into())
-            .map_err(|e| ArchiveError::mcap(input, e))?;
+    let mut messages = Readable::new(&buf, input)?;
     let file = std::fs::File::create(output).map_err(|e| ArchiveError::io("create", output, e))?;
     let written = |e| ArchiveError::mcap(output, e);
     let mut writer = mcap::WriteOptions::new()
@@ -55,14 +105,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<Recovered, ArchiveError> {
         messages: 0,
         truncated: false,
     };
-    for message in stream {
-        let message = match message {
-            Ok(message) => message,
-            Err(_) => {
-                recovered.truncated = true;
-                break;
-            }
-        };
+    for message in &mut messages {
         let channel = &message.channel;
         let channel_id = match channels.get(&channel.id) {
             Some(&id) => id,
@@ -105,6 +148,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<Recovered, ArchiveError> {
             .map_err(written)?;
         recovered.messages += 1;
     }
+    recovered.truncated = messages.cut_short();
     writer.finish().map_err(written)?;
     Ok(recovered)
 }

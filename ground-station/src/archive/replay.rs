@@ -46,22 +46,19 @@ pub fn load(
     ending: Ending,
 ) -> Result<Vec<ReplayMessage>, ArchiveError> {
     let buf = std::fs::read(path).map_err(|e| ArchiveError::io("read", path, e))?;
-    let stream = match ending {
-        Ending::Complete => mcap::MessageStream::new(&buf),
-        Ending::Recording => {
-            mcap::MessageStream::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into())
-        }
-    }
-    .map_err(|e| ArchiveError::mcap(path, e))?;
+    let stream: Box<dyn Iterator<Item = Result<mcap::Message<'_>, ArchiveError>>> = match ending {
+        Ending::Complete => Box::new(
+            mcap::MessageStream::new(&buf)
+                .map_err(|e| ArchiveError::mcap(path, e))?
+                .map(|message| message.map_err(|e| ArchiveError::damaged(path, e))),
+        ),
+        Ending::Recording => Box::new(super::recover::Readable::new(&buf, path)?.map(Ok)),
+    };
     let mut messages = Vec::new();
     let mut first: Option<u64> = None;
     let mut ids: HashSet<Arc<str>> = HashSet::new();
     for message in stream {
-        let message = match message {
-            Ok(message) => message,
-            Err(_) if ending == Ending::Recording => break,
-            Err(e) => return Err(ArchiveError::damaged(path, e)),
-        };
+        let message = message?;
         let Some((robot_id, topic)) = Topic::parse(&message.channel.topic) else {
             continue;
         };

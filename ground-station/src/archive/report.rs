@@ -73,19 +73,11 @@ struct Acc {
 /// ([`Report::complete`] says which).
 pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), ArchiveError> {
     let buf = std::fs::read(path).map_err(|e| ArchiveError::io("read", path, e))?;
-    let stream =
-        mcap::MessageStream::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into())
-            .map_err(|e| ArchiveError::mcap(path, e))?;
+    let mut messages = super::recover::Readable::new(&buf, path)?;
     let mut robots: BTreeMap<String, Acc> = BTreeMap::new();
     let mut markers = Vec::new();
     let mut first_ns: Option<u64> = None;
-    // A file being written, or cut short by a crash, has no end magic yet.
-    let mut complete = buf.ends_with(super::recover::MAGIC);
-    for message in stream {
-        let Ok(message) = message else {
-            complete = false;
-            break;
-        };
+    for message in &mut messages {
         first_ns = Some(first_ns.map_or(message.log_time, |t| t.min(message.log_time)));
         let topic = message.channel.topic.as_str();
         let Some((robot, channel)) = super::Topic::parse(topic) else {
@@ -139,7 +131,7 @@ pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), Archive
             file: path.display().to_string(),
             robots: reports,
             markers: marker_reports(markers, first_ns.unwrap_or(0)),
-            complete,
+            complete: !messages.cut_short() && super::recover::ends_whole(&buf),
         },
         series,
     ))
