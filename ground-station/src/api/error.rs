@@ -178,7 +178,7 @@ pub async fn json_errors(response: Response) -> Response {
 }
 
 /// `text` quoted, cut after [`proto::keys::MAX_ID_LEN`] characters.
-fn quoted_in_part(text: &str) -> String {
+pub(crate) fn quoted_in_part(text: &str) -> String {
     let mut chars = text.chars();
     let head: String = chars.by_ref().take(proto::keys::MAX_ID_LEN).collect();
     if chars.next().is_some() {

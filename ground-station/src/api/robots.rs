@@ -1,7 +1,7 @@
 //! `/robots` routes: the fleet, one robot, its events, and commands answered after the
 //! robot's ack.
 
-use super::error::ApiError;
+use super::error::{quoted_in_part, ApiError};
 use super::AppState;
 use crate::archive::{unix_ns, CommandRecord};
 use crate::fleet::RobotView;
@@ -100,7 +100,7 @@ fn parse_until(value: &serde_json::Value) -> Result<proto::Goal, ApiError> {
     if !(number > 0.0 && number <= max) {
         return Err(ApiError::out_of_range(
             &format!("until.{key}"),
-            format!("must be above 0 and at most {max}, got {number}"),
+            format!("must be above 0 and at most {max}, got {number:?}"),
         ));
     }
     Ok(goal)
@@ -468,18 +468,39 @@ fn body_error(rejection: BytesRejection) -> ApiError {
     }
 }
 
-/// `{"direction":"forward"|"reverse","speed":0.0..1.0}`: malformed JSON or missing or
-/// mistyped fields are 400; values out of range are 422 naming the field.
+/// What a drive's JSON object may hold (`until` optional).
+const DRIVE_KEYS: [&str; 3] = ["direction", "speed", "until"];
+
+/// `{"direction":"forward"|"reverse","speed":0.0..1.0[,"until":…]}`: malformed JSON,
+/// missing, mistyped or unknown fields are 400; values out of range are 422 naming the
+/// field.
 pub fn parse_drive(body: &[u8]) -> Result<CommandKind, ApiError> {
     let value: serde_json::Value = serde_json::from_slice(body)
         .map_err(|e| ApiError::malformed(format!("the body is not JSON: {e}")))?;
-    parse_drive_value(&value)
+    parse_drive_value(&value, &[])
 }
 
-pub fn parse_drive_value(value: &serde_json::Value) -> Result<CommandKind, ApiError> {
+/// A drive from a JSON object holding [`DRIVE_KEYS`] and the caller's `envelope` keys
+/// (a WebSocket message's `type` and `robot_id`). Any other key is refused, not
+/// ignored: a misspelt `until` would otherwise drive on without its goal.
+pub fn parse_drive_value(
+    value: &serde_json::Value,
+    envelope: &[&str],
+) -> Result<CommandKind, ApiError> {
     let object = value
         .as_object()
         .ok_or_else(|| ApiError::malformed("the body must be a JSON object"))?;
+    if let Some(unknown) = object
+        .keys()
+        .find(|key| !DRIVE_KEYS.contains(&key.as_str()) && !envelope.contains(&key.as_str()))
+    {
+        let expected: Vec<&str> = envelope.iter().chain(&DRIVE_KEYS).copied().collect();
+        return Err(ApiError::malformed(format!(
+            "unknown field {}; a drive takes {}",
+            quoted_in_part(unknown),
+            expected.join(", ")
+        )));
+    }
     let direction = object
         .get("direction")
         .ok_or_else(|| ApiError::malformed("missing field \"direction\""))?
@@ -503,7 +524,7 @@ pub fn parse_drive_value(value: &serde_json::Value) -> Result<CommandKind, ApiEr
     if !(0.0..=1.0).contains(&speed) {
         return Err(ApiError::out_of_range(
             "speed",
-            format!("must be between 0.0 and 1.0, got {speed}"),
+            format!("must be between 0.0 and 1.0, got {speed:?}"),
         ));
     }
     let until = object.get("until").map(parse_until).transpose()?;
@@ -747,6 +768,8 @@ mod tests {
             r#"{"direction":"forward","speed":0.5,"until":{"miles":1}}"#,
             r#"{"direction":"forward","speed":0.5,"until":{"distance_m":"far"}}"#,
             r#"{"direction":"forward","speed":0.5,"until":3}"#,
+            r#"{"direction":"forward","speed":0.5,"untill":{"distance_m":1}}"#,
+            r#"{"direction":"forward","speed":0.5,"type":"command"}"#,
         ] {
             assert_eq!(
                 parse(malformed).unwrap_err().0,

@@ -3,6 +3,7 @@
 //! frames (its own buffer overflows; nobody else is slowed) and is told how many.
 
 use super::auth::Access;
+use super::error::quoted_in_part;
 use super::error::ApiError;
 use super::robots::{is_stop, parse_drive_value, rate_limit, send};
 use super::AppState;
@@ -388,7 +389,22 @@ fn check_client_message(
             ))
         }
     };
-    let robot_id = match (only, value.get("robot_id").and_then(|v| v.as_str())) {
+    let named =
+        match value.get("robot_id") {
+            None => None,
+            Some(v) => Some(v.as_str().ok_or_else(|| {
+                super::error::ApiError::malformed("\"robot_id\" must be a string")
+            })?),
+        };
+    let robot_id = match (only, named) {
+        // On a robot's own socket a message naming another robot is a mistake, not a
+        // command for this one: sending it here would move the wrong robot.
+        (Some(id), Some(named)) if named != id => {
+            return Err(super::error::ApiError::malformed(format!(
+                "robot_id {} is not this socket's robot {id:?}; nothing was sent",
+                quoted_in_part(named)
+            )))
+        }
         (Some(id), _) => id.to_owned(),
         (None, Some(id)) => id.to_owned(),
         (None, None) => {
@@ -400,7 +416,7 @@ fn check_client_message(
     let kind = if stop {
         CommandKind::Stop
     } else {
-        parse_drive_value(&value)?
+        parse_drive_value(&value, &["type", "robot_id"])?
     };
     if peer.access == Access::Viewer {
         return Err(super::error::ApiError::viewer_only());

@@ -438,7 +438,7 @@ impl Client {
         let kind = match &target {
             Target::Command(_) => serde_json::from_slice::<serde_json::Value>(payload)
                 .map_err(|e| format!("not JSON: {e}"))
-                .and_then(|value| parse_drive_value(&value).map_err(|e| e.message)),
+                .and_then(|value| parse_drive_value(&value, &[]).map_err(|e| e.message)),
             Target::CmdVel(_) => twist_command(payload).map_err(|e| e.to_string()),
         };
         let kind = match kind {

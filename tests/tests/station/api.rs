@@ -139,6 +139,17 @@ async fn bad_requests_get_the_contract_statuses_as_json() {
     let message = body["error"]["message"].as_str().unwrap();
     assert!(message.contains("is not a robot id: 1 to 64"), "{message}");
     assert!(message.len() < 200, "{message}");
+    // A misspelt key is refused, not ignored: "untill" would drive on without its goal.
+    let (status, body) = post(
+        http,
+        &command,
+        r#"{"direction":"forward","speed":0.5,"untill":{"distance_m":0.1}}"#,
+    )
+    .await;
+    assert_eq!(status, StatusCode::BAD_REQUEST, "{body}");
+    assert_eq!(body["error"]["code"], "malformed_body");
+    let message = body["error"]["message"].as_str().unwrap();
+    assert!(message.contains("unknown field \"untill\""), "{message}");
     let huge = format!(
         r#"{{"direction":"forward","speed":0.5,"pad":"{}"}}"#,
         "x".repeat(10_000)
@@ -244,6 +255,50 @@ async fn a_websocket_client_follows_the_state_and_commands() {
     // Without the token, no socket.
     let refused = tokio_tungstenite::connect_async(url.as_str()).await;
     assert!(refused.is_err());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_robots_own_socket_refuses_messages_for_another_robot_or_with_unknown_keys() {
+    let rig = Rig::start("t-gs-ws-own", 2).await;
+    let mut socket = rig.websocket("/robots/r1/ws").await;
+    let refused = [
+        // Sent on r1's socket, this once drove r1.
+        r#"{"type":"command","robot_id":"r2","direction":"forward","speed":0.6}"#,
+        r#"{"type":"command","direction":"forward","speed":0.6,"untill":{"duration_s":1}}"#,
+        r#"{"type":"command","robot_id":7,"direction":"forward","speed":0.6}"#,
+    ];
+    for message in refused {
+        socket.send(Message::Text(message.into())).await.unwrap();
+        let error = loop {
+            let frame = next_json_frame(&mut socket).await;
+            match frame["type"].as_str().unwrap() {
+                "state" | "event" => continue,
+                _ => break frame,
+            }
+        };
+        assert_eq!(error["type"], "error", "{message}: {error}");
+        assert_eq!(error["error"]["code"], "malformed_body", "{error}");
+    }
+    // The socket still commands its own robot, and only it.
+    let command = r#"{"type":"command","robot_id":"r1","direction":"forward","speed":0.6}"#;
+    socket.send(Message::Text(command.into())).await.unwrap();
+    let ack = loop {
+        let frame = next_json_frame(&mut socket).await;
+        if frame["type"] == "ack" || frame["type"] == "error" {
+            break frame;
+        }
+    };
+    assert_eq!(ack["result"], "accepted", "{ack}");
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert!(
+        rig.agents[0].sim.lock().rotor_setpoint_hz() > 1.0,
+        "r1 drives"
+    );
+    assert_eq!(
+        rig.agents[1].sim.lock().rotor_setpoint_hz(),
+        0.0,
+        "r2 was never commanded"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
