@@ -64,7 +64,7 @@ pub struct Cli {
     /// Serial baud rate (--backend serial)
     #[arg(long, value_name = "N")]
     pub baud: Option<u32>,
-    /// Stop the motor when the commanding station is silent this long [default: 500]
+    /// Stop the motor when the commanding station is silent this long, 20 to 60000 [default: 500]
     #[arg(long, value_name = "N")]
     pub failsafe_timeout_ms: Option<u64>,
     /// State messages per second [default: 50]

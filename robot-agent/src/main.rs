@@ -173,11 +173,13 @@ impl Setup {
         };
         let telemetry_hz = cli.telemetry_hz.unwrap_or(50.0);
         if !(telemetry_hz.is_finite() && telemetry_hz > 0.0 && telemetry_hz <= 1000.0) {
-            bail!("--telemetry-hz must be between 0 and 1000, got {telemetry_hz}");
+            bail!("--telemetry-hz must be above 0 and at most 1000, got {telemetry_hz}");
         }
         let failsafe_ms = cli.failsafe_timeout_ms.unwrap_or(500);
-        if failsafe_ms < 20 {
-            bail!("--failsafe-timeout-ms must be at least 20 (two control periods), got {failsafe_ms}");
+        // Above a minute the watchdog no longer guards a teleoperated robot: a lost link
+        // would leave it driving blind for longer than anyone would wait for it.
+        if !(20..=60_000).contains(&failsafe_ms) {
+            bail!("--failsafe-timeout-ms must be 20 (two control periods) to 60000 (a minute), got {failsafe_ms}");
         }
         let metrics = cli
             .metrics_bind

@@ -39,3 +39,30 @@ impl Drop for Reaped {
         let _ = self.0.wait();
     }
 }
+
+/// Runs `command` to its end, as `Command::output` does, but kills it after `limit`: a
+/// program that should have refused its input and instead started must fail the test,
+/// not hang it.
+#[allow(clippy::unwrap_used)]
+pub fn output_within(command: &mut std::process::Command, limit: Duration) -> std::process::Output {
+    use std::process::Stdio;
+    let mut child = command
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + limit;
+    while child.try_wait().unwrap().is_none() {
+        if Instant::now() >= deadline {
+            let _ = child.kill();
+            let out = child.wait_with_output().unwrap();
+            panic!(
+                "still running after {limit:?} ({command:?}): {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}

@@ -6,6 +6,10 @@ use std::time::{Duration, Instant};
 use tokio::time::timeout;
 use vibrobot_tests::agent::{Station, WAIT};
 use vibrobot_tests::free_port;
+use vibrobot_tests::process::output_within;
+
+/// Refusing bad input takes a program well under this; one still running took the input.
+const REFUSAL_WITHIN: Duration = Duration::from_secs(20);
 
 fn agent_command() -> Command {
     Command::new(vibrobot_tests::bins::path("robot-agent"))
@@ -86,7 +90,7 @@ fn bad_input_is_one_line_and_exit_code_2() {
     let missing = dir.join("missing.toml");
     let unknown_key = dir.join("unknown-key.toml");
     std::fs::write(&unknown_key, "id = \"r1\"\n\nfrobnicate = 3\n").unwrap();
-    let cases: [(&[&str], &str); 19] = [
+    let cases: [(&[&str], &str); 20] = [
         (&["--backend", "serial", "--fleet", "3"], "--backend sim"),
         (
             &[
@@ -155,6 +159,17 @@ fn bad_input_is_one_line_and_exit_code_2() {
             "--telemetry-hz",
         ),
         (
+            &[
+                "--id",
+                "r1",
+                "--backend",
+                "sim",
+                "--failsafe-timeout-ms",
+                "99999999999999",
+            ],
+            "--failsafe-timeout-ms",
+        ),
+        (
             &["--id", "r1", "--backend", "sim", "--backslip-limit", "0"],
             "--backslip-limit",
         ),
@@ -179,7 +194,7 @@ fn bad_input_is_one_line_and_exit_code_2() {
         ),
     ];
     for (args, needle) in cases {
-        let out = agent_command().args(args).output().unwrap();
+        let out = output_within(agent_command().args(args), REFUSAL_WITHIN);
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
         assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: {stderr}");
@@ -650,7 +665,7 @@ fn a_bad_fleet_file_is_one_line_and_exit_code_2() {
             "cannot read",
         ),
     ] {
-        let output = agent_command().args(&args).output().unwrap();
+        let output = output_within(agent_command().args(&args), REFUSAL_WITHIN);
         assert_eq!(output.status.code(), Some(2), "{args:?}");
         let stderr = String::from_utf8_lossy(&output.stderr);
         assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");

@@ -176,7 +176,10 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
         (&["router", "--acl", "/nonexistent-acl.toml"], "cannot read"),
     ];
     for (args, needle) in cases {
-        let out = station().args(args).output().unwrap();
+        let out = vibrobot_tests::process::output_within(
+            station().args(args),
+            std::time::Duration::from_secs(20),
+        );
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
         assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: {stderr}");
