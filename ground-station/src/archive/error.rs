@@ -29,6 +29,8 @@ pub enum ArchiveError {
     },
     #[error("{} is not an MCAP file", .0.display())]
     NotMcap(PathBuf),
+    #[error("{} is not a regular file", .0.display())]
+    NotAFile(PathBuf),
     /// A state message that is not a state.
     #[error("{topic}: unreadable state: {source}")]
     UnreadableState {

@@ -18,6 +18,20 @@ pub struct Recovered {
     pub truncated: bool,
 }
 
+/// The bytes of mission file `path`, which must be a regular file (a device or a pipe
+/// could be read for ever) starting like MCAP.
+pub(crate) fn read_mission(path: &Path) -> Result<Vec<u8>, ArchiveError> {
+    let metadata = std::fs::metadata(path).map_err(|e| ArchiveError::io("read", path, e))?;
+    if !metadata.is_file() {
+        return Err(ArchiveError::NotAFile(path.to_owned()));
+    }
+    let bytes = std::fs::read(path).map_err(|e| ArchiveError::io("read", path, e))?;
+    if !bytes.starts_with(MAGIC) {
+        return Err(ArchiveError::NotMcap(path.to_owned()));
+    }
+    Ok(bytes)
+}
+
 /// Whether `path` ends like a complete MCAP file.
 pub fn is_complete(path: &Path) -> std::io::Result<bool> {
     use std::io::{Read, Seek, SeekFrom};
@@ -86,10 +100,7 @@ impl<'a> Iterator for Readable<'a> {
 
 /// Copies every readable message of `input` into a new indexed `output`.
 pub fn recover(input: &Path, output: &Path) -> Result<Recovered, ArchiveError> {
-    let buf = std::fs::read(input).map_err(|e| ArchiveError::io("read", input, e))?;
-    if buf.len() < MAGIC.len() || &buf[..MAGIC.len()] != MAGIC {
-        return Err(ArchiveError::NotMcap(input.to_owned()));
-    }
+    let buf = read_mission(input)?;
     let mut messages = Readable::new(&buf, input)?;
     let file = std::fs::File::create(output).map_err(|e| ArchiveError::io("create", output, e))?;
     let written = |e| ArchiveError::mcap(output, e);

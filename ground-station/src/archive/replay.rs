@@ -45,15 +45,49 @@ pub fn load(
     max_messages: usize,
     ending: Ending,
 ) -> Result<Vec<ReplayMessage>, ArchiveError> {
-    let buf = std::fs::read(path).map_err(|e| ArchiveError::io("read", path, e))?;
-    let stream: Box<dyn Iterator<Item = Result<mcap::Message<'_>, ArchiveError>>> = match ending {
-        Ending::Complete => Box::new(
-            mcap::MessageStream::new(&buf)
-                .map_err(|e| ArchiveError::mcap(path, e))?
-                .map(|message| message.map_err(|e| ArchiveError::damaged(path, e))),
-        ),
-        Ending::Recording => Box::new(super::recover::Readable::new(&buf, path)?.map(Ok)),
+    let bytes = super::recover::read_mission(path)?;
+    load_bytes(&bytes, path, robot, max_messages, ending).map(|(messages, _)| messages)
+}
+
+/// [`load`] for a file from anywhere (the `replay` command's): read as closed if it ends
+/// whole, else as being recorded. Also says whether it was read whole (it ends whole and
+/// no record was cut short), for the warning that it was not.
+pub fn load_as_found(
+    path: &Path,
+    robot: Option<&str>,
+    max_messages: usize,
+) -> Result<(Vec<ReplayMessage>, bool), ArchiveError> {
+    let bytes = super::recover::read_mission(path)?;
+    let ending = if super::recover::ends_whole(&bytes) {
+        Ending::Complete
+    } else {
+        Ending::Recording
     };
+    load_bytes(&bytes, path, robot, max_messages, ending)
+}
+
+fn load_bytes(
+    buf: &[u8],
+    path: &Path,
+    robot: Option<&str>,
+    max_messages: usize,
+    ending: Ending,
+) -> Result<(Vec<ReplayMessage>, bool), ArchiveError> {
+    let mut readable = None;
+    let stream: Box<dyn Iterator<Item = Result<mcap::Message<'_>, ArchiveError>> + '_> =
+        match ending {
+            Ending::Complete => Box::new(
+                mcap::MessageStream::new(buf)
+                    .map_err(|e| ArchiveError::mcap(path, e))?
+                    .map(|message| message.map_err(|e| ArchiveError::damaged(path, e))),
+            ),
+            Ending::Recording => Box::new(
+                readable
+                    .insert(super::recover::Readable::new(buf, path)?)
+                    .by_ref()
+                    .map(Ok),
+            ),
+        };
     let mut messages = Vec::new();
     let mut first: Option<u64> = None;
     let mut ids: HashSet<Arc<str>> = HashSet::new();
@@ -116,7 +150,11 @@ pub fn load(
             robot: robot.map(str::to_owned),
         });
     }
-    Ok(messages)
+    let whole = match readable {
+        None => true,
+        Some(readable) => super::recover::ends_whole(buf) && !readable.cut_short(),
+    };
+    Ok((messages, whole))
 }
 
 /// Steers a running replay.

@@ -72,7 +72,7 @@ struct Acc {
 /// one still being recorded or cut short, up to where it can no longer be read
 /// ([`Report::complete`] says which).
 pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), ArchiveError> {
-    let buf = std::fs::read(path).map_err(|e| ArchiveError::io("read", path, e))?;
+    let buf = super::recover::read_mission(path)?;
     let mut messages = super::recover::Readable::new(&buf, path)?;
     let mut robots: BTreeMap<String, Acc> = BTreeMap::new();
     let mut markers = Vec::new();

@@ -103,7 +103,7 @@ async fn demo_starts_serves_drives_and_stops_cleanly() {
 fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
     let port = free_port().to_string();
     let public = format!("0.0.0.0:{port}");
-    let cases: [(&[&str], &str); 19] = [
+    let cases: [(&[&str], &str); 22] = [
         (
             &["serve", "--split-duration-s", "1e300"],
             "--split-duration-s",
@@ -131,6 +131,11 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
         (&["demo", "--robots", "0"], "--robots"),
         (&["serve", "--namespace", "a b"], "namespace"),
         (&["replay", "no-such-mission.mcap"], "cannot read"),
+        // Said in one line: the warning that a file is being recorded came first.
+        (&["replay", "/etc/hostname"], "is not an MCAP file"),
+        // Read for ever, until memory ran out.
+        (&["replay", "/dev/zero"], "is not a regular file"),
+        (&["report", "/dev/zero"], "is not a regular file"),
         (
             &[
                 "serve",

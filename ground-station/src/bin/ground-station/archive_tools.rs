@@ -76,16 +76,14 @@ pub fn replay_command(args: ReplayArgs) -> ExitCode {
     }
     // A mission still being recorded (or cut short by a crash) has no end yet: it
     // replays what it holds, as the station's own replays of the current mission do.
-    let ending = match ground_station::archive::recover::is_complete(&args.file) {
-        Ok(false) => {
-            eprintln!("{}", not_whole_warning(&args.file, "replays"));
-            replay::Ending::Recording
-        }
-        Ok(true) | Err(_) => replay::Ending::Complete,
-    };
     // The user's own process and file: no cap but the machine's memory.
-    let messages = match replay::load(&args.file, args.robot.as_deref(), usize::MAX, ending) {
-        Ok(m) => m,
+    let messages = match replay::load_as_found(&args.file, args.robot.as_deref(), usize::MAX) {
+        Ok((messages, whole)) => {
+            if !whole {
+                eprintln!("{}", not_whole_warning(&args.file, "replays"));
+            }
+            messages
+        }
         Err(e) => return fail(e.to_string(), 2),
     };
     let (ns, config) = match (args.zenoh.namespace(), args.zenoh.to_config()) {
