@@ -234,16 +234,32 @@ pub async fn get_as(http: &reqwest::Client, url: &str, token: &str) -> (StatusCo
     (status, response.json().await.unwrap_or(Value::Null))
 }
 
-/// The next text frame of a WebSocket as JSON, skipping pings and the like; fails after
-/// `WAIT` without one.
-pub async fn next_json_frame<S>(socket: &mut S) -> Value
-where
+/// A WebSocket's incoming side, as the tests read it.
+pub trait FrameStream:
+    futures_util::Stream<
+        Item = Result<
+            tokio_tungstenite::tungstenite::Message,
+            tokio_tungstenite::tungstenite::Error,
+        >,
+    > + Unpin
+{
+}
+
+impl<S> FrameStream for S where
     S: futures_util::Stream<
             Item = Result<
                 tokio_tungstenite::tungstenite::Message,
                 tokio_tungstenite::tungstenite::Error,
             >,
-        > + Unpin,
+        > + Unpin
+{
+}
+
+/// The next text frame of a WebSocket as JSON, skipping pings and the like; fails after
+/// `WAIT` without one.
+pub async fn next_json_frame<S>(socket: &mut S) -> Value
+where
+    S: FrameStream,
 {
     use futures_util::StreamExt;
     loop {
@@ -256,6 +272,25 @@ where
             return serde_json::from_str(&text).unwrap();
         }
     }
+}
+
+/// The next ack or error frame of a WebSocket, skipping states and events; fails after
+/// `WAIT` without one (states alone never end the wait).
+pub async fn next_reply_frame<S>(socket: &mut S) -> Value
+where
+    S: FrameStream,
+{
+    let reply = async {
+        loop {
+            let frame = next_json_frame(socket).await;
+            if frame["type"] == "ack" || frame["type"] == "error" {
+                return frame;
+            }
+        }
+    };
+    tokio::time::timeout(WAIT, reply)
+        .await
+        .expect("no ack or error frame in time")
 }
 
 /// A client-mode session through the router at `router`, with `tune` adding TLS or a login.

@@ -33,6 +33,9 @@ pub(crate) struct FeedQuery {
     pub(crate) robots: Option<Vec<String>>,
 }
 
+/// What a feed's query may hold (the token too, for clients that cannot send headers).
+const FEED_QUERY_KEYS: [&str; 3] = ["hz", "robots", "access_token"];
+
 /// `r1,r7`: robot ids, at most the fleet's size of them.
 fn parse_robots(text: &str) -> Result<Vec<String>, ApiError> {
     let ids: Vec<String> = text
@@ -63,9 +66,26 @@ impl<S: Send + Sync> FromRequestParts<S> for FeedQuery {
     type Rejection = ApiError;
 
     async fn from_request_parts(parts: &mut Parts, _: &S) -> Result<Self, ApiError> {
-        let Ok(Query(params)) = Query::<HashMap<String, String>>::try_from_uri(&parts.uri) else {
+        let Ok(Query(pairs)) = Query::<Vec<(String, String)>>::try_from_uri(&parts.uri) else {
             return Err(ApiError::malformed("the query string is not valid"));
         };
+        // A misspelt parameter (`?robot=r1`) would otherwise give the whole fleet, or
+        // every state, without a word.
+        let mut params = HashMap::new();
+        for (key, value) in pairs {
+            if !FEED_QUERY_KEYS.contains(&key.as_str()) {
+                return Err(ApiError::malformed(format!(
+                    "unknown query parameter {}; a feed takes {}",
+                    quoted_in_part(&key),
+                    FEED_QUERY_KEYS.join(", ")
+                )));
+            }
+            if params.insert(key.clone(), value).is_some() {
+                return Err(ApiError::malformed(format!(
+                    "query parameter {key:?} is given twice"
+                )));
+            }
+        }
         let hz = params
             .get("hz")
             .map(|hz| crate::feed::parse_hz(hz).map_err(|e| ApiError::out_of_range("hz", e)))
@@ -329,6 +349,15 @@ async fn read_client(
     loop {
         let text = match stream.next().await {
             Some(Ok(Message::Text(text))) => text,
+            // Some client libraries send bytes: a stop sent so must not be ignored.
+            Some(Ok(Message::Binary(bytes))) => match String::from_utf8(bytes.to_vec()) {
+                Ok(text) => text.into(),
+                Err(_) => {
+                    let why = "a message must be JSON text; this binary one is not UTF-8";
+                    let _ = replies.try_send(error_frame(&super::error::ApiError::malformed(why)));
+                    continue;
+                }
+            },
             Some(Ok(Message::Close(_))) | None | Some(Err(_)) => return,
             Some(Ok(_)) => continue,
         };

@@ -6,7 +6,9 @@ use serde_json::Value;
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use tokio_tungstenite::tungstenite::Message;
-use vibrobot_tests::station::{get, next_json_frame, post, Rig, TestStation, TOKEN, WAIT};
+use vibrobot_tests::station::{
+    get, next_json_frame, next_reply_frame, post, Rig, TestStation, TOKEN, WAIT,
+};
 
 const FORWARD: &str = r#"{"direction":"forward","speed":1.0}"#;
 const REVERSE: &str = r#"{"direction":"reverse","speed":1.0}"#;
@@ -269,25 +271,14 @@ async fn a_robots_own_socket_refuses_messages_for_another_robot_or_with_unknown_
     ];
     for message in refused {
         socket.send(Message::Text(message.into())).await.unwrap();
-        let error = loop {
-            let frame = next_json_frame(&mut socket).await;
-            match frame["type"].as_str().unwrap() {
-                "state" | "event" => continue,
-                _ => break frame,
-            }
-        };
+        let error = next_reply_frame(&mut socket).await;
         assert_eq!(error["type"], "error", "{message}: {error}");
         assert_eq!(error["error"]["code"], "malformed_body", "{error}");
     }
     // The socket still commands its own robot, and only it.
     let command = r#"{"type":"command","robot_id":"r1","direction":"forward","speed":0.6}"#;
     socket.send(Message::Text(command.into())).await.unwrap();
-    let ack = loop {
-        let frame = next_json_frame(&mut socket).await;
-        if frame["type"] == "ack" || frame["type"] == "error" {
-            break frame;
-        }
-    };
+    let ack = next_reply_frame(&mut socket).await;
     assert_eq!(ack["result"], "accepted", "{ack}");
     tokio::time::sleep(Duration::from_millis(500)).await;
     assert!(
@@ -298,6 +289,22 @@ async fn a_robots_own_socket_refuses_messages_for_another_robot_or_with_unknown_
         rig.agents[1].sim.lock().rotor_setpoint_hz(),
         0.0,
         "r2 was never commanded"
+    );
+    // Bytes that are not text are refused aloud; a stop sent as bytes stops (it was
+    // ignored).
+    let not_text = vec![0xff, 0xfe, b'{'];
+    socket.send(Message::Binary(not_text.into())).await.unwrap();
+    let error = next_reply_frame(&mut socket).await;
+    assert_eq!(error["error"]["code"], "malformed_body", "{error}");
+    let stop = br#"{"type":"stop"}"#.to_vec();
+    socket.send(Message::Binary(stop.into())).await.unwrap();
+    let ack = next_reply_frame(&mut socket).await;
+    assert_eq!(ack["result"], "accepted", "{ack}");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert_eq!(
+        rig.agents[0].sim.lock().rotor_setpoint_hz(),
+        0.0,
+        "r1 stopped"
     );
 }
 

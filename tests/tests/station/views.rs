@@ -150,4 +150,13 @@ async fn a_websocket_client_may_follow_only_the_robots_it_names() {
             other => panic!("{bad}: {other:?}"),
         }
     }
+    // A misspelt or repeated parameter is refused, not ignored (it gave the whole fleet).
+    for bad in ["?robot=r1", "?robots=r1&robots=r2", "?hz=5&hz=10"] {
+        match open(bad).await {
+            Err(tokio_tungstenite::tungstenite::Error::Http(response)) => {
+                assert_eq!(response.status(), 400, "{bad}")
+            }
+            other => panic!("{bad}: {other:?}"),
+        }
+    }
 }
