@@ -80,16 +80,34 @@ impl RobotParams {
     }
 
     pub fn validate(&self) -> Result<(), ParamError> {
-        positive("robot.eccentric_mass_kg", self.eccentric_mass_kg)?;
-        positive("robot.eccentricity_m", self.eccentricity_m)?;
-        positive("robot.oscillating_mass_kg", self.oscillating_mass_kg)?;
-        positive("robot.chassis_mass_kg", self.chassis_mass_kg)?;
-        non_negative("robot.wheel_inertia_kg", self.wheel_inertia_kg)?;
-        positive("robot.spring_stiffness_n_m", self.spring_stiffness_n_m)?;
+        // Ranges wide enough for any robot that shakes itself along, from a palm-sized
+        // one to a heavy cart, and narrow enough that the simulation stays finite (a
+        // chassis of 1e-300 kg made every figure NaN).
+        within(
+            "robot.eccentric_mass_kg",
+            self.eccentric_mass_kg,
+            1e-4,
+            100.0,
+        )?;
+        within("robot.eccentricity_m", self.eccentricity_m, 1e-4, 1.0)?;
+        within(
+            "robot.oscillating_mass_kg",
+            self.oscillating_mass_kg,
+            1e-3,
+            1000.0,
+        )?;
+        within("robot.chassis_mass_kg", self.chassis_mass_kg, 1e-3, 1000.0)?;
+        within("robot.wheel_inertia_kg", self.wheel_inertia_kg, 0.0, 1000.0)?;
+        within(
+            "robot.spring_stiffness_n_m",
+            self.spring_stiffness_n_m,
+            1.0,
+            1e7,
+        )?;
         non_negative("robot.damping_ratio", self.damping_ratio)?;
         if self.eccentric_mass_kg >= self.oscillating_mass_kg {
             return Err(ParamError::Inconsistent(format!(
-                "robot.eccentric_mass_kg ({}) must be less than robot.oscillating_mass_kg ({}), which includes it",
+                "robot.eccentric_mass_kg ({:?}) must be less than robot.oscillating_mass_kg ({:?}), which includes it",
                 self.eccentric_mass_kg, self.oscillating_mass_kg
             )));
         }
@@ -145,18 +163,40 @@ impl Default for MotorParams {
 
 impl MotorParams {
     pub fn validate(&self) -> Result<(), ParamError> {
-        positive("motor.max_power_w", self.max_power_w)?;
-        positive("motor.max_speed_hz", self.max_speed_hz)?;
-        positive("motor.max_torque_nm", self.max_torque_nm)?;
-        positive("motor.time_constant_s", self.time_constant_s)?;
-        positive("motor.rotor_inertia_kg_m2", self.rotor_inertia_kg_m2)?;
-        positive("motor.speed_gain_nm_s_rad", self.speed_gain_nm_s_rad)?;
-        non_negative(
+        within("motor.max_power_w", self.max_power_w, 1e-3, 1e5)?;
+        within("motor.max_speed_hz", self.max_speed_hz, 0.1, 500.0)?;
+        within("motor.max_torque_nm", self.max_torque_nm, 1e-6, 1e4)?;
+        within("motor.time_constant_s", self.time_constant_s, 1e-5, 10.0)?;
+        within(
+            "motor.rotor_inertia_kg_m2",
+            self.rotor_inertia_kg_m2,
+            1e-9,
+            10.0,
+        )?;
+        within(
+            "motor.speed_gain_nm_s_rad",
+            self.speed_gain_nm_s_rad,
+            1e-7,
+            1e4,
+        )?;
+        within(
             "motor.viscous_friction_nm_s_rad",
             self.viscous_friction_nm_s_rad,
+            0.0,
+            100.0,
         )?;
-        positive("motor.torque_constant_nm_a", self.torque_constant_nm_a)?;
-        non_negative("motor.winding_resistance_ohm", self.winding_resistance_ohm)?;
+        within(
+            "motor.torque_constant_nm_a",
+            self.torque_constant_nm_a,
+            1e-5,
+            100.0,
+        )?;
+        within(
+            "motor.winding_resistance_ohm",
+            self.winding_resistance_ohm,
+            0.0,
+            1e4,
+        )?;
         Ok(())
     }
 }
@@ -175,9 +215,10 @@ pub struct SurfaceParams {
 
 impl SurfaceParams {
     pub fn validate(&self) -> Result<(), ParamError> {
-        non_negative("surface.mu_static", self.mu_static)?;
-        non_negative("surface.mu_kinetic", self.mu_kinetic)?;
-        non_negative("surface.mu_rolling", self.mu_rolling)?;
+        // Rubber on dry concrete is about 1; no ground holds ten times its load.
+        within("surface.mu_static", self.mu_static, 0.0, 10.0)?;
+        within("surface.mu_kinetic", self.mu_kinetic, 0.0, 10.0)?;
+        within("surface.mu_rolling", self.mu_rolling, 0.0, 10.0)?;
         if self.mu_kinetic > self.mu_static {
             return Err(ParamError::Inconsistent(format!(
                 "surface.mu_kinetic ({}) must not exceed surface.mu_static ({})",
@@ -197,11 +238,11 @@ impl SurfaceParams {
 /// A parameter a person gave that cannot describe a real robot.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ParamError {
-    #[error("{name} must be a positive number, got {value}")]
+    #[error("{name} must be a positive number, got {value:?}")]
     NotPositive { name: &'static str, value: f64 },
-    #[error("{name} must be zero or positive, got {value}")]
+    #[error("{name} must be zero or positive, got {value:?}")]
     Negative { name: &'static str, value: f64 },
-    #[error("{name} must be between {min} and {max}, got {value}")]
+    #[error("{name} must be between {min} and {max}, got {value:?}")]
     OutOfRange {
         name: &'static str,
         value: f64,
@@ -217,6 +258,20 @@ pub fn positive(name: &'static str, value: f64) -> Result<(), ParamError> {
         Ok(())
     } else {
         Err(ParamError::NotPositive { name, value })
+    }
+}
+
+/// `value` in `[min, max]` (finite).
+pub fn within(name: &'static str, value: f64, min: f64, max: f64) -> Result<(), ParamError> {
+    if value.is_finite() && (min..=max).contains(&value) {
+        Ok(())
+    } else {
+        Err(ParamError::OutOfRange {
+            name,
+            value,
+            min,
+            max,
+        })
     }
 }
 
@@ -264,5 +319,43 @@ mod tests {
             ..RobotParams::default()
         };
         assert!(nan.validate().is_err());
+    }
+
+    #[test]
+    fn values_no_real_robot_has_are_refused_with_the_number_short() {
+        let feather = RobotParams {
+            chassis_mass_kg: 1e-300,
+            ..RobotParams::default()
+        };
+        let err = feather.validate().unwrap_err().to_string();
+        assert_eq!(
+            err,
+            "robot.chassis_mass_kg must be between 0.001 and 1000, got 1e-300"
+        );
+        let planet = RobotParams {
+            eccentric_mass_kg: 1e300,
+            ..RobotParams::default()
+        };
+        let err = planet.validate().unwrap_err().to_string();
+        assert!(err.ends_with("got 1e300"), "{err}");
+        let glue = SurfaceParams {
+            mu_static: 1e6,
+            mu_kinetic: 0.5,
+            mu_rolling: 0.01,
+        };
+        assert!(glue
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("mu_static"));
+        let racing = MotorParams {
+            max_speed_hz: 1e9,
+            ..MotorParams::default()
+        };
+        assert!(racing
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("max_speed_hz"));
     }
 }

@@ -69,6 +69,73 @@ impl SimConfig {
             positive("dynamometer stiffness_n_m", stiffness_n_m)?;
             non_negative("dynamometer damping_n_s_m", damping_n_s_m)?;
         }
+        self.check_step_resolves_the_fastest_motion()
+    }
+
+    /// RK4 stays stable while a step times the fastest rate of the model is under 2.8;
+    /// past it every figure turns to NaN. So the step must resolve the springs' ringing
+    /// and damping (on the chassis alone, the lightest body they move: its wheels may
+    /// slide), a dynamometer's, and for the DC motor its torque lag and speed loop, with
+    /// a margin (2.0).
+    fn check_step_resolves_the_fastest_motion(&self) -> Result<(), ParamError> {
+        const MAX_RATE_TIMES_STEP: f64 = 2.0;
+        let r = &self.robot;
+        let inverse_mass = if self.hold_chassis {
+            1.0 / r.oscillating_mass_kg
+        } else {
+            1.0 / r.oscillating_mass_kg + 1.0 / r.chassis_mass_kg
+        };
+        let damping =
+            2.0 * r.damping_ratio * (r.spring_stiffness_n_m * r.oscillating_mass_kg).sqrt();
+        let ringing = (r.spring_stiffness_n_m * inverse_mass).sqrt();
+        let mut rates = vec![
+            (
+                ringing,
+                format!("the springs ring at {:.1} Hz", ringing / TAU),
+            ),
+            (damping * inverse_mass, "the springs' damping".to_owned()),
+        ];
+        if let Load::Dynamometer {
+            stiffness_n_m,
+            damping_n_s_m,
+            ..
+        } = self.load
+        {
+            rates.push((
+                (stiffness_n_m / r.chassis_mass_kg).sqrt(),
+                "the dynamometer's spring".to_owned(),
+            ));
+            rates.push((
+                damping_n_s_m / r.chassis_mass_kg,
+                "the dynamometer's damping".to_owned(),
+            ));
+        }
+        if self.motor_kind == MotorKind::Dc {
+            let m = &self.motor;
+            let inertia = m.rotor_inertia_kg_m2 + r.eccentric_mass_kg * r.eccentricity_m.powi(2);
+            rates.push((
+                1.0 / m.time_constant_s,
+                format!("the motor's torque lags by {:?} s", m.time_constant_s),
+            ));
+            rates.push((
+                m.speed_gain_nm_s_rad / inertia,
+                "the motor's speed loop".to_owned(),
+            ));
+        }
+        let fastest = rates
+            .into_iter()
+            .max_by(|a, b| a.0.total_cmp(&b.0))
+            .unwrap_or((0.0, String::new()));
+        let (rate, what) = fastest;
+        if rate * self.max_step_s > MAX_RATE_TIMES_STEP {
+            return Err(ParamError::Inconsistent(format!(
+                "an integration step of {:?} s cannot follow these parameters ({what}): \
+                 it must be at most {:.2e} s (--max-step-s), or the values are far from a \
+                 real robot's",
+                self.max_step_s,
+                MAX_RATE_TIMES_STEP / rate
+            )));
+        }
         Ok(())
     }
 }

@@ -156,9 +156,28 @@ fn bad_input_is_one_line_and_exit_code_2() {
     std::fs::write(&bad_robot, "[robot]\noscillating_mass_kg = -1.0\n").unwrap();
     let bad_surface = dir.path().join("slippery.toml");
     std::fs::write(&bad_surface, "[surface]\nmu_kinetic = 0.9\n").unwrap();
+    // Each made every figure NaN, printed with exit code 0.
+    let feather = dir.path().join("feather.toml");
+    std::fs::write(&feather, "[robot]\nchassis_mass_kg = 1e-300\n").unwrap();
+    let light = dir.path().join("light.toml");
+    std::fs::write(&light, "[robot]\nchassis_mass_kg = 0.001\n").unwrap();
     let precious = dir.path().join("precious.txt");
     std::fs::write(&precious, "keep me").unwrap();
-    let cases: [(Vec<&str>, &str); 11] = [
+    let cases: [(Vec<&str>, &str); 13] = [
+        (
+            vec![
+                "tow",
+                "--freq-hz",
+                "12",
+                "--robot",
+                feather.to_str().unwrap(),
+            ],
+            "robot.chassis_mass_kg must be between 0.001 and 1000, got 1e-300",
+        ),
+        (
+            vec!["tow", "--freq-hz", "12", "--robot", light.to_str().unwrap()],
+            "--max-step-s",
+        ),
         (vec!["response", "--freq-hz", "1e308"], "between"),
         (vec!["tow", "--freq-hz", "1e-300"], "between"),
         (vec!["response", "--freq-hz", "NaN"], "between"),
@@ -227,6 +246,26 @@ fn bad_input_is_one_line_and_exit_code_2() {
         assert!(!stderr.contains("panicked"));
     }
     assert_eq!(std::fs::read_to_string(&precious).unwrap(), "keep me");
+    // With a step that follows the light chassis, the figure is a number.
+    let light = light.to_str().unwrap();
+    let out = vibrosim(&[
+        "tow",
+        "--freq-hz",
+        "12",
+        "--robot",
+        light,
+        "--max-step-s",
+        "1e-5",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let force = v["towing_force_n"].as_f64().unwrap();
+    assert!(force.is_finite() && force > 0.0, "{v}");
     let out = vibrosim(&["--frobnicate"]);
     assert_eq!(out.status.code(), Some(2));
     assert_eq!(
