@@ -213,7 +213,7 @@ impl FleetAcl {
                 "station-command",
                 &["query"],
                 "ingress",
-                vec![format!("{ns}/robots/*/cmd")],
+                vec![format!("{ns}/robots/*/cmd/*")],
             ),
             rule(
                 "station-publish",
@@ -246,9 +246,20 @@ impl FleetAcl {
                 "ingress",
                 keys,
             ));
+            // Nor command as another station: a robot follows the heartbeats of the
+            // station its command's key names.
+            let command = format!("{subject}-command");
+            rules.push(rule(
+                &command,
+                &["query"],
+                "ingress",
+                ids.iter()
+                    .map(|id| proto::keys::robot_command(ns, "*", id))
+                    .collect(),
+            ));
             policies.push(json!({
                 "id": subject,
-                "rules": ["see-fleet", "station-watch", "station-command", publish],
+                "rules": ["see-fleet", "station-watch", command, publish],
                 "subjects": [subject],
             }));
         }
@@ -288,7 +299,7 @@ impl FleetAcl {
                 &format!("{rule_id}-answer"),
                 &["declare_queryable", "reply"],
                 "ingress",
-                own(proto::keys::robot_command(ns, id)),
+                own(proto::keys::robot_commands(ns, id)),
             ));
             rules.push(rule(
                 &format!("{rule_id}-presence"),

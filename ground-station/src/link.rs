@@ -342,9 +342,10 @@ impl StationLink {
             sent_unix_ns: unix_ns(),
         };
         let payload = proto::encode(&command).map_err(|e| CommandError::Zenoh(e.to_string()))?;
+        let key = keys::robot_command(&self.namespace, robot_id, &self.station_id);
         let replies = self
             .session
-            .get(keys::robot_command(&self.namespace, robot_id))
+            .get(&key)
             .payload(payload)
             // Commands (stops above all) go ahead of telemetry and are never dropped
             // by a congested link: a loaded network must still carry the stop.
@@ -356,11 +357,10 @@ impl StationLink {
         let no_ack = || CommandError::NoAck(robot_id.to_owned(), self.ack_timeout.as_millis());
         // Any queryable on the key may answer: only an ack of this very command, from
         // the robot's own key, counts. Others are logged and the wait goes on.
-        let expected_key = keys::robot_command(&self.namespace, robot_id);
         let mut unreadable = None;
         while let Ok(reply) = replies.recv_async().await {
             let Ok(sample) = reply.result() else { continue };
-            if sample.key_expr().as_str() != expected_key {
+            if sample.key_expr().as_str() != key {
                 warn!(robot = %robot_id, "ignoring an answer from another key");
                 continue;
             }

@@ -17,9 +17,26 @@ pub fn robot_events(ns: &str, robot_id: &str) -> String {
     format!("{ns}/robots/{robot_id}/events")
 }
 
-/// `NS/robots/{id}/cmd`: the agent's command queryable.
-pub fn robot_command(ns: &str, robot_id: &str) -> String {
-    format!("{ns}/robots/{robot_id}/cmd")
+/// `NS/robots/{id}/cmd/{sid}`: a command from station `sid` to robot `id`. The station
+/// is named in the key, where the router's access control can vouch for it.
+pub fn robot_command(ns: &str, robot_id: &str, station_id: &str) -> String {
+    format!("{ns}/robots/{robot_id}/cmd/{station_id}")
+}
+
+/// `NS/robots/{id}/cmd/*`: the agent's command queryable, for every station.
+pub fn robot_commands(ns: &str, robot_id: &str) -> String {
+    format!("{ns}/robots/{robot_id}/cmd/*")
+}
+
+/// The station id in `NS/robots/{id}/cmd/{sid}`, if it is a valid id: who commands, as
+/// the key (not the payload) says.
+pub fn station_id_in_command<'k>(ns: &str, robot_id: &str, key: &'k str) -> Option<&'k str> {
+    let id = key
+        .strip_prefix(ns)?
+        .strip_prefix("/robots/")?
+        .strip_prefix(robot_id)?
+        .strip_prefix("/cmd/")?;
+    is_valid_id(id).then_some(id)
 }
 
 /// `NS/robots/{id}`: the agent's liveliness token.
@@ -102,7 +119,25 @@ mod tests {
     fn keys_follow_the_contract() {
         assert_eq!(robot_state("vibrobot", "r1"), "vibrobot/robots/r1/state");
         assert_eq!(robot_events("ns", "r1"), "ns/robots/r1/events");
-        assert_eq!(robot_command("ns", "r1"), "ns/robots/r1/cmd");
+        assert_eq!(robot_command("ns", "r1", "gs"), "ns/robots/r1/cmd/gs");
+        assert_eq!(robot_commands("ns", "r1"), "ns/robots/r1/cmd/*");
+        assert_eq!(
+            station_id_in_command("ns", "r1", "ns/robots/r1/cmd/gs-a"),
+            Some("gs-a")
+        );
+        for not_one in [
+            "ns/robots/r1/cmd/*",
+            "ns/robots/r1/cmd/a/b",
+            "ns/robots/r2/cmd/gs",
+            "ns/robots/r1/cmd",
+            "xx/robots/r1/cmd/gs",
+        ] {
+            assert_eq!(
+                station_id_in_command("ns", "r1", not_one),
+                None,
+                "{not_one}"
+            );
+        }
         assert_eq!(robot_presence("ns", "r1"), "ns/robots/r1");
         assert_eq!(all_robots_presence("ns"), "ns/robots/*");
         assert_eq!(all_robots_state("ns"), "ns/robots/*/state");

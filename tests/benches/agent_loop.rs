@@ -282,7 +282,7 @@ async fn command_full_speed(
     };
     loop {
         let replies = station
-            .get(keys::robot_command(ns, robot))
+            .get(keys::robot_command(ns, robot, &command.station_id))
             .payload(proto::encode(&command).unwrap())
             .timeout(Duration::from_millis(500))
             .await

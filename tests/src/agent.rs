@@ -113,7 +113,7 @@ impl Station {
     pub async fn send_raw(&self, robot: &str, payload: Vec<u8>) -> Ack {
         let replies = self
             .session
-            .get(keys::robot_command(&self.ns, robot))
+            .get(keys::robot_command(&self.ns, robot, &self.id))
             .payload(payload)
             .timeout(Duration::from_secs(2))
             .await
@@ -148,7 +148,7 @@ impl Station {
             self.next_command_id += 1;
             let replies = self
                 .session
-                .get(keys::robot_command(&self.ns, robot))
+                .get(keys::robot_command(&self.ns, robot, &self.id))
                 .payload(proto::encode(&command).unwrap())
                 .timeout(Duration::from_millis(500))
                 .await

@@ -295,7 +295,7 @@ pub async fn run_robots(
             .await
             .map_err(zenoh_error)?;
         let queryable = session
-            .declare_queryable(keys::robot_command(&ns, &id))
+            .declare_queryable(keys::robot_commands(&ns, &id))
             .await
             .map_err(zenoh_error)?;
         let token = session
@@ -305,7 +305,12 @@ pub async fn run_robots(
             .map_err(zenoh_error)?;
         let thread = i % threads;
         let index = loops[thread].len();
-        let queries = tokio::spawn(serve_commands(queryable, senders[thread].clone(), index));
+        let queries = tokio::spawn(serve_commands(
+            queryable,
+            senders[thread].clone(),
+            index,
+            (ns.clone(), id.clone()),
+        ));
         loops[thread].push(RobotLoop::new(
             controller, watchdog, state_pub, event_pub, options,
         ));
@@ -445,6 +450,7 @@ async fn serve_commands(
     queryable: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>,
     control: std::sync::mpsc::Sender<(usize, CommandRequest)>,
     robot: usize,
+    (ns, robot_id): (String, String),
 ) {
     while let Ok(query) = queryable.recv_async().await {
         let bytes = query
@@ -453,7 +459,15 @@ async fn serve_commands(
             .unwrap_or_default();
         let ack = match proto::decode::<Command>(&bytes) {
             Err(e) => Ack::rejected(0, None, format!("malformed command: {e}")),
-            Ok(command) => {
+            Ok(mut command) => {
+                // The commanding station is the one the key names, which the router's
+                // access control vouches for; the payload's `station_id` is not trusted
+                // (the robot follows this station's heartbeats). A key naming none
+                // (`cmd/*`) leaves an id `apply_command` refuses.
+                command.station_id =
+                    keys::station_id_in_command(&ns, &robot_id, query.key_expr().as_str())
+                        .unwrap_or_default()
+                        .to_owned();
                 let command_id = command.command_id;
                 let (reply, answer) = oneshot::channel();
                 let rejected = |reason: &str| Ack::rejected(command_id, None, reason);

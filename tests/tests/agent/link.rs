@@ -1,6 +1,6 @@
 //! The agent on real Zenoh sessions over loopback TCP, multicast scouting off.
 
-use proto::{keys, AckResult, CommandKind, Direction, Event, EventKind, Mode, State};
+use proto::{keys, Ack, AckResult, CommandKind, Direction, Event, EventKind, Mode, State};
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 use tokio::time::timeout;
@@ -208,53 +208,91 @@ async fn a_heartbeat_claiming_another_station_in_its_payload_does_not_keep_a_rob
     );
     tokio::time::sleep(Duration::from_millis(300)).await;
     ops.beating.store(false, Ordering::SeqCst);
-    let deadline = Instant::now() + Duration::from_secs(3);
-    loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        let sample = timeout(left, events.recv_async())
-            .await
-            .expect("the robot kept driving on forged heartbeats")
-            .unwrap();
-        let event: Event = proto::decode(&sample.payload().to_bytes()).unwrap();
-        if event.kind == EventKind::Failsafe {
-            assert!(event.message.contains("gs-ops"), "{}", event.message);
-            break;
-        }
-    }
+    let message = failsafe_within_3_s(&events, "the robot kept driving on forged heartbeats").await;
+    assert!(message.contains("gs-ops"), "{message}");
     assert_eq!(agent.sim.lock().rotor_setpoint_hz(), 0.0);
     beats.abort();
     agent.shut_down().await;
 }
 
-/// Station ids in commands are ids: nothing a log line or a table could be abused with.
+/// The commanding station is the one the command's key names, as the router's access
+/// control vouches for it; the payload's `station_id` is not trusted (the robot took it,
+/// and followed the heartbeats of whichever station a command's payload named). A key
+/// naming no station is refused.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-async fn a_command_from_a_station_id_out_of_the_character_set_is_rejected() {
-    let ns = "t-bad-station-id";
+async fn the_commanding_station_is_the_one_the_command_key_names() {
+    let ns = "t-command-key-station";
     let agent = Agent::start(ns, "r1").await;
-    let mut station = Station::connect(&agent, ns, "gs1").await;
+    let mut gs1 = Station::connect(&agent, ns, "gs1").await;
+    let gs_b = Station::connect(&agent, ns, "gs-b").await;
+    let events = gs1
+        .session
+        .declare_subscriber(keys::robot_events(ns, "r1"))
+        .await
+        .unwrap();
     assert_eq!(
-        station
-            .command_when_ready("r1", CommandKind::Stop)
-            .await
-            .result,
+        gs1.command_when_ready("r1", CommandKind::Stop).await.result,
         AckResult::Accepted
     );
-    for bad in ["gs\nFAKE LOG LINE", "\u{1b}[31mred", &"g".repeat(65), "*"] {
+    // On gs1's key, a payload naming gs-b, which goes on beating, or no id at all.
+    for named in ["gs-b", "gs\nFAKE LOG LINE"] {
         let command = proto::Command {
             command_id: 77,
-            station_id: bad.to_owned(),
+            station_id: named.to_owned(),
             kind: drive(0.5),
             sent_unix_ns: 0,
         };
-        let ack = station
-            .send_raw("r1", proto::encode(&command).unwrap())
-            .await;
-        assert_eq!(ack.result, AckResult::Rejected, "{bad:?}");
-        assert!(ack.reason.unwrap().contains("station id"));
+        let ack = gs1.send_raw("r1", proto::encode(&command).unwrap()).await;
+        assert_eq!(ack.result, AckResult::Accepted, "{named:?}: {ack:?}");
     }
-    tokio::time::sleep(Duration::from_millis(200)).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    gs1.beating.store(false, Ordering::SeqCst);
+    let message = failsafe_within_3_s(
+        &events,
+        "the robot followed the station its command's payload named",
+    )
+    .await;
+    assert!(message.contains("gs1"), "{message}");
+    assert_eq!(agent.sim.lock().rotor_setpoint_hz(), 0.0);
+    // A query on every station's key at once names none.
+    let command = proto::Command {
+        command_id: 78,
+        station_id: "gs-b".into(),
+        kind: drive(0.5),
+        sent_unix_ns: 0,
+    };
+    let replies = gs_b
+        .session
+        .get(format!("{ns}/robots/r1/cmd/*"))
+        .payload(proto::encode(&command).unwrap())
+        .timeout(Duration::from_secs(2))
+        .await
+        .unwrap();
+    let reply = timeout(WAIT, replies.recv_async()).await.unwrap().unwrap();
+    let ack: Ack = proto::decode(&reply.result().unwrap().payload().to_bytes()).unwrap();
+    assert_eq!(ack.result, AckResult::Rejected, "{ack:?}");
+    assert!(ack.reason.unwrap().contains("station id"));
     assert_eq!(agent.sim.lock().rotor_setpoint_hz(), 0.0);
     agent.shut_down().await;
+}
+
+/// The message of the next failsafe event on `events`; fails with `otherwise` after 3 s.
+async fn failsafe_within_3_s(
+    events: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    otherwise: &str,
+) -> String {
+    let deadline = Instant::now() + Duration::from_secs(3);
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let sample = timeout(left, events.recv_async())
+            .await
+            .unwrap_or_else(|_| panic!("{otherwise}"))
+            .unwrap();
+        let event: Event = proto::decode(&sample.payload().to_bytes()).unwrap();
+        if event.kind == EventKind::Failsafe {
+            return event.message;
+        }
+    }
 }
 
 /// `file` of this process's thread named `name` (`/proc/<tid>/`: `task/<tid>/` lacks

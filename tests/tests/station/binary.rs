@@ -458,7 +458,11 @@ async fn a_station_can_be_the_sites_router_and_enforce_the_acl() {
         sent_unix_ns: 0,
     };
     let replies = impostor
-        .get(proto::keys::robot_command("vibrobot", "r1"))
+        .get(proto::keys::robot_command(
+            "vibrobot",
+            "r1",
+            &stop.station_id,
+        ))
         .payload(proto::encode(&stop).unwrap())
         .timeout(Duration::from_millis(500))
         .await

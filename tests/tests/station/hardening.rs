@@ -307,7 +307,7 @@ async fn an_answer_that_is_not_the_commands_ack_is_not_a_200() {
         .await
         .unwrap();
     let queryable = rogue
-        .declare_queryable(format!("{}/robots/r9/cmd", rig.ns))
+        .declare_queryable(proto::keys::robot_commands(&rig.ns, "r9"))
         .await
         .unwrap();
     let answering = tokio::spawn(async move {

@@ -290,7 +290,7 @@ async fn only_stations_command_and_robots_publish_only_themselves() {
         sent_unix_ns: 0,
     };
     let replies = impostor
-        .get(proto::keys::robot_command(ns, "r1"))
+        .get(proto::keys::robot_command(ns, "r1", &command.station_id))
         .payload(proto::encode(&command).unwrap())
         .timeout(Duration::from_millis(500))
         .await
@@ -316,6 +316,22 @@ async fn only_stations_command_and_robots_publish_only_themselves() {
     let other_station = client_session(&endpoint, login(dir, "station", "station-pw"))
         .await
         .unwrap();
+    // Nor command as gs-z: the robot would follow gs-z's heartbeats.
+    let as_gs_z = Command {
+        station_id: "gs-z".into(),
+        ..command.clone()
+    };
+    let replies = other_station
+        .get(proto::keys::robot_command(ns, "r1", "gs-z"))
+        .payload(proto::encode(&as_gs_z).unwrap())
+        .timeout(Duration::from_millis(500))
+        .await
+        .unwrap();
+    assert!(
+        replies.recv_async().await.is_err(),
+        "r1 answered a command from gs-z, which the station identity may not be"
+    );
+    assert_eq!(r1.sim.lock().rotor_setpoint_hz(), 0.0);
     let watcher = client_session(&endpoint, login(dir, "dashboard", "viewer-pw"))
         .await
         .unwrap();
