@@ -161,7 +161,7 @@ pub fn response(
     let (amplitude, phase) = stroke.amplitude_phase();
     let (force_amplitude, _) = force.amplitude_phase();
     let measured_freq = rotor_turns / elapsed;
-    Ok(Response {
+    let response = Response {
         freq_hz: measured_freq,
         freq_ratio: measured_freq / sim.config().robot.natural_freq_hz(),
         relative_amplitude_m: amplitude,
@@ -178,7 +178,33 @@ pub fn response(
             0.0
         },
         electrical_power_w: energy_j / elapsed,
-    })
+    };
+    stayed_finite(
+        freq_hz,
+        &[
+            response.freq_hz,
+            response.relative_amplitude_m,
+            response.phase_lag_rad,
+            response.transmitted_force_n,
+            response.mean_speed_m_s,
+            response.backslip_ratio,
+            response.electrical_power_w,
+        ],
+    )?;
+    Ok(response)
+}
+
+/// The last check on what an analysis reports: a figure that is not finite is the
+/// simulation diverging (parameters the step check let pass), never a result to print.
+fn stayed_finite(freq_hz: f64, figures: &[f64]) -> Result<(), ParamError> {
+    if figures.iter().all(|f| f.is_finite()) {
+        Ok(())
+    } else {
+        Err(ParamError::Inconsistent(format!(
+            "the simulation at {freq_hz} Hz did not stay finite: these parameters are too \
+             far from a real robot's for the integration step (try a smaller --max-step-s)"
+        )))
+    }
 }
 
 /// The mean towing force at `freq_hz` with the chassis tied to the soft dynamometer of
@@ -218,8 +244,26 @@ pub fn tow(config: &SimConfig, freq_hz: f64, options: &MeasureOptions) -> Result
             previous = Some(latest);
         }
     }
+    stayed_finite(freq_hz, &[latest])?;
     Ok(Tow {
         freq_hz,
         towing_force_n: latest,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_figure_that_is_not_finite_is_an_error_not_a_result() {
+        assert!(stayed_finite(12.0, &[1.0, -2.0, 0.0]).is_ok());
+        for diverged in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let message = stayed_finite(12.0, &[1.0, diverged])
+                .unwrap_err()
+                .to_string();
+            assert!(message.contains("did not stay finite"), "{message}");
+            assert!(message.contains("--max-step-s"), "{message}");
+        }
+    }
 }
