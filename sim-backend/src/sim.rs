@@ -87,51 +87,61 @@ impl SimConfig {
         };
         let damping =
             2.0 * r.damping_ratio * (r.spring_stiffness_n_m * r.oscillating_mass_kg).sqrt();
-        let ringing = (r.spring_stiffness_n_m * inverse_mass).sqrt();
-        let mut rates = vec![
+        // (rate in 1/s, what moves at it); named only if the step cannot follow it.
+        let springs = [
             (
-                ringing,
-                format!("the springs ring at {:.1} Hz", ringing / TAU),
+                (r.spring_stiffness_n_m * inverse_mass).sqrt(),
+                "the springs' ringing",
             ),
-            (damping * inverse_mass, "the springs' damping".to_owned()),
+            (damping * inverse_mass, "the springs' damping"),
         ];
-        if let Load::Dynamometer {
-            stiffness_n_m,
-            damping_n_s_m,
-            ..
-        } = self.load
-        {
-            rates.push((
-                (stiffness_n_m / r.chassis_mass_kg).sqrt(),
-                "the dynamometer's spring".to_owned(),
-            ));
-            rates.push((
-                damping_n_s_m / r.chassis_mass_kg,
-                "the dynamometer's damping".to_owned(),
-            ));
-        }
-        if self.motor_kind == MotorKind::Dc {
+        let dynamometer = match self.load {
+            Load::Dynamometer {
+                stiffness_n_m,
+                damping_n_s_m,
+                ..
+            } => [
+                (
+                    (stiffness_n_m / r.chassis_mass_kg).sqrt(),
+                    "the dynamometer's spring",
+                ),
+                (
+                    damping_n_s_m / r.chassis_mass_kg,
+                    "the dynamometer's damping",
+                ),
+            ],
+            _ => [(0.0, ""); 2],
+        };
+        let motor = if self.motor_kind == MotorKind::Dc {
             let m = &self.motor;
             let inertia = m.rotor_inertia_kg_m2 + r.eccentric_mass_kg * r.eccentricity_m.powi(2);
-            rates.push((
-                1.0 / m.time_constant_s,
-                format!("the motor's torque lags by {:?} s", m.time_constant_s),
-            ));
-            rates.push((
-                m.speed_gain_nm_s_rad / inertia,
-                "the motor's speed loop".to_owned(),
-            ));
-        }
-        let fastest = rates
-            .into_iter()
-            .max_by(|a, b| a.0.total_cmp(&b.0))
-            .unwrap_or((0.0, String::new()));
-        let (rate, what) = fastest;
+            [
+                (1.0 / m.time_constant_s, "the motor's torque lag"),
+                (m.speed_gain_nm_s_rad / inertia, "the motor's speed loop"),
+            ]
+        } else {
+            [(0.0, ""); 2]
+        };
+        let (rate, what) =
+            springs
+                .into_iter()
+                .chain(dynamometer)
+                .chain(motor)
+                .fold(
+                    (0.0, ""),
+                    |fastest, next| {
+                        if next.0 > fastest.0 {
+                            next
+                        } else {
+                            fastest
+                        }
+                    },
+                );
         if rate * self.max_step_s > MAX_RATE_TIMES_STEP {
             return Err(ParamError::Inconsistent(format!(
-                "an integration step of {:?} s cannot follow these parameters ({what}): \
-                 it must be at most {:.2e} s (--max-step-s), or the values are far from a \
-                 real robot's",
+                "an integration step of {:?} s cannot follow these parameters ({what}, \
+                 {rate:.0}/s): it must be at most {:.2e} s (--max-step-s), or the values \
+                 are far from a real robot's",
                 self.max_step_s,
                 MAX_RATE_TIMES_STEP / rate
             )));

@@ -3,8 +3,7 @@
 //! frames (its own buffer overflows; nobody else is slowed) and is told how many.
 
 use super::auth::Access;
-use super::error::quoted_in_part;
-use super::error::ApiError;
+use super::error::{quoted_in_part, ApiError};
 use super::robots::{is_stop, parse_drive_value, rate_limit, send};
 use super::AppState;
 use crate::feed::{ClientFeed, Next};
@@ -354,7 +353,7 @@ async fn read_client(
                 Ok(text) => text.into(),
                 Err(_) => {
                     let why = "a message must be JSON text; this binary one is not UTF-8";
-                    let _ = replies.try_send(error_frame(&super::error::ApiError::malformed(why)));
+                    let _ = replies.try_send(error_frame(&ApiError::malformed(why)));
                     continue;
                 }
             },
@@ -370,7 +369,7 @@ async fn read_client(
             };
             match pool.clone().try_acquire_owned() {
                 Ok(permit) => Ok((robot_id, kind, permit)),
-                Err(_) => Err(super::error::ApiError::new(
+                Err(_) => Err(ApiError::new(
                     axum::http::StatusCode::TOO_MANY_REQUESTS,
                     "rate_limited",
                     "too many commands waiting for their acks on this socket",
@@ -407,40 +406,36 @@ fn check_client_message(
     text: &str,
     peer: &Peer,
 ) -> Result<(String, CommandKind), super::error::ApiError> {
-    let value: serde_json::Value = serde_json::from_str(text)
-        .map_err(|e| super::error::ApiError::malformed(format!("not JSON: {e}")))?;
+    let value: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| ApiError::malformed(format!("not JSON: {e}")))?;
     let stop = match value.get("type").and_then(|t| t.as_str()) {
         Some("command") => false,
         Some("stop") => true,
         _ => {
-            return Err(super::error::ApiError::malformed(
+            return Err(ApiError::malformed(
                 "expected {\"type\":\"command\",...} or {\"type\":\"stop\",...}",
             ))
         }
     };
-    let named =
-        match value.get("robot_id") {
-            None => None,
-            Some(v) => Some(v.as_str().ok_or_else(|| {
-                super::error::ApiError::malformed("\"robot_id\" must be a string")
-            })?),
-        };
+    let named = match value.get("robot_id") {
+        None => None,
+        Some(v) => Some(
+            v.as_str()
+                .ok_or_else(|| ApiError::malformed("\"robot_id\" must be a string"))?,
+        ),
+    };
     let robot_id = match (only, named) {
         // On a robot's own socket a message naming another robot is a mistake, not a
         // command for this one: sending it here would move the wrong robot.
         (Some(id), Some(named)) if named != id => {
-            return Err(super::error::ApiError::malformed(format!(
+            return Err(ApiError::malformed(format!(
                 "robot_id {} is not this socket's robot {id:?}; nothing was sent",
                 quoted_in_part(named)
             )))
         }
         (Some(id), _) => id.to_owned(),
         (None, Some(id)) => id.to_owned(),
-        (None, None) => {
-            return Err(super::error::ApiError::malformed(
-                "missing field \"robot_id\"",
-            ))
-        }
+        (None, None) => return Err(ApiError::malformed("missing field \"robot_id\"")),
     };
     let kind = if stop {
         CommandKind::Stop
@@ -448,7 +443,7 @@ fn check_client_message(
         parse_drive_value(&value, &["type", "robot_id"])?
     };
     if peer.access == Access::Viewer {
-        return Err(super::error::ApiError::viewer_only());
+        return Err(ApiError::viewer_only());
     }
     rate_limit(app, &peer.connection, kind)?;
     Ok((robot_id, kind))
