@@ -5,6 +5,7 @@
 
 mod error;
 mod index_budget;
+mod mission_file;
 mod position;
 mod recorder;
 pub mod recover;

@@ -1,6 +1,7 @@
 //! Making a truncated mission file whole: every complete message re-written with its
 //! schema and channel into a fresh, fully indexed file.
 
+use super::mission_file::{MissionFile, Readable};
 use super::ArchiveError;
 use mcap::records::MessageHeader;
 use std::collections::BTreeMap;
@@ -18,20 +19,6 @@ pub struct Recovered {
     pub truncated: bool,
 }
 
-/// The bytes of mission file `path`, which must be a regular file (a device or a pipe
-/// could be read for ever) starting like MCAP.
-pub(crate) fn read_mission(path: &Path) -> Result<Vec<u8>, ArchiveError> {
-    let metadata = std::fs::metadata(path).map_err(|e| ArchiveError::io("read", path, e))?;
-    if !metadata.is_file() {
-        return Err(ArchiveError::NotAFile(path.to_owned()));
-    }
-    let bytes = std::fs::read(path).map_err(|e| ArchiveError::io("read", path, e))?;
-    if !bytes.starts_with(MAGIC) {
-        return Err(ArchiveError::NotMcap(path.to_owned()));
-    }
-    Ok(bytes)
-}
-
 /// Whether `path` ends like a complete MCAP file.
 pub fn is_complete(path: &Path) -> std::io::Result<bool> {
     use std::io::{Read, Seek, SeekFrom};
@@ -46,62 +33,9 @@ pub fn is_complete(path: &Path) -> std::io::Result<bool> {
     Ok(&tail == MAGIC)
 }
 
-/// Whether `bytes` end like a complete MCAP file (a file still being written, or cut
-/// short by a crash, has no end magic yet).
-pub(crate) fn ends_whole(bytes: &[u8]) -> bool {
-    bytes.len() >= 2 * MAGIC.len() && bytes.ends_with(MAGIC)
-}
-
-/// The messages of an MCAP file up to the first that cannot be read: a file still being
-/// recorded, or cut short by a crash, yields what comes before. Every reader that takes
-/// such a file (recover, report, the replay of a mission being recorded) reads it so.
-pub(crate) struct Readable<'a> {
-    stream: mcap::MessageStream<'a>,
-    cut_short: bool,
-}
-
-impl<'a> Readable<'a> {
-    /// `bytes` are the file at `path`; an error only when they are no MCAP at all.
-    pub(crate) fn new(bytes: &'a [u8], path: &Path) -> Result<Self, ArchiveError> {
-        let stream = mcap::MessageStream::new_with_options(
-            bytes,
-            mcap::read::Options::IgnoreEndMagic.into(),
-        )
-        .map_err(|e| ArchiveError::mcap(path, e))?;
-        Ok(Readable {
-            stream,
-            cut_short: false,
-        })
-    }
-
-    /// The reading stopped at a record it could not read (some data lost), rather than
-    /// at the end.
-    pub(crate) fn cut_short(&self) -> bool {
-        self.cut_short
-    }
-}
-
-impl<'a> Iterator for Readable<'a> {
-    type Item = mcap::Message<'a>;
-
-    fn next(&mut self) -> Option<Self::Item> {
-        if self.cut_short {
-            return None;
-        }
-        match self.stream.next()? {
-            Ok(message) => Some(message),
-            Err(_) => {
-                self.cut_short = true;
-                None
-            }
-        }
-    }
-}
-
 /// Copies every readable message of `input` into a new indexed `output`.
 pub fn recover(input: &Path, output: &Path) -> Result<Recovered, ArchiveError> {
-    let buf = read_mission(input)?;
-    let mut messages = Readable::new(&buf, input)?;
+    let mut messages = Readable::new(MissionFile::open(input)?);
     let file = std::fs::File::create(output).map_err(|e| ArchiveError::io("create", output, e))?;
     let written = |e| ArchiveError::mcap(output, e);
     let mut writer = mcap::WriteOptions::new()

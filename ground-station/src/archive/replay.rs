@@ -1,6 +1,7 @@
 //! Replaying a mission: its states and events, paced by their receive times at a chosen
 //! rate, optionally looped, paused, seeked and stopped while it runs.
 
+use super::mission_file::{MissionFile, Readable};
 use super::{ArchiveError, Topic};
 use proto::{Event, State};
 use std::collections::HashSet;
@@ -45,8 +46,8 @@ pub fn load(
     max_messages: usize,
     ending: Ending,
 ) -> Result<Vec<ReplayMessage>, ArchiveError> {
-    let bytes = super::recover::read_mission(path)?;
-    load_bytes(&bytes, path, robot, max_messages, ending).map(|(messages, _)| messages)
+    let file = MissionFile::open(path)?;
+    load_from(file, path, robot, max_messages, ending).map(|(messages, _)| messages)
 }
 
 /// [`load`] for a file from anywhere (the `replay` command's): read as closed if it ends
@@ -57,36 +58,29 @@ pub fn load_as_found(
     robot: Option<&str>,
     max_messages: usize,
 ) -> Result<(Vec<ReplayMessage>, bool), ArchiveError> {
-    let bytes = super::recover::read_mission(path)?;
-    let ending = if super::recover::ends_whole(&bytes) {
+    let file = MissionFile::open(path)?;
+    let ending = if file.ends_whole() {
         Ending::Complete
     } else {
         Ending::Recording
     };
-    load_bytes(&bytes, path, robot, max_messages, ending)
+    load_from(file, path, robot, max_messages, ending)
 }
 
-fn load_bytes(
-    buf: &[u8],
+fn load_from(
+    file: MissionFile,
     path: &Path,
     robot: Option<&str>,
     max_messages: usize,
     ending: Ending,
 ) -> Result<(Vec<ReplayMessage>, bool), ArchiveError> {
     let mut readable = None;
-    let stream: Box<dyn Iterator<Item = Result<mcap::Message<'_>, ArchiveError>> + '_> =
+    let stream: Box<dyn Iterator<Item = Result<mcap::Message<'static>, ArchiveError>> + '_> =
         match ending {
-            Ending::Complete => Box::new(
-                mcap::MessageStream::new(buf)
-                    .map_err(|e| ArchiveError::mcap(path, e))?
-                    .map(|message| message.map_err(|e| ArchiveError::damaged(path, e))),
-            ),
-            Ending::Recording => Box::new(
-                readable
-                    .insert(super::recover::Readable::new(buf, path)?)
-                    .by_ref()
-                    .map(Ok),
-            ),
+            Ending::Complete => {
+                Box::new(file.map(|message| message.map_err(|e| ArchiveError::damaged(path, e))))
+            }
+            Ending::Recording => Box::new(readable.insert(Readable::new(file)).by_ref().map(Ok)),
         };
     let mut messages = Vec::new();
     let mut first: Option<u64> = None;
@@ -150,10 +144,7 @@ fn load_bytes(
             robot: robot.map(str::to_owned),
         });
     }
-    let whole = match readable {
-        None => true,
-        Some(readable) => super::recover::ends_whole(buf) && !readable.cut_short(),
-    };
+    let whole = readable.as_ref().is_none_or(Readable::read_whole);
     Ok((messages, whole))
 }
 

@@ -72,8 +72,8 @@ struct Acc {
 /// one still being recorded or cut short, up to where it can no longer be read
 /// ([`Report::complete`] says which).
 pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), ArchiveError> {
-    let buf = super::recover::read_mission(path)?;
-    let mut messages = super::recover::Readable::new(&buf, path)?;
+    let mut messages =
+        super::mission_file::Readable::new(super::mission_file::MissionFile::open(path)?);
     let mut robots: BTreeMap<String, Acc> = BTreeMap::new();
     let mut markers = Vec::new();
     let mut first_ns: Option<u64> = None;
@@ -131,7 +131,7 @@ pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), Archive
             file: path.display().to_string(),
             robots: reports,
             markers: marker_reports(markers, first_ns.unwrap_or(0)),
-            complete: !messages.cut_short() && super::recover::ends_whole(&buf),
+            complete: messages.read_whole(),
         },
         series,
     ))

@@ -666,3 +666,68 @@ async fn under_a_256_descriptor_limit_silent_sockets_cannot_hold_off_a_stop() {
     assert_eq!(robot["state"]["mode"], "idle", "{robot}");
     drop(silent);
 }
+
+/// `report` (like `replay` and `recover`, which read the same way) reads a mission
+/// message by message: a file of 256 MiB, most of it on a topic the report skips, is
+/// summarised in a small fraction of that memory. It read the whole file into memory
+/// first (a peak of 260 MiB).
+#[test]
+fn report_reads_a_large_mission_without_holding_it_in_memory() {
+    const MIB: usize = 1024 * 1024;
+    let scratch = scratch_dir("gs-large-report");
+    let path = scratch.path().join("large.mcap");
+    let mut writer = mcap::WriteOptions::new()
+        .compression(None)
+        .create(std::io::BufWriter::new(
+            std::fs::File::create(&path).unwrap(),
+        ))
+        .unwrap();
+    let state = writer
+        .add_channel(0, "/robots/r1/state", "json", &Default::default())
+        .unwrap();
+    let blob = writer
+        .add_channel(0, "/robots/r1/camera", "raw", &Default::default())
+        .unwrap();
+    let image = vec![0x5a_u8; MIB];
+    for i in 0..256_u32 {
+        let header = |channel_id| mcap::records::MessageHeader {
+            channel_id,
+            sequence: i,
+            log_time: u64::from(i) * 20_000_000,
+            publish_time: u64::from(i) * 20_000_000,
+        };
+        writer
+            .write_to_known_channel(&header(blob), &image)
+            .unwrap();
+        let sample = proto::State {
+            seq: u64::from(i),
+            ..proto::State::default()
+        };
+        let sample = serde_json::to_vec(&sample).unwrap();
+        writer
+            .write_to_known_channel(&header(state), &sample)
+            .unwrap();
+    }
+    writer.finish().unwrap();
+    drop(writer);
+    assert!(std::fs::metadata(&path).unwrap().len() >= 256 * MIB as u64);
+
+    let output = station().arg("report").arg(&path).output().unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(stdout.contains("r1"), "{stdout}");
+    // The largest resident set of any child this test binary has waited for: the
+    // report alone peaks at ~30 MiB, the others (stations, robots) at up to ~85 MiB;
+    // holding the file would take more than its 256 MiB.
+    let children =
+        nix::sys::resource::getrusage(nix::sys::resource::UsageWho::RUSAGE_CHILDREN).unwrap();
+    let peak_mib = children.max_rss() / 1024;
+    assert!(
+        peak_mib < 160,
+        "a child peaked at {peak_mib} MiB resident reading a 256 MiB mission"
+    );
+}
