@@ -2,7 +2,7 @@
 //! computer. See `robot-agent --help`.
 
 use anyhow::bail;
-use robot_agent::backend::{Backend, SerialBackend, SimBackend};
+use robot_agent::backend::{check_serial_device, Backend, SerialBackend, SimBackend};
 use robot_agent::cli::{BackendArg, Cli};
 use robot_agent::control::{Controller, ControllerConfig};
 use robot_agent::link::{self, AgentOptions};
@@ -153,6 +153,7 @@ impl Setup {
                 if baud < 460_800 {
                     bail!("--baud {baud} is too slow for 500 samples/s; use 460800 or more");
                 }
+                check_serial_device(device)?;
                 Box::new(SerialBackend::open(device, baud))
             }
             Some(BackendArg::Sim) => {

@@ -1,10 +1,12 @@
 //! Backends: where actuator commands go and sensor samples come from.
 
 mod serial;
+mod serial_device;
 mod sim;
 
 pub use proto::BackendKind;
 pub use serial::{LineLost, SerialBackend};
+pub use serial_device::{check_device as check_serial_device, NotASerialPort};
 pub use sim::{SimBackend, SimHandle};
 
 use proto::{ActuatorCommand, SensorSample};

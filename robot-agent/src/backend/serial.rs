@@ -236,7 +236,7 @@ fn connect(path: &Path, baud: u32, line: &Line, stop: &AtomicBool) -> Result<boo
         .open()
         .map_err(|e| LineLost::Open {
             path: path.to_owned(),
-            reason: e.to_string(),
+            reason: super::serial_device::open_failure(&e),
         })?;
     let writer = port.try_clone().map_err(configure("share"))?;
     {

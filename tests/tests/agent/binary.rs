@@ -90,7 +90,7 @@ fn bad_input_is_one_line_and_exit_code_2() {
     let missing = dir.join("missing.toml");
     let unknown_key = dir.join("unknown-key.toml");
     std::fs::write(&unknown_key, "id = \"r1\"\n\nfrobnicate = 3\n").unwrap();
-    let cases: [(&[&str], &str); 20] = [
+    let cases: [(&[&str], &str); 21] = [
         (&["--backend", "serial", "--fleet", "3"], "--backend sim"),
         (
             &[
@@ -135,6 +135,18 @@ fn bad_input_is_one_line_and_exit_code_2() {
             "--metrics-bind",
         ),
         (&["--backend", "sim"], "--id"),
+        // Ran in `fault`, retrying for ever, as for a board unplugged.
+        (
+            &[
+                "--id",
+                "r1",
+                "--backend",
+                "serial",
+                "--device",
+                bad_robot.to_str().unwrap(),
+            ],
+            "not a serial port, but a regular file",
+        ),
         (&["--id", &"r".repeat(65), "--backend", "sim"], "--id"),
         (&["--id", "*", "--backend", "sim"], "--id"),
         (
