@@ -132,6 +132,13 @@ pub enum Goal {
     DurationS(f64),
 }
 
+impl Goal {
+    /// Longest distance goal, m, and duration goal, s: beyond any track, and bounded so
+    /// a typo cannot ask for years. The station and the robot both hold goals to them.
+    pub const MAX_DISTANCE_M: f64 = 10_000.0;
+    pub const MAX_DURATION_S: f64 = 86_400.0;
+}
+
 /// What an event is about.
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]

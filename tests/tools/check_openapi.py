@@ -6,7 +6,9 @@ against it.
 SPEC.json must validate as OpenAPI 3.1 (openapi-spec-validator). Each exchange in
 EXCHANGES.json, {"path": template, "method", "status", "body"}, must be a documented
 response of a documented operation, and a JSON body must validate against the documented
-schema (JSON Schema 2020-12, as OpenAPI 3.1 uses). Prints every mismatch; exits 1 if any.
+schema (JSON Schema 2020-12, as OpenAPI 3.1 uses); a JSON request ("request") that was
+accepted must fit its documented request schema, and one refused with 400 must not.
+Prints every mismatch; exits 1 if any.
 """
 
 import copy
@@ -36,6 +38,27 @@ def absolute_refs(schema):
     return schema
 
 
+def check_request(where, operation, x, registry):
+    """A JSON request body and its answer agree with the documented request schema: a
+    request accepted (2xx) fits it, and one refused as malformed (400) does not."""
+    if x.get("request") is None:
+        return 0
+    schema = (
+        operation.get("requestBody", {}).get("content", {}).get("application/json", {}).get("schema")
+    )
+    if schema is None:
+        return 0
+    validator = Draft202012Validator(absolute_refs(schema), registry=registry)
+    errors = [e.message for e in validator.iter_errors(x["request"])]
+    if 200 <= x["status"] < 300 and errors:
+        print(f"{where}: accepted a request its schema refuses: {errors}")
+        return 1
+    if x["status"] == 400 and not errors:
+        print(f"{where}: refused as malformed a request its schema allows: {json.dumps(x['request'])}")
+        return 1
+    return 0
+
+
 def main():
     with open(sys.argv[1]) as f:
         spec = json.load(f)
@@ -61,6 +84,7 @@ def main():
             print(f"{where}: status not documented (documented: {sorted(operation['responses'])})")
             failures += 1
             continue
+        failures += check_request(where, operation, x, registry)
         content = response.get("content", {})
         if x.get("body") is None:
             continue

@@ -37,6 +37,8 @@ pub struct AckView {
 // Read by `parse_drive`, which tells a 400 from a 422 as serde alone would not.
 #[derive(Debug, utoipa::ToSchema)]
 #[schema(example = json!({"direction": "forward", "speed": 0.5, "until": {"distance_m": 1.5}}))]
+// For the schema only (`additionalProperties: false`): `parse_drive` refuses other keys.
+#[serde(deny_unknown_fields)]
 pub struct DriveBody {
     pub direction: DriveDirection,
     /// 0 to 1 of the robot's best speed; 0 stops.
@@ -44,7 +46,38 @@ pub struct DriveBody {
     pub speed: f64,
     /// Where the robot stops by itself: `{"distance_m": D}` (ground travelled, 0 < D ≤
     /// 10000) or `{"duration_s": T}` (0 < T ≤ 86400).
+    #[schema(schema_with = until_schema)]
     pub until: Option<proto::Goal>,
+}
+
+/// `until` as `parse_until` takes it: an object of one key, in range, nothing else
+/// (the derived schema of `proto::Goal` would allow other keys beside it).
+fn until_schema() -> utoipa::openapi::Schema {
+    use utoipa::openapi::schema::{AdditionalProperties, ObjectBuilder, OneOfBuilder, Type};
+    let goal = |key: &str, max: f64, what: &str| {
+        let number = ObjectBuilder::new()
+            .schema_type(Type::Number)
+            .exclusive_minimum(Some(0.0))
+            .maximum(Some(max))
+            .description(Some(what));
+        ObjectBuilder::new()
+            .schema_type(Type::Object)
+            .property(key, number)
+            .required(key)
+            .additional_properties(Some(AdditionalProperties::FreeForm(false)))
+    };
+    OneOfBuilder::new()
+        .item(goal(
+            "distance_m",
+            proto::Goal::MAX_DISTANCE_M,
+            "ground travelled (the idler's), m",
+        ))
+        .item(goal(
+            "duration_s",
+            proto::Goal::MAX_DURATION_S,
+            "time driving, s",
+        ))
+        .into()
 }
 
 /// Which way a command drives.
@@ -89,8 +122,8 @@ fn parse_until(value: &serde_json::Value) -> Result<proto::Goal, ApiError> {
         .as_f64()
         .ok_or_else(|| ApiError::malformed(format!("\"until.{key}\" must be a number")))?;
     let (goal, max) = match key.as_str() {
-        "distance_m" => (proto::Goal::DistanceM(number), 10_000.0),
-        "duration_s" => (proto::Goal::DurationS(number), 86_400.0),
+        "distance_m" => (proto::Goal::DistanceM(number), proto::Goal::MAX_DISTANCE_M),
+        "duration_s" => (proto::Goal::DurationS(number), proto::Goal::MAX_DURATION_S),
         other => {
             return Err(ApiError::malformed(format!(
                 "\"until\" takes distance_m or duration_s, not {other:?}"

@@ -5,10 +5,9 @@
 
 use proto::{Direction, Goal};
 
-/// Longest distance goal, m, and duration goal, s: beyond any track, and bounded so a
-/// typo cannot ask for years.
-pub const MAX_GOAL_DISTANCE_M: f64 = 10_000.0;
-pub const MAX_GOAL_DURATION_S: f64 = 86_400.0;
+/// Longest distance goal, m, and duration goal, s (the contract's: `proto::Goal`).
+pub const MAX_GOAL_DISTANCE_M: f64 = Goal::MAX_DISTANCE_M;
+pub const MAX_GOAL_DURATION_S: f64 = Goal::MAX_DURATION_S;
 /// A goal from outside that is out of range; it names the field.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{field} must be above 0 and at most {max}, got {value}")]

@@ -211,6 +211,9 @@ impl Recorder<'_> {
         if let Some(token) = token {
             request = request.bearer_auth(token);
         }
+        let sent: Value = body
+            .and_then(|b| serde_json::from_str(b).ok())
+            .unwrap_or(Value::Null);
         if let Some(body) = body {
             request = request
                 .header("content-type", "application/json")
@@ -232,6 +235,7 @@ impl Recorder<'_> {
             "method": method.as_str().to_lowercase(),
             "path": template,
             "status": status.as_u16(),
+            "request": sent,
             "body": body,
         }));
         (status, body)
@@ -358,6 +362,27 @@ async fn real_answers_are_documented_and_match_their_schemas() {
         Some(r#"{"direction":"forward","speed":3}"#),
     )
     .await;
+    // A misspelt goal: 400, and the schema says so (no other keys).
+    let (status, _) = r
+        .call(
+            M::POST,
+            command,
+            "/api/v1/robots/r1/command",
+            t,
+            Some(r#"{"direction":"forward","speed":0.4,"untill":{"distance_m":1}}"#),
+        )
+        .await;
+    assert_eq!(status, StatusCode::BAD_REQUEST);
+    let (status, _) = r
+        .call(
+            M::POST,
+            command,
+            "/api/v1/robots/r1/command",
+            t,
+            Some(r#"{"direction":"forward","speed":0.4,"until":{"distance_m":1,"metres":2}}"#),
+        )
+        .await;
+    assert_eq!(status, StatusCode::BAD_REQUEST);
     r.call(
         M::POST,
         command,
