@@ -2,7 +2,7 @@
 //! make.
 
 use clap::{Args, ValueEnum};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Zenoh session role.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ValueEnum)]
@@ -88,6 +88,15 @@ pub enum ZenohConfigError {
         endpoint: String,
         reason: String,
     },
+    /// An endpoint of a `--zenoh-config` file, which Zenoh only fails on when it opens the
+    /// session, in words about its transport rather than the file.
+    #[error("Zenoh config {}: {key} {endpoint:?}: {reason}; an endpoint is tcp/HOST:PORT or tls/HOST:PORT", path.display())]
+    FileEndpoint {
+        path: PathBuf,
+        key: &'static str,
+        endpoint: String,
+        reason: String,
+    },
 }
 
 /// The transports this build of Zenoh has (the workspace enables only these).
@@ -101,33 +110,66 @@ fn check_endpoint(
     endpoint: &str,
     lowest_port: u32,
 ) -> Result<(), ZenohConfigError> {
-    let refuse = |reason: String| {
+    endpoint_fault(endpoint, lowest_port).map_or(Ok(()), |reason| {
         Err(ZenohConfigError::Endpoint {
             flag,
             endpoint: endpoint.to_owned(),
             reason,
         })
-    };
+    })
+}
+
+/// What is wrong with `endpoint`, if anything.
+fn endpoint_fault(endpoint: &str, lowest_port: u32) -> Option<String> {
     // Zenoh's own suffixes: `?metadata` and `#config`.
     let locator = endpoint.split(['?', '#']).next().unwrap_or_default();
     let Some((protocol, address)) = locator.split_once('/') else {
-        return refuse("no protocol".into());
+        return Some("no protocol".into());
     };
     if !TRANSPORTS.contains(&protocol) {
-        return refuse(format!("this build speaks no {protocol:?}"));
+        return Some(format!("this build speaks no {protocol:?}"));
     }
     let Some((host, port)) = address.rsplit_once(':') else {
-        return refuse("no port".into());
+        return Some("no port".into());
     };
     if host.is_empty() || host.contains('/') {
-        return refuse("no host".into());
+        return Some("no host".into());
     }
     match port.parse::<u32>() {
-        Ok(p) if (lowest_port..=65535).contains(&p) => Ok(()),
-        _ => refuse(format!(
+        Ok(p) if (lowest_port..=65535).contains(&p) => None,
+        _ => Some(format!(
             "the port must be {lowest_port} to 65535, got {port:?}"
         )),
     }
+}
+
+/// Checks the endpoints a `--zenoh-config` file lists (a list, or one per mode) as the
+/// flags' are checked.
+fn check_file_endpoints(path: &Path, config: &zenoh::Config) -> Result<(), ZenohConfigError> {
+    for (key, lowest_port) in [("connect/endpoints", 1), ("listen/endpoints", 0)] {
+        let json = config.get_json(key).unwrap_or_default();
+        let listed: serde_json::Value = serde_json::from_str(&json).unwrap_or_default();
+        let lists = match &listed {
+            serde_json::Value::Object(by_mode) => by_mode.values().collect(),
+            list => vec![list],
+        };
+        let endpoints = lists
+            .into_iter()
+            .filter_map(serde_json::Value::as_array)
+            .flatten()
+            .filter_map(serde_json::Value::as_str);
+        for endpoint in endpoints {
+            if let Some(reason) = endpoint_fault(endpoint, lowest_port) {
+                return Err(ZenohConfigError::FileEndpoint {
+                    path: path.to_owned(),
+                    key,
+                    endpoint: endpoint.to_owned(),
+                    reason,
+                });
+            }
+        }
+    }
+    Ok(())
 }
 
 impl ZenohArgs {
@@ -146,10 +188,15 @@ impl ZenohArgs {
     /// The session configuration these flags describe.
     pub fn to_config(&self) -> Result<zenoh::Config, ZenohConfigError> {
         let mut config = match &self.zenoh_config {
-            Some(path) => zenoh::Config::from_file(path).map_err(|e| ZenohConfigError::File {
-                path: path.clone(),
-                message: plain_zenoh_error(e),
-            })?,
+            Some(path) => {
+                let config =
+                    zenoh::Config::from_file(path).map_err(|e| ZenohConfigError::File {
+                        path: path.clone(),
+                        message: plain_zenoh_error(e),
+                    })?;
+                check_file_endpoints(path, &config)?;
+                config
+            }
             None => zenoh::Config::default(),
         };
         let mut set = |key: &'static str, value: String| {
@@ -440,6 +487,47 @@ mod tests {
         ] {
             assert_eq!(refused(connect, listen), None, "{connect} {listen}");
         }
+    }
+
+    #[test]
+    fn a_config_files_endpoints_are_checked_as_the_flags_are() {
+        let dir = std::env::temp_dir().join(format!("zenoh-args-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("zenoh.json5");
+        let opened = |text: &str| {
+            std::fs::write(&file, text).unwrap();
+            let args = ZenohArgs {
+                zenoh_config: Some(file.clone()),
+                ..ZenohArgs::default()
+            };
+            args.to_config().err().map(|e| e.to_string())
+        };
+        for (text, says) in [
+            (
+                r#"{connect: {endpoints: ["carrier-pigeon/1.2.3.4:7447"]}}"#,
+                "connect/endpoints \"carrier-pigeon/1.2.3.4:7447\": this build speaks no \"carrier-pigeon\"",
+            ),
+            (
+                r#"{listen: {endpoints: {router: ["tcp/[::]:7447"], peer: ["udp/0.0.0.0:0"]}}}"#,
+                "listen/endpoints \"udp/0.0.0.0:0\"",
+            ),
+            (
+                r#"{connect: {endpoints: ["tcp/10.0.0.1:0"]}}"#,
+                "the port must be 1 to 65535",
+            ),
+        ] {
+            let message = opened(text).unwrap_or_else(|| panic!("{text} taken"));
+            assert!(message.contains(says), "{message}");
+            assert!(message.contains("zenoh.json5"), "{message}");
+        }
+        for text in [
+            r#"{connect: {endpoints: ["tcp/10.0.0.1:7447"]}, listen: {endpoints: ["tcp/[::]:0"]}}"#,
+            r#"{listen: {endpoints: {router: ["tcp/[::]:7447"], peer: ["tcp/[::]:0"]}}}"#,
+            "{}",
+        ] {
+            assert_eq!(opened(text), None, "{text}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
