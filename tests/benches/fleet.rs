@@ -18,7 +18,9 @@
 //! The single `robot-agent` program's CPU and memory are the `agent_loop` bench's.
 //!
 //! `FLEET_PARTS` (default `fleet,synthetic`), `FLEET_ROBOTS` (default 1000),
-//! `FLEET_SECONDS` (default 30), `FLEET_RATES` (default `5000,20000,50000`).
+//! `FLEET_SECONDS` (default 30), `FLEET_RATES` (default `5000,20000,50000`),
+//! `FLEET_DRIVING` (default 0): how many of the fleet's robots drive (forward at half
+//! speed) while it is measured; the others stay parked, which the simulator skips.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a failing setup is a bug in the bench
 
 use futures_util::StreamExt;
@@ -108,6 +110,45 @@ struct Site {
 }
 
 impl Site {
+    /// Drives robots `r1..=rN` forward at half speed, within the station's command rate
+    /// limits (a connection's and the token's): eight connections, each waiting out a
+    /// 429. Returns how long it took, s.
+    async fn drive(&self, robots: u64) -> f64 {
+        const CONNECTIONS: u64 = 8;
+        let started = Instant::now();
+        let tasks = (0..CONNECTIONS).map(|lane| {
+            let base = self.base.clone();
+            tokio::spawn(async move {
+                let http = reqwest::Client::new();
+                for robot in (1 + lane..=robots).step_by(CONNECTIONS as usize) {
+                    loop {
+                        let response = http
+                            .post(format!("{base}/api/v1/robots/r{robot}/command"))
+                            .bearer_auth(TOKEN)
+                            .header("content-type", "application/json")
+                            .body(r#"{"direction":"forward","speed":0.5}"#)
+                            .send()
+                            .await
+                            .unwrap();
+                        if response.status() != reqwest::StatusCode::TOO_MANY_REQUESTS {
+                            assert!(
+                                response.status().is_success(),
+                                "r{robot}: {}",
+                                response.status()
+                            );
+                            break;
+                        }
+                        tokio::time::sleep(Duration::from_millis(50)).await;
+                    }
+                }
+            })
+        });
+        for task in tasks.collect::<Vec<_>>() {
+            task.await.unwrap();
+        }
+        started.elapsed().as_secs_f64()
+    }
+
     fn start() -> Site {
         let dir = tempfile::Builder::new()
             .prefix("vibrobot-bench-fleet-")
@@ -257,6 +298,8 @@ async fn fleet() {
             .unwrap(),
     );
     let up_s = site.wait_online(robots, started).await;
+    let driving = env_or("FLEET_DRIVING", 0).min(robots);
+    let drive_s = site.drive(driving).await;
     let viewer = site.viewer().await;
     tokio::time::sleep(Duration::from_secs(2)).await;
     let pids = [agent.0.id(), site.station.0.id(), site.router.0.id()];
@@ -273,7 +316,7 @@ async fn fleet() {
     let states = delta("vibrobot_robot_states_received_total");
     let archived = delta("vibrobot_archive_messages_written_total");
     let expected = robots as f64 * 50.0 * wall;
-    println!("fleet: {robots} simulated robots, all online {up_s:.1} s after the agent started; {wall:.1} s measured");
+    println!("fleet: {robots} simulated robots, all online {up_s:.1} s after the agent started; {driving} driving (commanded in {drive_s:.1} s), the others parked; {wall:.1} s measured");
     for (i, name) in [
         "robot-agent --fleet",
         "ground-station serve",

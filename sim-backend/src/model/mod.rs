@@ -14,6 +14,9 @@ mod load;
 mod motor;
 mod state;
 
+#[cfg(test)]
+mod rest_tests;
+
 pub(crate) use contact::ContactLimits;
 pub use contact::ContactMode;
 pub use load::Load;
@@ -395,11 +398,44 @@ impl Model {
     ) -> usize {
         // sin/cos of θ is carried from step to step (one libm call per `advance`).
         let mut trig = Trig::of(y.theta);
+        if self.stays_put(y, trig, *mode, setpoint, h) {
+            return 0;
+        }
         let mut events = 0;
         for _ in 0..steps {
             events += self.advance_one(y, &mut trig, mode, setpoint, h);
         }
         events
+    }
+
+    /// Whether `y` is a fixed point of the step, bit for bit: every rate is zero, so
+    /// each RK4 stage sees `y` itself and adds nothing, and no contact event is due. A
+    /// robot parked with its rotor stopped is one; skipping its steps (the most of a
+    /// parked fleet's simulation) gives exactly the state stepping would. Signed zeros
+    /// are checked too: `-0 + 0` is `+0`, so such a state would change its bits.
+    #[inline(always)]
+    fn stays_put(&self, y: &State, trig: Trig, mode: ContactMode, setpoint: f64, h: f64) -> bool {
+        let k = self.rate(y, self.chassis_law(mode), setpoint, trig);
+        let rates = [k.x, k.v, k.xr, k.vr, k.theta, k.omega, k.torque];
+        if rates.iter().any(|r| *r != 0.0) {
+            return false;
+        }
+        let same = |a: f64, b: f64| a.to_bits() == b.to_bits();
+        let stepped = y.add_scaled(&k, h);
+        let turned = trig.advanced(0.0);
+        same(stepped.x, y.x)
+            && same(stepped.v, y.v)
+            && same(stepped.xr, y.xr)
+            && same(stepped.vr, y.vr)
+            && same(stepped.theta, y.theta)
+            && same(stepped.omega, y.omega)
+            && same(stepped.torque, y.torque)
+            // The distances tallied after a step add `x - x`, which is +0.
+            && same(y.wheel_travel + 0.0, y.wheel_travel)
+            && same(y.skid_travel + 0.0, y.skid_travel)
+            && same(turned.sin, trig.sin)
+            && same(turned.cos, trig.cos)
+            && self.margin(y, mode) >= 0.0
     }
 
     fn advance_one(
