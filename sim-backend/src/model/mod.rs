@@ -415,6 +415,11 @@ impl Model {
     /// are checked too: `-0 + 0` is `+0`, so such a state would change its bits.
     #[inline(always)]
     fn stays_put(&self, y: &State, trig: Trig, mode: ContactMode, setpoint: f64, h: f64) -> bool {
+        // The rates of x, x_r and θ are these speeds: a moving robot is told at once,
+        // without evaluating the rest.
+        if y.v != 0.0 || y.vr != 0.0 || y.omega != 0.0 {
+            return false;
+        }
         let k = self.rate(y, self.chassis_law(mode), setpoint, trig);
         let rates = [k.x, k.v, k.xr, k.vr, k.theta, k.omega, k.torque];
         if rates.iter().any(|r| *r != 0.0) {
