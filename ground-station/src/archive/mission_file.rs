@@ -67,7 +67,8 @@ fn read_fully(file: &mut File, buf: &mut [u8]) -> std::io::Result<bool> {
     }
 }
 
-fn ends_with_magic(file: &mut File, len: u64) -> std::io::Result<bool> {
+/// Whether the `len` bytes of `file` end in the magic that closes a complete MCAP file.
+pub(super) fn ends_with_magic(file: &mut File, len: u64) -> std::io::Result<bool> {
     let magic_len = MAGIC.len() as u64;
     if len < 2 * magic_len {
         return Ok(false);

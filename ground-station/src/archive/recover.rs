@@ -21,16 +21,9 @@ pub struct Recovered {
 
 /// Whether `path` ends like a complete MCAP file.
 pub fn is_complete(path: &Path) -> std::io::Result<bool> {
-    use std::io::{Read, Seek, SeekFrom};
     let mut file = std::fs::File::open(path)?;
     let len = file.metadata()?.len();
-    if len < 16 {
-        return Ok(false);
-    }
-    file.seek(SeekFrom::End(-8))?;
-    let mut tail = [0u8; 8];
-    file.read_exact(&mut tail)?;
-    Ok(&tail == MAGIC)
+    super::mission_file::ends_with_magic(&mut file, len)
 }
 
 /// Copies every readable message of `input` into a new indexed `output`.
