@@ -21,9 +21,10 @@ pub fn check_device(device: &Path) -> Result<(), NotASerialPort> {
         return Ok(());
     };
     let file_type = metadata.file_type();
-    let what = if file_type.is_char_device() {
+    if file_type.is_char_device() {
         return Ok(());
-    } else if file_type.is_dir() {
+    }
+    let what = if file_type.is_dir() {
         "a directory"
     } else if file_type.is_file() {
         "a regular file"

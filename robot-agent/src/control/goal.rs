@@ -5,9 +5,6 @@
 
 use proto::{Direction, Goal};
 
-/// Longest distance goal, m, and duration goal, s (the contract's: `proto::Goal`).
-pub const MAX_GOAL_DISTANCE_M: f64 = Goal::MAX_DISTANCE_M;
-pub const MAX_GOAL_DURATION_S: f64 = Goal::MAX_DURATION_S;
 /// A goal from outside that is out of range; it names the field.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{field} must be above 0 and at most {max}, got {value}")]
@@ -20,8 +17,8 @@ pub struct GoalOutOfRange {
 /// Checks a goal from outside.
 pub fn check(goal: Goal) -> Result<(), GoalOutOfRange> {
     let (field, value, max) = match goal {
-        Goal::DistanceM(d) => ("until.distance_m", d, MAX_GOAL_DISTANCE_M),
-        Goal::DurationS(t) => ("until.duration_s", t, MAX_GOAL_DURATION_S),
+        Goal::DistanceM(d) => ("until.distance_m", d, Goal::MAX_DISTANCE_M),
+        Goal::DurationS(t) => ("until.duration_s", t, Goal::MAX_DURATION_S),
     };
     if value.is_finite() && value > 0.0 && value <= max {
         Ok(())
@@ -91,7 +88,7 @@ mod tests {
     #[test]
     fn goals_outside_their_range_are_refused_naming_the_field() {
         assert!(check(Goal::DistanceM(1.5)).is_ok());
-        assert!(check(Goal::DurationS(MAX_GOAL_DURATION_S)).is_ok());
+        assert!(check(Goal::DurationS(Goal::MAX_DURATION_S)).is_ok());
         for bad in [0.0, -1.0, f64::NAN, f64::INFINITY, 1e9] {
             let e = check(Goal::DistanceM(bad)).unwrap_err();
             assert!(e.to_string().starts_with("until.distance_m must be"), "{e}");
