@@ -5,12 +5,14 @@
 //!   with Zenoh's errors made readable;
 //! - [`loopback`]: loopback-only, scouting-free sessions for `demo`, tests and benches;
 //! - [`router`]: the configuration of a site router;
-//! - [`acl`]: the fleet access-control file and the Zenoh policy it stands for.
+//! - [`acl`]: the fleet access-control file and the Zenoh policy it stands for;
+//! - [`link_watch`]: the log lines that say when a session's links come and go.
 //!
 //! Depends on `proto` (key expressions, ids) and `cli-support`; never on the agent, the
 //! station or the simulator.
 
 pub mod acl;
+pub mod link_watch;
 pub mod loopback;
 pub mod router;
 pub mod zenoh_args;

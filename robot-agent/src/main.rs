@@ -248,12 +248,15 @@ impl Setup {
                 std::future::pending(),
             ));
         }
-        let session = zenoh::open(self.zenoh).await.map_err(|e| {
-            anyhow::anyhow!(
-                "cannot open the Zenoh session: {}",
-                fleet_link::plain_zenoh_error(e)
-            )
-        })?;
+        // The log says when the robot's links come and go.
+        let session = fleet_link::link_watch::open_watched(self.zenoh)
+            .await
+            .map_err(|e| {
+                anyhow::anyhow!(
+                    "cannot open the Zenoh session: {}",
+                    fleet_link::plain_zenoh_error(e)
+                )
+            })?;
         info!(
             robot = %self.options.robot_id,
             backend = self.backend_name,

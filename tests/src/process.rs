@@ -66,3 +66,43 @@ pub fn output_within(command: &mut std::process::Command, limit: Duration) -> st
     }
     child.wait_with_output().unwrap()
 }
+
+/// The lines a child writes to stderr, as they come (its stderr must be piped).
+#[allow(clippy::unwrap_used)]
+pub fn stderr_lines(child: &mut std::process::Child) -> std::sync::mpsc::Receiver<String> {
+    use std::io::BufRead;
+    let stderr = std::io::BufReader::new(child.stderr.take().unwrap());
+    let (lines_tx, lines) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in stderr.lines().map_while(Result::ok) {
+            if lines_tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    lines
+}
+
+/// The first line from `lines` that holds `text`, within `limit`; or, as the error,
+/// every line that came before.
+pub fn line_with(
+    lines: &std::sync::mpsc::Receiver<String>,
+    text: &str,
+    limit: Duration,
+) -> Result<String, String> {
+    let deadline = Instant::now() + limit;
+    let mut seen = Vec::new();
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match lines.recv_timeout(left) {
+            Ok(line) if line.contains(text) => return Ok(line),
+            Ok(line) => seen.push(line),
+            Err(_) => {
+                return Err(format!(
+                    "no {text:?} within {limit:?}; saw:\n{}",
+                    seen.join("\n")
+                ))
+            }
+        }
+    }
+}

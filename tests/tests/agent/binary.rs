@@ -347,7 +347,6 @@ fn scratch_dir(name: &str) -> tempfile::TempDir {
 
 #[test]
 fn logs_are_plain_text_off_a_terminal_and_a_bad_rust_log_is_said() {
-    use std::io::BufRead;
     let mut child = agent_command()
         .args(["--id", "log1", "--backend", "sim", "--namespace", "t-log"])
         .args(["--listen", "tcp/127.0.0.1:0", "--no-multicast-scouting"])
@@ -356,15 +355,7 @@ fn logs_are_plain_text_off_a_terminal_and_a_bad_rust_log_is_said() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let stderr = std::io::BufReader::new(child.stderr.take().unwrap());
-    let (lines_tx, lines) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        for line in stderr.lines().map_while(Result::ok) {
-            if lines_tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
+    let lines = vibrobot_tests::process::stderr_lines(&mut child);
     let mut seen = Vec::new();
     while !seen.iter().any(|l: &String| l.contains("robot agent up")) {
         seen.push(
@@ -700,4 +691,44 @@ fn listening_agent(args: &[&str]) -> (vibrobot_tests::process::Reaped, String) {
     let port: u16 = endpoint.rsplit(':').next().unwrap().parse().unwrap();
     vibrobot_tests::process::wait_for_child_port(&mut child.0, port).unwrap();
     (child, endpoint)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_log_says_when_the_link_comes_and_goes_and_which_name_does_not_resolve() {
+    let router = format!("tcp/127.0.0.1:{}", free_port());
+    let unresolvable = "tcp/no-such-host.invalid:7447";
+    let mut child = vibrobot_tests::process::Reaped(
+        agent_command()
+            .args(["--id", "lw1", "--backend", "sim", "--namespace", "t-lw"])
+            .args(["--connect", &router, "--connect", unresolvable])
+            .args(["--no-multicast-scouting"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let lines = vibrobot_tests::process::stderr_lines(&mut child.0);
+    // Nothing listens at either endpoint: Zenoh retries them quietly in peer mode.
+    let alone = vibrobot_tests::process::line_with(&lines, "no Zenoh link for 5 s", WAIT).unwrap();
+    assert!(alone.contains("WARN"), "{alone}");
+    assert!(
+        alone.contains(&router) && alone.contains(unresolvable),
+        "{alone}"
+    );
+    assert!(
+        alone.contains("cannot resolve no-such-host.invalid"),
+        "{alone}"
+    );
+    assert!(!alone.contains("cannot resolve 127.0.0.1"), "{alone}");
+
+    let config =
+        fleet_link::loopback::loopback_hub_config(fleet_link::ZenohMode::Router, &router).unwrap();
+    let hub = zenoh::open(config).await.unwrap();
+    let linked =
+        vibrobot_tests::process::line_with(&lines, "linked to the Zenoh network", WAIT).unwrap();
+    assert!(linked.contains("1 router(s)"), "{linked}");
+
+    hub.close().await.unwrap();
+    let lost = vibrobot_tests::process::line_with(&lines, "lost every Zenoh link", WAIT).unwrap();
+    assert!(lost.contains("WARN") && lost.contains(&router), "{lost}");
 }

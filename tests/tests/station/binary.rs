@@ -731,3 +731,30 @@ fn report_reads_a_large_mission_without_holding_it_in_memory() {
         "a child peaked at {peak_mib} MiB resident reading a 256 MiB mission"
     );
 }
+
+#[test]
+fn a_station_alone_says_which_endpoints_it_is_still_trying() {
+    let scratch = scratch_dir("gs-alone");
+    let nobody = format!("tcp/127.0.0.1:{}", free_port());
+    let mut child = Reaped(
+        station()
+            .args(["serve", "--bind", "127.0.0.1:0", "--connect", &nobody])
+            .args(["--no-multicast-scouting", "--archive-dir"])
+            .arg(scratch.path())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let lines = vibrobot_tests::process::stderr_lines(&mut child.0);
+    let alone = vibrobot_tests::process::line_with(
+        &lines,
+        "no Zenoh link for 5 s",
+        Duration::from_secs(20),
+    )
+    .unwrap();
+    assert!(
+        alone.contains("WARN") && alone.contains(&format!("still trying {nobody}")),
+        "{alone}"
+    );
+}

@@ -60,12 +60,15 @@ pub fn plan(zenoh: &ZenohArgs, acl: Option<&Path>) -> anyhow::Result<(zenoh::Con
 
 async fn run(config: zenoh::Config, acl: bool) -> anyhow::Result<()> {
     let described = fleet_link::describe_endpoints(&config);
-    let session = zenoh::open(config).await.map_err(|e| {
-        anyhow::anyhow!(
-            "cannot start the Zenoh router: {}",
-            fleet_link::plain_zenoh_error(e)
-        )
-    })?;
+    // A router meshed with others (`--connect`) says when that mesh link comes and goes.
+    let session = fleet_link::link_watch::open_watched(config)
+        .await
+        .map_err(|e| {
+            anyhow::anyhow!(
+                "cannot start the Zenoh router: {}",
+                fleet_link::plain_zenoh_error(e)
+            )
+        })?;
     info!(
         zid = %session.zid(),
         access_control = acl,
