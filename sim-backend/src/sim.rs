@@ -1,7 +1,7 @@
 //! The simulator's step API: actuator commands in, sensor samples out. Plain synchronous
 //! code; time only moves when the caller says so, so runs are reproducible.
 
-use crate::model::{ContactMode, Derived, Load, Model, ModelInputs, MotorKind, State};
+use crate::model::{ContactMode, Derived, Load, Model, ModelInputs, MotorKind, State, Trig};
 use crate::sensors::NoiseSource;
 use proto::{ActuatorCommand, ClutchMode, SensorSample};
 use robot_model::params::{
@@ -173,6 +173,9 @@ pub struct Simulator {
     time_s: f64,
     noise: NoiseSource,
     contact_events: u64,
+    /// sin/cos of θ as the last sample computed them, with θ's bits: the next `advance`
+    /// starts from the same θ, and the libm call is a fifth of a sample's.
+    sampled_trig: Option<(u64, Trig)>,
 }
 
 impl Simulator {
@@ -193,6 +196,7 @@ impl Simulator {
             setpoint: 0.0,
             time_s: 0.0,
             contact_events: 0,
+            sampled_trig: None,
         })
     }
 
@@ -230,6 +234,15 @@ impl Simulator {
     /// Transmitted force, ground demand and accelerations at the current instant.
     pub fn derived(&self) -> Derived {
         self.model.derived(&self.state, self.mode, self.setpoint)
+    }
+
+    /// sin/cos of θ now: the last sample's if θ has not moved since, bit for bit (the
+    /// same function of the same bits), else from libm.
+    fn trig_of_theta(&self) -> Trig {
+        match self.sampled_trig {
+            Some((bits, trig)) if bits == self.state.theta.to_bits() => trig,
+            _ => Trig::of(self.state.theta),
+        }
     }
 
     /// Replaces the continuous state (initial conditions for tests and analyses).
@@ -308,10 +321,15 @@ impl Simulator {
                 self.try_engage_pending_clutch();
             }
         } else {
-            self.contact_events +=
-                self.model
-                    .advance(&mut self.state, &mut self.mode, self.setpoint, h, steps)
-                    as u64;
+            let trig = self.trig_of_theta();
+            self.contact_events += self.model.advance_from(
+                &mut self.state,
+                trig,
+                &mut self.mode,
+                self.setpoint,
+                h,
+                steps,
+            ) as u64;
         }
         self.state.theta = self.state.theta.rem_euclid(TAU);
         self.time_s += dt_s;
@@ -327,7 +345,11 @@ impl Simulator {
     /// Reads every sensor now (noise drawn from the seeded source).
     pub fn sample(&mut self) -> SensorSample {
         let c = self.config.sensors;
-        let derived = self.derived();
+        let trig = self.trig_of_theta();
+        self.sampled_trig = Some((self.state.theta.to_bits(), trig));
+        let derived = self
+            .model
+            .derived_with(&self.state, trig, self.mode, self.setpoint);
         let y = self.state;
         let n = &mut self.noise;
         let angle = n

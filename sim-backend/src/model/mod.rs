@@ -73,14 +73,14 @@ struct ChassisLaw {
 
 /// sin θ and cos θ.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Trig {
+pub(crate) struct Trig {
     sin: f64,
     cos: f64,
 }
 
 impl Trig {
     #[inline(always)]
-    fn of(theta: f64) -> Trig {
+    pub(crate) fn of(theta: f64) -> Trig {
         let (sin, cos) = theta.sin_cos();
         Trig { sin, cos }
     }
@@ -272,7 +272,18 @@ impl Model {
 
     /// Reported quantities at `y` (one extra evaluation; not on the integration path).
     pub fn derived(&self, y: &State, mode: ContactMode, setpoint: f64) -> Derived {
-        let rate = self.rate(y, self.chassis_law(mode), setpoint, Trig::of(y.theta));
+        self.derived_with(y, Trig::of(y.theta), mode, setpoint)
+    }
+
+    /// [`Model::derived`] with `trig` = sin/cos of `y.theta` already at hand.
+    pub(crate) fn derived_with(
+        &self,
+        y: &State,
+        trig: Trig,
+        mode: ContactMode,
+        setpoint: f64,
+    ) -> Derived {
+        let rate = self.rate(y, self.chassis_law(mode), setpoint, trig);
         let transmitted = self.transmitted_force(y);
         let motor_torque = match self.drive {
             Drive::Dc(dc) => dc.shaft_torque(y.torque, y.omega),
@@ -396,8 +407,20 @@ impl Model {
         h: f64,
         steps: usize,
     ) -> usize {
-        // sin/cos of θ is carried from step to step (one libm call per `advance`).
-        let mut trig = Trig::of(y.theta);
+        self.advance_from(y, Trig::of(y.theta), mode, setpoint, h, steps)
+    }
+
+    /// [`Model::advance`] with `trig` = sin/cos of `y.theta` already at hand; it is then
+    /// carried from step to step (no libm call at all).
+    pub(crate) fn advance_from(
+        &self,
+        y: &mut State,
+        mut trig: Trig,
+        mode: &mut ContactMode,
+        setpoint: f64,
+        h: f64,
+        steps: usize,
+    ) -> usize {
         if self.stays_put(y, trig, *mode, setpoint, h) {
             return 0;
         }
