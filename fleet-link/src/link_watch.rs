@@ -143,18 +143,26 @@ async fn lookup_failures(endpoints: &[String]) -> Vec<String> {
 }
 
 /// Opens a session on `config` with its [`watch`] running (on the current tokio
-/// runtime; it ends with the session).
-pub async fn open_watched(config: zenoh::Config) -> zenoh::Result<zenoh::Session> {
+/// runtime; it ends with the session); `observe` is told the links at every look.
+pub async fn open_watched(
+    config: zenoh::Config,
+    observe: impl FnMut(usize, usize) + Send + 'static,
+) -> zenoh::Result<zenoh::Session> {
     let connect = connect_endpoints(&config);
     let session = zenoh::open(config).await?;
-    tokio::spawn(watch(session.clone(), connect));
+    tokio::spawn(watch(session.clone(), connect, observe));
     Ok(session)
 }
 
 /// Logs the session's links as they come and go, until the session closes (or for
 /// ever: spawn it and let it end with the program). `connect` is what the session
-/// tries to reach ([`connect_endpoints`]).
-pub async fn watch(session: zenoh::Session, connect: Vec<String>) {
+/// tries to reach ([`connect_endpoints`]); `observe(routers, peers)` is called at every
+/// look (for a metric), and must not block.
+pub async fn watch(
+    session: zenoh::Session,
+    connect: Vec<String>,
+    mut observe: impl FnMut(usize, usize) + Send + 'static,
+) {
     let start = tokio::time::Instant::now();
     let mut log = LinkLog::default();
     let mut poll = tokio::time::interval(POLL);
@@ -164,6 +172,7 @@ pub async fn watch(session: zenoh::Session, connect: Vec<String>) {
         let info = session.info();
         let routers = info.routers_zid().await.count();
         let peers = info.peers_zid().await.count();
+        observe(routers, peers);
         let Some(note) = log.observe(start.elapsed(), routers, peers) else {
             continue;
         };

@@ -249,7 +249,13 @@ impl Setup {
             ));
         }
         // The log says when the robot's links come and go.
-        let session = fleet_link::link_watch::open_watched(self.zenoh)
+        let metrics = self.options.metrics.clone();
+        let links = move |routers, peers| {
+            if let Some(metrics) = &metrics {
+                metrics.zenoh_links(routers, peers);
+            }
+        };
+        let session = fleet_link::link_watch::open_watched(self.zenoh, links)
             .await
             .map_err(|e| {
                 anyhow::anyhow!(

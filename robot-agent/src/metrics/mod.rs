@@ -33,6 +33,20 @@ impl EncodeLabelSet for ModeLabel {
     }
 }
 
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+struct KindLabel {
+    kind: &'static str,
+}
+
+impl EncodeLabelSet for KindLabel {
+    fn encode(
+        &self,
+        encoder: &mut prometheus_client::encoding::LabelSetEncoder,
+    ) -> Result<(), std::fmt::Error> {
+        [("kind", self.kind)].encode(encoder)
+    }
+}
+
 type FloatGauge = Gauge<f64, AtomicU64>;
 
 /// One agent's registry and what its control loop updates.
@@ -54,6 +68,7 @@ pub struct AgentMetrics {
     faults: Counter,
     states: Counter,
     heartbeat_age: FloatGauge,
+    zenoh_links: Family<KindLabel, Gauge>,
 }
 
 impl AgentMetrics {
@@ -173,6 +188,15 @@ impl AgentMetrics {
             "states_published",
             "State messages published",
         );
+        let zenoh_links = Family::<KindLabel, Gauge>::default();
+        for kind in ["router", "peer"] {
+            zenoh_links.get_or_create(&KindLabel { kind }).set(0);
+        }
+        registry.register(
+            "zenoh_links",
+            "Zenoh links now, by the kind of node at the other end (looked at twice a second)",
+            zenoh_links.clone(),
+        );
         AgentMetrics {
             registry: Mutex::new(registry),
             tick_lateness,
@@ -190,6 +214,16 @@ impl AgentMetrics {
             faults,
             states,
             heartbeat_age,
+            zenoh_links,
+        }
+    }
+
+    /// The session's links now: `routers` and `peers`.
+    pub fn zenoh_links(&self, routers: usize, peers: usize) {
+        for (kind, n) in [("router", routers), ("peer", peers)] {
+            self.zenoh_links
+                .get_or_create(&KindLabel { kind })
+                .set(i64::try_from(n).unwrap_or(i64::MAX));
         }
     }
 

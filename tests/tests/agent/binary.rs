@@ -428,8 +428,24 @@ async fn the_agent_serves_its_metrics_and_they_follow_a_drive_and_a_failsafe() {
         .await
         .unwrap();
     assert_eq!(wrong.status(), 404);
+    assert_eq!(idle[r#"vibrobot_agent_zenoh_links{kind="peer"}"#], 0.0);
+    assert_eq!(idle[r#"vibrobot_agent_zenoh_links{kind="router"}"#], 0.0);
 
     let mut station = Station::connect_to(&endpoint, "t-agent-metrics", "gs").await;
+    // The station's session is the agent's one peer (looked at twice a second).
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let m = scrape().await;
+        if m[r#"vibrobot_agent_zenoh_links{kind="peer"}"#] == 1.0 {
+            assert_eq!(m[r#"vibrobot_agent_zenoh_links{kind="router"}"#], 0.0);
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the station's link never counted: {m:?}"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
     let drive = CommandKind::Drive {
         direction: Direction::Forward,
         speed: 1.0,

@@ -61,7 +61,7 @@ pub fn plan(zenoh: &ZenohArgs, acl: Option<&Path>) -> anyhow::Result<(zenoh::Con
 async fn run(config: zenoh::Config, acl: bool) -> anyhow::Result<()> {
     let described = fleet_link::describe_endpoints(&config);
     // A router meshed with others (`--connect`) says when that mesh link comes and goes.
-    let session = fleet_link::link_watch::open_watched(config)
+    let session = fleet_link::link_watch::open_watched(config, |_, _| {})
         .await
         .map_err(|e| {
             anyhow::anyhow!(

@@ -183,16 +183,14 @@ impl Plan {
         let mut demo = None;
         let session = match (self.zenoh, self.demo_robots) {
             // The log says when the station's links come and go.
-            (Some(config), _) => {
-                fleet_link::link_watch::open_watched(config)
-                    .await
-                    .map_err(|e| {
-                        anyhow::anyhow!(
-                            "cannot open the Zenoh session: {}",
-                            fleet_link::plain_zenoh_error(e)
-                        )
-                    })?
-            }
+            (Some(config), _) => fleet_link::link_watch::open_watched(config, |_, _| {})
+                .await
+                .map_err(|e| {
+                    anyhow::anyhow!(
+                        "cannot open the Zenoh session: {}",
+                        fleet_link::plain_zenoh_error(e)
+                    )
+                })?,
             (None, robots) => {
                 let (hub, fleet) =
                     DemoFleet::start(&self.options.namespace, robots.unwrap_or(1)).await?;
