@@ -19,31 +19,35 @@ use std::time::Duration;
 /// The content type of the exposition.
 pub const CONTENT_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
 
+/// One label of a fixed name: `mode="idle"`, `kind="peer"`.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
-struct ModeLabel {
-    mode: &'static str,
+struct Label {
+    name: &'static str,
+    value: &'static str,
 }
 
-impl EncodeLabelSet for ModeLabel {
-    fn encode(
-        &self,
-        encoder: &mut prometheus_client::encoding::LabelSetEncoder,
-    ) -> Result<(), std::fmt::Error> {
-        [("mode", self.mode)].encode(encoder)
+impl Label {
+    fn mode(mode: Mode) -> Label {
+        Label {
+            name: "mode",
+            value: mode.name(),
+        }
+    }
+
+    fn kind(kind: &'static str) -> Label {
+        Label {
+            name: "kind",
+            value: kind,
+        }
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Eq, Hash)]
-struct KindLabel {
-    kind: &'static str,
-}
-
-impl EncodeLabelSet for KindLabel {
+impl EncodeLabelSet for Label {
     fn encode(
         &self,
         encoder: &mut prometheus_client::encoding::LabelSetEncoder,
     ) -> Result<(), std::fmt::Error> {
-        [("kind", self.kind)].encode(encoder)
+        [(self.name, self.value)].encode(encoder)
     }
 }
 
@@ -54,7 +58,7 @@ type FloatGauge = Gauge<f64, AtomicU64>;
 pub struct AgentMetrics {
     registry: Mutex<Registry>,
     tick_lateness: Histogram,
-    mode: Family<ModeLabel, Gauge>,
+    mode: Family<Label, Gauge>,
     drive_hz: FloatGauge,
     natural_hz: FloatGauge,
     backslip: FloatGauge,
@@ -68,7 +72,7 @@ pub struct AgentMetrics {
     faults: Counter,
     states: Counter,
     heartbeat_age: FloatGauge,
-    zenoh_links: Family<KindLabel, Gauge>,
+    zenoh_links: Family<Label, Gauge>,
 }
 
 impl AgentMetrics {
@@ -89,9 +93,9 @@ impl AgentMetrics {
             Unit::Seconds,
             tick_lateness.clone(),
         );
-        let mode = Family::<ModeLabel, Gauge>::default();
+        let mode = Family::<Label, Gauge>::default();
         for m in Mode::ALL {
-            mode.get_or_create(&ModeLabel { mode: m.name() }).set(0);
+            mode.get_or_create(&Label::mode(m)).set(0);
         }
         registry.register(
             "mode",
@@ -188,9 +192,9 @@ impl AgentMetrics {
             "states_published",
             "State messages published",
         );
-        let zenoh_links = Family::<KindLabel, Gauge>::default();
+        let zenoh_links = Family::<Label, Gauge>::default();
         for kind in ["router", "peer"] {
-            zenoh_links.get_or_create(&KindLabel { kind }).set(0);
+            zenoh_links.get_or_create(&Label::kind(kind)).set(0);
         }
         registry.register(
             "zenoh_links",
@@ -222,7 +226,7 @@ impl AgentMetrics {
     pub fn zenoh_links(&self, routers: usize, peers: usize) {
         for (kind, n) in [("router", routers), ("peer", peers)] {
             self.zenoh_links
-                .get_or_create(&KindLabel { kind })
+                .get_or_create(&Label::kind(kind))
                 .set(i64::try_from(n).unwrap_or(i64::MAX));
         }
     }
@@ -236,7 +240,7 @@ impl AgentMetrics {
         self.states.inc();
         for m in Mode::ALL {
             self.mode
-                .get_or_create(&ModeLabel { mode: m.name() })
+                .get_or_create(&Label::mode(m))
                 .set(i64::from(m == state.mode));
         }
         self.drive_hz.set(state.drive_freq_hz);
