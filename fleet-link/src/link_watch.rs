@@ -142,6 +142,15 @@ async fn lookup_failures(endpoints: &[String]) -> Vec<String> {
     failures
 }
 
+/// How many routers and peers the session is linked to now.
+pub async fn link_counts(session: &zenoh::Session) -> (usize, usize) {
+    let info = session.info();
+    (
+        info.routers_zid().await.count(),
+        info.peers_zid().await.count(),
+    )
+}
+
 /// Opens a session on `config` with its [`watch`] running (on the current tokio
 /// runtime; it ends with the session); `observe` is told the links at every look.
 pub async fn open_watched(
@@ -169,9 +178,7 @@ pub async fn watch(
     poll.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     while !session.is_closed() {
         poll.tick().await;
-        let info = session.info();
-        let routers = info.routers_zid().await.count();
-        let peers = info.peers_zid().await.count();
+        let (routers, peers) = link_counts(&session).await;
         observe(routers, peers);
         let Some(note) = log.observe(start.elapsed(), routers, peers) else {
             continue;

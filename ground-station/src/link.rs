@@ -121,8 +121,8 @@ pub async fn refuse_duplicate_station_id(
 
 /// Whether the session has a router or a peer to hear from.
 async fn has_link(session: &zenoh::Session) -> bool {
-    let info = session.info();
-    info.routers_zid().await.next().is_some() || info.peers_zid().await.next().is_some()
+    let (routers, peers) = fleet_link::link_watch::link_counts(session).await;
+    routers + peers > 0
 }
 
 impl StationLink {
