@@ -8,6 +8,7 @@
 //! - [`bins`]: the workspace's programs; [`process`] waiting for and reaping children;
 //! - [`relay`]: a TCP relay that injects link faults; [`stats`]: benchmark statistics;
 //! - [`python`]: standard Python checkers (the OpenAPI validator), installed on first use;
+//!   [`node`]: Foxglove's own client library and Ajv from npm, the same way;
 //! - [`quality`]: the controller against the offline optimum, surfaces × loads × robots.
 //!
 //! Test-only: no product crate may depend on it.
@@ -15,6 +16,7 @@
 pub mod agent;
 pub mod bins;
 pub mod foxglove;
+pub mod node;
 pub mod pki;
 pub mod process;
 pub mod python;
@@ -27,6 +29,13 @@ use std::time::Duration;
 
 /// How long a test waits for anything on loopback before it fails.
 pub const WAIT: Duration = Duration::from_secs(15);
+
+/// `tests/tools/NAME`: the scripts that standard outside tools run against the system.
+pub fn tool(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tools")
+        .join(name)
+}
 
 /// A free TCP port on loopback (free when asked; a race only with other processes).
 #[allow(clippy::unwrap_used)]

@@ -1,4 +1,5 @@
-//! Child processes the tests start: waiting for them to listen, and never leaving one.
+//! Child processes the tests start: waiting for them to listen, running an installer to
+//! its end, and never leaving one.
 
 use std::time::{Duration, Instant};
 
@@ -105,4 +106,19 @@ pub fn line_with(
             }
         }
     }
+}
+
+/// Runs `command` to its end, panicking with `what` and everything it printed unless it
+/// succeeds (an installer that cannot reach its registry must fail the test, not skip it).
+pub fn run_checked(command: &mut std::process::Command, what: &str) {
+    let output = command
+        .output()
+        .unwrap_or_else(|e| panic!("{what}: cannot start {command:?}: {e}"));
+    assert!(
+        output.status.success(),
+        "{what} failed ({}):\n{}\n{}",
+        output.status,
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
 }

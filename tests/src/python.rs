@@ -1,7 +1,7 @@
 //! Standard Python tools the tests check against (the OpenAPI validator), installed on
 //! first use into a virtual environment under `target/`, from PyPI, at pinned versions.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command;
 use std::sync::Mutex;
 
@@ -14,19 +14,6 @@ fn venv() -> PathBuf {
     tools.join("openapi")
 }
 
-fn run(command: &mut Command, what: &str) {
-    let output = command
-        .output()
-        .unwrap_or_else(|e| panic!("{what}: cannot start {command:?}: {e}"));
-    assert!(
-        output.status.success(),
-        "{what} failed ({}):\n{}\n{}",
-        output.status,
-        String::from_utf8_lossy(&output.stdout),
-        String::from_utf8_lossy(&output.stderr)
-    );
-}
-
 /// The Python of a virtual environment holding the OpenAPI tools. Panics with what went
 /// wrong (no python3, PyPI out of reach): the checks must not pass by being skipped.
 pub fn openapi_python() -> PathBuf {
@@ -36,11 +23,11 @@ pub fn openapi_python() -> PathBuf {
     let python = venv.join("bin").join("python");
     let ready = venv.join(".installed");
     if !ready.is_file() {
-        run(
+        crate::process::run_checked(
             Command::new("python3").args(["-m", "venv"]).arg(&venv),
             "making a Python virtual environment (python3 -m venv)",
         );
-        run(
+        crate::process::run_checked(
             Command::new(&python)
                 .args([
                     "-m",
@@ -55,11 +42,4 @@ pub fn openapi_python() -> PathBuf {
         std::fs::write(&ready, OPENAPI_TOOLS.join("\n")).unwrap_or_else(|e| panic!("{e}"));
     }
     python
-}
-
-/// `tests/tools/NAME`.
-pub fn tool(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tools")
-        .join(name)
 }

@@ -8,6 +8,7 @@ mod api;
 mod archive;
 mod binary;
 mod foxglove;
+mod foxglove_npm;
 mod goals;
 mod hardening;
 mod https;

@@ -26,7 +26,7 @@ fn check(dir: &Path, spec: &Value, exchanges: Option<&Value>) -> String {
     let python = vibrobot_tests::python::openapi_python();
     let mut command = Command::new(python);
     command
-        .arg(vibrobot_tests::python::tool("check_openapi.py"))
+        .arg(vibrobot_tests::tool("check_openapi.py"))
         .arg(&spec_path);
     if let Some(exchanges) = exchanges {
         let path = dir.join("exchanges.json");
@@ -119,7 +119,7 @@ async fn the_document_is_valid_openapi_3_1_and_names_exactly_the_served_routes()
     let spec_path = scratch.path().join("broken.json");
     std::fs::write(&spec_path, broken.to_string()).unwrap();
     let status = Command::new(vibrobot_tests::python::openapi_python())
-        .arg(vibrobot_tests::python::tool("check_openapi.py"))
+        .arg(vibrobot_tests::tool("check_openapi.py"))
         .arg(&spec_path)
         .output()
         .unwrap()
@@ -574,7 +574,7 @@ async fn real_answers_are_documented_and_match_their_schemas() {
     let wrong_path = scratch.path().join("wrong.json");
     std::fs::write(&wrong_path, wrong.to_string()).unwrap();
     let output = Command::new(vibrobot_tests::python::openapi_python())
-        .arg(vibrobot_tests::python::tool("check_openapi.py"))
+        .arg(vibrobot_tests::tool("check_openapi.py"))
         .arg(&spec_path)
         .arg(&wrong_path)
         .output()
