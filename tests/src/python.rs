@@ -1,5 +1,6 @@
-//! Standard Python tools the tests check against (the OpenAPI validator), installed on
-//! first use into a virtual environment under `target/`, from PyPI, at pinned versions.
+//! Standard Python tools the tests check against (the OpenAPI validator, Foxglove's MCAP
+//! reader), installed on first use into virtual environments under `target/`, from PyPI,
+//! at pinned versions.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -8,18 +9,27 @@ use std::sync::Mutex;
 /// What the OpenAPI checks install: the standard validator (it brings `jsonschema`).
 const OPENAPI_TOOLS: &[&str] = &["openapi-spec-validator==0.9.0"];
 
-/// `target/<profile>/python-tools/openapi`, made on first use.
-fn venv() -> PathBuf {
-    let tools = crate::bins::profile_dir().join("python-tools");
-    tools.join("openapi")
+/// What the mission-file checks install: Foxglove's MCAP reader and the JSON Schema
+/// validator.
+const MCAP_TOOLS: &[&str] = &["mcap==1.6.0", "jsonschema==4.26.0"];
+
+/// The Python of a virtual environment holding the OpenAPI tools.
+pub fn openapi_python() -> PathBuf {
+    tools_python("openapi", OPENAPI_TOOLS)
 }
 
-/// The Python of a virtual environment holding the OpenAPI tools. Panics with what went
-/// wrong (no python3, PyPI out of reach): the checks must not pass by being skipped.
-pub fn openapi_python() -> PathBuf {
+/// The Python of a virtual environment holding the MCAP reader.
+pub fn mcap_python() -> PathBuf {
+    tools_python("mcap", MCAP_TOOLS)
+}
+
+/// The Python of `target/<profile>/python-tools/NAME`, holding `packages`, made on first
+/// use. Panics with what went wrong (no python3, PyPI out of reach): the checks must not
+/// pass by being skipped.
+fn tools_python(name: &str, packages: &[&str]) -> PathBuf {
     static INSTALL: Mutex<()> = Mutex::new(());
     let _one_at_a_time = INSTALL.lock().unwrap_or_else(|p| p.into_inner());
-    let venv = venv();
+    let venv = crate::bins::profile_dir().join("python-tools").join(name);
     let python = venv.join("bin").join("python");
     let ready = venv.join(".installed");
     if !ready.is_file() {
@@ -36,10 +46,10 @@ pub fn openapi_python() -> PathBuf {
                     "--quiet",
                     "--disable-pip-version-check",
                 ])
-                .args(OPENAPI_TOOLS),
-            "installing the OpenAPI validator from PyPI",
+                .args(packages),
+            &format!("installing {} from PyPI", packages.join(", ")),
         );
-        std::fs::write(&ready, OPENAPI_TOOLS.join("\n")).unwrap_or_else(|e| panic!("{e}"));
+        std::fs::write(&ready, packages.join("\n")).unwrap_or_else(|e| panic!("{e}"));
     }
     python
 }

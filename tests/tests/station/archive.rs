@@ -1,5 +1,6 @@
 //! The mission archive: what was published is what the MCAP file holds, crashes lose at
-//! most about a second, and standard readers (the mcap crate) open the files.
+//! most about a second, and standard readers open the files: the mcap crate, and
+//! Foxglove's Python reader, another implementation, that checks CRCs and schemas too.
 
 use proto::{keys, State};
 use reqwest::StatusCode;
@@ -9,6 +10,25 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use vibrobot_tests::free_port;
 use vibrobot_tests::station::{self as rig, get, post, Rig, WAIT};
+
+/// What Foxglove's Python MCAP reader (`tests/tools/check_mcap.py`) makes of `path`:
+/// messages per topic in order and in the summary's statistics, each topic's schema name.
+/// Fails the test on any CRC, decoding or schema error it reports.
+fn read_mcap_in_python(path: &Path) -> serde_json::Value {
+    let output = Command::new(vibrobot_tests::python::mcap_python())
+        .arg(vibrobot_tests::tool("check_mcap.py"))
+        .arg(path)
+        .output()
+        .unwrap();
+    let printed = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "the Python MCAP reader failed on {}:\n{printed}\n{}",
+        path.display(),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    serde_json::from_str(&printed).unwrap()
+}
 
 /// Messages per topic, in file order: (log_time, publish_time, JSON).
 fn read_mcap(path: &Path) -> BTreeMap<String, Vec<(u64, u64, serde_json::Value)>> {
@@ -65,6 +85,19 @@ async fn the_archive_holds_exactly_what_was_published() {
     assert_eq!(stopped["lost_messages"], 0);
 
     let topics = read_mcap(&dir.join(&name));
+    // Foxglove's Python reader finds the same messages, in order and in the summary,
+    // each fitting its channel's schema.
+    let python = read_mcap_in_python(&dir.join(&name));
+    for (topic, messages) in &topics {
+        assert_eq!(python["topics"][topic], messages.len(), "{topic}: {python}");
+        assert_eq!(
+            python["statistics"][topic],
+            messages.len(),
+            "{topic}: {python}"
+        );
+    }
+    assert_eq!(python["schemas"]["/robots/r1/state"], "vibrobot.State");
+    assert_eq!(python["schemas"]["/robots/r1/events"], "foxglove.Log");
     let recorded = &topics["/robots/r1/state"];
     // Order: log times never go back, sequence numbers increase by one.
     assert!(recorded.windows(2).all(|w| w[1].0 >= w[0].0));
@@ -209,8 +242,18 @@ async fn sigterm_leaves_a_fully_indexed_file() {
     let summary = mcap::Summary::read(&buf)
         .unwrap()
         .expect("an indexed file has a summary");
-    assert!(summary.stats.unwrap().message_count > 50);
+    let stats = summary.stats.unwrap();
+    assert!(stats.message_count > 50);
     assert!(!summary.chunk_indexes.is_empty());
+    // Foxglove's Python reader agrees: CRCs, summary and schemas.
+    let python = read_mcap_in_python(&file);
+    let counted: u64 = python["statistics"]
+        .as_object()
+        .unwrap_or_else(|| panic!("no summary statistics: {python}"))
+        .values()
+        .map(|n| n.as_u64().unwrap())
+        .sum();
+    assert_eq!(counted, stats.message_count, "{python}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
