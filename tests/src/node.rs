@@ -19,7 +19,9 @@ pub fn foxglove_modules() -> PathBuf {
         .join("node-tools")
         .join("foxglove");
     let ready = dir.join(".installed");
-    if !ready.is_file() {
+    // Installed already, and of these pins (a changed pin installs again).
+    let wanted = FOXGLOVE_TOOLS.join("\n");
+    if std::fs::read_to_string(&ready).ok().as_deref() != Some(wanted.as_str()) {
         std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
         crate::process::run_checked(
             Command::new("npm")
@@ -34,7 +36,7 @@ pub fn foxglove_modules() -> PathBuf {
                 .args(FOXGLOVE_TOOLS),
             "installing Foxglove's client library from the npm registry (npm install)",
         );
-        std::fs::write(&ready, FOXGLOVE_TOOLS.join("\n")).unwrap_or_else(|e| panic!("{e}"));
+        std::fs::write(&ready, wanted).unwrap_or_else(|e| panic!("{e}"));
     }
     dir.join("node_modules")
 }

@@ -1,7 +1,8 @@
 //! Standard Python tools the tests check against (the OpenAPI validator, Foxglove's MCAP
-//! reader), installed on first use into virtual environments under `target/`, from PyPI,
+//! reader, Prometheus' OpenMetrics parser), installed on first use into virtual environments under `target/`, from PyPI,
 //! at pinned versions.
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::process::Command;
 use std::sync::Mutex;
@@ -9,18 +10,66 @@ use std::sync::Mutex;
 /// What the OpenAPI checks install: the standard validator (it brings `jsonschema`).
 const OPENAPI_TOOLS: &[&str] = &["openapi-spec-validator==0.9.0"];
 
-/// What the mission-file checks install: Foxglove's MCAP reader and the JSON Schema
-/// validator.
-const MCAP_TOOLS: &[&str] = &["mcap==1.6.0", "jsonschema==4.26.0"];
+/// What the readers of the system's output install: Foxglove's MCAP reader, the JSON
+/// Schema validator, and Prometheus' Python client (its OpenMetrics parser).
+const READER_TOOLS: &[&str] = &[
+    "mcap==1.6.0",
+    "jsonschema==4.26.0",
+    "prometheus-client==0.27.0",
+];
 
 /// The Python of a virtual environment holding the OpenAPI tools.
 pub fn openapi_python() -> PathBuf {
     tools_python("openapi", OPENAPI_TOOLS)
 }
 
-/// The Python of a virtual environment holding the MCAP reader.
-pub fn mcap_python() -> PathBuf {
-    tools_python("mcap", MCAP_TOOLS)
+/// The Python of a virtual environment holding the readers (MCAP, OpenMetrics).
+pub fn readers_python() -> PathBuf {
+    tools_python("readers", READER_TOOLS)
+}
+
+/// An exposition as Prometheus' own OpenMetrics parser reads it.
+#[derive(Debug)]
+pub struct OpenMetrics {
+    /// Each family's type (`counter`, `gauge`, `histogram`, `info`…), by family name
+    /// (OpenMetrics': a counter's without `_total`, an info's without `_info`).
+    pub families: BTreeMap<String, String>,
+    /// Every sample's value, by its name and labels as the text spells them.
+    pub samples: BTreeMap<String, f64>,
+}
+
+/// What Prometheus' own OpenMetrics parser makes of `exposition`
+/// (`tests/tools/check_metrics.py`). Fails the test, with the parser's words, if it is
+/// not valid OpenMetrics.
+pub fn parse_openmetrics(exposition: &str) -> OpenMetrics {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let file = dir.path().join("metrics.txt");
+    std::fs::write(&file, exposition).unwrap_or_else(|e| panic!("{e}"));
+    let output = Command::new(readers_python())
+        .arg(crate::tool("check_metrics.py"))
+        .arg(&file)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run check_metrics.py: {e}"));
+    assert!(
+        output.status.success(),
+        "Prometheus' parser refused the exposition: {}\n{exposition}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let parsed: serde_json::Value =
+        serde_json::from_slice(&output.stdout).unwrap_or_else(|e| panic!("{e}"));
+    let mut metrics = OpenMetrics {
+        families: BTreeMap::new(),
+        samples: BTreeMap::new(),
+    };
+    for (name, family) in parsed["families"].as_object().into_iter().flatten() {
+        let kind = family["type"].as_str().unwrap_or_default();
+        metrics.families.insert(name.clone(), kind.to_owned());
+        for (sample, value) in family["samples"].as_object().into_iter().flatten() {
+            let value = value.as_f64().unwrap_or(f64::NAN);
+            metrics.samples.insert(sample.clone(), value);
+        }
+    }
+    metrics
 }
 
 /// The Python of `target/<profile>/python-tools/NAME`, holding `packages`, made on first
@@ -32,7 +81,9 @@ fn tools_python(name: &str, packages: &[&str]) -> PathBuf {
     let venv = crate::bins::profile_dir().join("python-tools").join(name);
     let python = venv.join("bin").join("python");
     let ready = venv.join(".installed");
-    if !ready.is_file() {
+    // Installed already, and of these pins (a changed pin installs again).
+    let wanted = packages.join("\n");
+    if std::fs::read_to_string(&ready).ok().as_deref() != Some(wanted.as_str()) {
         crate::process::run_checked(
             Command::new("python3").args(["-m", "venv"]).arg(&venv),
             "making a Python virtual environment (python3 -m venv)",
@@ -49,7 +100,7 @@ fn tools_python(name: &str, packages: &[&str]) -> PathBuf {
                 .args(packages),
             &format!("installing {} from PyPI", packages.join(", ")),
         );
-        std::fs::write(&ready, packages.join("\n")).unwrap_or_else(|e| panic!("{e}"));
+        std::fs::write(&ready, wanted).unwrap_or_else(|e| panic!("{e}"));
     }
     python
 }

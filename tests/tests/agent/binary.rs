@@ -415,7 +415,12 @@ async fn the_agent_serves_its_metrics_and_they_follow_a_drive_and_a_failsafe() {
             content_type.starts_with("application/openmetrics-text"),
             "{content_type}"
         );
-        samples(&response.text().await.unwrap())
+        let text = response.text().await.unwrap();
+        // Valid OpenMetrics to Prometheus' own parser, with the same samples.
+        let parsed = vibrobot_tests::python::parse_openmetrics(&text);
+        let m = samples(&text);
+        assert_eq!(parsed.samples, m, "{parsed:?}");
+        m
     };
     let idle = scrape().await;
     assert_eq!(

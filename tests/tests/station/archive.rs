@@ -15,7 +15,7 @@ use vibrobot_tests::station::{self as rig, get, post, Rig, WAIT};
 /// messages per topic in order and in the summary's statistics, each topic's schema name.
 /// Fails the test on any CRC, decoding or schema error it reports.
 fn read_mcap_in_python(path: &Path) -> serde_json::Value {
-    let output = Command::new(vibrobot_tests::python::mcap_python())
+    let output = Command::new(vibrobot_tests::python::readers_python())
         .arg(vibrobot_tests::tool("check_mcap.py"))
         .arg(path)
         .output()

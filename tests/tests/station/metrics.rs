@@ -109,6 +109,22 @@ async fn the_scraped_counters_read_exactly_what_happened() {
     let (after, events_after) = (fleet.states_received("r1"), events());
     assert_eq!(status, StatusCode::OK);
     let m = samples(&text);
+    // Prometheus' own parser reads the exposition as valid OpenMetrics, with the same
+    // samples, each family of its type.
+    let parsed = vibrobot_tests::python::parse_openmetrics(&text);
+    assert_eq!(parsed.samples, m, "{parsed:?}");
+    for (family, kind) in [
+        ("vibrobot_commands", "counter"),
+        ("vibrobot_command_latency_seconds", "histogram"),
+        ("vibrobot_robots_online", "gauge"),
+        ("vibrobot_build", "info"),
+    ] {
+        assert_eq!(
+            parsed.families.get(family).map(String::as_str),
+            Some(kind),
+            "{family}: {parsed:?}"
+        );
+    }
     let value = |name: &str| -> f64 {
         *m.get(name)
             .unwrap_or_else(|| panic!("no sample {name} in\n{text}"))
