@@ -10,6 +10,7 @@ mod ready;
 mod replays;
 pub(crate) mod robots;
 pub mod starting;
+pub(crate) mod stops;
 pub(crate) mod ws;
 
 pub use auth::{constant_time_eq, read_token, station_token, Access, TokenError};

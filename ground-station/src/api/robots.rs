@@ -569,6 +569,20 @@ pub fn parse_drive_value(
     .into())
 }
 
+/// The error for a command to a robot the fleet has never seen, counted as `offline`;
+/// `None` for a known robot.
+pub fn unknown_robot(app: &AppState, id: &str) -> Option<ApiError> {
+    app.fleet
+        .online(id)
+        .is_none()
+        .then(|| refuse_unknown(app, id))
+}
+
+fn refuse_unknown(app: &AppState, id: &str) -> ApiError {
+    app.metrics.command(CommandOutcome::Offline);
+    ApiError::unknown_robot(id)
+}
+
 /// Sends `kind` to robot `id` for `client`, waits for the ack, and archives both.
 pub async fn send(
     app: &AppState,
@@ -577,10 +591,7 @@ pub async fn send(
     client: &str,
 ) -> Result<AckView, ApiError> {
     match app.fleet.online(id) {
-        None => {
-            app.metrics.command(CommandOutcome::Offline);
-            return Err(ApiError::unknown_robot(id));
-        }
+        None => return Err(refuse_unknown(app, id)),
         Some(false) => {
             app.metrics.command(CommandOutcome::Offline);
             return Err(ApiError::robot_offline(id));

@@ -5,6 +5,7 @@
 use super::auth::Access;
 use super::error::{quoted_in_part, ApiError};
 use super::robots::{is_stop, parse_drive_value, rate_limit, send};
+use super::stops::StopLane;
 use super::AppState;
 use crate::feed::{ClientFeed, Next};
 use crate::http_server::Connection;
@@ -201,10 +202,9 @@ impl<S: Send + Sync> FromRequestParts<S> for Peer {
 /// closes sockets whose client is gone.
 pub(crate) const PING_EVERY: Duration = Duration::from_secs(15);
 
-/// Commands a WebSocket client may have waiting for their acks at once; more are
-/// answered with an error rather than queued.
+/// Drives a WebSocket client may have waiting for their acks at once; more are answered
+/// with an error rather than queued (stops never are: `stops.rs`).
 pub(crate) const COMMANDS_IN_FLIGHT: usize = 8;
-pub(crate) const STOPS_IN_FLIGHT: usize = 64;
 
 /// A browser that offered subprotocols fails the connection unless the answer names one
 /// of them: `vibrobot.v1` when offered, else the token protocol it sent.
@@ -333,8 +333,8 @@ async fn serve(
 
 /// Reads the client's messages until it closes: each checked and rate-limited here,
 /// then sent on a task of its own, whose ack (or error) goes to the writer through
-/// `replies`. A socket may have only so many commands waiting (stops have their own,
-/// larger allowance). Never waits for the writer: an ack or error frame the writer has
+/// `replies`. A socket may have only so many drives waiting; its stops are never
+/// refused (`stops.rs`). Never waits for the writer: an ack or error frame the writer has
 /// no room for is dropped (the client is not reading), a command is sent regardless.
 async fn read_client(
     app: AppState,
@@ -344,7 +344,24 @@ async fn read_client(
     replies: mpsc::Sender<String>,
 ) {
     let in_flight = Arc::new(tokio::sync::Semaphore::new(COMMANDS_IN_FLIGHT));
-    let stops_in_flight = Arc::new(tokio::sync::Semaphore::new(STOPS_IN_FLIGHT));
+    let client = format!("ws:{}", peer.client);
+    let stops = {
+        let replies = replies.clone();
+        StopLane::new(
+            app.clone(),
+            client.clone(),
+            Arc::new(move |robot_id, outcome, count| {
+                let reply = answer_frame(robot_id, outcome);
+                // One frame per stop sent; the rest are dropped when the writer has no
+                // room (the client is not reading), as any reply.
+                for _ in 0..count {
+                    if replies.try_send(reply.clone()).is_err() {
+                        break;
+                    }
+                }
+            }),
+        )
+    };
     loop {
         let text = match stream.next().await {
             Some(Ok(Message::Text(text))) => text,
@@ -360,40 +377,43 @@ async fn read_client(
             Some(Ok(Message::Close(_))) | None | Some(Err(_)) => return,
             Some(Ok(_)) => continue,
         };
-        let checked = check_client_message(&app, only.as_deref(), text.as_str(), &peer);
-        let permit = checked.and_then(|(robot_id, kind)| {
-            let pool = if is_stop(kind) {
-                &stops_in_flight
-            } else {
-                &in_flight
+        let (robot_id, kind) =
+            match check_client_message(&app, only.as_deref(), text.as_str(), &peer) {
+                Ok(checked) => checked,
+                Err(e) => {
+                    let _ = replies.try_send(error_frame(&e));
+                    continue;
+                }
             };
-            match pool.clone().try_acquire_owned() {
-                Ok(permit) => Ok((robot_id, kind, permit)),
-                Err(_) => Err(ApiError::new(
-                    axum::http::StatusCode::TOO_MANY_REQUESTS,
-                    "rate_limited",
-                    "too many commands waiting for their acks on this socket",
-                )),
-            }
-        });
-        match permit {
-            Err(e) => {
-                let _ = replies.try_send(error_frame(&e));
-            }
-            Ok((robot_id, kind, permit)) => {
-                let (app, replies, client) = (app.clone(), replies.clone(), peer.client);
-                tokio::spawn(async move {
-                    let reply = match send(&app, &robot_id, kind, &format!("ws:{client}")).await {
-                        Ok(ack) => ack_frame(&robot_id, &ack),
-                        Err(e) => error_frame(&e),
-                    };
-                    drop(permit);
-                    // Not waiting either: a client that sends stops and never reads
-                    // would otherwise leave a task per stop behind.
-                    let _ = replies.try_send(reply);
-                });
-            }
+        if is_stop(kind) {
+            stops.stop(&robot_id, kind);
+            continue;
         }
+        let Ok(permit) = in_flight.clone().try_acquire_owned() else {
+            let e = ApiError::new(
+                axum::http::StatusCode::TOO_MANY_REQUESTS,
+                "rate_limited",
+                "too many commands waiting for their acks on this socket",
+            );
+            let _ = replies.try_send(error_frame(&e));
+            continue;
+        };
+        let (app, replies, client) = (app.clone(), replies.clone(), client.clone());
+        tokio::spawn(async move {
+            let outcome = send(&app, &robot_id, kind, &client).await;
+            drop(permit);
+            // Not waiting either: a client that sends commands and never reads would
+            // otherwise leave a task per command behind.
+            let _ = replies.try_send(answer_frame(&robot_id, &outcome));
+        });
+    }
+}
+
+/// The ack frame of a command's outcome, or its error frame.
+fn answer_frame(robot_id: &str, outcome: &Result<super::robots::AckView, ApiError>) -> String {
+    match outcome {
+        Ok(ack) => ack_frame(robot_id, ack),
+        Err(e) => error_frame(e),
     }
 }
 

@@ -9,10 +9,9 @@ use super::teleop::{twist_command, CmdVelStreams, Target};
 use super::Hub;
 use crate::api::auth::Access;
 use crate::api::robots::{parse_drive_value, rate_limit, send};
+use crate::api::stops::StopLane;
 pub(crate) use crate::api::ws::Peer;
-use crate::api::ws::{
-    CLOSE_TOO_SLOW, CLOSE_TOO_SLOW_REASON, COMMANDS_IN_FLIGHT, PING_EVERY, STOPS_IN_FLIGHT,
-};
+use crate::api::ws::{CLOSE_TOO_SLOW, CLOSE_TOO_SLOW_REASON, COMMANDS_IN_FLIGHT, PING_EVERY};
 use crate::api::AppState;
 use crate::feed::{ClientFeed, Next};
 use crate::fleet::{Frame, FrameKind};
@@ -27,7 +26,8 @@ use tokio::sync::mpsc;
 
 /// Subscriptions and client channels one client may hold.
 const MAX_SUBSCRIPTIONS: usize = 4 * crate::fleet::MAX_ROBOTS;
-const MAX_CLIENT_CHANNELS: usize = 64;
+/// Two per robot (its command and its cmd_vel): a client may command the whole fleet.
+const MAX_CLIENT_CHANNELS: usize = 2 * crate::fleet::MAX_ROBOTS;
 /// Feed frames handled at most per turn of the session loop.
 const FEED_BATCH: usize = 64;
 /// How long a closing session's last messages may take to go out.
@@ -67,7 +67,7 @@ struct Client {
     last_drop_warning: Option<Instant>,
     outcomes: mpsc::Sender<(String, Result<(), Refused>)>,
     in_flight: Arc<tokio::sync::Semaphore>,
-    stops_in_flight: Arc<tokio::sync::Semaphore>,
+    stops: StopLane,
 }
 
 pub async fn serve(app: AppState, socket: WebSocket, hz: Option<f64>, peer: Peer) {
@@ -81,8 +81,23 @@ pub async fn serve(app: AppState, socket: WebSocket, hz: Option<f64>, peer: Peer
         app.metrics.clone(),
         Endpoint::Foxglove,
     );
-    let (outcomes, mut outcome_rx) = mpsc::channel(COMMANDS_IN_FLIGHT + STOPS_IN_FLIGHT);
+    // Room for a refusal per drive in flight and per robot stopped.
+    let (outcomes, mut outcome_rx) = mpsc::channel(COMMANDS_IN_FLIGHT + crate::fleet::MAX_ROBOTS);
     let hub = app.foxglove.clone();
+    let stops = {
+        let outcomes = outcomes.clone();
+        StopLane::new(
+            app.clone(),
+            format!("foxglove {}", peer.client),
+            Arc::new(move |robot, outcome, _count| {
+                // Told once, however many stops it answers; dropped when the loop has no
+                // room (the stop was sent all the same).
+                if let Some(why) = refusal(outcome) {
+                    let _ = outcomes.try_send((robot.to_owned(), Err(why)));
+                }
+            }),
+        )
+    };
     let mut client = Client {
         app,
         hub,
@@ -97,7 +112,7 @@ pub async fn serve(app: AppState, socket: WebSocket, hz: Option<f64>, peer: Peer
         last_drop_warning: None,
         outcomes,
         in_flight: Arc::new(tokio::sync::Semaphore::new(COMMANDS_IN_FLIGHT)),
-        stops_in_flight: Arc::new(tokio::sync::Semaphore::new(STOPS_IN_FLIGHT)),
+        stops,
     };
     if client.greet(&out).is_err() {
         return;
@@ -465,17 +480,15 @@ impl Client {
     }
 
     /// Sends `kind` to `robot` in a task of its own; its outcome comes back to the loop.
-    /// Beyond the commands in flight a drive is refused (told), a stop never.
+    /// Beyond the drives in flight a drive is refused (told); a stop never is.
     fn dispatch(&self, robot: &str, kind: CommandKind) {
-        let stop = crate::api::robots::is_stop(kind);
-        let permits = if stop {
-            &self.stops_in_flight
-        } else {
-            &self.in_flight
-        };
+        if crate::api::robots::is_stop(kind) {
+            self.stops.stop(robot, kind);
+            return;
+        }
         let outcomes = self.outcomes.clone();
         let robot = robot.to_owned();
-        let Ok(permit) = permits.clone().try_acquire_owned() else {
+        let Ok(permit) = self.in_flight.clone().try_acquire_owned() else {
             let _ = outcomes.try_send((
                 robot,
                 Err(Refused("too many commands waiting for acks".to_owned())),
@@ -485,17 +498,27 @@ impl Client {
         let app = self.app.clone();
         let client = format!("foxglove {}", self.peer.client);
         tokio::spawn(async move {
-            let outcome = match send(&app, &robot, kind, &client).await {
-                Ok(ack) if ack.result == proto::AckResult::Accepted => Ok(()),
-                Ok(ack) => Err(Refused(format!(
-                    "refused: {}",
-                    ack.reason.unwrap_or_else(|| format!("{:?}", ack.result))
-                ))),
-                Err(e) => Err(Refused(e.message)),
-            };
+            let outcome = send(&app, &robot, kind, &client).await;
             drop(permit);
-            // The client may be gone; a stop it owed was still sent.
+            let outcome = refusal(&outcome).map_or(Ok(()), Err);
+            // The client may be gone.
             let _ = outcomes.send((robot, outcome)).await;
         });
+    }
+}
+
+/// Why a command did not do what it asked, or `None` when the robot accepted it.
+fn refusal(
+    outcome: &Result<crate::api::robots::AckView, crate::api::error::ApiError>,
+) -> Option<Refused> {
+    match outcome {
+        Ok(ack) if ack.result == proto::AckResult::Accepted => None,
+        Ok(ack) => Some(Refused(format!(
+            "refused: {}",
+            ack.reason
+                .clone()
+                .unwrap_or_else(|| format!("{:?}", ack.result))
+        ))),
+        Err(e) => Some(Refused(e.message.clone())),
     }
 }

@@ -5,6 +5,7 @@
 use futures_util::{SinkExt, StreamExt};
 use reqwest::StatusCode;
 use serde_json::Value;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
@@ -540,4 +541,202 @@ async fn a_websocket_client_that_never_reads_can_still_stop_its_robot() {
         sim.lock().rotor_setpoint_hz() == 0.0
     })
     .await;
+}
+
+/// What a robot played on the hub heard, in order.
+type Heard = Arc<std::sync::Mutex<Vec<proto::CommandKind>>>;
+
+/// Robot `id` played on the hub, its link slow: it acks each command 300 ms after it
+/// came, each on its own task, and notes what it heard in `heard`. Held while the
+/// token and the task are.
+async fn slow_robot(
+    rig: &Rig,
+    id: &str,
+    heard: Heard,
+) -> (
+    zenoh::liveliness::LivelinessToken,
+    tokio::task::JoinHandle<()>,
+) {
+    let token = rig
+        .hub
+        .liveliness()
+        .declare_token(proto::keys::robot_presence(&rig.ns, id))
+        .await
+        .unwrap();
+    let queryable = rig
+        .hub
+        .declare_queryable(proto::keys::robot_commands(&rig.ns, id))
+        .await
+        .unwrap();
+    let answering = tokio::spawn(async move {
+        while let Ok(query) = queryable.recv_async().await {
+            let payload = query.payload().map(|p| p.to_bytes().to_vec()).unwrap();
+            let command: proto::Command = proto::decode(&payload).unwrap();
+            heard.lock().unwrap().push(command.kind);
+            tokio::spawn(async move {
+                tokio::time::sleep(Duration::from_millis(300)).await;
+                let ack = proto::Ack::accepted(command.command_id);
+                let _ = query
+                    .reply(query.key_expr().clone(), proto::encode(&ack).unwrap())
+                    .await;
+            });
+        }
+    });
+    (token, answering)
+}
+
+/// "Stop all" from one socket: a stop to each of 100 robots at once, each slow to ack,
+/// reaches every one of them, on `/ws` and on Foxglove's endpoint alike. Until
+/// 2026-12-23 a socket held at most 64 stops waiting for their acks and refused the
+/// rest as `rate_limited`: a fleet's stop left a third of it driving.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_stop_to_every_robot_at_once_on_one_socket_reaches_every_robot() {
+    const ROBOTS: usize = 100;
+    let rig = Rig::start("t-hard-stopall", 0).await;
+    let heard = Heard::default();
+    let mut robots = Vec::new();
+    for i in 1..=ROBOTS {
+        robots.push(slow_robot(&rig, &format!("r{i}"), heard.clone()).await);
+    }
+    for i in 1..=ROBOTS {
+        rig.station.wait_online(&format!("r{i}")).await;
+    }
+
+    // /ws: one stop message per robot, as a console's "stop all" sends them.
+    let mut socket = rig.websocket("/ws").await;
+    for i in 1..=ROBOTS {
+        let stop = format!(r#"{{"type":"stop","robot_id":"r{i}"}}"#);
+        socket.send(Message::Text(stop.into())).await.unwrap();
+    }
+    let mut replies = std::collections::BTreeMap::<String, usize>::new();
+    let deadline = Instant::now() + WAIT;
+    while replies.values().sum::<usize>() < ROBOTS && Instant::now() < deadline {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let Ok(Some(Ok(Message::Text(text)))) = tokio::time::timeout(left, socket.next()).await
+        else {
+            continue;
+        };
+        let frame: Value = serde_json::from_str(text.as_str()).unwrap();
+        let reply = match frame["type"].as_str() {
+            Some("ack") => format!("ack {}", frame["result"]),
+            Some("error") => format!("error {}", frame["error"]["code"]),
+            _ => continue,
+        };
+        *replies.entry(reply).or_default() += 1;
+    }
+    assert_eq!(
+        replies,
+        [("ack \"accepted\"".to_owned(), ROBOTS)].into(),
+        "replies to {ROBOTS} stops"
+    );
+    let stops = |heard: &Heard| {
+        let heard = heard.lock().unwrap();
+        let stop = |kind: &proto::CommandKind| match kind {
+            proto::CommandKind::Stop => true,
+            proto::CommandKind::Drive { speed, .. } => *speed == 0.0,
+            _ => false,
+        };
+        assert!(heard.iter().all(stop), "{heard:?}");
+        heard.len()
+    };
+    assert_eq!(stops(&heard), ROBOTS);
+
+    // Foxglove: a stop (speed 0) on each robot's command channel, one client.
+    let mut client = vibrobot_tests::foxglove::FoxgloveClient::connect(
+        &rig.station.base,
+        Some(TOKEN),
+        "foxglove.sdk.v1",
+    )
+    .await
+    .unwrap();
+    let channels: Vec<Value> = (1..=ROBOTS)
+        .map(|i| serde_json::json!({"id": i, "topic": format!("/robots/r{i}/command"), "encoding": "json", "schemaName": "vibrobot.Drive"}))
+        .collect();
+    client
+        .send(serde_json::json!({"op": "advertise", "channels": channels}))
+        .await;
+    let stop = br#"{"direction":"forward","speed":0.0}"#;
+    for i in 1..=ROBOTS as u32 {
+        client.publish(i, stop).await;
+    }
+    let deadline = Instant::now() + WAIT;
+    while stops(&heard) < 2 * ROBOTS {
+        assert!(
+            Instant::now() < deadline,
+            "the robots heard {} of {} stops",
+            stops(&heard),
+            2 * ROBOTS
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    // Nothing refused: no error status came back.
+    let mut refused = Vec::new();
+    let quiet_until = Instant::now() + Duration::from_millis(800);
+    while let Some(incoming) = client
+        .next_within(quiet_until.saturating_duration_since(Instant::now()))
+        .await
+    {
+        if let vibrobot_tests::foxglove::Incoming::Json(m) = incoming {
+            if m["op"] == "status" && m["level"] == 2 {
+                refused.push(m["message"].clone());
+            }
+        }
+    }
+    assert!(refused.is_empty(), "{refused:?}");
+    for (_, answering) in robots {
+        answering.abort();
+    }
+}
+
+/// Stops for one robot whose stop still waits for its ack fold into one more stop, sent
+/// when the ack comes, so a socket holds one stop task per robot however many stops it
+/// sends; each stop is still answered, and a drive sent between two stops never has
+/// the last word.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn stops_for_a_robot_still_stopping_fold_into_one_more_and_each_is_answered() {
+    let rig = Rig::start("t-hard-stopfold", 0).await;
+    let heard = Heard::default();
+    let (_presence, answering) = slow_robot(&rig, "r1", heard.clone()).await;
+    rig.station.wait_online("r1").await;
+    let mut socket = rig.websocket("/ws").await;
+    let stop = r#"{"type":"stop","robot_id":"r1"}"#;
+    let drive = r#"{"type":"command","robot_id":"r1","direction":"forward","speed":0.5}"#;
+    socket.send(Message::Text(stop.into())).await.unwrap();
+    // The first stop is on its way before the drive and the next stops are read.
+    let deadline = Instant::now() + WAIT;
+    while heard.lock().unwrap().is_empty() {
+        assert!(Instant::now() < deadline, "the first stop never came");
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    socket.send(Message::Text(drive.into())).await.unwrap();
+    for _ in 0..49 {
+        socket.send(Message::Text(stop.into())).await.unwrap();
+    }
+    let mut acks = 0;
+    let deadline = Instant::now() + WAIT;
+    while acks < 51 && Instant::now() < deadline {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let Ok(Some(Ok(Message::Text(text)))) = tokio::time::timeout(left, socket.next()).await
+        else {
+            continue;
+        };
+        let frame: Value = serde_json::from_str(text.as_str()).unwrap();
+        assert_eq!(frame["type"], "ack", "{frame}");
+        acks += 1;
+    }
+    assert_eq!(acks, 51, "50 stops and a drive, each answered");
+    let heard = heard.lock().unwrap().clone();
+    assert_eq!(
+        heard,
+        [
+            proto::CommandKind::Stop,
+            proto::CommandKind::Drive {
+                direction: proto::Direction::Forward,
+                speed: 0.5
+            },
+            proto::CommandKind::Stop,
+        ],
+        "the robot heard the first stop, the drive, and one stop for the 49 after it"
+    );
+    answering.abort();
 }
