@@ -222,6 +222,7 @@ async fn start(
         foxglove: Arc::new(crate::foxglove::Hub::new(&options.station_id)),
         readiness: Arc::default(),
         metrics,
+        fleet_stops: Arc::default(),
     };
     Ok((app, archive))
 }

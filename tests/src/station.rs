@@ -91,6 +91,9 @@ impl TestStation {
     }
 }
 
+/// What a robot played on the hub heard, in order.
+pub type Heard = std::sync::Arc<std::sync::Mutex<Vec<proto::CommandKind>>>;
+
 /// A hub session, simulated agents r1..rN connected to it, and one station.
 pub struct Rig {
     pub hub_endpoint: String,
@@ -145,12 +148,7 @@ impl Rig {
         zenoh::liveliness::LivelinessToken,
         zenoh::pubsub::Publisher<'static>,
     ) {
-        let token = self
-            .hub
-            .liveliness()
-            .declare_token(proto::keys::robot_presence(&self.ns, id))
-            .await
-            .unwrap();
+        let token = self.presence(id).await;
         self.station.wait_online(id).await;
         let publisher = self
             .hub
@@ -158,6 +156,50 @@ impl Rig {
             .await
             .unwrap();
         (token, publisher)
+    }
+
+    /// Robot `id`'s presence token, declared on the hub (the station then sees it online).
+    async fn presence(&self, id: &str) -> zenoh::liveliness::LivelinessToken {
+        self.hub
+            .liveliness()
+            .declare_token(proto::keys::robot_presence(&self.ns, id))
+            .await
+            .unwrap()
+    }
+
+    /// Robot `id` played on the hub, its link slow: it acks each command 300 ms after it
+    /// came, each on its own task, and notes what it heard in `heard`; the station has
+    /// seen it come online. Held while the token and the task are.
+    pub async fn slow_robot(
+        &self,
+        id: &str,
+        heard: Heard,
+    ) -> (
+        zenoh::liveliness::LivelinessToken,
+        tokio::task::JoinHandle<()>,
+    ) {
+        let token = self.presence(id).await;
+        let queryable = self
+            .hub
+            .declare_queryable(proto::keys::robot_commands(&self.ns, id))
+            .await
+            .unwrap();
+        let answering = tokio::spawn(async move {
+            while let Ok(query) = queryable.recv_async().await {
+                let payload = query.payload().map(|p| p.to_bytes().to_vec()).unwrap();
+                let command: proto::Command = proto::decode(&payload).unwrap();
+                heard.lock().unwrap().push(command.kind);
+                tokio::spawn(async move {
+                    tokio::time::sleep(Duration::from_millis(300)).await;
+                    let ack = proto::Ack::accepted(command.command_id);
+                    let _ = query
+                        .reply(query.key_expr().clone(), proto::encode(&ack).unwrap())
+                        .await;
+                });
+            }
+        });
+        self.station.wait_online(id).await;
+        (token, answering)
     }
 
     pub fn url(&self, path: &str) -> String {

@@ -2,6 +2,7 @@
 
 pub(crate) mod auth;
 pub(crate) mod error;
+mod fleet_stop;
 mod metrics;
 mod missions;
 pub mod openapi;
@@ -51,6 +52,8 @@ pub struct AppState {
     pub readiness: Arc<ready::Readiness>,
     /// This station's Prometheus registry.
     pub metrics: Arc<crate::metrics::StationMetrics>,
+    /// The rounds of `POST /fleet/stop`.
+    pub fleet_stops: Arc<fleet_stop::FleetStops>,
 }
 
 /// `GET /health`.
@@ -110,6 +113,7 @@ fn routes(
         .routes(routes!(network))
         .routes(routes!(robots::list))
         .routes(routes!(robots::summary))
+        .routes(routes!(fleet_stop::stop_fleet))
         .routes(routes!(robots::get))
         .routes(routes!(robots::events))
         .routes(routes!(robots::command))

@@ -5,7 +5,6 @@
 use futures_util::{SinkExt, StreamExt};
 use reqwest::StatusCode;
 use serde_json::Value;
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
@@ -543,48 +542,6 @@ async fn a_websocket_client_that_never_reads_can_still_stop_its_robot() {
     .await;
 }
 
-/// What a robot played on the hub heard, in order.
-type Heard = Arc<std::sync::Mutex<Vec<proto::CommandKind>>>;
-
-/// Robot `id` played on the hub, its link slow: it acks each command 300 ms after it
-/// came, each on its own task, and notes what it heard in `heard`. Held while the
-/// token and the task are.
-async fn slow_robot(
-    rig: &Rig,
-    id: &str,
-    heard: Heard,
-) -> (
-    zenoh::liveliness::LivelinessToken,
-    tokio::task::JoinHandle<()>,
-) {
-    let token = rig
-        .hub
-        .liveliness()
-        .declare_token(proto::keys::robot_presence(&rig.ns, id))
-        .await
-        .unwrap();
-    let queryable = rig
-        .hub
-        .declare_queryable(proto::keys::robot_commands(&rig.ns, id))
-        .await
-        .unwrap();
-    let answering = tokio::spawn(async move {
-        while let Ok(query) = queryable.recv_async().await {
-            let payload = query.payload().map(|p| p.to_bytes().to_vec()).unwrap();
-            let command: proto::Command = proto::decode(&payload).unwrap();
-            heard.lock().unwrap().push(command.kind);
-            tokio::spawn(async move {
-                tokio::time::sleep(Duration::from_millis(300)).await;
-                let ack = proto::Ack::accepted(command.command_id);
-                let _ = query
-                    .reply(query.key_expr().clone(), proto::encode(&ack).unwrap())
-                    .await;
-            });
-        }
-    });
-    (token, answering)
-}
-
 /// "Stop all" from one socket: a stop to each of 100 robots at once, each slow to ack,
 /// reaches every one of them, on `/ws` and on Foxglove's endpoint alike. Until
 /// 2026-12-23 a socket held at most 64 stops waiting for their acks and refused the
@@ -593,10 +550,10 @@ async fn slow_robot(
 async fn a_stop_to_every_robot_at_once_on_one_socket_reaches_every_robot() {
     const ROBOTS: usize = 100;
     let rig = Rig::start("t-hard-stopall", 0).await;
-    let heard = Heard::default();
+    let heard = vibrobot_tests::station::Heard::default();
     let mut robots = Vec::new();
     for i in 1..=ROBOTS {
-        robots.push(slow_robot(&rig, &format!("r{i}"), heard.clone()).await);
+        robots.push(rig.slow_robot(&format!("r{i}"), heard.clone()).await);
     }
     for i in 1..=ROBOTS {
         rig.station.wait_online(&format!("r{i}")).await;
@@ -629,7 +586,7 @@ async fn a_stop_to_every_robot_at_once_on_one_socket_reaches_every_robot() {
         [("ack \"accepted\"".to_owned(), ROBOTS)].into(),
         "replies to {ROBOTS} stops"
     );
-    let stops = |heard: &Heard| {
+    let stops = |heard: &vibrobot_tests::station::Heard| {
         let heard = heard.lock().unwrap();
         let stop = |kind: &proto::CommandKind| match kind {
             proto::CommandKind::Stop => true,
@@ -695,8 +652,8 @@ async fn a_stop_to_every_robot_at_once_on_one_socket_reaches_every_robot() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn stops_for_a_robot_still_stopping_fold_into_one_more_and_each_is_answered() {
     let rig = Rig::start("t-hard-stopfold", 0).await;
-    let heard = Heard::default();
-    let (_presence, answering) = slow_robot(&rig, "r1", heard.clone()).await;
+    let heard = vibrobot_tests::station::Heard::default();
+    let (_presence, answering) = rig.slow_robot("r1", heard.clone()).await;
     rig.station.wait_online("r1").await;
     let mut socket = rig.websocket("/ws").await;
     let stop = r#"{"type":"stop","robot_id":"r1"}"#;

@@ -7,6 +7,7 @@
 mod api;
 mod archive;
 mod binary;
+mod fleet_stop;
 mod foxglove;
 mod foxglove_npm;
 mod goals;

@@ -411,6 +411,11 @@ async fn real_answers_are_documented_and_match_their_schemas() {
         .await;
     r.call(M::POST, stop, "/api/v1/robots/nobody/stop", t, None)
         .await;
+    let fleet_stop = "/api/v1/fleet/stop";
+    let (status, _) = r.call(M::POST, fleet_stop, fleet_stop, t, None).await;
+    assert_eq!(status, StatusCode::OK);
+    r.call(M::POST, fleet_stop, fleet_stop, Some(VIEWER), None)
+        .await;
     // Feeds: real handshakes, and refusals.
     r.upgrade("/api/v1/ws", "/api/v1/ws?hz=10", None).await;
     r.upgrade("/api/v1/robots/{id}/ws", "/api/v1/robots/r1/ws", None)

@@ -91,6 +91,7 @@ pub fn print_welcome(bind: &SocketAddr, https: bool, token_path: &Path, robots: 
     println!("  curl {auth} {base}/robots/r1");
     println!("  curl {auth} -X POST {base}/robots/r1/command -H 'Content-Type: application/json' -d '{{\"direction\":\"reverse\",\"speed\":0.5}}'");
     println!("  curl {auth} -X POST {base}/robots/r1/stop");
+    println!("  curl {auth} -X POST {base}/fleet/stop          # every robot at once");
     println!();
     let socket = if https { "wss" } else { "ws" };
     println!(

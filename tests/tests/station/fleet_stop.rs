@@ -1,0 +1,112 @@
+//! `POST /fleet/stop`: every online robot stopped by one request, never rate-limited,
+//! and however many requests come, one round of stops out at a time.
+
+use reqwest::StatusCode;
+use serde_json::{json, Value};
+use std::time::{Duration, Instant};
+use vibrobot_tests::station::{post, Heard, Rig, WAIT};
+
+const FORWARD: &str = r#"{"direction":"forward","speed":0.8}"#;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn one_request_stops_every_online_robot_and_says_which_did_not_answer() {
+    let mut rig = Rig::start_with("t-fleet-stop", 3, |o| {
+        // Even past every command the buckets allow, the fleet's stop goes.
+        o.command_burst = 3.0;
+        o.commands_per_s = 0.001;
+    })
+    .await;
+    for id in ["r1", "r2", "r3"] {
+        let (status, body) = post(
+            &rig.http,
+            &rig.url(&format!("/robots/{id}/command")),
+            FORWARD,
+        )
+        .await;
+        assert_eq!(status, StatusCode::OK, "{body}");
+    }
+    let (status, _) = post(&rig.http, &rig.url("/robots/r1/command"), FORWARD).await;
+    assert_eq!(
+        status,
+        StatusCode::TOO_MANY_REQUESTS,
+        "the buckets are empty"
+    );
+    // r3 leaves: it is not online, so no stop is sent to it.
+    rig.agents.pop().unwrap().stop().await;
+    vibrobot_tests::station::wait_until("r3 offline", WAIT, || {
+        rig.station.handle.fleet.online("r3") == Some(false)
+    })
+    .await;
+    // A robot whose link fails: online, but it never acks.
+    let heard = Heard::default();
+    let (_silent, answering) = rig.slow_robot("r9", heard.clone()).await;
+    answering.abort();
+    for agent in &rig.agents {
+        let deadline = Instant::now() + WAIT;
+        while agent.sim.lock().rotor_setpoint_hz() == 0.0 {
+            assert!(Instant::now() < deadline, "{} never drove", agent.id);
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    }
+
+    let (status, stopped) = post(&rig.http, &rig.url("/fleet/stop"), "").await;
+    assert_eq!(status, StatusCode::OK, "{stopped}");
+    assert_eq!(stopped["robots"], 3, "{stopped}");
+    assert_eq!(stopped["stopped"], json!(["r1", "r2"]), "{stopped}");
+    assert_eq!(stopped["failed"]["r9"]["code"], "no_ack", "{stopped}");
+    // Acked means applied at the robot's next tick: the motor's set-point is 0 then.
+    for agent in &rig.agents {
+        let deadline = Instant::now() + Duration::from_secs(1);
+        while agent.sim.lock().rotor_setpoint_hz() != 0.0 {
+            assert!(Instant::now() < deadline, "{} drives on", agent.id);
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    }
+}
+
+/// Twenty operators press the fleet's stop at once, over a slow link: every one is
+/// answered with a round that began after they asked, and the robots hear two rounds
+/// (the first, and one for all who asked while it was out), not twenty.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn requests_during_a_round_share_the_next_one() {
+    const ROBOTS: usize = 30;
+    let rig = Rig::start("t-fleet-stop-fold", 0).await;
+    let heard = Heard::default();
+    let mut robots = Vec::new();
+    for i in 1..=ROBOTS {
+        robots.push(rig.slow_robot(&format!("r{i}"), heard.clone()).await);
+    }
+    let url = rig.url("/fleet/stop");
+    let started = Instant::now();
+    let (status, first) = {
+        let first = post(&rig.http, &url, "");
+        // The others ask while the first round waits for its acks (300 ms).
+        let later = async {
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            let requests = (0..19).map(|_| post(&rig.http, &url, ""));
+            futures_util::future::join_all(requests).await
+        };
+        let (first, later) = tokio::join!(first, later);
+        for (status, body) in &later {
+            assert_eq!(*status, StatusCode::OK, "{body}");
+            assert_eq!(body["stopped"].as_array().unwrap().len(), ROBOTS, "{body}");
+        }
+        first
+    };
+    assert_eq!(status, StatusCode::OK, "{first}");
+    let stopped: Vec<Value> = (1..=ROBOTS).map(|i| json!(format!("r{i}"))).collect();
+    let mut sorted = stopped.clone();
+    sorted.sort_by(|a, b| a.as_str().cmp(&b.as_str()));
+    assert_eq!(first["stopped"], Value::Array(sorted), "{first}");
+    let heard = heard.lock().unwrap().clone();
+    assert!(
+        heard.iter().all(|k| *k == proto::CommandKind::Stop),
+        "{heard:?}"
+    );
+    assert_eq!(heard.len(), 2 * ROBOTS, "two rounds of {ROBOTS} stops");
+    // Two rounds of 300 ms acks, one after the other.
+    assert!(started.elapsed() >= Duration::from_millis(600));
+    for (_, answering) in robots {
+        answering.abort();
+    }
+}
