@@ -274,7 +274,7 @@ async fn foxglove_clients(base: &str, clients: usize, robots: usize) {
                             .await;
                     }
                     Incoming::Json(value) if value["op"] == "status" => warnings += 1,
-                    Incoming::Json(_) => {}
+                    Incoming::Json(_) | Incoming::ServiceResponse { .. } => {}
                     Incoming::Data { time_ns, .. } => {
                         started = true;
                         latencies.push(unix_ns().saturating_sub(time_ns));

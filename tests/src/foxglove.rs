@@ -18,6 +18,13 @@ pub enum Incoming {
         time_ns: u64,
         payload: Vec<u8>,
     },
+    /// A Service Call Response (opcode 3).
+    ServiceResponse {
+        service: u32,
+        call: u32,
+        encoding: String,
+        payload: Vec<u8>,
+    },
 }
 
 #[derive(Debug)]
@@ -97,6 +104,15 @@ impl FoxgloveClient {
                 Message::Text(text) => {
                     return Some(Incoming::Json(serde_json::from_str(&text).unwrap()))
                 }
+                Message::Binary(data) if data[0] == 3 => {
+                    let length = u32::from_le_bytes(data[9..13].try_into().unwrap()) as usize;
+                    return Some(Incoming::ServiceResponse {
+                        service: u32::from_le_bytes(data[1..5].try_into().unwrap()),
+                        call: u32::from_le_bytes(data[5..9].try_into().unwrap()),
+                        encoding: String::from_utf8(data[13..13 + length].to_vec()).unwrap(),
+                        payload: data[13 + length..].to_vec(),
+                    });
+                }
                 Message::Binary(data) => {
                     assert_eq!(data[0], 1, "server binary opcode");
                     return Some(Incoming::Data {
@@ -154,6 +170,22 @@ impl FoxgloveClient {
         let mut frame = vec![1u8];
         frame.extend_from_slice(&channel.to_le_bytes());
         frame.extend_from_slice(payload);
+        self.send_binary(frame).await;
+    }
+
+    /// A Service Call Request (opcode 2) to `service`, numbered `call`.
+    pub async fn call_service(&mut self, service: u32, call: u32, encoding: &str, payload: &[u8]) {
+        let mut frame = vec![2u8];
+        frame.extend_from_slice(&service.to_le_bytes());
+        frame.extend_from_slice(&call.to_le_bytes());
+        frame.extend_from_slice(&(encoding.len() as u32).to_le_bytes());
+        frame.extend_from_slice(encoding.as_bytes());
+        frame.extend_from_slice(payload);
+        self.send_binary(frame).await;
+    }
+
+    /// Any binary message, as it is.
+    pub async fn send_binary(&mut self, frame: Vec<u8>) {
         self.socket
             .send(Message::Binary(frame.into()))
             .await

@@ -11,6 +11,8 @@
 //   {"event": …, "topic": "…"}              a message on another channel (a foxglove.Log)
 //   {"sent": {"linear_x": X}}               a Twist published on cmd_vel
 //   {"done": true, …}                       the robot drove 5 mm forward, then stopped
+//   {"service": …}                          the /fleet/stop service as advertised
+//   {"serviceResponse": …, "callId": N}     what calling it answered (std_srvs Trigger)
 // and exits 0; on any protocol error, schema violation or timeout it prints
 // {"error": "…"} and exits 1.
 
@@ -47,6 +49,7 @@ let twistTimer = null;
 // forward → stopping → done
 let phase = "forward";
 let states = 0;
+let fleetStop = null;
 let odometryAtStart = null;
 
 client.on("error", fail);
@@ -61,6 +64,20 @@ client.on("serverInfo", (info) => {
     encoding: "json",
     schemaName: "geometry_msgs/Twist",
   });
+});
+client.on("advertiseServices", (services) => {
+  for (const service of services) {
+    say({ service });
+    if (service.name === "/fleet/stop") fleetStop = service;
+  }
+});
+client.on("serviceCallFailure", (failure) => fail(`service call failed: ${failure.message}`));
+client.on("serviceCallResponse", ({ serviceId, callId, encoding, data }) => {
+  if (serviceId !== fleetStop.id || encoding !== "json") fail(`response ${serviceId} in ${encoding}`);
+  say({ serviceResponse: JSON.parse(decoder.decode(data)), callId });
+  phase = "done";
+  client.close();
+  process.exit(0);
 });
 client.on("status", (status) => {
   // Level 2 is an error: a refused advertisement or message.
@@ -122,9 +139,15 @@ client.on("message", ({ subscriptionId, timestamp, data }) => {
     say({ sent: { linear_x: 0 } });
     publishTwist(0);
   } else if (phase === "stopping" && state.direction === "none") {
-    phase = "done";
+    phase = "calling";
     say({ done: true, states, odometry_m: state.odometry_m });
-    client.close();
-    process.exit(0);
+    // Then the whole fleet's stop, as Foxglove's Service Call panel calls it.
+    if (fleetStop === null) fail("no /fleet/stop service was advertised");
+    client.sendServiceCallRequest({
+      serviceId: fleetStop.id,
+      callId: 7,
+      encoding: "json",
+      data: new TextEncoder().encode("{}"),
+    });
   }
 });

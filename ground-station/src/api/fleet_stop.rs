@@ -63,7 +63,7 @@ impl Default for FleetStops {
 
 impl FleetStops {
     /// A round of stops that starts after this call: the one it starts, or the next.
-    async fn request(app: &AppState, client: String) -> FleetStopped {
+    pub(crate) async fn request(app: &AppState, client: String) -> FleetStopped {
         let stops = &app.fleet_stops;
         let mut finished = stops.finished.subscribe();
         let round = {

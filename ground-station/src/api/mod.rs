@@ -2,7 +2,7 @@
 
 pub(crate) mod auth;
 pub(crate) mod error;
-mod fleet_stop;
+pub(crate) mod fleet_stop;
 mod metrics;
 mod missions;
 pub mod openapi;

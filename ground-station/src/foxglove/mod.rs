@@ -4,13 +4,15 @@
 //! Per robot the station advertises `/robots/{id}/state` (json, the archive's schemars
 //! schema) and `/robots/{id}/events` (`foxglove.Log`); a client subscribes, and may
 //! publish `/robots/{id}/command` or `/robots/{id}/cmd_vel` (`geometry_msgs/Twist`, what
-//! Foxglove's Teleop panel sends) when its token may command. Each client follows the
+//! Foxglove's Teleop panel sends) when its token may command, and call the service
+//! `/fleet/stop` (`services.rs`). Each client follows the
 //! fleet's broadcast feed, whose frames are serialised once for everyone; a client that
 //! reads too slowly loses frames of its own and is told, and slows nobody else.
 
 mod channels;
 mod outgoing;
 pub mod protocol;
+mod services;
 mod session;
 mod teleop;
 

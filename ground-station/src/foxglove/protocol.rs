@@ -9,6 +9,9 @@ pub const SUBPROTOCOLS: [&str; 2] = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 
 /// Binary opcode of Message Data (server) and Client Message Data (client).
 pub const MESSAGE_DATA: u8 = 0x01;
+/// Binary opcodes of a Service Call Request (client) and its Response (server).
+pub const SERVICE_CALL_REQUEST: u8 = 0x02;
+pub const SERVICE_CALL_RESPONSE: u8 = 0x03;
 
 /// Status levels.
 pub const INFO: u8 = 0;
@@ -38,6 +41,15 @@ pub enum ServerMessage<'a> {
     Unadvertise {
         channel_ids: Vec<u32>,
     },
+    AdvertiseServices {
+        services: Vec<Service<'a>>,
+    },
+    #[serde(rename_all = "camelCase")]
+    ServiceCallFailure {
+        service_id: u32,
+        call_id: u32,
+        message: String,
+    },
 }
 
 impl ServerMessage<'_> {
@@ -58,6 +70,27 @@ pub struct Channel<'a> {
     pub schema_name: &'a str,
     pub schema: &'a str,
     pub schema_encoding: &'a str,
+}
+
+/// A service the server advertises.
+#[derive(Debug, Clone, Serialize)]
+pub struct Service<'a> {
+    pub id: u32,
+    pub name: &'a str,
+    #[serde(rename = "type")]
+    pub type_name: &'a str,
+    pub request: ServiceSchema<'a>,
+    pub response: ServiceSchema<'a>,
+}
+
+/// How a service's request or response is encoded.
+#[derive(Debug, Clone, Serialize)]
+#[serde(rename_all = "camelCase")]
+pub struct ServiceSchema<'a> {
+    pub encoding: &'a str,
+    pub schema_name: &'a str,
+    pub schema_encoding: &'a str,
+    pub schema: &'a str,
 }
 
 /// What a client sends as text (the operations this server supports).
@@ -119,6 +152,55 @@ pub fn client_message_data(frame: &[u8]) -> Option<(u32, &[u8])> {
     Some((u32::from_le_bytes(id.try_into().ok()?), payload))
 }
 
+/// A Service Call Request, as the client sent it.
+#[derive(Debug, PartialEq, Eq)]
+pub struct ServiceCall<'a> {
+    pub service_id: u32,
+    pub call_id: u32,
+    pub encoding: &'a str,
+    pub payload: &'a [u8],
+}
+
+/// A Service Call Request frame (opcode, service id, call id, encoding length, encoding,
+/// payload); `None` for any other binary message or one that does not hold together.
+pub fn service_call_request(frame: &[u8]) -> Option<ServiceCall<'_>> {
+    let (&opcode, rest) = frame.split_first()?;
+    if opcode != SERVICE_CALL_REQUEST {
+        return None;
+    }
+    let word = |bytes: &[u8], at: usize| -> Option<u32> {
+        Some(u32::from_le_bytes(bytes.get(at..at + 4)?.try_into().ok()?))
+    };
+    let service_id = word(rest, 0)?;
+    let call_id = word(rest, 4)?;
+    let length = usize::try_from(word(rest, 8)?).ok()?;
+    let encoding = rest.get(12..12usize.checked_add(length)?)?;
+    Some(ServiceCall {
+        service_id,
+        call_id,
+        encoding: std::str::from_utf8(encoding).ok()?,
+        payload: &rest[12 + length..],
+    })
+}
+
+/// A Service Call Response frame, laid out as the request.
+pub fn service_call_response(
+    service_id: u32,
+    call_id: u32,
+    encoding: &str,
+    payload: &[u8],
+) -> Vec<u8> {
+    let mut frame = Vec::with_capacity(13 + encoding.len() + payload.len());
+    frame.push(SERVICE_CALL_RESPONSE);
+    frame.extend_from_slice(&service_id.to_le_bytes());
+    frame.extend_from_slice(&call_id.to_le_bytes());
+    let length = u32::try_from(encoding.len()).unwrap_or(u32::MAX);
+    frame.extend_from_slice(&length.to_le_bytes());
+    frame.extend_from_slice(encoding.as_bytes());
+    frame.extend_from_slice(payload);
+    frame
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -145,6 +227,37 @@ mod tests {
         assert_eq!(client_message_data(&[1, 7, 0]), None);
         assert_eq!(client_message_data(&[2, 7, 0, 0, 0]), None);
         assert_eq!(client_message_data(&[]), None);
+    }
+
+    #[test]
+    fn service_calls_are_read_and_answered_in_the_specs_layout() {
+        let mut request = vec![2, 1, 0, 0, 0, 9, 0, 0, 0, 4, 0, 0, 0];
+        request.extend_from_slice(b"json{}");
+        assert_eq!(
+            service_call_request(&request),
+            Some(ServiceCall {
+                service_id: 1,
+                call_id: 9,
+                encoding: "json",
+                payload: b"{}",
+            })
+        );
+        // Short, an encoding longer than the frame, not UTF-8, another opcode.
+        assert_eq!(service_call_request(&request[..10]), None);
+        assert_eq!(
+            service_call_request(&[2, 1, 0, 0, 0, 9, 0, 0, 0, 255, 255, 255, 255]),
+            None
+        );
+        assert_eq!(
+            service_call_request(&[2, 1, 0, 0, 0, 9, 0, 0, 0, 1, 0, 0, 0, 0xff]),
+            None
+        );
+        let mut other = request.clone();
+        other[0] = 1;
+        assert_eq!(service_call_request(&other), None);
+        let mut response = vec![3, 1, 0, 0, 0, 9, 0, 0, 0, 4, 0, 0, 0];
+        response.extend_from_slice(b"json{}");
+        assert_eq!(service_call_response(1, 9, "json", b"{}"), response);
     }
 
     #[test]

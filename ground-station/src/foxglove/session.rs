@@ -5,6 +5,7 @@
 
 use super::outgoing::{Gone, Outgoing};
 use super::protocol::{self, ClientMessage, ServerMessage};
+use super::services;
 use super::teleop::{twist_command, CmdVelStreams, Target};
 use super::Hub;
 use crate::api::auth::Access;
@@ -68,6 +69,9 @@ struct Client {
     outcomes: mpsc::Sender<(String, Result<(), Refused>)>,
     in_flight: Arc<tokio::sync::Semaphore>,
     stops: StopLane,
+    /// Service calls waiting for their answers, which come back through the loop.
+    calls_waiting: Arc<tokio::sync::Semaphore>,
+    service_replies: mpsc::Sender<Message>,
 }
 
 pub async fn serve(app: AppState, socket: WebSocket, hz: Option<f64>, peer: Peer) {
@@ -83,6 +87,7 @@ pub async fn serve(app: AppState, socket: WebSocket, hz: Option<f64>, peer: Peer
     );
     // Room for a refusal per drive in flight and per robot stopped.
     let (outcomes, mut outcome_rx) = mpsc::channel(COMMANDS_IN_FLIGHT + crate::fleet::MAX_ROBOTS);
+    let (service_replies, mut service_reply_rx) = mpsc::channel(services::CALLS_WAITING);
     let hub = app.foxglove.clone();
     let stops = {
         let outcomes = outcomes.clone();
@@ -113,6 +118,8 @@ pub async fn serve(app: AppState, socket: WebSocket, hz: Option<f64>, peer: Peer
         outcomes,
         in_flight: Arc::new(tokio::sync::Semaphore::new(COMMANDS_IN_FLIGHT)),
         stops,
+        calls_waiting: Arc::new(tokio::sync::Semaphore::new(services::CALLS_WAITING)),
+        service_replies,
     };
     if client.greet(&out).is_err() {
         return;
@@ -159,6 +166,7 @@ pub async fn serve(app: AppState, socket: WebSocket, hz: Option<f64>, peer: Peer
                     status(&out, protocol::ERROR, format!("{robot}: {why}"))
                 }
             },
+            Some(reply) = service_reply_rx.recv() => out.send(reply),
             _ = ping.tick() => out.send(Message::Ping(Vec::new().into())),
             () = out.closed() => Err(Gone::Closed),
         };
@@ -185,7 +193,7 @@ fn status(out: &Outgoing, level: u8, message: String) -> Result<(), Gone> {
 
 impl Client {
     fn greet(&mut self, out: &Outgoing) -> Result<(), Gone> {
-        let capabilities: &[&str] = &["clientPublish"];
+        let capabilities: &[&str] = &["clientPublish", "services"];
         let info = ServerMessage::ServerInfo {
             name: &self.hub.name,
             capabilities,
@@ -209,7 +217,7 @@ impl Client {
             };
             out.send(Message::Text(empty.to_text().into()))?;
         }
-        Ok(())
+        out.send(Message::Text(services::advertised().to_text().into()))
     }
 
     /// Advertises robots that appeared and unadvertises those that left; true when it
@@ -441,9 +449,12 @@ impl Client {
     }
 
     fn on_binary(&mut self, out: &Outgoing, data: &[u8]) -> Result<(), Gone> {
+        if data.first() == Some(&protocol::SERVICE_CALL_REQUEST) {
+            return self.on_service_call(out, data);
+        }
         let Some((channel, payload)) = protocol::client_message_data(data) else {
             let why =
-                "a binary message must be Client Message Data (opcode 1, channel id, payload)";
+                "a binary message must be Client Message Data (opcode 1, channel id, payload) or a Service Call Request (opcode 2)";
             return status(out, protocol::ERROR, why.to_owned());
         };
         let Some(target) = self.publishing.get(&channel).cloned() else {
@@ -476,6 +487,51 @@ impl Client {
             return status(out, protocol::ERROR, why);
         }
         self.dispatch(target.robot(), kind);
+        Ok(())
+    }
+
+    /// A Service Call Request: the fleet stop, answered when its round of stops has come
+    /// back (through the loop), or a `serviceCallFailure` saying why not.
+    fn on_service_call(&mut self, out: &Outgoing, data: &[u8]) -> Result<(), Gone> {
+        let Some(call) = protocol::service_call_request(data) else {
+            let why = "a Service Call Request must be opcode 2, service id, call id, encoding length, encoding, payload";
+            return status(out, protocol::ERROR, why.to_owned());
+        };
+        let (service_id, call_id) = (call.service_id, call.call_id);
+        let fail = |message: String| {
+            let failure = ServerMessage::ServiceCallFailure {
+                service_id,
+                call_id,
+                message,
+            };
+            out.send(Message::Text(failure.to_text().into()))
+        };
+        if let Some(why) = services::refusal(service_id, call.encoding, call.payload) {
+            return fail(why);
+        }
+        if self.peer.access == Access::Viewer {
+            return fail(format!(
+                "{}: this connection's token is a viewer token, which may watch but never command",
+                services::FLEET_STOP_NAME
+            ));
+        }
+        let Ok(permit) = self.calls_waiting.clone().try_acquire_owned() else {
+            return fail(format!(
+                "{} calls of this client are waiting already; each of them stops the fleet when its round comes",
+                services::CALLS_WAITING
+            ));
+        };
+        let app = self.app.clone();
+        let client = format!("foxglove {}", self.peer.client);
+        let replies = self.service_replies.clone();
+        tokio::spawn(async move {
+            let stopped = crate::api::fleet_stop::FleetStops::request(&app, client).await;
+            let payload = services::fleet_stop_response(&stopped);
+            let response = protocol::service_call_response(service_id, call_id, "json", &payload);
+            drop(permit);
+            // The client may be gone; its stops were sent all the same.
+            let _ = replies.send(Message::Binary(response.into())).await;
+        });
         Ok(())
     }
 

@@ -207,7 +207,7 @@ async fn subscribed_states_arrive_valid_against_their_schema_and_stop_on_unsubsc
                 );
                 checked += 1;
             }
-            Incoming::Json(_) => {}
+            Incoming::Json(_) | Incoming::ServiceResponse { .. } => {}
         }
     }
     client
@@ -390,6 +390,7 @@ async fn a_client_that_never_reads_does_not_slow_a_fast_one_and_is_told_what_it_
                 Some(Incoming::Json(value)) => {
                     warned |= value["op"] == "status" && value["level"] == 1
                 }
+                Some(Incoming::ServiceResponse { .. }) => {}
                 None => break,
             }
         }
@@ -640,4 +641,102 @@ async fn a_client_that_never_reads_can_still_stop_its_robot() {
         sim.lock().rotor_setpoint_hz() == 0.0
     })
     .await;
+}
+
+/// The next Service Call Response or `serviceCallFailure`, skipping the rest.
+async fn service_answer(client: &mut FoxgloveClient) -> Incoming {
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match client.next_within(left).await {
+            Some(answer @ Incoming::ServiceResponse { .. }) => return answer,
+            Some(Incoming::Json(m)) if m["op"] == "serviceCallFailure" => return Incoming::Json(m),
+            Some(_) => {}
+            None => panic!("no answer to the service call in time"),
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_fleet_stop_service_stops_every_robot_and_says_what_it_cannot_do() {
+    let rig = Rig::start_with("t-fg-services", 2, |o| {
+        o.viewer_token = Some("viewer-token-0123456789abcdef".to_owned());
+    })
+    .await;
+    for id in ["r1", "r2"] {
+        let url = rig.url(&format!("/robots/{id}/command"));
+        let (status, body) = vibrobot_tests::station::post(
+            &rig.http,
+            &url,
+            r#"{"direction":"forward","speed":0.8}"#,
+        )
+        .await;
+        assert_eq!(status, reqwest::StatusCode::OK, "{body}");
+    }
+    for id in ["r1", "r2"] {
+        wait_for_state(&rig, id, "driving", |s| s["direction"] == "forward").await;
+    }
+    let mut client = client(&rig).await;
+    let info = client.next_op("serverInfo").await;
+    assert!(info["capabilities"]
+        .as_array()
+        .unwrap()
+        .contains(&json!("services")));
+    let advertised = client.next_op("advertiseServices").await;
+    let service = &advertised["services"][0];
+    assert_eq!(service["name"], "/fleet/stop");
+    assert_eq!(service["type"], "std_srvs/srv/Trigger");
+    assert_eq!(service["request"]["encoding"], "json");
+    let id = service["id"].as_u64().unwrap() as u32;
+
+    client.call_service(id, 41, "json", b"{}").await;
+    let Incoming::ServiceResponse {
+        service,
+        call,
+        encoding,
+        payload,
+    } = service_answer(&mut client).await
+    else {
+        panic!("the call failed");
+    };
+    assert_eq!((service, call, encoding.as_str()), (id, 41, "json"));
+    let response: Value = serde_json::from_slice(&payload).unwrap();
+    assert_eq!(response["success"], true, "{response}");
+    assert_eq!(response["stopped"], json!(["r1", "r2"]), "{response}");
+    for id in ["r1", "r2"] {
+        wait_for_state(&rig, id, "stopped", |s| s["direction"] == "none").await;
+    }
+
+    // What it cannot do: another service, another encoding, a viewer's call.
+    for (service, encoding, payload, why) in [
+        (id + 1, "json", &b"{}"[..], "no service"),
+        (id, "cdr", &b"{}"[..], "takes json"),
+        (id, "json", &b"[1]"[..], "JSON object"),
+    ] {
+        client.call_service(service, 42, encoding, payload).await;
+        let Incoming::Json(failure) = service_answer(&mut client).await else {
+            panic!("{encoding} call to {service} answered");
+        };
+        assert_eq!(failure["callId"], 42);
+        assert_eq!(failure["serviceId"], service);
+        assert!(
+            failure["message"].as_str().unwrap().contains(why),
+            "{failure}"
+        );
+    }
+    let mut viewer = FoxgloveClient::connect(
+        &rig.station.base,
+        Some("viewer-token-0123456789abcdef"),
+        SDK,
+    )
+    .await
+    .unwrap();
+    viewer.call_service(id, 43, "json", b"").await;
+    let Incoming::Json(failure) = service_answer(&mut viewer).await else {
+        panic!("a viewer stopped the fleet");
+    };
+    assert!(
+        failure["message"].as_str().unwrap().contains("viewer"),
+        "{failure}"
+    );
 }

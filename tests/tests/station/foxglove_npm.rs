@@ -2,6 +2,7 @@
 //! the one the Foxglove app is built on, run on Node.js (`tests/tools/foxglove_client.cjs`).
 //! Our protocol client in the testkit reads the spec as we do; this one reads it as
 //! Foxglove does, and Ajv checks every state against the schema its channel advertised.
+//! It watches, drives with Twists, stops, and calls the `/fleet/stop` service.
 
 use serde_json::Value;
 use std::process::Command;
@@ -33,7 +34,7 @@ fn found<'a>(lines: &'a [Value], key: &str) -> Vec<&'a Value> {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn foxglove_s_own_client_library_watches_and_drives_a_robot() {
+async fn foxglove_s_own_client_library_watches_drives_and_stops_a_robot() {
     let rig = Rig::start("t-fg-npm", 1).await;
     let before = SystemTime::now().duration_since(UNIX_EPOCH).unwrap();
     let (ok, lines, stderr) = tokio::task::block_in_place(|| run_client(&rig, "r1"));
@@ -85,6 +86,17 @@ async fn foxglove_s_own_client_library_watches_and_drives_a_robot() {
     assert_eq!(sent.len(), 2, "{lines:?}");
     let done = found(&lines, "done");
     assert_eq!(done.len(), 1, "{lines:?}");
+    // The fleet's stop as a service (std_srvs Trigger), called as the Service Call
+    // panel calls it: every online robot stopped, and said so.
+    let services = found(&lines, "service");
+    assert_eq!(services.len(), 1, "{lines:?}");
+    assert_eq!(services[0]["name"], "/fleet/stop");
+    assert_eq!(services[0]["type"], "std_srvs/srv/Trigger");
+    let response = found(&lines, "serviceResponse");
+    assert_eq!(response.len(), 1, "{lines:?}");
+    assert_eq!(response[0]["success"], true, "{}", response[0]);
+    assert_eq!(response[0]["stopped"], serde_json::json!(["r1"]));
+    assert_eq!(response[0]["message"], "stopped 1 of 1 online robots");
     let state = rig.station.handle.fleet.get("r1").unwrap().state.unwrap();
     assert!(state.odometry_m > 0.005, "odometry {}", state.odometry_m);
     assert_eq!(state.direction, proto::Direction::None);
