@@ -164,8 +164,17 @@ pub struct ServiceCall<'a> {
 /// A Service Call Request frame (opcode, service id, call id, encoding length, encoding,
 /// payload); `None` for any other binary message or one that does not hold together.
 pub fn service_call_request(frame: &[u8]) -> Option<ServiceCall<'_>> {
+    parse_service_call(SERVICE_CALL_REQUEST, frame)
+}
+
+/// A Service Call Response frame, laid out as the request (what a client reads).
+pub fn service_call_response_of(frame: &[u8]) -> Option<ServiceCall<'_>> {
+    parse_service_call(SERVICE_CALL_RESPONSE, frame)
+}
+
+fn parse_service_call(expected: u8, frame: &[u8]) -> Option<ServiceCall<'_>> {
     let (&opcode, rest) = frame.split_first()?;
-    if opcode != SERVICE_CALL_REQUEST {
+    if opcode != expected {
         return None;
     }
     let word = |bytes: &[u8], at: usize| -> Option<u32> {
@@ -183,21 +192,25 @@ pub fn service_call_request(frame: &[u8]) -> Option<ServiceCall<'_>> {
     })
 }
 
-/// A Service Call Response frame, laid out as the request.
-pub fn service_call_response(
-    service_id: u32,
-    call_id: u32,
-    encoding: &str,
-    payload: &[u8],
-) -> Vec<u8> {
-    let mut frame = Vec::with_capacity(13 + encoding.len() + payload.len());
-    frame.push(SERVICE_CALL_RESPONSE);
-    frame.extend_from_slice(&service_id.to_le_bytes());
-    frame.extend_from_slice(&call_id.to_le_bytes());
-    let length = u32::try_from(encoding.len()).unwrap_or(u32::MAX);
+/// A Service Call Response frame (what the server sends).
+pub fn service_call_response(call: &ServiceCall<'_>) -> Vec<u8> {
+    service_call_frame(SERVICE_CALL_RESPONSE, call)
+}
+
+/// A Service Call Request frame (what a client sends).
+pub fn service_call_request_frame(call: &ServiceCall<'_>) -> Vec<u8> {
+    service_call_frame(SERVICE_CALL_REQUEST, call)
+}
+
+fn service_call_frame(opcode: u8, call: &ServiceCall<'_>) -> Vec<u8> {
+    let mut frame = Vec::with_capacity(13 + call.encoding.len() + call.payload.len());
+    frame.push(opcode);
+    frame.extend_from_slice(&call.service_id.to_le_bytes());
+    frame.extend_from_slice(&call.call_id.to_le_bytes());
+    let length = u32::try_from(call.encoding.len()).unwrap_or(u32::MAX);
     frame.extend_from_slice(&length.to_le_bytes());
-    frame.extend_from_slice(encoding.as_bytes());
-    frame.extend_from_slice(payload);
+    frame.extend_from_slice(call.encoding.as_bytes());
+    frame.extend_from_slice(call.payload);
     frame
 }
 
@@ -255,9 +268,13 @@ mod tests {
         let mut other = request.clone();
         other[0] = 1;
         assert_eq!(service_call_request(&other), None);
-        let mut response = vec![3, 1, 0, 0, 0, 9, 0, 0, 0, 4, 0, 0, 0];
-        response.extend_from_slice(b"json{}");
-        assert_eq!(service_call_response(1, 9, "json", b"{}"), response);
+        let call = service_call_request(&request).unwrap();
+        assert_eq!(service_call_request_frame(&call), request);
+        let mut response = request.clone();
+        response[0] = 3;
+        assert_eq!(service_call_response(&call), response);
+        assert_eq!(service_call_response_of(&response), Some(call));
+        assert_eq!(service_call_response_of(&request), None);
     }
 
     #[test]

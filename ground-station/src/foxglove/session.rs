@@ -527,7 +527,12 @@ impl Client {
         tokio::spawn(async move {
             let stopped = crate::api::fleet_stop::FleetStops::request(&app, client).await;
             let payload = services::fleet_stop_response(&stopped);
-            let response = protocol::service_call_response(service_id, call_id, "json", &payload);
+            let response = protocol::service_call_response(&protocol::ServiceCall {
+                service_id,
+                call_id,
+                encoding: "json",
+                payload: &payload,
+            });
             drop(permit);
             // The client may be gone; its stops were sent all the same.
             let _ = replies.send(Message::Binary(response.into())).await;

@@ -11,6 +11,8 @@ pub enum Action {
     Forward,
     Reverse,
     Stop,
+    /// Every online robot, through the station's `/fleet/stop`.
+    StopFleet,
     Faster,
     Slower,
     NextRobot,
@@ -31,6 +33,7 @@ pub fn action(key: KeyEvent) -> Option<Action> {
         KeyCode::Char('i') | KeyCode::Up => Action::Forward,
         KeyCode::Char(',') | KeyCode::Down => Action::Reverse,
         KeyCode::Char('k') | KeyCode::Char(' ') => Action::Stop,
+        KeyCode::Char('K') => Action::StopFleet,
         KeyCode::Char('q') => Action::Faster,
         KeyCode::Char('z') => Action::Slower,
         KeyCode::Tab => Action::NextRobot,
@@ -107,6 +110,7 @@ mod tests {
         assert_eq!(plain('q'), Some(Action::Faster));
         assert_eq!(plain('z'), Some(Action::Slower));
         assert_eq!(plain('?'), Some(Action::Help));
+        assert_eq!(plain('K'), Some(Action::StopFleet));
         assert_eq!(plain('x'), None);
         assert_eq!(plain('c'), None, "c alone is nothing");
         assert_eq!(

@@ -23,6 +23,8 @@ use tokio_tungstenite::tungstenite::Message;
 pub enum Outgoing {
     /// `linear.x` for the robot's cmd_vel: sign the direction, size the speed; 0 stops.
     Twist { robot: String, x: f64 },
+    /// A call of the station's `/fleet/stop` service: every online robot stopped.
+    StopFleet,
 }
 
 /// What the link tells the console.
@@ -185,6 +187,8 @@ struct Session {
     subscriptions: HashMap<u32, (String, bool)>,
     /// Robot → our cmd_vel channel id.
     cmd_vel: HashMap<String, u32>,
+    /// The station's `/fleet/stop` service id, once advertised.
+    fleet_stop: Option<u32>,
     next_id: u32,
 }
 
@@ -268,11 +272,26 @@ fn on_text(
             to_console.push(Incoming::Status(message));
             Ok(None)
         }
+        Some("advertiseServices") => {
+            let services = value["services"].as_array().into_iter().flatten();
+            for service in services.filter(|s| s["name"] == FLEET_STOP) {
+                session.fleet_stop = service["id"].as_u64().and_then(|id| u32::try_from(id).ok());
+            }
+            Ok(None)
+        }
+        Some("serviceCallFailure") => {
+            let message = value["message"].as_str().unwrap_or_default();
+            to_console.push(Incoming::Status(format!("{FLEET_STOP}: {message}")));
+            Ok(None)
+        }
         _ => Ok(None),
     }
 }
 
 fn on_binary(session: &Session, data: &[u8]) -> Option<Incoming> {
+    if data.first() == Some(&crate::foxglove::protocol::SERVICE_CALL_RESPONSE) {
+        return fleet_stop_answer(data);
+    }
     if data.len() < 13 || data[0] != crate::foxglove::protocol::MESSAGE_DATA {
         return None;
     }
@@ -290,6 +309,17 @@ fn on_binary(session: &Session, data: &[u8]) -> Option<Incoming> {
         let robot_ns = log_stamp_ns(&log).unwrap_or(time_ns);
         event_from_log(&log, robot_ns).map(|event| Incoming::Event(robot.clone(), event))
     }
+}
+
+/// The service the console's fleet stop calls.
+const FLEET_STOP: &str = "/fleet/stop";
+
+/// What the station's answer to the fleet stop said (its Trigger `message`), as a status.
+fn fleet_stop_answer(data: &[u8]) -> Option<Incoming> {
+    let answer = crate::foxglove::protocol::service_call_response_of(data)?;
+    let answer: serde_json::Value = serde_json::from_slice(answer.payload).ok()?;
+    let message = answer["message"].as_str()?;
+    Some(Incoming::Status(format!("{FLEET_STOP}: {message}")))
 }
 
 /// The Client Message Data of a Twist on `channel`.
@@ -341,10 +371,31 @@ async fn session(
                 }
             }
             outgoing = from_console.recv() => {
-                let Some(Outgoing::Twist { robot, x }) = outgoing else {
-                    // The console is gone: say goodbye so the station stops what we drove.
-                    let _ = socket.close(None).await;
-                    return Ok(());
+                let (robot, x) = match outgoing {
+                    Some(Outgoing::Twist { robot, x }) => (robot, x),
+                    Some(Outgoing::StopFleet) => {
+                        let Some(service) = session.fleet_stop else {
+                            let why = format!("this station has no {FLEET_STOP} service; stop robots one by one");
+                            if to_console.send(Incoming::Status(why)).await.is_err() {
+                                return Ok(());
+                            }
+                            continue;
+                        };
+                        let call = session.next();
+                        let request = crate::foxglove::protocol::service_call_request_frame(&crate::foxglove::protocol::ServiceCall {
+                            service_id: service,
+                            call_id: call,
+                            encoding: "json",
+                            payload: b"{}",
+                        });
+                        socket.send(Message::Binary(request.into())).await.map_err(|e| LinkError::Protocol(e.to_string()))?;
+                        continue;
+                    }
+                    None => {
+                        // The console is gone: say goodbye so the station stops what we drove.
+                        let _ = socket.close(None).await;
+                        return Ok(());
+                    }
                 };
                 let channel = match session.cmd_vel.get(&robot) {
                     Some(&channel) => channel,

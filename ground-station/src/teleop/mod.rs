@@ -126,6 +126,11 @@ impl Driver {
             }
             Action::Help => self.console.help = !self.console.help,
             Action::Stop => self.stop(out),
+            Action::StopFleet => {
+                self.stop(out);
+                out.push(Outgoing::StopFleet);
+                self.console.notice = Some("stopping every robot…".to_owned());
+            }
             Action::NextRobot | Action::PreviousRobot => {
                 self.stop(out);
                 self.console
@@ -343,7 +348,10 @@ mod tests {
 
     fn twists(out: &[Outgoing]) -> Vec<(String, f64)> {
         out.iter()
-            .map(|Outgoing::Twist { robot, x }| (robot.clone(), *x))
+            .filter_map(|o| match o {
+                Outgoing::Twist { robot, x } => Some((robot.clone(), *x)),
+                Outgoing::StopFleet => None,
+            })
             .collect()
     }
 
@@ -431,5 +439,28 @@ mod tests {
         out.clear();
         d.key(Action::Stop, MS(10_000), &mut out);
         assert_eq!(twists(&out), [("r1".into(), 0.0)]);
+    }
+
+    #[test]
+    fn shift_k_stops_its_own_robot_then_asks_the_station_to_stop_every_robot() {
+        let mut d = driver();
+        let mut out = Vec::new();
+        d.key(Action::Forward, MS(0), &mut out);
+        out.clear();
+        d.key(Action::StopFleet, MS(100), &mut out);
+        assert_eq!(
+            out,
+            [
+                Outgoing::Twist {
+                    robot: "r1".into(),
+                    x: 0.0
+                },
+                Outgoing::StopFleet
+            ]
+        );
+        // And the deadman is let go: nothing drives on.
+        out.clear();
+        d.tick(MS(200), &mut out);
+        assert!(out.is_empty(), "{out:?}");
     }
 }

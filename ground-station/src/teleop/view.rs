@@ -11,12 +11,13 @@ use ratatui::Frame;
 use std::time::Duration;
 
 pub const KEYS: &str =
-    "i/↑ forward  ,/↓ reverse  k/space stop  q/z speed ±10%  Tab/Shift-Tab robot  ? help  Esc quit";
+    "i/↑ forward  ,/↓ reverse  k/space stop  K stop all  q/z speed ±10%  Tab/Shift-Tab robot  ? help  Esc quit";
 
 const HELP: &str = "\
 i or ↑        drive forward while held (the terminal repeats the key)
 , or ↓        drive in reverse while held
 k or space    stop
+K             stop every online robot (the station's /fleet/stop)
 q / z         speed +10 % / -10 % (0.1 to 1)
 Tab           next robot (stops the one being driven)
 Shift-Tab     previous robot

@@ -200,3 +200,31 @@ async fn a_viewer_token_watches_and_cannot_drive() {
         "the terminal was not restored"
     );
 }
+
+/// `K`: the whole fleet's stop from the console (the station's `/fleet/stop` service),
+/// while robots the console does not drive are driving, and what the station answered.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn shift_k_stops_every_robot_and_shows_what_the_station_answered() {
+    let scratch = scratch_dir("gs-teleop-fleet");
+    let rig = Rig::start("t-teleop-fleet", 2).await;
+    let token_file = scratch.path().join("token");
+    std::fs::write(&token_file, TOKEN).unwrap();
+    for id in ["r1", "r2"] {
+        let url = rig.url(&format!("/robots/{id}/command"));
+        let forward = r#"{"direction":"forward","speed":0.6}"#;
+        let (status, body) = vibrobot_tests::station::post(&rig.http, &url, forward).await;
+        assert_eq!(status, reqwest::StatusCode::OK, "{body}");
+    }
+    let mut console = Console::start(&rig, &token_file);
+    console.wait_for("driving enabled").await;
+    console.press(b"K");
+    console.wait_for("stopped 2 of 2 online robots").await;
+    for agent in &rig.agents {
+        let deadline = Instant::now() + WAIT;
+        while agent.sim.lock().rotor_setpoint_hz() != 0.0 {
+            assert!(Instant::now() < deadline, "{} drives on", agent.id);
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+    console.press(&[0x03]);
+}
