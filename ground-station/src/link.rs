@@ -5,6 +5,7 @@ use crate::archive::{self, Archive};
 use crate::fleet::Fleet;
 use crate::ingest::Inbound;
 use proto::{keys, Ack, Command, CommandKind, Event, Heartbeat, State};
+use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
@@ -68,6 +69,11 @@ pub struct StationLink {
     malformed: Arc<AtomicU64>,
     ingest: crate::ingest::IngestSender,
     _subscriptions: Vec<zenoh::pubsub::Subscriber<()>>,
+    /// A declared querier per robot commanded (the fleet bounds them). A query on an
+    /// undeclared key had Zenoh match that key against every resource of the session,
+    /// for every command: with 1000 robots a single stop took 6–7 ms and a stop to all
+    /// of them 1.3–2.7 s.
+    queriers: std::sync::Mutex<HashMap<String, Arc<zenoh::query::Querier<'static>>>>,
 }
 
 impl std::fmt::Debug for StationLink {
@@ -287,6 +293,7 @@ impl StationLink {
             malformed,
             ingest,
             _subscriptions: subscriptions,
+            queriers: std::sync::Mutex::default(),
         })
     }
 
@@ -334,6 +341,41 @@ impl StationLink {
     }
 
     /// Sends a command and waits for the robot's ack.
+    /// The querier of `robot_id`'s command key `key`, declared on its first command.
+    async fn querier(
+        &self,
+        robot_id: &str,
+        key: &str,
+    ) -> Result<Arc<zenoh::query::Querier<'static>>, CommandError> {
+        let known = |queriers: &std::sync::Mutex<HashMap<_, Arc<_>>>| {
+            let queriers = queriers.lock().unwrap_or_else(|p| p.into_inner());
+            queriers.get(robot_id).cloned()
+        };
+        if let Some(querier) = known(&self.queriers) {
+            return Ok(querier);
+        }
+        let declared = self
+            .session
+            .declare_querier(key.to_owned())
+            // Commands (stops above all) go ahead of telemetry and are never dropped
+            // by a congested link: a loaded network must still carry the stop.
+            .priority(zenoh::qos::Priority::InteractiveHigh)
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .timeout(self.ack_timeout)
+            .await
+            .map_err(|e| CommandError::Zenoh(e.to_string()))?;
+        let mut queriers = self.queriers.lock().unwrap_or_else(|p| p.into_inner());
+        if queriers.len() >= crate::fleet::MAX_ROBOTS && !queriers.contains_key(robot_id) {
+            // Past the fleet's bound (it never holds more robots): this one is not kept.
+            return Ok(Arc::new(declared));
+        }
+        // Another command may have declared it meanwhile: one querier per robot.
+        let querier = queriers
+            .entry(robot_id.to_owned())
+            .or_insert_with(|| Arc::new(declared));
+        Ok(querier.clone())
+    }
+
     pub async fn command(&self, robot_id: &str, kind: CommandKind) -> Result<Ack, CommandError> {
         let command = Command {
             command_id: self.next_command_id.fetch_add(1, Ordering::Relaxed),
@@ -343,15 +385,10 @@ impl StationLink {
         };
         let payload = proto::encode(&command).map_err(|e| CommandError::Zenoh(e.to_string()))?;
         let key = keys::robot_command(&self.namespace, robot_id, &self.station_id);
-        let replies = self
-            .session
-            .get(&key)
+        let querier = self.querier(robot_id, &key).await?;
+        let replies = querier
+            .get()
             .payload(payload)
-            // Commands (stops above all) go ahead of telemetry and are never dropped
-            // by a congested link: a loaded network must still carry the stop.
-            .priority(zenoh::qos::Priority::InteractiveHigh)
-            .congestion_control(zenoh::qos::CongestionControl::Block)
-            .timeout(self.ack_timeout)
             .await
             .map_err(|e| CommandError::Zenoh(e.to_string()))?;
         let no_ack = || CommandError::NoAck(robot_id.to_owned(), self.ack_timeout.as_millis());
