@@ -352,8 +352,9 @@ async fn read_client(
             client.clone(),
             Arc::new(move |robot_id, outcome, count| {
                 let reply = answer_frame(robot_id, outcome);
-                // One frame per stop sent; the rest are dropped when the writer has no
-                // room (the client is not reading), as any reply.
+                // A frame for each stop the client sent (folded ones share the outcome
+                // of the stop that answered them); dropped when the writer has no room
+                // (the client is not reading), as any reply.
                 for _ in 0..count {
                     if replies.try_send(reply.clone()).is_err() {
                         break;
