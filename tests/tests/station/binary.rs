@@ -758,3 +758,86 @@ fn a_station_alone_says_which_endpoints_it_is_still_trying() {
         "{alone}"
     );
 }
+
+/// The `curl` lines `demo` prints for a newcomer to paste work as printed: each answers
+/// 200 (health, the list, drives, a robot's state, its stop, the fleet's stop).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_curl_commands_the_demo_prints_work_as_printed() {
+    use std::io::BufRead;
+    let scratch = scratch_dir("gs-demo-curl");
+    let dir = scratch.path().join("missions");
+    let port = free_port();
+    let mut child = Reaped(
+        station()
+            .args([
+                "demo",
+                "--robots",
+                "1",
+                "--bind",
+                &format!("127.0.0.1:{port}"),
+            ])
+            .arg("--archive-dir")
+            .arg(&dir)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let stdout = std::io::BufReader::new(child.0.stdout.take().unwrap());
+    let (lines, printed) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in stdout.lines().map_while(Result::ok) {
+            if lines.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    // The commands come first, before "Ctrl-C stops …".
+    let mut commands = Vec::new();
+    loop {
+        let line = printed
+            .recv_timeout(Duration::from_secs(20))
+            .expect("demo printed no commands");
+        if line.starts_with("Ctrl-C") {
+            break;
+        }
+        if let Some(command) = line.trim_start().strip_prefix("curl ") {
+            commands.push(command.to_owned());
+        }
+    }
+    assert!(commands.len() >= 6, "{commands:?}");
+    let base = format!("http://127.0.0.1:{port}/api/v1");
+    let http = reqwest::Client::new();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let ready = http.get(format!("{base}/ready")).send().await;
+        let (_, robots) = match ready {
+            Ok(r) if r.status() == reqwest::StatusCode::OK => {
+                let token = std::fs::read_to_string(dir.join(".token")).unwrap();
+                get_as(&http, &format!("{base}/robots"), token.trim()).await
+            }
+            _ => (
+                reqwest::StatusCode::SERVICE_UNAVAILABLE,
+                serde_json::Value::Null,
+            ),
+        };
+        if robots[0]["online"] == true {
+            break;
+        }
+        assert!(Instant::now() < deadline, "demo never came up");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    for command in &commands {
+        // As a user pastes it, in a shell (the token comes from `$(cat …)`), asking curl
+        // only to say the status.
+        let output = Command::new("sh")
+            .arg("-c")
+            .arg(format!(
+                "curl -s -o /dev/null -w '%{{http_code}}' {command}"
+            ))
+            .output()
+            .unwrap();
+        let status = String::from_utf8_lossy(&output.stdout);
+        assert_eq!(status, "200", "curl {command}");
+    }
+}
