@@ -10,25 +10,25 @@ fn station() -> Command {
     Command::new(vibrobot_tests::bins::path("ground-station"))
 }
 
+/// `demo` with `robots` on `port`, its missions in `dir`, its stdout piped.
+fn demo(robots: usize, port: u16, dir: &std::path::Path) -> std::process::Child {
+    station()
+        .args(["demo", "--robots", &robots.to_string()])
+        .args(["--bind", &format!("127.0.0.1:{port}")])
+        .arg("--archive-dir")
+        .arg(dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn demo_starts_serves_drives_and_stops_cleanly() {
     let scratch = scratch_dir("gs-demo");
     let dir = scratch.path().join("missions");
     let port = free_port();
-    let mut child = station()
-        .args([
-            "demo",
-            "--robots",
-            "2",
-            "--bind",
-            &format!("127.0.0.1:{port}"),
-        ])
-        .arg("--archive-dir")
-        .arg(&dir)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = demo(2, port, &dir);
     let base = format!("http://127.0.0.1:{port}/api/v1");
     let http = reqwest::Client::new();
     let deadline = Instant::now() + Duration::from_secs(20);
@@ -767,22 +767,7 @@ async fn the_curl_commands_the_demo_prints_work_as_printed() {
     let scratch = scratch_dir("gs-demo-curl");
     let dir = scratch.path().join("missions");
     let port = free_port();
-    let mut child = Reaped(
-        station()
-            .args([
-                "demo",
-                "--robots",
-                "1",
-                "--bind",
-                &format!("127.0.0.1:{port}"),
-            ])
-            .arg("--archive-dir")
-            .arg(&dir)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
+    let mut child = Reaped(demo(1, port, &dir));
     let stdout = std::io::BufReader::new(child.0.stdout.take().unwrap());
     let (lines, printed) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
