@@ -383,3 +383,15 @@ pub fn scratch_dir(name: &str) -> tempfile::TempDir {
         .tempdir()
         .unwrap()
 }
+
+/// `ground-station demo` with `robots` on `127.0.0.1:port`, its missions in `dir`: the
+/// program as a newcomer starts it. The caller sets its output and spawns it.
+pub fn demo_command(robots: usize, port: u16, dir: &std::path::Path) -> std::process::Command {
+    let mut command = std::process::Command::new(crate::bins::path("ground-station"));
+    command
+        .args(["demo", "--robots", &robots.to_string()])
+        .args(["--bind", &format!("127.0.0.1:{port}")])
+        .arg("--archive-dir")
+        .arg(dir);
+    command
+}

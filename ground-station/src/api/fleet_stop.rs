@@ -36,7 +36,7 @@ pub struct StopFailure {
 }
 
 /// The station's rounds of fleet stops.
-#[derive(Debug)]
+#[derive(Debug, Default)]
 pub struct FleetStops {
     rounds: Mutex<Rounds>,
     /// The last round finished, and its outcome.
@@ -50,15 +50,6 @@ struct Rounds {
     running: bool,
     /// Asked for while one runs: the next round, and who asked first.
     again: Option<String>,
-}
-
-impl Default for FleetStops {
-    fn default() -> Self {
-        FleetStops {
-            rounds: Mutex::default(),
-            finished: watch::Sender::new(None),
-        }
-    }
 }
 
 impl FleetStops {

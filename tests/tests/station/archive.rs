@@ -180,10 +180,7 @@ async fn the_archive_holds_exactly_what_was_published() {
 }
 
 fn start_demo(dir: &Path, port: u16) -> std::process::Child {
-    Command::new(vibrobot_tests::bins::path("ground-station"))
-        .args(["demo", "--bind", &format!("127.0.0.1:{port}")])
-        .arg("--archive-dir")
-        .arg(dir)
+    vibrobot_tests::station::demo_command(1, port, dir)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()

@@ -12,11 +12,7 @@ fn station() -> Command {
 
 /// `demo` with `robots` on `port`, its missions in `dir`, its stdout piped.
 fn demo(robots: usize, port: u16, dir: &std::path::Path) -> std::process::Child {
-    station()
-        .args(["demo", "--robots", &robots.to_string()])
-        .args(["--bind", &format!("127.0.0.1:{port}")])
-        .arg("--archive-dir")
-        .arg(dir)
+    vibrobot_tests::station::demo_command(robots, port, dir)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
