@@ -347,12 +347,8 @@ impl StationLink {
         robot_id: &str,
         key: &str,
     ) -> Result<Arc<zenoh::query::Querier<'static>>, CommandError> {
-        let known = |queriers: &std::sync::Mutex<HashMap<_, Arc<_>>>| {
-            let queriers = queriers.lock().unwrap_or_else(|p| p.into_inner());
-            queriers.get(robot_id).cloned()
-        };
-        if let Some(querier) = known(&self.queriers) {
-            return Ok(querier);
+        if let Some(querier) = self.known_queriers().get(robot_id) {
+            return Ok(querier.clone());
         }
         let declared = self
             .session
@@ -364,7 +360,7 @@ impl StationLink {
             .timeout(self.ack_timeout)
             .await
             .map_err(|e| CommandError::Zenoh(e.to_string()))?;
-        let mut queriers = self.queriers.lock().unwrap_or_else(|p| p.into_inner());
+        let mut queriers = self.known_queriers();
         if queriers.len() >= crate::fleet::MAX_ROBOTS && !queriers.contains_key(robot_id) {
             // Past the fleet's bound (it never holds more robots): this one is not kept.
             return Ok(Arc::new(declared));
@@ -374,6 +370,12 @@ impl StationLink {
             .entry(robot_id.to_owned())
             .or_insert_with(|| Arc::new(declared));
         Ok(querier.clone())
+    }
+
+    fn known_queriers(
+        &self,
+    ) -> std::sync::MutexGuard<'_, HashMap<String, Arc<zenoh::query::Querier<'static>>>> {
+        self.queriers.lock().unwrap_or_else(|p| p.into_inner())
     }
 
     pub async fn command(&self, robot_id: &str, kind: CommandKind) -> Result<Ack, CommandError> {
