@@ -143,6 +143,7 @@ mod tests {
         assert_eq!(all_robots_state("ns"), "ns/robots/*/state");
         assert_eq!(all_robots_events("ns"), "ns/robots/*/events");
         assert_eq!(replay_namespace("ns"), "ns/replay");
+        assert_eq!(replayed_robot_id("r1"), "replay.r1");
         assert_eq!(station_heartbeat("ns", "gs"), "ns/stations/gs/heartbeat");
     }
 

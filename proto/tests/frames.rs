@@ -139,3 +139,63 @@ fn frames_longer_than_the_buffer_are_dropped_without_growing() {
     assert_eq!(messages, [drive(3)]);
     assert_eq!(decoder.stats().malformed, 1);
 }
+
+#[test]
+fn each_kind_of_bad_frame_is_counted_once() {
+    let mut stream = vec![0x11u8; MAX_FRAME + 1]; // longer than the buffer
+    stream.push(0);
+    // `Stop { seq: 5 }` (the golden frame above) with its CRC's high byte changed.
+    stream.extend([0x00, 0x05, 0x02, 0x05, 0xC7, 0x37, 0x00]);
+    // A COBS code announcing eight bytes where one follows.
+    stream.extend([0x00, 0x09, 0x01, 0x00]);
+    stream.extend(frame(&drive(1)));
+    let (messages, decoder) = decode_all(&stream);
+    assert_eq!(messages, [drive(1)]);
+    assert_eq!(
+        decoder.stats(),
+        proto::frame::DecoderStats {
+            frames: 1,
+            crc_errors: 1,
+            malformed: 2,
+            resyncs: 3,
+        }
+    );
+}
+
+#[test]
+fn the_shortest_frame_carries_one_byte() {
+    let mut out = [0u8; MAX_FRAME];
+    let one = encode_frame(&7u8, &mut out).unwrap().to_vec();
+    let mut decoder = FrameDecoder::default();
+    let mut got = Vec::new();
+    decoder.feed(&one, |m: u8| got.push(m));
+    assert_eq!(got, [7]);
+
+    // An empty message leaves nothing but the CRC: not a frame.
+    let empty = encode_frame(&(), &mut out).unwrap().to_vec();
+    decoder.feed(&empty, |(): ()| panic!("an empty frame decoded"));
+    assert_eq!(decoder.stats().malformed, 1);
+}
+
+#[test]
+fn the_largest_message_fills_max_frame_exactly() {
+    let largest = ([0xABu8; 32], [0xCDu8; 32], [0xEFu8; 32]);
+    let mut raw = [0u8; 128];
+    assert_eq!(
+        postcard::to_slice(&largest, &mut raw).unwrap().len(),
+        proto::frame::MAX_MESSAGE
+    );
+    let mut out = [0u8; MAX_FRAME];
+    let bytes = encode_frame(&largest, &mut out).unwrap().to_vec();
+    assert_eq!(bytes.len(), MAX_FRAME, "MAX_FRAME is not the largest frame");
+    let mut decoder = FrameDecoder::default();
+    let mut got = None;
+    decoder.feed(&bytes, |m: ([u8; 32], [u8; 32], [u8; 32])| got = Some(m));
+    assert_eq!(got, Some(largest));
+
+    let one_more = (largest, 1u8);
+    assert_eq!(
+        encode_frame(&one_more, &mut out),
+        Err(proto::frame::FrameError::TooLong)
+    );
+}
