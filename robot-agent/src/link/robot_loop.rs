@@ -115,3 +115,38 @@ impl RobotLoop {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use zenoh::Wait;
+
+    /// Ticks `robot` every 10 ms from `from_ms` up to `to_ms`; the states it published.
+    fn states_between(robot: &mut RobotLoop, from_ms: u64, to_ms: u64) -> u64 {
+        let before = robot.states_published;
+        for t in (from_ms..to_ms).step_by(10) {
+            robot.step(Duration::from_millis(t), Duration::ZERO);
+        }
+        robot.states_published - before
+    }
+
+    #[test]
+    fn after_a_stall_telemetry_starts_afresh_at_its_rate() {
+        let config = fleet_link::loopback::loopback_config(None, None).unwrap();
+        let session = zenoh::open(config).wait().unwrap();
+        let (controller, _sim) = crate::sim_agent::sim_controller(Default::default()).unwrap();
+        let watchdog = Watchdog::new(Duration::from_millis(500));
+        let mut robot = RobotLoop::new(
+            controller,
+            Arc::new(Mutex::new(watchdog)),
+            session.declare_publisher("test/state").wait().unwrap(),
+            session.declare_publisher("test/events").wait().unwrap(),
+            AgentOptions::new("r1"),
+        );
+        assert_eq!(states_between(&mut robot, 0, 1000), 50);
+        // Two seconds without a tick (a suspended process, a starved machine): the
+        // states missed are not sent in a burst, and the rate stays 50 Hz.
+        assert_eq!(states_between(&mut robot, 3000, 4000), 50);
+    }
+}
