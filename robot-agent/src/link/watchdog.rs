@@ -77,6 +77,7 @@ mod tests {
         w.commanded_by("a", MS(100));
         w.heard("b", MS(550));
         w.heard("a", MS(500));
+        assert_eq!(w.commander_heard(), Some(MS(500)), "b's beat is not a's");
         assert!(w.silent_commander(MS(1000)).is_none());
         let (station, silence) = w.silent_commander(MS(1001)).unwrap();
         assert_eq!((station, silence), ("a", MS(501)));
