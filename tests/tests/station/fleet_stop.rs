@@ -39,7 +39,7 @@ async fn one_request_stops_every_online_robot_and_says_which_did_not_answer() {
     .await;
     // A robot whose link fails: online, but it never acks.
     let heard = Heard::default();
-    let (_silent, answering) = rig.slow_robot("r9", heard.clone()).await;
+    let (silent, answering) = rig.slow_robot("r9", heard.clone()).await;
     answering.abort();
     for agent in &rig.agents {
         let deadline = Instant::now() + WAIT;
@@ -62,6 +62,19 @@ async fn one_request_stops_every_online_robot_and_says_which_did_not_answer() {
             tokio::time::sleep(Duration::from_millis(10)).await;
         }
     }
+
+    // The next request is answered by a round of its own, not the last one's outcome:
+    // r9 has left since.
+    drop(silent);
+    vibrobot_tests::station::wait_until("r9 offline", WAIT, || {
+        rig.station.handle.fleet.online("r9") == Some(false)
+    })
+    .await;
+    let (status, again) = post(&rig.http, &rig.url("/fleet/stop"), "").await;
+    assert_eq!(status, StatusCode::OK, "{again}");
+    assert_eq!(again["robots"], 2, "{again}");
+    assert_eq!(again["stopped"], json!(["r1", "r2"]), "{again}");
+    assert_eq!(again["failed"], json!({}), "{again}");
 }
 
 /// Twenty operators press the fleet's stop at once, over a slow link: every one is
