@@ -41,6 +41,28 @@ async fn one_request_stops_every_online_robot_and_says_which_did_not_answer() {
     let heard = Heard::default();
     let (silent, answering) = rig.slow_robot("r9", heard.clone()).await;
     answering.abort();
+    // A robot that refuses the stop (no agent does; a broken or forged one might).
+    let _refusing = rig
+        .hub
+        .liveliness()
+        .declare_token(proto::keys::robot_presence(&rig.ns, "r8"))
+        .await
+        .unwrap();
+    let queryable = rig
+        .hub
+        .declare_queryable(proto::keys::robot_commands(&rig.ns, "r8"))
+        .await
+        .unwrap();
+    let refusing = tokio::spawn(async move {
+        while let Ok(query) = queryable.recv_async().await {
+            let payload = query.payload().unwrap().to_bytes().to_vec();
+            let command: proto::Command = proto::decode(&payload).unwrap();
+            let ack = proto::Ack::rejected(command.command_id, None, "not today");
+            let reply = proto::encode(&ack).unwrap();
+            query.reply(query.key_expr().clone(), reply).await.unwrap();
+        }
+    });
+    rig.station.wait_online("r8").await;
     for agent in &rig.agents {
         let deadline = Instant::now() + WAIT;
         while agent.sim.lock().rotor_setpoint_hz() == 0.0 {
@@ -51,9 +73,11 @@ async fn one_request_stops_every_online_robot_and_says_which_did_not_answer() {
 
     let (status, stopped) = post(&rig.http, &rig.url("/fleet/stop"), "").await;
     assert_eq!(status, StatusCode::OK, "{stopped}");
-    assert_eq!(stopped["robots"], 3, "{stopped}");
+    assert_eq!(stopped["robots"], 4, "{stopped}");
     assert_eq!(stopped["stopped"], json!(["r1", "r2"]), "{stopped}");
     assert_eq!(stopped["failed"]["r9"]["code"], "no_ack", "{stopped}");
+    let refused = json!({"code": "rejected", "message": "not today"});
+    assert_eq!(stopped["failed"]["r8"], refused, "{stopped}");
     // Acked means applied at the robot's next tick: the motor's set-point is 0 then.
     for agent in &rig.agents {
         let deadline = Instant::now() + Duration::from_secs(1);
@@ -72,9 +96,10 @@ async fn one_request_stops_every_online_robot_and_says_which_did_not_answer() {
     .await;
     let (status, again) = post(&rig.http, &rig.url("/fleet/stop"), "").await;
     assert_eq!(status, StatusCode::OK, "{again}");
-    assert_eq!(again["robots"], 2, "{again}");
+    assert_eq!(again["robots"], 3, "{again}");
     assert_eq!(again["stopped"], json!(["r1", "r2"]), "{again}");
-    assert_eq!(again["failed"], json!({}), "{again}");
+    assert_eq!(again["failed"], json!({ "r8": refused }), "{again}");
+    refusing.abort();
 }
 
 /// Twenty operators press the fleet's stop at once, over a slow link: every one is
