@@ -202,6 +202,36 @@ impl Rig {
         (token, answering)
     }
 
+    /// Robot `id` played on the hub, refusing every command with `reason` (no agent
+    /// refuses a stop; a broken or forged robot might); the station has seen it come
+    /// online. Held while the token and the task are.
+    pub async fn refusing_robot(
+        &self,
+        id: &str,
+        reason: &'static str,
+    ) -> (
+        zenoh::liveliness::LivelinessToken,
+        tokio::task::JoinHandle<()>,
+    ) {
+        let token = self.presence(id).await;
+        let queryable = self
+            .hub
+            .declare_queryable(proto::keys::robot_commands(&self.ns, id))
+            .await
+            .unwrap();
+        let refusing = tokio::spawn(async move {
+            while let Ok(query) = queryable.recv_async().await {
+                let payload = query.payload().map(|p| p.to_bytes().to_vec()).unwrap();
+                let command: proto::Command = proto::decode(&payload).unwrap();
+                let ack = proto::Ack::rejected(command.command_id, None, reason);
+                let reply = proto::encode(&ack).unwrap();
+                let _ = query.reply(query.key_expr().clone(), reply).await;
+            }
+        });
+        self.station.wait_online(id).await;
+        (token, refusing)
+    }
+
     pub fn url(&self, path: &str) -> String {
         format!("{}{path}", self.station.base)
     }

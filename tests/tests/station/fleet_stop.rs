@@ -41,28 +41,8 @@ async fn one_request_stops_every_online_robot_and_says_which_did_not_answer() {
     let heard = Heard::default();
     let (silent, answering) = rig.slow_robot("r9", heard.clone()).await;
     answering.abort();
-    // A robot that refuses the stop (no agent does; a broken or forged one might).
-    let _refusing = rig
-        .hub
-        .liveliness()
-        .declare_token(proto::keys::robot_presence(&rig.ns, "r8"))
-        .await
-        .unwrap();
-    let queryable = rig
-        .hub
-        .declare_queryable(proto::keys::robot_commands(&rig.ns, "r8"))
-        .await
-        .unwrap();
-    let refusing = tokio::spawn(async move {
-        while let Ok(query) = queryable.recv_async().await {
-            let payload = query.payload().unwrap().to_bytes().to_vec();
-            let command: proto::Command = proto::decode(&payload).unwrap();
-            let ack = proto::Ack::rejected(command.command_id, None, "not today");
-            let reply = proto::encode(&ack).unwrap();
-            query.reply(query.key_expr().clone(), reply).await.unwrap();
-        }
-    });
-    rig.station.wait_online("r8").await;
+    // A robot that refuses the stop.
+    let (_refusing, refusing) = rig.refusing_robot("r8", "not today").await;
     for agent in &rig.agents {
         let deadline = Instant::now() + WAIT;
         while agent.sim.lock().rotor_setpoint_hz() == 0.0 {
