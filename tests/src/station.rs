@@ -167,13 +167,13 @@ impl Rig {
             .unwrap()
     }
 
-    /// Robot `id` played on the hub, its link slow: it acks each command 300 ms after it
-    /// came, each on its own task, and notes what it heard in `heard`; the station has
-    /// seen it come online. Held while the token and the task are.
-    pub async fn slow_robot(
+    /// Robot `id` played on the hub: `answer` gives each command's ack and how long after
+    /// the command it goes (each on its own task); the station has seen it come online.
+    /// Held while the token and the task are.
+    async fn answering_robot(
         &self,
         id: &str,
-        heard: Heard,
+        answer: impl Fn(&proto::Command) -> (Duration, proto::Ack) + Send + 'static,
     ) -> (
         zenoh::liveliness::LivelinessToken,
         tokio::task::JoinHandle<()>,
@@ -188,10 +188,9 @@ impl Rig {
             while let Ok(query) = queryable.recv_async().await {
                 let payload = query.payload().map(|p| p.to_bytes().to_vec()).unwrap();
                 let command: proto::Command = proto::decode(&payload).unwrap();
-                heard.lock().unwrap().push(command.kind);
+                let (delay, ack) = answer(&command);
                 tokio::spawn(async move {
-                    tokio::time::sleep(Duration::from_millis(300)).await;
-                    let ack = proto::Ack::accepted(command.command_id);
+                    tokio::time::sleep(delay).await;
                     let _ = query
                         .reply(query.key_expr().clone(), proto::encode(&ack).unwrap())
                         .await;
@@ -202,9 +201,26 @@ impl Rig {
         (token, answering)
     }
 
-    /// Robot `id` played on the hub, refusing every command with `reason` (no agent
-    /// refuses a stop; a broken or forged robot might); the station has seen it come
-    /// online. Held while the token and the task are.
+    /// Robot `id` played on the hub, its link slow: it acks each command 300 ms after it
+    /// came, and notes what it heard in `heard`.
+    pub async fn slow_robot(
+        &self,
+        id: &str,
+        heard: Heard,
+    ) -> (
+        zenoh::liveliness::LivelinessToken,
+        tokio::task::JoinHandle<()>,
+    ) {
+        self.answering_robot(id, move |command| {
+            heard.lock().unwrap().push(command.kind);
+            let ack = proto::Ack::accepted(command.command_id);
+            (Duration::from_millis(300), ack)
+        })
+        .await
+    }
+
+    /// Robot `id` played on the hub, refusing every command at once with `reason` (no
+    /// agent refuses a stop; a broken or forged robot might).
     pub async fn refusing_robot(
         &self,
         id: &str,
@@ -213,23 +229,11 @@ impl Rig {
         zenoh::liveliness::LivelinessToken,
         tokio::task::JoinHandle<()>,
     ) {
-        let token = self.presence(id).await;
-        let queryable = self
-            .hub
-            .declare_queryable(proto::keys::robot_commands(&self.ns, id))
-            .await
-            .unwrap();
-        let refusing = tokio::spawn(async move {
-            while let Ok(query) = queryable.recv_async().await {
-                let payload = query.payload().map(|p| p.to_bytes().to_vec()).unwrap();
-                let command: proto::Command = proto::decode(&payload).unwrap();
-                let ack = proto::Ack::rejected(command.command_id, None, reason);
-                let reply = proto::encode(&ack).unwrap();
-                let _ = query.reply(query.key_expr().clone(), reply).await;
-            }
-        });
-        self.station.wait_online(id).await;
-        (token, refusing)
+        self.answering_robot(id, move |command| {
+            let ack = proto::Ack::rejected(command.command_id, None, reason);
+            (Duration::ZERO, ack)
+        })
+        .await
     }
 
     pub fn url(&self, path: &str) -> String {
