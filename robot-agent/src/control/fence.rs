@@ -115,12 +115,52 @@ mod tests {
     }
 
     #[test]
+    fn within_2_cm_of_a_limit_is_at_it_and_further_inside_is_free() {
+        let fence = TravelLimits::new(-0.5, 2.0).unwrap();
+        assert!(fence.refusal(1.985, 1.0, None).is_some());
+        assert_eq!(fence.refusal(1.97, 1.0, None), None);
+        assert!(fence.refusal(-0.485, -1.0, None).is_some());
+        assert_eq!(fence.refusal(-0.47, -1.0, None), None);
+        // Far from the lower limit, reverse is open whatever the limit's sign.
+        assert_eq!(fence.refusal(-0.1, -1.0, None), None);
+    }
+
+    #[test]
+    fn a_refusal_names_the_way_that_is_closed() {
+        let fence = TravelLimits::new(-0.5, 2.0).unwrap();
+        let forward = fence.refusal(2.0, 1.0, None).unwrap();
+        assert!(forward.ends_with("cannot drive forward"), "{forward}");
+        let reverse = fence.refusal(-0.5, -1.0, None).unwrap();
+        assert!(reverse.ends_with("cannot drive in reverse"), "{reverse}");
+    }
+
+    #[test]
+    fn a_goal_that_ends_on_a_limit_may_go() {
+        let fence = TravelLimits::new(-0.5, 2.0).unwrap();
+        assert_eq!(fence.refusal(1.0, 1.0, Some(1.0)), None);
+        assert_eq!(fence.refusal(0.5, -1.0, Some(1.0)), None);
+        assert!(fence.refusal(0.5, -1.0, Some(1.25)).is_some());
+    }
+
+    #[test]
+    fn the_room_ahead_is_the_distance_to_the_limit_in_the_drive_direction() {
+        let fence = TravelLimits::new(-0.5, 2.0).unwrap();
+        assert!((fence.room_m(1.5, 1.0) - 0.5).abs() < 1e-12);
+        assert!((fence.room_m(1.5, -1.0) - 2.0).abs() < 1e-12);
+        // Pushed past a limit: no room, and a negative figure says how far past.
+        assert!((fence.room_m(2.25, 1.0) + 0.25).abs() < 1e-12);
+        assert!((fence.room_m(-0.75, -1.0) + 0.25).abs() < 1e-12);
+    }
+
+    #[test]
     fn the_drive_is_cut_a_coast_before_the_limit() {
         let fence = TravelLimits::new(-0.5, 2.0).unwrap();
         // 0.05 m/s coasting 0.2 s: 1 cm.
         assert!(!fence.must_stop(1.98, 1.0, 0.05, 0.2));
         assert!(fence.must_stop(1.986, 1.0, 0.05, 0.2));
         assert!(fence.must_stop(-0.49, -1.0, -0.05, 0.2));
+        assert!(!fence.must_stop(-0.48, -1.0, -0.05, 0.2));
+        assert!(!fence.must_stop(1.5, -1.0, -0.05, 0.2));
         assert!(!fence.must_stop(-0.49, 1.0, 0.05, 0.2));
     }
 }
