@@ -23,15 +23,14 @@ pub struct StopLane {
     /// Who sends, as the archive's command records name it.
     client: String,
     reply: StopReply,
-    /// Per robot with a stop in flight: the stops that came since it was sent.
-    folded: Arc<Mutex<HashMap<String, usize>>>,
+    folds: Folds,
 }
 
 impl std::fmt::Debug for StopLane {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("StopLane")
             .field("client", &self.client)
-            .field("in_flight", &self.lock().len())
+            .field("in_flight", &self.folds.lock().len())
             .finish_non_exhaustive()
     }
 }
@@ -42,7 +41,7 @@ impl StopLane {
             app,
             client,
             reply,
-            folded: Arc::default(),
+            folds: Folds::default(),
         }
     }
 
@@ -55,59 +54,122 @@ impl StopLane {
             (self.reply)(robot, &Err(unknown), 1);
             return;
         }
-        {
-            let mut folded = self.lock();
-            if let Some(count) = folded.get_mut(robot) {
-                *count = count.saturating_add(1);
-                return;
-            }
-            folded.insert(robot.to_owned(), 0);
-        }
+        let Some(mut in_flight) = self.folds.begin(robot) else {
+            return;
+        };
         let lane = self.clone();
         let robot = robot.to_owned();
         tokio::spawn(async move {
-            let mut in_flight = InFlight {
-                folded: lane.folded.clone(),
-                robot: Some(robot.clone()),
-            };
             let mut answering = 1;
             loop {
                 let outcome = send(&lane.app, &robot, kind, &lane.client).await;
                 (lane.reply)(&robot, &outcome, answering);
-                let mut folded = lane.lock();
-                match folded.get_mut(&robot) {
-                    Some(count) if *count > 0 => answering = std::mem::take(count),
-                    _ => {
-                        // In the same hold of the lock that saw no stop waiting: one
-                        // coming now starts a task of its own.
-                        folded.remove(&robot);
-                        in_flight.robot = None;
-                        return;
-                    }
+                match in_flight.next() {
+                    Some(folded) => answering = folded,
+                    None => return,
                 }
             }
         });
     }
+}
+
+/// Per robot with a stop in flight: the stops that came since it was sent.
+#[derive(Clone, Default)]
+struct Folds(Arc<Mutex<HashMap<String, usize>>>);
+
+impl Folds {
+    /// A stop for `robot`: the entry to send it under if none is in flight, or `None`
+    /// when it folds into the one in flight.
+    fn begin(&self, robot: &str) -> Option<InFlight> {
+        let mut folded = self.lock();
+        if let Some(count) = folded.get_mut(robot) {
+            *count = count.saturating_add(1);
+            return None;
+        }
+        folded.insert(robot.to_owned(), 0);
+        Some(InFlight {
+            folds: self.clone(),
+            robot: Some(robot.to_owned()),
+        })
+    }
 
     fn lock(&self) -> MutexGuard<'_, HashMap<String, usize>> {
         // Counts stay consistent whatever a panicking holder did: take them.
-        self.folded.lock().unwrap_or_else(|p| p.into_inner())
+        self.0.lock().unwrap_or_else(|p| p.into_inner())
     }
 }
 
 /// A robot's entry while its stop task runs; should the task end any other way than
-/// through its loop (a panic), the entry goes with it, so that the next stop is sent
-/// rather than folded into a task that no longer runs.
+/// through its loop (a panic, or a runtime that drops it unstarted), the entry goes with
+/// it, so that the next stop is sent rather than folded into a task that no longer runs.
 struct InFlight {
-    folded: Arc<Mutex<HashMap<String, usize>>>,
+    folds: Folds,
     robot: Option<String>,
+}
+
+impl InFlight {
+    /// After an answer: the stops that came meanwhile, to send one more for; `None`
+    /// when none did, and the entry is gone, in the same hold of the lock that saw none
+    /// waiting, so that one coming now starts a task of its own.
+    fn next(&mut self) -> Option<usize> {
+        let robot = self.robot.as_ref()?;
+        let mut folded = self.folds.lock();
+        match folded.get_mut(robot) {
+            Some(count) if *count > 0 => Some(std::mem::take(count)),
+            _ => {
+                folded.remove(robot);
+                drop(folded);
+                self.robot = None;
+                None
+            }
+        }
+    }
 }
 
 impl Drop for InFlight {
     fn drop(&mut self) {
         if let Some(robot) = self.robot.take() {
-            let mut folded = self.folded.lock().unwrap_or_else(|p| p.into_inner());
-            folded.remove(&robot);
+            self.folds.lock().remove(&robot);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    #[test]
+    fn stops_that_come_while_one_is_in_flight_are_answered_by_one_more() {
+        let folds = Folds::default();
+        let mut first = folds.begin("r1").expect("none in flight");
+        assert!(folds.begin("r1").is_none());
+        assert!(folds.begin("r1").is_none());
+        assert!(
+            folds.begin("r2").is_some(),
+            "another robot's stop is its own"
+        );
+        assert_eq!(first.next(), Some(2));
+        assert_eq!(first.next(), None);
+        assert!(
+            folds.begin("r1").is_some(),
+            "after the last answer, a new task"
+        );
+    }
+
+    #[test]
+    fn a_stop_task_that_dies_leaves_no_entry_behind() {
+        let folds = Folds::default();
+        let first = folds.begin("r1").expect("none in flight");
+        assert!(folds.begin("r1").is_none());
+        let died = std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || {
+            let _in_flight = first;
+            panic!("a stop task dies between its send and its answer");
+        }));
+        assert!(died.is_err());
+        assert!(
+            folds.begin("r1").is_some(),
+            "the next stop is sent, not folded into a task that no longer runs"
+        );
     }
 }
