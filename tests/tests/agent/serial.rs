@@ -52,6 +52,14 @@ impl Board {
 }
 
 impl Board {
+    /// A controller on this board told to drive at `speed`, and when it was told.
+    fn driving(&self, speed: f64) -> (Controller, Instant) {
+        let mut controller = self.connected_controller();
+        let start = Instant::now();
+        controller.command(&drive(speed)).unwrap();
+        (controller, start)
+    }
+
     /// A controller on a serial backend to this board, past the handshake.
     fn connected_controller(&self) -> Controller {
         let backend = SerialBackend::open(&self.path, 921_600);
@@ -120,9 +128,7 @@ fn over_the_serial_link_the_robot_drives_like_the_in_process_simulator() {
     let expected = (odometry_at(&mut reference, 12.0) - start_odo) / 4.0;
 
     let board = Board::start("drive", Faults::default());
-    let mut serial = board.connected_controller();
-    let start = Instant::now();
-    serial.command(&drive(0.8)).unwrap();
+    let (mut serial, start) = board.driving(0.8);
     run_real_time(&mut serial, start, 8.0);
     let odo0 = serial.state(0).odometry_m;
     run_real_time(&mut serial, start, 4.0);
@@ -141,9 +147,7 @@ fn over_the_serial_link_the_robot_drives_like_the_in_process_simulator() {
 #[test]
 fn an_unplugged_board_faults_within_300_ms_and_comes_back() {
     let board = Board::start("unplug", Faults::default());
-    let mut c = board.connected_controller();
-    let start = Instant::now();
-    c.command(&drive(0.6)).unwrap();
+    let (mut c, start) = board.driving(0.6);
     run_real_time(&mut c, start, 1.0);
     assert_ne!(c.mode(), Mode::Fault);
     board.control.unplug();
@@ -177,6 +181,49 @@ fn an_unplugged_board_faults_within_300_ms_and_comes_back() {
     assert!(c.drive_hz() > 3.0, "drives again after reconnecting");
 }
 
+/// An agent that lets go of its board (a clean exit, a restart) tells it to stop first,
+/// rather than leaving the motor to run out its command's time-to-live.
+#[test]
+fn a_backend_let_go_stops_the_motor_at_once_not_by_the_boards_watchdog() {
+    let board = Board::start("let-go", Faults::default());
+    let (mut c, start) = board.driving(0.6);
+    run_real_time(&mut c, start, 1.0);
+    board.wait_for("motor_running", Duration::from_secs(1));
+    drop(c);
+    let deadline = Instant::now() + Duration::from_secs(3);
+    let stopped = loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match board.events.recv_timeout(left) {
+            Ok(event) if event.kind == "motor_stopped" || event.kind == "watchdog" => break event,
+            Ok(_) => {}
+            Err(_) => panic!("the board's motor never stopped"),
+        }
+    };
+    assert_eq!(
+        (stopped.kind, stopped.detail.as_str()),
+        ("motor_stopped", "stop command"),
+        "{stopped:?}"
+    );
+}
+
+#[test]
+fn a_device_that_is_not_there_never_connects_and_says_why() {
+    let path = std::env::temp_dir().join(format!("vibrobot-absent-{}.pty", std::process::id()));
+    let backend = SerialBackend::open(&path, 921_600);
+    assert!(!backend.wait_connected(Duration::from_millis(200)));
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let health = loop {
+        let health = backend.health();
+        if health.fault.is_some() || Instant::now() > deadline {
+            break health;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    assert!(!health.connected);
+    let fault = health.fault.expect("a reason");
+    assert!(fault.contains(&path.display().to_string()), "{fault}");
+}
+
 /// A board that stopped the motor by itself (here its watchdog: the host went quiet for
 /// longer than a command lives) says so with a `Fault` frame; the robot must not drive
 /// on as if nothing had happened. Before, the frame was dropped and the next drive
@@ -184,9 +231,7 @@ fn an_unplugged_board_faults_within_300_ms_and_comes_back() {
 #[test]
 fn a_fault_the_board_reports_stops_the_robot_with_the_boards_reason() {
     let board = Board::start("board-fault", Faults::default());
-    let mut c = board.connected_controller();
-    let start = Instant::now();
-    c.command(&drive(0.6)).unwrap();
+    let (mut c, start) = board.driving(0.6);
     let events = run_real_time(&mut c, start, 1.0);
     assert!(
         !events.iter().any(|e| e.kind == EventKind::Fault),
@@ -222,9 +267,7 @@ fn a_motor_driver_trip_stops_the_robot_saying_so_until_the_next_command() {
         ..Faults::default()
     };
     let board = Board::start("board-driver", faults);
-    let mut c = board.connected_controller();
-    let start = Instant::now();
-    c.command(&drive(0.6)).unwrap();
+    let (mut c, start) = board.driving(0.6);
     let mut events = Vec::new();
     let deadline = Instant::now() + Duration::from_secs(8);
     while !events
@@ -309,9 +352,7 @@ fn a_board_refusing_the_protocol_version_is_named_as_such() {
 #[test]
 fn a_board_sending_nan_faults_and_a_healthy_board_drives_again() {
     let board = Board::start("nan", Faults::default());
-    let mut c = board.connected_controller();
-    let start = Instant::now();
-    c.command(&drive(0.8)).unwrap();
+    let (mut c, start) = board.driving(0.8);
     run_real_time(&mut c, start, 2.0);
     board.control.send_nan(true);
     let events = run_real_time(&mut c, start, 0.5);
@@ -355,9 +396,7 @@ fn a_noisy_line_is_counted_and_survived() {
         ..Faults::default()
     };
     let board = Board::start("noisy", faults);
-    let mut c = board.connected_controller();
-    let start = Instant::now();
-    c.command(&drive(0.8)).unwrap();
+    let (mut c, start) = board.driving(0.8);
     let events = run_real_time(&mut c, start, 3.0);
     assert!(
         !events.iter().any(|e| e.kind == EventKind::Fault),
