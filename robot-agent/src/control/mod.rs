@@ -295,21 +295,23 @@ impl Controller {
         speed: f64,
         until: Option<Goal>,
     ) -> Result<(), CommandRefused> {
-        if let Some(Hold::Fault(reason)) = &self.hold {
-            return Err(CommandRefused::Fault(reason.clone()));
-        }
         if !(speed.is_finite() && (0.0..=1.0).contains(&speed)) {
             return Err(CommandRefused::Speed(speed));
         }
-        if direction == Direction::None && speed > 0.0 {
+        // Speed 0 is how clients stop (a zero Twist, a released key): a stop, taken in
+        // any mode, whatever its direction or goal.
+        if speed == 0.0 {
+            self.halt();
+            return Ok(());
+        }
+        if let Some(Hold::Fault(reason)) = &self.hold {
+            return Err(CommandRefused::Fault(reason.clone()));
+        }
+        if direction == Direction::None {
             return Err(CommandRefused::NoDirection);
         }
         if let Some(goal) = until {
             goal::check(goal)?;
-        }
-        if speed == 0.0 {
-            self.halt();
-            return Ok(());
         }
         if let Some(fence) = self.config.travel_limits {
             let distance = match until {
@@ -479,13 +481,6 @@ impl Controller {
         self.guard = BackslipGuard::default();
         self.seeker = Seeker::default();
         self.drive_hz = 0.0;
-    }
-
-    /// Clears a backend fault once the backend is healthy again.
-    pub fn clear_fault(&mut self) {
-        if matches!(self.hold, Some(Hold::Fault(_))) && self.backend.health().connected {
-            self.hold = None;
-        }
     }
 
     fn absorb(&mut self, s: &SensorSample) {

@@ -348,6 +348,20 @@ fn stop_and_failsafe_bring_the_rotor_to_rest() {
 }
 
 #[test]
+fn a_drive_at_speed_0_is_a_stop_whatever_its_direction() {
+    for direction in [Direction::None, Direction::Forward, Direction::Reverse] {
+        let mut rig = Rig::new(SimConfig::default());
+        rig.drive(Direction::Forward, 1.0);
+        rig.run(2.0);
+        assert!(rig.controller.drive_hz() > 5.0);
+        rig.drive(direction, 0.0);
+        rig.run(1.0);
+        assert_eq!(rig.controller.mode(), Mode::Idle, "{direction:?}");
+        assert_eq!(rig.controller.drive_hz(), 0.0, "{direction:?}");
+    }
+}
+
+#[test]
 fn commands_out_of_range_are_rejected_with_reasons() {
     let mut rig = Rig::new(SimConfig::default());
     for (direction, speed, needle) in [

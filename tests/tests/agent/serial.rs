@@ -363,6 +363,13 @@ fn a_board_sending_nan_faults_and_a_healthy_board_drives_again() {
     assert!(fault.message.contains("impossible"), "{}", fault.message);
     assert_eq!(c.mode(), Mode::Fault);
     assert_eq!(c.drive_hz(), 0.0);
+    // A fault refuses a drive, but never a stop, nor a drive at speed 0, which every
+    // client sends as a stop.
+    let refused = c.command(&drive(0.8)).unwrap_err();
+    assert_eq!(refused.code(), proto::Refusal::Fault, "{refused}");
+    c.command(&CommandKind::Stop).unwrap();
+    c.command(&drive(0.0)).unwrap();
+    assert_eq!(c.mode(), Mode::Fault);
     board.control.send_nan(false);
     let events = run_real_time(&mut c, start, 3.0);
     assert!(
