@@ -80,7 +80,11 @@ impl Rig {
     }
 
     fn reached(&self, kind: EventKind) -> bool {
-        self.events.iter().any(|e| e.kind == kind)
+        self.event(kind).is_some()
+    }
+
+    fn event(&self, kind: EventKind) -> Option<&proto::Event> {
+        self.events.iter().find(|e| e.kind == kind)
     }
 }
 
@@ -238,7 +242,21 @@ fn the_fence_stops_the_robot_under_load_refuses_beyond_and_lets_it_back() {
     })
     .unwrap();
     rig.run_until_stopped(120.0);
-    assert!(rig.reached(EventKind::TravelLimit), "{:?}", rig.events);
+    let cut_ns = rig.now.as_nanos() as f64;
+    let event = rig
+        .event(EventKind::TravelLimit)
+        .expect("a travel_limit event");
+    assert!(
+        event.message.ends_with("for the travel limit at 0.15 m"),
+        "{}",
+        event.message
+    );
+    // Stamped with the tick that cut the drive (the clock is the controller's).
+    assert!(
+        (event.t_ns as f64 - cut_ns).abs() < 1e3,
+        "{} ns, cut at {cut_ns} ns",
+        event.t_ns
+    );
     rig.run(2.0);
     let x = rig.x();
     assert!(
@@ -257,25 +275,32 @@ fn the_fence_stops_the_robot_under_load_refuses_beyond_and_lets_it_back() {
         "{refused}"
     );
     assert_eq!(refused.code(), proto::Refusal::OutsideTravelLimits);
-    // Back inside is allowed, as far as the lower limit and no further.
+    // Back inside is allowed. (Not much further: parked after a reverse drive, this
+    // load drags the robot on backwards, for the reverse clutch rolls freely that way
+    // and the clutches switch only at a standstill; docs/controller.md, "Goals and the
+    // fence". The lower limit's refusals are checked free running, below.)
     rig.command(drive_until(Direction::Reverse, 1.0, Goal::DistanceM(0.1)))
         .unwrap();
     rig.run_until_stopped(60.0);
-    rig.run(2.0);
     assert!(rig.x() < x - 0.07, "backed only to {:.4} m", rig.x());
-    let past_lower = rig
-        .command(drive_until(Direction::Reverse, 1.0, Goal::DistanceM(0.5)))
-        .unwrap_err();
-    assert!(
-        past_lower.to_string().contains("lower travel limit"),
-        "{past_lower}"
-    );
 }
 
 #[test]
 fn zero_moves_the_fence_with_the_robot() {
     let fence = TravelLimits::new(-0.05, 0.1).unwrap();
     let mut rig = Rig::new(SimConfig::default(), Some(fence));
+    // Goals that would end past a limit are refused before the robot moves.
+    for (direction, limit) in [(Direction::Forward, "upper"), (Direction::Reverse, "lower")] {
+        let refused = rig
+            .command(drive_until(direction, 1.0, Goal::DistanceM(0.2)))
+            .unwrap_err();
+        assert!(
+            refused
+                .to_string()
+                .contains(&format!("would pass the {limit} travel limit")),
+            "{refused}"
+        );
+    }
     rig.command(CommandKind::Drive {
         direction: Direction::Forward,
         speed: 1.0,
