@@ -159,6 +159,9 @@ pub enum EventKind {
     GoalReached,
     /// The robot stopped at one of its travel limits.
     TravelLimit,
+    /// Appended 2026-12-24: the drive is off but a load or a slope carries the robot
+    /// on, the way its clutches roll freely (they switch only at a standstill).
+    CarriedAway,
 }
 
 /// Severity, as foxglove.Log levels.

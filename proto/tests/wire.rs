@@ -179,3 +179,20 @@ proptest! {
         let _ = decode::<ActuatorCommand>(&bytes);
     }
 }
+
+#[test]
+fn event_kinds_keep_their_indices_and_new_ones_come_last() {
+    use proto::EventKind;
+    for (kind, index) in [
+        (EventKind::ModeChanged, 0u8),
+        (EventKind::BackendRestored, 8),
+        (EventKind::GoalReached, 9),
+        (EventKind::TravelLimit, 10),
+        (EventKind::CarriedAway, 11),
+    ] {
+        let bytes = encode(&kind).unwrap();
+        assert_eq!(bytes, [index], "{kind:?}");
+        assert_eq!(decode::<EventKind>(&bytes).unwrap(), kind);
+    }
+    assert!(decode::<EventKind>(&[12]).is_err());
+}

@@ -17,6 +17,7 @@
 //! - Set-points stay within the motor's speed limit, ramp at `ramp_hz_per_s`, and stop
 //!   rising while the motor lags or runs at its power limit.
 
+mod carried;
 mod config;
 mod fence;
 mod goal;
@@ -26,6 +27,7 @@ mod lockin;
 mod seek;
 mod slip;
 
+pub use carried::{CarriedAway, CarriedWatch};
 pub use config::ControllerConfig;
 pub use fence::TravelLimits;
 pub use goal::ActiveGoal;
@@ -161,6 +163,7 @@ pub struct Controller {
     coast: Coast,
     /// While approaching a goal or a limit: the speed allowed.
     approach_cap: Option<f64>,
+    carried: CarriedWatch,
 }
 
 /// Learns how far the robot coasts once its drive is cut.
@@ -225,6 +228,7 @@ impl Controller {
             zero_m: 0.0,
             coast: Coast::default(),
             approach_cap: None,
+            carried: CarriedWatch::default(),
         }
     }
 
@@ -444,6 +448,7 @@ impl Controller {
         }
         self.samples = samples;
         self.enforce_goal_and_limits();
+        self.watch_carried();
         self.learn_coast();
         self.steer(dt);
         let command = ActuatorCommand {
@@ -571,6 +576,41 @@ impl Controller {
                 s.reference_hz = Some(s.candidate_hz);
             }
             _ => {}
+        }
+    }
+
+    /// Tells, once an episode, of a robot carried on with its drive off (`carried.rs`),
+    /// and of its being carried past a travel limit.
+    fn watch_carried(&mut self) {
+        let position = self.position_m();
+        let v = self.measured.chassis_velocity_m_s;
+        let idle = self.drive_hz == 0.0 && self.measured.rotor_hz.abs() < STANDSTILL_ROTOR_HZ;
+        let way = if v < 0.0 { "backwards" } else { "forwards" };
+        if let Some(away) = self.carried.update(self.now_s, idle, v, position) {
+            let message = format!(
+                "carried on {way} at {:.2} m/s with the drive off ({:.2} m in {:.1} s, speeding up or longer than a coast): a load or a slope pulls the robot the way its clutches roll freely, and nothing on board can stop it",
+                away.speed_m_s.abs(),
+                away.distance_m,
+                away.seconds
+            );
+            self.push_event(EventKind::CarriedAway, Level::Error, message);
+        }
+        let Some(fence) = self.config.travel_limits else {
+            return;
+        };
+        let outside = if position < fence.min_m {
+            Some(("lower", fence.min_m))
+        } else if position > fence.max_m {
+            Some(("upper", fence.max_m))
+        } else {
+            None
+        };
+        if let Some((name, limit)) = outside.filter(|_| self.carried.first_outside(true)) {
+            let message = format!(
+                "carried {way} past the {name} travel limit ({limit} m) with the drive off, at {:.2} m/s",
+                v.abs()
+            );
+            self.push_event(EventKind::TravelLimit, Level::Error, message);
         }
     }
 

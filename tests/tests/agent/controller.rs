@@ -1,6 +1,6 @@
 //! The resonance controller on the simulator, on a virtual clock.
 
-use proto::{CommandKind, Direction, Mode};
+use proto::{CommandKind, Direction, EventKind, Mode};
 use robot_agent::backend::{SimBackend, SimHandle};
 use robot_agent::control::{Controller, ControllerConfig};
 use robot_model::{surface, SurfaceParams};
@@ -345,6 +345,40 @@ fn stop_and_failsafe_bring_the_rotor_to_rest() {
     rig.run(1.0);
     assert_eq!(rig.controller.mode(), Mode::Idle);
     assert!(rig.sim.lock().state().omega.abs() < 0.5);
+}
+
+#[test]
+fn a_coast_after_a_stop_at_full_speed_is_not_being_carried_away() {
+    let mut cases = Vec::new();
+    for configuration in [Configuration::A, Configuration::B] {
+        for ground in ["pv", "tarmac", "cement"] {
+            for seed in 0..3 {
+                for direction in [Direction::Forward, Direction::Reverse] {
+                    let mut config = SimConfig {
+                        robot: configuration.robot(),
+                        surface: surface::preset(ground).unwrap(),
+                        ..SimConfig::default()
+                    };
+                    config.sensors.seed = seed;
+                    cases.push((config, direction));
+                }
+            }
+        }
+    }
+    for (config, direction) in cases {
+        let mut rig = Rig::new(config);
+        rig.drive(direction, 1.0);
+        rig.run(6.0);
+        let v = rig.controller.state(0).chassis_velocity_m_s;
+        assert!(v.abs() > 0.1, "{direction:?} at {v} m/s");
+        rig.controller.command(&CommandKind::Stop).unwrap();
+        rig.run(4.0);
+        let events = rig.controller.drain_events();
+        assert!(
+            !events.iter().any(|e| e.kind == EventKind::CarriedAway),
+            "{direction:?}: {events:?}"
+        );
+    }
 }
 
 #[test]

@@ -275,6 +275,8 @@ fn the_fence_stops_the_robot_under_load_refuses_beyond_and_lets_it_back() {
         "{refused}"
     );
     assert_eq!(refused.code(), proto::Refusal::OutsideTravelLimits);
+    // Held at the limit by the forward clutch against the load: not carried.
+    assert!(!rig.reached(EventKind::CarriedAway), "{:?}", rig.events);
     // Back inside is allowed. (Not much further: parked after a reverse drive, this
     // load drags the robot on backwards, for the reverse clutch rolls freely that way
     // and the clutches switch only at a standstill; docs/controller.md, "Goals and the
@@ -283,6 +285,30 @@ fn the_fence_stops_the_robot_under_load_refuses_beyond_and_lets_it_back() {
         .unwrap();
     rig.run_until_stopped(60.0);
     assert!(rig.x() < x - 0.07, "backed only to {:.4} m", rig.x());
+    // Nothing on board can stop that; the operator is told, once.
+    rig.run(3.0);
+    let carried: Vec<_> = rig
+        .events
+        .iter()
+        .filter(|e| e.kind == EventKind::CarriedAway)
+        .collect();
+    assert_eq!(carried.len(), 1, "{carried:?}");
+    assert_eq!(carried[0].level, proto::Level::Error);
+    let message = &carried[0].message;
+    assert!(message.starts_with("carried on backwards at"), "{message}");
+    let past: Vec<_> = rig
+        .events
+        .iter()
+        .filter(|e| e.kind == EventKind::TravelLimit && e.level == proto::Level::Error)
+        .collect();
+    assert_eq!(past.len(), 1, "{past:?}");
+    assert!(
+        past[0]
+            .message
+            .starts_with("carried backwards past the lower travel limit (-0.1 m)"),
+        "{}",
+        past[0].message
+    );
 }
 
 #[test]
