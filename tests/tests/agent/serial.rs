@@ -181,6 +181,49 @@ fn an_unplugged_board_faults_within_300_ms_and_comes_back() {
     assert!(c.drive_hz() > 3.0, "drives again after reconnecting");
 }
 
+/// A board that stops sending (a stall: the line stays open, nothing arrives) is a
+/// fault once no sample came for the silence limit, and the robot drives again after.
+#[test]
+fn a_board_that_falls_silent_faults_within_300_ms_and_comes_back() {
+    let faults = Faults {
+        stall_rate: 1.0,
+        seed: 3,
+        ..Faults::default()
+    };
+    let board = Board::start("stall", faults);
+    let (mut c, start) = board.driving(0.6);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let (mut stalled_at, mut silent_at) = (None, None);
+    while Instant::now() < deadline && silent_at.is_none() {
+        std::thread::sleep(Duration::from_millis(10));
+        c.tick(start.elapsed());
+        while let Ok(event) = board.events.try_recv() {
+            if event.kind == "stalled" {
+                stalled_at.get_or_insert(event.at);
+            }
+        }
+        let events = c.drain_events();
+        if let Some(fault) = events.iter().find(|e| e.kind == EventKind::Fault) {
+            assert!(fault.message.contains("no sample for"), "{}", fault.message);
+            silent_at = Some(Instant::now());
+        }
+    }
+    let stalled_at = stalled_at.expect("the board never stalled");
+    let silent_at = silent_at.expect("no fault for a silent board");
+    let after = silent_at.saturating_duration_since(stalled_at);
+    eprintln!("fault {} ms after the stall", after.as_millis());
+    assert!(
+        after <= Duration::from_millis(300),
+        "{} ms",
+        after.as_millis()
+    );
+    let events = run_real_time(&mut c, start, 2.0);
+    assert!(
+        events.iter().any(|e| e.kind == EventKind::BackendRestored),
+        "{events:?}"
+    );
+}
+
 /// An agent that lets go of its board (a clean exit, a restart) tells it to stop first,
 /// rather than leaving the motor to run out its command's time-to-live.
 #[test]
