@@ -120,11 +120,11 @@ mod tests {
     #[test]
     fn speeding_up_with_the_drive_off_is_told_once() {
         let mut watch = CarriedWatch::default();
-        // Left at 0.19 m/s, pulled on at 0.5 m/s².
-        let reports = feed(&mut watch, 0.0, 3.0, true, |t| -0.19 - 0.5 * t);
+        // Left at 0.19 m/s, pulled on at 0.3 m/s²: 0.02 m/s faster after 67 ms.
+        let reports = feed(&mut watch, 0.0, 3.0, true, |t| -0.19 - 0.3 * t);
         assert_eq!(reports.len(), 1, "{reports:?}");
         let (at, report) = reports[0];
-        assert!((0.03..=0.06).contains(&at), "told at {at} s");
+        assert!((0.065..=0.075).contains(&at), "told at {at} s");
         assert!(report.speed_m_s < -0.2, "{report:?}");
         assert!(report.distance_m > 0.005, "{report:?}");
     }
@@ -132,15 +132,22 @@ mod tests {
     #[test]
     fn rolling_on_at_a_steady_speed_is_told_after_the_longest_coast() {
         let mut watch = CarriedWatch::default();
-        let reports = feed(&mut watch, 0.0, 8.0, true, |_| 0.1);
+        // Some way along the track, off the clock's whole seconds, ticks of 7 ms.
+        let (t0, x0, v) = (12.3456, 1.25, 0.1);
+        let reports: Vec<_> = (0..1200)
+            .filter_map(|i| {
+                let t = f64::from(i) * 0.007;
+                watch.update(t0 + t, true, v, x0 + v * t).map(|r| (t, r))
+            })
+            .collect();
         assert_eq!(reports.len(), 1, "{reports:?}");
         let (at, report) = reports[0];
-        assert!((at - LONGEST_COAST_S).abs() < 0.02, "told at {at} s");
-        assert!((report.distance_m - 0.5).abs() < 0.005, "{report:?}");
         assert!(
-            (report.seconds - LONGEST_COAST_S).abs() < 0.02,
-            "{report:?}"
+            at > LONGEST_COAST_S && at < LONGEST_COAST_S + 0.008,
+            "told at {at} s"
         );
+        assert!((report.seconds - at).abs() < 1e-9, "{report:?}");
+        assert!((report.distance_m - v * at).abs() < 1e-9, "{report:?}");
     }
 
     #[test]
