@@ -79,11 +79,11 @@ impl CarriedWatch {
 }
 
 impl CarriedWatch {
-    /// Whether a robot told to be carried away has just been carried past a travel
-    /// limit (`outside`): true once an episode.
-    pub fn first_outside(&mut self, outside: bool) -> bool {
+    /// For a robot outside its travel limits: whether to tell that it was carried past
+    /// one; true once an episode, and only once it has been told to be carried away.
+    pub fn first_outside(&mut self) -> bool {
         match &mut self.episode {
-            Some(episode) if episode.told && outside && !episode.told_outside => {
+            Some(episode) if episode.told && !episode.told_outside => {
                 episode.told_outside = true;
                 true
             }
@@ -163,16 +163,12 @@ mod tests {
     #[test]
     fn passing_a_limit_is_told_once_and_only_while_carried() {
         let mut watch = CarriedWatch::default();
-        assert!(
-            !watch.first_outside(true),
-            "at rest: the fence's own business"
-        );
+        assert!(!watch.first_outside(), "at rest: the fence's own business");
         feed(&mut watch, 0.0, 0.5, true, |_| 0.1);
-        assert!(!watch.first_outside(true), "not yet told to be carried");
+        assert!(!watch.first_outside(), "not yet told to be carried");
         feed(&mut watch, 0.5, 5.0, true, |_| 0.1);
-        assert!(!watch.first_outside(false));
-        assert!(watch.first_outside(true));
-        assert!(!watch.first_outside(true));
+        assert!(watch.first_outside());
+        assert!(!watch.first_outside());
     }
 
     #[test]

@@ -27,7 +27,6 @@ mod lockin;
 mod seek;
 mod slip;
 
-pub use carried::{CarriedAway, CarriedWatch};
 pub use config::ControllerConfig;
 pub use fence::TravelLimits;
 pub use goal::ActiveGoal;
@@ -163,7 +162,7 @@ pub struct Controller {
     coast: Coast,
     /// While approaching a goal or a limit: the speed allowed.
     approach_cap: Option<f64>,
-    carried: CarriedWatch,
+    carried: carried::CarriedWatch,
 }
 
 /// Learns how far the robot coasts once its drive is cut.
@@ -228,7 +227,7 @@ impl Controller {
             zero_m: 0.0,
             coast: Coast::default(),
             approach_cap: None,
-            carried: CarriedWatch::default(),
+            carried: carried::CarriedWatch::default(),
         }
     }
 
@@ -605,7 +604,7 @@ impl Controller {
         } else {
             None
         };
-        if let Some((name, limit)) = outside.filter(|_| self.carried.first_outside(true)) {
+        if let Some((name, limit)) = outside.filter(|_| self.carried.first_outside()) {
             let message = format!(
                 "carried {way} past the {name} travel limit ({limit} m) with the drive off, at {:.2} m/s",
                 v.abs()
