@@ -70,6 +70,7 @@ pub struct AgentMetrics {
     reconnects: Counter,
     failsafes: Counter,
     faults: Counter,
+    carried_away: Counter,
     states: Counter,
     heartbeat_age: FloatGauge,
     zenoh_links: Family<Label, Gauge>,
@@ -187,6 +188,11 @@ impl AgentMetrics {
             "faults",
             "Fault stops (the backend failed, or its data was not finite)",
         );
+        let carried_away = counter(
+            &mut registry,
+            "carried_away",
+            "Times a load or a slope carried the robot on with its drive off (nothing on board can stop it)",
+        );
         let states = counter(
             &mut registry,
             "states_published",
@@ -216,6 +222,7 @@ impl AgentMetrics {
             reconnects,
             failsafes,
             faults,
+            carried_away,
             states,
             heartbeat_age,
             zenoh_links,
@@ -260,6 +267,7 @@ impl AgentMetrics {
                 EventKind::Failsafe => self.failsafes.inc(),
                 EventKind::Fault => self.faults.inc(),
                 EventKind::BackendRestored => self.reconnects.inc(),
+                EventKind::CarriedAway => self.carried_away.inc(),
                 _ => 0,
             };
         }
@@ -277,5 +285,40 @@ impl AgentMetrics {
         let registry = self.registry.lock().unwrap_or_else(|p| p.into_inner());
         prometheus_client::encoding::text::encode(&mut text, &registry)?;
         Ok(text)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use proto::Level;
+
+    #[test]
+    fn stops_and_a_robot_carried_away_are_counted_by_kind() {
+        let metrics = AgentMetrics::new("r1");
+        let event = |kind| Event {
+            t_ns: 0,
+            kind,
+            level: Level::Error,
+            mode: Mode::Idle,
+            message: String::new(),
+        };
+        metrics.events(&[
+            event(EventKind::CarriedAway),
+            event(EventKind::Fault),
+            event(EventKind::CarriedAway),
+            event(EventKind::GoalReached),
+        ]);
+        let text = metrics.encode().unwrap();
+        assert!(
+            text.contains("\nvibrobot_agent_carried_away_total 2\n"),
+            "{text}"
+        );
+        assert!(text.contains("\nvibrobot_agent_faults_total 1\n"), "{text}");
+        assert!(
+            text.contains("\nvibrobot_agent_failsafes_total 0\n"),
+            "{text}"
+        );
     }
 }
