@@ -396,7 +396,9 @@ fn a_board_refusing_the_protocol_version_is_named_as_such() {
 fn a_board_sending_nan_faults_and_a_healthy_board_drives_again() {
     let board = Board::start("nan", Faults::default());
     let (mut c, start) = board.driving(0.8);
-    run_real_time(&mut c, start, 2.0);
+    run_real_time(&mut c, start, 4.0);
+    let learnt = c.state(0).natural_freq_hz;
+    assert!(learnt > 5.0, "no resonance found in 4 s: {learnt} Hz");
     board.control.send_nan(true);
     let events = run_real_time(&mut c, start, 0.5);
     let fault = events
@@ -422,6 +424,8 @@ fn a_board_sending_nan_faults_and_a_healthy_board_drives_again() {
     let state = c.state(0);
     assert!(state.chassis_velocity_m_s.is_finite(), "{state:?}");
     assert!(state.odometry_m.is_finite(), "{state:?}");
+    // Nothing learnt before the fault is trusted after it: the resonance is found again.
+    assert_eq!(state.natural_freq_hz, 0.0, "{state:?}");
     c.command(&drive(0.8)).unwrap();
     let odometry = c.state(0).odometry_m;
     run_real_time(&mut c, start, 8.0);
