@@ -399,6 +399,7 @@ fn a_board_sending_nan_faults_and_a_healthy_board_drives_again() {
     run_real_time(&mut c, start, 4.0);
     let learnt = c.state(0).natural_freq_hz;
     assert!(learnt > 5.0, "no resonance found in 4 s: {learnt} Hz");
+    let before_fault_m = c.state(0).position_m;
     board.control.send_nan(true);
     let events = run_real_time(&mut c, start, 0.5);
     let fault = events
@@ -425,7 +426,13 @@ fn a_board_sending_nan_faults_and_a_healthy_board_drives_again() {
     assert!(state.chassis_velocity_m_s.is_finite(), "{state:?}");
     assert!(state.odometry_m.is_finite(), "{state:?}");
     // Nothing learnt before the fault is trusted after it: the resonance is found again.
+    // Where the robot is, it keeps (its goals and fence count from there).
     assert_eq!(state.natural_freq_hz, 0.0, "{state:?}");
+    assert!(
+        state.position_m >= before_fault_m && before_fault_m > 0.2,
+        "at {} m after the fault, {before_fault_m} m before",
+        state.position_m
+    );
     c.command(&drive(0.8)).unwrap();
     let odometry = c.state(0).odometry_m;
     run_real_time(&mut c, start, 8.0);
