@@ -4,13 +4,13 @@
 //! must be told, once, loudly.
 
 /// Slower than this, the robot is not going anywhere that matters.
-pub const CARRIED_SPEED_M_S: f64 = 0.05;
+const CARRIED_SPEED_M_S: f64 = 0.05;
 /// A coast only slows (rolling resistance): speeding up by this with the drive off and
 /// the rotor still is being pulled.
-pub const SPEEDING_UP_M_S: f64 = 0.02;
+const SPEEDING_UP_M_S: f64 = 0.02;
 /// And no coast lasts this long above `CARRIED_SPEED_M_S` (from full speed, 0.23 m/s,
 /// it takes 1.2 s to stop on the paper's grounds).
-pub const LONGEST_COAST_S: f64 = 5.0;
+const LONGEST_COAST_S: f64 = 5.0;
 
 /// What is known when a robot is found to be carried away.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -76,9 +76,7 @@ impl CarriedWatch {
             seconds,
         })
     }
-}
 
-impl CarriedWatch {
     /// For a robot outside its travel limits: whether to tell that it was carried past
     /// one; true once an episode, and only once it has been told to be carried away.
     pub fn first_outside(&mut self) -> bool {
