@@ -428,4 +428,82 @@ mod tests {
         assert!(err.contains("both viewer and robot r1"), "{err}");
         assert!(FleetAcl::default().check().is_err());
     }
+
+    #[test]
+    fn any_one_role_is_enough_for_a_policy() {
+        let only = |stations: &[&str], viewers: &[&str], robots: &[(&str, &str)]| FleetAcl {
+            stations: stations.iter().map(|s| (*s).to_owned()).collect(),
+            viewers: viewers.iter().map(|s| (*s).to_owned()).collect(),
+            robots: robots
+                .iter()
+                .map(|(id, who)| ((*id).to_owned(), (*who).to_owned()))
+                .collect(),
+            ..FleetAcl::default()
+        };
+        only(&["station"], &[], &[]).check().unwrap();
+        only(&[], &["dashboard"], &[]).check().unwrap();
+        only(&[], &[], &[("r1", "robot-r1")]).check().unwrap();
+    }
+
+    #[test]
+    fn viewers_watch_under_their_own_policy_and_only_when_there_are_some() {
+        let policy_ids = |acl: &FleetAcl| -> Vec<String> {
+            acl.to_zenoh()["policies"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| p["id"].as_str().unwrap().to_owned())
+                .collect()
+        };
+        let policy = fleet().to_zenoh();
+        let viewers = policy["policies"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["id"] == "viewers")
+            .unwrap();
+        assert_eq!(viewers["rules"], json!(["see-fleet", "station-watch"]));
+        assert_eq!(viewers["subjects"], json!(["viewer-0"]));
+        let subject = policy["subjects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["id"] == "viewer-0")
+            .unwrap();
+        assert_eq!(subject["usernames"], json!(["dashboard"]));
+
+        let mut without = fleet();
+        without.viewers.clear();
+        // Zenoh refuses a policy with no subjects.
+        assert!(!policy_ids(&without).contains(&"viewers".to_owned()));
+    }
+
+    #[test]
+    fn a_file_is_read_checked_and_its_mistakes_placed_on_their_line() {
+        let dir = std::env::temp_dir().join(format!("fleet-acl-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("fleet-acl.toml");
+        std::fs::write(
+            &file,
+            "namespace = \"site\"\nstations = [\"station\"]\n[robots]\nr1 = \"robot-r1\"\n",
+        )
+        .unwrap();
+        let acl = FleetAcl::load(&file).unwrap();
+        assert_eq!(acl.namespace.as_deref(), Some("site"));
+        assert_eq!(acl.stations, ["station"]);
+        assert_eq!(acl.robots["r1"], "robot-r1");
+
+        std::fs::write(&file, "stations = [\"station\"]\n\nviewers = 3\n").unwrap();
+        let err = FleetAcl::load(&file).unwrap_err().to_string();
+        assert!(err.contains("fleet-acl.toml: line 3:"), "{err}");
+
+        std::fs::write(&file, "stations = []\n").unwrap();
+        let err = FleetAcl::load(&file).unwrap_err().to_string();
+        assert!(err.contains("everything would be denied"), "{err}");
+
+        std::fs::remove_file(&file).unwrap();
+        let err = FleetAcl::load(&file).unwrap_err().to_string();
+        assert!(err.starts_with("cannot read"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

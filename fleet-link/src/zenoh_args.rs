@@ -545,4 +545,125 @@ mod tests {
         let err = args.to_config().unwrap_err().to_string();
         assert!(err.contains("go together"), "{err}");
     }
+
+    #[test]
+    fn a_tls_listener_with_a_certificate_or_a_config_file_is_left_to_them() {
+        let tls = |cert: Option<&str>, file: Option<&str>| ZenohArgs {
+            listen: vec!["tcp/0.0.0.0:0".into(), "tls/0.0.0.0:7447".into()],
+            zenoh_tls_cert: cert.map(PathBuf::from),
+            zenoh_config: file.map(PathBuf::from),
+            ..ZenohArgs::default()
+        };
+        assert!(tls(None, None).check_tls_listeners().is_err());
+        // The certificate's files are checked where they are read (security_settings).
+        assert!(tls(Some("cert.pem"), None).check_tls_listeners().is_ok());
+        // A config file may carry the certificate itself.
+        assert!(tls(None, Some("zenoh.json5")).check_tls_listeners().is_ok());
+        let plain = ZenohArgs {
+            listen: vec!["tcp/0.0.0.0:7447".into()],
+            ..ZenohArgs::default()
+        };
+        assert!(plain.check_tls_listeners().is_ok());
+    }
+
+    #[test]
+    fn security_flags_become_settings_and_half_of_a_pair_is_refused() {
+        let dir = std::env::temp_dir().join(format!("zenoh-security-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = |name: &str, text: &str| {
+            let path = dir.join(name);
+            std::fs::write(&path, text).unwrap();
+            path
+        };
+        let (ca, cert, key) = (
+            file("ca.pem", "ca"),
+            file("cert.pem", "c"),
+            file("key.pem", "k"),
+        );
+        let password = file("password", "  s3cret\n");
+        let empty = file("empty", "\n");
+        let keys = |args: &ZenohArgs| -> Result<Vec<&'static str>, String> {
+            args.security_settings()
+                .map(|settings| settings.into_iter().map(|(key, _)| key).collect())
+                .map_err(|e| e.to_string())
+        };
+        let tls = ZenohArgs {
+            zenoh_tls_ca: Some(ca.clone()),
+            zenoh_tls_cert: Some(cert.clone()),
+            zenoh_tls_key: Some(key.clone()),
+            zenoh_mtls: true,
+            ..ZenohArgs::default()
+        };
+        assert_eq!(
+            keys(&tls).unwrap(),
+            [
+                "transport/link/tls/root_ca_certificate",
+                "transport/link/tls/listen_certificate",
+                "transport/link/tls/listen_private_key",
+                "transport/link/tls/connect_certificate",
+                "transport/link/tls/connect_private_key",
+                "transport/link/tls/enable_mtls",
+            ]
+        );
+        // Mutual TLS needs both the authority and a certificate of its own.
+        for args in [
+            ZenohArgs {
+                zenoh_tls_ca: None,
+                ..tls.clone()
+            },
+            ZenohArgs {
+                zenoh_tls_cert: None,
+                zenoh_tls_key: None,
+                ..tls.clone()
+            },
+        ] {
+            let err = keys(&args).unwrap_err();
+            assert!(err.contains("--zenoh-mtls needs"), "{err}");
+        }
+
+        let login = |user: &str, file: &PathBuf| ZenohArgs {
+            zenoh_user: Some(user.to_owned()),
+            zenoh_password_file: Some(file.clone()),
+            ..ZenohArgs::default()
+        };
+        let settings = login("robot-r1", &password).security_settings().unwrap();
+        assert_eq!(
+            settings,
+            [
+                ("transport/auth/usrpwd/user", "\"robot-r1\"".to_owned()),
+                ("transport/auth/usrpwd/password", "\"s3cret\"".to_owned()),
+            ]
+        );
+        for (user, file, says) in [
+            ("", &password, "must be non-empty, without ':'"),
+            ("robot:r1", &password, "must be non-empty, without ':'"),
+            ("robot-r1", &empty, "is empty"),
+        ] {
+            let err = keys(&login(user, file)).unwrap_err();
+            assert!(err.contains(says), "{user:?}: {err}");
+        }
+        let half = ZenohArgs {
+            zenoh_user: Some("robot-r1".into()),
+            ..ZenohArgs::default()
+        };
+        assert!(keys(&half).unwrap_err().contains("go together"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_namespace_is_words_between_slashes() {
+        let namespace = |ns: Option<&str>| {
+            ZenohArgs {
+                namespace: ns.map(str::to_owned),
+                ..ZenohArgs::default()
+            }
+            .namespace()
+        };
+        assert_eq!(namespace(None).unwrap(), proto::keys::DEFAULT_NAMESPACE);
+        assert_eq!(namespace(Some("site-3/yard.b")).unwrap(), "site-3/yard.b");
+        for bad in ["", "a//b", "/a", "a/", "**", "a/*", "a b", "a/$x"] {
+            let err = namespace(Some(bad)).unwrap_err().to_string();
+            assert!(err.contains(&format!("{bad:?}")), "{bad}: {err}");
+        }
+    }
 }
