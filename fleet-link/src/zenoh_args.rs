@@ -436,6 +436,8 @@ mod tests {
         );
         // " at " that is not a location stays.
         assert_eq!(plain_zenoh_error("look at this"), "look at this");
+        // Nor does a file name followed by anything but a line number.
+        assert_eq!(plain_zenoh_error("stuck at lib.rs:x"), "stuck at lib.rs:x");
     }
 
     #[test]
