@@ -5,7 +5,7 @@ use axum::extract::ws::Utf8Bytes;
 use bytes::Bytes;
 use compact_str::CompactString;
 use foldhash::HashMap;
-use proto::{Event, State};
+use proto::{Event, EventKind, Level, State};
 use serde::Serialize;
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -80,6 +80,8 @@ struct Robot {
     events: VecDeque<Event>,
     states_received: u64,
     events_received: u64,
+    /// Error-level events taken in, by kind (`EventKind::index`).
+    error_events: ErrorCounts,
     last_state_at: Option<Instant>,
     /// The id as frames and the archive share it (made at the first state).
     shared_id: Option<Arc<str>>,
@@ -96,6 +98,9 @@ pub struct TakenState {
 /// A state's JSON is about 560 bytes: one allocation, no regrowth.
 const STATE_JSON_CAPACITY: usize = 768;
 
+/// A count per event kind, in the order of `EventKind::ALL`.
+pub type ErrorCounts = [u64; EventKind::ALL.len()];
+
 /// One robot as the metrics see it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobotCounts {
@@ -103,6 +108,8 @@ pub struct RobotCounts {
     pub online: bool,
     pub states_received: u64,
     pub events_received: u64,
+    /// Error-level events by kind (`EventKind::index`): what an operator is paged for.
+    pub error_events: ErrorCounts,
     /// Since the robot's last state; `None` before its first.
     pub state_age: Option<Duration>,
 }
@@ -258,6 +265,7 @@ impl Fleet {
     /// kept) for an unknown id.
     pub fn push_event(&self, robot_id: &str, mut event: Event, received_ns: u64) -> Option<Bytes> {
         truncate_message(&mut event.message);
+        let (event_kind, event_level) = (event.kind, event.level);
         let own = serde_json::to_vec(&event);
         let log = Bytes::from(crate::archive::schema::event_as_log(robot_id, &event).to_string());
         self.with_known(robot_id, |robot| {
@@ -266,6 +274,9 @@ impl Fleet {
             }
             robot.events.push_back(event);
             robot.events_received += 1;
+            if event_level == Level::Error {
+                robot.error_events[event_kind.index()] += 1;
+            }
         })?;
         match own {
             Ok(own) => {
@@ -357,6 +368,7 @@ impl Fleet {
                 online: r.online,
                 states_received: r.states_received,
                 events_received: r.events_received,
+                error_events: r.error_events,
                 state_age: r.last_state_at.map(|at| now.duration_since(at)),
             })
             .collect::<Vec<_>>();

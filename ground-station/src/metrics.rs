@@ -20,6 +20,16 @@ use std::sync::atomic::Ordering;
 use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
+/// The event kinds an agent raises at error level on their own (a mode change into
+/// `failsafe` or `fault` comes with one of these): `vibrobot_robot_error_events_total`
+/// has a series for each from a robot's first appearance.
+pub const ALERTED_KINDS: [proto::EventKind; 4] = [
+    proto::EventKind::Failsafe,
+    proto::EventKind::Fault,
+    proto::EventKind::TravelLimit,
+    proto::EventKind::CarriedAway,
+];
+
 /// The content type of the exposition.
 pub const CONTENT_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
 
@@ -349,6 +359,25 @@ impl Collector for Snapshot {
             for robot in &robots {
                 let labels = [("robot", robot.id.as_str())];
                 ConstCounter::new(robot.events_received).encode(family.encode_family(&labels)?)?;
+            }
+        }
+        {
+            // The kinds an agent raises as errors are there from the start, at 0, so that
+            // `increase()` sees the first (a series born at 1 shows no increase); other
+            // kinds only once they happened: a fleet's errors are few, its robots many.
+            let mut family = encoder.encode_descriptor(
+                "robot_error_events",
+                "Error-level events received per robot, by kind (failsafe, fault, travel_limit, carried_away, ...)",
+                None,
+                MetricType::Counter,
+            )?;
+            for robot in &robots {
+                for (kind, count) in proto::EventKind::ALL.iter().zip(robot.error_events) {
+                    if count > 0 || ALERTED_KINDS.contains(kind) {
+                        let labels = [("robot", robot.id.as_str()), ("kind", kind.name())];
+                        ConstCounter::new(count).encode(family.encode_family(&labels)?)?;
+                    }
+                }
             }
         }
         {

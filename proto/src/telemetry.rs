@@ -164,6 +164,47 @@ pub enum EventKind {
     CarriedAway,
 }
 
+impl EventKind {
+    /// Every kind, in wire order (a kind's index on the wire is its place here).
+    pub const ALL: [EventKind; 12] = [
+        EventKind::ModeChanged,
+        EventKind::BackSlip,
+        EventKind::ClutchSwitched,
+        EventKind::ResonanceMoved,
+        EventKind::Failsafe,
+        EventKind::Fault,
+        EventKind::CommandAccepted,
+        EventKind::CommandRejected,
+        EventKind::BackendRestored,
+        EventKind::GoalReached,
+        EventKind::TravelLimit,
+        EventKind::CarriedAway,
+    ];
+
+    /// The kind's name in JSON (as serde writes it), for labels and messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            EventKind::ModeChanged => "mode_changed",
+            EventKind::BackSlip => "back_slip",
+            EventKind::ClutchSwitched => "clutch_switched",
+            EventKind::ResonanceMoved => "resonance_moved",
+            EventKind::Failsafe => "failsafe",
+            EventKind::Fault => "fault",
+            EventKind::CommandAccepted => "command_accepted",
+            EventKind::CommandRejected => "command_rejected",
+            EventKind::BackendRestored => "backend_restored",
+            EventKind::GoalReached => "goal_reached",
+            EventKind::TravelLimit => "travel_limit",
+            EventKind::CarriedAway => "carried_away",
+        }
+    }
+
+    /// The kind's place in [`EventKind::ALL`].
+    pub fn index(self) -> usize {
+        self as usize
+    }
+}
+
 /// Severity, as foxglove.Log levels.
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -296,5 +337,23 @@ mod mode_tests {
         let mut names: alloc::vec::Vec<&str> = Mode::ALL.iter().map(|m| m.name()).collect();
         names.dedup();
         assert_eq!(names.len(), 6);
+    }
+}
+
+#[cfg(test)]
+mod event_kind_tests {
+    use super::EventKind;
+
+    #[test]
+    fn every_kind_is_listed_in_wire_order_and_named_as_serde_writes_it() {
+        for (i, kind) in EventKind::ALL.into_iter().enumerate() {
+            assert_eq!(kind.index(), i);
+            assert_eq!(crate::encode(&kind).unwrap(), [i as u8], "{kind:?}");
+            let serde = serde_json::to_value(kind).unwrap();
+            assert_eq!(serde.as_str(), Some(kind.name()));
+        }
+        // Nothing on the wire after the last one listed.
+        let next = [EventKind::ALL.len() as u8];
+        assert!(crate::decode::<EventKind>(&next).is_err());
     }
 }

@@ -1,5 +1,5 @@
 //! Standard Python tools the tests check against (the OpenAPI validator, Foxglove's MCAP
-//! reader, Prometheus' OpenMetrics parser), installed on first use into virtual environments under `target/`, from PyPI,
+//! reader, Prometheus' OpenMetrics parser, a PromQL parser), installed on first use into virtual environments under `target/`, from PyPI,
 //! at pinned versions.
 
 use std::collections::BTreeMap;
@@ -11,11 +11,14 @@ use std::sync::Mutex;
 const OPENAPI_TOOLS: &[&str] = &["openapi-spec-validator==0.9.0"];
 
 /// What the readers of the system's output install: Foxglove's MCAP reader, the JSON
-/// Schema validator, and Prometheus' Python client (its OpenMetrics parser).
+/// Schema validator, Prometheus' Python client (its OpenMetrics parser), and PyYAML with
+/// a PromQL parser for the alerting rules the docs ship.
 const READER_TOOLS: &[&str] = &[
     "mcap==1.6.0",
     "jsonschema==4.26.0",
     "prometheus-client==0.27.0",
+    "PyYAML==6.0.5",
+    "promql-parser==0.12.0",
 ];
 
 /// The Python of a virtual environment holding the OpenAPI tools.
@@ -45,18 +48,9 @@ pub fn parse_openmetrics(exposition: &str) -> OpenMetrics {
     let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
     let file = dir.path().join("metrics.txt");
     std::fs::write(&file, exposition).unwrap_or_else(|e| panic!("{e}"));
-    let output = Command::new(readers_python())
-        .arg(crate::tool("check_metrics.py"))
-        .arg(&file)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run check_metrics.py: {e}"));
-    assert!(
-        output.status.success(),
-        "Prometheus' parser refused the exposition: {}\n{exposition}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let parsed: serde_json::Value =
-        serde_json::from_slice(&output.stdout).unwrap_or_else(|e| panic!("{e}"));
+    let parsed = run_reader("check_metrics.py", &file, |stderr| {
+        format!("Prometheus' parser refused the exposition: {stderr}\n{exposition}")
+    });
     let mut metrics = OpenMetrics {
         families: BTreeMap::new(),
         samples: BTreeMap::new(),
@@ -70,6 +64,35 @@ pub fn parse_openmetrics(exposition: &str) -> OpenMetrics {
         }
     }
     metrics
+}
+
+/// The Prometheus alerting rules in the ```yaml blocks of the Markdown file `path`, each
+/// rule's name with the metric names its expression selects
+/// (`tests/tools/check_alert_rules.py`). Fails the test if a block is not YAML or an
+/// expression not PromQL.
+pub fn alert_rules(path: &std::path::Path) -> BTreeMap<String, Vec<String>> {
+    let rules = run_reader("check_alert_rules.py", path, str::to_owned);
+    serde_json::from_value(rules).unwrap_or_else(|e| panic!("check_alert_rules.py: {e}"))
+}
+
+/// Runs `tests/tools/SCRIPT FILE` with the readers' Python and decodes the JSON it
+/// prints; fails the test with `refusal(its stderr)` if it exits with an error.
+fn run_reader(
+    script: &str,
+    file: &std::path::Path,
+    refusal: impl FnOnce(&str) -> String,
+) -> serde_json::Value {
+    let output = Command::new(readers_python())
+        .arg(crate::tool(script))
+        .arg(file)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {script}: {e}"));
+    assert!(
+        output.status.success(),
+        "{}",
+        refusal(&String::from_utf8_lossy(&output.stderr))
+    );
+    serde_json::from_slice(&output.stdout).unwrap_or_else(|e| panic!("{script}: {e}"))
 }
 
 /// The Python of `target/<profile>/python-tools/NAME`, holding `packages`, made on first

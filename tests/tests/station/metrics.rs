@@ -186,6 +186,25 @@ async fn the_scraped_counters_read_exactly_what_happened() {
     assert_eq!(value(r#"vibrobot_zenoh_links{kind="router"}"#), 0.0);
     assert_eq!(value(r#"vibrobot_build_info{version="0.1.0"}"#), 1.0);
 
+    // The alerting rules of docs/deployment.md are YAML and PromQL, and select metrics
+    // this station serves.
+    let docs = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/deployment.md");
+    let rules = vibrobot_tests::python::alert_rules(&docs);
+    assert!(rules.contains_key("RobotCarriedAway"), "{rules:?}");
+    let served: std::collections::BTreeSet<&str> = m
+        .keys()
+        .map(|sample| sample.split('{').next().unwrap_or(sample))
+        .collect();
+    for (alert, metrics) in &rules {
+        assert!(!metrics.is_empty(), "{alert} selects no metric");
+        for metric in metrics {
+            assert!(
+                served.contains(metric.as_str()),
+                "{alert}: no {metric} in\n{text}"
+            );
+        }
+    }
+
     drop(throttled);
     let deadline = Instant::now() + WAIT;
     loop {
@@ -304,4 +323,94 @@ async fn undecodable_states_and_events_are_counted() {
         assert!(count < 3.0 && Instant::now() < deadline, "{count} counted");
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn error_events_are_counted_by_robot_and_kind() {
+    let rig = Rig::start("t-gs-error-events", 1).await;
+    rig.station.wait_online("r1").await;
+    let event = |kind, level| proto::Event {
+        t_ns: 1,
+        kind,
+        level,
+        mode: proto::Mode::Idle,
+        message: "from the test".into(),
+    };
+    use proto::{EventKind as K, Level as L};
+    let sent = [
+        event(K::CarriedAway, L::Error),
+        event(K::CarriedAway, L::Error),
+        event(K::Fault, L::Error),
+        // Not errors: not counted here.
+        event(K::CarriedAway, L::Warning),
+        event(K::GoalReached, L::Info),
+    ];
+    // The kinds alerts watch are there at 0 before any happened: Prometheus'
+    // `increase()` needs a sample before the first error to see it.
+    let (_, _, text) = scrape(&rig, Some(TOKEN)).await;
+    assert_eq!(
+        samples(&text)[r#"vibrobot_robot_error_events_total{robot="r1",kind="carried_away"}"#],
+        0.0,
+        "{text}"
+    );
+    let events_before = rig.station.handle.fleet.events("r1").unwrap().len();
+    for e in &sent {
+        rig.hub
+            .put(
+                proto::keys::robot_events(&rig.ns, "r1"),
+                proto::encode(e).unwrap(),
+            )
+            .await
+            .unwrap();
+    }
+    // An id without a presence token is refused whatever it says.
+    rig.hub
+        .put(
+            proto::keys::robot_events(&rig.ns, "ghost"),
+            proto::encode(&sent[0]).unwrap(),
+        )
+        .await
+        .unwrap();
+    wait_until("the events taken in", WAIT, || {
+        rig.station.handle.fleet.events("r1").unwrap().len() >= events_before + sent.len()
+    })
+    .await;
+    let (status, _, text) = scrape(&rig, Some(TOKEN)).await;
+    assert_eq!(status, StatusCode::OK);
+    let m = samples(&text);
+    let errors: Vec<(&str, f64)> = m
+        .iter()
+        .filter(|(name, _)| name.starts_with("vibrobot_robot_error_events_total"))
+        .map(|(name, value)| (name.as_str(), *value))
+        .collect();
+    assert_eq!(
+        errors,
+        [
+            (
+                r#"vibrobot_robot_error_events_total{robot="r1",kind="carried_away"}"#,
+                2.0
+            ),
+            (
+                r#"vibrobot_robot_error_events_total{robot="r1",kind="failsafe"}"#,
+                0.0
+            ),
+            (
+                r#"vibrobot_robot_error_events_total{robot="r1",kind="fault"}"#,
+                1.0
+            ),
+            (
+                r#"vibrobot_robot_error_events_total{robot="r1",kind="travel_limit"}"#,
+                0.0
+            ),
+        ],
+        "{text}"
+    );
+    let parsed = vibrobot_tests::python::parse_openmetrics(&text);
+    assert_eq!(
+        parsed
+            .families
+            .get("vibrobot_robot_error_events")
+            .map(String::as_str),
+        Some("counter")
+    );
 }
