@@ -49,8 +49,14 @@ pub enum LineLost {
         path: PathBuf,
         reason: String,
     },
-    #[error("the board did not answer Hello")]
-    NoAnswer,
+    /// Nothing answered Hello within the handshake's time; what did come back tells a
+    /// wrong port or baud rate from a board that is off.
+    #[error("{} did not answer Hello within {} ms: {}", path.display(), HANDSHAKE_TIMEOUT.as_millis(), heard.describe(*baud))]
+    NoAnswer {
+        path: PathBuf,
+        baud: u32,
+        heard: Heard,
+    },
     #[error("{}", fault_reason(*.0))]
     Refused(FaultCode),
     #[error("the device closed")]
@@ -65,6 +71,30 @@ pub enum LineLost {
     Connecting(PathBuf),
     #[error("not connected")]
     NotConnected,
+}
+
+/// What came back from a device that did not answer Hello.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Heard {
+    pub bytes: usize,
+    /// Valid board frames among them (none of them the answer).
+    pub frames: u64,
+}
+
+impl Heard {
+    fn describe(self, baud: u32) -> String {
+        match self {
+            Heard { bytes: 0, .. } => {
+                "nothing came back; is the board powered, and is this its port?".to_owned()
+            }
+            Heard { bytes, frames: 0 } => format!(
+                "{bytes} bytes came back, none of them a board's frame; is this the motor board's port, and does it run at {baud} baud?"
+            ),
+            Heard { frames, .. } => format!(
+                "it sent {frames} frames but no answer; does its firmware speak serial protocol version {SERIAL_PROTOCOL_VERSION}?"
+            ),
+        }
+    }
 }
 
 /// A connected line, read by the control thread.
@@ -252,9 +282,17 @@ fn connect(path: &Path, baud: u32, line: &Line, stop: &AtomicBool) -> Result<boo
     let mut decoder = FrameDecoder::default();
     let mut buf = [0u8; 1024];
     let hello_sent = Instant::now();
+    let mut bytes_heard = 0;
     while !stop.load(Ordering::SeqCst) {
         if hello_sent.elapsed() > HANDSHAKE_TIMEOUT {
-            return Err(LineLost::NoAnswer);
+            return Err(LineLost::NoAnswer {
+                path: path.to_owned(),
+                baud,
+                heard: Heard {
+                    bytes: bytes_heard,
+                    frames: decoder.stats().frames,
+                },
+            });
         }
         let n = match port.read(&mut buf) {
             Ok(0) => return Err(LineLost::Closed),
@@ -264,6 +302,7 @@ fn connect(path: &Path, baud: u32, line: &Line, stop: &AtomicBool) -> Result<boo
             }
             Err(e) => return Err(LineLost::Read(e.to_string())),
         };
+        bytes_heard += n;
         let mut acked = false;
         let mut refused = false;
         decoder.feed(&buf[..n], |message: BoardMessage| match message {

@@ -267,6 +267,90 @@ fn a_device_that_is_not_there_never_connects_and_says_why() {
     assert!(fault.contains(&path.display().to_string()), "{fault}");
 }
 
+/// A device on `--device` that is not the board (say a GPS speaking NMEA, or a port
+/// with nothing behind it): what the host says about it after the handshake's time, and
+/// how many Hellos the device heard meanwhile. It never answers.
+fn not_a_board(chatter: Vec<u8>) -> (String, usize) {
+    use proto::frame::FrameDecoder;
+    use proto::serial::HostMessage;
+    use serialport::SerialPort;
+    use std::io::{Read, Write};
+    let (mut device, host_end) = serialport::TTYPort::pair().expect("a pseudo-terminal");
+    let path = host_end.name().expect("the pty's name");
+    let backend = SerialBackend::open(std::path::Path::new(&path), 921_600);
+    let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let device_stop = stop.clone();
+    let device = std::thread::spawn(move || {
+        device
+            .set_timeout(Duration::from_millis(20))
+            .expect("a read timeout");
+        let mut decoder = FrameDecoder::default();
+        let mut hellos = 0;
+        while !device_stop.load(std::sync::atomic::Ordering::SeqCst) {
+            let mut buf = [0u8; 256];
+            if let Ok(n) = device.read(&mut buf) {
+                decoder.feed(&buf[..n], |message: HostMessage| {
+                    hellos += usize::from(matches!(message, HostMessage::Hello { .. }));
+                });
+            }
+            if !chatter.is_empty() {
+                device.write_all(&chatter).expect("written");
+            }
+        }
+        hellos
+    });
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let fault = loop {
+        let fault = backend.health().fault.unwrap_or_default();
+        if fault.contains("did not answer Hello") || Instant::now() > deadline {
+            break fault;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    // Long enough for the host to try again after its back-off.
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(!backend.health().connected);
+    drop(backend);
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    let hellos = device.join().expect("the device thread");
+    assert!(fault.contains(&path), "{fault}");
+    (fault, hellos)
+}
+
+#[test]
+fn a_device_that_is_not_the_board_is_told_from_one_that_is_silent() {
+    let nmea = b"$GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9*47\r\n".to_vec();
+    let (fault, hellos) = not_a_board(nmea);
+    assert!(
+        fault.contains("none of them a board's frame") && fault.contains("921600 baud"),
+        "{fault}"
+    );
+    assert!(
+        hellos >= 2,
+        "the host said Hello {hellos} times: it must try again"
+    );
+    let (fault, hellos) = not_a_board(Vec::new());
+    assert!(fault.contains("nothing came back"), "{fault}");
+    assert!(
+        hellos >= 2,
+        "the host said Hello {hellos} times: it must try again"
+    );
+    // A board that streams samples but never answers Hello (firmware of another
+    // protocol): frames, but no answer.
+    let mut frame = [0u8; proto::frame::MAX_FRAME];
+    let sample = proto::serial::BoardMessage::Sample {
+        seq: 1,
+        command_seq: 0,
+        sample: proto::SensorSample::default(),
+    };
+    let sample = proto::frame::encode_frame(&sample, &mut frame).expect("a frame");
+    let (fault, _) = not_a_board(sample.to_vec());
+    assert!(
+        fault.contains("frames but no answer") && fault.contains("protocol version"),
+        "{fault}"
+    );
+}
+
 /// A board that stopped the motor by itself (here its watchdog: the host went quiet for
 /// longer than a command lives) says so with a `Fault` frame; the robot must not drive
 /// on as if nothing had happened. Before, the frame was dropped and the next drive
