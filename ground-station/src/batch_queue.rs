@@ -60,12 +60,22 @@ impl<T> BatchQueue<T> {
 
     /// Queues `item`; when full, waits for room if `wait`, else gives it back.
     pub fn push(&self, item: T, wait: bool) -> Result<(), PushError<T>> {
+        self.push_up_to(item, self.capacity, wait)
+    }
+
+    /// Queues `item` without waiting while fewer than capacity + `reserve` items are
+    /// queued: for the rare messages that a queue full of common ones must not cost.
+    pub fn push_beyond(&self, item: T, reserve: usize) -> Result<(), PushError<T>> {
+        self.push_up_to(item, self.capacity.saturating_add(reserve), false)
+    }
+
+    fn push_up_to(&self, item: T, limit: usize, wait: bool) -> Result<(), PushError<T>> {
         let mut inner = self.lock();
         loop {
             if inner.closed {
                 return Err(PushError::Closed(item));
             }
-            if inner.items.len() < self.capacity {
+            if inner.items.len() < limit {
                 break;
             }
             if !wait {
@@ -151,6 +161,24 @@ mod tests {
         assert_eq!(seen, (0..10_000).collect::<Vec<_>>());
         assert!(batches < 10_000, "one wake-up per item");
         assert_eq!(queue.push(1, true), Err(PushError::Closed(1)));
+    }
+
+    #[test]
+    fn the_reserve_takes_what_a_full_queue_refuses_and_is_bounded_too() {
+        let queue = BatchQueue::new(2);
+        queue.push(0, false).unwrap();
+        queue.push(1, false).unwrap();
+        assert_eq!(queue.push(2, false), Err(PushError::Full(2)));
+        queue.push_beyond(2, 2).unwrap();
+        queue.push_beyond(3, 2).unwrap();
+        assert_eq!(queue.push_beyond(4, 2), Err(PushError::Full(4)));
+        // The common ones still see a full queue while the reserve is in use.
+        assert_eq!(queue.push(4, false), Err(PushError::Full(4)));
+        let mut batch = Vec::new();
+        assert!(queue.take(&mut batch, Duration::ZERO));
+        assert_eq!(batch, [0, 1, 2, 3]);
+        queue.close();
+        assert_eq!(queue.push_beyond(5, 2), Err(PushError::Closed(5)));
     }
 
     #[test]

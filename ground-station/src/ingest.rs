@@ -21,6 +21,13 @@ use tracing::warn;
 /// some.
 pub const INGEST_QUEUE: usize = 65_536;
 
+/// Places beyond [`INGEST_QUEUE`] for presence changes, events and command records: a
+/// queue full of states must not lose a robot's arrival or departure (the fleet view
+/// would be wrong until its next change) nor an event (a fault, a robot carried away),
+/// which the agent sends as never to be dropped. Bounded too: a flood of those is
+/// dropped and counted like states.
+pub const INGEST_RESERVE: usize = 8192;
+
 /// How long the ingest thread lets messages gather after a batch: what the fleet view
 /// and the live clients lag by at most.
 const GATHER: Duration = Duration::from_millis(2);
@@ -84,9 +91,16 @@ impl IngestSender {
     }
 
     /// Hands `message` over without waiting; a full queue drops it (counted, and
-    /// logged at most once per 10,000).
+    /// logged at most once per 10,000). States see the queue full first; the rarer
+    /// messages have [`INGEST_RESERVE`] more places.
     pub fn offer(&self, message: Inbound) {
-        match self.queue.push(message, false) {
+        let queued = match message {
+            Inbound::State { .. } => self.queue.push(message, false),
+            Inbound::Event { .. } | Inbound::Presence { .. } | Inbound::Command { .. } => {
+                self.queue.push_beyond(message, INGEST_RESERVE)
+            }
+        };
+        match queued {
             Ok(()) | Err(PushError::Closed(_)) => {}
             Err(PushError::Full(_)) => {
                 let dropped = self.dropped.fetch_add(1, Ordering::Relaxed);
@@ -185,16 +199,71 @@ pub fn apply(message: Inbound, fleet: &Fleet, archive: Option<&Archive>) {
 mod tests {
     use super::*;
 
+    fn state(n: u64) -> Inbound {
+        Inbound::State {
+            robot: format!("r{}", n % 1000 + 1).into(),
+            received_ns: n,
+            state: State::default(),
+        }
+    }
+
+    fn presence(robot: &str, online: bool) -> Inbound {
+        Inbound::Presence {
+            robot: robot.into(),
+            online,
+        }
+    }
+
     #[test]
     fn a_full_queue_drops_and_counts_without_blocking() {
         let sender = IngestSender::new(Arc::new(BatchQueue::new(2)), Arc::new(AtomicU64::new(0)));
-        for _ in 0..5 {
-            sender.offer(Inbound::Presence {
-                robot: "r1".into(),
-                online: true,
-            });
+        for n in 0..5 {
+            sender.offer(state(n));
         }
         assert_eq!(sender.dropped.load(Ordering::Relaxed), 3);
+    }
+
+    #[test]
+    fn a_queue_full_of_states_still_takes_presence_and_events_up_to_its_reserve() {
+        let queue = Arc::new(BatchQueue::new(4));
+        let sender = IngestSender::new(queue.clone(), Arc::new(AtomicU64::new(0)));
+        for n in 0..6 {
+            sender.offer(state(n));
+        }
+        assert_eq!(sender.dropped.load(Ordering::Relaxed), 2);
+        // r9 leaves and r10 arrives while the ingest thread is behind; a fault comes.
+        sender.offer(presence("r9", false));
+        sender.offer(presence("r10", true));
+        sender.offer(Inbound::Event {
+            robot: "r1".into(),
+            received_ns: 7,
+            event: proto::Event {
+                t_ns: 7,
+                kind: proto::EventKind::Fault,
+                level: proto::Level::Error,
+                mode: proto::Mode::Fault,
+                message: "the board stopped the motor".into(),
+            },
+        });
+        assert_eq!(
+            sender.dropped.load(Ordering::Relaxed),
+            2,
+            "none of those lost"
+        );
+        let fleet = Fleet::default();
+        let mut batch = Vec::new();
+        assert!(queue.take(&mut batch, Duration::ZERO));
+        assert_eq!(batch.len(), 7);
+        for message in batch.drain(..) {
+            apply(message, &fleet, None);
+        }
+        assert_eq!(fleet.online("r10"), Some(true));
+        // The reserve is bounded as well: a flood of presence changes is dropped too.
+        for n in 0..INGEST_RESERVE + 10 {
+            sender.offer(presence(&format!("x{n}"), true));
+        }
+        // 4 places and the reserve's 8192 take all but 6 of them.
+        assert_eq!(sender.dropped.load(Ordering::Relaxed), 2 + 6);
     }
 
     #[test]
@@ -205,11 +274,7 @@ mod tests {
         let dropped = Arc::new(AtomicU64::new(0));
         let sender = IngestSender::new(Arc::new(BatchQueue::new(INGEST_QUEUE)), dropped.clone());
         for n in 0..20_000 {
-            sender.offer(Inbound::State {
-                robot: format!("r{}", n % 1000 + 1).into(),
-                received_ns: n,
-                state: State::default(),
-            });
+            sender.offer(state(n));
         }
         assert_eq!(dropped.load(Ordering::Relaxed), 0);
     }
