@@ -29,6 +29,9 @@ pub const FLUSH_EVERY: Duration = Duration::from_millis(100);
 /// Messages buffered between the station and the writer thread: 1.3 s of a 1000-robot
 /// fleet, as much as the ingest queue before it.
 pub const QUEUE: usize = 65_536;
+/// Places beyond [`QUEUE`] for events, command records and markers: a writer behind on
+/// states must not lose what happened to a robot or what it was told (bounded too).
+pub const RESERVE: usize = 8192;
 /// How long the writer lets the queue fill after a batch: at 50,000 messages a second
 /// 500 of them, far from `QUEUE`.
 const GATHER: Duration = Duration::from_millis(10);
@@ -108,6 +111,15 @@ impl Job {
             publish_time,
             json: json.into(),
         }
+    }
+}
+
+/// Queues `job` without waiting: states while the queue has room, the rarer topics
+/// into [`RESERVE`] places more.
+fn enqueue(queue: &BatchQueue<Job>, job: Job) -> Result<(), PushError<Job>> {
+    match job.topic {
+        Topic::State => queue.push(job, false),
+        Topic::Events | Topic::Commands | Topic::Markers => queue.push_beyond(job, RESERVE),
     }
 }
 
@@ -218,7 +230,7 @@ impl Recorder {
         json: impl Into<Bytes>,
     ) {
         let job = Job::new(robot_id, topic, log_time, publish_time, json);
-        match self.queue.push(job, false) {
+        match enqueue(&self.queue, job) {
             Ok(()) => {}
             Err(PushError::Full(_)) | Err(PushError::Closed(_)) => {
                 let lost = self.counters.lost();
@@ -396,6 +408,29 @@ mod topic_tests {
 #[cfg(test)]
 mod index_tests {
     use super::*;
+
+    #[test]
+    fn a_writer_behind_on_states_still_takes_events_commands_and_markers() {
+        let queue = BatchQueue::new(2);
+        let job = |topic| Job::new("r1", topic, 1, 1, "{}");
+        for _ in 0..2 {
+            enqueue(&queue, job(Topic::State)).unwrap();
+        }
+        assert!(matches!(
+            enqueue(&queue, job(Topic::State)),
+            Err(PushError::Full(_))
+        ));
+        for topic in [Topic::Events, Topic::Commands, Topic::Markers] {
+            enqueue(&queue, job(topic)).unwrap();
+        }
+        for _ in 3..RESERVE {
+            enqueue(&queue, job(Topic::Events)).unwrap();
+        }
+        assert!(
+            matches!(enqueue(&queue, job(Topic::Events)), Err(PushError::Full(_))),
+            "the reserve is bounded"
+        );
+    }
 
     #[test]
     fn the_index_estimate_is_what_the_writer_kept_for_the_summary() {
