@@ -204,6 +204,14 @@ mod tests {
         assert!(got[1].contains("\"seq\":9"), "{}", got[1]);
     }
 
+    /// The feed's next item, under a timeout: a feed that never delivers fails the test
+    /// rather than hang it.
+    async fn next(feed: &mut ClientFeed) -> Next {
+        tokio::time::timeout(Duration::from_secs(5), feed.next())
+            .await
+            .expect("the feed delivered nothing within 5 s")
+    }
+
     #[tokio::test]
     async fn states_are_lost_first_and_an_event_overflow_is_reported_not_hidden() {
         let fleet = Fleet::default();
@@ -223,12 +231,12 @@ mod tests {
         fleet.push_event("r1", event(0), 0);
         // The event comes first, then the news that states were lost.
         assert!(
-            matches!(feed.next().await, Next::Frame(f) if f.kind == crate::fleet::FrameKind::Event)
+            matches!(next(&mut feed).await, Next::Frame(f) if f.kind == crate::fleet::FrameKind::Event)
         );
-        assert!(matches!(feed.next().await, Next::StatesLost(10)));
+        assert!(matches!(next(&mut feed).await, Next::StatesLost(10)));
         for n in 0..crate::fleet::EVENT_LANE_CAPACITY + 1 {
             fleet.push_event("r1", event(n), n as u64);
         }
-        assert!(matches!(feed.next().await, Next::EventsOverflowed(1)));
+        assert!(matches!(next(&mut feed).await, Next::EventsOverflowed(1)));
     }
 }
