@@ -307,6 +307,21 @@ mod tests {
     }
 
     #[test]
+    fn a_token_file_holds_at_least_16_characters_around_which_space_is_ignored() {
+        let scratch = tempfile::tempdir().unwrap();
+        let path = scratch.path().join("token");
+        std::fs::write(&path, "  0123456789abcdef\n").unwrap();
+        assert_eq!(read_token(&path).unwrap(), "0123456789abcdef");
+        std::fs::write(&path, "0123456789abcde\n").unwrap();
+        let err = read_token(&path).unwrap_err().to_string();
+        assert!(err.contains("at least 16 characters"), "{err}");
+        assert!(err.contains(&path.display().to_string()), "{err}");
+        let missing = scratch.path().join("absent");
+        let err = read_token(&missing).unwrap_err().to_string();
+        assert!(err.starts_with(&missing.display().to_string()), "{err}");
+    }
+
+    #[test]
     fn the_generated_token_file_is_private_and_reused() {
         let scratch = tempfile::tempdir().unwrap();
         let dir = scratch.path().join("missions");
