@@ -515,6 +515,103 @@ mod tests {
     }
 
     #[test]
+    fn the_last_200_events_are_kept_and_every_one_and_each_error_counted() {
+        let fleet = Fleet::default();
+        fleet.set_online("r1", true);
+        for n in 0..RECENT_EVENTS + 50 {
+            let mut e = event(&n.to_string());
+            (e.kind, e.level) = match n % 10 {
+                0 => (EventKind::Fault, Level::Error),
+                1 => (EventKind::CarriedAway, Level::Warning),
+                _ => (EventKind::ModeChanged, Level::Info),
+            };
+            fleet.push_event("r1", e, n as u64).unwrap();
+        }
+        let kept: Vec<String> = fleet
+            .events("r1")
+            .unwrap()
+            .into_iter()
+            .map(|e| e.message)
+            .collect();
+        let last: Vec<String> = (50..RECENT_EVENTS + 50).map(|n| n.to_string()).collect();
+        assert_eq!(kept, last);
+        let counts = &fleet.counts()[0];
+        assert_eq!(counts.events_received, RECENT_EVENTS as u64 + 50);
+        let mut errors = [0; EventKind::ALL.len()];
+        errors[EventKind::Fault.index()] = 25;
+        assert_eq!(counts.error_events, errors, "warnings are not errors");
+    }
+
+    #[test]
+    fn states_are_counted_and_the_latest_shown() {
+        let fleet = Fleet::default();
+        fleet.set_online("r1", true);
+        assert_eq!(fleet.get("r1").unwrap().state, None);
+        for seq in 1..=3 {
+            let state = State {
+                seq,
+                ..State::default()
+            };
+            fleet.update_state("r1", state, seq).unwrap();
+        }
+        assert_eq!(fleet.states_received("r1"), 3);
+        assert_eq!(fleet.states_received("r9"), 0);
+        let view = fleet.get("r1").unwrap();
+        assert_eq!((view.online, view.state.map(|s| s.seq)), (true, Some(3)));
+        assert_eq!(fleet.get("r9"), None);
+        let counts = fleet.counts();
+        assert_eq!(counts.len(), 1);
+        assert_eq!(
+            (counts[0].id.as_str(), counts[0].states_received),
+            ("r1", 3)
+        );
+        assert!(counts[0].state_age.is_some());
+    }
+
+    #[test]
+    fn live_viewers_see_robots_online_and_replays_that_spoke_lately() {
+        let fleet = Fleet::default();
+        fleet.set_online("r2", true);
+        fleet.set_online("r1", true);
+        fleet.set_online("gone", true);
+        fleet.set_online("gone", false);
+        let (fresh, stale, silent) = ("replay.1.r1", "replay.1.r2", "replay.1.r3");
+        for id in [fresh, stale, silent] {
+            assert!(fleet.admit_replayed(id));
+        }
+        // A replayed robot is in the fleet: its states are taken without a presence.
+        fleet.update_state(fresh, State::default(), 1).unwrap();
+        fleet.update_state(stale, State::default(), 1).unwrap();
+        let long_ago = Instant::now() - REPLAY_LINGER - Duration::from_millis(10);
+        fleet.robots().get_mut(stale).unwrap().last_state_at = Some(long_ago);
+        // An id that is not a replay's does not linger, online or not.
+        fleet.update_state("r2", State::default(), 1).unwrap();
+        assert_eq!(fleet.visible(), ["r1", "r2", fresh]);
+    }
+
+    #[test]
+    fn a_replay_needs_room_as_a_robot_does() {
+        let fleet = Fleet::default();
+        for i in 0..MAX_ROBOTS {
+            fleet.set_online(&format!("r{i}"), true);
+        }
+        assert!(!fleet.admit_replayed("replay.1.r1"));
+        assert!(fleet
+            .update_state("replay.1.r1", State::default(), 1)
+            .is_none());
+        fleet.set_online("r7", false);
+        assert!(fleet.admit_replayed("replay.1.r1"));
+        assert_eq!(fleet.online("r7"), None, "the offline robot made the room");
+        assert!(
+            fleet.admit_replayed("replay.1.r1"),
+            "admitted again: still in"
+        );
+        assert!(fleet
+            .update_state("replay.1.r1", State::default(), 1)
+            .is_some());
+    }
+
+    #[test]
     fn long_event_messages_are_cut() {
         let fleet = Fleet::default();
         fleet.set_online("r1", true);
