@@ -618,8 +618,15 @@ mod tests {
         assert!(fleet
             .push_event("r1", event(&"é".repeat(1 << 19)), 1)
             .is_some());
-        let kept = &fleet.events("r1").unwrap()[0].message;
-        assert!(kept.len() <= MAX_EVENT_MESSAGE, "{}", kept.len());
-        assert!(kept.ends_with("[cut]"));
+        // Three bytes a character: the cut falls inside one and moves back to its start.
+        assert!(fleet
+            .push_event("r1", event(&"€".repeat(1000)), 2)
+            .is_some());
+        for kept in fleet.events("r1").unwrap() {
+            let kept = kept.message;
+            assert!(kept.len() <= MAX_EVENT_MESSAGE, "{}", kept.len());
+            assert!(kept.len() >= MAX_EVENT_MESSAGE - 3, "{}", kept.len());
+            assert!(kept.ends_with("[cut]"));
+        }
     }
 }
