@@ -301,6 +301,22 @@ mod tests {
     }
 
     #[test]
+    fn the_ingest_thread_applies_what_is_offered_and_ends_with_its_senders() {
+        let fleet = Arc::new(Fleet::default());
+        let (sender, dropped) = start(fleet.clone(), None).unwrap();
+        sender.offer(presence("r1", true));
+        sender.offer(state(0));
+        let deadline = std::time::Instant::now() + Duration::from_secs(5);
+        while fleet.states_received("r1") == 0 {
+            assert!(std::time::Instant::now() < deadline, "nothing was applied");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert_eq!(fleet.online("r1"), Some(true));
+        assert_eq!(dropped.load(Ordering::Relaxed), 0);
+        drop(sender);
+    }
+
+    #[test]
     fn states_of_robots_without_presence_stay_out() {
         let fleet = Fleet::default();
         let state = |robot: &str| Inbound::State {
