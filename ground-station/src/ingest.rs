@@ -301,7 +301,7 @@ mod tests {
     }
 
     #[test]
-    fn the_ingest_thread_applies_what_is_offered_and_ends_with_its_senders() {
+    fn the_ingest_thread_applies_what_is_offered() {
         let fleet = Arc::new(Fleet::default());
         let (sender, dropped) = start(fleet.clone(), None).unwrap();
         sender.offer(presence("r1", true));
