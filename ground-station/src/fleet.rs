@@ -618,12 +618,17 @@ mod tests {
         assert!(fleet
             .push_event("r1", event(&"é".repeat(1 << 19)), 1)
             .is_some());
+        // One of exactly the longest kept is kept whole.
+        let longest = "x".repeat(MAX_EVENT_MESSAGE);
+        fleet.push_event("r1", event(&longest), 3).unwrap();
+        assert_eq!(fleet.events("r1").unwrap().pop().unwrap().message, longest);
         // Three bytes a character: the cut falls inside one and moves back to its start.
         assert!(fleet
             .push_event("r1", event(&"€".repeat(1000)), 2)
             .is_some());
-        for kept in fleet.events("r1").unwrap() {
-            let kept = kept.message;
+        let events = fleet.events("r1").unwrap();
+        for kept in [&events[0], &events[2]] {
+            let kept = &kept.message;
             assert!(kept.len() <= MAX_EVENT_MESSAGE, "{}", kept.len());
             assert!(kept.len() >= MAX_EVENT_MESSAGE - 3, "{}", kept.len());
             assert!(kept.ends_with("[cut]"));
