@@ -73,25 +73,37 @@ pub enum LineLost {
     NotConnected,
 }
 
-/// What came back from a device that did not answer Hello.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct Heard {
-    pub bytes: usize,
-    /// Valid board frames among them (none of them the answer).
-    pub frames: u64,
+/// What came back from a device that did not answer Hello. No counts in it: the
+/// reason is the fault event's message, and one that changed at every attempt would
+/// raise a new event each time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Heard {
+    Nothing,
+    /// Bytes, none of them a board's frame: another device, or another baud rate.
+    NoFrames,
+    /// Board frames, but not the answer: firmware of another protocol.
+    FramesButNoAnswer,
 }
 
 impl Heard {
+    fn of(bytes: usize, frames: u64) -> Heard {
+        match (bytes, frames) {
+            (0, _) => Heard::Nothing,
+            (_, 0) => Heard::NoFrames,
+            _ => Heard::FramesButNoAnswer,
+        }
+    }
+
     fn describe(self, baud: u32) -> String {
         match self {
-            Heard { bytes: 0, .. } => {
+            Heard::Nothing => {
                 "nothing came back; is the board powered, and is this its port?".to_owned()
             }
-            Heard { bytes, frames: 0 } => format!(
-                "{bytes} bytes came back, none of them a board's frame; is this the motor board's port, and does it run at {baud} baud?"
+            Heard::NoFrames => format!(
+                "bytes came back, none of them a board's frame; is this the motor board's port, and does it run at {baud} baud?"
             ),
-            Heard { frames, .. } => format!(
-                "it sent {frames} frames but no answer; does its firmware speak serial protocol version {SERIAL_PROTOCOL_VERSION}?"
+            Heard::FramesButNoAnswer => format!(
+                "it sends frames but no answer; does its firmware speak serial protocol version {SERIAL_PROTOCOL_VERSION}?"
             ),
         }
     }
@@ -288,10 +300,7 @@ fn connect(path: &Path, baud: u32, line: &Line, stop: &AtomicBool) -> Result<boo
             return Err(LineLost::NoAnswer {
                 path: path.to_owned(),
                 baud,
-                heard: Heard {
-                    bytes: bytes_heard,
-                    frames: decoder.stats().frames,
-                },
+                heard: Heard::of(bytes_heard, decoder.stats().frames),
             });
         }
         let n = match port.read(&mut buf) {

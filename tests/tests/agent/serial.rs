@@ -268,9 +268,10 @@ fn a_device_that_is_not_there_never_connects_and_says_why() {
 }
 
 /// A device on `--device` that is not the board (say a GPS speaking NMEA, or a port
-/// with nothing behind it): what the host says about it after the handshake's time, and
-/// how many Hellos the device heard meanwhile. It never answers.
-fn not_a_board(chatter: Vec<u8>) -> (String, usize) {
+/// with nothing behind it), under a controller for 1.5 s, long enough for the host to
+/// try twice: what its fault events say of it, and how many Hellos the device heard.
+/// It never answers.
+fn not_a_board(chatter: Vec<u8>) -> (Vec<String>, usize) {
     use proto::frame::FrameDecoder;
     use proto::serial::HostMessage;
     use serialport::SerialPort;
@@ -299,42 +300,43 @@ fn not_a_board(chatter: Vec<u8>) -> (String, usize) {
         }
         hellos
     });
-    let deadline = Instant::now() + Duration::from_secs(5);
-    let fault = loop {
-        let fault = backend.health().fault.unwrap_or_default();
-        if fault.contains("did not answer Hello") || Instant::now() > deadline {
-            break fault;
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    };
-    // Long enough for the host to try again after its back-off.
-    std::thread::sleep(Duration::from_millis(300));
-    assert!(!backend.health().connected);
-    drop(backend);
+    let mut robot = controller(Box::new(backend));
+    let events = run_real_time(&mut robot, Instant::now(), 1.5);
+    assert_eq!(robot.state(0).mode, Mode::Fault);
+    drop(robot);
     stop.store(true, std::sync::atomic::Ordering::SeqCst);
     let hellos = device.join().expect("the device thread");
-    assert!(fault.contains(&path), "{fault}");
-    (fault, hellos)
+    let unanswered: Vec<String> = events
+        .into_iter()
+        .filter(|e| e.kind == EventKind::Fault && e.message.contains("did not answer Hello"))
+        .map(|e| e.message)
+        .collect();
+    for message in &unanswered {
+        assert!(message.contains(&path), "{message}");
+    }
+    (unanswered, hellos)
 }
 
 #[test]
 fn a_device_that_is_not_the_board_is_told_from_one_that_is_silent() {
+    // Once each, however many attempts: a message that changed with every attempt
+    // would raise a fault event (and page someone) each time.
+    let once = |(faults, hellos): (Vec<String>, usize)| {
+        assert!(
+            hellos >= 2,
+            "the host said Hello {hellos} times: it must try again"
+        );
+        assert_eq!(faults.len(), 1, "{faults:?}");
+        faults[0].clone()
+    };
     let nmea = b"$GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9*47\r\n".to_vec();
-    let (fault, hellos) = not_a_board(nmea);
+    let fault = once(not_a_board(nmea));
     assert!(
         fault.contains("none of them a board's frame") && fault.contains("921600 baud"),
         "{fault}"
     );
-    assert!(
-        hellos >= 2,
-        "the host said Hello {hellos} times: it must try again"
-    );
-    let (fault, hellos) = not_a_board(Vec::new());
+    let fault = once(not_a_board(Vec::new()));
     assert!(fault.contains("nothing came back"), "{fault}");
-    assert!(
-        hellos >= 2,
-        "the host said Hello {hellos} times: it must try again"
-    );
     // A board that streams samples but never answers Hello (firmware of another
     // protocol): frames, but no answer.
     let mut frame = [0u8; proto::frame::MAX_FRAME];
@@ -344,9 +346,9 @@ fn a_device_that_is_not_the_board_is_told_from_one_that_is_silent() {
         sample: proto::SensorSample::default(),
     };
     let sample = proto::frame::encode_frame(&sample, &mut frame).expect("a frame");
-    let (fault, _) = not_a_board(sample.to_vec());
+    let fault = once(not_a_board(sample.to_vec()));
     assert!(
-        fault.contains("frames but no answer") && fault.contains("protocol version"),
+        fault.contains("sends frames but no answer") && fault.contains("protocol version"),
         "{fault}"
     );
 }
