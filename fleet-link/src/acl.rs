@@ -445,6 +445,16 @@ mod tests {
         only(&[], &[], &[("r1", "robot-r1")]).check().unwrap();
     }
 
+    /// The entry of the generated policy's `section` (rules, subjects, policies) with `id`.
+    fn entry<'a>(policy: &'a Value, section: &str, id: &str) -> &'a Value {
+        policy[section]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|e| e["id"] == id)
+            .unwrap_or_else(|| panic!("no {section} entry {id:?} in {policy}"))
+    }
+
     #[test]
     fn viewers_watch_under_their_own_policy_and_only_when_there_are_some() {
         let policy_ids = |acl: &FleetAcl| -> Vec<String> {
@@ -456,20 +466,10 @@ mod tests {
                 .collect()
         };
         let policy = fleet().to_zenoh();
-        let viewers = policy["policies"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|p| p["id"] == "viewers")
-            .unwrap();
+        let viewers = entry(&policy, "policies", "viewers");
         assert_eq!(viewers["rules"], json!(["see-fleet", "station-watch"]));
         assert_eq!(viewers["subjects"], json!(["viewer-0"]));
-        let subject = policy["subjects"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|s| s["id"] == "viewer-0")
-            .unwrap();
+        let subject = entry(&policy, "subjects", "viewer-0");
         assert_eq!(subject["usernames"], json!(["dashboard"]));
 
         let mut without = fleet();
