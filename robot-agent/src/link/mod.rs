@@ -2,6 +2,7 @@
 //! happen, the command queryable answering an `Ack`, the liveliness token, and the
 //! heartbeat watchdog. Commands are applied by the control loop before their ack leaves.
 
+mod event_outbox;
 mod lateness;
 pub mod realtime;
 mod robot_loop;
@@ -15,7 +16,7 @@ pub use station_clock::StationClocks;
 pub use watchdog::Watchdog;
 
 use crate::control::Controller;
-use proto::{keys, Ack, Command, CommandKind, Event, Heartbeat, Level, Refusal};
+use proto::{keys, Ack, Command, CommandKind, Heartbeat, Refusal};
 use robot_loop::RobotLoop;
 use scheduler::Scheduler;
 use std::future::Future;
@@ -281,17 +282,25 @@ pub async fn run_robots(
     }
     let mut loops: Vec<Vec<RobotLoop>> = (0..threads).map(|_| Vec::new()).collect();
     let mut declared = Vec::with_capacity(robots.len());
+    let mut event_pubs = Vec::with_capacity(robots.len());
+    let ids_in_order: Vec<String> = robots.iter().map(|(_, o)| o.robot_id.clone()).collect();
+    for id in &ids_in_order {
+        // Events are rare and say what happened: ahead of states, never dropped; they
+        // wait for the network on the outbox's thread, never on a control thread.
+        let event_pub = session
+            .declare_publisher(keys::robot_events(&ns, id))
+            .priority(zenoh::qos::Priority::InteractiveLow)
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .await
+            .map_err(zenoh_error)?;
+        event_pubs.push(event_pub);
+    }
+    let (outbox, outbox_thread) = event_outbox::EventOutbox::start(event_pubs)
+        .map_err(|e| LinkError::Zenoh(format!("cannot start the event thread: {e}")))?;
     for (i, ((controller, options), watchdog)) in robots.into_iter().zip(watchdogs).enumerate() {
         let id = options.robot_id.clone();
         let state_pub = session
             .declare_publisher(keys::robot_state(&ns, &id))
-            .await
-            .map_err(zenoh_error)?;
-        // Events are rare and say what happened: ahead of states, never dropped.
-        let event_pub = session
-            .declare_publisher(keys::robot_events(&ns, &id))
-            .priority(zenoh::qos::Priority::InteractiveLow)
-            .congestion_control(zenoh::qos::CongestionControl::Block)
             .await
             .map_err(zenoh_error)?;
         let queryable = session
@@ -312,11 +321,17 @@ pub async fn run_robots(
             (ns.clone(), id.clone()),
         ));
         loops[thread].push(RobotLoop::new(
-            controller, watchdog, state_pub, event_pub, options,
+            controller,
+            watchdog,
+            state_pub,
+            (outbox.clone(), i),
+            options,
         ));
         declared.push(Declared { queries, token });
     }
     drop(senders);
+    // The robots hold the outbox now; its thread ends once their loops are gone.
+    drop(outbox);
     let stop = Arc::new(AtomicBool::new(false));
     let mut handles = Vec::with_capacity(threads);
     for (k, (robots, commands)) in loops.into_iter().zip(receivers).enumerate() {
@@ -358,14 +373,19 @@ pub async fn run_robots(
     }
     shutdown.await;
     stop.store(true, Ordering::SeqCst);
-    let joined = tokio::task::spawn_blocking(move || {
-        handles
+    let (joined, outbox_sent) = tokio::task::spawn_blocking(move || {
+        let joined = handles
             .into_iter()
             .map(std::thread::JoinHandle::join)
-            .collect::<Vec<_>>()
+            .collect::<Vec<_>>();
+        // The last events (the motors' stop) go out before the tokens are withdrawn.
+        (joined, outbox_thread.join())
     })
     .await
     .map_err(|e| LinkError::Zenoh(format!("control threads lost: {e}")))?;
+    if outbox_sent.is_err() {
+        warn!("the event thread panicked; events may be missing");
+    }
     let mut stats = LoopStats::default();
     for result in joined {
         let part = result.map_err(|_| LinkError::Zenoh("a control thread panicked".into()))?;
@@ -505,15 +525,5 @@ fn publish<T: serde::Serialize>(publisher: &zenoh::pubsub::Publisher<'_>, messag
             }
         }
         Err(e) => warn!("could not encode: {e}"),
-    }
-}
-
-fn publish_events(publisher: &zenoh::pubsub::Publisher<'_>, events: Vec<Event>) {
-    for event in events {
-        match event.level {
-            Level::Error => warn!(kind = ?event.kind, "{}", event.message),
-            _ => info!(kind = ?event.kind, "{}", event.message),
-        }
-        publish(publisher, &event);
     }
 }

@@ -2,7 +2,8 @@
 //! the watchdog checked, events and (at `telemetry_hz`) the state out. The scheduler
 //! (`scheduler.rs`) decides when each robot ticks; this knows nothing of threads.
 
-use super::{apply_command, lock, publish, publish_events, AgentOptions, CommandRequest, Watchdog};
+use super::event_outbox::EventOutbox;
+use super::{apply_command, lock, publish, AgentOptions, CommandRequest, Watchdog};
 use crate::control::Controller;
 use proto::{CommandKind, Mode};
 use std::sync::{Arc, Mutex};
@@ -13,7 +14,9 @@ pub(super) struct RobotLoop {
     pub(super) controller: Controller,
     pub(super) watchdog: Arc<Mutex<Watchdog>>,
     pub(super) state_pub: zenoh::pubsub::Publisher<'static>,
-    pub(super) event_pub: zenoh::pubsub::Publisher<'static>,
+    /// Where this robot's events leave, as robot `index` of the process.
+    events: EventOutbox,
+    index: usize,
     pub(super) options: AgentOptions,
     telemetry_period: Duration,
     next_state: Duration,
@@ -26,7 +29,7 @@ impl RobotLoop {
         controller: Controller,
         watchdog: Arc<Mutex<Watchdog>>,
         state_pub: zenoh::pubsub::Publisher<'static>,
-        event_pub: zenoh::pubsub::Publisher<'static>,
+        (events, index): (EventOutbox, usize),
         options: AgentOptions,
     ) -> RobotLoop {
         let telemetry_period = Duration::from_secs_f64(1.0 / options.telemetry_hz.max(0.1));
@@ -34,7 +37,8 @@ impl RobotLoop {
             controller,
             watchdog,
             state_pub,
-            event_pub,
+            events,
+            index,
             options,
             telemetry_period,
             next_state: Duration::ZERO,
@@ -54,7 +58,7 @@ impl RobotLoop {
         if let Some(metrics) = &self.options.metrics {
             metrics.events(&events);
         }
-        publish_events(&self.event_pub, events);
+        self.events.post(self.index, events);
         if now >= self.next_state {
             // A fixed schedule, so that the rate does not drift down to the control
             // period's multiples; after a stall, start afresh.
@@ -88,7 +92,7 @@ impl RobotLoop {
     pub(super) fn finish(&mut self, now: Duration) {
         let _ = self.controller.command(&CommandKind::Stop);
         self.controller.tick(now);
-        publish_events(&self.event_pub, self.controller.drain_events());
+        self.events.post(self.index, self.controller.drain_events());
         publish(&self.state_pub, &self.controller.state(self.seq));
     }
 
@@ -137,11 +141,13 @@ mod tests {
         let session = zenoh::open(config).wait().unwrap();
         let (controller, _sim) = crate::sim_agent::sim_controller(Default::default()).unwrap();
         let watchdog = Watchdog::new(Duration::from_millis(500));
+        let events = session.declare_publisher("test/events").wait().unwrap();
+        let (outbox, _sender) = EventOutbox::start(vec![events]).unwrap();
         let mut robot = RobotLoop::new(
             controller,
             Arc::new(Mutex::new(watchdog)),
             session.declare_publisher("test/state").wait().unwrap(),
-            session.declare_publisher("test/events").wait().unwrap(),
+            (outbox, 0),
             AgentOptions::new("r1"),
         );
         assert_eq!(states_between(&mut robot, 0, 1000), 50);
