@@ -8,6 +8,7 @@
 //! the order the events were posted.
 
 use super::publish;
+use crate::metrics::AgentMetrics;
 use proto::{Event, Level};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
@@ -24,15 +25,21 @@ pub const OUTBOX_CAPACITY: usize = 4096;
 pub(super) struct EventOutbox {
     queue: SyncSender<(usize, Event)>,
     dropped: Arc<AtomicU64>,
+    /// `vibrobot_agent_events_dropped_total`, where the agent keeps metrics.
+    metrics: Option<Arc<AgentMetrics>>,
 }
 
 impl EventOutbox {
     /// An outbox and the end its sender reads, holding `capacity` events.
-    fn bounded(capacity: usize) -> (EventOutbox, Receiver<(usize, Event)>) {
+    fn bounded(
+        capacity: usize,
+        metrics: Option<Arc<AgentMetrics>>,
+    ) -> (EventOutbox, Receiver<(usize, Event)>) {
         let (queue, waiting) = std::sync::mpsc::sync_channel(capacity);
         let outbox = EventOutbox {
             queue,
             dropped: Arc::default(),
+            metrics,
         };
         (outbox, waiting)
     }
@@ -42,8 +49,9 @@ impl EventOutbox {
     /// outbox is gone.
     pub(super) fn start(
         publishers: Vec<zenoh::pubsub::Publisher<'static>>,
+        metrics: Option<Arc<AgentMetrics>>,
     ) -> std::io::Result<(EventOutbox, std::thread::JoinHandle<()>)> {
-        let (outbox, waiting) = EventOutbox::bounded(OUTBOX_CAPACITY);
+        let (outbox, waiting) = EventOutbox::bounded(OUTBOX_CAPACITY, metrics);
         let sender = std::thread::Builder::new()
             .name("event-outbox".into())
             .spawn(move || send_all(&publishers, &waiting))?;
@@ -56,6 +64,9 @@ impl EventOutbox {
             match self.queue.try_send((robot, event)) {
                 Ok(()) | Err(TrySendError::Disconnected(_)) => {}
                 Err(TrySendError::Full(_)) => {
+                    if let Some(metrics) = &self.metrics {
+                        metrics.event_dropped();
+                    }
                     let dropped = self.dropped.fetch_add(1, Ordering::Relaxed) + 1;
                     if dropped == 1 || dropped % 1000 == 0 {
                         warn!(
@@ -100,10 +111,16 @@ mod tests {
 
     #[test]
     fn posting_never_waits_and_an_outbox_nobody_empties_drops_past_its_capacity() {
-        let (outbox, waiting) = EventOutbox::bounded(8);
+        let metrics = Arc::new(AgentMetrics::new("r1"));
+        let (outbox, waiting) = EventOutbox::bounded(8, Some(metrics.clone()));
         // Nobody reads `waiting`, as when the link is stalled: posting returns anyway.
         outbox.post(0, events(20));
         assert_eq!(outbox.dropped.load(Ordering::Relaxed), 12);
+        let text = metrics.encode().unwrap();
+        assert!(
+            text.contains("\nvibrobot_agent_events_dropped_total 12\n"),
+            "{text}"
+        );
         let taken: Vec<(usize, u64)> = waiting.try_iter().map(|(r, e)| (r, e.t_ns)).collect();
         assert_eq!(
             taken,
@@ -121,7 +138,7 @@ mod tests {
         let publishers = ["outbox-test/r1", "outbox-test/r2"]
             .map(|key| session.declare_publisher(key).wait().unwrap())
             .into();
-        let (outbox, sender) = EventOutbox::start(publishers).unwrap();
+        let (outbox, sender) = EventOutbox::start(publishers, None).unwrap();
         outbox.post(1, events(3));
         outbox.post(0, events(2));
         // An index without a publisher is skipped, not a panic.

@@ -284,6 +284,8 @@ pub async fn run_robots(
     let mut declared = Vec::with_capacity(robots.len());
     let mut event_pubs = Vec::with_capacity(robots.len());
     let ids_in_order: Vec<String> = robots.iter().map(|(_, o)| o.robot_id.clone()).collect();
+    // Metrics are kept for a single robot only (`--metrics-bind` refuses a fleet).
+    let metrics = robots.first().and_then(|(_, o)| o.metrics.clone());
     for id in &ids_in_order {
         // Events are rare and say what happened: ahead of states, never dropped; they
         // wait for the network on the outbox's thread, never on a control thread.
@@ -295,7 +297,7 @@ pub async fn run_robots(
             .map_err(zenoh_error)?;
         event_pubs.push(event_pub);
     }
-    let (outbox, outbox_thread) = event_outbox::EventOutbox::start(event_pubs)
+    let (outbox, outbox_thread) = event_outbox::EventOutbox::start(event_pubs, metrics)
         .map_err(|e| LinkError::Zenoh(format!("cannot start the event thread: {e}")))?;
     for (i, ((controller, options), watchdog)) in robots.into_iter().zip(watchdogs).enumerate() {
         let id = options.robot_id.clone();

@@ -142,7 +142,7 @@ mod tests {
         let (controller, _sim) = crate::sim_agent::sim_controller(Default::default()).unwrap();
         let watchdog = Watchdog::new(Duration::from_millis(500));
         let events = session.declare_publisher("test/events").wait().unwrap();
-        let (outbox, _sender) = EventOutbox::start(vec![events]).unwrap();
+        let (outbox, _sender) = EventOutbox::start(vec![events], None).unwrap();
         let mut robot = RobotLoop::new(
             controller,
             Arc::new(Mutex::new(watchdog)),

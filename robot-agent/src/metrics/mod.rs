@@ -71,6 +71,7 @@ pub struct AgentMetrics {
     failsafes: Counter,
     faults: Counter,
     carried_away: Counter,
+    events_dropped: Counter,
     states: Counter,
     heartbeat_age: FloatGauge,
     zenoh_links: Family<Label, Gauge>,
@@ -193,6 +194,11 @@ impl AgentMetrics {
             "carried_away",
             "Times a load or a slope carried the robot on with its drive off (nothing on board can stop it)",
         );
+        let events_dropped = counter(
+            &mut registry,
+            "events_dropped",
+            "Events dropped unsent: more were waiting for a stalled link than the outbox holds",
+        );
         let states = counter(
             &mut registry,
             "states_published",
@@ -223,6 +229,7 @@ impl AgentMetrics {
             failsafes,
             faults,
             carried_away,
+            events_dropped,
             states,
             heartbeat_age,
             zenoh_links,
@@ -271,6 +278,11 @@ impl AgentMetrics {
                 _ => 0,
             };
         }
+    }
+
+    /// An event the outbox had no room for.
+    pub fn event_dropped(&self) {
+        self.events_dropped.inc();
     }
 
     /// The commanding station's last heartbeat, in agent time, and the time now.
