@@ -313,7 +313,6 @@ mod tests {
         }
         assert_eq!(fleet.online("r1"), Some(true));
         assert_eq!(dropped.load(Ordering::Relaxed), 0);
-        drop(sender);
     }
 
     #[test]

@@ -239,8 +239,9 @@ pub async fn run_robots(
         ));
     }
     refuse_taken_ids(&session, &ns, &ids).await?;
-    let names: Vec<String> = ids.iter().map(|id| (*id).to_owned()).collect();
     drop(ids);
+    // In the robots' order: a robot's index is its event publisher's.
+    let names: Vec<String> = robots.iter().map(|(_, o)| o.robot_id.clone()).collect();
     let start = Instant::now();
     let watchdogs: Vec<Arc<Mutex<Watchdog>>> = robots
         .iter()
@@ -283,10 +284,9 @@ pub async fn run_robots(
     let mut loops: Vec<Vec<RobotLoop>> = (0..threads).map(|_| Vec::new()).collect();
     let mut declared = Vec::with_capacity(robots.len());
     let mut event_pubs = Vec::with_capacity(robots.len());
-    let ids_in_order: Vec<String> = robots.iter().map(|(_, o)| o.robot_id.clone()).collect();
     // Metrics are kept for a single robot only (`--metrics-bind` refuses a fleet).
     let metrics = robots.first().and_then(|(_, o)| o.metrics.clone());
-    for id in &ids_in_order {
+    for id in &names {
         // Events are rare and say what happened: ahead of states, never dropped; they
         // wait for the network on the outbox's thread, never on a control thread.
         let event_pub = session
