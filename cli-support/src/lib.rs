@@ -4,8 +4,9 @@
 //! - [`layered`]: one configuration, layered defaults < `--config FILE.toml` <
 //!   `VIBROBOT_*` environment < flags, all parsed by the program's own clap definition;
 //! - [`exit`]: `--help` exits 0, a mistake prints one line and exits 2;
-//! - [`init_tracing`] (feature `logging`), [`run_async`] and [`shutdown_signal`]
-//!   (feature `runtime`);
+//! - [`init_tracing`] (feature `logging`): logs through a writer thread
+//!   ([`log_writer`]), so that no thread waits for a stderr nobody reads;
+//!   [`run_async`] and [`shutdown_signal`] (feature `runtime`);
 //! - [`secret_file`]: warnings for secrets other users can read;
 //! - [`audit`]: for tests, proof that every flag is a config key and a variable.
 //!
@@ -15,6 +16,8 @@ pub mod audit;
 pub mod exit;
 pub mod layered;
 #[cfg(feature = "logging")]
+pub mod log_writer;
+#[cfg(feature = "logging")]
 mod logging;
 #[cfg(feature = "runtime")]
 mod runtime;
@@ -22,6 +25,6 @@ pub mod secret_file;
 
 pub use exit::parse_or_exit;
 #[cfg(feature = "logging")]
-pub use logging::init_tracing;
+pub use logging::{eprint_after_logs, init_tracing, log_lines_dropped};
 #[cfg(feature = "runtime")]
 pub use runtime::{run_async, shutdown_signal};

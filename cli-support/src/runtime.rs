@@ -14,17 +14,27 @@ pub fn run_async(
     {
         Ok(runtime) => runtime,
         Err(e) => {
-            eprintln!("{program}: error: cannot start the async runtime: {e}");
+            last_words(&format!(
+                "{program}: error: cannot start the async runtime: {e}"
+            ));
             return ExitCode::from(1);
         }
     };
     match runtime.block_on(main) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("{program}: error: {e:#}");
+            last_words(&format!("{program}: error: {e:#}"));
             ExitCode::from(1)
         }
     }
+}
+
+/// A program's one-line error, after its log lines.
+fn last_words(line: &str) {
+    #[cfg(feature = "logging")]
+    crate::eprint_after_logs(line);
+    #[cfg(not(feature = "logging"))]
+    eprintln!("{line}");
 }
 
 /// Resolves on SIGINT or SIGTERM.

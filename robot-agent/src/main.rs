@@ -17,11 +17,12 @@ fn main() -> ExitCode {
         Ok(cli) => cli,
         Err(code) => return code,
     };
-    cli_support::init_tracing();
+    // Held to the end: its drop writes the last queued log lines.
+    let _logs = cli_support::init_tracing();
     let setup = match Setup::from_cli(cli) {
         Ok(setup) => setup,
         Err(e) => {
-            eprintln!("robot-agent: error: {e:#}");
+            cli_support::eprint_after_logs(&format!("robot-agent: error: {e:#}"));
             return ExitCode::from(2);
         }
     };

@@ -72,6 +72,8 @@ pub struct AgentMetrics {
     faults: Counter,
     carried_away: Counter,
     events_dropped: Counter,
+    /// Follows the process's log writer, at each scrape.
+    log_lines_dropped: Counter,
     states: Counter,
     heartbeat_age: FloatGauge,
     zenoh_links: Family<Label, Gauge>,
@@ -199,6 +201,11 @@ impl AgentMetrics {
             "events_dropped",
             "Events dropped unsent: more were waiting for a stalled link than the outbox holds",
         );
+        let log_lines_dropped = counter(
+            &mut registry,
+            "log_lines_dropped",
+            "Log lines dropped unwritten: stderr was not read fast enough (the control loop never waits for it)",
+        );
         let states = counter(
             &mut registry,
             "states_published",
@@ -230,6 +237,7 @@ impl AgentMetrics {
             faults,
             carried_away,
             events_dropped,
+            log_lines_dropped,
             states,
             heartbeat_age,
             zenoh_links,
@@ -295,8 +303,18 @@ impl AgentMetrics {
     pub fn encode(&self) -> Result<String, std::fmt::Error> {
         let mut text = String::new();
         let registry = self.registry.lock().unwrap_or_else(|p| p.into_inner());
+        // Under the registry's lock: two scrapes at once do not both add the difference.
+        catch_up(&self.log_lines_dropped, cli_support::log_lines_dropped());
         prometheus_client::encoding::text::encode(&mut text, &registry)?;
         Ok(text)
+    }
+}
+
+/// Raises `counter` to `total`, a count kept elsewhere that only grows.
+fn catch_up(counter: &Counter, total: u64) {
+    let behind = total.saturating_sub(counter.get());
+    if behind > 0 {
+        counter.inc_by(behind);
     }
 }
 
@@ -305,6 +323,19 @@ mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
     use proto::Level;
+
+    #[test]
+    fn a_count_kept_elsewhere_is_followed_and_never_counted_down() {
+        let counter = Counter::default();
+        catch_up(&counter, 3);
+        assert_eq!(counter.get(), 3);
+        catch_up(&counter, 3);
+        assert_eq!(counter.get(), 3);
+        catch_up(&counter, 1);
+        assert_eq!(counter.get(), 3);
+        catch_up(&counter, 10);
+        assert_eq!(counter.get(), 10);
+    }
 
     #[test]
     fn stops_and_a_robot_carried_away_are_counted_by_kind() {

@@ -81,6 +81,73 @@ async fn sigterm_stops_the_motor_before_the_agent_exits() {
     assert!(stderr.contains("motor stopped"), "{stderr}");
 }
 
+/// A stalled journald, or a pipe nobody drains: the agent logs a line for every command,
+/// and none of them may make its control thread wait.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_stderr_nobody_reads_does_not_hold_up_commands_or_the_stop() {
+    use std::os::fd::AsRawFd;
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut child = vibrobot_tests::process::Reaped(
+        agent_command()
+            .args(["--id", "mute1", "--backend", "sim", "--namespace", "t-mute"])
+            .args(["--listen", &endpoint, "--no-multicast-scouting"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    // The smallest pipe the kernel gives (a page): a few dozen lines fill it.
+    let stderr = child.0.stderr.take().unwrap();
+    nix::fcntl::fcntl(stderr.as_raw_fd(), nix::fcntl::FcntlArg::F_SETPIPE_SZ(4096)).unwrap();
+    let mut station = Station::connect_to(&endpoint, "t-mute", "gs").await;
+    let states = station
+        .session
+        .declare_subscriber(keys::robot_state("t-mute", "mute1"))
+        .await
+        .unwrap();
+    let drive = |speed| CommandKind::Drive {
+        direction: Direction::Forward,
+        speed,
+    };
+    assert_eq!(
+        station.command_when_ready("mute1", drive(1.0)).await.result,
+        AckResult::Accepted
+    );
+    // Each accepted command is a log line of over 100 bytes: 300 of them are ten pipes full.
+    for i in 0..300 {
+        let ack = station
+            .command("mute1", drive(0.5 + f64::from(i % 2) / 2.0))
+            .await;
+        assert_eq!(ack.result, AckResult::Accepted, "command {i}: {ack:?}");
+    }
+    let stop = station.command("mute1", CommandKind::Stop).await;
+    assert_eq!(stop.result, AckResult::Accepted, "{stop:?}");
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let sample = timeout(WAIT, states.recv_async()).await.unwrap().unwrap();
+        let state: State = proto::decode(&sample.payload().to_bytes()).unwrap();
+        if state.mode == Mode::Idle && state.drive_freq_hz == 0.0 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "never stopped: {state:?}");
+    }
+    // Once stderr is read again the queued lines follow, to the stop's, and the agent
+    // exits cleanly. (4096 lines wait: the writer's own test sees what a longer stall drops.)
+    child.0.stderr = Some(stderr);
+    let lines = vibrobot_tests::process::stderr_lines(&mut child.0);
+    let status = Command::new("kill")
+        .args(["-TERM", &child.0.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let line = |text| vibrobot_tests::process::line_with(&lines, text, WAIT).unwrap();
+    line("id=301");
+    line("command Stop accepted");
+    line("motor stopped, agent exiting");
+    let exit = child.0.wait().unwrap();
+    assert!(exit.success(), "{exit:?}");
+}
+
 #[test]
 fn bad_input_is_one_line_and_exit_code_2() {
     let scratch = scratch_dir("robot-agent-cli");
@@ -486,6 +553,7 @@ async fn the_agent_serves_its_metrics_and_they_follow_a_drive_and_a_failsafe() {
     assert_eq!(driving["vibrobot_agent_carried_away_total"], 0.0);
     // The program's own outbox, wired to its metrics: nothing waits, nothing dropped.
     assert_eq!(driving["vibrobot_agent_events_dropped_total"], 0.0);
+    assert_eq!(driving["vibrobot_agent_log_lines_dropped_total"], 0.0);
     assert_eq!(
         driving["vibrobot_agent_link_crc_errors"], 0.0,
         "the simulator has no serial link"

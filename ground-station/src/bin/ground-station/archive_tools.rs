@@ -52,7 +52,7 @@ fn not_whole_warning(file: &Path, doing: &str) -> String {
 pub fn replay_command(args: ReplayArgs) -> ExitCode {
     use ground_station::archive::replay::{self, Payload, ReplayControl, ReplayOptions};
     let fail = |e: String, code: u8| {
-        eprintln!("ground-station: error: {e}");
+        cli_support::eprint_after_logs(&format!("ground-station: error: {e}"));
         ExitCode::from(code)
     };
     if !(args.rate.is_finite() && args.rate > 0.0) {
@@ -80,7 +80,7 @@ pub fn replay_command(args: ReplayArgs) -> ExitCode {
     let messages = match replay::load_as_found(&args.file, args.robot.as_deref(), usize::MAX) {
         Ok((messages, whole)) => {
             if !whole {
-                eprintln!("{}", not_whole_warning(&args.file, "replays"));
+                cli_support::eprint_after_logs(&not_whole_warning(&args.file, "replays"));
             }
             messages
         }

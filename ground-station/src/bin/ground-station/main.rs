@@ -21,6 +21,8 @@ fn main() -> ExitCode {
         Ok(cli) => cli,
         Err(code) => return code,
     };
+    // Where it is started, held to the end of the command: its drop writes the last
+    // queued log lines.
     let logging = cli_support::init_tracing;
     // The offline tools print their own results and keep stderr for one-line errors.
     match cli.command {
@@ -38,20 +40,20 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Cmd::Replay(args) => {
-            logging();
+            let _logs = logging();
             archive_tools::replay_command(args)
         }
         Cmd::Router(args) => {
-            logging();
+            let _logs = logging();
             router::command(args)
         }
         Cmd::Serve(args) => {
-            logging();
+            let _logs = logging();
             serve::command(args, None)
         }
         #[cfg(feature = "demo")]
         Cmd::Demo { serve, robots } => {
-            logging();
+            let _logs = logging();
             serve::command(serve, Some(robots))
         }
     }

@@ -33,7 +33,7 @@ pub fn command(args: ServeArgs, demo: Option<Option<usize>>) -> ExitCode {
     match Plan::new(args, demo) {
         Ok(plan) => cli_support::run_async("ground-station", plan.run()),
         Err(e) => {
-            eprintln!("ground-station: error: {e:#}");
+            cli_support::eprint_after_logs(&format!("ground-station: error: {e:#}"));
             ExitCode::from(2)
         }
     }
