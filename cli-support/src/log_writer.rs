@@ -256,20 +256,38 @@ mod tests {
     use super::*;
     use std::sync::mpsc;
 
-    /// A sink that writes nothing until it is let go, as a pipe nobody reads.
-    struct StuckSink {
-        let_go: Arc<(Mutex<bool>, Condvar)>,
-        written: Arc<Mutex<Vec<u8>>>,
+    /// Long enough for what should take microseconds; only a wait that never ends
+    /// reaches it.
+    const PATIENCE: Duration = Duration::from_secs(30);
+
+    #[derive(Default)]
+    struct SinkState {
+        /// Whether writes go through; until then a write waits, as on a pipe nobody reads.
+        free: bool,
+        /// Whether the writer is inside a write.
+        entered: bool,
+        /// How long a write takes once free.
+        slowness: Duration,
+        written: Vec<u8>,
     }
 
-    impl Write for StuckSink {
+    #[derive(Clone, Default)]
+    struct Sink(Arc<(Mutex<SinkState>, Condvar)>);
+
+    impl Write for Sink {
         fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-            let (flag, changed) = &*self.let_go;
-            let mut free = flag.lock().unwrap();
-            while !*free {
-                free = changed.wait(free).unwrap();
+            let (state, changed) = &*self.0;
+            let mut state = state.lock().unwrap();
+            state.entered = true;
+            changed.notify_all();
+            while !state.free {
+                state = changed.wait(state).unwrap();
             }
-            self.written.lock().unwrap().extend_from_slice(buf);
+            let slowness = state.slowness;
+            drop(state);
+            std::thread::sleep(slowness);
+            let mut state = self.0 .0.lock().unwrap();
+            state.written.extend_from_slice(buf);
             Ok(buf.len())
         }
 
@@ -281,51 +299,75 @@ mod tests {
     struct Rig {
         writer: LogWriter,
         flush: LogFlush,
-        let_go: Arc<(Mutex<bool>, Condvar)>,
-        written: Arc<Mutex<Vec<u8>>>,
+        sink: Sink,
         /// What the writer said it lost: (newly, since the start).
         reports: Arc<Mutex<Vec<(u64, u64)>>>,
     }
 
-    fn stuck(lines: usize, bytes: usize) -> Rig {
-        let let_go = Arc::new((Mutex::new(false), Condvar::new()));
-        let written = Arc::new(Mutex::new(Vec::new()));
-        let sink = StuckSink {
-            let_go: let_go.clone(),
-            written: written.clone(),
-        };
+    /// A writer on a sink that starts stuck; `capacity` `None` is the shipped one.
+    fn rig(capacity: Option<Capacity>) -> Rig {
+        let sink = Sink::default();
         let reports = Arc::new(Mutex::new(Vec::new()));
         let heard = reports.clone();
         let lost = move |newly, total| heard.lock().unwrap().push((newly, total));
-        let (writer, flush) = LogWriter::spawn_with(sink, lost, Capacity { lines, bytes }).unwrap();
+        let (writer, flush) = match capacity {
+            Some(capacity) => LogWriter::spawn_with(sink.clone(), lost, capacity),
+            None => LogWriter::spawn(sink.clone(), lost),
+        }
+        .unwrap();
         Rig {
             writer,
             flush,
-            let_go,
-            written,
+            sink,
             reports,
         }
+    }
+
+    fn capacity(lines: usize, bytes: usize) -> Option<Capacity> {
+        Some(Capacity { lines, bytes })
     }
 
     /// A test that leaves its sink stuck would wait at exit for the flush.
     impl Drop for Rig {
         fn drop(&mut self) {
-            self.let_go();
+            self.set_free(true);
         }
     }
 
     impl Rig {
-        fn let_go(&self) {
-            *self.let_go.0.lock().unwrap() = true;
-            self.let_go.1.notify_all();
+        fn set_free(&self, free: bool) {
+            let (state, changed) = &*self.sink.0;
+            let mut state = state.lock().unwrap();
+            state.free = free;
+            state.entered = false;
+            changed.notify_all();
+        }
+
+        /// Posts `line` and waits until the writer is stuck writing it: the queue is
+        /// then empty, and whatever is posted next stays in it.
+        fn plug(&self, line: &str) {
+            self.writer.post(line.as_bytes());
+            let (state, changed) = &*self.sink.0;
+            let state = state.lock().unwrap();
+            let (state, waited) = changed
+                .wait_timeout_while(state, PATIENCE, |s| !s.entered)
+                .unwrap();
+            assert!(
+                !waited.timed_out() && !state.free,
+                "the writer never took the plug"
+            );
         }
 
         fn text(&self) -> String {
-            String::from_utf8(self.written.lock().unwrap().clone()).unwrap()
+            String::from_utf8(self.sink.0 .0.lock().unwrap().written.clone()).unwrap()
+        }
+
+        fn reports(&self) -> Vec<(u64, u64)> {
+            self.reports.lock().unwrap().clone()
         }
     }
 
-    /// Posts `lines` from another thread; the answer is `None` if posting waited.
+    /// Posts `lines` from another thread; `None` if posting waited.
     fn post_from_thread(writer: &LogWriter, lines: Vec<String>) -> Option<()> {
         let writer = writer.clone();
         let (done, finished) = mpsc::channel();
@@ -335,92 +377,146 @@ mod tests {
             }
             let _ = done.send(());
         });
-        // Generous: posting 1000 lines takes microseconds; only a wait on the sink
-        // takes forever.
-        finished.recv_timeout(Duration::from_secs(30)).ok()
+        finished.recv_timeout(PATIENCE).ok()
+    }
+
+    fn numbered(word: &str, n: usize) -> Vec<String> {
+        (0..n).map(|i| format!("{word} {i}\n")).collect()
     }
 
     #[test]
-    fn posting_never_waits_for_a_stuck_sink_and_counts_what_it_dropped() {
-        let rig = stuck(8, 1 << 20);
-        let lines: Vec<String> = (0..1000).map(|i| format!("line {i}\n")).collect();
+    fn posting_never_waits_for_a_stuck_sink_and_says_what_it_dropped() {
+        let rig = rig(capacity(8, 1 << 20));
+        rig.plug("plug\n");
         assert!(
-            post_from_thread(&rig.writer, lines).is_some(),
+            post_from_thread(&rig.writer, numbered("line", 1000)).is_some(),
             "posting waited for the sink"
         );
-        // The writer took at most one batch into the stuck write; the queue holds 8.
-        let dropped = rig.writer.dropped();
-        assert!((1000 - 16..=1000 - 8).contains(&dropped), "{dropped}");
+        assert_eq!(rig.writer.dropped(), 992);
         assert!(
             !rig.flush.flush(Duration::from_millis(50)),
             "nothing was written"
         );
-        rig.let_go();
-        assert!(rig.flush.flush(Duration::from_secs(30)));
-        let text = rig.text();
-        let kept: Vec<&str> = text.lines().collect();
-        assert_eq!(kept.len() as u64, 1000 - dropped, "{text}");
-        // What was kept is in the order it was posted, starting from the first line.
-        assert_eq!(kept[0], "line 0");
-        let numbers: Vec<u32> = kept
-            .iter()
-            .map(|l| l.trim_start_matches("line ").parse().unwrap())
-            .collect();
-        assert!(numbers.windows(2).all(|w| w[0] < w[1]), "{numbers:?}");
-        // The loss was said once, whole, after the write that the stuck sink held, and
-        // before the flush was over.
-        assert_eq!(*rig.reports.lock().unwrap(), vec![(dropped, dropped)]);
-        // A later loss is said as what is new.
-        *rig.let_go.0.lock().unwrap() = false;
-        let more: Vec<String> = (0..100).map(|i| format!("more {i}\n")).collect();
-        assert!(post_from_thread(&rig.writer, more).is_some());
-        let dropped_again = rig.writer.dropped() - dropped;
-        assert!(dropped_again > 0);
-        rig.let_go();
-        assert!(rig.flush.flush(Duration::from_secs(30)));
+        assert_eq!(rig.reports(), vec![]);
+        rig.set_free(true);
+        assert!(rig.flush.flush(PATIENCE));
+        // The first lines are kept, in order; the loss is said once, whole, before the
+        // flush is over.
         assert_eq!(
-            rig.reports.lock().unwrap()[1],
-            (dropped_again, dropped + dropped_again)
+            rig.text(),
+            format!("plug\n{}", numbered("line", 8).concat())
         );
+        assert_eq!(rig.reports(), vec![(992, 992)]);
+        // A later loss is said as what is new.
+        rig.set_free(false);
+        rig.plug("plug again\n");
+        assert!(post_from_thread(&rig.writer, numbered("more", 100)).is_some());
+        rig.set_free(true);
+        assert!(rig.flush.flush(PATIENCE));
+        assert_eq!(rig.reports(), vec![(992, 992), (92, 1084)]);
+        assert!(rig.text().ends_with(&numbered("more", 8).concat()));
     }
 
     #[test]
-    fn the_byte_bound_drops_a_line_the_line_bound_would_take() {
-        let rig = stuck(1000, 64);
-        let lines: Vec<String> = (0..10).map(|_| format!("{}\n", "x".repeat(29))).collect();
-        assert!(post_from_thread(&rig.writer, lines).is_some());
-        // 30 bytes a line: two queued, and up to two more taken into the stuck write.
-        let dropped = rig.writer.dropped();
-        assert!((6..=8).contains(&dropped), "{dropped}");
+    fn the_shipped_queue_holds_its_lines_and_then_drops() {
+        let rig = rig(None);
+        rig.plug("plug\n");
+        assert!(post_from_thread(&rig.writer, numbered("l", QUEUED_LINES)).is_some());
+        assert_eq!(rig.writer.dropped(), 0);
+        rig.writer.post(b"one too many\n");
+        assert_eq!(rig.writer.dropped(), 1);
+        rig.set_free(true);
+        assert!(rig.flush.flush(PATIENCE));
+        assert_eq!(rig.text().lines().count(), QUEUED_LINES + 1);
+    }
+
+    #[test]
+    fn the_byte_bound_takes_a_line_that_just_fits_and_drops_the_next() {
+        let rig = rig(capacity(1000, 60));
+        rig.plug("plug\n");
+        let line = format!("{}\n", "x".repeat(29));
+        rig.writer.post(line.as_bytes());
+        rig.writer.post(line.as_bytes());
+        assert_eq!(rig.writer.dropped(), 0, "60 bytes of 60");
+        rig.writer.post(b"y\n");
+        assert_eq!(rig.writer.dropped(), 1);
+        rig.set_free(true);
+        assert!(rig.flush.flush(PATIENCE));
+        // Written bytes leave room again.
+        rig.writer.post(line.as_bytes());
+        assert!(rig.flush.flush(PATIENCE));
+        assert_eq!(rig.writer.dropped(), 1);
+        assert_eq!(rig.text(), format!("plug\n{line}{line}{line}"));
     }
 
     #[test]
     fn last_words_pass_a_full_queue_and_come_after_the_lines_before_them() {
-        let rig = stuck(2, 1 << 20);
-        assert!(
-            post_from_thread(&rig.writer, vec!["a\n".into(), "b\n".into(), "c\n".into()]).is_some()
-        );
+        let rig = rig(capacity(2, 1 << 20));
+        rig.plug("plug\n");
+        for line in ["a\n", "b\n", "c\n"] {
+            rig.writer.post(line.as_bytes());
+        }
+        assert_eq!(rig.writer.dropped(), 1);
         let last = {
             let writer = rig.writer.clone();
-            std::thread::spawn(move || {
-                writer.post_last(b"program: error: it broke\n", Duration::from_secs(30))
-            })
+            std::thread::spawn(move || writer.post_last(b"program: error: it broke\n", PATIENCE))
         };
-        rig.let_go();
+        rig.set_free(true);
         assert!(last.join().unwrap(), "the last words were not written");
-        let text = rig.text();
-        assert!(text.ends_with("program: error: it broke\n"), "{text}");
-        assert!(text.starts_with("a\n"), "{text}");
+        assert_eq!(rig.text(), "plug\na\nb\nprogram: error: it broke\n");
     }
 
     #[test]
     fn a_flush_gives_up_on_a_stuck_sink_at_its_deadline() {
-        let rig = stuck(8, 1 << 20);
-        rig.writer.post(b"one\n");
+        let rig = rig(capacity(8, 1 << 20));
+        rig.plug("one\n");
         assert!(!rig.flush.flush(Duration::from_millis(20)));
         assert!(!rig.writer.post_last(b"last\n", Duration::from_millis(20)));
-        rig.let_go();
-        assert!(rig.flush.flush(Duration::from_secs(30)));
+        rig.set_free(true);
+        assert!(rig.flush.flush(PATIENCE));
         assert_eq!(rig.text(), "one\nlast\n");
+    }
+
+    #[test]
+    fn a_tracing_event_is_one_whole_line_through_the_writer() {
+        let rig = rig(capacity(8, 1 << 20));
+        rig.set_free(true);
+        let subscriber = tracing_subscriber::fmt()
+            .with_ansi(false)
+            .without_time()
+            .with_writer(rig.writer.clone())
+            .finish();
+        tracing::subscriber::with_default(subscriber, || {
+            tracing::info!(robot = "r1", "command accepted");
+        });
+        assert!(rig.flush.flush(PATIENCE));
+        assert_eq!(
+            rig.text(),
+            " INFO cli_support::log_writer::tests: command accepted robot=\"r1\"\n"
+        );
+        // `write_all` of any writer is one line, posted once.
+        std::io::Write::write_all(&mut &rig.writer, b"plain\n").unwrap();
+        assert!(rig.flush.flush(PATIENCE));
+        assert!(rig.text().ends_with("r1\"\nplain\n"), "{}", rig.text());
+    }
+
+    #[test]
+    fn dropping_the_flush_waits_for_the_last_lines() {
+        let sink = Sink::default();
+        {
+            let mut state = sink.0 .0.lock().unwrap();
+            state.free = true;
+            state.slowness = Duration::from_millis(200);
+        }
+        let (writer, flush) = LogWriter::spawn(sink.clone(), |_, _| {}).unwrap();
+        writer.post(b"last line\n");
+        drop(flush);
+        assert_eq!(sink.0 .0.lock().unwrap().written, b"last line\n");
+    }
+
+    #[test]
+    fn a_flush_with_nothing_posted_is_over_at_once() {
+        let rig = rig(capacity(8, 1 << 20));
+        assert!(rig.flush.flush(Duration::ZERO));
     }
 }
