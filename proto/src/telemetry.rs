@@ -246,6 +246,20 @@ pub enum CommandKind {
     ZeroPosition,
 }
 
+impl CommandKind {
+    /// Whether it only stops the robot (`Stop`, or a drive at speed 0): what is never
+    /// rate-limited, refused for being one too many, or kept waiting behind drives.
+    pub fn is_stop(&self) -> bool {
+        match *self {
+            CommandKind::Stop => true,
+            CommandKind::Drive { speed, .. } | CommandKind::DriveUntil { speed, .. } => {
+                speed == 0.0
+            }
+            CommandKind::ZeroPosition => false,
+        }
+    }
+}
+
 /// A command as sent in a query to `NS/robots/{id}/cmd`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Command {
@@ -337,6 +351,28 @@ mod mode_tests {
         let mut names: alloc::vec::Vec<&str> = Mode::ALL.iter().map(|m| m.name()).collect();
         names.dedup();
         assert_eq!(names.len(), 6);
+    }
+}
+
+#[cfg(test)]
+mod command_kind_tests {
+    use super::{CommandKind, Direction, Goal};
+
+    #[test]
+    fn a_stop_is_a_stop_or_a_drive_at_speed_0() {
+        let drive = |speed| CommandKind::Drive {
+            direction: Direction::Reverse,
+            speed,
+        };
+        let until = |speed| CommandKind::DriveUntil {
+            direction: Direction::Forward,
+            speed,
+            until: Goal::DurationS(1.0),
+        };
+        assert!(CommandKind::Stop.is_stop());
+        assert!(drive(0.0).is_stop() && until(0.0).is_stop());
+        assert!(!drive(0.1).is_stop() && !until(1.0).is_stop());
+        assert!(!CommandKind::ZeroPosition.is_stop());
     }
 }
 

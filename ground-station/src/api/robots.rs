@@ -462,22 +462,13 @@ pub async fn zero(
     send(&app, &id, kind, &client.to_string()).await.map(Json)
 }
 
-/// Whether `kind` only stops the robot (`stop`, or a drive at speed 0).
-pub fn is_stop(kind: CommandKind) -> bool {
-    match kind {
-        CommandKind::Stop => true,
-        CommandKind::Drive { speed, .. } | CommandKind::DriveUntil { speed, .. } => speed == 0.0,
-        CommandKind::ZeroPosition => false,
-    }
-}
-
 /// The connection's and the token's buckets; stops pass untouched.
 pub fn rate_limit(
     app: &AppState,
     connection: &Connection,
     kind: CommandKind,
 ) -> Result<(), ApiError> {
-    if is_stop(kind) || app.limiter.allow(&connection.commands, Instant::now()) {
+    if kind.is_stop() || app.limiter.allow(&connection.commands, Instant::now()) {
         Ok(())
     } else {
         app.metrics.command(CommandOutcome::RateLimited);

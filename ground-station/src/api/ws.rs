@@ -4,7 +4,7 @@
 
 use super::auth::Access;
 use super::error::{quoted_in_part, ApiError};
-use super::robots::{is_stop, parse_drive_value, rate_limit, send};
+use super::robots::{parse_drive_value, rate_limit, send};
 use super::stops::StopLane;
 use super::AppState;
 use crate::feed::{ClientFeed, Next};
@@ -386,7 +386,7 @@ async fn read_client(
                     continue;
                 }
             };
-        if is_stop(kind) {
+        if kind.is_stop() {
             stops.stop(&robot_id, kind);
             continue;
         }

@@ -543,7 +543,7 @@ impl Client {
     /// Sends `kind` to `robot` in a task of its own; its outcome comes back to the loop.
     /// Beyond the drives in flight a drive is refused (told); a stop never is.
     fn dispatch(&self, robot: &str, kind: CommandKind) {
-        if crate::api::robots::is_stop(kind) {
+        if kind.is_stop() {
             self.stops.stop(robot, kind);
             return;
         }

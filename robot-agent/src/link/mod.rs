@@ -2,6 +2,7 @@
 //! happen, the command queryable answering an `Ack`, the liveliness token, and the
 //! heartbeat watchdog. Commands are applied by the control loop before their ack leaves.
 
+mod command_inbox;
 mod event_outbox;
 mod lateness;
 pub mod realtime;
@@ -212,6 +213,8 @@ async fn refuse_taken_ids(
 /// What one robot holds on Zenoh while it runs.
 struct Declared {
     queries: tokio::task::JoinHandle<()>,
+    /// Hands each command query to `queries` (held: dropping it withdraws it).
+    _queryable: zenoh::query::Queryable<()>,
     token: zenoh::liveliness::LivelinessToken,
 }
 
@@ -305,8 +308,24 @@ pub async fn run_robots(
             .declare_publisher(keys::robot_state(&ns, &id))
             .await
             .map_err(zenoh_error)?;
+        // Zenoh's thread hands each query over without waiting (`command_inbox`).
+        let admission = Arc::new(command_inbox::Admission::default());
+        let (inbox, queries) = tokio::sync::mpsc::unbounded_channel();
+        let offered = admission.clone();
         let queryable = session
             .declare_queryable(keys::robot_commands(&ns, &id))
+            .callback(move |query| {
+                let bytes = query
+                    .payload()
+                    .map(|p| p.to_bytes().into_owned())
+                    .unwrap_or_default();
+                let command = proto::decode::<Command>(&bytes);
+                let stop = command.as_ref().is_ok_and(|c| c.kind.is_stop());
+                // Not admitted: dropped here, and its sender's query ends with no reply.
+                if offered.admit(stop) && inbox.send((query, command)).is_err() {
+                    offered.done();
+                }
+            })
             .await
             .map_err(zenoh_error)?;
         let token = session
@@ -317,7 +336,7 @@ pub async fn run_robots(
         let thread = i % threads;
         let index = loops[thread].len();
         let queries = tokio::spawn(serve_commands(
-            queryable,
+            (queries, admission),
             senders[thread].clone(),
             index,
             (ns.clone(), id.clone()),
@@ -329,7 +348,11 @@ pub async fn run_robots(
             (outbox.clone(), i),
             options,
         ));
-        declared.push(Declared { queries, token });
+        declared.push(Declared {
+            queries,
+            _queryable: queryable,
+            token,
+        });
     }
     drop(senders);
     // The robots hold the outbox now; its thread ends once their loops are gone.
@@ -467,19 +490,21 @@ fn apply_command(
     }
 }
 
-/// Answers every command query with an ack from the control loop.
+/// A command query as its robot's queryable took it, and what its payload decoded to.
+type Offered = (zenoh::query::Query, Result<Command, proto::DecodeError>);
+
+/// Answers every admitted command query with an ack from the control loop, in order.
 async fn serve_commands(
-    queryable: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>,
+    (mut queries, admission): (
+        tokio::sync::mpsc::UnboundedReceiver<Offered>,
+        Arc<command_inbox::Admission>,
+    ),
     control: std::sync::mpsc::Sender<(usize, CommandRequest)>,
     robot: usize,
     (ns, robot_id): (String, String),
 ) {
-    while let Ok(query) = queryable.recv_async().await {
-        let bytes = query
-            .payload()
-            .map(|p| p.to_bytes().into_owned())
-            .unwrap_or_default();
-        let ack = match proto::decode::<Command>(&bytes) {
+    while let Some((query, command)) = queries.recv().await {
+        let ack = match command {
             Err(e) => Ack::rejected(0, None, format!("malformed command: {e}")),
             Ok(mut command) => {
                 // The commanding station is the one the key names, which the router's
@@ -516,6 +541,7 @@ async fn serve_commands(
             }
             Err(e) => warn!("could not encode an ack: {e}"),
         }
+        admission.done();
     }
 }
 

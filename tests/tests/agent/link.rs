@@ -442,3 +442,107 @@ async fn a_fleet_pool_steps_each_robot_once_a_period() {
     assert!(stats.ticks >= ROBOTS * 10, "{} ticks", stats.ticks);
     session.close().await.unwrap();
 }
+
+/// Commands arriving faster than the robot answers them (here: its control loop held up
+/// while a station sends 600) must not hold up the Zenoh thread that takes them in: the
+/// station's heartbeats, on the same link, still land, so the robot does not fail safe,
+/// and a stop gets through. Zenoh's default handler waited, once 256 were waiting, on
+/// that thread; the heartbeats stopped landing and the robot failed safe.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn commands_faster_than_the_robot_answers_do_not_stall_its_link() {
+    const STALL: Duration = Duration::from_millis(2500);
+    let agent = Agent::start("t-flood", "f1").await;
+    let mut station = Station::connect(&agent, "t-flood", "gs").await;
+    let events = station
+        .session
+        .declare_subscriber(keys::robot_events("t-flood", "f1"))
+        .await
+        .unwrap();
+    assert_eq!(
+        station.command_when_ready("f1", drive(0.5)).await.result,
+        AckResult::Accepted
+    );
+    // The control loop's next tick waits for the simulator, held here.
+    let sim = agent.sim.clone();
+    let (held, is_held) = std::sync::mpsc::channel();
+    let holder = std::thread::spawn(move || {
+        let _sim = sim.lock();
+        held.send(()).unwrap();
+        std::thread::sleep(STALL);
+    });
+    is_held.recv().unwrap();
+    // Refused drives (speed 2), on the heartbeats' own session: none is a sign of life.
+    let key = keys::robot_command("t-flood", "f1", "gs");
+    let mut pending = Vec::new();
+    for i in 0..600 {
+        let command = proto::Command {
+            command_id: 1000 + i,
+            station_id: String::new(),
+            kind: drive(2.0),
+            sent_unix_ns: 0,
+        };
+        let replies = station
+            .session
+            .get(key.clone())
+            .payload(proto::encode(&command).unwrap())
+            .timeout(Duration::from_secs(30))
+            .await
+            .unwrap();
+        pending.push(replies);
+    }
+    // A stop behind them is never one too many.
+    let stop_behind = station
+        .session
+        .get(key.clone())
+        .payload(
+            proto::encode(&proto::Command {
+                command_id: 5000,
+                station_id: String::new(),
+                kind: CommandKind::Stop,
+                sent_unix_ns: 0,
+            })
+            .unwrap(),
+        )
+        .timeout(Duration::from_secs(30))
+        .await
+        .unwrap();
+    tokio::task::spawn_blocking(move || holder.join().unwrap())
+        .await
+        .unwrap();
+    // A failsafe would come within a tick or two of the loop's return.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let stop = station.command("f1", CommandKind::Stop).await;
+    assert_eq!(stop.result, AckResult::Accepted, "{stop:?}");
+    let mut seen = Vec::new();
+    while let Ok(Some(sample)) = events.try_recv() {
+        let event: Event = proto::decode(&sample.payload().to_bytes()).unwrap();
+        seen.push((event.kind, event.message));
+    }
+    assert!(
+        !seen.iter().any(|(kind, _)| *kind == EventKind::Failsafe),
+        "the heartbeats stopped landing: {seen:?}"
+    );
+    let reply = timeout(WAIT, stop_behind.recv_async())
+        .await
+        .unwrap()
+        .unwrap();
+    let ack: Ack = proto::decode(&reply.result().unwrap().payload().to_bytes()).unwrap();
+    assert_eq!(
+        (ack.command_id, ack.result),
+        (5000, AckResult::Accepted),
+        "{ack:?}"
+    );
+    // What the robot could not keep waiting was dropped unanswered: 256 wait, and a
+    // few more are answered before the loop's tick reaches the simulator, or given up
+    // on after 1 s, each freeing a place.
+    let mut answered = 0;
+    for replies in &pending {
+        if let Ok(Ok(reply)) = timeout(WAIT, replies.recv_async()).await {
+            let ack: Ack = proto::decode(&reply.result().unwrap().payload().to_bytes()).unwrap();
+            assert_eq!(ack.result, AckResult::Rejected, "{ack:?}");
+            answered += 1;
+        }
+    }
+    assert!((256..400).contains(&answered), "{answered} of 600 answered");
+    agent.shut_down().await;
+}

@@ -1,0 +1,123 @@
+//! Where a robot's command queries wait for its control loop.
+//!
+//! Zenoh's default queryable handler is a channel of 256 whose sender waits when it is
+//! full, and it sends from Zenoh's own receiving thread. Commands arriving faster than
+//! the control loop answers them (a station's script gone wrong, several stations at
+//! once) would fill it and then hold that thread: no heartbeat would land, for any robot
+//! on the session, and every robot would fail safe; a stop would wait its turn. Here the
+//! query is handed over without waiting. Past [`WAITING`] waiting commands a new one is
+//! dropped unanswered (its sender sees no ack); a stop is taken up to [`STOPS_BEYOND`]
+//! more, so that stops are the last thing a flood keeps out.
+
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use tracing::warn;
+
+/// The most commands of one robot waiting for its control loop.
+pub const WAITING: usize = 256;
+/// How many more stops may wait once [`WAITING`] commands do.
+pub const STOPS_BEYOND: usize = 1024;
+
+/// Counts one robot's waiting commands, and says when one must be dropped.
+#[derive(Debug, Default)]
+pub struct Admission {
+    waiting: AtomicUsize,
+    /// Whether the last offer was dropped: the log says when dropping begins, not each.
+    dropping: AtomicBool,
+}
+
+impl Admission {
+    /// Whether a command may wait (and then it counts as waiting until [`Admission::done`]);
+    /// `stop` for a command that only stops the robot.
+    pub fn admit(&self, stop: bool) -> bool {
+        let bound = if stop {
+            WAITING + STOPS_BEYOND
+        } else {
+            WAITING
+        };
+        let admitted = self
+            .waiting
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| {
+                (n < bound).then_some(n + 1)
+            })
+            .is_ok();
+        let was_dropping = self.dropping.swap(!admitted, Ordering::Relaxed);
+        if !admitted && !was_dropping {
+            warn!(
+                "commands are arriving faster than the robot answers them: past {} waiting, new ones are dropped unanswered ({} for a stop)",
+                WAITING,
+                WAITING + STOPS_BEYOND
+            );
+        }
+        admitted
+    }
+
+    /// A command admitted earlier has been answered (or given up on).
+    pub fn done(&self) {
+        // Never below 0, even if called once too often.
+        let _ = self
+            .waiting
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| n.checked_sub(1));
+    }
+
+    /// Commands waiting now.
+    #[cfg(test)]
+    fn waiting(&self) -> usize {
+        self.waiting.load(Ordering::Acquire)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn drives_wait_up_to_the_bound_and_stops_beyond_it() {
+        let admission = Admission::default();
+        for _ in 0..WAITING {
+            assert!(admission.admit(false));
+        }
+        assert!(!admission.admit(false), "one drive too many");
+        assert_eq!(admission.waiting(), WAITING);
+        for _ in 0..STOPS_BEYOND {
+            assert!(admission.admit(true));
+        }
+        assert!(!admission.admit(true), "one stop too many");
+        assert!(!admission.admit(false));
+        assert_eq!(admission.waiting(), WAITING + STOPS_BEYOND);
+        // Answered stops make room for stops first; a drive waits for room below the bound.
+        admission.done();
+        assert!(!admission.admit(false));
+        assert!(admission.admit(true));
+        for _ in 0..=STOPS_BEYOND {
+            admission.done();
+        }
+        assert_eq!(admission.waiting(), WAITING - 1);
+        assert!(admission.admit(false));
+        assert!(!admission.admit(false));
+    }
+
+    #[test]
+    fn done_never_counts_below_nothing() {
+        let admission = Admission::default();
+        admission.done();
+        assert_eq!(admission.waiting(), 0);
+        assert!(admission.admit(false));
+        assert_eq!(admission.waiting(), 1);
+        admission.done();
+        admission.done();
+        assert_eq!(admission.waiting(), 0);
+    }
+
+    #[test]
+    fn dropping_is_remembered_until_a_command_is_admitted() {
+        let admission = Admission::default();
+        for _ in 0..WAITING {
+            admission.admit(false);
+        }
+        assert!(!admission.dropping.load(Ordering::Relaxed));
+        assert!(!admission.admit(false));
+        assert!(admission.dropping.load(Ordering::Relaxed));
+        assert!(admission.admit(true));
+        assert!(!admission.dropping.load(Ordering::Relaxed));
+    }
+}
