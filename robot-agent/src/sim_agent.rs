@@ -70,11 +70,21 @@ impl SimAgent {
         id: &str,
         config: SimConfig,
     ) -> Result<SimAgent, DemoError> {
-        let (controller, sim) = sim_controller(config)?;
         let options = AgentOptions {
             namespace: namespace.to_owned(),
             ..AgentOptions::new(id)
         };
+        SimAgent::spawn_with(session, options, config)
+    }
+
+    /// Starts the agent `options` describe on `session` (closed when the agent stops).
+    pub fn spawn_with(
+        session: zenoh::Session,
+        options: AgentOptions,
+        config: SimConfig,
+    ) -> Result<SimAgent, DemoError> {
+        let (controller, sim) = sim_controller(config)?;
+        let id = options.robot_id.clone();
         let (stop, stopped) = oneshot::channel::<()>();
         let task = tokio::spawn(async move {
             let result = link::run(session.clone(), controller, options, async {
@@ -85,7 +95,7 @@ impl SimAgent {
             result
         });
         Ok(SimAgent {
-            id: id.to_owned(),
+            id,
             sim,
             stop: Some(stop),
             task,

@@ -11,7 +11,8 @@ use crate::free_port;
 use fleet_link::{ZenohArgs, ZenohMode};
 use proto::{keys, Ack, Command, CommandKind, Heartbeat};
 use robot_agent::backend::SimHandle;
-use robot_agent::link::LoopStats;
+use robot_agent::link::{AgentOptions, LoopStats};
+use robot_agent::metrics::AgentMetrics;
 use robot_agent::sim_agent::SimAgent;
 use sim_backend::SimConfig;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -52,6 +53,25 @@ impl Agent {
             sim: agent.sim.clone(),
             agent,
         }
+    }
+
+    /// As [`Agent::start`], keeping the agent's metrics (as `--metrics-bind` would).
+    pub async fn start_metered(ns: &str, id: &str) -> (Agent, Arc<AgentMetrics>) {
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        let session = session(Some(&endpoint), None).await;
+        let metrics = Arc::new(AgentMetrics::new(id));
+        let options = AgentOptions {
+            namespace: ns.to_owned(),
+            metrics: Some(metrics.clone()),
+            ..AgentOptions::new(id)
+        };
+        let agent = SimAgent::spawn_with(session, options, SimConfig::default()).unwrap();
+        let agent = Agent {
+            endpoint,
+            sim: agent.sim.clone(),
+            agent,
+        };
+        (agent, metrics)
     }
 
     pub async fn shut_down(self) -> LoopStats {

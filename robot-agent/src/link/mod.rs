@@ -300,7 +300,7 @@ pub async fn run_robots(
             .map_err(zenoh_error)?;
         event_pubs.push(event_pub);
     }
-    let (outbox, outbox_thread) = event_outbox::EventOutbox::start(event_pubs, metrics)
+    let (outbox, outbox_thread) = event_outbox::EventOutbox::start(event_pubs, metrics.clone())
         .map_err(|e| LinkError::Zenoh(format!("cannot start the event thread: {e}")))?;
     for (i, ((controller, options), watchdog)) in robots.into_iter().zip(watchdogs).enumerate() {
         let id = options.robot_id.clone();
@@ -312,6 +312,7 @@ pub async fn run_robots(
         let admission = Arc::new(command_inbox::Admission::default());
         let (inbox, queries) = tokio::sync::mpsc::unbounded_channel();
         let offered = admission.clone();
+        let counted = options.metrics.clone();
         let queryable = session
             .declare_queryable(keys::robot_commands(&ns, &id))
             .callback(move |query| {
@@ -322,7 +323,11 @@ pub async fn run_robots(
                 let command = proto::decode::<Command>(&bytes);
                 let stop = command.as_ref().is_ok_and(|c| c.kind.is_stop());
                 // Not admitted: dropped here, and its sender's query ends with no reply.
-                if offered.admit(stop) && inbox.send((query, command)).is_err() {
+                if !offered.admit(stop) {
+                    if let Some(metrics) = &counted {
+                        metrics.command_dropped();
+                    }
+                } else if inbox.send((query, command)).is_err() {
                     offered.done();
                 }
             })

@@ -72,6 +72,7 @@ pub struct AgentMetrics {
     faults: Counter,
     carried_away: Counter,
     events_dropped: Counter,
+    commands_dropped: Counter,
     /// Follows the process's log writer, at each scrape.
     log_lines_dropped: Counter,
     states: Counter,
@@ -201,6 +202,11 @@ impl AgentMetrics {
             "events_dropped",
             "Events dropped unsent: more were waiting for a stalled link than the outbox holds",
         );
+        let commands_dropped = counter(
+            &mut registry,
+            "commands_dropped",
+            "Commands dropped unanswered: more were waiting for the control loop than it holds (256; stops 1280)",
+        );
         let log_lines_dropped = counter(
             &mut registry,
             "log_lines_dropped",
@@ -237,6 +243,7 @@ impl AgentMetrics {
             faults,
             carried_away,
             events_dropped,
+            commands_dropped,
             log_lines_dropped,
             states,
             heartbeat_age,
@@ -291,6 +298,11 @@ impl AgentMetrics {
     /// An event the outbox had no room for.
     pub fn event_dropped(&self) {
         self.events_dropped.inc();
+    }
+
+    /// A command query dropped unanswered: too many were waiting.
+    pub fn command_dropped(&self) {
+        self.commands_dropped.inc();
     }
 
     /// The commanding station's last heartbeat, in agent time, and the time now.

@@ -553,6 +553,7 @@ async fn the_agent_serves_its_metrics_and_they_follow_a_drive_and_a_failsafe() {
     assert_eq!(driving["vibrobot_agent_carried_away_total"], 0.0);
     // The program's own outbox, wired to its metrics: nothing waits, nothing dropped.
     assert_eq!(driving["vibrobot_agent_events_dropped_total"], 0.0);
+    assert_eq!(driving["vibrobot_agent_commands_dropped_total"], 0.0);
     assert_eq!(driving["vibrobot_agent_log_lines_dropped_total"], 0.0);
     assert_eq!(
         driving["vibrobot_agent_link_crc_errors"], 0.0,

@@ -451,7 +451,7 @@ async fn a_fleet_pool_steps_each_robot_once_a_period() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn commands_faster_than_the_robot_answers_do_not_stall_its_link() {
     const STALL: Duration = Duration::from_millis(2500);
-    let agent = Agent::start("t-flood", "f1").await;
+    let (agent, metrics) = Agent::start_metered("t-flood", "f1").await;
     let mut station = Station::connect(&agent, "t-flood", "gs").await;
     let events = station
         .session
@@ -544,5 +544,10 @@ async fn commands_faster_than_the_robot_answers_do_not_stall_its_link() {
         }
     }
     assert!((256..400).contains(&answered), "{answered} of 600 answered");
+    let samples = vibrobot_tests::exposition_samples(&metrics.encode().unwrap());
+    assert_eq!(
+        samples["vibrobot_agent_commands_dropped_total"],
+        f64::from(600 - answered)
+    );
     agent.shut_down().await;
 }
