@@ -45,33 +45,32 @@ pub struct Agent {
 impl Agent {
     /// A simulated agent whose session listens on a free loopback port.
     pub async fn start(ns: &str, id: &str) -> Agent {
+        Agent::start_with(ns, id, None).await
+    }
+
+    /// As [`Agent::start`], keeping the agent's metrics (as `--metrics-bind` would).
+    pub async fn start_metered(ns: &str, id: &str) -> (Agent, Arc<AgentMetrics>) {
+        let metrics = Arc::new(AgentMetrics::new(id));
+        (
+            Agent::start_with(ns, id, Some(metrics.clone())).await,
+            metrics,
+        )
+    }
+
+    async fn start_with(ns: &str, id: &str, metrics: Option<Arc<AgentMetrics>>) -> Agent {
         let endpoint = format!("tcp/127.0.0.1:{}", free_port());
         let session = session(Some(&endpoint), None).await;
-        let agent = SimAgent::spawn_on(session, ns, id, SimConfig::default()).unwrap();
+        let options = AgentOptions {
+            namespace: ns.to_owned(),
+            metrics,
+            ..AgentOptions::new(id)
+        };
+        let agent = SimAgent::spawn_with(session, options, SimConfig::default()).unwrap();
         Agent {
             endpoint,
             sim: agent.sim.clone(),
             agent,
         }
-    }
-
-    /// As [`Agent::start`], keeping the agent's metrics (as `--metrics-bind` would).
-    pub async fn start_metered(ns: &str, id: &str) -> (Agent, Arc<AgentMetrics>) {
-        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-        let session = session(Some(&endpoint), None).await;
-        let metrics = Arc::new(AgentMetrics::new(id));
-        let options = AgentOptions {
-            namespace: ns.to_owned(),
-            metrics: Some(metrics.clone()),
-            ..AgentOptions::new(id)
-        };
-        let agent = SimAgent::spawn_with(session, options, SimConfig::default()).unwrap();
-        let agent = Agent {
-            endpoint,
-            sim: agent.sim.clone(),
-            agent,
-        };
-        (agent, metrics)
     }
 
     pub async fn shut_down(self) -> LoopStats {

@@ -9,13 +9,91 @@
 //! dropped unanswered (its sender sees no ack); a stop is taken up to [`STOPS_BEYOND`]
 //! more, so that stops are the last thing a flood keeps out.
 
+use crate::metrics::AgentMetrics;
+use proto::Command;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
+use tokio::sync::mpsc;
 use tracing::warn;
 
 /// The most commands of one robot waiting for its control loop.
 pub const WAITING: usize = 256;
 /// How many more stops may wait once [`WAITING`] commands do.
 pub const STOPS_BEYOND: usize = 1024;
+
+/// Where the queryable's callback puts a robot's command queries.
+pub struct Inbox {
+    admission: Arc<Admission>,
+    queries: mpsc::UnboundedSender<Taken>,
+    metrics: Option<Arc<AgentMetrics>>,
+}
+
+/// Where the robot's task takes them from, in the order they came.
+pub struct Outlet {
+    queries: mpsc::UnboundedReceiver<Taken>,
+}
+
+/// A command query taken in, and what its payload decoded to.
+pub struct Taken {
+    pub query: zenoh::query::Query,
+    pub command: Result<Command, proto::DecodeError>,
+    /// Its place among the waiting, given back when dropped: keep it until answered.
+    pub place: Place,
+}
+
+/// One waiting command's place in its robot's inbox.
+pub struct Place(Arc<Admission>);
+
+/// A robot's inbox and its outlet; `metrics` counts what is dropped.
+pub fn inbox(metrics: Option<Arc<AgentMetrics>>) -> (Inbox, Outlet) {
+    let (queries, taken) = mpsc::unbounded_channel();
+    let inbox = Inbox {
+        admission: Arc::default(),
+        queries,
+        metrics,
+    };
+    (inbox, Outlet { queries: taken })
+}
+
+impl Inbox {
+    /// Takes `query` in, or drops it (its sender's query then ends with no reply). For
+    /// Zenoh's callback: never waits.
+    pub fn offer(&self, query: zenoh::query::Query) {
+        let bytes = query
+            .payload()
+            .map(|p| p.to_bytes().into_owned())
+            .unwrap_or_default();
+        let command = proto::decode::<Command>(&bytes);
+        let stop = command.as_ref().is_ok_and(|c| c.kind.is_stop());
+        if !self.admission.admit(stop) {
+            if let Some(metrics) = &self.metrics {
+                metrics.command_dropped();
+            }
+            return;
+        }
+        let taken = Taken {
+            query,
+            command,
+            place: Place(self.admission.clone()),
+        };
+        // Only with the robot's task gone (shutting down); the command is then dropped
+        // with its place.
+        let _ = self.queries.send(taken);
+    }
+}
+
+impl Outlet {
+    /// The next command query, once one is there; `None` once the inbox is gone.
+    pub async fn next(&mut self) -> Option<Taken> {
+        self.queries.recv().await
+    }
+}
+
+impl Drop for Place {
+    fn drop(&mut self) {
+        self.0.done();
+    }
+}
 
 /// Counts one robot's waiting commands, and says when one must be dropped.
 #[derive(Debug, Default)]
@@ -94,6 +172,16 @@ mod tests {
         assert_eq!(admission.waiting(), WAITING - 1);
         assert!(admission.admit(false));
         assert!(!admission.admit(false));
+    }
+
+    #[test]
+    fn a_place_is_given_back_when_dropped() {
+        let admission = Arc::new(Admission::default());
+        assert!(admission.admit(false));
+        let place = Place(admission.clone());
+        assert_eq!(admission.waiting(), 1);
+        drop(place);
+        assert_eq!(admission.waiting(), 0);
     }
 
     #[test]

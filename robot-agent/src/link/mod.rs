@@ -300,7 +300,7 @@ pub async fn run_robots(
             .map_err(zenoh_error)?;
         event_pubs.push(event_pub);
     }
-    let (outbox, outbox_thread) = event_outbox::EventOutbox::start(event_pubs, metrics.clone())
+    let (outbox, outbox_thread) = event_outbox::EventOutbox::start(event_pubs, metrics)
         .map_err(|e| LinkError::Zenoh(format!("cannot start the event thread: {e}")))?;
     for (i, ((controller, options), watchdog)) in robots.into_iter().zip(watchdogs).enumerate() {
         let id = options.robot_id.clone();
@@ -309,28 +309,10 @@ pub async fn run_robots(
             .await
             .map_err(zenoh_error)?;
         // Zenoh's thread hands each query over without waiting (`command_inbox`).
-        let admission = Arc::new(command_inbox::Admission::default());
-        let (inbox, queries) = tokio::sync::mpsc::unbounded_channel();
-        let offered = admission.clone();
-        let counted = options.metrics.clone();
+        let (inbox, outlet) = command_inbox::inbox(options.metrics.clone());
         let queryable = session
             .declare_queryable(keys::robot_commands(&ns, &id))
-            .callback(move |query| {
-                let bytes = query
-                    .payload()
-                    .map(|p| p.to_bytes().into_owned())
-                    .unwrap_or_default();
-                let command = proto::decode::<Command>(&bytes);
-                let stop = command.as_ref().is_ok_and(|c| c.kind.is_stop());
-                // Not admitted: dropped here, and its sender's query ends with no reply.
-                if !offered.admit(stop) {
-                    if let Some(metrics) = &counted {
-                        metrics.command_dropped();
-                    }
-                } else if inbox.send((query, command)).is_err() {
-                    offered.done();
-                }
-            })
+            .callback(move |query| inbox.offer(query))
             .await
             .map_err(zenoh_error)?;
         let token = session
@@ -341,7 +323,7 @@ pub async fn run_robots(
         let thread = i % threads;
         let index = loops[thread].len();
         let queries = tokio::spawn(serve_commands(
-            (queries, admission),
+            outlet,
             senders[thread].clone(),
             index,
             (ns.clone(), id.clone()),
@@ -495,20 +477,20 @@ fn apply_command(
     }
 }
 
-/// A command query as its robot's queryable took it, and what its payload decoded to.
-type Offered = (zenoh::query::Query, Result<Command, proto::DecodeError>);
-
-/// Answers every admitted command query with an ack from the control loop, in order.
+/// Answers every command query the inbox took with an ack from the control loop, in
+/// order.
 async fn serve_commands(
-    (mut queries, admission): (
-        tokio::sync::mpsc::UnboundedReceiver<Offered>,
-        Arc<command_inbox::Admission>,
-    ),
+    mut outlet: command_inbox::Outlet,
     control: std::sync::mpsc::Sender<(usize, CommandRequest)>,
     robot: usize,
     (ns, robot_id): (String, String),
 ) {
-    while let Some((query, command)) = queries.recv().await {
+    while let Some(command_inbox::Taken {
+        query,
+        command,
+        place: _answering,
+    }) = outlet.next().await
+    {
         let ack = match command {
             Err(e) => Ack::rejected(0, None, format!("malformed command: {e}")),
             Ok(mut command) => {
@@ -546,7 +528,6 @@ async fn serve_commands(
             }
             Err(e) => warn!("could not encode an ack: {e}"),
         }
-        admission.done();
     }
 }
 

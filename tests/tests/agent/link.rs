@@ -549,5 +549,10 @@ async fn commands_faster_than_the_robot_answers_do_not_stall_its_link() {
         samples["vibrobot_agent_commands_dropped_total"],
         f64::from(600 - answered)
     );
+    // Every answered command gave its place back: the robot takes commands again.
+    let again = station.command("f1", drive(0.5)).await;
+    assert_eq!(again.result, AckResult::Accepted, "{again:?}");
+    let stop = station.command("f1", CommandKind::Stop).await;
+    assert_eq!(stop.result, AckResult::Accepted, "{stop:?}");
     agent.shut_down().await;
 }
