@@ -18,6 +18,12 @@ use zenoh::sample::{Locality, SampleKind};
 pub enum CommandError {
     #[error("robot {0} did not acknowledge within {1} ms")]
     NoAck(String, u128),
+    /// The query ended before the ack timeout with no answer: nothing that took it
+    /// answered (a robot drops a command when more wait than it holds).
+    #[error(
+        "robot {0} answered nothing: the command was not taken (the robot is not taking commands, or more were waiting than it holds)"
+    )]
+    Unanswered(String),
     #[error("zenoh: {0}")]
     Zenoh(String),
     #[error("robot {0} sent an unreadable ack: {1}")]
@@ -388,12 +394,22 @@ impl StationLink {
         let payload = proto::encode(&command).map_err(|e| CommandError::Zenoh(e.to_string()))?;
         let key = keys::robot_command(&self.namespace, robot_id, &self.station_id);
         let querier = self.querier(robot_id, &key).await?;
+        // Taken before the query leaves: a query that its timeout ended is then never
+        // younger than the timeout here.
+        let sent = std::time::Instant::now();
         let replies = querier
             .get()
             .payload(payload)
             .await
             .map_err(|e| CommandError::Zenoh(e.to_string()))?;
-        let no_ack = || CommandError::NoAck(robot_id.to_owned(), self.ack_timeout.as_millis());
+        // Zenoh ends a query at its timeout, never before: ended sooner, nobody answered.
+        let no_ack = || {
+            if sent.elapsed() < self.ack_timeout {
+                CommandError::Unanswered(robot_id.to_owned())
+            } else {
+                CommandError::NoAck(robot_id.to_owned(), self.ack_timeout.as_millis())
+            }
+        };
         // Any queryable on the key may answer: only an ack of this very command, from
         // the robot's own key, counts. Others are logged and the wait goes on.
         let mut unreadable = None;

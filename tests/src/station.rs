@@ -219,6 +219,22 @@ impl Rig {
         .await
     }
 
+    /// Robot `id` played on the hub, taking every command and answering none for a
+    /// minute: longer than any station waits for an ack.
+    pub async fn mute_robot(
+        &self,
+        id: &str,
+    ) -> (
+        zenoh::liveliness::LivelinessToken,
+        tokio::task::JoinHandle<()>,
+    ) {
+        self.answering_robot(id, move |command| {
+            let ack = proto::Ack::accepted(command.command_id);
+            (Duration::from_secs(60), ack)
+        })
+        .await
+    }
+
     /// Robot `id` played on the hub, refusing every command at once with `reason` (no
     /// agent refuses a stop; a broken or forged robot might).
     pub async fn refusing_robot(

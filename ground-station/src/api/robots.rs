@@ -390,7 +390,7 @@ pub async fn events(
         (status = 429, description = "Too many commands on this connection or token (`rate_limited`)", body = crate::api::openapi::ErrorBody),
         (status = 502, description = "Zenoh failed or the ack was unreadable (`link_error`)", body = crate::api::openapi::ErrorBody),
         (status = 503, description = "The robot is offline (`robot_offline`)", body = crate::api::openapi::ErrorBody),
-        (status = 504, description = "No ack within the ack timeout (`no_ack`)", body = crate::api::openapi::ErrorBody),
+        (status = 504, description = "No ack within the ack timeout, or the robot took no command (`no_ack`)", body = crate::api::openapi::ErrorBody),
     )
 )]
 pub async fn command(
@@ -420,7 +420,7 @@ pub async fn command(
         (status = 404, description = "No robot with this id has been seen (`unknown_robot`)", body = crate::api::openapi::ErrorBody),
         (status = 502, description = "Zenoh failed or the ack was unreadable (`link_error`)", body = crate::api::openapi::ErrorBody),
         (status = 503, description = "The robot is offline (`robot_offline`)", body = crate::api::openapi::ErrorBody),
-        (status = 504, description = "No ack within the ack timeout (`no_ack`)", body = crate::api::openapi::ErrorBody),
+        (status = 504, description = "No ack within the ack timeout, or the robot took no command (`no_ack`)", body = crate::api::openapi::ErrorBody),
     )
 )]
 pub async fn stop(
@@ -448,7 +448,7 @@ pub async fn stop(
         (status = 429, description = "Too many commands on this connection or token (`rate_limited`)", body = crate::api::openapi::ErrorBody),
         (status = 502, description = "Zenoh failed or the ack was unreadable (`link_error`)", body = crate::api::openapi::ErrorBody),
         (status = 503, description = "The robot is offline (`robot_offline`)", body = crate::api::openapi::ErrorBody),
-        (status = 504, description = "No ack within the ack timeout (`no_ack`)", body = crate::api::openapi::ErrorBody),
+        (status = 504, description = "No ack within the ack timeout, or the robot took no command (`no_ack`)", body = crate::api::openapi::ErrorBody),
     )
 )]
 pub async fn zero(
@@ -600,7 +600,7 @@ pub async fn send(
                 AckResult::Rejected => CommandOutcome::Rejected,
             }
         }
-        Err(CommandError::NoAck(..)) => CommandOutcome::Timeout,
+        Err(CommandError::NoAck(..) | CommandError::Unanswered(..)) => CommandOutcome::Timeout,
         Err(_) => CommandOutcome::LinkError,
     });
     // Archived by the ingest thread, like everything else: a mission split must never
@@ -626,7 +626,7 @@ pub async fn send(
             reason: ack.reason,
             refusal: ack.refusal,
         }),
-        Err(e @ CommandError::NoAck(..)) => Err(ApiError::new(
+        Err(e @ (CommandError::NoAck(..) | CommandError::Unanswered(..))) => Err(ApiError::new(
             StatusCode::GATEWAY_TIMEOUT,
             "no_ack",
             e.to_string(),

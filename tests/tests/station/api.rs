@@ -209,6 +209,20 @@ async fn an_offline_robot_is_503_and_a_silent_one_504() {
     let (status, body) = post(&rig.http, &rig.url("/robots/ghost/command"), FORWARD).await;
     assert_eq!(status, StatusCode::GATEWAY_TIMEOUT, "{body}");
     assert_eq!(body["error"]["code"], "no_ack");
+    // Nothing took the query, which ended at once: said as such, not as a timeout.
+    let message = body["error"]["message"].as_str().unwrap();
+    assert!(
+        message.contains("answered nothing: the command was not taken"),
+        "{message}"
+    );
+
+    // One that takes the command and never answers: the ack timeout, said as such.
+    let (_mute, _holding) = rig.mute_robot("mute").await;
+    let (status, body) = post(&rig.http, &rig.url("/robots/mute/command"), FORWARD).await;
+    assert_eq!(status, StatusCode::GATEWAY_TIMEOUT, "{body}");
+    assert_eq!(body["error"]["code"], "no_ack");
+    let message = body["error"]["message"].as_str().unwrap();
+    assert!(message.contains("did not acknowledge within"), "{message}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
