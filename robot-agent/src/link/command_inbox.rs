@@ -118,8 +118,7 @@ impl Admission {
                 (n < bound).then_some(n + 1)
             })
             .is_ok();
-        let was_dropping = self.dropping.swap(!admitted, Ordering::Relaxed);
-        if !admitted && !was_dropping {
+        if self.begins_dropping(admitted) {
             warn!(
                 "commands are arriving faster than the robot answers them: past {} waiting, new ones are dropped unanswered ({} for a stop)",
                 WAITING,
@@ -127,6 +126,13 @@ impl Admission {
             );
         }
         admitted
+    }
+
+    /// Whether an offer so answered begins a run of dropped ones: the log says so once
+    /// a run.
+    fn begins_dropping(&self, admitted: bool) -> bool {
+        let was_dropping = self.dropping.swap(!admitted, Ordering::Relaxed);
+        !admitted && !was_dropping
     }
 
     /// A command admitted earlier has been answered (or given up on).
@@ -194,6 +200,16 @@ mod tests {
         admission.done();
         admission.done();
         assert_eq!(admission.waiting(), 0);
+    }
+
+    #[test]
+    fn a_run_of_drops_is_begun_once() {
+        let admission = Admission::default();
+        let runs: Vec<bool> = [true, false, false, true, false, true]
+            .into_iter()
+            .map(|admitted| admission.begins_dropping(admitted))
+            .collect();
+        assert_eq!(runs, [false, true, false, false, true, false]);
     }
 
     #[test]
