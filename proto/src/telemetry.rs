@@ -258,6 +258,11 @@ impl CommandKind {
             CommandKind::ZeroPosition => false,
         }
     }
+
+    /// Whether it sets the robot moving (a drive at a speed above 0).
+    pub fn moves(&self) -> bool {
+        !self.is_stop() && *self != CommandKind::ZeroPosition
+    }
 }
 
 /// A command as sent in a query to `NS/robots/{id}/cmd`.
@@ -373,6 +378,9 @@ mod command_kind_tests {
         assert!(drive(0.0).is_stop() && until(0.0).is_stop());
         assert!(!drive(0.1).is_stop() && !until(1.0).is_stop());
         assert!(!CommandKind::ZeroPosition.is_stop());
+        assert!(drive(0.1).moves() && until(1.0).moves());
+        assert!(!drive(0.0).moves() && !CommandKind::Stop.moves());
+        assert!(!CommandKind::ZeroPosition.moves());
     }
 }
 

@@ -31,6 +31,7 @@ pub struct Inbox {
 /// Where the robot's task takes them from, in the order they came.
 pub struct Outlet {
     queries: mpsc::UnboundedReceiver<Taken>,
+    admission: Arc<Admission>,
 }
 
 /// A command query taken in, and what its payload decoded to.
@@ -39,6 +40,8 @@ pub struct Taken {
     pub command: Result<Command, proto::DecodeError>,
     /// Its place among the waiting, given back when dropped: keep it until answered.
     pub place: Place,
+    /// Whether it only stops the robot.
+    stop: bool,
 }
 
 /// One waiting command's place in its robot's inbox.
@@ -47,12 +50,17 @@ pub struct Place(Arc<Admission>);
 /// A robot's inbox and its outlet; `metrics` counts what is dropped.
 pub fn inbox(metrics: Option<Arc<AgentMetrics>>) -> (Inbox, Outlet) {
     let (queries, taken) = mpsc::unbounded_channel();
+    let admission = Arc::<Admission>::default();
+    let outlet = Outlet {
+        queries: taken,
+        admission: admission.clone(),
+    };
     let inbox = Inbox {
-        admission: Arc::default(),
+        admission,
         queries,
         metrics,
     };
-    (inbox, Outlet { queries: taken })
+    (inbox, outlet)
 }
 
 impl Inbox {
@@ -71,10 +79,14 @@ impl Inbox {
             }
             return;
         }
+        if stop {
+            self.admission.stops_waiting.fetch_add(1, Ordering::AcqRel);
+        }
         let taken = Taken {
             query,
             command,
             place: Place(self.admission.clone()),
+            stop,
         };
         // Only with the robot's task gone (shutting down); the command is then dropped
         // with its place.
@@ -85,7 +97,18 @@ impl Inbox {
 impl Outlet {
     /// The next command query, once one is there; `None` once the inbox is gone.
     pub async fn next(&mut self) -> Option<Taken> {
-        self.queries.recv().await
+        let taken = self.queries.recv().await?;
+        if taken.stop {
+            self.admission.stops_waiting.fetch_sub(1, Ordering::AcqRel);
+        }
+        Some(taken)
+    }
+
+    /// Whether a stop waits behind the command last taken: a drive that came before it
+    /// is then not carried out (the stop is the later word, and it should not wait for
+    /// the drives ahead of it).
+    pub fn stop_waiting(&self) -> bool {
+        self.admission.stops_waiting.load(Ordering::Acquire) > 0
     }
 }
 
@@ -99,6 +122,8 @@ impl Drop for Place {
 #[derive(Debug, Default)]
 pub struct Admission {
     waiting: AtomicUsize,
+    /// Stops taken in and not yet taken out.
+    stops_waiting: AtomicUsize,
     /// Whether the last offer was dropped: the log says when dropping begins, not each.
     dropping: AtomicBool,
 }

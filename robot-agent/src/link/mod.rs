@@ -489,10 +489,16 @@ async fn serve_commands(
         query,
         command,
         place: _answering,
+        ..
     }) = outlet.next().await
     {
         let ack = match command {
             Err(e) => Ack::rejected(0, None, format!("malformed command: {e}")),
+            Ok(command) if command.kind.moves() && outlet.stop_waiting() => Ack::rejected(
+                command.command_id,
+                Some(Refusal::Stale),
+                "a stop sent after this drive came first: the drive is not carried out",
+            ),
             Ok(mut command) => {
                 // The commanding station is the one the key names, which the router's
                 // access control vouches for; the payload's `station_id` is not trusted

@@ -527,11 +527,19 @@ async fn commands_faster_than_the_robot_answers_do_not_stall_its_link() {
         .unwrap()
         .unwrap();
     let ack: Ack = proto::decode(&reply.result().unwrap().payload().to_bytes()).unwrap();
-    assert_eq!(
-        (ack.command_id, ack.result),
-        (5000, AckResult::Accepted),
+    // Taken at once (the drives ahead of it are refused), it reached the loop while the
+    // loop was still held: answered in time or not, the loop carries it out.
+    assert_eq!(ack.command_id, 5000, "{ack:?}");
+    assert!(
+        ack.result == AckResult::Accepted
+            || ack.reason.as_deref() == Some("the control loop did not answer in time"),
         "{ack:?}"
     );
+    let deadline = Instant::now() + WAIT;
+    while agent.sim.lock().rotor_setpoint_hz() != 0.0 {
+        assert!(Instant::now() < deadline, "the stop was not carried out");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
     // What the robot could not keep waiting was dropped unanswered: 256 wait, and a
     // few more are answered before the loop's tick reaches the simulator, or given up
     // on after 1 s, each freeing a place.
@@ -554,5 +562,83 @@ async fn commands_faster_than_the_robot_answers_do_not_stall_its_link() {
     assert_eq!(again.result, AckResult::Accepted, "{again:?}");
     let stop = station.command("f1", CommandKind::Stop).await;
     assert_eq!(stop.result, AckResult::Accepted, "{stop:?}");
+    agent.shut_down().await;
+}
+
+/// A stop never waits for the drives queued ahead of it: those that its robot has not
+/// begun on when the stop comes are refused, not carried out after it or before it.
+/// Until 2026-12-24 each was carried out in turn, the stop last (here, with the control
+/// loop held up, one drive a second).
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn drives_queued_ahead_of_a_stop_are_not_carried_out() {
+    const STALL: Duration = Duration::from_millis(1500);
+    let agent = Agent::start("t-ahead", "a1").await;
+    let mut station = Station::connect(&agent, "t-ahead", "gs").await;
+    assert_eq!(
+        station.command_when_ready("a1", drive(0.5)).await.result,
+        AckResult::Accepted
+    );
+    let sim = agent.sim.clone();
+    let (held, is_held) = std::sync::mpsc::channel();
+    let holder = std::thread::spawn(move || {
+        let _sim = sim.lock();
+        held.send(()).unwrap();
+        std::thread::sleep(STALL);
+    });
+    is_held.recv().unwrap();
+    // Past its next tick, the loop waits for the simulator: it answers nothing meanwhile.
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    let key = keys::robot_command("t-ahead", "a1", "gs");
+    let send = |id: u64, kind: CommandKind| {
+        let command = proto::Command {
+            command_id: id,
+            station_id: String::new(),
+            kind,
+            sent_unix_ns: 0,
+        };
+        let session = station.session.clone();
+        let key = key.clone();
+        async move {
+            session
+                .get(key)
+                .payload(proto::encode(&command).unwrap())
+                .timeout(Duration::from_secs(30))
+                .await
+                .unwrap()
+        }
+    };
+    let mut drives = Vec::new();
+    for id in 100..110 {
+        drives.push(send(id, drive(1.0)).await);
+    }
+    let stop = send(200, CommandKind::Stop).await;
+    let ack_of = |replies: zenoh::handlers::FifoChannelHandler<zenoh::query::Reply>| async move {
+        let reply = timeout(WAIT, replies.recv_async()).await.unwrap().unwrap();
+        proto::decode::<Ack>(&reply.result().unwrap().payload().to_bytes()).unwrap()
+    };
+    let stop = ack_of(stop).await;
+    assert_eq!((stop.command_id, stop.result), (200, AckResult::Accepted));
+    let mut acks = Vec::new();
+    for replies in drives {
+        acks.push(ack_of(replies).await);
+    }
+    // The first was in hand when the loop stalled; every later one waited behind the stop.
+    for ack in &acks[1..] {
+        assert_eq!(ack.result, AckResult::Rejected, "{ack:?}");
+        assert_eq!(ack.refusal, Some(proto::Refusal::Stale), "{ack:?}");
+        assert!(
+            ack.reason.as_deref().unwrap().contains("a stop sent after"),
+            "{ack:?}"
+        );
+    }
+    holder.join().unwrap();
+    // The stop had the last word: the motor is off, and stays off.
+    let deadline = Instant::now() + WAIT;
+    while agent.sim.lock().rotor_setpoint_hz() != 0.0 {
+        assert!(Instant::now() < deadline, "the motor never stopped");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert_eq!(agent.sim.lock().rotor_setpoint_hz(), 0.0);
     agent.shut_down().await;
 }
