@@ -443,6 +443,22 @@ async fn a_fleet_pool_steps_each_robot_once_a_period() {
     session.close().await.unwrap();
 }
 
+/// Holds `agent`'s simulator for `stall` on a thread of its own, and returns once the
+/// control loop waits for it (past the loop's next tick): until then the loop ticks and
+/// answers nothing. Join the thread for the end of the stall.
+async fn hold_the_loop(agent: &Agent, stall: Duration) -> std::thread::JoinHandle<()> {
+    let sim = agent.sim.clone();
+    let (held, is_held) = std::sync::mpsc::channel();
+    let holder = std::thread::spawn(move || {
+        let _sim = sim.lock();
+        held.send(()).unwrap();
+        std::thread::sleep(stall);
+    });
+    is_held.recv().unwrap();
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    holder
+}
+
 /// Commands arriving faster than the robot answers them (here: its control loop held up
 /// while a station sends 600) must not hold up the Zenoh thread that takes them in: the
 /// station's heartbeats, on the same link, still land, so the robot does not fail safe,
@@ -462,15 +478,7 @@ async fn commands_faster_than_the_robot_answers_do_not_stall_its_link() {
         station.command_when_ready("f1", drive(0.5)).await.result,
         AckResult::Accepted
     );
-    // The control loop's next tick waits for the simulator, held here.
-    let sim = agent.sim.clone();
-    let (held, is_held) = std::sync::mpsc::channel();
-    let holder = std::thread::spawn(move || {
-        let _sim = sim.lock();
-        held.send(()).unwrap();
-        std::thread::sleep(STALL);
-    });
-    is_held.recv().unwrap();
+    let holder = hold_the_loop(&agent, STALL).await;
     // Refused drives (speed 2), on the heartbeats' own session: none is a sign of life.
     let key = keys::robot_command("t-flood", "f1", "gs");
     let mut pending = Vec::new();
@@ -578,16 +586,7 @@ async fn drives_queued_ahead_of_a_stop_are_not_carried_out() {
         station.command_when_ready("a1", drive(0.5)).await.result,
         AckResult::Accepted
     );
-    let sim = agent.sim.clone();
-    let (held, is_held) = std::sync::mpsc::channel();
-    let holder = std::thread::spawn(move || {
-        let _sim = sim.lock();
-        held.send(()).unwrap();
-        std::thread::sleep(STALL);
-    });
-    is_held.recv().unwrap();
-    // Past its next tick, the loop waits for the simulator: it answers nothing meanwhile.
-    tokio::time::sleep(Duration::from_millis(50)).await;
+    let holder = hold_the_loop(&agent, STALL).await;
     let key = keys::robot_command("t-ahead", "a1", "gs");
     let send = |id: u64, kind: CommandKind| {
         let command = proto::Command {
