@@ -509,6 +509,7 @@ async fn serve_commands(
                         .unwrap_or_default()
                         .to_owned();
                 let command_id = command.command_id;
+                let stop = command.kind.is_stop();
                 let (reply, answer) = oneshot::channel();
                 let rejected = |reason: &str| Ack::rejected(command_id, None, reason);
                 if control
@@ -519,7 +520,13 @@ async fn serve_commands(
                 } else {
                     match tokio::time::timeout(Duration::from_secs(1), answer).await {
                         Ok(Ok(ack)) => ack,
-                        _ => rejected("the control loop did not answer in time"),
+                        // Dropping `answer` tells the loop: it then skips all but a stop.
+                        _ if stop => rejected(
+                            "the control loop did not answer in time: the stop is carried out as soon as it runs",
+                        ),
+                        _ => rejected(
+                            "the control loop did not answer in time: the command is not carried out",
+                        ),
                     }
                 }
             }

@@ -78,13 +78,18 @@ impl RobotLoop {
     }
 
     pub(super) fn answer(&mut self, request: CommandRequest, now: Duration) {
+        // Its query gave up waiting and told the station it was not carried out: so it
+        // is not, unless it is a stop, which is welcome however late.
+        if request.reply.is_closed() && !request.command.kind.is_stop() {
+            return;
+        }
         let ack = apply_command(
             &mut self.controller,
             &mut lock(&self.watchdog),
             &request.command,
             now,
         );
-        // The queryable side may have given up; nothing to do then.
+        // The queryable side may have given up meanwhile (a stop); nothing to do then.
         let _ = request.reply.send(ack);
     }
 

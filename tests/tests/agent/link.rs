@@ -540,7 +540,8 @@ async fn commands_faster_than_the_robot_answers_do_not_stall_its_link() {
     assert_eq!(ack.command_id, 5000, "{ack:?}");
     assert!(
         ack.result == AckResult::Accepted
-            || ack.reason.as_deref() == Some("the control loop did not answer in time"),
+            || ack.reason.as_deref()
+                == Some("the control loop did not answer in time: the stop is carried out as soon as it runs"),
         "{ack:?}"
     );
     let deadline = Instant::now() + WAIT;
@@ -639,5 +640,44 @@ async fn drives_queued_ahead_of_a_stop_are_not_carried_out() {
     }
     tokio::time::sleep(Duration::from_millis(200)).await;
     assert_eq!(agent.sim.lock().rotor_setpoint_hz(), 0.0);
+    agent.shut_down().await;
+}
+
+/// A drive its robot did not answer in time is reported as not carried out, and so it
+/// must not be carried out later. Until 2026-12-24 it stayed queued for the control loop,
+/// which, once it ran again, set off the robot the station had been told stayed put.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_drive_reported_as_not_answered_in_time_is_not_carried_out_later() {
+    let agent = Agent::start("t-late", "l1").await;
+    let mut station = Station::connect(&agent, "t-late", "gs").await;
+    assert_eq!(
+        station
+            .command_when_ready("l1", CommandKind::Stop)
+            .await
+            .result,
+        AckResult::Accepted
+    );
+    let holder = hold_the_loop(&agent, Duration::from_millis(1500)).await;
+    let ack = station.command("l1", drive(1.0)).await;
+    assert_eq!(ack.result, AckResult::Rejected, "{ack:?}");
+    assert!(
+        ack.reason.as_deref().unwrap().contains("not carried out"),
+        "{ack:?}"
+    );
+    tokio::task::spawn_blocking(move || holder.join().unwrap())
+        .await
+        .unwrap();
+    // The loop runs again; the robot stays put.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert_eq!(agent.sim.lock().rotor_setpoint_hz(), 0.0);
+    let states = station
+        .session
+        .declare_subscriber(keys::robot_state("t-late", "l1"))
+        .await
+        .unwrap();
+    let sample = timeout(WAIT, states.recv_async()).await.unwrap().unwrap();
+    let state: State = proto::decode(&sample.payload().to_bytes()).unwrap();
+    assert_eq!(state.mode, Mode::Idle, "{state:?}");
+    // A stop late in the same way is still carried out (covered with a flood above).
     agent.shut_down().await;
 }
