@@ -40,8 +40,8 @@ pub struct Taken {
     pub command: Result<Command, proto::DecodeError>,
     /// Its place among the waiting, given back when dropped: keep it until answered.
     pub place: Place,
-    /// Whether it only stops the robot.
-    stop: bool,
+    /// Whether it only stops the robot (decoded, `CommandKind::is_stop`).
+    pub stop: bool,
 }
 
 /// One waiting command's place in its robot's inbox.

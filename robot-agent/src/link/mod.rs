@@ -489,7 +489,7 @@ async fn serve_commands(
         query,
         command,
         place: _answering,
-        ..
+        stop,
     }) = outlet.next().await
     {
         let ack = match command {
@@ -509,7 +509,6 @@ async fn serve_commands(
                         .unwrap_or_default()
                         .to_owned();
                 let command_id = command.command_id;
-                let stop = command.kind.is_stop();
                 let (reply, answer) = oneshot::channel();
                 let rejected = |reason: &str| Ack::rejected(command_id, None, reason);
                 if control
