@@ -5,11 +5,12 @@
 //! `QUALITY_SEEDS` (default `0,1,2,3`; empty for none).
 #![allow(clippy::expect_used)] // a bad QUALITY_SEEDS is the caller's to fix
 
-use vibrobot_tests::quality::{matrix, matrix_for_seed, table, Cell, BACKSLIP_LIMIT};
+use vibrobot_tests::quality::{load_table, matrix, matrix_for_seed, table, Cell, BACKSLIP_LIMIT};
 
 fn main() {
     let cells = matrix();
     print!("{}", table(&cells));
+    print!("\nload steps:\n\n{}", load_table(&cells));
     let worst = cells
         .iter()
         .filter_map(Cell::share)
@@ -49,12 +50,22 @@ fn main() {
             .filter_map(Cell::share);
         let short_after = cells.iter().filter(|c| c.short_after_the_step()).count();
         let over_limit = cells.iter().filter(|c| c.backslip > BACKSLIP_LIMIT).count();
+        let short_load = cells.iter().filter(|c| c.load_step.short()).count();
+        let worst_load = cells
+            .iter()
+            .filter_map(|c| c.load_step.share())
+            .fold(f64::INFINITY, f64::min);
+        let over_after_load = cells
+            .iter()
+            .filter(|c| c.load_step.backslip > BACKSLIP_LIMIT)
+            .count();
         println!(
-            "  seed {seed}: under load ≥ {:.1} %; {short_after} cell(s) under 90 % after the step; {over_limit} cell(s) over the back-slip limit",
+            "  seed {seed}: under load ≥ {:.1} %; {short_after} cell(s) under 90 % after the step; {over_limit} cell(s) over the back-slip limit; load steps ≥ {:.1} %, {short_load} under 90 %, {over_after_load} over the limit in their 3rd second",
             100.0 * loaded.fold(f64::INFINITY, f64::min),
+            100.0 * worst_load,
         );
     }
-    println!("\n| config | surface | load | share | back-slip | after the step |\n|---|---|---|---|---|---|");
+    println!("\n| config | surface | load | share | back-slip | after the step | after the load step |\n|---|---|---|---|---|---|---|");
     let range = |values: Vec<f64>| {
         let (lo, hi) = values
             .iter()
@@ -68,7 +79,7 @@ fn main() {
             range(draws.iter().filter_map(|d| f(&d[i])).collect())
         };
         println!(
-            "| {:?} | {} | {:.0} % | {} | {} | {} {} |",
+            "| {:?} | {} | {:.0} % | {} | {} | {} {} | → {:.0} % {} |",
             cell.configuration,
             cell.surface,
             100.0 * cell.load_share,
@@ -76,6 +87,8 @@ fn main() {
             of(&|c| Some(c.backslip)),
             cell.step,
             of(&Cell::after_share),
+            100.0 * cell.load_step.to_share,
+            of(&|c| c.load_step.share()),
         );
     }
 }

@@ -5,6 +5,8 @@
 //! back-slip limit) against the controller at speed 1.0 (mean speed over seconds 3–8
 //! and its back-slip), then after a step (onto the next surface, or +0.6 kg on the
 //! inner frame for the last) the speed over the third second against the new optimum.
+//! The same robot again, its load stepped instead ([`LoadStep`]: 0 → 40 % → 80 % → 0),
+//! gives each cell a second step.
 //! The `quality` bench prints the table; `tests/agent/quality.rs` holds it to account.
 //!
 //! The sensors' noise is seeded, so a matrix is one draw of it: [`matrix`] is the
@@ -27,6 +29,9 @@ pub const BACKSLIP_LIMIT: f64 = 0.02;
 /// The target three seconds after a step: this share of the new optimum.
 pub const AFTER_STEP_TARGET: f64 = 0.9;
 const SURFACES: [&str; 3] = ["pv", "tarmac", "cement"];
+/// The towing loads, in shares of the stall force at the best free frequency; each
+/// cell's load steps to the next (the last to the first: dropped).
+const LOADS: [f64; 3] = [0.0, 0.4, 0.8];
 
 /// One cell of the matrix.
 #[derive(Debug, Clone)]
@@ -44,6 +49,32 @@ pub struct Cell {
     pub after_optimum: Option<Optimum>,
     /// The controller's mean speed over the third second after the step.
     pub after_speed: f64,
+    /// The same robot on the same ground, its load stepped at 8 s instead.
+    pub load_step: LoadStep,
+}
+
+/// A step of the towing load at 8 s: picked up (0 → 40 %), heavier (40 → 80 %) or
+/// dropped (80 % → 0), in shares of the same stall force as the cell's load.
+#[derive(Debug, Clone)]
+pub struct LoadStep {
+    pub to_share: f64,
+    pub to_n: f64,
+    pub optimum: Option<Optimum>,
+    /// The controller's mean speed over the third second after the step, and its
+    /// back-slip.
+    pub speed: f64,
+    pub backslip: f64,
+}
+
+impl LoadStep {
+    pub fn share(&self) -> Option<f64> {
+        self.optimum.map(|o| self.speed / o.mean_speed_m_s)
+    }
+
+    /// Under the 90 % of the new optimum three seconds after the step.
+    pub fn short(&self) -> bool {
+        self.share().is_some_and(|s| s < AFTER_STEP_TARGET)
+    }
 }
 
 impl Cell {
@@ -146,9 +177,11 @@ pub fn matrix() -> Vec<Cell> {
 /// Every cell with the sensors' noise drawn from `seed`, computed on as many threads
 /// as there are cores.
 pub fn matrix_for_seed(seed: u64) -> Vec<Cell> {
-    let jobs: Vec<(Configuration, usize, f64)> = [Configuration::A, Configuration::B]
+    let jobs: Vec<(Configuration, usize, usize)> = [Configuration::A, Configuration::B]
         .into_iter()
-        .flat_map(|c| (0..SURFACES.len()).flat_map(move |k| [0.0, 0.4, 0.8].map(|l| (c, k, l))))
+        .flat_map(|c| {
+            (0..SURFACES.len()).flat_map(move |k| (0..LOADS.len()).map(move |l| (c, k, l)))
+        })
         .collect();
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let next = std::sync::atomic::AtomicUsize::new(0);
@@ -176,7 +209,8 @@ pub fn matrix_for_seed(seed: u64) -> Vec<Cell> {
     cells.into_iter().map(|(_, c)| c).collect()
 }
 
-fn cell(configuration: Configuration, k: usize, load_share: f64, seed: u64) -> Cell {
+fn cell(configuration: Configuration, k: usize, load: usize, seed: u64) -> Cell {
+    let load_share = LOADS[load];
     let name = SURFACES[k];
     let mut base = SimConfig {
         robot: configuration.robot(),
@@ -185,9 +219,16 @@ fn cell(configuration: Configuration, k: usize, load_share: f64, seed: u64) -> C
     };
     base.sensors.seed = seed;
     let free_best = best(&base).unwrap();
-    let load_n = load_share * stall_force(&base, free_best.freq_hz);
+    let stall_n = stall_force(&base, free_best.freq_hz);
+    let load_n = load_share * stall_n;
     let config = with_load(&base, load_n);
     let optimum = best(&config);
+    let load_step = load_step(
+        &base,
+        &config,
+        stall_n * LOADS[(load + 1) % LOADS.len()],
+        stall_n,
+    );
     let mut rig = Rig::new(config.clone());
     rig.run(3.0);
     let (speed, backslip) = rig.measure(5.0);
@@ -214,6 +255,26 @@ fn cell(configuration: Configuration, k: usize, load_share: f64, seed: u64) -> C
         step,
         after_optimum: best(&stepped),
         after_speed,
+        load_step,
+    }
+}
+
+/// The robot of `config` driving from standstill, its load set to `to_n` at 8 s.
+fn load_step(base: &SimConfig, config: &SimConfig, to_n: f64, stall_n: f64) -> LoadStep {
+    let mut rig = Rig::new(config.clone());
+    rig.run(8.0);
+    rig.sim
+        .lock()
+        .set_load(Load::Constant { force_n: -to_n })
+        .unwrap();
+    rig.run(2.0);
+    let (speed, backslip) = rig.measure(1.0);
+    LoadStep {
+        to_share: to_n / stall_n,
+        to_n,
+        optimum: best(&with_load(base, to_n)),
+        speed,
+        backslip,
     }
 }
 
@@ -243,6 +304,35 @@ pub fn table(cells: &[Cell]) -> String {
             c.step,
             c.after_speed,
             percent(c.after_share()),
+        ));
+    }
+    text
+}
+
+/// The load steps as a Markdown table.
+pub fn load_table(cells: &[Cell]) -> String {
+    let mut text = String::from(
+        "| config | surface | load step | new optimum (Hz, m/s) | controller in its 3rd second (m/s, back-slip) | share |\n|---|---|---|---|---|---|\n",
+    );
+    for c in cells {
+        let step = &c.load_step;
+        let optimum = step
+            .optimum
+            .map_or("none within the limit".to_owned(), |o| {
+                format!("{:.2}, {:.4}", o.freq_hz, o.mean_speed_m_s)
+            });
+        text.push_str(&format!(
+            "| {:?} | {} | {:.0} → {:.0} % ({:.2} → {:.2} N) | {optimum} | {:.4}, {:.1} % | {} |\n",
+            c.configuration,
+            c.surface,
+            100.0 * c.load_share,
+            100.0 * step.to_share,
+            c.load_n,
+            step.to_n,
+            step.speed,
+            100.0 * step.backslip,
+            step.share()
+                .map_or("—".to_owned(), |s| format!("{:.0} %", 100.0 * s)),
         ));
     }
     text

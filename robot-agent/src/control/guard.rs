@@ -5,10 +5,11 @@
 //! than it gains, so the best drive sits just under that frequency. The guard keeps a
 //! ceiling there, in hertz: when the back-slip (`slip.rs`) exceeds the limit it puts the
 //! ceiling under the frequency the drive had when the slip began, keeps lowering it
-//! while the ground still gives way, then probes upwards: slowly just after a slip (the
-//! boundary is near), faster once the ground has held for a while, has room to spare or
-//! holds past the old boundary (it may have improved: a better surface, a lighter
-//! load). In hertz rather than as a share of the operator's speed, because the boundary
+//! while the ground still gives way (faster the longer it does: a heavier load), then
+//! probes upwards: slowly just after a slip (the boundary is near), faster once the
+//! ground has held for a while, has room to spare or holds past the old boundary (it
+//! may have improved: a better surface, a lighter load), and lifts the ceiling once the
+//! ground holds well past it. In hertz rather than as a share of the operator's speed, because the boundary
 //! is a frequency whatever the phase, and a share cut through the phase loop overshot
 //! it by whole hertz.
 
@@ -21,6 +22,20 @@ const BACKOFF_HZ: f64 = 0.1;
 /// into ground that holds: at 0.8 Hz/s rather than 1 the ceiling ends nearer the
 /// boundary (docs/controller.md; 0.7 and under let the heavier loads pass the limit).
 const RECOVER_HZ_PER_S: f64 = 0.8;
+/// A slip that outlasts its cut by more than the short window's lag and a bucket or
+/// two is no overshoot past a boundary just above: the ground gives way far below (a
+/// load picked up). From then on the ceiling drops twice as fast every
+/// `FALL_DOUBLING_S`, up to `FALL_FASTEST_HZ_PER_S`: a load of 80 % of the stall force
+/// picked up at 12.9 Hz needs the ceiling at 10.6 Hz, three seconds away at 0.8 Hz/s.
+const FALL_AFTER_S: f64 = 0.3;
+const FALL_DOUBLING_S: f64 = 0.25;
+/// At 4 Hz/s the ceiling overshot under the new boundary by more than the probe then
+/// made good within the three seconds (docs/controller.md, load steps).
+const FALL_FASTEST_HZ_PER_S: f64 = 3.0;
+/// The short window reads the end of a slip this late: once the ground holds after a
+/// fast drop, the ceiling takes back what the drop beyond `RECOVER_HZ_PER_S` covered in
+/// that time (at 0.2 s it landed past the boundary, and slipped again).
+const FALL_LAG_S: f64 = 0.15;
 /// Probing upwards starts at this rate after a slip and doubles every `DOUBLING_S`
 /// the ground holds, up to the fastest: slow next to the boundary, quick to find
 /// better ground.
@@ -31,6 +46,13 @@ const DOUBLING_S: f64 = 1.0;
 /// holds, the ground has changed: the probe doubles every `PAST_DOUBLING_S` instead.
 const PAST_BOUNDARY_HZ: f64 = 0.15;
 const PAST_DOUBLING_S: f64 = 0.25;
+/// Once the ceiling is this far past where the last slip began and the ground has room
+/// to spare there (`CLEAN_SHARE`), the last boundary says nothing of this ground (a load
+/// dropped): the ceiling is lifted, the drive goes where the phase loop takes it, and
+/// the next slip sets a new one. Probing on at 1.5 Hz/s, dropping 80 % of the stall
+/// force left the robot at a quarter of its free speed three seconds later. A limit
+/// cycle's probe passes its boundary by 0.2–0.3 Hz before the slip shows.
+const RELEASE_PAST_HZ: f64 = 0.5;
 /// While the last second's back-slip is under `CLEAN_SHARE` of the limit the ground has
 /// room to spare: the probe doubles every `CLEAN_DOUBLING_S` as well.
 const CLEAN_SHARE: f64 = 0.25;
@@ -80,6 +102,10 @@ pub struct BackslipGuard {
     clean_s: f64,
     /// How long the ground has held under the ceiling since the slip.
     held_s: f64,
+    /// How long the ground has given way since the slip, and how fast the ceiling last
+    /// dropped.
+    giving_way_s: f64,
+    fall_hz_per_s: f64,
     history: VecDeque<f64>,
 }
 
@@ -121,6 +147,8 @@ impl BackslipGuard {
             self.past_boundary_s = 0.0;
             self.clean_s = 0.0;
             self.held_s = 0.0;
+            self.giving_way_s = 0.0;
+            self.fall_hz_per_s = 0.0;
             let ceiling = (began_at - BACKOFF_HZ).max(floor_hz);
             self.ceiling_hz = Some(self.ceiling_hz.map_or(ceiling, |c| c.min(ceiling)));
             return GuardStep::Slipped {
@@ -131,11 +159,23 @@ impl BackslipGuard {
             self.since_slip_s = 0.0;
             if recent > limit {
                 // Still giving way under the new ceiling: keep lowering it.
+                let doublings = (self.giving_way_s - FALL_AFTER_S).max(0.0) / FALL_DOUBLING_S;
+                self.fall_hz_per_s =
+                    (RECOVER_HZ_PER_S * doublings.exp2()).min(FALL_FASTEST_HZ_PER_S);
+                self.giving_way_s += dt;
                 if let Some(c) = &mut self.ceiling_hz {
-                    *c = (*c - RECOVER_HZ_PER_S * dt).max(floor_hz);
+                    *c = (*c - self.fall_hz_per_s * dt).max(floor_hz);
                 }
                 self.held_s = 0.0;
                 return GuardStep::Steady;
+            }
+            if self.held_s == 0.0 {
+                // The ground holds again: what a fast drop covered while the short
+                // window still read the slip went under the boundary.
+                let overshoot = (self.fall_hz_per_s - RECOVER_HZ_PER_S).max(0.0) * FALL_LAG_S;
+                if let Some(c) = &mut self.ceiling_hz {
+                    *c += overshoot;
+                }
             }
             self.held_s += dt;
             if ratio > 0.5 * limit && (self.held_s < HELD_S || ratio > TRIGGER * limit) {
@@ -144,6 +184,12 @@ impl BackslipGuard {
             self.slipping = false;
         }
         if let Some(c) = self.ceiling_hz {
+            if ratio < CLEAN_SHARE * limit
+                && self.boundary_hz.is_some_and(|b| c > b + RELEASE_PAST_HZ)
+            {
+                self.ceiling_hz = None;
+                return GuardStep::Steady;
+            }
             if self.boundary_hz.is_some_and(|b| c > b + PAST_BOUNDARY_HZ) {
                 self.past_boundary_s += dt;
             }
@@ -168,6 +214,16 @@ mod tests {
     const LIMITS: (f64, f64) = (3.0, 20.0);
     /// A ground that holds but has no room to spare: 0.3 of the 2 % limit.
     const HELD: f64 = 0.006;
+
+    /// A guard whose drive held at `hz` for the short window's length, then slipped.
+    fn slipped_at(hz: f64) -> BackslipGuard {
+        let mut guard = BackslipGuard::default();
+        for _ in 0..HISTORY {
+            guard.step(0.0, 0.0, 0.02, hz, LIMITS, 0.01);
+        }
+        guard.step(0.05, 0.05, 0.02, hz, LIMITS, 0.01);
+        guard
+    }
 
     #[test]
     fn a_slip_puts_the_ceiling_under_where_it_began_then_it_probes_up() {
@@ -196,9 +252,12 @@ mod tests {
         for _ in 0..100 {
             guard.step(HELD, HELD, 0.02, 3.0, LIMITS, dt);
         }
+        // It takes back what the fast drop went past while the slip still showed, then
         // ∫ 0.12·2^t dt over the first second: 0.12/ln 2.
         let after_1_s = guard.ceiling_hz().unwrap();
-        let expected = 3.0 + PROBE_NEAR_HZ_PER_S / std::f64::consts::LN_2;
+        let expected = 3.0
+            + (FALL_FASTEST_HZ_PER_S - RECOVER_HZ_PER_S) * FALL_LAG_S
+            + PROBE_NEAR_HZ_PER_S / std::f64::consts::LN_2;
         assert!((after_1_s - expected).abs() < 0.01, "{after_1_s}");
         for _ in 0..3000 {
             guard.step(HELD, HELD, 0.02, 3.0, LIMITS, dt);
@@ -212,12 +271,8 @@ mod tests {
 
     #[test]
     fn past_where_the_last_slip_began_the_ground_has_changed_and_the_probe_hurries() {
-        let mut guard = BackslipGuard::default();
+        let mut guard = slipped_at(12.0);
         let dt = 0.01;
-        for _ in 0..HISTORY {
-            guard.step(0.0, 0.0, 0.02, 12.0, LIMITS, dt);
-        }
-        guard.step(0.05, 0.05, 0.02, 12.0, LIMITS, dt);
         // The ground holds from now on (better ground, slipping a little): the probe
         // climbs slowly up to where the slip began, then quickly.
         let mut seconds = 0.0;
@@ -248,7 +303,8 @@ mod tests {
             for _ in 0..100 {
                 guard.step(ratio, ratio, 0.02, 12.0, LIMITS, dt);
             }
-            guard.ceiling_hz().unwrap() - start
+            // Lifted (0.5 Hz past the slip) counts as quick.
+            guard.ceiling_hz().map_or(f64::INFINITY, |c| c - start)
         };
         let held = rise_in_a_second(HELD);
         let clean = rise_in_a_second(0.0);
@@ -258,6 +314,73 @@ mod tests {
             "{held}"
         );
         assert!(clean > 4.0 * held, "{clean} against {held}");
+    }
+
+    #[test]
+    fn well_past_where_the_last_slip_began_with_room_to_spare_the_ceiling_is_lifted() {
+        let run = |ratio: f64| {
+            let mut guard = slipped_at(12.0);
+            let dt = 0.01;
+            // The last ceiling the probe reached, then whether it is still there.
+            let mut highest: f64 = 0.0;
+            for _ in 0..1000 {
+                guard.step(ratio, ratio, 0.02, 12.0, LIMITS, dt);
+                match guard.ceiling_hz() {
+                    Some(c) => highest = highest.max(c),
+                    None => break,
+                }
+            }
+            (highest, guard.ceiling_hz())
+        };
+        // A load dropped: no slip at all. Lifted once 0.5 Hz past 12 Hz.
+        let (highest, now) = run(0.0);
+        assert_eq!(now, None);
+        assert!(
+            (highest - (12.0 + RELEASE_PAST_HZ)).abs() < 0.05,
+            "lifted from {highest:.2} Hz"
+        );
+        // Ground that holds without room to spare keeps its ceiling past there, up to
+        // the motor's limit (20 Hz).
+        let (highest, _) = run(HELD);
+        assert!(highest > 19.0, "probed only to {highest:.2} Hz");
+    }
+
+    #[test]
+    fn a_slip_that_outlasts_its_cut_lowers_the_ceiling_faster_and_takes_back_the_lag() {
+        // The ceiling after slipping for `seconds`, and once the ground holds again.
+        let slip_for = |seconds: f64| {
+            let mut guard = slipped_at(16.0);
+            let dt = 0.01;
+            let cut = guard.ceiling_hz().unwrap();
+            for _ in 0..(seconds / dt).round() as usize {
+                guard.step(0.05, 0.05, 0.02, 16.0, LIMITS, dt);
+            }
+            let fell = cut - guard.ceiling_hz().unwrap();
+            guard.step(0.05, 0.0, 0.02, 16.0, LIMITS, dt);
+            let took_back = guard.ceiling_hz().unwrap() - (cut - fell);
+            (fell, took_back)
+        };
+        // A knife-edge overshoot: the slip ends within 0.3 s, at 0.8 Hz/s.
+        let (fell, took_back) = slip_for(0.2);
+        assert!((fell - 0.2 * RECOVER_HZ_PER_S).abs() < 0.02, "{fell}");
+        assert_eq!(took_back, 0.0);
+        // A load picked up: after 0.3 s it doubles every 0.25 s, up to 3 Hz/s.
+        let (fell, took_back) = slip_for(2.0);
+        let doubling_s = FALL_DOUBLING_S * (FALL_FASTEST_HZ_PER_S / RECOVER_HZ_PER_S).log2();
+        let at_fastest_s = 2.0 - FALL_AFTER_S - doubling_s;
+        assert!(
+            fell > FALL_AFTER_S * RECOVER_HZ_PER_S + at_fastest_s * FALL_FASTEST_HZ_PER_S,
+            "fell {fell:.2} Hz in 2 s"
+        );
+        assert!(
+            fell < 2.0 * FALL_FASTEST_HZ_PER_S,
+            "fell {fell:.2} Hz in 2 s"
+        );
+        let lag = (FALL_FASTEST_HZ_PER_S - RECOVER_HZ_PER_S) * FALL_LAG_S;
+        assert!(
+            (took_back - lag).abs() < 1e-9,
+            "took back {took_back:.3} Hz"
+        );
     }
 
     #[test]
@@ -291,12 +414,8 @@ mod tests {
         // Slip at 15 Hz, then the ground holds at 0.7 of the limit over the last second
         // and under the limit in the short window: a band where the back-slip stays
         // near the limit while the speed still rises.
-        let mut guard = BackslipGuard::default();
+        let mut guard = slipped_at(15.0);
         let dt = 0.01;
-        for _ in 0..HISTORY {
-            guard.step(0.0, 0.0, 0.02, 15.0, LIMITS, dt);
-        }
-        guard.step(0.05, 0.05, 0.02, 15.0, LIMITS, dt);
         let cut = guard.ceiling_hz().unwrap();
         for _ in 0..90 {
             guard.step(0.014, 0.015, 0.02, 15.0, LIMITS, dt);

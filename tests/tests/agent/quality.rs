@@ -6,10 +6,13 @@
 //! monitor took its bins per sample, 2026-12-20), within the back-slip limit; after a step ≥ 90 % in all but one cell, an ill-conditioned optimum
 //! (≥ 55 %) the doc explains. It fails if the controller gets worse (with the encoder's
 //! back-slip measure of before, A towing 80 % on PV reaches 92 %; with steps that do not
-//! grow, B towing 80 % on cement is at 89 % after 0.6 kg is added).
+//! grow, B towing 80 % on cement is at 89 % after 0.6 kg is added). After a step of the
+//! load, ≥ 90 % in all but one cell and ≥ 85 % in that (before the back-slip guard fell
+//! faster under a lasting slip and lifted its ceiling well past the last boundary,
+//! eight cells were under 90 %, a dropped load at 28 %).
 
 use vibrobot_tests::quality::{
-    matrix, matrix_for_seed, table, Cell, AFTER_STEP_TARGET, BACKSLIP_LIMIT,
+    load_table, matrix, matrix_for_seed, table, Cell, AFTER_STEP_TARGET, BACKSLIP_LIMIT,
 };
 
 /// A cell and its step, for a failure's message.
@@ -76,6 +79,33 @@ fn the_controller_drives_near_the_offline_optimum_on_every_ground_and_load() {
     assert!(
         short_after_a_step.len() <= 1,
         "under 90 % of the new optimum 3 s after a step: {short_after_a_step:?}"
+    );
+}
+
+#[test]
+fn after_a_step_of_the_load_the_controller_is_back_near_the_new_optimum() {
+    let cells = matrix();
+    eprintln!("{}", load_table(&cells));
+    let mut short = Vec::new();
+    for cell in &cells {
+        let step = &cell.load_step;
+        let what = format!(
+            "{:?} on {}, towing {:.2} → {:.2} N",
+            cell.configuration, cell.surface, cell.load_n, step.to_n
+        );
+        let share = step.share().unwrap_or_else(|| panic!("{what}: no optimum"));
+        assert!(
+            share >= 0.85,
+            "{what}: {:.1} % of the new optimum",
+            100.0 * share
+        );
+        if step.short() {
+            short.push(what);
+        }
+    }
+    assert!(
+        short.len() <= 1,
+        "under 90 % of the new optimum 3 s after a load step: {short:?}"
     );
 }
 
