@@ -15,6 +15,12 @@ use vibrobot_tests::quality::{
     load_table, matrix, matrix_for_seed, table, Cell, AFTER_STEP_TARGET, BACKSLIP_LIMIT,
 };
 
+/// The default seed's matrix, computed once for the tests that read it.
+fn default_matrix() -> &'static [Cell] {
+    static CELLS: std::sync::OnceLock<Vec<Cell>> = std::sync::OnceLock::new();
+    CELLS.get_or_init(matrix)
+}
+
 /// A cell and its step, for a failure's message.
 fn stepped(c: &Cell) -> String {
     format!(
@@ -25,10 +31,10 @@ fn stepped(c: &Cell) -> String {
 
 #[test]
 fn the_controller_drives_near_the_offline_optimum_on_every_ground_and_load() {
-    let cells = matrix();
-    eprintln!("{}", table(&cells));
+    let cells = default_matrix();
+    eprintln!("{}", table(cells));
     assert_eq!(cells.len(), 18);
-    for cell in &cells {
+    for cell in cells {
         let what = format!(
             "{:?} on {} towing {:.2} N",
             cell.configuration, cell.surface, cell.load_n
@@ -84,10 +90,10 @@ fn the_controller_drives_near_the_offline_optimum_on_every_ground_and_load() {
 
 #[test]
 fn after_a_step_of_the_load_the_controller_is_back_near_the_new_optimum() {
-    let cells = matrix();
-    eprintln!("{}", load_table(&cells));
+    let cells = default_matrix();
+    eprintln!("{}", load_table(cells));
     let mut short = Vec::new();
-    for cell in &cells {
+    for cell in cells {
         let step = &cell.load_step;
         let what = format!(
             "{:?} on {}, towing {:.2} → {:.2} N",
