@@ -9,9 +9,9 @@
 //! probes upwards: slowly just after a slip (the boundary is near), faster once the
 //! ground has held for a while, has room to spare or holds past the old boundary (it
 //! may have improved: a better surface, a lighter load), and lifts the ceiling once the
-//! ground holds well past it. In hertz rather than as a share of the operator's speed, because the boundary
-//! is a frequency whatever the phase, and a share cut through the phase loop overshot
-//! it by whole hertz.
+//! ground holds well past it. In hertz rather than as a share of the operator's speed,
+//! because the boundary is a frequency whatever the phase, and a share cut through the
+//! phase loop overshot it by whole hertz.
 
 use std::collections::VecDeque;
 
@@ -34,8 +34,10 @@ const FALL_DOUBLING_S: f64 = 0.25;
 const FALL_FASTEST_HZ_PER_S: f64 = 3.0;
 /// The short window reads the end of a slip this late: once the ground holds after a
 /// fast drop, the ceiling takes back what the drop beyond `RECOVER_HZ_PER_S` covered in
-/// that time (at 0.2 s it landed past the boundary, and slipped again).
-const FALL_LAG_S: f64 = 0.15;
+/// that time, and never more than it covered since the ground last held (taking back
+/// more let a slip that the short window reads on and off raise the ceiling; with that
+/// bound, 0.2 s put fewer load steps short than 0.15 or 0.25: docs/controller.md).
+const FALL_LAG_S: f64 = 0.2;
 /// Probing upwards starts at this rate after a slip and doubles every `DOUBLING_S`
 /// the ground holds, up to the fastest: slow next to the boundary, quick to find
 /// better ground.
@@ -102,10 +104,11 @@ pub struct BackslipGuard {
     clean_s: f64,
     /// How long the ground has held under the ceiling since the slip.
     held_s: f64,
-    /// How long the ground has given way since the slip, and how fast the ceiling last
-    /// dropped.
+    /// How long the ground has given way since the slip, how fast the ceiling last
+    /// dropped, and how far beyond `RECOVER_HZ_PER_S` it did since the ground last held.
     giving_way_s: f64,
     fall_hz_per_s: f64,
+    fast_fall_hz: f64,
     history: VecDeque<f64>,
 }
 
@@ -149,6 +152,7 @@ impl BackslipGuard {
             self.held_s = 0.0;
             self.giving_way_s = 0.0;
             self.fall_hz_per_s = 0.0;
+            self.fast_fall_hz = 0.0;
             let ceiling = (began_at - BACKOFF_HZ).max(floor_hz);
             self.ceiling_hz = Some(self.ceiling_hz.map_or(ceiling, |c| c.min(ceiling)));
             return GuardStep::Slipped {
@@ -163,6 +167,7 @@ impl BackslipGuard {
                 self.fall_hz_per_s =
                     (RECOVER_HZ_PER_S * doublings.exp2()).min(FALL_FASTEST_HZ_PER_S);
                 self.giving_way_s += dt;
+                self.fast_fall_hz += (self.fall_hz_per_s - RECOVER_HZ_PER_S) * dt;
                 if let Some(c) = &mut self.ceiling_hz {
                     *c = (*c - self.fall_hz_per_s * dt).max(floor_hz);
                 }
@@ -172,7 +177,8 @@ impl BackslipGuard {
             if self.held_s == 0.0 {
                 // The ground holds again: what a fast drop covered while the short
                 // window still read the slip went under the boundary.
-                let overshoot = (self.fall_hz_per_s - RECOVER_HZ_PER_S).max(0.0) * FALL_LAG_S;
+                let overshoot = ((self.fall_hz_per_s - RECOVER_HZ_PER_S).max(0.0) * FALL_LAG_S)
+                    .min(std::mem::take(&mut self.fast_fall_hz));
                 if let Some(c) = &mut self.ceiling_hz {
                     *c += overshoot;
                 }
@@ -380,6 +386,36 @@ mod tests {
         assert!(
             (took_back - lag).abs() < 1e-9,
             "took back {took_back:.3} Hz"
+        );
+    }
+
+    #[test]
+    fn ground_that_gives_way_bucket_by_bucket_still_lowers_the_ceiling() {
+        // A load picked up: the slip lasts, but the short window reads it on and off,
+        // one 0.1 s bucket giving way, the next holding (the last second still over the
+        // limit). What the ceiling takes back when the ground holds is never more than
+        // the fast drop before it covered.
+        let mut guard = slipped_at(16.0);
+        let dt = 0.01;
+        for _ in 0..100 {
+            guard.step(0.05, 0.05, 0.02, 16.0, LIMITS, dt);
+        }
+        let mut on_and_off = |buckets: usize| {
+            for bucket in 0..buckets {
+                let recent = if bucket % 2 == 0 { 0.05 } else { 0.0 };
+                for _ in 0..10 {
+                    guard.step(0.05, recent, 0.02, 16.0, LIMITS, dt);
+                }
+            }
+            guard.ceiling_hz().unwrap()
+        };
+        // The first hold takes back the lag of the second-long fall before it.
+        let before = on_and_off(2);
+        let after = on_and_off(18);
+        // Nine buckets giving way: at least 0.9 s at 0.8 Hz/s.
+        assert!(
+            after < before - 0.9 * RECOVER_HZ_PER_S + 1e-9,
+            "{before:.2} → {after:.2} Hz over 1.8 s of a slip read on and off"
         );
     }
 
