@@ -206,7 +206,14 @@ pub fn matrix_for_seed(seed: u64) -> Vec<Cell> {
             .collect()
     });
     cells.sort_by_key(|(i, _)| *i);
-    cells.into_iter().map(|(_, c)| c).collect()
+    let mut cells: Vec<Cell> = cells.into_iter().map(|(_, c)| c).collect();
+    // A load step's new optimum is that of the cell with the same robot and ground
+    // towing the next load.
+    let optima: Vec<Option<Optimum>> = cells.iter().map(|c| c.optimum).collect();
+    for (i, cell) in cells.iter_mut().enumerate() {
+        cell.load_step.optimum = optima[i - i % LOADS.len() + (i + 1) % LOADS.len()];
+    }
+    cells
 }
 
 fn cell(configuration: Configuration, k: usize, load: usize, seed: u64) -> Cell {
@@ -223,12 +230,7 @@ fn cell(configuration: Configuration, k: usize, load: usize, seed: u64) -> Cell 
     let load_n = load_share * stall_n;
     let config = with_load(&base, load_n);
     let optimum = best(&config);
-    let load_step = load_step(
-        &base,
-        &config,
-        stall_n * LOADS[(load + 1) % LOADS.len()],
-        stall_n,
-    );
+    let load_step = load_step(&config, LOADS[(load + 1) % LOADS.len()], stall_n);
     let mut rig = Rig::new(config.clone());
     rig.run(3.0);
     let (speed, backslip) = rig.measure(5.0);
@@ -259,8 +261,11 @@ fn cell(configuration: Configuration, k: usize, load: usize, seed: u64) -> Cell 
     }
 }
 
-/// The robot of `config` driving from standstill, its load set to `to_n` at 8 s.
-fn load_step(base: &SimConfig, config: &SimConfig, to_n: f64, stall_n: f64) -> LoadStep {
+/// The robot of `config` driving from standstill, its load set to `to_share` of the
+/// stall force at 8 s. The new optimum is the cell's of that load: `matrix_for_seed`
+/// fills it in.
+fn load_step(config: &SimConfig, to_share: f64, stall_n: f64) -> LoadStep {
+    let to_n = to_share * stall_n;
     let mut rig = Rig::new(config.clone());
     rig.run(8.0);
     rig.sim
@@ -270,9 +275,9 @@ fn load_step(base: &SimConfig, config: &SimConfig, to_n: f64, stall_n: f64) -> L
     rig.run(2.0);
     let (speed, backslip) = rig.measure(1.0);
     LoadStep {
-        to_share: to_n / stall_n,
+        to_share,
         to_n,
-        optimum: best(&with_load(base, to_n)),
+        optimum: None,
         speed,
         backslip,
     }
