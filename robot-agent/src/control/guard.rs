@@ -469,12 +469,13 @@ mod tests {
             probed > 0.1,
             "probed {probed:.3} Hz in the two seconds after"
         );
-        // Over the limit over the last second, it still holds however long.
+        // Over the limit over the last second, it still holds however long, the drive
+        // at the ceiling (a slip counted anew would cut under where the drive is now).
         let mut guard = BackslipGuard::default();
         guard.step(0.05, 0.05, 0.02, 15.0, LIMITS, dt);
         let cut = guard.ceiling_hz().unwrap();
         for _ in 0..300 {
-            guard.step(0.021, 0.015, 0.02, 15.0, LIMITS, dt);
+            guard.step(0.021, 0.015, 0.02, cut, LIMITS, dt);
         }
         assert_eq!(guard.ceiling_hz(), Some(cut));
     }
