@@ -76,6 +76,11 @@ const RECENT_TRIGGER: f64 = 1.1;
 /// 16.25 Hz, while the speed still rises 50 %), holding until it fell under half
 /// the limit kept the ceiling down for good.
 const HELD_S: f64 = 1.0;
+/// The first slip after the ceiling was lifted is the drive's 8 Hz/s ramp running past
+/// the new ground's boundary, not a limit cycle next to it: holding the full second
+/// kept a robot towing 80 % from PV onto tarmac at 89 % of the new optimum through the
+/// third second after the step (docs/controller.md).
+const HELD_AFTER_LIFT_S: f64 = 0.3;
 /// The drive frequencies remembered, to find where a slip began: the short window's
 /// length (ticks of 10 ms).
 const HISTORY: usize = 10;
@@ -109,6 +114,10 @@ pub struct BackslipGuard {
     giving_way_s: f64,
     fall_hz_per_s: f64,
     fast_fall_hz: f64,
+    /// Whether the ceiling was lifted since the last slip, and whether the last slip
+    /// came after a lift.
+    lifted: bool,
+    after_lift: bool,
     history: VecDeque<f64>,
 }
 
@@ -153,6 +162,7 @@ impl BackslipGuard {
             self.giving_way_s = 0.0;
             self.fall_hz_per_s = 0.0;
             self.fast_fall_hz = 0.0;
+            self.after_lift = std::mem::take(&mut self.lifted);
             let ceiling = (began_at - BACKOFF_HZ).max(floor_hz);
             self.ceiling_hz = Some(self.ceiling_hz.map_or(ceiling, |c| c.min(ceiling)));
             return GuardStep::Slipped {
@@ -184,7 +194,12 @@ impl BackslipGuard {
                 }
             }
             self.held_s += dt;
-            if ratio > 0.5 * limit && (self.held_s < HELD_S || ratio > TRIGGER * limit) {
+            let held_for = if self.after_lift {
+                HELD_AFTER_LIFT_S
+            } else {
+                HELD_S
+            };
+            if ratio > 0.5 * limit && (self.held_s < held_for || ratio > TRIGGER * limit) {
                 return GuardStep::Steady;
             }
             self.slipping = false;
@@ -194,6 +209,7 @@ impl BackslipGuard {
                 && self.boundary_hz.is_some_and(|b| c > b + RELEASE_PAST_HZ)
             {
                 self.ceiling_hz = None;
+                self.lifted = true;
                 return GuardStep::Steady;
             }
             if self.boundary_hz.is_some_and(|b| c > b + PAST_BOUNDARY_HZ) {

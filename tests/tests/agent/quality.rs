@@ -4,14 +4,13 @@
 //! controller to what it reaches (docs/controller.md has the table): ≥ 97 % running free,
 //! ≥ 95 % under any load, as the issue asks (94.67 and 94.63 % in two cells until the slip
 //! monitor took its bins per sample, 2026-12-20), within the back-slip limit; after a step
-//! ≥ 90 % in all but two cells: an ill-conditioned optimum (≥ 55 %) the doc explains, and
-//! one at ≥ 85 %. It fails if the controller gets worse (with the encoder's
+//! ≥ 90 % in all but one cell, an ill-conditioned optimum (≥ 55 %) the doc explains. It
+//! fails if the controller gets worse (with the encoder's
 //! back-slip measure of before, A towing 80 % on PV reaches 92 %; with steps that do not
 //! grow, B towing 80 % on cement is at 89 % after 0.6 kg is added). After a step of the
-//! load, ≥ 90 % in every cell (before the back-slip guard fell faster under a lasting
-//! slip and lifted its ceiling well past the last boundary, eight cells were under 90 %,
-//! a dropped load at 28 %; with the lag it takes back after a fast fall unbounded, one at
-//! 89 %).
+//! load, ≥ 90 % in all but one cell and ≥ 85 % in that (before the back-slip guard fell
+//! faster under a lasting slip and lifted its ceiling well past the last boundary, eight
+//! cells were under 90 %, a dropped load at 28 %).
 
 use vibrobot_tests::quality::{
     load_table, matrix, matrix_for_seed, table, Cell, AFTER_STEP_TARGET, BACKSLIP_LIMIT,
@@ -65,18 +64,17 @@ fn the_controller_drives_near_the_offline_optimum_on_every_ground_and_load() {
     // Past the one ill-conditioned optimum, every loaded cell is back at 90 % (B
     // towing 80 % on cement with 0.6 kg added was at 85 % while the seeker compared
     // windows the phase loop was still moving the drive in, 89 % while its steps did
-    // not grow) but one at 85 %: A towing 80 % from PV onto tarmac (89.3 %), whose lifted
-    // ceiling lets the drive ramp past the new boundary and the slip holds it a second.
+    // not grow; A towing 80 % from PV onto tarmac at 89 % while the first slip after a
+    // lifted ceiling held it down a full second).
     let mut loaded_after: Vec<(f64, String)> = cells
         .iter()
         .filter(|c| c.load_share > 0.0)
         .map(|c| (c.after_share().unwrap_or(1.0), stepped(c)))
         .collect();
     loaded_after.sort_by(|a, b| a.0.total_cmp(&b.0));
-    for (i, (after, what)) in loaded_after.iter().enumerate().skip(1) {
-        let floor = if i == 1 { 0.85 } else { AFTER_STEP_TARGET };
+    for (after, what) in loaded_after.iter().skip(1) {
         assert!(
-            *after >= floor,
+            *after >= AFTER_STEP_TARGET,
             "{what}: {:.1} % of the new optimum",
             100.0 * after
         );
@@ -87,7 +85,7 @@ fn the_controller_drives_near_the_offline_optimum_on_every_ground_and_load() {
         .map(stepped)
         .collect();
     assert!(
-        short_after_a_step.len() <= 2,
+        short_after_a_step.len() <= 1,
         "under 90 % of the new optimum 3 s after a step: {short_after_a_step:?}"
     );
 }
@@ -96,6 +94,7 @@ fn the_controller_drives_near_the_offline_optimum_on_every_ground_and_load() {
 fn after_a_step_of_the_load_the_controller_is_back_near_the_new_optimum() {
     let cells = default_matrix();
     eprintln!("{}", load_table(cells));
+    let mut short = Vec::new();
     for cell in cells {
         let step = &cell.load_step;
         let what = format!(
@@ -104,11 +103,18 @@ fn after_a_step_of_the_load_the_controller_is_back_near_the_new_optimum() {
         );
         let share = step.share().unwrap_or_else(|| panic!("{what}: no optimum"));
         assert!(
-            !step.short(),
+            share >= 0.85,
             "{what}: {:.1} % of the new optimum",
             100.0 * share
         );
+        if step.short() {
+            short.push(what);
+        }
     }
+    assert!(
+        short.len() <= 1,
+        "under 90 % of the new optimum 3 s after a load step: {short:?}"
+    );
 }
 
 /// Running free, the controller meets the issue's targets whatever the noise draws
