@@ -368,6 +368,41 @@ mod tests {
     }
 
     #[test]
+    fn the_first_slip_after_a_lift_holds_the_ceiling_only_briefly() {
+        // The ceiling held near the limit (0.7 of it over the last second) after a slip,
+        // `held` seconds later: does it probe again yet?
+        let probes_after = |lifted: bool, held: f64| {
+            let mut guard = slipped_at(12.0);
+            let dt = 0.01;
+            if lifted {
+                // A load dropped: clean ground lifts the ceiling, then the drive's ramp
+                // slips at 14 Hz.
+                while guard.ceiling_hz().is_some() {
+                    guard.step(0.0, 0.0, 0.02, 12.0, LIMITS, dt);
+                }
+                for _ in 0..HISTORY {
+                    guard.step(0.0, 0.0, 0.02, 14.0, LIMITS, dt);
+                }
+                guard.step(0.05, 0.05, 0.02, 14.0, LIMITS, dt);
+            }
+            let cut = guard.ceiling_hz().unwrap();
+            for _ in 0..(held / dt).round() as usize {
+                guard.step(0.014, 0.0, 0.02, cut, LIMITS, dt);
+            }
+            guard.ceiling_hz().unwrap() > cut
+        };
+        assert!(
+            probes_after(true, 0.5),
+            "still held 0.5 s after a lift's slip"
+        );
+        assert!(!probes_after(false, 0.5), "probed 0.5 s after a plain slip");
+        assert!(
+            probes_after(false, 1.2),
+            "still held 1.2 s after a plain slip"
+        );
+    }
+
+    #[test]
     fn a_slip_that_outlasts_its_cut_lowers_the_ceiling_faster_and_takes_back_the_lag() {
         // The ceiling after slipping for `seconds`, and once the ground holds again.
         let slip_for = |seconds: f64| {
