@@ -57,7 +57,7 @@ const PAST_DOUBLING_S: f64 = 0.25;
 const RELEASE_PAST_HZ: f64 = 0.5;
 /// While the last second's back-slip is under `CLEAN_SHARE` of the limit the ground has
 /// room to spare: the probe doubles every `CLEAN_DOUBLING_S` as well.
-const CLEAN_SHARE: f64 = 0.25;
+pub(super) const CLEAN_SHARE: f64 = 0.25;
 const CLEAN_DOUBLING_S: f64 = 0.25;
 /// A slip counts from this share of the limit over a second, or from `RECENT_TRIGGER`
 /// times the limit over the last 0.1 s.
@@ -125,6 +125,19 @@ impl BackslipGuard {
     /// The highest drive frequency allowed now.
     pub fn ceiling_hz(&self) -> Option<f64> {
         self.ceiling_hz
+    }
+
+    /// The load got lighter (`lighter.rs`): the last boundary says nothing of this
+    /// ground, so the ceiling is lifted as if the probe had passed it well. Whether
+    /// there was one.
+    pub fn lift(&mut self) -> bool {
+        if self.ceiling_hz.is_none() {
+            return false;
+        }
+        self.ceiling_hz = None;
+        self.slipping = false;
+        self.lifted = true;
+        true
     }
 
     /// One tick of `dt` seconds: the back-slip `ratio` over the last second and the
@@ -245,6 +258,23 @@ mod tests {
         }
         guard.step(0.05, 0.05, 0.02, hz, LIMITS, 0.01);
         guard
+    }
+
+    #[test]
+    fn a_lighter_load_lifts_the_ceiling_and_the_next_slip_is_held_briefly() {
+        let mut guard = BackslipGuard::default();
+        assert!(!guard.lift(), "lifted a ceiling it never had");
+        let mut guard = slipped_at(10.5);
+        assert!(guard.ceiling_hz().is_some());
+        assert!(guard.lift());
+        assert_eq!(guard.ceiling_hz(), None);
+        // Free, the drive climbs to where the new ground gives way: a slip there is the
+        // ramp's overshoot, held only `HELD_AFTER_LIFT_S`.
+        for _ in 0..HISTORY {
+            guard.step(0.0, 0.0, 0.02, 16.0, LIMITS, 0.01);
+        }
+        guard.step(0.05, 0.05, 0.02, 16.0, LIMITS, 0.01);
+        assert!(guard.after_lift);
     }
 
     #[test]

@@ -23,6 +23,7 @@ mod fence;
 mod goal;
 mod guard;
 mod identify;
+mod lighter;
 mod lockin;
 mod seek;
 mod slip;
@@ -140,6 +141,9 @@ pub struct Controller {
     lockin: LockIn,
     identifier: Identifier,
     slip: SlipMonitor,
+    /// Watches the slip monitor's buckets for a load dropped (`lighter.rs`).
+    lighter: lighter::LighterLoad,
+    load_lightened: bool,
     measured: Measured,
     resonance: Option<Resonance>,
     settling: Settling,
@@ -205,6 +209,8 @@ impl Controller {
                 IDENTIFY_WINDOW_S,
             ),
             slip: SlipMonitor::new(config.idler_noise_m_s),
+            lighter: lighter::LighterLoad::default(),
+            load_lightened: false,
             config,
             samples: Vec::with_capacity(64),
             measured: Measured::default(),
@@ -479,6 +485,7 @@ impl Controller {
         self.lockin.reset();
         self.identifier.clear();
         self.slip.reset();
+        self.lighter.reset();
         self.resonance = None;
         self.settling = Settling::default();
         self.learned_knee_hz = None;
@@ -525,12 +532,21 @@ impl Controller {
             ClutchMode::Reverse => -1.0,
             _ => 1.0,
         };
-        self.slip.update(
+        let bucket = self.slip.update(
             f64::from(s.rotor_angle_rad),
             f64::from(s.idler_velocity_m_s),
             dt,
             direction,
         );
+        if let Some(bucket) = bucket {
+            let clean_below = guard::CLEAN_SHARE * self.config.backslip_limit;
+            if self
+                .lighter
+                .observe(bucket.speed_m_s, bucket.ratio, clean_below, self.drive_hz)
+            {
+                self.load_lightened = true;
+            }
+        }
         if m.rotor_hz > 1.0 {
             self.lockin
                 .update(f64::from(s.stroke_m), f64::from(s.rotor_angle_rad), dt);
@@ -723,6 +739,7 @@ impl Controller {
         self.lockin.reset();
         self.identifier.clear();
         self.slip.reset();
+        self.lighter.reset();
         self.settling.reference_hz = None;
         self.learned_knee_hz = None;
         let at_rest = self.measured.rotor_hz.abs() < STANDSTILL_ROTOR_HZ
@@ -850,6 +867,10 @@ impl Controller {
     /// frequency and the slip window lags, so the guard keeps a ceiling just under where
     /// the ground gave way and probes above it.
     fn guard_backslip(&mut self, dt: f64) {
+        if std::mem::take(&mut self.load_lightened) && self.guard.lift() {
+            // The slip the window still holds was the heavier load's.
+            self.slip.reset();
+        }
         let step = self.guard.step(
             self.slip.ratio(),
             self.slip.recent_ratio(),

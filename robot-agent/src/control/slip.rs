@@ -43,6 +43,33 @@ struct Bucket {
     duration_s: f64,
 }
 
+impl Bucket {
+    /// The speed in the driving direction, each bin taken per sample it holds (as the
+    /// ratio is): a bucket holding a fraction of a revolution more reads the same.
+    fn speed_m_s(&self) -> f64 {
+        let held: u32 = self.samples.iter().sum();
+        if held == 0 || self.duration_s <= 0.0 {
+            return 0.0;
+        }
+        let samples_per_bin = f64::from(held) / BINS as f64;
+        let travel: f64 = self
+            .travel_m
+            .iter()
+            .zip(self.samples)
+            .filter(|(_, samples)| *samples > 0)
+            .map(|(travel, samples)| travel * samples_per_bin / f64::from(samples))
+            .sum();
+        travel / self.duration_s
+    }
+}
+
+/// One completed bucket (0.1 s): its speed and its back-slip.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BucketReading {
+    pub speed_m_s: f64,
+    pub ratio: f64,
+}
+
 #[derive(Debug, Clone)]
 pub struct SlipMonitor {
     /// The idler's noise per sample (m/s).
@@ -68,14 +95,15 @@ impl SlipMonitor {
         }
     }
 
-    /// Feeds one sample; `direction` is +1 driving forward, −1 in reverse.
+    /// Feeds one sample; `direction` is +1 driving forward, −1 in reverse. What the
+    /// bucket saw, when this sample completed one.
     pub fn update(
         &mut self,
         rotor_angle_rad: f64,
         idler_velocity_m_s: f64,
         dt_s: f64,
         direction: f64,
-    ) {
+    ) -> Option<BucketReading> {
         // Trapezoids: the chassis speed has kinks at every stick and release.
         let previous = self
             .last_velocity
@@ -92,7 +120,12 @@ impl SlipMonitor {
                 self.buckets.pop_front();
             }
             self.ratios = (self.ratio_over(WINDOW_BUCKETS), self.ratio_over(1));
+            return self.buckets.back().map(|bucket| BucketReading {
+                speed_m_s: bucket.speed_m_s(),
+                ratio: self.ratios.1,
+            });
         }
+        None
     }
 
     pub fn reset(&mut self) {
@@ -194,15 +227,17 @@ mod tests {
         let mut m = SlipMonitor::new(0.0);
         let dt = 0.002;
         let mut readings = Vec::new();
+        let mut speeds = Vec::new();
         let mut completed = 0.0;
         for i in 0..1500 {
             let turns = i as f64 * dt * 14.5;
-            m.update(
+            let bucket = m.update(
                 TAU * turns.fract(),
                 stick_slip_velocity(turns, 0.1, 0.025, 0.2),
                 dt,
                 1.0,
             );
+            speeds.extend(bucket.map(|b| b.speed_m_s));
             if m.recent_ratio() != completed && i > 600 {
                 completed = m.recent_ratio();
                 readings.push(completed);
@@ -219,6 +254,12 @@ mod tests {
             100.0 * high
         );
         assert!((m.ratio() - 0.1).abs() < 0.01, "{}", m.ratio());
+        // And each bucket's speed reads the mean: forward at 0.1 m/s half the time,
+        // back at 0.025 a fifth of it, 0.045 m/s.
+        assert_eq!(speeds.len(), 30);
+        for speed in &speeds[1..] {
+            assert!((speed - 0.045).abs() < 0.002, "{speeds:?}");
+        }
     }
 
     #[test]

@@ -8,9 +8,10 @@
 //! fails if the controller gets worse (with the encoder's
 //! back-slip measure of before, A towing 80 % on PV reaches 92 %; with steps that do not
 //! grow, B towing 80 % on cement is at 89 % after 0.6 kg is added). After a step of the
-//! load, ≥ 90 % in all but one cell and ≥ 85 % in that (before the back-slip guard fell
-//! faster under a lasting slip and lifted its ceiling well past the last boundary, eight
-//! cells were under 90 %, a dropped load at 28 %).
+//! load, ≥ 90 % in every cell (before the back-slip guard fell faster under a lasting
+//! slip and lifted its ceiling well past the last boundary, eight cells were under 90 %,
+//! a dropped load at 28 %; before it saw a dropped load in the speed, A dropping 80 % on
+//! PV was at 85 %).
 
 use vibrobot_tests::quality::{
     load_table, matrix, matrix_for_seed, table, Cell, AFTER_STEP_TARGET, BACKSLIP_LIMIT,
@@ -94,25 +95,24 @@ fn the_controller_drives_near_the_offline_optimum_on_every_ground_and_load() {
 fn after_a_step_of_the_load_the_controller_is_back_near_the_new_optimum() {
     let cells = default_matrix();
     eprintln!("{}", load_table(cells));
-    let mut short = Vec::new();
-    for cell in cells {
-        let step = &cell.load_step;
-        let what = format!(
-            "{:?} on {}, towing {:.2} → {:.2} N",
-            cell.configuration, cell.surface, cell.load_n, step.to_n
-        );
-        let share = step.share().unwrap_or_else(|| panic!("{what}: no optimum"));
-        assert!(
-            share >= 0.85,
-            "{what}: {:.1} % of the new optimum",
-            100.0 * share
-        );
-        if step.short() {
-            short.push(what);
-        }
-    }
+    let short: Vec<String> = cells
+        .iter()
+        .filter(|cell| cell.load_step.short() || cell.load_step.share().is_none())
+        .map(|cell| {
+            let step = &cell.load_step;
+            format!(
+                "{:?} on {}, towing {:.2} → {:.2} N: {}",
+                cell.configuration,
+                cell.surface,
+                cell.load_n,
+                step.to_n,
+                step.share()
+                    .map_or("no optimum".to_owned(), |s| format!("{:.1} %", 100.0 * s))
+            )
+        })
+        .collect();
     assert!(
-        short.len() <= 1,
+        short.is_empty(),
         "under 90 % of the new optimum 3 s after a load step: {short:?}"
     );
 }
