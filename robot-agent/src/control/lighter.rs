@@ -59,10 +59,9 @@ impl LighterLoad {
     }
 
     fn lighter(&self) -> bool {
-        if self.seen.len() < RECENT + BASELINE_CLEAN {
+        let Some(split) = self.seen.len().checked_sub(RECENT) else {
             return false;
-        }
-        let split = self.seen.len() - RECENT;
+        };
         let recent = self.seen.range(split..);
         let (low, high) = recent
             .clone()
@@ -136,6 +135,41 @@ mod tests {
         let mut better = vec![(0.060, 0.0, 14.0); 5];
         better.extend([(0.066, 0.0, 14.0); 5]);
         assert!(feed(&mut watch, &better).iter().all(|t| !t));
+    }
+
+    #[test]
+    fn the_drive_moving_under_the_fast_buckets_is_no_lighter_load() {
+        let mut watch = LighterLoad::default();
+        // The drive ramping 0.8 Hz a bucket: the speed doubles, but by the drive.
+        let mut buckets = vec![(0.021, 0.0, 10.0); 5];
+        buckets.extend([(0.045, 0.0, 10.0), (0.09, 0.0, 10.8)]);
+        assert!(feed(&mut watch, &buckets).iter().all(|t| !t));
+    }
+
+    #[test]
+    fn it_takes_two_clean_buckets_within_the_last_second_to_set_the_bar() {
+        let jump = [(0.045, 0.0, 10.0); 2];
+        // One clean bucket before: not enough.
+        let mut watch = LighterLoad::default();
+        let mut buckets = vec![(0.021, 0.0, 10.0), (0.005, 0.08, 10.0)];
+        buckets.extend(jump);
+        assert!(feed(&mut watch, &buckets).iter().all(|t| !t));
+        // Two: told.
+        let mut watch = LighterLoad::default();
+        let mut buckets = vec![(0.021, 0.0, 10.0); 2];
+        buckets.extend(jump);
+        assert!(feed(&mut watch, &buckets)[3]);
+        // Two, but more than a second before, eight slipping buckets since: not told.
+        let mut watch = LighterLoad::default();
+        let mut buckets = vec![(0.021, 0.0, 10.0); 2];
+        buckets.extend([(0.005, 0.08, 10.0); 8]);
+        buckets.extend(jump);
+        assert!(feed(&mut watch, &buckets).iter().all(|t| !t));
+        // And none after a reset.
+        let mut watch = LighterLoad::default();
+        feed(&mut watch, &[(0.021, 0.0, 10.0); 4]);
+        watch.reset();
+        assert!(feed(&mut watch, &jump).iter().all(|t| !t));
     }
 
     #[test]

@@ -45,13 +45,13 @@ struct Bucket {
 
 impl Bucket {
     /// The speed in the driving direction, each bin taken per sample it holds (as the
-    /// ratio is): a bucket holding a fraction of a revolution more reads the same.
+    /// ratio is): a bucket holding a fraction of a revolution more reads the same. Only
+    /// the bins it swept share its samples: under 10 revolutions a second a bucket
+    /// sweeps less than one. Of a completed bucket only, which lasted `BUCKET_S` or more.
     fn speed_m_s(&self) -> f64 {
         let held: u32 = self.samples.iter().sum();
-        if held == 0 || self.duration_s <= 0.0 {
-            return 0.0;
-        }
-        let samples_per_bin = f64::from(held) / BINS as f64;
+        let swept = self.samples.iter().filter(|samples| **samples > 0).count();
+        let samples_per_bin = f64::from(held) / swept.max(1) as f64;
         let travel: f64 = self
             .travel_m
             .iter()
@@ -259,6 +259,22 @@ mod tests {
         assert_eq!(speeds.len(), 30);
         for speed in &speeds[1..] {
             assert!((speed - 0.045).abs() < 0.002, "{speeds:?}");
+        }
+    }
+
+    #[test]
+    fn a_bucket_the_rotor_swept_only_part_of_reads_its_speed() {
+        // At 3 revolutions a second a bucket sweeps 0.3 of one: most bins stay empty.
+        let mut m = SlipMonitor::new(0.0);
+        let dt = 0.002;
+        let mut speeds = Vec::new();
+        for i in 0..200 {
+            let angle = TAU * (i as f64 * dt * 3.0).fract();
+            speeds.extend(m.update(angle, 0.03, dt, 1.0).map(|b| b.speed_m_s));
+        }
+        assert_eq!(speeds.len(), 4);
+        for speed in &speeds {
+            assert!((speed - 0.03).abs() < 0.001, "{speeds:?}");
         }
     }
 
