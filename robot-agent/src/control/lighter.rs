@@ -21,6 +21,10 @@ const BASELINE_CLEAN: usize = 2;
 /// The recent buckets with the drive within this, the ones before at no lower a drive
 /// than this under them: at a higher frequency the speed is higher anyway.
 const SPAN_HZ: f64 = 0.3;
+/// Slower than this the buckets are not compared: a bucket's noise is some 0.3 mm/s
+/// (the idler's 2 mm/s over 50 samples), and a robot standing or creeping would read
+/// its noise as a jump. Towing 80 % of its stall force a robot goes 21 mm/s.
+const MIN_SPEED_M_S: f64 = 0.005;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Seen {
@@ -83,7 +87,7 @@ impl LighterLoad {
             return false;
         }
         let before = before.iter().sum::<f64>() / before.len() as f64;
-        before > 0.0
+        before > MIN_SPEED_M_S
             && recent
                 .clone()
                 .all(|s| s.clean && s.speed_m_s > JUMP * before)
@@ -170,6 +174,16 @@ mod tests {
         feed(&mut watch, &[(0.021, 0.0, 10.0); 4]);
         watch.reset();
         assert!(feed(&mut watch, &jump).iter().all(|t| !t));
+    }
+
+    #[test]
+    fn a_robot_standing_or_creeping_reads_no_lighter_load_in_its_noise() {
+        let mut watch = LighterLoad::default();
+        let mut buckets = vec![(0.0002, 0.0, 0.0); 5];
+        buckets.extend([(0.0009, 0.0, 0.0); 3]);
+        buckets.extend([(0.003, 0.0, 4.0); 5]);
+        buckets.extend([(0.0049, 0.0, 4.0); 3]);
+        assert!(feed(&mut watch, &buckets).iter().all(|t| !t));
     }
 
     #[test]

@@ -697,6 +697,8 @@ impl Controller {
     /// The frequency loop and the mode.
     fn steer(&mut self, dt: f64) {
         self.limited = false;
+        // Taken every tick: a drop seen while stopped says nothing of the next drive.
+        let lightened = std::mem::take(&mut self.load_lightened);
         let mode = if let Some(hold) = &self.hold {
             self.drive_hz = 0.0;
             match hold {
@@ -711,7 +713,7 @@ impl Controller {
             Mode::Idle
         } else {
             self.drive(dt);
-            self.guard_backslip(dt);
+            self.guard_backslip(dt, lightened);
             if self.settling.reference_hz.is_none() {
                 Mode::Identifying
             } else if self.limited || self.guard_binds() {
@@ -865,9 +867,10 @@ impl Controller {
 
     /// The back-slip guard (see `guard.rs`): slip sets in sharply above some drive
     /// frequency and the slip window lags, so the guard keeps a ceiling just under where
-    /// the ground gave way and probes above it.
-    fn guard_backslip(&mut self, dt: f64) {
-        if std::mem::take(&mut self.load_lightened) && self.guard.lift() {
+    /// the ground gave way and probes above it, and lifts it when the load got lighter
+    /// (`lighter.rs`).
+    fn guard_backslip(&mut self, dt: f64, load_lightened: bool) {
+        if load_lightened && self.guard.lift() {
             // The slip the window still holds was the heavier load's.
             self.slip.reset();
         }
