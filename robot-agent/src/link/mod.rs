@@ -4,6 +4,7 @@
 
 mod command_inbox;
 mod event_outbox;
+mod heartbeat_gate;
 mod lateness;
 pub mod realtime;
 mod robot_loop;
@@ -253,6 +254,9 @@ pub async fn run_robots(
     // One subscriber for every robot's watchdog: a station's beat is news to all.
     let heard = watchdogs.clone();
     let heartbeat_ns = ns.clone();
+    // Only Zenoh's receiving thread takes this lock: it never waits.
+    let gate = Mutex::new(heartbeat_gate::HeartbeatGate::default());
+    let gate_metrics = robots.first().and_then(|(_, o)| o.metrics.clone());
     let heartbeats = session
         .declare_subscriber(keys::station_heartbeat(&ns, "*"))
         .callback(move |sample| {
@@ -262,9 +266,27 @@ pub async fn run_robots(
             let Some(station) = keys::station_id_in_heartbeat(&heartbeat_ns, key) else {
                 return;
             };
+            let now = start.elapsed();
+            {
+                let mut gate = gate.lock().unwrap_or_else(|p| p.into_inner());
+                if !gate.admit(station, now) {
+                    if let Some(metrics) = &gate_metrics {
+                        metrics.heartbeat_dropped();
+                    }
+                    let dropped = gate.dropped();
+                    if dropped == 1 || dropped % 10_000 == 0 {
+                        warn!(
+                            station,
+                            "{dropped} heartbeat(s) dropped: a station beats faster than {} ms apart, or more than {} beats a second arrive",
+                            heartbeat_gate::MIN_INTERVAL.as_millis(),
+                            heartbeat_gate::BUDGET_PER_S
+                        );
+                    }
+                    return;
+                }
+            }
             match proto::decode::<Heartbeat>(&sample.payload().to_bytes()) {
                 Ok(beat) => {
-                    let now = start.elapsed();
                     for watchdog in &heard {
                         let mut watchdog = lock(watchdog);
                         watchdog.heard(station, now);

@@ -73,6 +73,7 @@ pub struct AgentMetrics {
     carried_away: Counter,
     events_dropped: Counter,
     commands_dropped: Counter,
+    heartbeats_dropped: Counter,
     /// Follows the process's log writer, at each scrape.
     log_lines_dropped: Counter,
     states: Counter,
@@ -207,6 +208,11 @@ impl AgentMetrics {
             "commands_dropped",
             "Commands dropped unanswered: more were waiting for the control loop than it holds (256; stops 1280)",
         );
+        let heartbeats_dropped = counter(
+            &mut registry,
+            "heartbeats_dropped",
+            "Station heartbeats dropped undecoded: a station beat faster than 20 ms apart, or more than 1000 beats came in a second",
+        );
         let log_lines_dropped = counter(
             &mut registry,
             "log_lines_dropped",
@@ -244,6 +250,7 @@ impl AgentMetrics {
             carried_away,
             events_dropped,
             commands_dropped,
+            heartbeats_dropped,
             log_lines_dropped,
             states,
             heartbeat_age,
@@ -303,6 +310,11 @@ impl AgentMetrics {
     /// A command query dropped unanswered: too many were waiting.
     pub fn command_dropped(&self) {
         self.commands_dropped.inc();
+    }
+
+    /// A station heartbeat the gate dropped (`link/heartbeat_gate.rs`).
+    pub fn heartbeat_dropped(&self) {
+        self.heartbeats_dropped.inc();
     }
 
     /// The commanding station's last heartbeat, in agent time, and the time now.

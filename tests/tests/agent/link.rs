@@ -574,6 +574,68 @@ async fn commands_faster_than_the_robot_answers_do_not_stall_its_link() {
     agent.shut_down().await;
 }
 
+/// A station beating far faster than its 10 Hz (here its id's beats from a second
+/// session, as fast as Zenoh takes them) has its beats gated before they are decoded:
+/// counted, the robot still hears its commander and takes a stop.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn heartbeats_far_faster_than_their_rate_are_dropped_and_counted() {
+    let (agent, metrics) = Agent::start_metered("t-beats", "b1").await;
+    let mut station = Station::connect(&agent, "t-beats", "gs").await;
+    let events = station
+        .session
+        .declare_subscriber(keys::robot_events("t-beats", "b1"))
+        .await
+        .unwrap();
+    assert_eq!(
+        station.command_when_ready("b1", drive(0.5)).await.result,
+        AckResult::Accepted
+    );
+    let flooder = vibrobot_tests::agent::session(None, Some(&agent.endpoint)).await;
+    let beats = flooder
+        .declare_publisher(keys::station_heartbeat("t-beats", "gs"))
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .await
+        .unwrap();
+    let started = Instant::now();
+    for seq in 0..5000 {
+        let beat = proto::Heartbeat {
+            station_id: "gs".into(),
+            seq,
+            t_ns: 0,
+        };
+        beats.put(proto::encode(&beat).unwrap()).await.unwrap();
+    }
+    let flood_s = started.elapsed().as_secs_f64();
+    // At most one beat of the station's id in 20 ms is taken (its own ten a second
+    // among them), however many come; the count grows as the beats land.
+    let dropped = || {
+        vibrobot_tests::exposition_samples(&metrics.encode().unwrap())
+            ["vibrobot_agent_heartbeats_dropped_total"]
+    };
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let most_taken = 1.0 + started.elapsed().as_secs_f64() / 0.02;
+        if dropped() >= 5000.0 - most_taken {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "{} of 5000 beats sent in {flood_s:.2} s dropped",
+            dropped()
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let stop = station.command("b1", CommandKind::Stop).await;
+    assert_eq!(stop.result, AckResult::Accepted, "{stop:?}");
+    let mut seen = Vec::new();
+    while let Ok(Some(sample)) = events.try_recv() {
+        let event: Event = proto::decode(&sample.payload().to_bytes()).unwrap();
+        seen.push(event.kind);
+    }
+    assert!(!seen.contains(&EventKind::Failsafe), "{seen:?}");
+    agent.shut_down().await;
+}
+
 /// A stop never waits for the drives queued ahead of it: those that its robot has not
 /// begun on when the stop comes are refused, not carried out after it or before it.
 /// Until 2026-12-24 each was carried out in turn, the stop last (here, with the control
