@@ -46,16 +46,7 @@ impl HeartbeatGate {
             self.dropped += 1;
             return false;
         }
-        if !self.last_taken.contains_key(station) && self.last_taken.len() >= MAX_STATIONS {
-            let oldest = self
-                .last_taken
-                .iter()
-                .min_by_key(|(_, last)| **last)
-                .map(|(id, _)| id.clone());
-            if let Some(oldest) = oldest {
-                self.last_taken.remove(&oldest);
-            }
-        }
+        super::station_clock::make_room(&mut self.last_taken, station, MAX_STATIONS, |last| *last);
         self.last_taken.insert(station.to_owned(), now);
         self.taken_this_second += 1;
         true

@@ -31,16 +31,7 @@ pub struct StationClocks {
 impl StationClocks {
     /// A heartbeat stamped `station_t_ns` by `station` arrived at local time `now`.
     pub fn heard(&mut self, station: &str, station_t_ns: u64, now: Duration) {
-        if !self.stations.contains_key(station) && self.stations.len() >= MAX_STATIONS {
-            let oldest = self
-                .stations
-                .iter()
-                .min_by_key(|(_, o)| o.last_heard)
-                .map(|(id, _)| id.clone());
-            if let Some(oldest) = oldest {
-                self.stations.remove(&oldest);
-            }
-        }
+        make_room(&mut self.stations, station, MAX_STATIONS, |o| o.last_heard);
         let offsets = self.stations.entry(station.to_owned()).or_default();
         if offsets.recent.len() == WINDOW {
             offsets.recent.pop_front();
@@ -62,6 +53,26 @@ impl StationClocks {
         Some(Duration::from_nanos(
             u64::try_from(age.max(0)).unwrap_or(u64::MAX),
         ))
+    }
+}
+
+/// Makes room for `station` in `table`, which holds at most `max`: if it is new and the
+/// table full, the station heard from longest ago goes.
+pub(super) fn make_room<V>(
+    table: &mut HashMap<String, V>,
+    station: &str,
+    max: usize,
+    last_heard: impl Fn(&V) -> Duration,
+) {
+    if table.contains_key(station) || table.len() < max {
+        return;
+    }
+    let oldest = table
+        .iter()
+        .min_by_key(|(_, value)| last_heard(value))
+        .map(|(id, _)| id.clone());
+    if let Some(oldest) = oldest {
+        table.remove(&oldest);
     }
 }
 
