@@ -115,6 +115,28 @@ fn after_a_step_of_the_load_the_controller_is_back_near_the_new_optimum() {
         short.is_empty(),
         "under 90 % of the new optimum 3 s after a load step: {short:?}"
     );
+    // A load picked up can leave the robot a little past the back-slip limit in that
+    // second (the ceiling still settling onto the new boundary: up to 2.6 % on this
+    // seed), never far past it (with the ceiling falling at 0.8 Hz/s only, 4–22 %, and
+    // the speed over the new optimum by as much as 209 %).
+    let slipping: Vec<String> = cells
+        .iter()
+        .filter(|cell| cell.load_step.backslip > 1.5 * BACKSLIP_LIMIT)
+        .map(|cell| {
+            format!(
+                "{:?} on {}, {:.2} → {:.2} N: {:.1} %",
+                cell.configuration,
+                cell.surface,
+                cell.load_n,
+                cell.load_step.to_n,
+                100.0 * cell.load_step.backslip
+            )
+        })
+        .collect();
+    assert!(
+        slipping.is_empty(),
+        "over 1.5 times the back-slip limit 3 s after a load step: {slipping:?}"
+    );
 }
 
 /// Running free, the controller meets the targets whatever the noise draws
