@@ -247,9 +247,16 @@ pub async fn run_robots(
     // In the robots' order: a robot's index is its event publisher's.
     let names: Vec<String> = robots.iter().map(|(_, o)| o.robot_id.clone()).collect();
     let start = Instant::now();
+    // Every robot hears the same beats: one clocks table for the process.
+    let clocks = Arc::new(Mutex::new(StationClocks::default()));
     let watchdogs: Vec<Arc<Mutex<Watchdog>>> = robots
         .iter()
-        .map(|(_, o)| Arc::new(Mutex::new(Watchdog::new(o.failsafe_timeout))))
+        .map(|(_, o)| {
+            Arc::new(Mutex::new(Watchdog::sharing(
+                o.failsafe_timeout,
+                clocks.clone(),
+            )))
+        })
         .collect();
     // One subscriber for every robot's watchdog: a station's beat is news to all.
     let heard = watchdogs.clone();
@@ -287,10 +294,14 @@ pub async fn run_robots(
             }
             match proto::decode::<Heartbeat>(&sample.payload().to_bytes()) {
                 Ok(beat) => {
+                    // Released before any watchdog is locked: `apply_command` takes
+                    // a watchdog's lock, then the clocks'.
+                    clocks
+                        .lock()
+                        .unwrap_or_else(|p| p.into_inner())
+                        .heard(station, beat.t_ns, now);
                     for watchdog in &heard {
-                        let mut watchdog = lock(watchdog);
-                        watchdog.heard(station, now);
-                        watchdog.clocks.heard(station, beat.t_ns, now);
+                        lock(watchdog).heard(station, now);
                     }
                 }
                 Err(e) => debug!(station, "ignoring malformed heartbeat: {e}"),
@@ -468,7 +479,7 @@ fn apply_command(
         CommandKind::Stop | CommandKind::ZeroPosition => false,
     };
     let late = watchdog
-        .clocks
+        .clocks()
         .age(&command.station_id, command.sent_unix_ns, now)
         .filter(|age| *age > MAX_COMMAND_AGE);
     if let (true, Some(age)) = (drives, late) {

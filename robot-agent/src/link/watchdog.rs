@@ -3,8 +3,11 @@
 //!
 //! Only the commanding station's beats matter, so only its are kept: however many
 //! stations (or forgers) beat, the watchdog holds one id and one time (and the bounded
-//! table of station clocks that tells a late command).
+//! table of station clocks that tells a late command, which every robot of the
+//! process shares: they all hear the same beats).
 
+use super::StationClocks;
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
 #[derive(Debug)]
@@ -12,17 +15,29 @@ pub struct Watchdog {
     timeout: Duration,
     /// The commanding station and when it was last heard from.
     commander: Option<(String, Duration)>,
-    /// The stations' clocks, to tell a late command (beside the beats, under one lock).
-    pub clocks: super::StationClocks,
+    /// The stations' clocks, to tell a late command: one table for the process, which
+    /// a heartbeat updates once, not once per robot.
+    clocks: Arc<Mutex<StationClocks>>,
 }
 
 impl Watchdog {
+    /// A watchdog with a clocks table of its own.
     pub fn new(timeout: Duration) -> Self {
+        Watchdog::sharing(timeout, Arc::default())
+    }
+
+    /// A watchdog reading the process's `clocks`.
+    pub fn sharing(timeout: Duration, clocks: Arc<Mutex<StationClocks>>) -> Self {
         Watchdog {
             timeout,
             commander: None,
-            clocks: super::StationClocks::default(),
+            clocks,
         }
+    }
+
+    /// The stations' clocks (the process's, if shared).
+    pub fn clocks(&self) -> MutexGuard<'_, StationClocks> {
+        self.clocks.lock().unwrap_or_else(|p| p.into_inner())
     }
 
     /// A heartbeat from `station` arrived at `now`.
@@ -65,6 +80,19 @@ mod tests {
     use super::*;
 
     const MS: fn(u64) -> Duration = Duration::from_millis;
+
+    #[test]
+    fn watchdogs_sharing_the_clocks_see_a_beat_recorded_once() {
+        let clocks = Arc::new(Mutex::new(StationClocks::default()));
+        let a = Watchdog::sharing(MS(500), clocks.clone());
+        let b = Watchdog::sharing(MS(500), clocks.clone());
+        let alone = Watchdog::new(MS(500));
+        clocks.lock().unwrap().heard("gs", 1_000_000_000, MS(100));
+        // A command the station stamped at its 1.0 s, arriving 300 ms later.
+        assert_eq!(a.clocks().age("gs", 1_000_000_000, MS(400)), Some(MS(300)));
+        assert_eq!(b.clocks().age("gs", 1_000_000_000, MS(400)), Some(MS(300)));
+        assert_eq!(alone.clocks().age("gs", 1_000_000_000, MS(400)), None);
+    }
 
     #[test]
     fn only_the_commanding_station_matters() {
