@@ -275,7 +275,7 @@ pub async fn run_robots(
             };
             let now = start.elapsed();
             {
-                let mut gate = gate.lock().unwrap_or_else(|p| p.into_inner());
+                let mut gate = lock(&gate);
                 if !gate.admit(station, now) {
                     if let Some(metrics) = &gate_metrics {
                         metrics.heartbeat_dropped();
@@ -296,10 +296,7 @@ pub async fn run_robots(
                 Ok(beat) => {
                     // Released before any watchdog is locked: `apply_command` takes
                     // a watchdog's lock, then the clocks'.
-                    clocks
-                        .lock()
-                        .unwrap_or_else(|p| p.into_inner())
-                        .heard(station, beat.t_ns, now);
+                    lock(&clocks).heard(station, beat.t_ns, now);
                     for watchdog in &heard {
                         lock(watchdog).heard(station, now);
                     }
@@ -453,8 +450,10 @@ pub async fn run_robots(
     Ok(stats)
 }
 
-fn lock(watchdog: &Mutex<Watchdog>) -> std::sync::MutexGuard<'_, Watchdog> {
-    watchdog
+/// A lock whose holder panicked still guards plain data (a watchdog, the clocks, the
+/// heartbeat gate): take it rather than lose the robot's failsafe.
+fn lock<T>(mutex: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    mutex
         .lock()
         .unwrap_or_else(|poisoned| poisoned.into_inner())
 }

@@ -37,7 +37,7 @@ impl Watchdog {
 
     /// The stations' clocks (the process's, if shared).
     pub fn clocks(&self) -> MutexGuard<'_, StationClocks> {
-        self.clocks.lock().unwrap_or_else(|p| p.into_inner())
+        super::lock(&self.clocks)
     }
 
     /// A heartbeat from `station` arrived at `now`.
