@@ -20,7 +20,7 @@ pub use watchdog::Watchdog;
 use crate::control::Controller;
 use proto::{keys, Ack, Command, CommandKind, Heartbeat, Refusal};
 use robot_loop::RobotLoop;
-use scheduler::Scheduler;
+use scheduler::Pool;
 use std::future::Future;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -314,7 +314,8 @@ pub async fn run_robots(
         senders.push(tx);
         receivers.push(rx);
     }
-    let mut loops: Vec<Vec<RobotLoop>> = (0..threads).map(|_| Vec::new()).collect();
+    let mut loops: Vec<RobotLoop> = Vec::with_capacity(robots.len());
+    let mut members: Vec<Vec<usize>> = (0..threads).map(|_| Vec::new()).collect();
     let mut declared = Vec::with_capacity(robots.len());
     let mut event_pubs = Vec::with_capacity(robots.len());
     // Metrics are kept for a single robot only (`--metrics-bind` refuses a fleet).
@@ -351,14 +352,16 @@ pub async fn run_robots(
             .await
             .map_err(zenoh_error)?;
         let thread = i % threads;
-        let index = loops[thread].len();
+        if let Some(lane) = members.get_mut(thread) {
+            lane.push(i);
+        }
         let queries = tokio::spawn(serve_commands(
             outlet,
             senders[thread].clone(),
-            index,
+            i,
             (ns.clone(), id.clone()),
         ));
-        loops[thread].push(RobotLoop::new(
+        loops.push(RobotLoop::new(
             controller,
             watchdog,
             state_pub,
@@ -375,23 +378,23 @@ pub async fn run_robots(
     // The robots hold the outbox now; its thread ends once their loops are gone.
     drop(outbox);
     let stop = Arc::new(AtomicBool::new(false));
+    let pool = Arc::new(Pool::new(
+        loops,
+        members.into_iter().zip(receivers).collect(),
+        (period, start),
+        stop.clone(),
+        pools.gather,
+        lateness_samples,
+    ));
     let mut handles = Vec::with_capacity(threads);
-    for (k, (robots, commands)) in loops.into_iter().zip(receivers).enumerate() {
-        let scheduler = Scheduler {
-            robots,
-            commands,
-            period,
-            start,
-            stop: stop.clone(),
-            gather: pools.gather,
-            lateness_samples,
-        };
+    for k in 0..pool.lanes() {
         let name = if threads == 1 {
             pools.name.clone()
         } else {
             format!("{}-{k}", pools.name)
         };
         let realtime_priority = pools.realtime_priority;
+        let pool = pool.clone();
         let handle = std::thread::Builder::new()
             .name(name)
             .spawn(move || {
@@ -408,31 +411,37 @@ pub async fn run_robots(
                         Err(e) => warn!("{e}"),
                     }
                 }
-                scheduler.run()
+                pool.run(k)
             })
             .map_err(|e| LinkError::Zenoh(format!("cannot start a control thread: {e}")))?;
         handles.push(handle);
     }
     shutdown.await;
     stop.store(true, Ordering::SeqCst);
-    let (joined, outbox_sent) = tokio::task::spawn_blocking(move || {
+    let (joined, published, outbox_sent) = tokio::task::spawn_blocking(move || {
         let joined = handles
             .into_iter()
             .map(std::thread::JoinHandle::join)
             .collect::<Vec<_>>();
+        // Every thread has returned: no robot is being stepped.
+        let published = pool.finish();
+        // The robots hold the outbox: its thread ends once they are gone.
+        drop(pool);
         // The last events (the motors' stop) go out before the tokens are withdrawn.
-        (joined, outbox_thread.join())
+        (joined, published, outbox_thread.join())
     })
     .await
     .map_err(|e| LinkError::Zenoh(format!("control threads lost: {e}")))?;
     if outbox_sent.is_err() {
         warn!("the event thread panicked; events may be missing");
     }
-    let mut stats = LoopStats::default();
+    let mut stats = LoopStats {
+        states_published: published,
+        ..LoopStats::default()
+    };
     for result in joined {
         let part = result.map_err(|_| LinkError::Zenoh("a control thread panicked".into()))?;
         stats.ticks += part.ticks;
-        stats.states_published += part.states_published;
         stats.lateness_us.extend(part.lateness_us);
         stats.lateness.merge(&part.lateness);
     }

@@ -3,91 +3,222 @@
 //! answering commands the moment they arrive. A single agent is a set of one on its own
 //! thread; `--fleet N` spreads N robots over a fixed pool of these threads, their phases
 //! staggered so that their ticks do not all fall at once.
+//!
+//! A fleet's threads share the machine's cores with everything else on it, and the
+//! kernel may leave one of them waiting for a core for a whole slice (milliseconds)
+//! while another runs. So each thread, before it sleeps, steps the robots of the other
+//! threads that are overdue by more than `HELP_AFTER`, and answers their commands: a
+//! robot is late only when every thread of the pool is.
 
 use super::robot_loop::RobotLoop;
-use super::{CommandRequest, LoopStats};
+use super::{lock, CommandRequest, LoopStats};
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, TryLockError};
 use std::time::{Duration, Instant};
 
-pub(super) struct Scheduler {
-    pub(super) robots: Vec<RobotLoop>,
-    /// Commands for any of `robots`, by index.
-    pub(super) commands: Receiver<(usize, CommandRequest)>,
-    pub(super) period: Duration,
-    pub(super) start: Instant,
-    pub(super) stop: Arc<AtomicBool>,
-    /// Robots due within this of the one a wake-up is for are stepped in the same
-    /// wake-up, up to this early (see `Pools::gather`).
-    pub(super) gather: Duration,
-    pub(super) lateness_samples: usize,
+/// A robot this much past its deadline, still waiting in its thread's queue, is
+/// stepped by whichever thread of the pool is awake. Its own thread wakes a batch up
+/// to `Pools::gather` (0.5 ms) early: a robot that late means that thread is not
+/// running, or cannot keep up.
+pub(super) const HELP_AFTER: Duration = Duration::from_micros(500);
+
+/// Commands for the robots of a lane, each with its robot's index in `Pool::robots`.
+pub(super) type Commands = Receiver<(usize, CommandRequest)>;
+
+/// When each robot of a lane is next due, earliest first (its index in `Pool::robots`).
+type Deadlines = BinaryHeap<Reverse<(Instant, usize)>>;
+
+/// One thread's share of the pool: its robots' deadlines and their commands.
+pub(super) struct Lane {
+    due: Mutex<Deadlines>,
+    /// Commands for this lane's robots, by index in `Pool::robots`. Held by the lane's
+    /// own thread while it sleeps (it wakes for each); a helper takes what is there
+    /// only while that thread is away.
+    commands: Mutex<Commands>,
 }
 
-impl Scheduler {
-    pub(super) fn run(mut self) -> LoopStats {
-        let n = self.robots.len().max(1) as u32;
-        let mut due: BinaryHeap<Reverse<(Instant, usize)>> = (0..self.robots.len())
-            .map(|i| Reverse((self.start + self.period + self.period * i as u32 / n, i)))
+/// Every robot of the process behind its own lock (uncontended but for a helper), and
+/// one lane per thread.
+pub(super) struct Pool {
+    robots: Vec<Mutex<RobotLoop>>,
+    lanes: Vec<Lane>,
+    period: Duration,
+    start: Instant,
+    stop: Arc<AtomicBool>,
+    /// Robots due within this of the one a wake-up is for are stepped in the same
+    /// wake-up, up to this early (see `Pools::gather`); never more than 5 % of the
+    /// period, whatever the period.
+    gather: Duration,
+    lateness_samples: usize,
+}
+
+impl Pool {
+    /// `lanes[k]` holds the indices in `robots` of thread `k`'s robots and the
+    /// receiver of their commands.
+    pub(super) fn new(
+        robots: Vec<RobotLoop>,
+        lanes: Vec<(Vec<usize>, Commands)>,
+        (period, start): (Duration, Instant),
+        stop: Arc<AtomicBool>,
+        gather: Duration,
+        lateness_samples: usize,
+    ) -> Pool {
+        let lanes = lanes
+            .into_iter()
+            .map(|(members, commands)| {
+                let n = members.len().max(1) as u32;
+                let due = members
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &robot)| Reverse((start + period + period * k as u32 / n, robot)))
+                    .collect();
+                Lane {
+                    due: Mutex::new(due),
+                    commands: Mutex::new(commands),
+                }
+            })
             .collect();
-        // Never more than 5 % of the period early, whatever the period.
-        let gather = self.gather.min(self.period / 20);
-        let mut stats = LoopStats::default();
-        while !self.stop.load(Ordering::SeqCst) {
-            let Some(Reverse((deadline, robot))) = due.pop() else {
-                break;
-            };
-            self.wait_until(deadline.checked_sub(gather).unwrap_or(deadline));
-            // Zero for a robot stepped early: only late ticks count as lateness.
-            let lateness = deadline.elapsed();
-            if stats.lateness_us.len() < self.lateness_samples {
-                stats
-                    .lateness_us
-                    .push(lateness.as_micros().min(u128::from(u32::MAX)) as u32);
-            }
-            stats.lateness.record_us(lateness.as_micros() as u64);
-            stats.ticks += 1;
-            // Commands first, so that one that arrived this period counts at once.
-            while let Ok((to, request)) = self.commands.try_recv() {
-                self.answer(to, request);
-            }
-            self.robots[robot].step(self.start.elapsed(), lateness);
-            // Skip missed periods rather than bursting to catch up.
-            let mut next = deadline + self.period;
-            let now = Instant::now();
-            while next < now {
-                next += self.period;
-            }
-            due.push(Reverse((next, robot)));
+        Pool {
+            robots: robots.into_iter().map(Mutex::new).collect(),
+            lanes,
+            period,
+            start,
+            stop,
+            gather: gather.min(period / 20),
+            lateness_samples,
         }
-        let now = self.start.elapsed();
-        for robot in &mut self.robots {
-            robot.finish(now);
-            stats.states_published += robot.states_published;
+    }
+
+    pub(super) fn lanes(&self) -> usize {
+        self.lanes.len()
+    }
+
+    /// Thread `lane`'s loop, until the stop flag is raised.
+    pub(super) fn run(&self, lane: usize) -> LoopStats {
+        let mut stats = LoopStats::default();
+        let Some(own) = self.lanes.get(lane) else {
+            return stats;
+        };
+        while !self.stop.load(Ordering::SeqCst) {
+            let next = lock(&own.due).pop();
+            let Some(Reverse((deadline, robot))) = next else {
+                // Every robot of the lane is in a helper's hands for a moment.
+                self.wait_until(own, Instant::now() + self.period / 100);
+                continue;
+            };
+            self.wait_until(own, deadline.checked_sub(self.gather).unwrap_or(deadline));
+            // Commands first, so that one that arrived this period counts at once.
+            self.take_commands(&lock(&own.commands));
+            self.tick(own, (deadline, robot), &mut stats);
+            if self.lanes.len() > 1 && self.sleeps_next(own) {
+                self.help(lane, &mut stats);
+            }
         }
         stats
     }
 
-    fn answer(&mut self, to: usize, request: CommandRequest) {
+    /// Motor first, then the goodbye, for every robot: once every thread has returned.
+    pub(super) fn finish(&self) -> u64 {
         let now = self.start.elapsed();
-        if let Some(robot) = self.robots.get_mut(to) {
-            robot.answer(request, now);
+        self.robots
+            .iter()
+            .map(|robot| {
+                let mut robot = lock(robot);
+                robot.finish(now);
+                robot.states_published
+            })
+            .sum()
+    }
+
+    /// Steps `robot`, due at `deadline`, and queues its next deadline in `lane`.
+    fn tick(&self, lane: &Lane, (deadline, robot): (Instant, usize), stats: &mut LoopStats) {
+        // Zero for a robot stepped early: only late ticks count as lateness.
+        let lateness = deadline.elapsed();
+        if stats.lateness_us.len() < self.lateness_samples {
+            stats
+                .lateness_us
+                .push(lateness.as_micros().min(u128::from(u32::MAX)) as u32);
+        }
+        stats.lateness.record_us(lateness.as_micros() as u64);
+        stats.ticks += 1;
+        if let Some(robot) = self.robots.get(robot) {
+            lock(robot).step(self.start.elapsed(), lateness);
+        }
+        // Skip missed periods rather than bursting to catch up.
+        let mut next = deadline + self.period;
+        let now = Instant::now();
+        while next < now {
+            next += self.period;
+        }
+        lock(&lane.due).push(Reverse((next, robot)));
+    }
+
+    /// Whether `lane`'s next robot is far enough off that its thread would sleep.
+    fn sleeps_next(&self, lane: &Lane) -> bool {
+        let next = lock(&lane.due)
+            .peek()
+            .map(|Reverse((deadline, _))| *deadline);
+        next.is_some_and(|deadline| deadline > Instant::now() + self.gather)
+    }
+
+    /// Steps the other lanes' overdue robots, earliest first, until none is overdue or
+    /// this thread's own next robot is due; and answers their waiting commands. Never
+    /// waits for a lock: a lane whose thread holds it is being served.
+    fn help(&self, lane: usize, stats: &mut LoopStats) {
+        let Some(own) = self.lanes.get(lane) else {
+            return;
+        };
+        for (k, other) in self.lanes.iter().enumerate() {
+            if k == lane {
+                continue;
+            }
+            if let Ok(commands) = other.commands.try_lock() {
+                self.take_commands(&commands);
+            }
+            while self.sleeps_next(own) {
+                let overdue = match other.due.try_lock() {
+                    Ok(mut due) => match due.peek() {
+                        Some(Reverse((deadline, _))) if deadline.elapsed() > HELP_AFTER => {
+                            due.pop()
+                        }
+                        _ => None,
+                    },
+                    Err(TryLockError::WouldBlock | TryLockError::Poisoned(_)) => None,
+                };
+                let Some(Reverse(due)) = overdue else { break };
+                self.tick(other, due, stats);
+            }
         }
     }
 
-    /// Sleeps until `deadline`, answering commands as they arrive (an operator should
-    /// not wait for the period). It does not spin: with the thread's timer slack at
-    /// 1 µs (`timer_slack.rs`) a sleep wakes ~0.1 ms late on the machines measured, and
-    /// spinning through the last 0.2 ms had been over half of a single agent's CPU.
-    fn wait_until(&mut self, deadline: Instant) {
+    fn take_commands(&self, commands: &Commands) {
+        while let Ok((to, request)) = commands.try_recv() {
+            self.answer(to, request);
+        }
+    }
+
+    fn answer(&self, to: usize, request: CommandRequest) {
+        let now = self.start.elapsed();
+        if let Some(robot) = self.robots.get(to) {
+            lock(robot).answer(request, now);
+        }
+    }
+
+    /// Sleeps until `deadline`, answering `lane`'s commands as they arrive (an operator
+    /// should not wait for the period). It does not spin: with the thread's timer slack
+    /// at 1 µs (`timer_slack.rs`) a sleep wakes ~0.1 ms late on the machines measured,
+    /// and spinning through the last 0.2 ms had been over half of a single agent's CPU.
+    fn wait_until(&self, lane: &Lane, deadline: Instant) {
+        let commands = lock(&lane.commands);
         loop {
             let now = Instant::now();
             if deadline <= now {
                 return;
             }
-            match self.commands.recv_timeout(deadline - now) {
+            match commands.recv_timeout(deadline - now) {
                 Ok((to, request)) => self.answer(to, request),
                 Err(RecvTimeoutError::Timeout) => return,
                 Err(RecvTimeoutError::Disconnected) => {
@@ -96,5 +227,141 @@ impl Scheduler {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::link::{event_outbox::EventOutbox, AgentOptions, Watchdog};
+    use proto::{AckResult, Command, CommandKind};
+    use std::sync::mpsc::Sender;
+    use zenoh::Wait;
+
+    const PERIOD: Duration = Duration::from_millis(10);
+
+    /// A pool of `robots` simulated robots over `lanes` lanes (robot `i` in lane
+    /// `i % lanes`, as `run_robots` spreads them), with each lane's command sender.
+    fn pool(robots: usize, lanes: usize) -> (Arc<Pool>, Vec<Sender<(usize, CommandRequest)>>) {
+        let config = fleet_link::loopback::loopback_config(None, None).unwrap();
+        let session = zenoh::open(config).wait().unwrap();
+        let events = (0..robots)
+            .map(|i| {
+                session
+                    .declare_publisher(format!("test/{i}/events"))
+                    .wait()
+                    .unwrap()
+            })
+            .collect();
+        let (outbox, _thread) = EventOutbox::start(events, None).unwrap();
+        let loops = (0..robots)
+            .map(|i| {
+                let (controller, _sim) =
+                    crate::sim_agent::sim_controller(Default::default()).unwrap();
+                RobotLoop::new(
+                    controller,
+                    Arc::new(Mutex::new(Watchdog::new(Duration::from_millis(500)))),
+                    session
+                        .declare_publisher(format!("test/{i}/state"))
+                        .wait()
+                        .unwrap(),
+                    (outbox.clone(), i),
+                    AgentOptions::new(format!("r{}", i + 1)),
+                )
+            })
+            .collect();
+        let mut senders = Vec::new();
+        let members = (0..lanes)
+            .map(|lane| {
+                let (tx, rx) = std::sync::mpsc::channel();
+                senders.push(tx);
+                ((lane..robots).step_by(lanes).collect(), rx)
+            })
+            .collect();
+        let stop = Arc::new(AtomicBool::new(false));
+        let pool = Pool::new(
+            loops,
+            members,
+            (PERIOD, Instant::now()),
+            stop,
+            Duration::from_micros(500),
+            0,
+        );
+        (Arc::new(pool), senders)
+    }
+
+    /// Runs the threads of `lanes` (the others stay away) for `how_long`.
+    fn run_lanes(pool: &Arc<Pool>, lanes: &[usize], how_long: Duration) -> Vec<LoopStats> {
+        let threads: Vec<_> = lanes
+            .iter()
+            .map(|&lane| {
+                let pool = pool.clone();
+                std::thread::spawn(move || pool.run(lane))
+            })
+            .collect();
+        std::thread::sleep(how_long);
+        pool.stop.store(true, Ordering::SeqCst);
+        threads.into_iter().map(|t| t.join().unwrap()).collect()
+    }
+
+    fn states_of(pool: &Pool, robot: usize) -> u64 {
+        lock(&pool.robots[robot]).states_published
+    }
+
+    #[test]
+    fn the_robots_of_a_thread_that_does_not_run_are_stepped_by_another() {
+        let (pool, _senders) = pool(4, 2);
+        // Lane 0's thread never gets a core.
+        let stats = run_lanes(&pool, &[1], Duration::from_millis(400));
+        // Lane 0 holds robots 0 and 2: stepped all the same, late but not by much more
+        // than the help threshold plus a wake-up.
+        for robot in [0, 2] {
+            assert!(
+                states_of(&pool, robot) >= 5,
+                "robot {robot} published {} states in 0.4 s",
+                states_of(&pool, robot)
+            );
+        }
+        for robot in [1, 3] {
+            assert!(states_of(&pool, robot) >= 5);
+        }
+        assert!(stats[0].ticks >= 4 * 10, "{} ticks", stats[0].ticks);
+    }
+
+    #[test]
+    fn the_commands_of_a_thread_that_does_not_run_are_answered_by_another() {
+        let (pool, senders) = pool(2, 2);
+        let (reply, mut answer) = tokio::sync::oneshot::channel();
+        let command = Command {
+            command_id: 7,
+            station_id: "gs1".into(),
+            kind: CommandKind::Stop,
+            sent_unix_ns: 0,
+        };
+        // For robot 0, in lane 0, whose thread never runs.
+        senders[0]
+            .send((0, CommandRequest { command, reply }))
+            .unwrap();
+        run_lanes(&pool, &[1], Duration::from_millis(200));
+        let ack = answer.try_recv().expect("the stop was answered");
+        assert_eq!((ack.command_id, ack.result), (7, AckResult::Accepted));
+    }
+
+    #[test]
+    fn with_every_thread_running_each_robot_ticks_once_a_period() {
+        let (pool, _senders) = pool(6, 2);
+        let how_long = Duration::from_millis(500);
+        let started = Instant::now();
+        let stats = run_lanes(&pool, &[0, 1], how_long);
+        let periods = started.elapsed().as_micros() / PERIOD.as_micros();
+        let ticks: u64 = stats.iter().map(|s| s.ticks).sum();
+        // A helper takes a robot out of its lane's queue: never two ticks of one
+        // robot for one deadline (late ticks skip the periods they missed).
+        assert!(
+            u128::from(ticks) <= 6 * (periods + 1),
+            "{ticks} ticks of 6 robots in {periods} periods"
+        );
+        assert!(u128::from(ticks) >= 6 * periods / 2, "{ticks} ticks");
     }
 }
