@@ -70,9 +70,6 @@ impl Setup {
                 if cli.backend != Some(BackendArg::Sim) {
                     bail!("--fleet-file simulates robots: it needs --backend sim");
                 }
-                if cli.metrics_bind.is_some() {
-                    bail!("--metrics-bind serves one robot's metrics: not with --fleet-file");
-                }
                 if cli.realtime_priority.is_some() {
                     bail!("--realtime-priority is for one robot's control thread: {FLEET_NOT_REALTIME}");
                 }
@@ -91,9 +88,6 @@ impl Setup {
             }
             if cli.id.is_some() {
                 bail!("--fleet names its robots PREFIX1..PREFIXN (--fleet-prefix): drop --id");
-            }
-            if cli.metrics_bind.is_some() {
-                bail!("--metrics-bind serves one robot's metrics: not with --fleet");
             }
             if cli.realtime_priority.is_some() {
                 bail!(
@@ -183,9 +177,18 @@ impl Setup {
         if !(20..=60_000).contains(&failsafe_ms) {
             bail!("--failsafe-timeout-ms must be 20 (two control periods) to 60000 (a minute), got {failsafe_ms}");
         }
-        let metrics = cli
-            .metrics_bind
-            .map(|_| std::sync::Arc::new(robot_agent::metrics::AgentMetrics::new(&id)));
+        // A fleet's robots share one registry, each robot's series labelled with its id.
+        let fleet_ids: Option<Vec<String>> = match (&members, cli.fleet) {
+            (Some(members), _) => Some(members.iter().map(|m| m.id.clone()).collect()),
+            (None, Some(n)) => Some((1..=n).map(|i| fleet_id(&cli, i)).collect()),
+            (None, None) => None,
+        };
+        let metrics = cli.metrics_bind.map(|_| {
+            std::sync::Arc::new(match &fleet_ids {
+                Some(ids) => robot_agent::metrics::AgentMetrics::fleet(ids),
+                None => robot_agent::metrics::AgentMetrics::new(&id),
+            })
+        });
         let options = AgentOptions {
             namespace: cli.zenoh.namespace()?,
             telemetry_hz,

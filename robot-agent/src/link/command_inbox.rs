@@ -25,7 +25,8 @@ pub const STOPS_BEYOND: usize = 1024;
 pub struct Inbox {
     admission: Arc<Admission>,
     queries: mpsc::UnboundedSender<Taken>,
-    metrics: Option<Arc<AgentMetrics>>,
+    /// Counts what is dropped, as robot `.1` of the process.
+    metrics: Option<(Arc<AgentMetrics>, usize)>,
 }
 
 /// Where the robot's task takes them from, in the order they came.
@@ -47,8 +48,9 @@ pub struct Taken {
 /// One waiting command's place in its robot's inbox.
 pub struct Place(Arc<Admission>);
 
-/// A robot's inbox and its outlet; `metrics` counts what is dropped.
-pub fn inbox(metrics: Option<Arc<AgentMetrics>>) -> (Inbox, Outlet) {
+/// A robot's inbox and its outlet; `metrics` counts what is dropped, as robot `.1` of
+/// the process.
+pub fn inbox(metrics: Option<(Arc<AgentMetrics>, usize)>) -> (Inbox, Outlet) {
     let (queries, taken) = mpsc::unbounded_channel();
     let admission = Arc::<Admission>::default();
     let outlet = Outlet {
@@ -74,8 +76,8 @@ impl Inbox {
         let command = proto::decode::<Command>(&bytes);
         let stop = command.as_ref().is_ok_and(|c| c.kind.is_stop());
         if !self.admission.admit(stop) {
-            if let Some(metrics) = &self.metrics {
-                metrics.command_dropped();
+            if let Some((metrics, robot)) = &self.metrics {
+                metrics.command_dropped(*robot);
             }
             return;
         }

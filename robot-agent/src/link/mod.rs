@@ -318,7 +318,7 @@ pub async fn run_robots(
     let mut members: Vec<Vec<usize>> = (0..threads).map(|_| Vec::new()).collect();
     let mut declared = Vec::with_capacity(robots.len());
     let mut event_pubs = Vec::with_capacity(robots.len());
-    // Metrics are kept for a single robot only (`--metrics-bind` refuses a fleet).
+    // One registry for the process: each robot's series under its index.
     let metrics = robots.first().and_then(|(_, o)| o.metrics.clone());
     for id in &names {
         // Events are rare and say what happened: ahead of states, never dropped; they
@@ -340,7 +340,7 @@ pub async fn run_robots(
             .await
             .map_err(zenoh_error)?;
         // Zenoh's thread hands each query over without waiting (`command_inbox`).
-        let (inbox, outlet) = command_inbox::inbox(options.metrics.clone());
+        let (inbox, outlet) = command_inbox::inbox(options.metrics.clone().map(|m| (m, i)));
         let queryable = session
             .declare_queryable(keys::robot_commands(&ns, &id))
             .callback(move |query| inbox.offer(query))

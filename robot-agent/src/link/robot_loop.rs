@@ -56,7 +56,7 @@ impl RobotLoop {
         self.watch(now);
         let events = self.controller.drain_events();
         if let Some(metrics) = &self.options.metrics {
-            metrics.events(&events);
+            metrics.events(self.index, &events);
         }
         self.events.post(self.index, events);
         if now >= self.next_state {
@@ -69,8 +69,8 @@ impl RobotLoop {
             let state = self.controller.state(self.seq);
             publish(&self.state_pub, &state);
             if let Some(metrics) = &self.options.metrics {
-                metrics.state(&state);
-                metrics.heartbeat(lock(&self.watchdog).commander_heard(), now);
+                metrics.state(self.index, &state);
+                metrics.heartbeat(self.index, lock(&self.watchdog).commander_heard(), now);
             }
             self.seq += 1;
             self.states_published += 1;

@@ -1,20 +1,24 @@
 //! The smallest HTTP/1.1 server that Prometheus scrapes: `GET /metrics` and nothing
 //! else, one request per connection. The agent needs no web framework for it (an agent
 //! build stays small), and every limit is explicit: the request head is at most 8 KiB and
-//! must arrive within 5 s, and at most 8 scrapes run at once (more are closed at once).
+//! must arrive within 5 s, the answer must be taken within 10 s (a fleet's is megabytes:
+//! a scraper that stops reading would otherwise hold its place for ever), and at most 8
+//! scrapes run at once (more are closed at once).
 //! Scrapes run on the async runtime, never on the control thread.
 
 use super::{AgentMetrics, CONTENT_TYPE};
 use std::future::Future;
 use std::sync::Arc;
 use std::time::Duration;
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::net::{TcpListener, TcpStream};
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
+use tokio::net::TcpListener;
 use tokio::sync::Semaphore;
 use tracing::debug;
 
 const MAX_HEAD: usize = 8 * 1024;
 const HEAD_TIMEOUT: Duration = Duration::from_secs(5);
+/// Prometheus's own default scrape timeout.
+const ANSWER_TIMEOUT: Duration = Duration::from_secs(10);
 const MAX_SCRAPES: usize = 8;
 
 /// Serves `metrics` on `listener` until `shutdown` resolves.
@@ -42,7 +46,7 @@ pub async fn run(
         let metrics = metrics.clone();
         tokio::spawn(async move {
             let _slot = slot;
-            if let Err(e) = answer(stream, &metrics).await {
+            if let Err(e) = answer(stream, &metrics, ANSWER_TIMEOUT).await {
                 debug!(%peer, "metrics connection: {e}");
             }
         });
@@ -50,7 +54,7 @@ pub async fn run(
 }
 
 /// Reads the request head; `None` if it is too long, cut short or too slow.
-async fn read_head(stream: &mut TcpStream) -> Option<Vec<u8>> {
+async fn read_head(stream: &mut (impl AsyncRead + Unpin)) -> Option<Vec<u8>> {
     let mut head = Vec::with_capacity(512);
     let mut buf = [0u8; 1024];
     let read = async {
@@ -97,7 +101,11 @@ fn route(head: &[u8], metrics: &AgentMetrics) -> (&'static str, &'static str, St
     }
 }
 
-async fn answer(mut stream: TcpStream, metrics: &AgentMetrics) -> std::io::Result<()> {
+async fn answer(
+    mut stream: impl AsyncRead + AsyncWrite + Unpin,
+    metrics: &AgentMetrics,
+    within: Duration,
+) -> std::io::Result<()> {
     let Some(head) = read_head(&mut stream).await else {
         let refusal = "HTTP/1.1 400 Bad Request\r\ncontent-length: 0\r\nconnection: close\r\n\r\n";
         return stream.write_all(refusal.as_bytes()).await;
@@ -107,13 +115,65 @@ async fn answer(mut stream: TcpStream, metrics: &AgentMetrics) -> std::io::Resul
         "HTTP/1.1 {status}\r\ncontent-type: {content_type}\r\ncontent-length: {}\r\nconnection: close\r\n\r\n{body}",
         body.len()
     );
-    stream.write_all(response.as_bytes()).await?;
-    stream.shutdown().await
+    let sent = async {
+        stream.write_all(response.as_bytes()).await?;
+        stream.shutdown().await
+    };
+    tokio::time::timeout(within, sent).await.map_err(|_| {
+        std::io::Error::new(
+            std::io::ErrorKind::TimedOut,
+            format!("the scraper took less than the answer in {within:?}: closed"),
+        )
+    })?
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[tokio::test]
+    async fn a_scraper_that_stops_reading_is_closed_after_the_answer_timeout() {
+        let ids: Vec<String> = (1..=100).map(|i| format!("r{i}")).collect();
+        let metrics = AgentMetrics::fleet(&ids);
+        // 1 KiB of buffer between the two ends, and the scraper never reads.
+        let (mut scraper, agent) = tokio::io::duplex(1024);
+        scraper
+            .write_all(b"GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n")
+            .await
+            .unwrap();
+        let started = std::time::Instant::now();
+        let within = Duration::from_millis(200);
+        let outcome =
+            tokio::time::timeout(Duration::from_secs(20), answer(agent, &metrics, within))
+                .await
+                .expect("the answer gave up on its own");
+        let error = outcome.unwrap_err();
+        assert_eq!(error.kind(), std::io::ErrorKind::TimedOut, "{error}");
+        assert!(started.elapsed() >= within);
+        drop(scraper);
+    }
+
+    #[tokio::test]
+    async fn a_fleet_scrape_that_is_read_arrives_whole() {
+        let ids: Vec<String> = (1..=100).map(|i| format!("r{i}")).collect();
+        let metrics = AgentMetrics::fleet(&ids);
+        let (mut scraper, agent) = tokio::io::duplex(1024);
+        scraper
+            .write_all(b"GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n")
+            .await
+            .unwrap();
+        let server =
+            tokio::spawn(async move { answer(agent, &metrics, Duration::from_secs(10)).await });
+        let mut response = String::new();
+        scraper.read_to_string(&mut response).await.unwrap();
+        server.await.unwrap().unwrap();
+        assert!(
+            response.starts_with("HTTP/1.1 200 OK\r\n"),
+            "{response:.200}"
+        );
+        assert!(response.contains("vibrobot_agent_odometry_meters{robot=\"r100\"} 0.0\n"));
+        assert!(response.ends_with("# EOF\n"));
+    }
 
     #[test]
     fn only_get_metrics_is_served() {

@@ -3,8 +3,8 @@
 //! exposition is built when a scrape asks ([`http`]).
 
 pub mod http;
+mod robot;
 
-use prometheus_client::encoding::EncodeLabelSet;
 use prometheus_client::metrics::counter::Counter;
 use prometheus_client::metrics::family::Family;
 use prometheus_client::metrics::gauge::Gauge;
@@ -12,84 +12,49 @@ use prometheus_client::metrics::histogram::{exponential_buckets, Histogram};
 use prometheus_client::metrics::info::Info;
 use prometheus_client::registry::{Registry, Unit};
 use proto::{Event, EventKind, Mode, State};
-use std::sync::atomic::AtomicU64;
-use std::sync::Mutex;
+use robot::{register_robots, Labels, RobotSeries, Robots};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 /// The content type of the exposition.
 pub const CONTENT_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
 
-/// One label of a fixed name: `mode="idle"`, `kind="peer"`.
-#[derive(Debug, Clone, PartialEq, Eq, Hash)]
-struct Label {
-    name: &'static str,
-    value: &'static str,
-}
-
-impl Label {
-    fn mode(mode: Mode) -> Label {
-        Label {
-            name: "mode",
-            value: mode.name(),
-        }
-    }
-
-    fn kind(kind: &'static str) -> Label {
-        Label {
-            name: "kind",
-            value: kind,
-        }
-    }
-}
-
-impl EncodeLabelSet for Label {
-    fn encode(
-        &self,
-        encoder: &mut prometheus_client::encoding::LabelSetEncoder,
-    ) -> Result<(), std::fmt::Error> {
-        [(self.name, self.value)].encode(encoder)
-    }
-}
-
-type FloatGauge = Gauge<f64, AtomicU64>;
-
-/// One agent's registry and what its control loop updates.
+/// One agent's registry (one robot's, or a fleet's) and what its control loops update.
 #[derive(Debug)]
 pub struct AgentMetrics {
     registry: Mutex<Registry>,
+    /// Every tick of every robot of the process.
     tick_lateness: Histogram,
-    mode: Family<Label, Gauge>,
-    drive_hz: FloatGauge,
-    natural_hz: FloatGauge,
-    backslip: FloatGauge,
-    speed: FloatGauge,
-    odometry: FloatGauge,
-    link_frames: Gauge<i64>,
-    link_crc_errors: Gauge<i64>,
-    link_resyncs: Gauge<i64>,
-    reconnects: Counter,
-    failsafes: Counter,
-    faults: Counter,
-    carried_away: Counter,
+    /// By robot index in the process (`robot_loop`'s), one for a single agent.
+    robots: Vec<RobotSeries>,
     events_dropped: Counter,
-    commands_dropped: Counter,
     heartbeats_dropped: Counter,
     /// Follows the process's log writer, at each scrape.
     log_lines_dropped: Counter,
-    states: Counter,
-    heartbeat_age: FloatGauge,
-    zenoh_links: Family<Label, Gauge>,
+    zenoh_links: Family<Labels, Gauge>,
 }
 
 impl AgentMetrics {
+    /// A single agent's metrics: its series bare, `build_info` naming the robot.
     pub fn new(robot_id: &str) -> AgentMetrics {
+        AgentMetrics::registered(("robot", robot_id.to_owned()), &Robots::One)
+    }
+
+    /// A fleet's (`--fleet`, `--fleet-file`): each robot's series labelled with its
+    /// `robot`, in the order of `ids` (the robots' indices in the process).
+    pub fn fleet(ids: &[String]) -> AgentMetrics {
+        let ids: Vec<Arc<str>> = ids.iter().map(|id| Arc::from(id.as_str())).collect();
+        AgentMetrics::registered(("robots", ids.len().to_string()), &Robots::Fleet(&ids))
+    }
+
+    fn registered(who: (&'static str, String), robots: &Robots<'_>) -> AgentMetrics {
         let mut registry = Registry::with_prefix("vibrobot_agent");
         registry.register(
             "build",
-            "The agent's version and robot id",
+            "The agent's version and the robot it runs (or how many, for a fleet)",
             Info::new([
                 ("version", env!("CARGO_PKG_VERSION").to_owned()),
-                ("robot", robot_id.to_owned()),
+                (who.0, who.1),
             ]),
         );
         let tick_lateness = Histogram::new(exponential_buckets(0.000_01, 2.0, 14));
@@ -99,114 +64,16 @@ impl AgentMetrics {
             Unit::Seconds,
             tick_lateness.clone(),
         );
-        let mode = Family::<Label, Gauge>::default();
-        for m in Mode::ALL {
-            mode.get_or_create(&Label::mode(m)).set(0);
-        }
-        registry.register(
-            "mode",
-            "1 for the controller's current mode, 0 for the others",
-            mode.clone(),
-        );
-        let float = |registry: &mut Registry, name: &str, help: &str, unit: Option<Unit>| {
-            let gauge = FloatGauge::default();
-            match unit {
-                Some(unit) => registry.register_with_unit(name, help, unit, gauge.clone()),
-                None => registry.register(name, help, gauge.clone()),
-            }
-            gauge
-        };
-        let hertz = || Unit::Other("hertz".to_owned());
-        let drive_hz = float(
-            &mut registry,
-            "drive_frequency",
-            "Rotor frequency commanded to the motor",
-            Some(hertz()),
-        );
-        let natural_hz = float(
-            &mut registry,
-            "natural_frequency",
-            "The controller's estimate of the effective resonance",
-            Some(hertz()),
-        );
-        let backslip = float(
-            &mut registry,
-            "backslip_ratio",
-            "Backward slip per distance rolled, over the last second",
-            None,
-        );
-        let speed = float(
-            &mut registry,
-            "chassis_velocity",
-            "Chassis speed, forward positive",
-            Some(Unit::Other("meters_per_second".to_owned())),
-        );
-        let odometry = float(
-            &mut registry,
-            "odometry",
-            "Ground distance since start, signed",
-            Some(Unit::Meters),
-        );
-        let heartbeat_age = float(
-            &mut registry,
-            "heartbeat_age",
-            "Since the commanding station's last heartbeat (0 before any command)",
-            Some(Unit::Seconds),
-        );
-        let gauge = |registry: &mut Registry, name: &str, help: &str| {
-            let gauge = Gauge::<i64>::default();
-            registry.register(name, help, gauge.clone());
-            gauge
-        };
-        let link_frames = gauge(
-            &mut registry,
-            "link_frames",
-            "Serial link: valid frames from the board since start",
-        );
-        let link_crc_errors = gauge(
-            &mut registry,
-            "link_crc_errors",
-            "Serial link: frames rejected by their CRC since start",
-        );
-        let link_resyncs = gauge(
-            &mut registry,
-            "link_resyncs",
-            "Serial link: decoder resynchronisations since start",
-        );
+        let robot_series = register_robots(&mut registry, robots);
         let counter = |registry: &mut Registry, name: &str, help: &str| {
             let counter = Counter::default();
             registry.register(name, help, counter.clone());
             counter
         };
-        let reconnects = counter(
-            &mut registry,
-            "backend_reconnects",
-            "Times the backend came back after a fault",
-        );
-        let failsafes = counter(
-            &mut registry,
-            "failsafes",
-            "Failsafe stops (the commanding station went silent)",
-        );
-        let faults = counter(
-            &mut registry,
-            "faults",
-            "Fault stops (the backend failed, or its data was not finite)",
-        );
-        let carried_away = counter(
-            &mut registry,
-            "carried_away",
-            "Times a load or a slope carried the robot on with its drive off (nothing on board can stop it)",
-        );
         let events_dropped = counter(
             &mut registry,
             "events_dropped",
             "Events dropped unsent: more were waiting for a stalled link than the outbox holds",
-        );
-        let commands_dropped = counter(
-            &mut registry,
-            "commands_dropped",
-            "Commands dropped unanswered: more were waiting for the control loop than it holds (256; stops 1280)",
         );
         let heartbeats_dropped = counter(
             &mut registry,
@@ -218,14 +85,9 @@ impl AgentMetrics {
             "log_lines_dropped",
             "Log lines dropped unwritten: stderr was not read fast enough (the control loop never waits for it)",
         );
-        let states = counter(
-            &mut registry,
-            "states_published",
-            "State messages published",
-        );
-        let zenoh_links = Family::<Label, Gauge>::default();
+        let zenoh_links = Family::<Labels, Gauge>::default();
         for kind in ["router", "peer"] {
-            zenoh_links.get_or_create(&Label::kind(kind)).set(0);
+            zenoh_links.get_or_create(&link_kind(kind)).set(0);
         }
         registry.register(
             "zenoh_links",
@@ -235,25 +97,10 @@ impl AgentMetrics {
         AgentMetrics {
             registry: Mutex::new(registry),
             tick_lateness,
-            mode,
-            drive_hz,
-            natural_hz,
-            backslip,
-            speed,
-            odometry,
-            link_frames,
-            link_crc_errors,
-            link_resyncs,
-            reconnects,
-            failsafes,
-            faults,
-            carried_away,
+            robots: robot_series,
             events_dropped,
-            commands_dropped,
             heartbeats_dropped,
             log_lines_dropped,
-            states,
-            heartbeat_age,
             zenoh_links,
         }
     }
@@ -262,7 +109,7 @@ impl AgentMetrics {
     pub fn zenoh_links(&self, routers: usize, peers: usize) {
         for (kind, n) in [("router", routers), ("peer", peers)] {
             self.zenoh_links
-                .get_or_create(&Label::kind(kind))
+                .get_or_create(&link_kind(kind))
                 .set(i64::try_from(n).unwrap_or(i64::MAX));
         }
     }
@@ -271,32 +118,37 @@ impl AgentMetrics {
         self.tick_lateness.observe(lateness.as_secs_f64());
     }
 
-    /// A published state.
-    pub fn state(&self, state: &State) {
-        self.states.inc();
-        for m in Mode::ALL {
-            self.mode
-                .get_or_create(&Label::mode(m))
-                .set(i64::from(m == state.mode));
+    /// A state `robot` (its index in the process) published.
+    pub fn state(&self, robot: usize, state: &State) {
+        let Some(series) = self.robots.get(robot) else {
+            return;
+        };
+        series.states.inc();
+        for (gauge, m) in series.mode.iter().zip(Mode::ALL) {
+            gauge.set(i64::from(m == state.mode));
         }
-        self.drive_hz.set(state.drive_freq_hz);
-        self.natural_hz.set(state.natural_freq_hz);
-        self.backslip.set(state.backslip_ratio);
-        self.speed.set(state.chassis_velocity_m_s);
-        self.odometry.set(state.odometry_m);
+        series.drive_hz.set(state.drive_freq_hz);
+        series.natural_hz.set(state.natural_freq_hz);
+        series.backslip.set(state.backslip_ratio);
+        series.speed.set(state.chassis_velocity_m_s);
+        series.odometry.set(state.odometry_m);
         let count = |n: u64| i64::try_from(n).unwrap_or(i64::MAX);
-        self.link_frames.set(count(state.link_frames));
-        self.link_crc_errors.set(count(state.link_crc_errors));
-        self.link_resyncs.set(count(state.link_resyncs));
+        series.link_frames.set(count(state.link_frames));
+        series.link_crc_errors.set(count(state.link_crc_errors));
+        series.link_resyncs.set(count(state.link_resyncs));
     }
 
-    pub fn events(&self, events: &[Event]) {
+    /// The events of one of `robot`'s ticks.
+    pub fn events(&self, robot: usize, events: &[Event]) {
+        let Some(series) = self.robots.get(robot) else {
+            return;
+        };
         for event in events {
             match event.kind {
-                EventKind::Failsafe => self.failsafes.inc(),
-                EventKind::Fault => self.faults.inc(),
-                EventKind::BackendRestored => self.reconnects.inc(),
-                EventKind::CarriedAway => self.carried_away.inc(),
+                EventKind::Failsafe => series.failsafes.inc(),
+                EventKind::Fault => series.faults.inc(),
+                EventKind::BackendRestored => series.reconnects.inc(),
+                EventKind::CarriedAway => series.carried_away.inc(),
                 _ => 0,
             };
         }
@@ -307,9 +159,11 @@ impl AgentMetrics {
         self.events_dropped.inc();
     }
 
-    /// A command query dropped unanswered: too many were waiting.
-    pub fn command_dropped(&self) {
-        self.commands_dropped.inc();
+    /// A command query for `robot` dropped unanswered: too many were waiting.
+    pub fn command_dropped(&self, robot: usize) {
+        if let Some(series) = self.robots.get(robot) {
+            series.commands_dropped.inc();
+        }
     }
 
     /// A station heartbeat the gate dropped (`link/heartbeat_gate.rs`).
@@ -317,10 +171,12 @@ impl AgentMetrics {
         self.heartbeats_dropped.inc();
     }
 
-    /// The commanding station's last heartbeat, in agent time, and the time now.
-    pub fn heartbeat(&self, last: Option<Duration>, now: Duration) {
-        let age = last.map_or(0.0, |last| now.saturating_sub(last).as_secs_f64());
-        self.heartbeat_age.set(age);
+    /// `robot`'s commanding station's last heartbeat, in agent time, and the time now.
+    pub fn heartbeat(&self, robot: usize, last: Option<Duration>, now: Duration) {
+        if let Some(series) = self.robots.get(robot) {
+            let age = last.map_or(0.0, |last| now.saturating_sub(last).as_secs_f64());
+            series.heartbeat_age.set(age);
+        }
     }
 
     /// The exposition text.
@@ -331,6 +187,13 @@ impl AgentMetrics {
         catch_up(&self.log_lines_dropped, cli_support::log_lines_dropped());
         prometheus_client::encoding::text::encode(&mut text, &registry)?;
         Ok(text)
+    }
+}
+
+fn link_kind(kind: &'static str) -> Labels {
+    Labels {
+        robot: None,
+        other: Some(("kind", kind)),
     }
 }
 
@@ -362,6 +225,39 @@ mod tests {
     }
 
     #[test]
+    fn a_fleet_labels_each_robot_and_a_state_moves_only_its_own_series() {
+        let metrics = AgentMetrics::fleet(&["a1".into(), "a2".into()]);
+        let state = State {
+            mode: Mode::Tracking,
+            drive_freq_hz: 12.5,
+            ..State::default()
+        };
+        metrics.state(1, &state);
+        metrics.command_dropped(0);
+        // Out of range: ignored, not a panic.
+        metrics.state(2, &state);
+        metrics.command_dropped(7);
+        let text = metrics.encode().unwrap();
+        for line in [
+            "vibrobot_agent_build_info{version=\"0.1.0\",robots=\"2\"} 1",
+            "vibrobot_agent_drive_frequency_hertz{robot=\"a2\"} 12.5",
+            "vibrobot_agent_drive_frequency_hertz{robot=\"a1\"} 0.0",
+            "vibrobot_agent_mode{robot=\"a2\",mode=\"tracking\"} 1",
+            "vibrobot_agent_mode{robot=\"a1\",mode=\"tracking\"} 0",
+            "vibrobot_agent_mode{robot=\"a1\",mode=\"idle\"} 0",
+            "vibrobot_agent_states_published_total{robot=\"a2\"} 1",
+            "vibrobot_agent_states_published_total{robot=\"a1\"} 0",
+            "vibrobot_agent_commands_dropped_total{robot=\"a1\"} 1",
+            "vibrobot_agent_commands_dropped_total{robot=\"a2\"} 0",
+            // The process's own series stay bare.
+            "vibrobot_agent_heartbeats_dropped_total 0",
+            "vibrobot_agent_zenoh_links{kind=\"peer\"} 0",
+        ] {
+            assert!(text.contains(&format!("\n{line}\n")), "{line} in {text}");
+        }
+    }
+
+    #[test]
     fn stops_and_a_robot_carried_away_are_counted_by_kind() {
         let metrics = AgentMetrics::new("r1");
         let event = |kind| Event {
@@ -371,12 +267,15 @@ mod tests {
             mode: Mode::Idle,
             message: String::new(),
         };
-        metrics.events(&[
-            event(EventKind::CarriedAway),
-            event(EventKind::Fault),
-            event(EventKind::CarriedAway),
-            event(EventKind::GoalReached),
-        ]);
+        metrics.events(
+            0,
+            &[
+                event(EventKind::CarriedAway),
+                event(EventKind::Fault),
+                event(EventKind::CarriedAway),
+                event(EventKind::GoalReached),
+            ],
+        );
         let text = metrics.encode().unwrap();
         assert!(
             text.contains("\nvibrobot_agent_carried_away_total 2\n"),

@@ -594,8 +594,17 @@ async fn the_agent_serves_its_metrics_and_they_follow_a_drive_and_a_failsafe() {
 async fn a_fleet_process_runs_robots_that_each_answer_and_fail_safe_on_their_own() {
     use vibrobot_tests::station::TestStation;
     let ns = "t-agent-fleet";
-    let (mut child, endpoint) =
-        listening_agent(&["--backend", "sim", "--fleet", "3", "--namespace", ns]);
+    let metrics_port = free_port().to_string();
+    let (mut child, endpoint) = listening_agent(&[
+        "--backend",
+        "sim",
+        "--fleet",
+        "3",
+        "--namespace",
+        ns,
+        "--metrics-bind",
+        &metrics_port,
+    ]);
     let a = TestStation::start(&endpoint, ns, "gs-a", |_| {}).await;
     let b = TestStation::start(&endpoint, ns, "gs-b", |_| {}).await;
     for robot in ["r1", "r2", "r3"] {
@@ -652,6 +661,42 @@ async fn a_fleet_process_runs_robots_that_each_answer_and_fail_safe_on_their_own
             mode(robot)
         );
     }
+    // The process's metrics say the same, robot by robot.
+    let text = http
+        .get(format!("http://127.0.0.1:{metrics_port}/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let parsed = vibrobot_tests::python::parse_openmetrics(&text);
+    let m = samples(&text);
+    assert_eq!(parsed.samples, m, "{parsed:?}");
+    assert_eq!(
+        m[r#"vibrobot_agent_build_info{version="0.1.0",robots="3"}"#],
+        1.0
+    );
+    let of = |name: &str, robot: &str| m[&format!(r#"{name}{{robot="{robot}"}}"#)];
+    assert_eq!(of("vibrobot_agent_failsafes_total", "r3"), 1.0, "{text}");
+    assert_eq!(
+        m[r#"vibrobot_agent_mode{robot="r3",mode="failsafe"}"#], 1.0,
+        "{text}"
+    );
+    for robot in ["r1", "r2"] {
+        assert_eq!(of("vibrobot_agent_failsafes_total", robot), 0.0, "{text}");
+        assert_eq!(
+            m[&format!(r#"vibrobot_agent_mode{{robot="{robot}",mode="failsafe"}}"#)],
+            0.0
+        );
+        assert!(
+            of("vibrobot_agent_drive_frequency_hertz", robot) > 0.0,
+            "{text}"
+        );
+        assert!(of("vibrobot_agent_states_published_total", robot) > 0.0);
+    }
+    // Every tick of the three robots, in one histogram for the process.
+    assert!(m["vibrobot_agent_tick_lateness_seconds_count"] > 30.0);
     // The process stops: every robot's motor, then every presence token.
     let status = Command::new("kill")
         .args(["-TERM", &child.0.id().to_string()])
