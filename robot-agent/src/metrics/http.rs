@@ -131,16 +131,26 @@ async fn answer(
 mod tests {
     use super::*;
 
-    #[tokio::test]
-    async fn a_scraper_that_stops_reading_is_closed_after_the_answer_timeout() {
+    /// A 100-robot fleet's metrics, and a scrape of them asked for over a pipe of 1 KiB
+    /// (the answer is some 100 KiB): the scraper's end and the agent's.
+    async fn scraping_a_fleet() -> (
+        AgentMetrics,
+        tokio::io::DuplexStream,
+        tokio::io::DuplexStream,
+    ) {
         let ids: Vec<String> = (1..=100).map(|i| format!("r{i}")).collect();
-        let metrics = AgentMetrics::fleet(&ids);
-        // 1 KiB of buffer between the two ends, and the scraper never reads.
         let (mut scraper, agent) = tokio::io::duplex(1024);
         scraper
             .write_all(b"GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n")
             .await
             .unwrap();
+        (AgentMetrics::fleet(&ids), scraper, agent)
+    }
+
+    #[tokio::test]
+    async fn a_scraper_that_stops_reading_is_closed_after_the_answer_timeout() {
+        // The scraper never reads.
+        let (metrics, scraper, agent) = scraping_a_fleet().await;
         let started = std::time::Instant::now();
         let within = Duration::from_millis(200);
         let outcome =
@@ -155,13 +165,7 @@ mod tests {
 
     #[tokio::test]
     async fn a_fleet_scrape_that_is_read_arrives_whole() {
-        let ids: Vec<String> = (1..=100).map(|i| format!("r{i}")).collect();
-        let metrics = AgentMetrics::fleet(&ids);
-        let (mut scraper, agent) = tokio::io::duplex(1024);
-        scraper
-            .write_all(b"GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n")
-            .await
-            .unwrap();
+        let (metrics, mut scraper, agent) = scraping_a_fleet().await;
         let server =
             tokio::spawn(async move { answer(agent, &metrics, Duration::from_secs(10)).await });
         let mut response = String::new();
