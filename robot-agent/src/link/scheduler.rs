@@ -16,7 +16,7 @@ use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
-use std::sync::{Arc, Mutex, TryLockError};
+use std::sync::{Arc, Mutex, MutexGuard, TryLockError};
 use std::time::{Duration, Instant};
 
 /// A robot this much past its deadline, still waiting in its thread's queue, is
@@ -175,19 +175,14 @@ impl Pool {
             if k == lane {
                 continue;
             }
-            if let Ok(commands) = other.commands.try_lock() {
+            if let Some(commands) = try_lock(&other.commands) {
                 self.take_commands(&commands);
             }
             while self.sleeps_next(own) {
-                let overdue = match other.due.try_lock() {
-                    Ok(mut due) => match due.peek() {
-                        Some(Reverse((deadline, _))) if deadline.elapsed() > HELP_AFTER => {
-                            due.pop()
-                        }
-                        _ => None,
-                    },
-                    Err(TryLockError::WouldBlock | TryLockError::Poisoned(_)) => None,
-                };
+                let overdue = try_lock(&other.due).and_then(|mut due| match due.peek() {
+                    Some(Reverse((deadline, _))) if deadline.elapsed() > HELP_AFTER => due.pop(),
+                    _ => None,
+                });
                 let Some(Reverse(due)) = overdue else { break };
                 self.tick(other, due, stats);
             }
@@ -227,6 +222,16 @@ impl Pool {
                 }
             }
         }
+    }
+}
+
+/// The lock if no one holds it. A lock whose holder panicked is taken all the same: a
+/// lane whose thread died is still served, its stops included.
+fn try_lock<T>(mutex: &Mutex<T>) -> Option<MutexGuard<'_, T>> {
+    match mutex.try_lock() {
+        Ok(guard) => Some(guard),
+        Err(TryLockError::Poisoned(poisoned)) => Some(poisoned.into_inner()),
+        Err(TryLockError::WouldBlock) => None,
     }
 }
 
@@ -346,6 +351,34 @@ mod tests {
         run_lanes(&pool, &[1], Duration::from_millis(200));
         let ack = answer.try_recv().expect("the stop was answered");
         assert_eq!((ack.command_id, ack.result), (7, AckResult::Accepted));
+    }
+
+    #[test]
+    fn the_robots_and_stops_of_a_thread_that_panicked_are_still_served() {
+        let (pool, senders) = pool(2, 2);
+        // Lane 0's thread dies holding its lane's locks, which poisons them.
+        let dying = pool.clone();
+        let died = std::thread::spawn(move || {
+            let _commands = dying.lanes[0].commands.lock().unwrap();
+            let _due = dying.lanes[0].due.lock().unwrap();
+            panic!("a control thread dies (this panic is the test's)");
+        })
+        .join();
+        assert!(died.is_err());
+        let (reply, mut answer) = tokio::sync::oneshot::channel();
+        let command = Command {
+            command_id: 9,
+            station_id: "gs1".into(),
+            kind: CommandKind::Stop,
+            sent_unix_ns: 0,
+        };
+        senders[0]
+            .send((0, CommandRequest { command, reply }))
+            .unwrap();
+        run_lanes(&pool, &[1], Duration::from_millis(300));
+        let ack = answer.try_recv().expect("the stop was answered");
+        assert_eq!((ack.command_id, ack.result), (9, AckResult::Accepted));
+        assert!(states_of(&pool, 0) >= 3, "{}", states_of(&pool, 0));
     }
 
     #[test]
