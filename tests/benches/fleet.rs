@@ -7,8 +7,11 @@
 //! `FLEET_SECONDS`: each process's CPU (share of one core) and resident memory; states
 //! published (the agent's count) against taken in, archived and seen by the viewer;
 //! ingest drops and archive losses; the HTTP round trip of 200 stops (each waits for its
-//! robot's ack) under that load, p50/p99; and, from the agent's last log line, the
-//! control-tick lateness p50/p99/max over every tick of every robot.
+//! robot's ack) under that load, p50/p99; from the agent's own metrics (`--metrics-bind`),
+//! the share of the control ticks of the measured window that started within 1, 2 and
+//! 5 ms of their deadline, and where its p99 falls (between two bucket bounds); and, from
+//! the agent's last log line, the control-tick lateness p50/p99/max over every tick of
+//! every robot since start (start-up, the drive commands and the stops included).
 //!
 //! Part `synthetic`: the station alone, fed through the router by a synthetic publisher
 //! (50 Hz robots with presence tokens, one session) at 5,000 / 20,000 / 50,000
@@ -286,9 +289,12 @@ async fn fleet() {
     let site = Site::start();
     let agent_log = site.dir.path().join("agent.log");
     let started = Instant::now();
+    let agent_metrics_port = vibrobot_tests::free_port();
+    let agent_metrics = format!("http://127.0.0.1:{agent_metrics_port}/metrics");
     let mut agent = Reaped(
         Command::new(release("robot-agent"))
             .args(["--backend", "sim", "--fleet", &robots.to_string()])
+            .args(["--metrics-bind", &agent_metrics_port.to_string()])
             .args(site.client_args())
             .env("RUST_LOG", "info")
             .env("NO_COLOR", "1")
@@ -303,7 +309,12 @@ async fn fleet() {
     let viewer = site.viewer().await;
     tokio::time::sleep(Duration::from_secs(2)).await;
     let pids = [agent.0.id(), site.station.0.id(), site.router.0.id()];
+    let scrape_agent = || async {
+        let response = site.http.get(&agent_metrics).send().await.unwrap();
+        lateness_buckets(&response.text().await.unwrap())
+    };
     let metrics_before = site.get("/metrics").await.unwrap();
+    let ticks_before = scrape_agent().await;
     let seen_before = viewer.load(Ordering::Relaxed);
     let at = Instant::now();
     let cpu_before = pids.map(cpu_of);
@@ -311,6 +322,7 @@ async fn fleet() {
     let cpu_after = pids.map(cpu_of);
     let wall = at.elapsed().as_secs_f64();
     let seen = (viewer.load(Ordering::Relaxed) - seen_before) as f64;
+    let ticks_after = scrape_agent().await;
     let metrics_after = site.get("/metrics").await.unwrap();
     let delta = |metric: &str| total(&metrics_after, metric) - total(&metrics_before, metric);
     let states = delta("vibrobot_robot_states_received_total");
@@ -343,6 +355,7 @@ async fn fleet() {
         total(&metrics_after, "vibrobot_ingest_dropped_total"),
         total(&metrics_after, "vibrobot_archive_messages_lost_total"),
     );
+    println!("  {}", window_lateness(&ticks_before, &ticks_after));
     let mut round_trips = Vec::new();
     for i in 0..200u64 {
         let robot = 1 + (i * 7919) % robots;
@@ -382,6 +395,66 @@ async fn fleet() {
         ),
         None => println!("  agent: no tick summary in its log"),
     }
+}
+
+/// The agent's tick lateness histogram: (upper bound in seconds, ticks at or under it),
+/// in the exposition's order (rising), `+Inf` last.
+fn lateness_buckets(text: &str) -> Vec<(f64, f64)> {
+    text.lines()
+        .filter_map(|l| l.strip_prefix("vibrobot_agent_tick_lateness_seconds_bucket{le=\""))
+        .filter_map(|l| {
+            let (bound, rest) = l.split_once('"')?;
+            let count = rest.rsplit_once(' ')?.1.parse::<f64>().ok()?;
+            let bound = if bound == "+Inf" {
+                f64::INFINITY
+            } else {
+                bound.parse().ok()?
+            };
+            Some((bound, count))
+        })
+        .collect()
+}
+
+/// The window's ticks, from the histogram before and after it: the shares within 1, 2
+/// and 5 ms, and the bucket its p99 falls in.
+fn window_lateness(before: &[(f64, f64)], after: &[(f64, f64)]) -> String {
+    let window: Vec<(f64, f64)> = after
+        .iter()
+        .map(|&(bound, n)| {
+            let was = before
+                .iter()
+                .find(|(b, _)| *b == bound)
+                .map_or(0.0, |(_, n)| *n);
+            (bound, n - was)
+        })
+        .collect();
+    let Some(&(_, ticks)) = window.last() else {
+        return "agent: no tick lateness in its metrics".to_owned();
+    };
+    if ticks <= 0.0 {
+        return "agent: no ticks in the window".to_owned();
+    }
+    let within = |bound: f64| {
+        window
+            .iter()
+            .find(|(b, _)| (*b - bound).abs() < 1e-12)
+            .map_or(f64::NAN, |(_, n)| 100.0 * n / ticks)
+    };
+    let mut lower = 0.0;
+    let mut p99 = String::from("over the last bound");
+    for &(bound, n) in &window {
+        if n >= 0.99 * ticks {
+            p99 = format!("between {} and {} ms", lower * 1e3, bound * 1e3);
+            break;
+        }
+        lower = bound;
+    }
+    format!(
+        "agent, the window's {ticks:.0} ticks: {:.2} % within 1 ms of their deadline, {:.2} % within 2 ms, {:.2} % within 5 ms; p99 {p99}",
+        within(0.001),
+        within(0.002),
+        within(0.005),
+    )
 }
 
 /// A child of this bench in `role`, with a pipe to ask it for its count.

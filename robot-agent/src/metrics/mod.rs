@@ -8,7 +8,7 @@ mod robot;
 use prometheus_client::metrics::counter::Counter;
 use prometheus_client::metrics::family::Family;
 use prometheus_client::metrics::gauge::Gauge;
-use prometheus_client::metrics::histogram::{exponential_buckets, Histogram};
+use prometheus_client::metrics::histogram::Histogram;
 use prometheus_client::metrics::info::Info;
 use prometheus_client::registry::{Registry, Unit};
 use proto::{Event, EventKind, Mode, State};
@@ -18,6 +18,14 @@ use std::time::Duration;
 
 /// The content type of the exposition.
 pub const CONTENT_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
+
+/// The tick lateness histogram's upper bounds, in seconds: 1-2-5 from 10 µs to 100 ms,
+/// so that the share of ticks within 1 ms or 2 ms (a fleet's target) is read straight
+/// off a bucket.
+const TICK_LATENESS_BUCKETS: [f64; 13] = [
+    0.000_01, 0.000_02, 0.000_05, 0.000_1, 0.000_2, 0.000_5, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05,
+    0.1,
+];
 
 /// One agent's registry (one robot's, or a fleet's) and what its control loops update.
 #[derive(Debug)]
@@ -57,7 +65,7 @@ impl AgentMetrics {
                 (who.0, who.1),
             ]),
         );
-        let tick_lateness = Histogram::new(exponential_buckets(0.000_01, 2.0, 14));
+        let tick_lateness = Histogram::new(TICK_LATENESS_BUCKETS);
         registry.register_with_unit(
             "tick_lateness",
             "How late each control tick started after its deadline",
@@ -222,6 +230,24 @@ mod tests {
         assert_eq!(counter.get(), 3);
         catch_up(&counter, 10);
         assert_eq!(counter.get(), 10);
+    }
+
+    #[test]
+    fn tick_lateness_has_a_bucket_at_the_fleet_target_of_2_ms() {
+        let metrics = AgentMetrics::new("r1");
+        for us in [5, 1_500, 2_000, 2_500, 200_000] {
+            metrics.tick(Duration::from_micros(us));
+        }
+        let text = metrics.encode().unwrap();
+        for line in [
+            "vibrobot_agent_tick_lateness_seconds_bucket{le=\"0.00001\"} 1",
+            "vibrobot_agent_tick_lateness_seconds_bucket{le=\"0.002\"} 3",
+            "vibrobot_agent_tick_lateness_seconds_bucket{le=\"0.005\"} 4",
+            "vibrobot_agent_tick_lateness_seconds_bucket{le=\"0.1\"} 4",
+            "vibrobot_agent_tick_lateness_seconds_bucket{le=\"+Inf\"} 5",
+        ] {
+            assert!(text.contains(&format!("\n{line}\n")), "{line} in {text}");
+        }
     }
 
     #[test]
