@@ -135,8 +135,10 @@ impl Pool {
 
     /// Steps `robot`, due at `deadline`, and queues its next deadline in `lane`.
     fn tick(&self, lane: &Lane, (deadline, robot): (Instant, usize), stats: &mut LoopStats) {
-        // Zero for a robot stepped early: only late ticks count as lateness.
-        let lateness = deadline.elapsed();
+        // One clock reading for the tick (the VM's clock is dear at 100,000 ticks a
+        // second). Zero for a robot stepped early: only late ticks count as lateness.
+        let now = Instant::now();
+        let lateness = now.saturating_duration_since(deadline);
         if stats.lateness_us.len() < self.lateness_samples {
             stats
                 .lateness_us
@@ -145,11 +147,10 @@ impl Pool {
         stats.lateness.record_us(lateness.as_micros() as u64);
         stats.ticks += 1;
         if let Some(robot) = self.robots.get(robot) {
-            lock(robot).step(self.start.elapsed(), lateness);
+            lock(robot).step(now.saturating_duration_since(self.start), lateness);
         }
         // Skip missed periods rather than bursting to catch up.
         let mut next = deadline + self.period;
-        let now = Instant::now();
         while next < now {
             next += self.period;
         }
