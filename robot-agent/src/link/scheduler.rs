@@ -246,6 +246,8 @@ mod tests {
     use zenoh::Wait;
 
     const PERIOD: Duration = Duration::from_millis(10);
+    /// How many ticks' lateness each thread keeps one by one.
+    const LATENESS_SAMPLES: usize = 5;
 
     /// A pool of `robots` simulated robots over `lanes` lanes (robot `i` in lane
     /// `i % lanes`, as `run_robots` spreads them), with each lane's command sender.
@@ -292,7 +294,7 @@ mod tests {
             (PERIOD, Instant::now()),
             stop,
             Duration::from_micros(500),
-            0,
+            LATENESS_SAMPLES,
         );
         (Arc::new(pool), senders)
     }
@@ -385,17 +387,29 @@ mod tests {
     #[test]
     fn with_every_thread_running_each_robot_ticks_once_a_period() {
         let (pool, _senders) = pool(6, 2);
+        // The process stalls 0.2 s before its threads run: the periods missed are
+        // skipped, not made up in a burst.
+        std::thread::sleep(Duration::from_millis(200));
         let how_long = Duration::from_millis(500);
         let started = Instant::now();
         let stats = run_lanes(&pool, &[0, 1], how_long);
         let periods = started.elapsed().as_micros() / PERIOD.as_micros();
         let ticks: u64 = stats.iter().map(|s| s.ticks).sum();
         // A helper takes a robot out of its lane's queue: never two ticks of one
-        // robot for one deadline (late ticks skip the periods they missed).
+        // robot for one deadline, and a late tick skips the periods it missed. So each
+        // robot ticks once late (the stall), then once a period (one more for a period
+        // begun); a burst would add the 20 periods of the stall.
         assert!(
-            u128::from(ticks) <= 6 * (periods + 1),
+            u128::from(ticks) <= 6 * (periods + 2),
             "{ticks} ticks of 6 robots in {periods} periods"
         );
         assert!(u128::from(ticks) >= 6 * periods / 2, "{ticks} ticks");
+        for thread in &stats {
+            assert_eq!(thread.lateness_us.len(), LATENESS_SAMPLES);
+        }
+        // Once the threads are back: every robot's count, summed.
+        let published: u64 = (0..6).map(|robot| states_of(&pool, robot)).sum();
+        assert!(published > 6);
+        assert_eq!(pool.finish(), published);
     }
 }
