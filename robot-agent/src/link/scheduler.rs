@@ -313,6 +313,25 @@ mod tests {
         threads.into_iter().map(|t| t.join().unwrap()).collect()
     }
 
+    /// Sends a stop (`command_id` `id`) from station gs1 to `robot` through `lane`'s
+    /// sender; its ack comes on the receiver returned.
+    fn send_stop(
+        lane: &Sender<(usize, CommandRequest)>,
+        robot: usize,
+        id: u64,
+    ) -> tokio::sync::oneshot::Receiver<proto::Ack> {
+        let (reply, answer) = tokio::sync::oneshot::channel();
+        let command = Command {
+            command_id: id,
+            station_id: "gs1".into(),
+            kind: CommandKind::Stop,
+            sent_unix_ns: 0,
+        };
+        lane.send((robot, CommandRequest { command, reply }))
+            .unwrap();
+        answer
+    }
+
     fn states_of(pool: &Pool, robot: usize) -> u64 {
         lock(&pool.robots[robot]).states_published
     }
@@ -340,17 +359,8 @@ mod tests {
     #[test]
     fn the_commands_of_a_thread_that_does_not_run_are_answered_by_another() {
         let (pool, senders) = pool(2, 2);
-        let (reply, mut answer) = tokio::sync::oneshot::channel();
-        let command = Command {
-            command_id: 7,
-            station_id: "gs1".into(),
-            kind: CommandKind::Stop,
-            sent_unix_ns: 0,
-        };
         // For robot 0, in lane 0, whose thread never runs.
-        senders[0]
-            .send((0, CommandRequest { command, reply }))
-            .unwrap();
+        let mut answer = send_stop(&senders[0], 0, 7);
         run_lanes(&pool, &[1], Duration::from_millis(200));
         let ack = answer.try_recv().expect("the stop was answered");
         assert_eq!((ack.command_id, ack.result), (7, AckResult::Accepted));
@@ -368,16 +378,7 @@ mod tests {
         })
         .join();
         assert!(died.is_err());
-        let (reply, mut answer) = tokio::sync::oneshot::channel();
-        let command = Command {
-            command_id: 9,
-            station_id: "gs1".into(),
-            kind: CommandKind::Stop,
-            sent_unix_ns: 0,
-        };
-        senders[0]
-            .send((0, CommandRequest { command, reply }))
-            .unwrap();
+        let mut answer = send_stop(&senders[0], 0, 9);
         run_lanes(&pool, &[1], Duration::from_millis(300));
         let ack = answer.try_recv().expect("the stop was answered");
         assert_eq!((ack.command_id, ack.result), (9, AckResult::Accepted));

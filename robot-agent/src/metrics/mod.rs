@@ -238,14 +238,22 @@ mod tests {
         for us in [5, 1_500, 2_000, 2_500, 200_000] {
             metrics.tick(Duration::from_micros(us));
         }
+        exposes(
+            &metrics,
+            &[
+                "vibrobot_agent_tick_lateness_seconds_bucket{le=\"0.00001\"} 1",
+                "vibrobot_agent_tick_lateness_seconds_bucket{le=\"0.002\"} 3",
+                "vibrobot_agent_tick_lateness_seconds_bucket{le=\"0.005\"} 4",
+                "vibrobot_agent_tick_lateness_seconds_bucket{le=\"0.1\"} 4",
+                "vibrobot_agent_tick_lateness_seconds_bucket{le=\"+Inf\"} 5",
+            ],
+        );
+    }
+
+    /// `metrics`' exposition has each of `lines`, whole.
+    fn exposes(metrics: &AgentMetrics, lines: &[&str]) {
         let text = metrics.encode().unwrap();
-        for line in [
-            "vibrobot_agent_tick_lateness_seconds_bucket{le=\"0.00001\"} 1",
-            "vibrobot_agent_tick_lateness_seconds_bucket{le=\"0.002\"} 3",
-            "vibrobot_agent_tick_lateness_seconds_bucket{le=\"0.005\"} 4",
-            "vibrobot_agent_tick_lateness_seconds_bucket{le=\"0.1\"} 4",
-            "vibrobot_agent_tick_lateness_seconds_bucket{le=\"+Inf\"} 5",
-        ] {
+        for line in lines {
             assert!(text.contains(&format!("\n{line}\n")), "{line} in {text}");
         }
     }
@@ -263,24 +271,24 @@ mod tests {
         // Out of range: ignored, not a panic.
         metrics.state(2, &state);
         metrics.command_dropped(7);
-        let text = metrics.encode().unwrap();
-        for line in [
-            "vibrobot_agent_build_info{version=\"0.1.0\",robots=\"2\"} 1",
-            "vibrobot_agent_drive_frequency_hertz{robot=\"a2\"} 12.5",
-            "vibrobot_agent_drive_frequency_hertz{robot=\"a1\"} 0.0",
-            "vibrobot_agent_mode{robot=\"a2\",mode=\"tracking\"} 1",
-            "vibrobot_agent_mode{robot=\"a1\",mode=\"tracking\"} 0",
-            "vibrobot_agent_mode{robot=\"a1\",mode=\"idle\"} 0",
-            "vibrobot_agent_states_published_total{robot=\"a2\"} 1",
-            "vibrobot_agent_states_published_total{robot=\"a1\"} 0",
-            "vibrobot_agent_commands_dropped_total{robot=\"a1\"} 1",
-            "vibrobot_agent_commands_dropped_total{robot=\"a2\"} 0",
-            // The process's own series stay bare.
-            "vibrobot_agent_heartbeats_dropped_total 0",
-            "vibrobot_agent_zenoh_links{kind=\"peer\"} 0",
-        ] {
-            assert!(text.contains(&format!("\n{line}\n")), "{line} in {text}");
-        }
+        exposes(
+            &metrics,
+            &[
+                "vibrobot_agent_build_info{version=\"0.1.0\",robots=\"2\"} 1",
+                "vibrobot_agent_drive_frequency_hertz{robot=\"a2\"} 12.5",
+                "vibrobot_agent_drive_frequency_hertz{robot=\"a1\"} 0.0",
+                "vibrobot_agent_mode{robot=\"a2\",mode=\"tracking\"} 1",
+                "vibrobot_agent_mode{robot=\"a1\",mode=\"tracking\"} 0",
+                "vibrobot_agent_mode{robot=\"a1\",mode=\"idle\"} 0",
+                "vibrobot_agent_states_published_total{robot=\"a2\"} 1",
+                "vibrobot_agent_states_published_total{robot=\"a1\"} 0",
+                "vibrobot_agent_commands_dropped_total{robot=\"a1\"} 1",
+                "vibrobot_agent_commands_dropped_total{robot=\"a2\"} 0",
+                // The process's own series stay bare.
+                "vibrobot_agent_heartbeats_dropped_total 0",
+                "vibrobot_agent_zenoh_links{kind=\"peer\"} 0",
+            ],
+        );
     }
 
     #[test]
