@@ -11,12 +11,12 @@
 //! robot is late only when every thread of the pool is.
 
 use super::robot_loop::RobotLoop;
-use super::{lock, CommandRequest, LoopStats};
+use super::{lock, try_lock, CommandRequest, LoopStats};
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
-use std::sync::{Arc, Mutex, MutexGuard, TryLockError};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// A robot this much past its deadline, still waiting in its thread's queue, is
@@ -223,16 +223,6 @@ impl Pool {
                 }
             }
         }
-    }
-}
-
-/// The lock if no one holds it. A lock whose holder panicked is taken all the same: a
-/// lane whose thread died is still served, its stops included.
-fn try_lock<T>(mutex: &Mutex<T>) -> Option<MutexGuard<'_, T>> {
-    match mutex.try_lock() {
-        Ok(guard) => Some(guard),
-        Err(TryLockError::Poisoned(poisoned)) => Some(poisoned.into_inner()),
-        Err(TryLockError::WouldBlock) => None,
     }
 }
 
