@@ -115,6 +115,8 @@ pub struct LoopStats {
     /// How late every tick started.
     pub lateness: LatenessHistogram,
     pub states_published: u64,
+    /// How often a control thread slept to a deadline.
+    pub sleeps: u64,
 }
 
 struct CommandRequest {
@@ -442,6 +444,7 @@ pub async fn run_robots(
     for result in joined {
         let part = result.map_err(|_| LinkError::Zenoh("a control thread panicked".into()))?;
         stats.ticks += part.ticks;
+        stats.sleeps += part.sleeps;
         stats.lateness_us.extend(part.lateness_us);
         stats.lateness.merge(&part.lateness);
     }

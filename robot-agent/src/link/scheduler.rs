@@ -109,7 +109,14 @@ impl Pool {
                 self.wait_until(own, Instant::now() + self.period / 100);
                 continue;
             };
-            self.wait_until(own, deadline.checked_sub(self.gather).unwrap_or(deadline));
+            // A robot due within the gather window is stepped now, early; past it, the
+            // thread sleeps to the robot's deadline. So one wake-up steps every robot
+            // due in the next `gather`, rather than one sleep per robot, each shifted
+            // `gather` early.
+            if deadline > Instant::now() + self.gather {
+                stats.sleeps += 1;
+                self.wait_until(own, deadline);
+            }
             // Commands first, so that one that arrived this period counts at once.
             self.take_commands(&lock(&own.commands));
             self.tick(own, (deadline, robot), &mut stats);
@@ -373,6 +380,22 @@ mod tests {
         let ack = answer.try_recv().expect("the stop was answered");
         assert_eq!((ack.command_id, ack.result), (9, AckResult::Accepted));
         assert!(states_of(&pool, 0) >= 3, "{}", states_of(&pool, 0));
+    }
+
+    #[test]
+    fn one_wake_up_steps_every_robot_due_within_the_gather_window() {
+        // 100 robots on one thread: one due every 0.1 ms, five in each 0.5 ms window.
+        let (pool, _senders) = pool(100, 1);
+        let stats = run_lanes(&pool, &[0], Duration::from_millis(300));
+        let ticks = stats[0].ticks;
+        assert!(ticks >= 100, "{ticks} ticks");
+        // Until 2026-12-24 the thread slept once a robot, to its deadline less the
+        // window: every tick early, none gathered.
+        assert!(
+            2 * stats[0].sleeps <= ticks,
+            "{} sleeps for {ticks} ticks",
+            stats[0].sleeps
+        );
     }
 
     #[test]
