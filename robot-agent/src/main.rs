@@ -50,11 +50,6 @@ fn fleet_id(cli: &Cli, i: usize) -> String {
     format!("{}{i}", cli.fleet_prefix.as_deref().unwrap_or("r"))
 }
 
-/// Why a simulated fleet does not take `--realtime-priority`.
-const FLEET_NOT_REALTIME: &str = "a fleet's control pool under SCHED_FIFO starves the \
-     agent's own Zenoh link (measured at 1000 robots on 2 cores: 1.8 % of the states got \
-     through and every stop failed)";
-
 impl Setup {
     fn from_cli(mut cli: Cli) -> anyhow::Result<Setup> {
         // A fleet file: its first robot is set up as the agent's own, the rest as others.
@@ -69,9 +64,6 @@ impl Setup {
                 }
                 if cli.backend != Some(BackendArg::Sim) {
                     bail!("--fleet-file simulates robots: it needs --backend sim");
-                }
-                if cli.realtime_priority.is_some() {
-                    bail!("--realtime-priority is for one robot's control thread: {FLEET_NOT_REALTIME}");
                 }
                 let members = robot_agent::fleet_file::load(path, MAX_FLEET)?;
                 cli.id = members.first().map(|m| m.id.clone());
@@ -88,11 +80,6 @@ impl Setup {
             }
             if cli.id.is_some() {
                 bail!("--fleet names its robots PREFIX1..PREFIXN (--fleet-prefix): drop --id");
-            }
-            if cli.realtime_priority.is_some() {
-                bail!(
-                    "--realtime-priority is for one robot's control thread: {FLEET_NOT_REALTIME}"
-                );
             }
         } else if cli.fleet_prefix.is_some() {
             bail!("--fleet-prefix names the robots of --fleet N; without --fleet use --id");
@@ -284,6 +271,8 @@ impl Setup {
             )
             .await?
         } else {
+            // One priority for the pool, whichever robots it steps.
+            let realtime_priority = self.options.realtime_priority;
             let mut robots = vec![(self.controller, self.options)];
             robots.extend(self.others);
             let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(4));
@@ -291,7 +280,10 @@ impl Setup {
             link::run_robots(
                 session.clone(),
                 robots,
-                link::Pools::fleet(threads),
+                link::Pools {
+                    realtime_priority,
+                    ..link::Pools::fleet(threads)
+                },
                 cli_support::shutdown_signal(),
             )
             .await?
@@ -303,6 +295,8 @@ impl Setup {
             lateness_p50_us = quantile(0.5),
             lateness_p99_us = quantile(0.99),
             lateness_max_us = stats.lateness.max_us(),
+            sleeps = stats.sleeps,
+            realtime_given_up = stats.realtime_given_up,
             "control ticks since start"
         );
         session

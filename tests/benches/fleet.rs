@@ -24,6 +24,8 @@
 //! `FLEET_SECONDS` (default 30), `FLEET_RATES` (default `5000,20000,50000`),
 //! `FLEET_DRIVING` (default 0): how many of the fleet's robots drive (forward at half
 //! speed) while it is measured; the others stay parked, which the simulator skips.
+//! The agent takes its configuration from the environment as ever:
+//! `VIBROBOT_REALTIME_PRIORITY=20` runs its pool under `SCHED_FIFO`.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a failing setup is a bug in the bench
 
 use futures_util::StreamExt;
@@ -328,7 +330,9 @@ async fn fleet() {
     let states = delta("vibrobot_robot_states_received_total");
     let archived = delta("vibrobot_archive_messages_written_total");
     let expected = robots as f64 * 50.0 * wall;
-    println!("fleet: {robots} simulated robots, all online {up_s:.1} s after the agent started; {driving} driving (commanded in {drive_s:.1} s), the others parked; {wall:.1} s measured");
+    let priority = std::env::var("VIBROBOT_REALTIME_PRIORITY")
+        .map_or_else(|_| "normal priority".into(), |p| format!("SCHED_FIFO {p}"));
+    println!("fleet: {robots} simulated robots, all online {up_s:.1} s after the agent started; {driving} driving (commanded in {drive_s:.1} s), the others parked; {wall:.1} s measured; the pool at {priority}");
     for (i, name) in [
         "robot-agent --fleet",
         "ground-station serve",
@@ -386,14 +390,20 @@ async fn fleet() {
     let log = std::fs::read_to_string(&agent_log).unwrap_or_default();
     match log.lines().rev().find(|l| l.contains("control ticks since start")) {
         Some(line) => println!(
-            "  agent: {} ticks, {} states published since start; tick lateness p50 {} µs, p99 {} µs, max {} µs",
+            "  agent: {} ticks, {} states published since start; tick lateness p50 {} µs, p99 {} µs, max {} µs; {} sleeps; {} control thread(s) gave up SCHED_FIFO",
             log_field(line, "ticks").unwrap_or(0),
             log_field(line, "states").unwrap_or(0),
             log_field(line, "lateness_p50_us").unwrap_or(0),
             log_field(line, "lateness_p99_us").unwrap_or(0),
             log_field(line, "lateness_max_us").unwrap_or(0),
+            log_field(line, "sleeps").unwrap_or(0),
+            log_field(line, "realtime_given_up").unwrap_or(0),
         ),
         None => println!("  agent: no tick summary in its log"),
+    }
+    // What went wrong, in the agent's words: its first warnings.
+    for line in log.lines().filter(|l| l.contains(" WARN ")).take(4) {
+        println!("  agent warned: {line}");
     }
 }
 

@@ -21,6 +21,13 @@ pub fn memory_mib(pid: &str, field: &str) -> Option<f64> {
     Some(kib / 1024.0)
 }
 
+/// The scheduling policy in a `/proc/…/stat` text (stat(5)'s 41st field: 0 normal, 1
+/// FIFO). The fields are counted after the `(comm)`, which may hold spaces.
+pub fn scheduling_policy(stat: &str) -> Option<u32> {
+    let (_, rest) = stat.rsplit_once(')')?;
+    rest.split_whitespace().nth(41 - 3)?.parse().ok()
+}
+
 /// CPU seconds used so far by process `pid` ("self" for this one).
 pub fn cpu_s(pid: &str) -> Option<f64> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;

@@ -3,6 +3,7 @@
 //! heartbeat watchdog. Commands are applied by the control loop before their ack leaves.
 
 mod command_inbox;
+mod duty;
 mod event_outbox;
 mod heartbeat_gate;
 mod lateness;
@@ -117,6 +118,9 @@ pub struct LoopStats {
     pub states_published: u64,
     /// How often a control thread slept to a deadline.
     pub sleeps: u64,
+    /// Control threads that gave up real-time priority, awake too much of the time to
+    /// leave the agent's other threads their share (`duty.rs`).
+    pub realtime_given_up: u64,
 }
 
 struct CommandRequest {
@@ -445,6 +449,7 @@ pub async fn run_robots(
         let part = result.map_err(|_| LinkError::Zenoh("a control thread panicked".into()))?;
         stats.ticks += part.ticks;
         stats.sleeps += part.sleeps;
+        stats.realtime_given_up += part.realtime_given_up;
         stats.lateness_us.extend(part.lateness_us);
         stats.lateness.merge(&part.lateness);
     }

@@ -9,7 +9,8 @@
 
 use thread_priority::{
     set_thread_priority_and_policy, thread_native_id, thread_schedule_policy,
-    RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
+    NormalThreadSchedulePolicy, RealtimeThreadSchedulePolicy, ThreadPriority,
+    ThreadPriorityOsValue, ThreadPriorityValue, ThreadSchedulePolicy,
 };
 
 /// The priorities `SCHED_FIFO` takes (`sched_get_priority_min/max` on Linux).
@@ -46,6 +47,21 @@ pub fn enter(priority: u8) -> Result<(), RealtimeRefused> {
     .map_err(|e| refused(format!("{e:?}")))
 }
 
+/// The calling thread could not be returned to the normal scheduler.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("cannot return the control thread to the normal scheduler (SCHED_OTHER): {0}")]
+pub struct LeaveRefused(String);
+
+/// Returns the calling thread to the normal scheduler (`SCHED_OTHER`, nice 0).
+pub fn leave() -> Result<(), LeaveRefused> {
+    set_thread_priority_and_policy(
+        thread_native_id(),
+        ThreadPriority::Os(ThreadPriorityOsValue::default()),
+        ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Other),
+    )
+    .map_err(|e| LeaveRefused(format!("{e:?}")))
+}
+
 /// Whether the calling thread runs under `SCHED_FIFO`.
 pub fn is_realtime() -> bool {
     matches!(
@@ -76,6 +92,17 @@ mod tests {
             }
         }
         assert!(!is_realtime(), "the test's own thread changed");
+    }
+
+    #[test]
+    fn a_real_time_thread_leaves_for_the_normal_scheduler() {
+        let (entered, left, realtime) =
+            std::thread::spawn(|| (enter(10).is_ok(), leave(), is_realtime()))
+                .join()
+                .unwrap();
+        // Leaving is allowed whether or not the thread could enter.
+        assert_eq!(left, Ok(()));
+        assert!(!realtime, "still FIFO after leave() (entered: {entered})");
     }
 
     #[test]

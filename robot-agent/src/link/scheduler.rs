@@ -9,15 +9,21 @@
 //! while another runs. So each thread, before it sleeps, steps the robots of the other
 //! threads that are overdue by more than `HELP_AFTER`, and answers their commands: a
 //! robot is late only when every thread of the pool is.
+//!
+//! A thread under `SCHED_FIFO` (`--realtime-priority`) runs before every ordinary one,
+//! the Zenoh threads that bring the stops included; one on a core more than
+//! `REALTIME_MAX_DUTY` of the time returns to the normal scheduler (`duty.rs`).
 
+use super::duty::{thread_cpu_time, DutyMeter, REALTIME_MAX_DUTY};
 use super::robot_loop::RobotLoop;
-use super::{lock, try_lock, CommandRequest, LoopStats};
+use super::{lock, realtime, try_lock, CommandRequest, LoopStats};
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+use tracing::warn;
 
 /// A robot this much past its deadline, still waiting in its thread's queue, is
 /// stepped by whichever thread of the pool is awake. Its own thread wakes a batch up
@@ -66,6 +72,10 @@ impl Pool {
         gather: Duration,
         lateness_samples: usize,
     ) -> Pool {
+        // Staggered from now, not from `start`: declaring a thousand robots' keys takes
+        // a while, and from `start` every robot would be overdue at once, the threads'
+        // first moments one burst of catching up.
+        let first = Instant::now().max(start) + period;
         let lanes = lanes
             .into_iter()
             .map(|(members, commands)| {
@@ -73,7 +83,7 @@ impl Pool {
                 let due = members
                     .iter()
                     .enumerate()
-                    .map(|(k, &robot)| Reverse((start + period + period * k as u32 / n, robot)))
+                    .map(|(k, &robot)| Reverse((first + period * k as u32 / n, robot)))
                     .collect();
                 Lane {
                     due: Mutex::new(due),
@@ -102,10 +112,14 @@ impl Pool {
         let Some(own) = self.lanes.get(lane) else {
             return stats;
         };
+        // Only a real-time thread can starve the others, so only it keeps count.
+        let mut duty = realtime::is_realtime()
+            .then(|| DutyMeter::new(Instant::now(), thread_cpu_time().unwrap_or_default()));
         while !self.stop.load(Ordering::SeqCst) {
             let next = lock(&own.due).pop();
             let Some(Reverse((deadline, robot))) = next else {
                 // Every robot of the lane is in a helper's hands for a moment.
+                stats.sleeps += 1;
                 self.wait_until(own, Instant::now() + self.period / 100);
                 continue;
             };
@@ -119,7 +133,14 @@ impl Pool {
             }
             // Commands first, so that one that arrived this period counts at once.
             self.take_commands(&lock(&own.commands));
-            self.tick(own, (deadline, robot), &mut stats);
+            let ticked = self.tick(own, (deadline, robot), &mut stats);
+            let share = duty
+                .as_mut()
+                .and_then(|meter| meter.at_tick(ticked, thread_cpu_time));
+            if share.is_some_and(|share| share > REALTIME_MAX_DUTY) {
+                duty = None;
+                give_up_realtime(share.unwrap_or(1.0), &mut stats);
+            }
             if self.lanes.len() > 1 && self.sleeps_next(own) {
                 self.help(lane, &mut stats);
             }
@@ -140,8 +161,14 @@ impl Pool {
             .sum()
     }
 
-    /// Steps `robot`, due at `deadline`, and queues its next deadline in `lane`.
-    fn tick(&self, lane: &Lane, (deadline, robot): (Instant, usize), stats: &mut LoopStats) {
+    /// Steps `robot`, due at `deadline`, and queues its next deadline in `lane`. Returns
+    /// the time it was stepped at.
+    fn tick(
+        &self,
+        lane: &Lane,
+        (deadline, robot): (Instant, usize),
+        stats: &mut LoopStats,
+    ) -> Instant {
         // One clock reading for the tick (the VM's clock is dear at 100,000 ticks a
         // second). Zero for a robot stepped early: only late ticks count as lateness.
         let now = Instant::now();
@@ -162,6 +189,7 @@ impl Pool {
             next += self.period;
         }
         lock(&lane.due).push(Reverse((next, robot)));
+        now
     }
 
     /// Whether `lane`'s next robot is far enough off that its thread would sleep.
@@ -233,6 +261,25 @@ impl Pool {
     }
 }
 
+/// The calling control thread, on a core `share` of its last window under `SCHED_FIFO`,
+/// returns to the normal scheduler for the rest of the run: its robots fall late, but
+/// the stops still come in.
+fn give_up_realtime(share: f64, stats: &mut LoopStats) {
+    stats.realtime_given_up += 1;
+    match realtime::leave() {
+        Ok(()) => warn!(
+            busy_percent = (share * 100.0).round(),
+            "a control thread took {:.0} % of a core under SCHED_FIFO (more than \
+             {:.0} %), leaving too little for the agent's own link: it is back at the \
+             normal priority for the rest of the run; run fewer robots a process, or \
+             leave --realtime-priority out",
+            share * 100.0,
+            REALTIME_MAX_DUTY * 100.0
+        ),
+        Err(e) => warn!("{e}"),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
@@ -249,6 +296,15 @@ mod tests {
     /// A pool of `robots` simulated robots over `lanes` lanes (robot `i` in lane
     /// `i % lanes`, as `run_robots` spreads them), with each lane's command sender.
     fn pool(robots: usize, lanes: usize) -> (Arc<Pool>, Vec<Sender<(usize, CommandRequest)>>) {
+        pool_at(robots, lanes, (PERIOD, Instant::now()))
+    }
+
+    /// [`pool`] with a control period of `period`, its clock started at `start`.
+    fn pool_at(
+        robots: usize,
+        lanes: usize,
+        (period, start): (Duration, Instant),
+    ) -> (Arc<Pool>, Vec<Sender<(usize, CommandRequest)>>) {
         let config = fleet_link::loopback::loopback_config(None, None).unwrap();
         let session = zenoh::open(config).wait().unwrap();
         let events = (0..robots)
@@ -288,7 +344,7 @@ mod tests {
         let pool = Pool::new(
             loops,
             members,
-            (PERIOD, Instant::now()),
+            (period, start),
             stop,
             Duration::from_micros(500),
             LATENESS_SAMPLES,
@@ -308,6 +364,23 @@ mod tests {
         std::thread::sleep(how_long);
         pool.stop.store(true, Ordering::SeqCst);
         threads.into_iter().map(|t| t.join().unwrap()).collect()
+    }
+
+    /// Runs lane 0's thread under `SCHED_FIFO` for `how_long`: its stats, whether it
+    /// could enter real time, and whether it still was at the end.
+    fn run_real_time(pool: &Arc<Pool>, how_long: Duration) -> (LoopStats, bool, bool) {
+        let runner = pool.clone();
+        let thread = std::thread::spawn(move || {
+            let entered = realtime::enter(10).is_ok();
+            let stats = runner.run(0);
+            let still = realtime::is_realtime();
+            // Whatever happened, the harness's thread goes back as it came.
+            realtime::leave().unwrap();
+            (stats, entered, still)
+        });
+        std::thread::sleep(how_long);
+        pool.stop.store(true, Ordering::SeqCst);
+        thread.join().unwrap()
     }
 
     /// Sends a stop (`command_id` `id`) from station gs1 to `robot` through `lane`'s
@@ -425,5 +498,52 @@ mod tests {
         let published: u64 = (0..6).map(|robot| states_of(&pool, robot)).sum();
         assert!(published > 6);
         assert_eq!(pool.finish(), published);
+    }
+
+    #[test]
+    fn a_real_time_thread_busy_all_the_time_returns_to_the_normal_scheduler() {
+        // 600 robots every 0.1 ms: 6 million ticks a second, three times what a core
+        // steps (a parked robot's tick is some 0.5 µs).
+        let (pool, _senders) = pool_at(600, 1, (Duration::from_micros(100), Instant::now()));
+        let (stats, entered, still) = run_real_time(&pool, Duration::from_millis(800));
+        if entered {
+            assert!(
+                !still,
+                "still SCHED_FIFO after 0.8 s: {} ticks, {} sleeps",
+                stats.ticks, stats.sleeps
+            );
+            assert_eq!(stats.realtime_given_up, 1);
+        } else {
+            // Where FIFO is refused (no CAP_SYS_NICE) there is nothing to give up.
+            assert!(!still);
+            assert_eq!(stats.realtime_given_up, 0);
+        }
+        assert!(stats.ticks > 300, "{} ticks", stats.ticks);
+    }
+
+    #[test]
+    fn a_real_time_thread_that_keeps_up_keeps_its_priority() {
+        let (pool, _senders) = pool(4, 1);
+        let (stats, entered, still) = run_real_time(&pool, Duration::from_millis(800));
+        assert_eq!(still, entered, "entered {entered}, FIFO at the end {still}");
+        assert_eq!(stats.realtime_given_up, 0);
+        assert!(stats.ticks >= 4 * 40, "{} ticks", stats.ticks);
+    }
+
+    #[test]
+    fn a_pool_whose_clock_started_long_before_its_threads_does_not_start_late() {
+        // Declaring a fleet's keys takes a while after the clock starts: here 1 s.
+        let start = Instant::now() - Duration::from_secs(1);
+        let (pool, _senders) = pool_at(20, 1, (PERIOD, start));
+        let stats = run_lanes(&pool, &[0], Duration::from_millis(200));
+        // The first ticks: due a period after the pool was made, not after `start`
+        // (until 2026-12-24 every robot's first tick was 1 s late).
+        let worst = stats[0]
+            .lateness_us
+            .iter()
+            .max()
+            .copied()
+            .unwrap_or(u32::MAX);
+        assert!(worst < 500_000, "first ticks up to {worst} µs late");
     }
 }

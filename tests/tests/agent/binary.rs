@@ -157,30 +157,8 @@ fn bad_input_is_one_line_and_exit_code_2() {
     let missing = dir.join("missing.toml");
     let unknown_key = dir.join("unknown-key.toml");
     std::fs::write(&unknown_key, "id = \"r1\"\n\nfrobnicate = 3\n").unwrap();
-    let cases: [(&[&str], &str); 21] = [
+    let cases: [(&[&str], &str); 19] = [
         (&["--backend", "serial", "--fleet", "3"], "--backend sim"),
-        (
-            &[
-                "--backend",
-                "sim",
-                "--fleet",
-                "3",
-                "--realtime-priority",
-                "10",
-            ],
-            "--realtime-priority",
-        ),
-        (
-            &[
-                "--backend",
-                "sim",
-                "--fleet-file",
-                "fleet.toml",
-                "--realtime-priority",
-                "10",
-            ],
-            "--realtime-priority",
-        ),
         (
             &["--id", "r1", "--backend", "sim", "--realtime-priority", "0"],
             "--realtime-priority",
@@ -739,8 +717,17 @@ async fn a_fleet_file_runs_groups_of_different_robots_under_their_own_ids() {
     .unwrap();
     let ns = "t-agent-fleet-file";
     let fleet = fleet.to_str().unwrap();
-    let (mut child, endpoint) =
-        listening_agent(&["--backend", "sim", "--namespace", ns, "--fleet-file", fleet]);
+    // A fleet takes --realtime-priority (refused until 2026-12-24).
+    let (mut child, endpoint) = listening_agent(&[
+        "--backend",
+        "sim",
+        "--namespace",
+        ns,
+        "--fleet-file",
+        fleet,
+        "--realtime-priority",
+        "10",
+    ]);
     let station = TestStation::start(&endpoint, ns, "gs-a", |_| {}).await;
     let http = reqwest::Client::new();
     for robot in ["a1", "b1"] {
@@ -778,12 +765,40 @@ async fn a_fleet_file_runs_groups_of_different_robots_under_their_own_ids() {
         );
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
+    // Its pool runs under SCHED_FIFO where this machine allows it, else as before.
+    let allowed = std::thread::spawn(|| robot_agent::link::realtime::enter(10).is_ok())
+        .join()
+        .unwrap();
+    let policies = thread_policies(child.0.id(), "control-pool");
+    assert!(!policies.is_empty(), "no control-pool thread");
+    let expected = if allowed { 1 } else { 0 };
+    assert!(
+        policies.iter().all(|p| *p == expected),
+        "policies {policies:?}, allowed: {allowed}"
+    );
     let status = Command::new("kill")
         .args(["-TERM", &child.0.id().to_string()])
         .status()
         .unwrap();
     assert!(status.success());
     assert!(child.0.wait().unwrap().success());
+}
+
+/// The scheduling policy (0 normal, 1 FIFO) of each of process `pid`'s threads whose
+/// name starts with `prefix`.
+fn thread_policies(pid: u32, prefix: &str) -> Vec<u32> {
+    let tasks = std::fs::read_dir(format!("/proc/{pid}/task")).unwrap();
+    tasks
+        .filter_map(|task| {
+            let path = task.ok()?.path();
+            let name = std::fs::read_to_string(path.join("comm")).ok()?;
+            if !name.starts_with(prefix) {
+                return None;
+            }
+            let stat = std::fs::read_to_string(path.join("stat")).ok()?;
+            vibrobot_tests::stats::scheduling_policy(&stat)
+        })
+        .collect()
 }
 
 #[test]

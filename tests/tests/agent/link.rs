@@ -311,11 +311,7 @@ fn thread_file(name: &str, file: &str) -> Option<String> {
 
 /// The scheduling policy of this process's thread named `name`, if it runs.
 fn thread_policy(name: &str) -> Option<u32> {
-    let stat = thread_file(name, "stat")?;
-    // Fields after the `(comm)`, which may hold spaces: the 3rd onwards; the policy is
-    // the 41st.
-    let (_, rest) = stat.rsplit_once(')')?;
-    rest.split_whitespace().nth(41 - 3)?.parse().ok()
+    vibrobot_tests::stats::scheduling_policy(&thread_file(name, "stat")?)
 }
 
 /// The control thread sleeps to each deadline rather than spinning to it; with the
@@ -396,6 +392,54 @@ async fn the_control_thread_runs_under_sched_fifo_when_asked_and_allowed() {
     assert_eq!(policy, expected, "allowed: {allowed}");
     let _ = stop.send(());
     timeout(WAIT, agent).await.unwrap().unwrap().unwrap();
+    session.close().await.unwrap();
+}
+
+/// A fleet's pool takes `--realtime-priority` too: every thread of it runs under
+/// `SCHED_FIFO` where the machine allows it (a thread that cannot keep up gives it up:
+/// the scheduler's own tests).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_fleet_pool_runs_under_sched_fifo_when_asked_and_allowed() {
+    use robot_agent::link::{self, realtime, AgentOptions, Pools};
+    use robot_agent::sim_agent::sim_controller;
+    let allowed = std::thread::spawn(|| realtime::enter(10).is_ok())
+        .join()
+        .unwrap();
+    let session = vibrobot_tests::agent::session(None, None).await;
+    let robots = (1..=4)
+        .map(|i| {
+            let (controller, _sim) = sim_controller(Default::default()).unwrap();
+            let options = AgentOptions {
+                namespace: "t-pool-realtime".into(),
+                ..AgentOptions::new(format!("q{i}"))
+            };
+            (controller, options)
+        })
+        .collect();
+    let pools = Pools {
+        name: "rt-pool".into(),
+        realtime_priority: Some(10),
+        ..Pools::fleet(2)
+    };
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let fleet = tokio::spawn(link::run_robots(session.clone(), robots, pools, async {
+        let _ = stopped.await;
+    }));
+    const SCHED_OTHER: u32 = 0;
+    const SCHED_FIFO: u32 = 1;
+    let expected = if allowed { SCHED_FIFO } else { SCHED_OTHER };
+    let started = Instant::now();
+    for thread in ["rt-pool-0", "rt-pool-1"] {
+        let mut policy = thread_policy(thread);
+        while policy != Some(expected) && started.elapsed() < WAIT {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            policy = thread_policy(thread);
+        }
+        assert_eq!(policy, Some(expected), "{thread}, allowed: {allowed}");
+    }
+    let _ = stop.send(());
+    let stats = timeout(WAIT, fleet).await.unwrap().unwrap().unwrap();
+    assert_eq!(stats.realtime_given_up, 0);
     session.close().await.unwrap();
 }
 

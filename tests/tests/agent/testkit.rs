@@ -14,6 +14,15 @@ mod stats {
         assert!(percentile_us(&[], 0.5).is_nan());
     }
 
+    #[test]
+    fn the_scheduling_policy_is_read_past_a_name_with_spaces_and_parentheses() {
+        // stat(5) fields 3–40 as placeholders, then the policy (41), then more.
+        let fields: Vec<String> = (3..=40).map(|f| f.to_string()).collect();
+        let stat = format!("42 (control (pool) 0) {} 1 0 0", fields.join(" "));
+        assert_eq!(scheduling_policy(&stat), Some(1));
+        assert_eq!(scheduling_policy("42 (short) R 1"), None);
+    }
+
     #[cfg(target_os = "linux")]
     #[test]
     fn this_process_has_memory_and_cpu() {
