@@ -137,9 +137,11 @@ impl Pool {
             let share = duty
                 .as_mut()
                 .and_then(|meter| meter.at_tick(ticked, thread_cpu_time));
-            if share.is_some_and(|share| share > REALTIME_MAX_DUTY) {
-                duty = None;
-                give_up_realtime(share.unwrap_or(1.0), &mut stats);
+            if let Some(share) = share.filter(|share| *share > REALTIME_MAX_DUTY) {
+                // Watched until it is back at the normal priority.
+                if give_up_realtime(share, &mut stats) {
+                    duty = None;
+                }
             }
             if self.lanes.len() > 1 && self.sleeps_next(own) {
                 self.help(lane, &mut stats);
@@ -263,20 +265,26 @@ impl Pool {
 
 /// The calling control thread, on a core `share` of its last window under `SCHED_FIFO`,
 /// returns to the normal scheduler for the rest of the run: its robots fall late, but
-/// the stops still come in.
-fn give_up_realtime(share: f64, stats: &mut LoopStats) {
-    stats.realtime_given_up += 1;
+/// the stops still come in. Whether it could (it is tried again each window if not).
+fn give_up_realtime(share: f64, stats: &mut LoopStats) -> bool {
     match realtime::leave() {
-        Ok(()) => warn!(
-            busy_percent = (share * 100.0).round(),
-            "a control thread took {:.0} % of a core under SCHED_FIFO (more than \
-             {:.0} %), leaving too little for the agent's own link: it is back at the \
-             normal priority for the rest of the run; run fewer robots a process, or \
-             leave --realtime-priority out",
-            share * 100.0,
-            REALTIME_MAX_DUTY * 100.0
-        ),
-        Err(e) => warn!("{e}"),
+        Ok(()) => {
+            stats.realtime_given_up += 1;
+            warn!(
+                busy_percent = (share * 100.0).round(),
+                "a control thread took {:.0} % of a core under SCHED_FIFO (more than \
+                 {:.0} %), leaving too little for the agent's own link: it is back at \
+                 the normal priority for the rest of the run; run fewer robots a \
+                 process, or leave --realtime-priority out",
+                share * 100.0,
+                REALTIME_MAX_DUTY * 100.0
+            );
+            true
+        }
+        Err(e) => {
+            warn!("{e}");
+            false
+        }
     }
 }
 
