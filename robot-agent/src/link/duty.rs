@@ -22,11 +22,37 @@ pub(super) const REALTIME_MAX_DUTY: f64 = 0.9;
 /// count as overload.
 pub(super) const DUTY_WINDOW: Duration = Duration::from_millis(500);
 
-/// A control thread's CPU time over windows of `DUTY_WINDOW` of the wall clock.
+/// The share of a window's ticks more than a control period late past which a
+/// real-time control thread gives up its priority: it cannot keep real time, so its
+/// priority only takes the cores from the rest (two such threads at 85 % each leave two
+/// cores' Zenoh and station threads a third of one). One that keeps up has none: a
+/// thousand robots under `SCHED_FIFO` start 100.00 % of their ticks within 5 ms.
+pub(super) const REALTIME_MAX_LATE_SHARE: f64 = 0.05;
+
+/// One window's reading.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct DutyReading {
+    /// The share of the window the thread spent on a core.
+    pub(super) busy: f64,
+    /// The share of the window's ticks that started more than a control period late.
+    pub(super) late: f64,
+}
+
+impl DutyReading {
+    /// Whether a real-time thread reading this should return to the normal scheduler.
+    pub(super) fn overloaded(&self) -> bool {
+        self.busy > REALTIME_MAX_DUTY || self.late > REALTIME_MAX_LATE_SHARE
+    }
+}
+
+/// A control thread's CPU time and late ticks over windows of `DUTY_WINDOW` of the
+/// wall clock.
 #[derive(Debug, Clone)]
 pub(super) struct DutyMeter {
     window_start: Instant,
     cpu_at_start: Duration,
+    ticks: u32,
+    late_ticks: u32,
 }
 
 impl DutyMeter {
@@ -35,23 +61,28 @@ impl DutyMeter {
         DutyMeter {
             window_start: now,
             cpu_at_start: cpu,
+            ticks: 0,
+            late_ticks: 0,
         }
     }
 
-    /// The thread ticks at `now`. If that closes a window, returns the share of it the
-    /// thread spent on a core, reading its CPU time so far from `cpu` (only then: the
-    /// reading is a system call). A thread that cannot tell its CPU time reads as
-    /// wholly busy, so that it cannot stay real-time unwatched.
+    /// The thread ticks at `now`, `late` by more than a control period or not. If that
+    /// closes a window, returns its reading, taking the thread's CPU time so far from
+    /// `cpu` (only then: the reading is a system call). A thread that cannot tell its
+    /// CPU time reads as wholly busy, so that it cannot stay real-time unwatched.
     pub(super) fn at_tick(
         &mut self,
         now: Instant,
+        late: bool,
         cpu: impl FnOnce() -> Option<Duration>,
-    ) -> Option<f64> {
+    ) -> Option<DutyReading> {
+        self.ticks = self.ticks.saturating_add(1);
+        self.late_ticks = self.late_ticks.saturating_add(u32::from(late));
         let elapsed = now.saturating_duration_since(self.window_start);
         if elapsed < DUTY_WINDOW {
             return None;
         }
-        let share = match cpu() {
+        let busy = match cpu() {
             Some(cpu) => {
                 let used = cpu.saturating_sub(self.cpu_at_start);
                 self.cpu_at_start = cpu;
@@ -59,8 +90,11 @@ impl DutyMeter {
             }
             None => 1.0,
         };
+        let late = f64::from(self.late_ticks) / f64::from(self.ticks);
         self.window_start = now;
-        Some(share)
+        self.ticks = 0;
+        self.late_ticks = 0;
+        Some(DutyReading { busy, late })
     }
 }
 
@@ -91,9 +125,9 @@ mod tests {
         let ticks = windows * DUTY_WINDOW.as_millis() as u32;
         for k in 1..=ticks {
             let cpu = Duration::from_secs(7) + (k * MS).mul_f64(share);
-            closed.extend(meter.at_tick(start + k * MS, || Some(cpu)));
+            closed.extend(meter.at_tick(start + k * MS, false, || Some(cpu)));
         }
-        closed
+        closed.iter().map(|reading| reading.busy).collect()
     }
 
     #[test]
@@ -113,7 +147,7 @@ mod tests {
         let mut meter = DutyMeter::new(start, Duration::ZERO);
         let mut reads = 0;
         for k in 1..=1000u32 {
-            meter.at_tick(start + k * MS, || {
+            meter.at_tick(start + k * MS, false, || {
                 reads += 1;
                 Some(k * MS / 2)
             });
@@ -125,8 +159,41 @@ mod tests {
     fn a_thread_that_cannot_tell_its_cpu_time_reads_as_busy() {
         let start = Instant::now();
         let mut meter = DutyMeter::new(start, Duration::ZERO);
-        assert_eq!(meter.at_tick(start + DUTY_WINDOW / 2, || None), None);
-        assert_eq!(meter.at_tick(start + DUTY_WINDOW, || None), Some(1.0));
+        assert_eq!(meter.at_tick(start + DUTY_WINDOW / 2, false, || None), None);
+        let reading = meter.at_tick(start + DUTY_WINDOW, false, || None);
+        assert_eq!(reading.map(|r| r.busy), Some(1.0));
+        assert!(reading.is_some_and(|r| r.overloaded()));
+    }
+
+    #[test]
+    fn a_thread_mostly_late_is_overloaded_however_little_cpu_it_takes() {
+        let start = Instant::now();
+        let mut meter = DutyMeter::new(start, Duration::ZERO);
+        let ticks = DUTY_WINDOW.as_millis() as u32;
+        let mut window = |late_every: u32| {
+            let mut reading = None;
+            for k in 1..=ticks {
+                let cpu = Some(k * MS / 10);
+                let late = k % late_every == 0;
+                reading = reading.or(meter.at_tick(start + k * MS, late, || cpu));
+            }
+            reading.unwrap()
+        };
+        // Every tick late: 100 %, and 10 % of a core.
+        let all_late = window(1);
+        assert_eq!(all_late.late, 1.0);
+        assert!(all_late.busy < 0.2 && all_late.overloaded(), "{all_late:?}");
+        // One in thirty late: keeps its priority.
+        let start = start + DUTY_WINDOW;
+        let mut meter = DutyMeter::new(start, Duration::ZERO);
+        let mut some_late = None;
+        for k in 1..=ticks {
+            let reading = meter.at_tick(start + k * MS, k % 30 == 0, || Some(Duration::ZERO));
+            some_late = some_late.or(reading);
+        }
+        let some_late = some_late.unwrap();
+        assert!((some_late.late - 1.0 / 30.0).abs() < 0.01, "{some_late:?}");
+        assert!(!some_late.overloaded());
     }
 
     #[test]

@@ -14,7 +14,7 @@
 //! the Zenoh threads that bring the stops included; one on a core more than
 //! `REALTIME_MAX_DUTY` of the time returns to the normal scheduler (`duty.rs`).
 
-use super::duty::{thread_cpu_time, DutyMeter, REALTIME_MAX_DUTY};
+use super::duty::{thread_cpu_time, DutyMeter, DutyReading, REALTIME_MAX_DUTY};
 use super::robot_loop::RobotLoop;
 use super::{lock, realtime, try_lock, CommandRequest, LoopStats};
 use std::cmp::Reverse;
@@ -133,13 +133,13 @@ impl Pool {
             }
             // Commands first, so that one that arrived this period counts at once.
             self.take_commands(&lock(&own.commands));
-            let ticked = self.tick(own, (deadline, robot), &mut stats);
-            let share = duty
+            let (ticked, lateness) = self.tick(own, (deadline, robot), &mut stats);
+            let reading = duty
                 .as_mut()
-                .and_then(|meter| meter.at_tick(ticked, thread_cpu_time));
-            if let Some(share) = share.filter(|share| *share > REALTIME_MAX_DUTY) {
+                .and_then(|meter| meter.at_tick(ticked, lateness > self.period, thread_cpu_time));
+            if let Some(reading) = reading.filter(DutyReading::overloaded) {
                 // Watched until it is back at the normal priority.
-                if give_up_realtime(share, &mut stats) {
+                if give_up_realtime(reading, &mut stats) {
                     duty = None;
                 }
             }
@@ -164,13 +164,13 @@ impl Pool {
     }
 
     /// Steps `robot`, due at `deadline`, and queues its next deadline in `lane`. Returns
-    /// the time it was stepped at.
+    /// the time it was stepped at, and how late.
     fn tick(
         &self,
         lane: &Lane,
         (deadline, robot): (Instant, usize),
         stats: &mut LoopStats,
-    ) -> Instant {
+    ) -> (Instant, Duration) {
         // One clock reading for the tick (the VM's clock is dear at 100,000 ticks a
         // second). Zero for a robot stepped early: only late ticks count as lateness.
         let now = Instant::now();
@@ -191,7 +191,7 @@ impl Pool {
             next += self.period;
         }
         lock(&lane.due).push(Reverse((next, robot)));
-        now
+        (now, lateness)
     }
 
     /// Whether `lane`'s next robot is far enough off that its thread would sleep.
@@ -263,21 +263,25 @@ impl Pool {
     }
 }
 
-/// The calling control thread, on a core `share` of its last window under `SCHED_FIFO`,
-/// returns to the normal scheduler for the rest of the run: its robots fall late, but
-/// the stops still come in. Whether it could (it is tried again each window if not).
-fn give_up_realtime(share: f64, stats: &mut LoopStats) -> bool {
+/// The calling control thread, overloaded under `SCHED_FIFO` by `reading`, returns to
+/// the normal scheduler for the rest of the run: its robots fall late, but the stops
+/// still come in. Whether it could (it is tried again each window if not).
+fn give_up_realtime(reading: DutyReading, stats: &mut LoopStats) -> bool {
     match realtime::leave() {
         Ok(()) => {
             stats.realtime_given_up += 1;
             warn!(
-                busy_percent = (share * 100.0).round(),
-                "a control thread took {:.0} % of a core under SCHED_FIFO (more than \
-                 {:.0} %), leaving too little for the agent's own link: it is back at \
-                 the normal priority for the rest of the run; run fewer robots a \
-                 process, or leave --realtime-priority out",
-                share * 100.0,
-                REALTIME_MAX_DUTY * 100.0
+                busy_percent = (reading.busy * 100.0).round(),
+                late_percent = (reading.late * 100.0).round(),
+                "a control thread under SCHED_FIFO took {:.0} % of a core (at most {:.0} %) \
+                 and started {:.0} % of its ticks more than a period late (at most {:.0} \
+                 %): it cannot keep real time, and its priority would leave the agent's \
+                 own link too little; it is back at the normal priority for the rest of \
+                 the run; run fewer robots a process, or leave --realtime-priority out",
+                reading.busy * 100.0,
+                REALTIME_MAX_DUTY * 100.0,
+                reading.late * 100.0,
+                super::duty::REALTIME_MAX_LATE_SHARE * 100.0
             );
             true
         }
