@@ -1,10 +1,11 @@
-//! How much of a core a control thread takes, window by window. A thread under
-//! `SCHED_FIFO` runs before every ordinary thread of the machine, the agent's own Zenoh
-//! threads included, which bring the stops: one on a core nearly all the time (a fleet
-//! too big for its cores, or a fault) would starve them. So a real-time thread measures
-//! its share, and past `REALTIME_MAX_DUTY` it returns to the normal scheduler
-//! (`scheduler.rs`), as the kernel's real-time throttling would, were it on (it is off
-//! on some machines).
+//! How much of a core a control thread takes, and how many of its ticks start late,
+//! window by window. A thread under `SCHED_FIFO` runs before every ordinary thread of
+//! the machine, the agent's own Zenoh threads included, which bring the stops: one on a
+//! core nearly all the time (a fleet too big for its cores, or a fault) would starve
+//! them. So a real-time thread measures itself, and past `REALTIME_MAX_DUTY` of a core,
+//! or with more than `REALTIME_MAX_LATE_SHARE` of its ticks a period late (it cannot
+//! keep real time anyway), it returns to the normal scheduler (`scheduler.rs`), as the
+//! kernel's real-time throttling would, were it on (it is off on some machines).
 //!
 //! The share is of CPU time, not of time awake: a thread waiting inside a publisher for
 //! Zenoh's sending thread is awake but takes nothing from anyone.
