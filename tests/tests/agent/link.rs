@@ -395,27 +395,39 @@ async fn the_control_thread_runs_under_sched_fifo_when_asked_and_allowed() {
     session.close().await.unwrap();
 }
 
+/// `count` simulated robots for `link::run_robots`, ids `{prefix}1..`, in `namespace`.
+fn simulated_fleet(
+    count: u64,
+    namespace: &str,
+    prefix: &str,
+) -> Vec<(
+    robot_agent::control::Controller,
+    robot_agent::link::AgentOptions,
+)> {
+    (1..=count)
+        .map(|i| {
+            let (controller, _sim) =
+                robot_agent::sim_agent::sim_controller(Default::default()).unwrap();
+            let options = robot_agent::link::AgentOptions {
+                namespace: namespace.into(),
+                ..robot_agent::link::AgentOptions::new(format!("{prefix}{i}"))
+            };
+            (controller, options)
+        })
+        .collect()
+}
+
 /// A fleet's pool takes `--realtime-priority` too: every thread of it runs under
 /// `SCHED_FIFO` where the machine allows it (a thread that cannot keep up gives it up:
 /// the scheduler's own tests).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_fleet_pool_runs_under_sched_fifo_when_asked_and_allowed() {
-    use robot_agent::link::{self, realtime, AgentOptions, Pools};
-    use robot_agent::sim_agent::sim_controller;
+    use robot_agent::link::{self, realtime, Pools};
     let allowed = std::thread::spawn(|| realtime::enter(10).is_ok())
         .join()
         .unwrap();
     let session = vibrobot_tests::agent::session(None, None).await;
-    let robots = (1..=4)
-        .map(|i| {
-            let (controller, _sim) = sim_controller(Default::default()).unwrap();
-            let options = AgentOptions {
-                namespace: "t-pool-realtime".into(),
-                ..AgentOptions::new(format!("q{i}"))
-            };
-            (controller, options)
-        })
-        .collect();
+    let robots = simulated_fleet(4, "t-pool-realtime", "q");
     let pools = Pools {
         name: "rt-pool".into(),
         realtime_priority: Some(10),
@@ -448,19 +460,9 @@ async fn a_fleet_pool_runs_under_sched_fifo_when_asked_and_allowed() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_fleet_pool_steps_each_robot_once_a_period() {
     use robot_agent::link::{self, AgentOptions, Pools};
-    use robot_agent::sim_agent::sim_controller;
     const ROBOTS: u64 = 40;
     let session = vibrobot_tests::agent::session(None, None).await;
-    let robots = (1..=ROBOTS)
-        .map(|i| {
-            let (controller, _sim) = sim_controller(Default::default()).unwrap();
-            let options = AgentOptions {
-                namespace: "t-pool-period".into(),
-                ..AgentOptions::new(format!("p{i}"))
-            };
-            (controller, options)
-        })
-        .collect();
+    let robots = simulated_fleet(ROBOTS, "t-pool-period", "p");
     let period = AgentOptions::new("x").control_period;
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let started = Instant::now();
