@@ -36,6 +36,8 @@ pub enum CommandError {
     Ingest(std::io::Error),
 }
 
+/// How often the station beats (10 Hz).
+const HEARTBEAT_PERIOD: Duration = Duration::from_millis(100);
 /// How long a starting station listens for another one beating under its id, once it
 /// has a link: five heartbeat periods.
 const DUPLICATE_PROBE: Duration = Duration::from_millis(500);
@@ -45,6 +47,16 @@ pub const LINK_WAIT: Duration = Duration::from_secs(1);
 
 /// Warn at most this often while another station beats under our id.
 const DUPLICATE_WARN_EVERY_NS: u64 = 10_000_000_000;
+
+/// The heartbeat's clock. After a stall (a busy machine keeping the task off a core) it
+/// beats once and goes on a period from then: tokio's default would send the beats it
+/// missed back to back, which tell a robot nothing more, and which its heartbeat gate
+/// drops as a station beating too fast (and warns of).
+fn heartbeat_ticks() -> tokio::time::Interval {
+    let mut ticks = tokio::time::interval(HEARTBEAT_PERIOD);
+    ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    ticks
+}
 
 /// `GET /network`.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, utoipa::ToSchema)]
@@ -267,7 +279,7 @@ impl StationLink {
             .map_err(z)?;
         let id = station_id.to_owned();
         let heartbeat = tokio::spawn(async move {
-            let mut interval = tokio::time::interval(Duration::from_millis(100));
+            let mut interval = heartbeat_ticks();
             let mut seq = 0;
             loop {
                 interval.tick().await;
@@ -434,5 +446,29 @@ impl StationLink {
             Some(e) => CommandError::BadAck(robot_id.to_owned(), e),
             None => no_ack(),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test(start_paused = true)]
+    async fn after_a_stall_the_heartbeat_beats_once_then_a_period_apart() {
+        let mut ticks = heartbeat_ticks();
+        ticks.tick().await;
+        // The task kept off a core for three and a half periods.
+        tokio::time::advance(HEARTBEAT_PERIOD * 7 / 2).await;
+        // When the beats go out, not the deadlines `tick` reports: under tokio's default
+        // the missed ones report their old deadlines a period apart but fire at once.
+        ticks.tick().await;
+        let late = tokio::time::Instant::now();
+        ticks.tick().await;
+        let next = tokio::time::Instant::now();
+        assert!(
+            next.duration_since(late) >= HEARTBEAT_PERIOD,
+            "two beats {:?} apart after a stall",
+            next.duration_since(late)
+        );
     }
 }
