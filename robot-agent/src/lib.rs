@@ -12,5 +12,7 @@ pub mod cli;
 pub mod control;
 pub mod fleet_file;
 pub mod link;
+#[cfg(test)]
+mod log_capture;
 pub mod metrics;
 pub mod sim_agent;

@@ -23,6 +23,8 @@ pub const STOPS_BEYOND: usize = 1024;
 
 /// Where the queryable's callback puts a robot's command queries.
 pub struct Inbox {
+    /// The robot's id, for the log (a fleet process has many inboxes).
+    robot_id: String,
     admission: Arc<Admission>,
     queries: mpsc::UnboundedSender<Taken>,
     /// Counts what is dropped, as robot `.1` of the process.
@@ -50,7 +52,7 @@ pub struct Place(Arc<Admission>);
 
 /// A robot's inbox and its outlet; `metrics` counts what is dropped, as robot `.1` of
 /// the process.
-pub fn inbox(metrics: Option<(Arc<AgentMetrics>, usize)>) -> (Inbox, Outlet) {
+pub fn inbox(robot_id: &str, metrics: Option<(Arc<AgentMetrics>, usize)>) -> (Inbox, Outlet) {
     let (queries, taken) = mpsc::unbounded_channel();
     let admission = Arc::<Admission>::default();
     let outlet = Outlet {
@@ -58,6 +60,7 @@ pub fn inbox(metrics: Option<(Arc<AgentMetrics>, usize)>) -> (Inbox, Outlet) {
         admission: admission.clone(),
     };
     let inbox = Inbox {
+        robot_id: robot_id.to_owned(),
         admission,
         queries,
         metrics,
@@ -75,7 +78,7 @@ impl Inbox {
             .unwrap_or_default();
         let command = proto::decode::<Command>(&bytes);
         let stop = command.as_ref().is_ok_and(|c| c.kind.is_stop());
-        if !self.admission.admit(stop) {
+        if !self.admit(stop) {
             if let Some((metrics, robot)) = &self.metrics {
                 metrics.command_dropped(*robot);
             }
@@ -93,6 +96,22 @@ impl Inbox {
         // Only with the robot's task gone (shutting down); the command is then dropped
         // with its place.
         let _ = self.queries.send(taken);
+    }
+}
+
+impl Inbox {
+    /// Whether a command may wait; the log says when a run of dropped ones begins.
+    fn admit(&self, stop: bool) -> bool {
+        let admitted = self.admission.admit(stop);
+        if self.admission.begins_dropping(admitted) {
+            warn!(
+                robot = %self.robot_id,
+                "commands are arriving faster than the robot answers them: past {} waiting, new ones are dropped unanswered ({} for a stop)",
+                WAITING,
+                WAITING + STOPS_BEYOND
+            );
+        }
+        admitted
     }
 }
 
@@ -139,20 +158,11 @@ impl Admission {
         } else {
             WAITING
         };
-        let admitted = self
-            .waiting
+        self.waiting
             .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| {
                 (n < bound).then_some(n + 1)
             })
-            .is_ok();
-        if self.begins_dropping(admitted) {
-            warn!(
-                "commands are arriving faster than the robot answers them: past {} waiting, new ones are dropped unanswered ({} for a stop)",
-                WAITING,
-                WAITING + STOPS_BEYOND
-            );
-        }
-        admitted
+            .is_ok()
     }
 
     /// Whether an offer so answered begins a run of dropped ones: the log says so once
@@ -241,14 +251,30 @@ mod tests {
 
     #[test]
     fn dropping_is_remembered_until_a_command_is_admitted() {
-        let admission = Admission::default();
+        let (inbox, _outlet) = inbox("r1", None);
+        let dropping = || inbox.admission.dropping.load(Ordering::Relaxed);
         for _ in 0..WAITING {
-            admission.admit(false);
+            inbox.admit(false);
         }
-        assert!(!admission.dropping.load(Ordering::Relaxed));
-        assert!(!admission.admit(false));
-        assert!(admission.dropping.load(Ordering::Relaxed));
-        assert!(admission.admit(true));
-        assert!(!admission.dropping.load(Ordering::Relaxed));
+        assert!(!dropping());
+        assert!(!inbox.admit(false));
+        assert!(dropping());
+        assert!(inbox.admit(true));
+        assert!(!dropping());
+    }
+
+    #[test]
+    fn the_log_names_the_robot_whose_commands_are_dropped() {
+        let (inbox, _outlet) = inbox("r5", None);
+        let log = crate::log_capture::logged(|| {
+            for _ in 0..=WAITING {
+                inbox.admit(false);
+            }
+        });
+        let line = log
+            .lines()
+            .find(|l| l.contains("commands are arriving faster"))
+            .unwrap_or_else(|| panic!("not logged: {log}"));
+        assert!(line.contains("robot=r5"), "{line}");
     }
 }

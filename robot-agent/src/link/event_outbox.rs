@@ -44,11 +44,11 @@ impl EventOutbox {
         (outbox, waiting)
     }
 
-    /// Starts the thread that publishes each robot's events on its publisher (by the
-    /// robot's index); it ends, having sent everything posted, once every clone of the
-    /// outbox is gone.
+    /// Starts the thread that logs each robot's events under its id and publishes them
+    /// on its publisher (both by the robot's index); it ends, having sent everything
+    /// posted, once every clone of the outbox is gone.
     pub(super) fn start(
-        publishers: Vec<zenoh::pubsub::Publisher<'static>>,
+        publishers: Vec<RobotEvents>,
         metrics: Option<Arc<AgentMetrics>>,
     ) -> std::io::Result<(EventOutbox, std::thread::JoinHandle<()>)> {
         let (outbox, waiting) = EventOutbox::bounded(OUTBOX_CAPACITY, metrics);
@@ -79,15 +79,25 @@ impl EventOutbox {
     }
 }
 
-fn send_all(publishers: &[zenoh::pubsub::Publisher<'static>], waiting: &Receiver<(usize, Event)>) {
-    for (robot, event) in waiting {
+/// Where one robot's events go: the log, under its id (a fleet process logs for many
+/// robots), and its events publisher.
+pub(super) struct RobotEvents {
+    pub(super) robot_id: String,
+    pub(super) publisher: zenoh::pubsub::Publisher<'static>,
+}
+
+fn send_all(robots: &[RobotEvents], waiting: &Receiver<(usize, Event)>) {
+    for (index, event) in waiting {
+        // An index without a robot is a caller's mistake: skipped, not a panic.
+        let Some(robot) = robots.get(index) else {
+            continue;
+        };
+        let id = robot.robot_id.as_str();
         match event.level {
-            Level::Error => warn!(kind = ?event.kind, "{}", event.message),
-            _ => info!(kind = ?event.kind, "{}", event.message),
+            Level::Error => warn!(robot = %id, kind = ?event.kind, "{}", event.message),
+            _ => info!(robot = %id, kind = ?event.kind, "{}", event.message),
         }
-        if let Some(publisher) = publishers.get(robot) {
-            publish(publisher, &event);
-        }
+        publish(&robot.publisher, &event);
     }
 }
 
@@ -135,8 +145,14 @@ mod tests {
         let config = fleet_link::loopback::loopback_config(None, None).unwrap();
         let session = zenoh::open(config).wait().unwrap();
         let seen = session.declare_subscriber("outbox-test/**").wait().unwrap();
-        let publishers = ["outbox-test/r1", "outbox-test/r2"]
-            .map(|key| session.declare_publisher(key).wait().unwrap())
+        let publishers = ["r1", "r2"]
+            .map(|id| RobotEvents {
+                robot_id: id.into(),
+                publisher: session
+                    .declare_publisher(format!("outbox-test/{id}"))
+                    .wait()
+                    .unwrap(),
+            })
             .into();
         let (outbox, sender) = EventOutbox::start(publishers, None).unwrap();
         outbox.post(1, events(3));
@@ -165,5 +181,30 @@ mod tests {
                 key("r1", 1)
             ]
         );
+    }
+
+    #[test]
+    fn each_event_is_logged_under_its_robot_s_id() {
+        use zenoh::Wait;
+        let config = fleet_link::loopback::loopback_config(None, None).unwrap();
+        let session = zenoh::open(config).wait().unwrap();
+        let robots = ["r1", "r2"].map(|id| RobotEvents {
+            robot_id: id.into(),
+            publisher: session
+                .declare_publisher(format!("outbox-log-test/{id}"))
+                .wait()
+                .unwrap(),
+        });
+        let (outbox, waiting) = EventOutbox::bounded(8, None);
+        let mut reached = events(1);
+        reached[0].message = "goal of 0.3 m reached".into();
+        outbox.post(1, reached);
+        drop(outbox);
+        let log = crate::log_capture::logged(|| send_all(&robots, &waiting));
+        let line = log
+            .lines()
+            .find(|l| l.contains("goal of 0.3 m reached"))
+            .unwrap_or_else(|| panic!("not logged: {log}"));
+        assert!(line.contains("robot=r2"), "{line}");
     }
 }

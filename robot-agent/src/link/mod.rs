@@ -335,7 +335,10 @@ pub async fn run_robots(
             .congestion_control(zenoh::qos::CongestionControl::Block)
             .await
             .map_err(zenoh_error)?;
-        event_pubs.push(event_pub);
+        event_pubs.push(event_outbox::RobotEvents {
+            robot_id: id.clone(),
+            publisher: event_pub,
+        });
     }
     let (outbox, outbox_thread) = event_outbox::EventOutbox::start(event_pubs, metrics)
         .map_err(|e| LinkError::Zenoh(format!("cannot start the event thread: {e}")))?;
@@ -346,7 +349,7 @@ pub async fn run_robots(
             .await
             .map_err(zenoh_error)?;
         // Zenoh's thread hands each query over without waiting (`command_inbox`).
-        let (inbox, outlet) = command_inbox::inbox(options.metrics.clone().map(|m| (m, i)));
+        let (inbox, outlet) = command_inbox::inbox(&id, options.metrics.clone().map(|m| (m, i)));
         let queryable = session
             .declare_queryable(keys::robot_commands(&ns, &id))
             .callback(move |query| inbox.offer(query))
@@ -486,6 +489,7 @@ fn try_lock<T>(mutex: &Mutex<T>) -> Option<std::sync::MutexGuard<'_, T>> {
 }
 
 fn apply_command(
+    robot_id: &str,
     controller: &mut Controller,
     watchdog: &mut Watchdog,
     command: &Command,
@@ -514,7 +518,7 @@ fn apply_command(
             age.as_millis(),
             MAX_COMMAND_AGE.as_millis()
         );
-        warn!(station = %command.station_id, id = command.command_id, "{reason}");
+        warn!(robot = %robot_id, station = %command.station_id, id = command.command_id, "{reason}");
         return Ack::rejected(command.command_id, Some(Refusal::Stale), reason);
     }
     let result = controller.command(&command.kind);
@@ -522,11 +526,11 @@ fn apply_command(
         Ok(()) => {
             watchdog.commanded_by(&command.station_id, now);
             controller.clear_failsafe();
-            info!(station = %command.station_id, id = command.command_id, "command {:?} accepted", command.kind);
+            info!(robot = %robot_id, station = %command.station_id, id = command.command_id, "command {:?} accepted", command.kind);
             Ack::accepted(command.command_id)
         }
         Err(refused) => {
-            info!(station = %command.station_id, id = command.command_id, "command rejected: {refused}");
+            info!(robot = %robot_id, station = %command.station_id, id = command.command_id, "command rejected: {refused}");
             Ack::rejected(
                 command.command_id,
                 Some(refused.code()),

@@ -84,6 +84,7 @@ impl RobotLoop {
             return;
         }
         let ack = apply_command(
+            &self.options.robot_id,
             &mut self.controller,
             &mut lock(&self.watchdog),
             &request.command,
@@ -129,6 +130,7 @@ impl RobotLoop {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+    use crate::link::event_outbox::RobotEvents;
     use zenoh::Wait;
 
     /// Ticks `robot` every 10 ms from `from_ms` up to `to_ms`; the states it published.
@@ -140,21 +142,50 @@ mod tests {
         robot.states_published - before
     }
 
-    #[test]
-    fn after_a_stall_telemetry_starts_afresh_at_its_rate() {
+    /// Robot `id`'s loop on a loopback session (kept alive by the loop's publishers).
+    fn robot_loop(id: &str) -> RobotLoop {
         let config = fleet_link::loopback::loopback_config(None, None).unwrap();
         let session = zenoh::open(config).wait().unwrap();
         let (controller, _sim) = crate::sim_agent::sim_controller(Default::default()).unwrap();
         let watchdog = Watchdog::new(Duration::from_millis(500));
-        let events = session.declare_publisher("test/events").wait().unwrap();
+        let events = RobotEvents {
+            robot_id: id.into(),
+            publisher: session.declare_publisher("test/events").wait().unwrap(),
+        };
         let (outbox, _sender) = EventOutbox::start(vec![events], None).unwrap();
-        let mut robot = RobotLoop::new(
+        RobotLoop::new(
             controller,
             Arc::new(Mutex::new(watchdog)),
             session.declare_publisher("test/state").wait().unwrap(),
             (outbox, 0),
-            AgentOptions::new("r1"),
-        );
+            AgentOptions::new(id),
+        )
+    }
+
+    #[test]
+    fn a_command_is_logged_under_the_robot_s_id() {
+        let mut robot = robot_loop("r7");
+        let (reply, answered) = tokio::sync::oneshot::channel();
+        let command = proto::Command {
+            command_id: 3,
+            station_id: "gs-a".into(),
+            kind: CommandKind::Stop,
+            sent_unix_ns: 0,
+        };
+        let log = crate::log_capture::logged(|| {
+            robot.answer(CommandRequest { command, reply }, Duration::ZERO);
+        });
+        assert_eq!(answered.blocking_recv().unwrap(), proto::Ack::accepted(3));
+        let line = log
+            .lines()
+            .find(|l| l.contains("command Stop accepted"))
+            .unwrap_or_else(|| panic!("not logged: {log}"));
+        assert!(line.contains("robot=r7"), "{line}");
+    }
+
+    #[test]
+    fn after_a_stall_telemetry_starts_afresh_at_its_rate() {
+        let mut robot = robot_loop("r1");
         assert_eq!(states_between(&mut robot, 0, 1000), 50);
         // Two seconds without a tick (a suspended process, a starved machine): the
         // states missed are not sent in a burst, and the rate stays 50 Hz.

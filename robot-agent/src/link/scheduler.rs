@@ -296,7 +296,10 @@ fn give_up_realtime(reading: DutyReading, stats: &mut LoopStats) -> bool {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
-    use crate::link::{event_outbox::EventOutbox, AgentOptions, Watchdog};
+    use crate::link::{
+        event_outbox::{EventOutbox, RobotEvents},
+        AgentOptions, Watchdog,
+    };
     use proto::{AckResult, Command, CommandKind};
     use std::sync::mpsc::Sender;
     use zenoh::Wait;
@@ -320,11 +323,12 @@ mod tests {
         let config = fleet_link::loopback::loopback_config(None, None).unwrap();
         let session = zenoh::open(config).wait().unwrap();
         let events = (0..robots)
-            .map(|i| {
-                session
+            .map(|i| RobotEvents {
+                robot_id: format!("r{i}"),
+                publisher: session
                     .declare_publisher(format!("test/{i}/events"))
                     .wait()
-                    .unwrap()
+                    .unwrap(),
             })
             .collect();
         let (outbox, _thread) = EventOutbox::start(events, None).unwrap();
