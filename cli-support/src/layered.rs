@@ -55,6 +55,8 @@ pub enum LayerError {
         key: String,
         problem: String,
     },
+    #[error("environment variable {variable}: {problem}")]
+    BadVariable { variable: String, problem: String },
 }
 
 /// The config-file key of a long flag: `--telemetry-hz` is `telemetry_hz`.
@@ -121,8 +123,16 @@ fn everywhere(command: Command, change: fn(Command) -> Command) -> Command {
 }
 
 /// Parses `argv` against `command` (already given its variables by [`with_env`]) with
-/// the `--config` file, if any, layered under the environment and the flags.
+/// the `--config` file, if any, layered under the environment and the flags. A value
+/// that fails is blamed on where it came from: the file's line, or the variable.
 pub fn matches_from(command: &Command, argv: &[OsString]) -> Result<ArgMatches, LayerError> {
+    layered_matches(command, argv).map_err(|error| match error {
+        LayerError::Flags(error) => blame_variable(error, command, argv),
+        other => other,
+    })
+}
+
+fn layered_matches(command: &Command, argv: &[OsString]) -> Result<ArgMatches, LayerError> {
     let mut built = relaxed(command.clone());
     let first = match built.try_get_matches_from_mut(argv) {
         Ok(first) => first,
@@ -212,15 +222,7 @@ fn leaf_position(argv: &[OsString], path: &[String]) -> usize {
 
 /// A clap error caused by a value from the file, said as the file's.
 fn blame_file(error: clap::Error, config: &Path, origins: &BTreeMap<String, usize>) -> LayerError {
-    let flag = match error.get(ContextKind::InvalidArg) {
-        Some(ContextValue::String(flag)) => Some(flag.clone()),
-        _ => None,
-    };
-    let long = flag.as_deref().and_then(|flag| {
-        let long = flag.strip_prefix("--")?;
-        Some(long.split([' ', '=']).next().unwrap_or(long).to_owned())
-    });
-    match long.and_then(|long| origins.get(&long).map(|line| (long, *line))) {
+    match invalid_long(&error).and_then(|long| origins.get(&long).map(|line| (long, *line))) {
         Some((long, line)) => LayerError::BadValue {
             path: config.to_owned(),
             line,
@@ -228,6 +230,62 @@ fn blame_file(error: clap::Error, config: &Path, origins: &BTreeMap<String, usiz
             problem: first_line(&error),
         },
         None => LayerError::Flags(error),
+    }
+}
+
+/// A clap error caused by a value from a `VIBROBOT_*` variable (its flag is not on the
+/// command line, and the variable is set), said as the variable's: clap names the flag.
+fn blame_variable(error: clap::Error, command: &Command, argv: &[OsString]) -> LayerError {
+    let Some(long) = invalid_long(&error) else {
+        return LayerError::Flags(error);
+    };
+    let variable = env_name(&long);
+    let on_command_line = argv
+        .iter()
+        .skip(1)
+        .any(|token| is_flag_token(token, &long, short_of(command, &long)));
+    if on_command_line || std::env::var_os(&variable).is_none() {
+        return LayerError::Flags(error);
+    }
+    LayerError::BadVariable {
+        variable,
+        problem: first_line(&error),
+    }
+}
+
+/// The long name of the flag a clap error is about: `telemetry-hz` of `--telemetry-hz <N>`.
+fn invalid_long(error: &clap::Error) -> Option<String> {
+    let Some(ContextValue::String(flag)) = error.get(ContextKind::InvalidArg) else {
+        return None;
+    };
+    let long = flag.strip_prefix("--")?;
+    Some(long.split([' ', '=']).next().unwrap_or(long).to_owned())
+}
+
+/// The short name of the flag `long`, in `command` or any of its subcommands.
+fn short_of(command: &Command, long: &str) -> Option<char> {
+    command
+        .get_arguments()
+        .find(|arg| arg.get_long() == Some(long))
+        .and_then(Arg::get_short)
+        .or_else(|| {
+            command
+                .get_subcommands()
+                .find_map(|sub| short_of(sub, long))
+        })
+}
+
+/// Whether `token` of a command line gives the flag `long` (or its `short`).
+fn is_flag_token(token: &OsString, long: &str, short: Option<char>) -> bool {
+    let Some(token) = token.to_str() else {
+        return false;
+    };
+    if let Some(rest) = token.strip_prefix("--") {
+        return rest == long || rest.strip_prefix(long).is_some_and(|r| r.starts_with('='));
+    }
+    match (short, token.strip_prefix('-')) {
+        (Some(short), Some(rest)) => rest.starts_with(short),
+        _ => false,
     }
 }
 

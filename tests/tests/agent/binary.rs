@@ -293,6 +293,19 @@ fn a_config_file_supplies_the_flags() {
         .output()
         .unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("--telemetry-hz"));
+    // A variable's value that is not a number is said as the variable's.
+    let out = agent_command()
+        .env("VIBROBOT_TELEMETRY_HZ", "fifty")
+        .args(["--id", "cfg1", "--backend", "sim"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.contains("environment variable VIBROBOT_TELEMETRY_HZ: invalid value 'fifty'"),
+        "{stderr}"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
