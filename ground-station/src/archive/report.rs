@@ -14,7 +14,8 @@ pub struct RobotReport {
     pub duration_s: f64,
     /// Net ground distance (odometry, forward positive).
     pub distance_m: f64,
-    /// Distance travelled either way.
+    /// Distance travelled either way, counted in moves of at least
+    /// [`PATH_RESOLUTION_M`] (the odometry's noise is not a path).
     pub path_length_m: f64,
     pub mean_speed_m_s: f64,
     pub max_speed_m_s: f64,
@@ -150,6 +151,30 @@ fn marker_reports(mut markers: Vec<(u64, String)>, first_ns: u64) -> Vec<MarkerR
         .collect()
 }
 
+/// The smallest move the path length counts. A robot standing still reads a few
+/// hundredths of a millimetre back and forth; summed over an hour of states at 50 Hz
+/// that would be metres of a path never travelled. A millimetre is far above that
+/// noise, and what it leaves out of a real path is under a millimetre a turn.
+pub const PATH_RESOLUTION_M: f64 = 1e-3;
+
+/// The distance travelled either way along `odometry`: the moves of at least
+/// [`PATH_RESOLUTION_M`] from where the last one ended.
+fn path_length(odometry: impl Iterator<Item = f64>) -> f64 {
+    let mut odometry = odometry;
+    let Some(mut at) = odometry.next() else {
+        return 0.0;
+    };
+    let mut path = 0.0;
+    for x in odometry {
+        let moved = (x - at).abs();
+        if moved >= PATH_RESOLUTION_M {
+            path += moved;
+            at = x;
+        }
+    }
+    path
+}
+
 fn driving(state: &proto::State) -> bool {
     matches!(
         state.mode,
@@ -193,10 +218,7 @@ fn summarise(robot_id: &str, acc: &Acc) -> (RobotReport, Series) {
     };
     let duration_s = last.t_ns.saturating_sub(first.t_ns) as f64 * 1e-9;
     let distance_m = last.odometry_m - first.odometry_m;
-    let path_length_m = states
-        .windows(2)
-        .map(|w| (w[1].odometry_m - w[0].odometry_m).abs())
-        .sum();
+    let path_length_m = path_length(states.iter().map(|s| s.odometry_m));
     let active = || states.iter().filter(|s| driving(s));
     let t = |s: &proto::State| s.t_ns.saturating_sub(first.t_ns) as f64 * 1e-9;
     let series = Series {
@@ -291,5 +313,44 @@ mod tests {
         let (part, _) = report(&cut).unwrap();
         assert!(!part.complete);
         assert!(part.robots.iter().all(|r| r.states <= 20));
+    }
+
+    #[test]
+    fn the_path_counts_moves_either_way_and_not_the_odometry_s_noise() {
+        // 0.0005 mm of noise either side of the truth, each state.
+        let noise = |i: usize| if i % 2 == 0 { 5e-5 } else { -5e-5 };
+        let states = |odometry: &dyn Fn(usize) -> f64, n: usize| Acc {
+            states: (0..n)
+                .map(|i| proto::State {
+                    t_ns: i as u64 * 20_000_000,
+                    odometry_m: odometry(i) + noise(i),
+                    ..proto::State::default()
+                })
+                .collect(),
+            ..Acc::default()
+        };
+        // A minute standing still.
+        let (still, _) = summarise("r1", &states(&|_| 0.0, 3000));
+        assert!(still.path_length_m < 1e-3, "{}", still.path_length_m);
+        // 0.3 m forward in 30 s, then 0.1 m back in 10 s.
+        let there_and_back = |i: usize| {
+            let t = i as f64 * 0.02;
+            if t < 30.0 {
+                0.01 * t
+            } else {
+                0.3 - 0.01 * (t - 30.0)
+            }
+        };
+        let (moved, _) = summarise("r1", &states(&there_and_back, 2000));
+        assert!(
+            (moved.path_length_m - 0.4).abs() < 3e-3,
+            "{}",
+            moved.path_length_m
+        );
+        assert!(
+            (moved.distance_m - 0.2).abs() < 1e-3,
+            "{}",
+            moved.distance_m
+        );
     }
 }
