@@ -61,12 +61,71 @@ pub struct Series {
     pub stroke: Vec<(f64, f64)>,
 }
 
+/// One robot's figures, taken state by state: a mission file holds millions of states,
+/// and only the plot's three series are kept.
 #[derive(Default)]
 struct Acc {
-    states: Vec<proto::State>,
+    states: u64,
+    /// Robot time and odometry of the first state and of the last.
+    first: Option<(u64, f64)>,
+    last: (u64, f64),
+    path: PathLength,
+    max_speed: f64,
+    peak_force: f64,
+    max_backslip: f64,
+    /// Means over the states in which the robot was driving.
+    drive_freq: Mean,
+    natural_freq: Mean,
+    backslip: Mean,
+    series: Series,
     failsafe: u64,
     fault: u64,
     commands: u64,
+}
+
+impl Acc {
+    fn add(&mut self, state: &proto::State) {
+        let (first_ns, _) = *self.first.get_or_insert((state.t_ns, state.odometry_m));
+        self.last = (state.t_ns, state.odometry_m);
+        self.states += 1;
+        self.path.to(state.odometry_m);
+        self.max_speed = self.max_speed.max(state.chassis_velocity_m_s.abs());
+        self.peak_force = self.peak_force.max(state.transmitted_force_n);
+        self.max_backslip = self.max_backslip.max(state.backslip_ratio);
+        if driving(state) {
+            self.drive_freq.add(state.drive_freq_hz);
+            if state.natural_freq_hz > 0.0 {
+                self.natural_freq.add(state.natural_freq_hz);
+            }
+            self.backslip.add(state.backslip_ratio);
+        }
+        let t = state.t_ns.saturating_sub(first_ns) as f64 * 1e-9;
+        self.series.speed.push((t, state.chassis_velocity_m_s));
+        self.series.drive_freq.push((t, state.drive_freq_hz));
+        self.series.stroke.push((t, state.stroke_amplitude_m * 1e3));
+    }
+}
+
+/// A running mean.
+#[derive(Default)]
+struct Mean {
+    sum: f64,
+    n: u64,
+}
+
+impl Mean {
+    fn add(&mut self, value: f64) {
+        self.sum += value;
+        self.n += 1;
+    }
+
+    fn get(&self) -> f64 {
+        if self.n == 0 {
+            0.0
+        } else {
+            self.sum / self.n as f64
+        }
+    }
 }
 
 /// Reads `path` and summarises every robot in it: a complete or recovered mission, or
@@ -102,7 +161,7 @@ pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), Archive
                             source,
                         }
                     })?;
-                acc.states.push(state);
+                acc.add(&state);
             }
             super::Topic::Events => {
                 let log: serde_json::Value =
@@ -122,7 +181,7 @@ pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), Archive
     let reports = robots
         .into_iter()
         .map(|(robot_id, acc)| {
-            let (report, s) = summarise(&robot_id, &acc);
+            let (report, s) = summarise(&robot_id, acc);
             series.insert(robot_id, s);
             report
         })
@@ -157,22 +216,23 @@ fn marker_reports(mut markers: Vec<(u64, String)>, first_ns: u64) -> Vec<MarkerR
 /// noise, and what it leaves out of a real path is under a millimetre a turn.
 pub const PATH_RESOLUTION_M: f64 = 1e-3;
 
-/// The distance travelled either way along `odometry`: the moves of at least
+/// The distance travelled either way along the odometry: the moves of at least
 /// [`PATH_RESOLUTION_M`] from where the last one ended.
-fn path_length(odometry: impl Iterator<Item = f64>) -> f64 {
-    let mut odometry = odometry;
-    let Some(mut at) = odometry.next() else {
-        return 0.0;
-    };
-    let mut path = 0.0;
-    for x in odometry {
+#[derive(Default)]
+struct PathLength {
+    at: Option<f64>,
+    length: f64,
+}
+
+impl PathLength {
+    fn to(&mut self, x: f64) {
+        let at = *self.at.get_or_insert(x);
         let moved = (x - at).abs();
         if moved >= PATH_RESOLUTION_M {
-            path += moved;
-            at = x;
+            self.length += moved;
+            self.at = Some(x);
         }
     }
-    path
 }
 
 fn driving(state: &proto::State) -> bool {
@@ -182,84 +242,37 @@ fn driving(state: &proto::State) -> bool {
     )
 }
 
-fn mean(values: impl Iterator<Item = f64>) -> f64 {
-    let (sum, n) = values.fold((0.0, 0u64), |(s, n), v| (s + v, n + 1));
-    if n == 0 {
-        0.0
+fn summarise(robot_id: &str, acc: Acc) -> (RobotReport, Series) {
+    let (first_ns, first_odometry) = acc.first.unwrap_or_default();
+    let (last_ns, last_odometry) = if acc.first.is_some() {
+        acc.last
     } else {
-        sum / n as f64
-    }
-}
-
-fn summarise(robot_id: &str, acc: &Acc) -> (RobotReport, Series) {
-    let states = &acc.states;
-    let (first, last) = match (states.first(), states.last()) {
-        (Some(f), Some(l)) => (f, l),
-        _ => {
-            let empty = RobotReport {
-                robot_id: robot_id.to_owned(),
-                states: 0,
-                duration_s: 0.0,
-                distance_m: 0.0,
-                path_length_m: 0.0,
-                mean_speed_m_s: 0.0,
-                max_speed_m_s: 0.0,
-                mean_drive_freq_hz: 0.0,
-                mean_natural_freq_hz: 0.0,
-                peak_transmitted_force_n: 0.0,
-                mean_backslip_ratio: 0.0,
-                max_backslip_ratio: 0.0,
-                failsafe_events: acc.failsafe,
-                fault_events: acc.fault,
-                commands: acc.commands,
-            };
-            return (empty, Series::default());
-        }
+        (0, 0.0)
     };
-    let duration_s = last.t_ns.saturating_sub(first.t_ns) as f64 * 1e-9;
-    let distance_m = last.odometry_m - first.odometry_m;
-    let path_length_m = path_length(states.iter().map(|s| s.odometry_m));
-    let active = || states.iter().filter(|s| driving(s));
-    let t = |s: &proto::State| s.t_ns.saturating_sub(first.t_ns) as f64 * 1e-9;
-    let series = Series {
-        speed: states
-            .iter()
-            .map(|s| (t(s), s.chassis_velocity_m_s))
-            .collect(),
-        drive_freq: states.iter().map(|s| (t(s), s.drive_freq_hz)).collect(),
-        stroke: states
-            .iter()
-            .map(|s| (t(s), s.stroke_amplitude_m * 1e3))
-            .collect(),
-    };
+    let duration_s = last_ns.saturating_sub(first_ns) as f64 * 1e-9;
+    let distance_m = last_odometry - first_odometry;
     let report = RobotReport {
         robot_id: robot_id.to_owned(),
-        states: states.len() as u64,
+        states: acc.states,
         duration_s,
         distance_m,
-        path_length_m,
+        path_length_m: acc.path.length,
         mean_speed_m_s: if duration_s > 0.0 {
             distance_m / duration_s
         } else {
             0.0
         },
-        max_speed_m_s: states
-            .iter()
-            .map(|s| s.chassis_velocity_m_s.abs())
-            .fold(0.0, f64::max),
-        mean_drive_freq_hz: mean(active().map(|s| s.drive_freq_hz)),
-        mean_natural_freq_hz: mean(active().map(|s| s.natural_freq_hz).filter(|f| *f > 0.0)),
-        peak_transmitted_force_n: states
-            .iter()
-            .map(|s| s.transmitted_force_n)
-            .fold(0.0, f64::max),
-        mean_backslip_ratio: mean(active().map(|s| s.backslip_ratio)),
-        max_backslip_ratio: states.iter().map(|s| s.backslip_ratio).fold(0.0, f64::max),
+        max_speed_m_s: acc.max_speed,
+        mean_drive_freq_hz: acc.drive_freq.get(),
+        mean_natural_freq_hz: acc.natural_freq.get(),
+        peak_transmitted_force_n: acc.peak_force,
+        mean_backslip_ratio: acc.backslip.get(),
+        max_backslip_ratio: acc.max_backslip,
         failsafe_events: acc.failsafe,
         fault_events: acc.fault,
         commands: acc.commands,
     };
-    (report, series)
+    (report, acc.series)
 }
 
 /// Speed, drive frequency and stroke over time, one robot, into `out`.
@@ -319,18 +332,19 @@ mod tests {
     fn the_path_counts_moves_either_way_and_not_the_odometry_s_noise() {
         // 0.0005 mm of noise either side of the truth, each state.
         let noise = |i: usize| if i % 2 == 0 { 5e-5 } else { -5e-5 };
-        let states = |odometry: &dyn Fn(usize) -> f64, n: usize| Acc {
-            states: (0..n)
-                .map(|i| proto::State {
+        let states = |odometry: &dyn Fn(usize) -> f64, n: usize| {
+            let mut acc = Acc::default();
+            for i in 0..n {
+                acc.add(&proto::State {
                     t_ns: i as u64 * 20_000_000,
                     odometry_m: odometry(i) + noise(i),
                     ..proto::State::default()
-                })
-                .collect(),
-            ..Acc::default()
+                });
+            }
+            acc
         };
         // A minute standing still.
-        let (still, _) = summarise("r1", &states(&|_| 0.0, 3000));
+        let (still, _) = summarise("r1", states(&|_| 0.0, 3000));
         assert!(still.path_length_m < 1e-3, "{}", still.path_length_m);
         // 0.3 m forward in 30 s, then 0.1 m back in 10 s.
         let there_and_back = |i: usize| {
@@ -341,7 +355,7 @@ mod tests {
                 0.3 - 0.01 * (t - 30.0)
             }
         };
-        let (moved, _) = summarise("r1", &states(&there_and_back, 2000));
+        let (moved, _) = summarise("r1", states(&there_and_back, 2000));
         assert!(
             (moved.path_length_m - 0.4).abs() < 3e-3,
             "{}",
