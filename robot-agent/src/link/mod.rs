@@ -290,7 +290,7 @@ pub async fn run_robots(
                     if dropped == 1 || dropped % 10_000 == 0 {
                         warn!(
                             station,
-                            "{dropped} heartbeat(s) dropped: a station beats faster than {} ms apart, or more than {} beats a second arrive",
+                            "{dropped} heartbeat(s) dropped: beats came closer than {} ms apart, or more than {} a second arrived",
                             heartbeat_gate::MIN_INTERVAL.as_millis(),
                             heartbeat_gate::BUDGET_PER_S
                         );

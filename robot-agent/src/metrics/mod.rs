@@ -86,7 +86,7 @@ impl AgentMetrics {
         let heartbeats_dropped = counter(
             &mut registry,
             "heartbeats_dropped",
-            "Station heartbeats dropped undecoded: a station beat faster than 20 ms apart, or more than 1000 beats came in a second",
+            "Station heartbeats dropped undecoded: a station's beats came closer than 20 ms apart, or more than 1000 beats came in a second",
         );
         let log_lines_dropped = counter(
             &mut registry,
