@@ -550,4 +550,9 @@ async fn markers_go_into_the_mission_file_and_the_report_lists_them() {
         text.contains("markers:") && text.contains("end of the gravel — ok"),
         "{text}"
     );
+    // The robot was never commanded: said so, not as frequencies of 0 Hz.
+    assert!(
+        text.contains("\n  not driven\n") && text.contains("\n  commands 0, failsafe events 0"),
+        "{text}"
+    );
 }

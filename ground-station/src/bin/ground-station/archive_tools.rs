@@ -193,10 +193,14 @@ pub fn report_command(
                 "  distance {:.3} m (path {:.3} m), mean speed {:.4} m/s, max {:.4} m/s",
                 r.distance_m, r.path_length_m, r.mean_speed_m_s, r.max_speed_m_s
             );
-            println!(
-                "  drive {:.2} Hz vs natural {:.2} Hz (means while driving)",
-                r.mean_drive_freq_hz, r.mean_natural_freq_hz
-            );
+            if r.mean_drive_freq_hz > 0.0 {
+                println!(
+                    "  drive {:.2} Hz vs natural {:.2} Hz (means while driving)",
+                    r.mean_drive_freq_hz, r.mean_natural_freq_hz
+                );
+            } else {
+                println!("  not driven");
+            }
             println!(
                 "  peak transmitted force {:.2} N, back-slip mean {:.2} % max {:.2} %",
                 r.peak_transmitted_force_n,
@@ -204,7 +208,7 @@ pub fn report_command(
                 100.0 * r.max_backslip_ratio
             );
             println!(
-                "  {} commands, {} failsafe and {} fault events",
+                "  commands {}, failsafe events {}, fault events {}",
                 r.commands, r.failsafe_events, r.fault_events
             );
         }
