@@ -172,7 +172,7 @@ mod tests {
             "holds more than 9 states and events of robot r1: too many to replay at once",
         );
 
-        let unreadable = report::report(&path).unwrap_err();
+        let unreadable = report::report(&path, &report::SeriesOf::Nobody).unwrap_err();
         let kind = matches!(unreadable, ArchiveError::UnreadableState { .. });
         assert!(kind, "{unreadable:?}");
         let words = unreadable.to_string();

@@ -53,6 +53,16 @@ pub struct MarkerReport {
     pub label: String,
 }
 
+/// Whose time series [`report`] keeps for a plot: a mission holds millions of states,
+/// and a plot shows one robot.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum SeriesOf {
+    Nobody,
+    /// The robot first by id.
+    FirstRobot,
+    Robot(String),
+}
+
 /// Time series for the plot: (mission time s, value).
 #[derive(Debug, Clone, Default)]
 pub struct Series {
@@ -62,9 +72,10 @@ pub struct Series {
 }
 
 /// One robot's figures, taken state by state: a mission file holds millions of states,
-/// and only the plot's three series are kept.
+/// and only the plot's three series are kept, for the robots that are plotted.
 #[derive(Default)]
 struct Acc {
+    keeps_series: bool,
     states: u64,
     /// Robot time and odometry of the first state and of the last.
     first: Option<(u64, f64)>,
@@ -99,6 +110,9 @@ impl Acc {
             }
             self.backslip.add(state.backslip_ratio);
         }
+        if !self.keeps_series {
+            return;
+        }
         let t = state.t_ns.saturating_sub(first_ns) as f64 * 1e-9;
         self.series.speed.push((t, state.chassis_velocity_m_s));
         self.series.drive_freq.push((t, state.drive_freq_hz));
@@ -130,8 +144,12 @@ impl Mean {
 
 /// Reads `path` and summarises every robot in it: a complete or recovered mission, or
 /// one still being recorded or cut short, up to where it can no longer be read
-/// ([`Report::complete`] says which).
-pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), ArchiveError> {
+/// ([`Report::complete`] says which); with the time series of the robots `series_of`
+/// names.
+pub fn report(
+    path: &Path,
+    series_of: &SeriesOf,
+) -> Result<(Report, BTreeMap<String, Series>), ArchiveError> {
     let mut messages =
         super::mission_file::Readable::new(super::mission_file::MissionFile::open(path)?);
     let mut robots: BTreeMap<String, Acc> = BTreeMap::new();
@@ -151,7 +169,34 @@ pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), Archive
             ));
             continue;
         }
-        let acc = robots.entry(robot.to_owned()).or_default();
+        if !robots.contains_key(robot) {
+            let keeps_series = match series_of {
+                SeriesOf::Nobody => false,
+                SeriesOf::Robot(id) => id == robot,
+                // A robot is met at its first message: one first by id so far takes
+                // the series over from the one before, which has no more use for its.
+                SeriesOf::FirstRobot => match robots.first_entry() {
+                    Some(mut first) if first.key().as_str() > robot => {
+                        let first = first.get_mut();
+                        first.keeps_series = false;
+                        first.series = Series::default();
+                        true
+                    }
+                    Some(_) => false,
+                    None => true,
+                },
+            };
+            robots.insert(
+                robot.to_owned(),
+                Acc {
+                    keeps_series,
+                    ..Acc::default()
+                },
+            );
+        }
+        let Some(acc) = robots.get_mut(robot) else {
+            continue;
+        };
         match channel {
             super::Topic::State => {
                 let state: proto::State =
@@ -181,8 +226,11 @@ pub fn report(path: &Path) -> Result<(Report, BTreeMap<String, Series>), Archive
     let reports = robots
         .into_iter()
         .map(|(robot_id, acc)| {
+            let keeps_series = acc.keeps_series;
             let (report, s) = summarise(&robot_id, acc);
-            series.insert(robot_id, s);
+            if keeps_series {
+                series.insert(robot_id, s);
+            }
             report
         })
         .collect();
@@ -315,7 +363,7 @@ mod tests {
             assert!(recorder.record_waiting("r1", Topic::State, t, t, state.clone()));
         }
         recorder.finish().unwrap();
-        let (whole, _) = report(&path).unwrap();
+        let (whole, _) = report(&path, &SeriesOf::Nobody).unwrap();
         assert!(whole.complete);
         assert_eq!(whole.robots[0].states, 20);
 
@@ -323,7 +371,7 @@ mod tests {
         let bytes = std::fs::read(&path).unwrap();
         let cut = scratch.path().join("cut.mcap");
         std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-        let (part, _) = report(&cut).unwrap();
+        let (part, _) = report(&cut, &SeriesOf::Nobody).unwrap();
         assert!(!part.complete);
         assert!(part.robots.iter().all(|r| r.states <= 20));
     }
@@ -366,5 +414,42 @@ mod tests {
             "{}",
             moved.distance_m
         );
+    }
+
+    #[test]
+    fn series_are_kept_for_the_plotted_robot_only_and_the_figures_do_not_change() {
+        let scratch = tempfile::tempdir().unwrap();
+        let path = scratch.path().join("m.mcap");
+        let recorder = Recorder::create(&path, 0, Arc::default()).unwrap();
+        // r2 is met first, then r10, then r1: the first by id comes last.
+        for (robot, states) in [("r2", 5u64), ("r10", 7), ("r1", 3)] {
+            for t in 0..states {
+                let state = proto::State {
+                    t_ns: t * 20_000_000,
+                    odometry_m: t as f64 * 0.01,
+                    ..proto::State::default()
+                };
+                let state = serde_json::to_vec(&state).unwrap();
+                assert!(recorder.record_waiting(robot, Topic::State, t, t, state));
+            }
+        }
+        recorder.finish().unwrap();
+        let kept = |series_of: SeriesOf| {
+            let (report, series) = report(&path, &series_of).unwrap();
+            let lengths: Vec<(String, usize)> = series
+                .into_iter()
+                .map(|(id, s)| (id, s.speed.len()))
+                .collect();
+            (report, lengths)
+        };
+        let (figures, none) = kept(SeriesOf::Nobody);
+        assert!(none.is_empty(), "{none:?}");
+        let (first_figures, first) = kept(SeriesOf::FirstRobot);
+        assert_eq!(first, [("r1".to_owned(), 3)]);
+        let (_, r10) = kept(SeriesOf::Robot("r10".into()));
+        assert_eq!(r10, [("r10".to_owned(), 7)]);
+        assert_eq!(figures, first_figures);
+        let states: Vec<u64> = figures.robots.iter().map(|r| r.states).collect();
+        assert_eq!(states, [3, 7, 5], "r1, r10, r2");
     }
 }

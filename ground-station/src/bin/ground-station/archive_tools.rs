@@ -151,7 +151,12 @@ pub fn report_command(
     json: bool,
 ) -> ExitCode {
     use ground_station::archive::report;
-    let (summary, series) = match report::report(file) {
+    let series_of = match (plot, robot) {
+        (None, _) => report::SeriesOf::Nobody,
+        (Some(_), Some(id)) => report::SeriesOf::Robot(id.to_owned()),
+        (Some(_), None) => report::SeriesOf::FirstRobot,
+    };
+    let (summary, series) = match report::report(file, &series_of) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("ground-station: error: {e}");
