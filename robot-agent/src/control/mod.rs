@@ -87,7 +87,7 @@ pub enum CommandRefused {
     NoDirection,
     #[error(transparent)]
     Goal(#[from] goal::GoalOutOfRange),
-    #[error("outside_travel_limits: {0}")]
+    #[error("{0}")]
     OutsideTravelLimits(String),
 }
 

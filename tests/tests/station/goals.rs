@@ -165,13 +165,10 @@ async fn the_fence_is_a_422_beyond_it_and_zero_moves_it() {
     let (status, body) = post(&rig.http, &rig.url("/robots/fenced/command"), forward).await;
     assert_eq!(status, 422, "{body}");
     assert_eq!(body["error"]["code"], "outside_travel_limits");
-    assert!(
-        body["error"]["message"]
-            .as_str()
-            .unwrap()
-            .contains("upper travel limit"),
-        "{body}"
-    );
+    let message = body["error"]["message"].as_str().unwrap();
+    assert!(message.contains("upper travel limit"), "{body}");
+    // Words for a person; the code is said once, in its own field.
+    assert!(!message.contains("outside_travel_limits"), "{body}");
     // A goal back inside is fine; one past the lower limit is not.
     let (status, _) = post(
         &rig.http,
