@@ -26,18 +26,25 @@ pub enum Next {
     Closed,
 }
 
-/// A `?hz=N` that is a number in (0, [`MAX_HZ`]]; a clear message otherwise.
-pub fn parse_hz(text: &str) -> Result<f64, String> {
+/// Why a `?hz=` cannot be a feed's rate (said after the parameter's name).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum HzError {
+    #[error("must be a number of states per second, got {0:?}")]
+    NotANumber(String),
+    #[error("must be above 0 and at most {MAX_HZ}, got {0}")]
+    OutOfRange(String),
+}
+
+/// A `?hz=N` that is a number in (0, [`MAX_HZ`]].
+pub fn parse_hz(text: &str) -> Result<f64, HzError> {
     let hz: f64 = text
         .trim()
         .parse()
-        .map_err(|_| format!("hz must be a number of states per second, got {text:?}"))?;
+        .map_err(|_| HzError::NotANumber(text.to_owned()))?;
     if hz.is_finite() && hz > 0.0 && hz <= MAX_HZ {
         Ok(hz)
     } else {
-        Err(format!(
-            "hz must be above 0 and at most {MAX_HZ}, got {text}"
-        ))
+        Err(HzError::OutOfRange(text.to_owned()))
     }
 }
 
@@ -157,10 +164,15 @@ mod tests {
     fn rates_outside_the_range_are_refused_with_a_reason() {
         assert_eq!(parse_hz("5"), Ok(5.0));
         assert_eq!(parse_hz("0.5"), Ok(0.5));
-        for bad in ["0", "-1", "1001", "NaN", "inf", "fast", ""] {
-            let e = parse_hz(bad).unwrap_err();
-            assert!(e.starts_with("hz must"), "{bad}: {e}");
+        for bad in ["0", "-1", "1001", "NaN", "inf"] {
+            assert_eq!(parse_hz(bad), Err(HzError::OutOfRange(bad.into())));
         }
+        for bad in ["fast", ""] {
+            assert_eq!(parse_hz(bad), Err(HzError::NotANumber(bad.into())));
+        }
+        // Said after the parameter's name, which it does not repeat.
+        let said = parse_hz("fast").unwrap_err().to_string();
+        assert_eq!(said, r#"must be a number of states per second, got "fast""#);
     }
 
     #[tokio::test(start_paused = true)]

@@ -88,7 +88,9 @@ impl<S: Send + Sync> FromRequestParts<S> for FeedQuery {
         }
         let hz = params
             .get("hz")
-            .map(|hz| crate::feed::parse_hz(hz).map_err(|e| ApiError::out_of_range("hz", e)))
+            .map(|hz| {
+                crate::feed::parse_hz(hz).map_err(|e| ApiError::out_of_range("hz", e.to_string()))
+            })
             .transpose()?;
         let robots = params.get("robots").map(|r| parse_robots(r)).transpose()?;
         Ok(FeedQuery { hz, robots })
