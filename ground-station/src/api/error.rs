@@ -12,6 +12,9 @@ pub struct ApiError {
     pub message: String,
 }
 
+/// The code of a command refused by the rate limits (HTTP 429, with `Retry-After`).
+pub const RATE_LIMITED: &str = "rate_limited";
+
 impl ApiError {
     pub fn new(status: StatusCode, code: &'static str, message: impl Into<String>) -> Self {
         ApiError {
@@ -88,6 +91,13 @@ impl IntoResponse for ApiError {
                 header::WWW_AUTHENTICATE,
                 header::HeaderValue::from_static("Bearer"),
             );
+        }
+        if self.code == RATE_LIMITED {
+            // Whole seconds are all the header takes; a command's room comes back
+            // within one at the slowest rate (20 a second a connection).
+            response
+                .headers_mut()
+                .insert(header::RETRY_AFTER, header::HeaderValue::from_static("1"));
         }
         response
     }

@@ -387,7 +387,7 @@ pub async fn events(
         (status = 404, description = "No robot with this id has been seen (`unknown_robot`)", body = crate::api::openapi::ErrorBody),
         (status = 413, description = "The body is over 4 KiB (`body_too_large`)", body = crate::api::openapi::ErrorBody),
         (status = 422, description = "A value out of range, the message starting with the field (`value_out_of_range`); or the robot refused a drive beyond its travel limits (`outside_travel_limits`)", body = crate::api::openapi::ErrorBody),
-        (status = 429, description = "Too many commands on this connection or token (`rate_limited`)", body = crate::api::openapi::ErrorBody),
+        (status = 429, description = "Too many commands on this connection or token (`rate_limited`)", body = crate::api::openapi::ErrorBody, headers(("Retry-After" = u32, description = "Seconds until a command may be sent again"))),
         (status = 502, description = "Zenoh failed or the ack was unreadable (`link_error`)", body = crate::api::openapi::ErrorBody),
         (status = 503, description = "The robot is offline (`robot_offline`)", body = crate::api::openapi::ErrorBody),
         (status = 504, description = "No ack within the ack timeout, or the robot took no command (`no_ack`)", body = crate::api::openapi::ErrorBody),
@@ -445,7 +445,7 @@ pub async fn stop(
         (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
         (status = 403, description = "A viewer token may not command (`viewer_token`)", body = crate::api::openapi::ErrorBody),
         (status = 404, description = "No robot with this id has been seen (`unknown_robot`)", body = crate::api::openapi::ErrorBody),
-        (status = 429, description = "Too many commands on this connection or token (`rate_limited`)", body = crate::api::openapi::ErrorBody),
+        (status = 429, description = "Too many commands on this connection or token (`rate_limited`)", body = crate::api::openapi::ErrorBody, headers(("Retry-After" = u32, description = "Seconds until a command may be sent again"))),
         (status = 502, description = "Zenoh failed or the ack was unreadable (`link_error`)", body = crate::api::openapi::ErrorBody),
         (status = 503, description = "The robot is offline (`robot_offline`)", body = crate::api::openapi::ErrorBody),
         (status = 504, description = "No ack within the ack timeout, or the robot took no command (`no_ack`)", body = crate::api::openapi::ErrorBody),
@@ -474,7 +474,7 @@ pub fn rate_limit(
         app.metrics.command(CommandOutcome::RateLimited);
         Err(ApiError::new(
             StatusCode::TOO_MANY_REQUESTS,
-            "rate_limited",
+            crate::api::error::RATE_LIMITED,
             "too many commands on this connection or with this token; slow down (stops are never limited)",
         ))
     }

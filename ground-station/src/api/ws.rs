@@ -395,7 +395,7 @@ async fn read_client(
         let Ok(permit) = in_flight.clone().try_acquire_owned() else {
             let e = ApiError::new(
                 axum::http::StatusCode::TOO_MANY_REQUESTS,
-                "rate_limited",
+                crate::api::error::RATE_LIMITED,
                 "too many commands waiting for their acks on this socket",
             );
             let _ = replies.try_send(error_frame(&e));

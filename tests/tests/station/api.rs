@@ -170,6 +170,23 @@ async fn bad_requests_get_the_contract_statuses_as_json() {
         .find(|(status, _)| *status == StatusCode::TOO_MANY_REQUESTS)
         .unwrap_or_else(|| panic!("{statuses:?}"));
     assert_eq!(limited.1["error"]["code"], "rate_limited");
+    // A refusal says when to try again, as HTTP clients' retry policies read it.
+    let retry_after = loop {
+        let response = http
+            .post(&command)
+            .bearer_auth(vibrobot_tests::station::TOKEN)
+            .body(r#"{"direction":"forward","speed":0.2}"#)
+            .send()
+            .await
+            .unwrap();
+        if response.status() == StatusCode::TOO_MANY_REQUESTS {
+            break response.headers().get("retry-after").cloned();
+        }
+    };
+    assert_eq!(
+        retry_after.as_ref().and_then(|v| v.to_str().ok()),
+        Some("1")
+    );
     for _ in 0..20 {
         let (status, body) = post(http, &rig.url("/robots/r1/stop"), "").await;
         assert_eq!(status, StatusCode::OK, "a stop was refused: {body}");
