@@ -196,7 +196,7 @@ pub async fn list(State(app): State<AppState>) -> Json<Vec<ReplayView>> {
         (status = 403, description = "A viewer token may not command (`viewer_token`)", body = crate::api::openapi::ErrorBody),
         (status = 404, description = "No archive (`no_archive`), or no such mission (`unknown_mission`)", body = crate::api::openapi::ErrorBody),
         (status = 413, description = "The body is over 4 KiB (`body_too_large`)", body = crate::api::openapi::ErrorBody),
-        (status = 422, description = "A value out of range (`value_out_of_range`), the file cannot be read (`unreadable_mission`), or it holds more than 1,000,000 states and events of the robots asked for (`mission_too_large`)", body = crate::api::openapi::ErrorBody),
+        (status = 422, description = "A value out of range (`value_out_of_range`; a `start_offset_s` past the mission's end too), the file cannot be read (`unreadable_mission`), or it holds more than 1,000,000 states and events of the robots asked for (`mission_too_large`)", body = crate::api::openapi::ErrorBody),
         (status = 429, description = "16 replays are running (`too_many_replays`)", body = crate::api::openapi::ErrorBody),
     )
 )]
@@ -285,6 +285,18 @@ pub async fn start(
         )
     })?
     .map_err(not_replayable)?;
+    let span = replay::span(&messages);
+    if start_offset > span {
+        // The place is given back with `slot`.
+        return Err(ApiError::out_of_range(
+            "start_offset_s",
+            format!(
+                "is past the end of the mission: {:.3} s, where it spans {:.3} s",
+                start_offset.as_secs_f64(),
+                span.as_secs_f64()
+            ),
+        ));
+    }
     slot.keep();
     control.mark_loaded();
     let shown = ReplayView {

@@ -148,6 +148,11 @@ fn load_from(
     Ok((messages, whole))
 }
 
+/// How far into the mission `messages` (as [`load`] gives them) its last one is.
+pub fn span(messages: &[ReplayMessage]) -> Duration {
+    Duration::from_nanos(messages.last().map_or(0, |m| m.offset_ns))
+}
+
 /// Steers a running replay.
 #[derive(Debug, Default)]
 pub struct ReplayControl {
@@ -210,6 +215,11 @@ pub async fn play(
     let first_at = |offset_ns: u64| messages.partition_point(|m| m.offset_ns < offset_ns);
     let start_ns = options.start_offset.as_nanos() as u64;
     let mut index = first_at(start_ns);
+    if index == messages.len() {
+        // Nothing at or after the start: nothing to play, looped or not (looping would
+        // go back to the same nothing, again and again, never waiting).
+        return 0;
+    }
     let mut anchor = (tokio::time::Instant::now(), start_ns);
     let mut sent = 0;
     loop {
@@ -276,5 +286,58 @@ mod tests {
             !given_up.is_loading(),
             "a stopped replay is finished, not loading"
         );
+    }
+
+    fn messages(offsets_ms: &[u64]) -> Vec<ReplayMessage> {
+        let robot: Arc<str> = Arc::from("r1");
+        offsets_ms
+            .iter()
+            .map(|ms| ReplayMessage {
+                offset_ns: ms * 1_000_000,
+                robot_id: robot.clone(),
+                payload: Payload::State(State::default()),
+            })
+            .collect()
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_looped_replay_starting_past_its_end_plays_nothing_and_ends() {
+        let all = messages(&[0, 20, 40]);
+        assert_eq!(span(&all), Duration::from_millis(40));
+        let control = Arc::new(ReplayControl::default());
+        let options = ReplayOptions {
+            rate: 1.0,
+            looped: true,
+            start_offset: Duration::from_secs(1),
+        };
+        let playing = {
+            let control = control.clone();
+            tokio::spawn(async move { play(&all, options, &control, |_| {}).await })
+        };
+        // It spun without waiting, so on a thread of its own (a timeout in its task would
+        // never fire); the stop ends it if it still runs.
+        let ended = tokio::time::timeout(Duration::from_secs(2), playing).await;
+        control.stop();
+        assert_eq!(ended.expect("still playing").unwrap(), 0);
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_looped_replay_goes_round_from_its_start_offset() {
+        let all = messages(&[0, 20, 40]);
+        let control = ReplayControl::default();
+        let options = ReplayOptions {
+            rate: 1.0,
+            looped: true,
+            start_offset: Duration::from_millis(10),
+        };
+        let mut seen = Vec::new();
+        let _ = tokio::time::timeout(
+            Duration::from_millis(75),
+            play(&all, options, &control, |m| {
+                seen.push(m.offset_ns / 1_000_000)
+            }),
+        )
+        .await;
+        assert_eq!(seen[..4], [20, 40, 20, 40], "{seen:?}");
     }
 }

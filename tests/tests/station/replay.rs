@@ -153,6 +153,22 @@ async fn the_replay_command_republishes_under_the_replay_namespace() {
         .position(|s| s == &got[0])
         .expect("replayed state not in the archive");
     assert_eq!(&recorded[first..first + got.len()], &got[..]);
+
+    // A start past the end is one line and exit code 2, looped or not.
+    let past_the_end = vibrobot_tests::process::output_within(
+        std::process::Command::new(vibrobot_tests::bins::path("ground-station"))
+            .arg("replay")
+            .arg(&file)
+            .args(["--loop", "--start-offset-s", "600"])
+            .arg("--no-multicast-scouting"),
+        WAIT,
+    );
+    let stderr = String::from_utf8_lossy(&past_the_end.stderr);
+    assert_eq!(past_the_end.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("--start-offset-s 600 is past the end of the mission"),
+        "{stderr}"
+    );
 }
 
 /// Replayed state frames of r1 seen within `window`.
@@ -187,6 +203,18 @@ async fn a_station_replays_into_its_websocket_view_and_the_replay_is_not_command
         .headers_mut()
         .insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
     let (mut socket, _) = tokio_tungstenite::connect_async(request).await.unwrap();
+    // A start past the mission's end is refused (looped, it spun a core playing nothing),
+    // and takes no place.
+    let past_the_end = format!(r#"{{"mission":"{name}","loop":true,"start_offset_s":600}}"#);
+    let (status, body) = post(&rig.http, &rig.url("/replays"), &past_the_end).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{body}");
+    let message = body["error"]["message"].as_str().unwrap();
+    assert!(
+        message.starts_with("start_offset_s: is past the end of the mission"),
+        "{body}"
+    );
+    let (_, running) = vibrobot_tests::station::get(&rig.http, &rig.url("/replays")).await;
+    assert_eq!(running.as_array().map(Vec::len), Some(0), "{running}");
     let id = start_replay(&rig, &name).await;
 
     let playing = replay_frames(&mut socket, Duration::from_millis(800)).await;

@@ -86,6 +86,17 @@ pub fn replay_command(args: ReplayArgs) -> ExitCode {
         }
         Err(e) => return fail(e.to_string(), 2),
     };
+    let span = replay::span(&messages);
+    if args.start_offset_s > span.as_secs_f64() {
+        return fail(
+            format!(
+                "--start-offset-s {} is past the end of the mission: it spans {:.3} s",
+                args.start_offset_s,
+                span.as_secs_f64()
+            ),
+            2,
+        );
+    }
     let (ns, config) = match (args.zenoh.namespace(), args.zenoh.to_config()) {
         (Ok(ns), Ok(config)) => (proto::keys::replay_namespace(&ns), config),
         (Err(e), _) => return fail(e.to_string(), 2),
