@@ -203,8 +203,12 @@ pub struct ReplayOptions {
     pub start_offset: Duration,
 }
 
+/// The shortest round of a looped replay: a state period at 50 Hz.
+pub const MIN_ROUND: Duration = Duration::from_millis(20);
+
 /// Sends `messages` to `sink` at their pace divided by `rate` until the end (or, looped,
-/// until stopped). Returns the number of messages sent.
+/// until stopped, each round taking at least [`MIN_ROUND`]). Returns the number of
+/// messages sent.
 pub async fn play(
     messages: &[ReplayMessage],
     options: ReplayOptions,
@@ -221,6 +225,7 @@ pub async fn play(
         return 0;
     }
     let mut anchor = (tokio::time::Instant::now(), start_ns);
+    let mut round_started = anchor.0;
     let mut sent = 0;
     loop {
         if control.is_stopped() {
@@ -243,8 +248,12 @@ pub async fn play(
         }
         let Some(message) = messages.get(index) else {
             if options.looped {
+                // A round of no time (one message, or all at one instant) would go
+                // round again at once, for ever, never waiting.
+                tokio::time::sleep_until(round_started + MIN_ROUND).await;
                 index = first_at(start_ns);
                 anchor = (tokio::time::Instant::now(), start_ns);
+                round_started = anchor.0;
                 continue;
             }
             return sent;
@@ -339,5 +348,32 @@ mod tests {
         )
         .await;
         assert_eq!(seen[..4], [20, 40, 20, 40], "{seen:?}");
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_looped_replay_of_one_instant_goes_round_at_most_every_min_round() {
+        let one = messages(&[0]);
+        let control = Arc::new(ReplayControl::default());
+        let sent = Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let options = ReplayOptions {
+            rate: 1.0,
+            looped: true,
+            start_offset: Duration::ZERO,
+        };
+        let playing = {
+            let (control, sent) = (control.clone(), sent.clone());
+            tokio::spawn(async move {
+                play(&one, options, &control, |_| {
+                    sent.fetch_add(1, Ordering::Relaxed);
+                })
+                .await
+            })
+        };
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        control.stop();
+        let _ = tokio::time::timeout(Duration::from_secs(2), playing).await;
+        // Ten rounds in 200 ms, a few more on a late timer; without a floor, millions.
+        let sent = sent.load(Ordering::Relaxed);
+        assert!((1..=12).contains(&sent), "{sent} rounds in 200 ms");
     }
 }
