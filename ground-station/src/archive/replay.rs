@@ -276,8 +276,17 @@ pub async fn play(
             .store(message.offset_ns, Ordering::SeqCst);
         sent += 1;
         index += 1;
+        if sent % SENT_BEFORE_YIELDING == 0 {
+            // Messages all due (a fast rate, a seek back) are sent without waiting; the
+            // thread is given back now and then, so that the tasks beside this one on
+            // it (a stop among them) do not wait for the whole mission.
+            tokio::task::yield_now().await;
+        }
     }
 }
+
+/// Messages sent in a row, none waited for, before a replay lets other tasks run.
+const SENT_BEFORE_YIELDING: u64 = 256;
 
 #[cfg(test)]
 mod tests {
@@ -375,5 +384,35 @@ mod tests {
         // Ten rounds in 200 ms, a few more on a late timer; without a floor, millions.
         let sent = sent.load(Ordering::Relaxed);
         assert!((1..=12).contains(&sent), "{sent} rounds in 200 ms");
+    }
+
+    #[tokio::test(flavor = "current_thread")]
+    async fn a_replay_of_messages_all_due_lets_other_tasks_run_meanwhile() {
+        let all = messages(&vec![0; 10_000]);
+        let control = Arc::new(ReplayControl::default());
+        let sent = Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let options = ReplayOptions {
+            rate: 1000.0,
+            looped: false,
+            start_offset: Duration::ZERO,
+        };
+        let playing = {
+            let (control, sent) = (control.clone(), sent.clone());
+            tokio::spawn(async move {
+                play(&all, options, &control, |_| {
+                    sent.fetch_add(1, Ordering::Relaxed);
+                })
+                .await
+            })
+        };
+        // A task spawned after it, on the same one thread: it runs once the replay gives
+        // the thread back.
+        let beside = {
+            let sent = sent.clone();
+            tokio::spawn(async move { sent.load(Ordering::Relaxed) })
+        };
+        let seen_beside = beside.await.unwrap();
+        assert_eq!(playing.await.unwrap(), 10_000);
+        assert!(seen_beside < 10_000, "ran only after all {seen_beside}");
     }
 }
