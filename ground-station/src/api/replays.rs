@@ -310,22 +310,27 @@ pub async fn start(
     };
     let fleet = app.fleet.clone();
     tokio::spawn(async move {
-        replay::play(&messages, options, &control, |m| {
-            let id = proto::keys::replayed_robot_id(&m.robot_id);
-            if !fleet.admit_replayed(&id) {
-                return;
-            }
-            // Taken in now, as a robot's message would be.
-            let now = crate::archive::unix_ns();
-            match &m.payload {
-                Payload::State(state) => {
-                    fleet.update_state(&id, state.clone(), now);
+        replay::play(
+            &mut replay::Loaded::new(&messages),
+            options,
+            &control,
+            |m| {
+                let id = proto::keys::replayed_robot_id(&m.robot_id);
+                if !fleet.admit_replayed(&id) {
+                    return;
                 }
-                Payload::Event(event) => {
-                    fleet.push_event(&id, event.clone(), now);
+                // Taken in now, as a robot's message would be.
+                let now = crate::archive::unix_ns();
+                match &m.payload {
+                    Payload::State(state) => {
+                        fleet.update_state(&id, state.clone(), now);
+                    }
+                    Payload::Event(event) => {
+                        fleet.push_event(&id, event.clone(), now);
+                    }
                 }
-            }
-        })
+            },
+        )
         .await;
         control.stop();
     });

@@ -74,46 +74,12 @@ fn load_from(
     max_messages: usize,
     ending: Ending,
 ) -> Result<(Vec<ReplayMessage>, bool), ArchiveError> {
-    let mut readable = None;
-    let stream: Box<dyn Iterator<Item = Result<mcap::Message<'static>, ArchiveError>> + '_> =
-        match ending {
-            Ending::Complete => {
-                Box::new(file.map(|message| message.map_err(|e| ArchiveError::damaged(path, e))))
-            }
-            Ending::Recording => Box::new(readable.insert(Readable::new(file)).by_ref().map(Ok)),
-        };
+    let mut source = Source::new(file, ending);
+    let mut decoder = Decoder::new(robot);
     let mut messages = Vec::new();
-    let mut first: Option<u64> = None;
-    let mut ids: HashSet<Arc<str>> = HashSet::new();
-    for message in stream {
-        let message = message?;
-        let Some((robot_id, topic)) = Topic::parse(&message.channel.topic) else {
+    while let Some(message) = source.next(path) {
+        let Some(message) = decoder.decode(&message?) else {
             continue;
-        };
-        // A file can come from anywhere: an id that is not an id (a `*` would publish
-        // on every robot's key) is skipped.
-        if !proto::keys::is_valid_id(robot_id) {
-            continue;
-        }
-        if robot.is_some_and(|r| r != robot_id) {
-            continue;
-        }
-        if matches!(topic, Topic::Commands | Topic::Markers) {
-            continue;
-        }
-        let payload = match topic {
-            Topic::State => match serde_json::from_slice::<State>(&message.data) {
-                Ok(state) => Payload::State(state),
-                Err(_) => continue,
-            },
-            _ => {
-                let log: serde_json::Value =
-                    serde_json::from_slice(&message.data).unwrap_or_default();
-                match super::schema::event_from_log(&log, message.publish_time) {
-                    Some(event) => Payload::Event(event),
-                    None => continue,
-                }
-            }
         };
         if messages.len() == max_messages {
             return Err(ArchiveError::TooLarge {
@@ -122,20 +88,7 @@ fn load_from(
                 robot: robot.map(str::to_owned),
             });
         }
-        let start = *first.get_or_insert(message.log_time);
-        let robot_id = match ids.get(robot_id) {
-            Some(id) => id.clone(),
-            None => {
-                let id: Arc<str> = Arc::from(robot_id);
-                ids.insert(id.clone());
-                id
-            }
-        };
-        messages.push(ReplayMessage {
-            offset_ns: message.log_time.saturating_sub(start),
-            robot_id,
-            payload,
-        });
+        messages.push(message);
     }
     messages.sort_by_key(|m| m.offset_ns);
     if messages.is_empty() {
@@ -144,8 +97,134 @@ fn load_from(
             robot: robot.map(str::to_owned),
         });
     }
-    let whole = readable.as_ref().is_none_or(Readable::read_whole);
-    Ok((messages, whole))
+    Ok((messages, source.read_whole()))
+}
+
+/// A mission file's messages, read as closed (a record cut short is damage) or as being
+/// recorded (one cut short is where it ends for now).
+pub(super) enum Source {
+    Closed(MissionFile),
+    Recording(Readable),
+}
+
+impl Source {
+    pub(super) fn new(file: MissionFile, ending: Ending) -> Source {
+        match ending {
+            Ending::Complete => Source::Closed(file),
+            Ending::Recording => Source::Recording(Readable::new(file)),
+        }
+    }
+
+    pub(super) fn next(
+        &mut self,
+        path: &Path,
+    ) -> Option<Result<mcap::Message<'static>, ArchiveError>> {
+        match self {
+            Source::Closed(file) => file
+                .next()
+                .map(|message| message.map_err(|e| ArchiveError::damaged(path, e))),
+            Source::Recording(readable) => readable.next().map(Ok),
+        }
+    }
+
+    /// Whether it was read whole, once read (a closed file is, or it was an error).
+    pub(super) fn read_whole(&self) -> bool {
+        match self {
+            Source::Closed(_) => true,
+            Source::Recording(readable) => readable.read_whole(),
+        }
+    }
+}
+
+/// Turns a mission file's messages into what a replay sends: the states and events (of
+/// one robot, if asked), timed from the first of them.
+pub(super) struct Decoder {
+    robot: Option<String>,
+    first: Option<u64>,
+    /// Shared by each robot's messages: no allocation per message.
+    ids: HashSet<Arc<str>>,
+}
+
+impl Decoder {
+    pub(super) fn new(robot: Option<&str>) -> Decoder {
+        Decoder {
+            robot: robot.map(str::to_owned),
+            first: None,
+            ids: HashSet::new(),
+        }
+    }
+
+    pub(super) fn decode(&mut self, message: &mcap::Message<'_>) -> Option<ReplayMessage> {
+        let (robot_id, topic) = Topic::parse(&message.channel.topic)?;
+        // A file can come from anywhere: an id that is not an id (a `*` would publish
+        // on every robot's key) is skipped.
+        if !proto::keys::is_valid_id(robot_id) {
+            return None;
+        }
+        if self.robot.as_deref().is_some_and(|r| r != robot_id) {
+            return None;
+        }
+        let payload = match topic {
+            Topic::Commands | Topic::Markers => return None,
+            Topic::State => Payload::State(serde_json::from_slice::<State>(&message.data).ok()?),
+            Topic::Events => {
+                let log: serde_json::Value =
+                    serde_json::from_slice(&message.data).unwrap_or_default();
+                Payload::Event(super::schema::event_from_log(&log, message.publish_time)?)
+            }
+        };
+        let start = *self.first.get_or_insert(message.log_time);
+        let robot_id = match self.ids.get(robot_id) {
+            Some(id) => id.clone(),
+            None => {
+                let id: Arc<str> = Arc::from(robot_id);
+                self.ids.insert(id.clone());
+                id
+            }
+        };
+        Some(ReplayMessage {
+            offset_ns: message.log_time.saturating_sub(start),
+            robot_id,
+            payload,
+        })
+    }
+}
+
+/// Where a replay's messages come from, in time order, read from a cursor.
+pub trait Timeline {
+    /// The message at the cursor; `None` past the last.
+    fn current(&mut self) -> Option<&ReplayMessage>;
+    /// The cursor to the next message.
+    fn advance(&mut self);
+    /// The cursor to the first message at or after `offset_ns`.
+    fn seek(&mut self, offset_ns: u64);
+}
+
+/// Messages held in memory, as [`load`] gives them (a station's replays).
+#[derive(Debug)]
+pub struct Loaded<'a> {
+    messages: &'a [ReplayMessage],
+    index: usize,
+}
+
+impl<'a> Loaded<'a> {
+    pub fn new(messages: &'a [ReplayMessage]) -> Loaded<'a> {
+        Loaded { messages, index: 0 }
+    }
+}
+
+impl Timeline for Loaded<'_> {
+    fn current(&mut self) -> Option<&ReplayMessage> {
+        self.messages.get(self.index)
+    }
+
+    fn advance(&mut self) {
+        self.index += 1;
+    }
+
+    fn seek(&mut self, offset_ns: u64) {
+        self.index = self.messages.partition_point(|m| m.offset_ns < offset_ns);
+    }
 }
 
 /// How far into the mission `messages` (as [`load`] gives them) its last one is.
@@ -206,20 +285,19 @@ pub struct ReplayOptions {
 /// The shortest round of a looped replay: a state period at 50 Hz.
 pub const MIN_ROUND: Duration = Duration::from_millis(20);
 
-/// Sends `messages` to `sink` at their pace divided by `rate` until the end (or, looped,
+/// Sends the messages of `timeline` to `sink` at their pace divided by `rate` until the end (or, looped,
 /// until stopped, each round taking at least [`MIN_ROUND`]). Returns the number of
 /// messages sent.
 pub async fn play(
-    messages: &[ReplayMessage],
+    timeline: &mut impl Timeline,
     options: ReplayOptions,
     control: &ReplayControl,
     mut sink: impl FnMut(&ReplayMessage),
 ) -> u64 {
     let rate = options.rate.max(1e-3);
-    let first_at = |offset_ns: u64| messages.partition_point(|m| m.offset_ns < offset_ns);
     let start_ns = options.start_offset.as_nanos() as u64;
-    let mut index = first_at(start_ns);
-    if index == messages.len() {
+    timeline.seek(start_ns);
+    if timeline.current().is_none() {
         // Nothing at or after the start: nothing to play, looped or not (looping would
         // go back to the same nothing, again and again, never waiting).
         return 0;
@@ -237,7 +315,7 @@ pub async fn play(
             .unwrap_or_else(|p| p.into_inner())
             .take()
         {
-            index = first_at(seek);
+            timeline.seek(seek);
             anchor = (tokio::time::Instant::now(), seek);
         }
         if control.is_paused() {
@@ -246,12 +324,12 @@ pub async fn play(
             anchor = (tokio::time::Instant::now(), position);
             continue;
         }
-        let Some(message) = messages.get(index) else {
+        let Some(message) = timeline.current() else {
             if options.looped {
                 // A round of no time (one message, or all at one instant) would go
                 // round again at once, for ever, never waiting.
                 tokio::time::sleep_until(round_started + MIN_ROUND).await;
-                index = first_at(start_ns);
+                timeline.seek(start_ns);
                 anchor = (tokio::time::Instant::now(), start_ns);
                 round_started = anchor.0;
                 continue;
@@ -275,7 +353,7 @@ pub async fn play(
             .position_ns
             .store(message.offset_ns, Ordering::SeqCst);
         sent += 1;
-        index += 1;
+        timeline.advance();
         if sent % SENT_BEFORE_YIELDING == 0 {
             // Messages all due (a fast rate, a seek back) are sent without waiting; the
             // thread is given back now and then, so that the tasks beside this one on
@@ -330,7 +408,9 @@ mod tests {
         };
         let playing = {
             let control = control.clone();
-            tokio::spawn(async move { play(&all, options, &control, |_| {}).await })
+            tokio::spawn(
+                async move { play(&mut Loaded::new(&all), options, &control, |_| {}).await },
+            )
         };
         // It spun without waiting, so on a thread of its own (a timeout in its task would
         // never fire); the stop ends it if it still runs.
@@ -351,7 +431,7 @@ mod tests {
         let mut seen = Vec::new();
         let _ = tokio::time::timeout(
             Duration::from_millis(75),
-            play(&all, options, &control, |m| {
+            play(&mut Loaded::new(&all), options, &control, |m| {
                 seen.push(m.offset_ns / 1_000_000)
             }),
         )
@@ -372,7 +452,7 @@ mod tests {
         let playing = {
             let (control, sent) = (control.clone(), sent.clone());
             tokio::spawn(async move {
-                play(&one, options, &control, |_| {
+                play(&mut Loaded::new(&one), options, &control, |_| {
                     sent.fetch_add(1, Ordering::Relaxed);
                 })
                 .await
@@ -399,7 +479,7 @@ mod tests {
         let playing = {
             let (control, sent) = (control.clone(), sent.clone());
             tokio::spawn(async move {
-                play(&all, options, &control, |_| {
+                play(&mut Loaded::new(&all), options, &control, |_| {
                     sent.fetch_add(1, Ordering::Relaxed);
                 })
                 .await

@@ -822,3 +822,63 @@ async fn the_curl_commands_the_demo_prints_work_as_printed() {
         assert_eq!(status, "200", "curl {command}");
     }
 }
+
+/// A mission of `states` states of r1, 1 ms apart, as the station writes them.
+fn mission_of_states(path: &std::path::Path, states: u64) {
+    let recorder = ground_station::archive::Recorder::create(path, 0, Default::default()).unwrap();
+    let state = serde_json::to_vec(&proto::State::default()).unwrap();
+    for i in 0..states {
+        let ns = i * 1_000_000;
+        assert!(recorder.record_waiting(
+            "r1",
+            ground_station::archive::Topic::State,
+            ns,
+            ns,
+            state.clone()
+        ));
+    }
+    recorder.finish().unwrap();
+}
+
+/// The peak resident set (`VmHWM`, KiB) of `ground-station replay FILE` once it plays:
+/// by then it held, or not, the whole mission.
+fn replay_peak_kib(file: &std::path::Path) -> u64 {
+    let mut child = Reaped(
+        station()
+            .arg("replay")
+            .arg(file)
+            .args(["--rate", "1", "--no-multicast-scouting"])
+            .args(["--listen", "tcp/127.0.0.1:0"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let lines = vibrobot_tests::process::stderr_lines(&mut child.0);
+    vibrobot_tests::process::line_with(&lines, "replaying", Duration::from_secs(60)).unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let status = std::fs::read_to_string(format!("/proc/{}/status", child.0.id())).unwrap();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap()
+}
+
+/// `replay` reads its mission as it plays it: 200,000 states more take it a few MiB
+/// more, not the ~60 MiB of holding them all (it held them all, 477 MiB for a 1.7
+/// million-state mission, and began to play only once it had read them).
+#[test]
+fn replay_plays_a_large_mission_without_holding_it_in_memory() {
+    let scratch = scratch_dir("gs-large-replay");
+    let small = scratch.path().join("small.mcap");
+    let large = scratch.path().join("large.mcap");
+    mission_of_states(&small, 1_000);
+    mission_of_states(&large, 201_000);
+    let base = replay_peak_kib(&small);
+    let peak = replay_peak_kib(&large);
+    assert!(
+        peak < base + 20 * 1024,
+        "{peak} KiB replaying 201,000 states, {base} KiB replaying 1,000"
+    );
+}

@@ -66,7 +66,13 @@ async fn a_replay_at_rate_4_takes_a_quarter_of_the_recorded_span() {
     };
     let started = Instant::now();
     let mut seen = Vec::new();
-    let sent = replay::play(&messages, options, &control, |m| seen.push(m.offset_ns)).await;
+    let sent = replay::play(
+        &mut replay::Loaded::new(&messages),
+        options,
+        &control,
+        |m| seen.push(m.offset_ns),
+    )
+    .await;
     let wall = started.elapsed().as_secs_f64();
     eprintln!("span {span:.2} s replayed in {wall:.2} s at rate 4");
     assert_eq!(sent as usize, messages.len());
@@ -78,7 +84,7 @@ async fn a_replay_at_rate_4_takes_a_quarter_of_the_recorded_span() {
 
     // A start offset skips the beginning.
     let skipped = replay::play(
-        &messages,
+        &mut replay::Loaded::new(&messages),
         ReplayOptions {
             rate: 100.0,
             looped: false,

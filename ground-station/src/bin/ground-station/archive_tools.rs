@@ -50,7 +50,8 @@ fn not_whole_warning(file: &Path, doing: &str) -> String {
 }
 
 pub fn replay_command(args: ReplayArgs) -> ExitCode {
-    use ground_station::archive::replay::{self, Payload, ReplayControl, ReplayOptions};
+    use ground_station::archive::replay::{self, Payload, ReplayControl, ReplayOptions, Timeline};
+    use ground_station::archive::replay_stream;
     let fail = |e: String, code: u8| {
         cli_support::eprint_after_logs(&format!("ground-station: error: {e}"));
         ExitCode::from(code)
@@ -76,27 +77,30 @@ pub fn replay_command(args: ReplayArgs) -> ExitCode {
     }
     // A mission still being recorded (or cut short by a crash) has no end yet: it
     // replays what it holds, as the station's own replays of the current mission do.
-    // The user's own process and file: no cap but the machine's memory.
-    let messages = match replay::load_as_found(&args.file, args.robot.as_deref(), usize::MAX) {
-        Ok((messages, whole)) => {
-            if !whole {
-                cli_support::eprint_after_logs(&not_whole_warning(&args.file, "replays"));
-            }
-            messages
-        }
+    // Read as it plays: a file may hold millions of messages.
+    let mut timeline = match replay_stream::Streamed::open(&args.file, args.robot.as_deref()) {
+        Ok(timeline) => timeline,
         Err(e) => return fail(e.to_string(), 2),
     };
-    let span = replay::span(&messages);
-    if args.start_offset_s > span.as_secs_f64() {
+    if !timeline.ends_whole() {
+        cli_support::eprint_after_logs(&not_whole_warning(&args.file, "replays"));
+    }
+    let start_offset = std::time::Duration::from_secs_f64(args.start_offset_s);
+    timeline.seek(start_offset.as_nanos() as u64);
+    if timeline.current().is_none() {
+        if let Some(e) = timeline.take_error() {
+            return fail(e.to_string(), 2);
+        }
         return fail(
             format!(
                 "--start-offset-s {} is past the end of the mission: it spans {:.3} s",
                 args.start_offset_s,
-                span.as_secs_f64()
+                timeline.read_to().as_secs_f64()
             ),
             2,
         );
     }
+    let span_s = timeline.summarised_span().map(|span| span.as_secs_f64());
     let (ns, config) = match (args.zenoh.namespace(), args.zenoh.to_config()) {
         (Ok(ns), Ok(config)) => (proto::keys::replay_namespace(&ns), config),
         (Err(e), _) => return fail(e.to_string(), 2),
@@ -110,9 +114,13 @@ pub fn replay_command(args: ReplayArgs) -> ExitCode {
         Err(e) => return fail(format!("cannot start the async runtime: {e}"), 1),
     };
     let result = runtime.block_on(async move {
-        let session = zenoh::open(config).await.map_err(|e| format!("cannot open the Zenoh session: {}", fleet_link::plain_zenoh_error(e)))?;
-        let span_s = messages.last().map_or(0.0, |m| m.offset_ns as f64 * 1e-9);
-        let bar = indicatif::ProgressBar::new((span_s * 10.0).ceil() as u64);
+        let session = zenoh::open(config).await.map_err(|e| {
+            format!(
+                "cannot open the Zenoh session: {}",
+                fleet_link::plain_zenoh_error(e)
+            )
+        })?;
+        let bar = indicatif::ProgressBar::new((span_s.unwrap_or(0.0) * 10.0).ceil() as u64);
         if let Ok(style) = indicatif::ProgressStyle::with_template("{bar:40} {msg}") {
             bar.set_style(style);
         }
@@ -122,17 +130,24 @@ pub fn replay_command(args: ReplayArgs) -> ExitCode {
             cli_support::shutdown_signal().await;
             stopper.stop();
         });
-        info!(namespace = %ns, rate = args.rate, "replaying {} ({} messages, {:.1} s)", args.file.display(), messages.len(), span_s);
+        let length = span_s.map_or_else(|| "being recorded".to_owned(), |s| format!("{s:.1} s"));
+        info!(namespace = %ns, rate = args.rate, "replaying {} ({length})", args.file.display());
         let options = ReplayOptions {
             rate: args.rate,
             looped: args.looped,
-            start_offset: std::time::Duration::from_secs_f64(args.start_offset_s),
+            start_offset,
         };
-        let sent = replay::play(&messages, options, &control, |m| {
+        let sent = replay::play(&mut timeline, options, &control, |m| {
             use zenoh::Wait;
             let (key, bytes) = match &m.payload {
-                Payload::State(state) => (proto::keys::robot_state(&ns, &m.robot_id), proto::encode(state)),
-                Payload::Event(event) => (proto::keys::robot_events(&ns, &m.robot_id), proto::encode(event)),
+                Payload::State(state) => (
+                    proto::keys::robot_state(&ns, &m.robot_id),
+                    proto::encode(state),
+                ),
+                Payload::Event(event) => (
+                    proto::keys::robot_events(&ns, &m.robot_id),
+                    proto::encode(event),
+                ),
             };
             if let Ok(bytes) = bytes {
                 if let Err(e) = session.put(key, bytes).wait() {
@@ -141,13 +156,14 @@ pub fn replay_command(args: ReplayArgs) -> ExitCode {
             }
             let at = m.offset_ns as f64 * 1e-9;
             bar.set_position((at * 10.0) as u64);
-            bar.set_message(format!("{at:.1} / {span_s:.1} s"));
+            bar.set_message(format!("{at:.1} s of {length}"));
         })
         .await;
         bar.finish_and_clear();
         info!("replayed {sent} messages");
         let _ = session.close().await;
-        Ok::<(), String>(())
+        // A file damaged past where it began to play ends the replay there.
+        timeline.take_error().map_or(Ok(()), |e| Err(e.to_string()))
     });
     match result {
         Ok(()) => ExitCode::SUCCESS,

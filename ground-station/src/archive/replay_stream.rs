@@ -1,0 +1,301 @@
+//! A mission replayed straight from its file (the `replay` command's), not held in
+//! memory: a file may hold millions of messages, and the command plays as soon as it
+//! has read the first. The station's replays hold theirs ([`super::replay::load`]),
+//! for they seek back and forth.
+//!
+//! A mission file is written in the order its messages arrived; the few that arrived
+//! out of time order (a command archived after the states beside it) are put back in
+//! order within [`REORDER_WINDOW_NS`] of the file read ahead.
+
+use super::mission_file::MissionFile;
+use super::replay::{Decoder, Ending, ReplayMessage, Source, Timeline};
+use super::ArchiveError;
+use std::cmp::{Ordering, Reverse};
+use std::collections::BinaryHeap;
+use std::path::{Path, PathBuf};
+
+/// How much mission time is read ahead of the message played, to put messages that
+/// arrived out of order back in time order.
+pub const REORDER_WINDOW_NS: u64 = 1_000_000_000;
+
+/// At most this many messages are read ahead, whatever their times: a fleet's second
+/// of states is 50,000.
+pub const MAX_AHEAD: usize = 200_000;
+
+/// A mission file's states and events (of one robot, if asked) read as they are played.
+pub struct Streamed {
+    path: PathBuf,
+    robot: Option<String>,
+    source: Source,
+    decoder: Decoder,
+    ends_whole: bool,
+    /// Read and not yet played, earliest first.
+    ahead: BinaryHeap<Reverse<Ahead>>,
+    /// The latest time read, and how many have been read (to keep arrival order among
+    /// equal times).
+    read_to_ns: u64,
+    read: u64,
+    source_ended: bool,
+    current: Option<ReplayMessage>,
+    error: Option<ArchiveError>,
+}
+
+impl std::fmt::Debug for Streamed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Streamed")
+            .field("path", &self.path)
+            .field("robot", &self.robot)
+            .field("ahead", &self.ahead.len())
+            .finish_non_exhaustive()
+    }
+}
+
+/// A message read ahead, ordered by time, then by when it was read.
+struct Ahead {
+    offset_ns: u64,
+    read: u64,
+    message: ReplayMessage,
+}
+
+impl PartialEq for Ahead {
+    fn eq(&self, other: &Self) -> bool {
+        self.cmp(other) == Ordering::Equal
+    }
+}
+
+impl Eq for Ahead {}
+
+impl PartialOrd for Ahead {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for Ahead {
+    fn cmp(&self, other: &Self) -> Ordering {
+        (self.offset_ns, self.read).cmp(&(other.offset_ns, other.read))
+    }
+}
+
+impl Streamed {
+    /// Opens `path` and reads up to its first message: a file that is no mission, holds
+    /// nothing to replay or is damaged before its first is an error now, not once
+    /// playing.
+    pub fn open(path: &Path, robot: Option<&str>) -> Result<Streamed, ArchiveError> {
+        let (source, ends_whole) = open_source(path)?;
+        let mut streamed = Streamed {
+            path: path.to_owned(),
+            robot: robot.map(str::to_owned),
+            source,
+            decoder: Decoder::new(robot),
+            ends_whole,
+            ahead: BinaryHeap::new(),
+            read_to_ns: 0,
+            read: 0,
+            source_ended: false,
+            current: None,
+            error: None,
+        };
+        if streamed.current().is_none() {
+            return Err(streamed
+                .error
+                .take()
+                .unwrap_or_else(|| ArchiveError::Empty {
+                    path: path.to_owned(),
+                    robot: robot.map(str::to_owned),
+                }));
+        }
+        Ok(streamed)
+    }
+
+    /// Whether the file ended like a complete one when opened (one being recorded, or
+    /// cut short by a crash, does not: it plays what it holds).
+    pub fn ends_whole(&self) -> bool {
+        self.ends_whole
+    }
+
+    /// The mission's length as its summary gives it (a file being recorded has none yet):
+    /// from its first message to its last, whatever their topics.
+    pub fn summarised_span(&self) -> Option<std::time::Duration> {
+        let (statistics, _) = super::summary::read(&self.path)?;
+        let statistics = statistics?;
+        Some(std::time::Duration::from_nanos(
+            statistics
+                .message_end_time
+                .saturating_sub(statistics.message_start_time),
+        ))
+    }
+
+    /// The latest time read so far: after a seek past the end, how long the mission is.
+    pub fn read_to(&self) -> std::time::Duration {
+        std::time::Duration::from_nanos(self.read_to_ns)
+    }
+
+    /// What ended the replay early, if the file could not be read on.
+    pub fn take_error(&mut self) -> Option<ArchiveError> {
+        self.error.take()
+    }
+
+    /// Reads on until the earliest message read ahead is a window older than the
+    /// latest, or the file ends.
+    fn read_ahead(&mut self) {
+        while !self.source_ended && self.ahead.len() < MAX_AHEAD {
+            if let Some(Reverse(earliest)) = self.ahead.peek() {
+                if self.read_to_ns.saturating_sub(earliest.offset_ns) >= REORDER_WINDOW_NS {
+                    return;
+                }
+            }
+            match self.source.next(&self.path) {
+                None => self.source_ended = true,
+                Some(Err(e)) => {
+                    self.error = Some(e);
+                    self.source_ended = true;
+                }
+                Some(Ok(message)) => {
+                    if let Some(message) = self.decoder.decode(&message) {
+                        self.read_to_ns = self.read_to_ns.max(message.offset_ns);
+                        self.read += 1;
+                        self.ahead.push(Reverse(Ahead {
+                            offset_ns: message.offset_ns,
+                            read: self.read,
+                            message,
+                        }));
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn open_source(path: &Path) -> Result<(Source, bool), ArchiveError> {
+    let file = MissionFile::open(path)?;
+    let ends_whole = file.ends_whole();
+    let ending = if ends_whole {
+        Ending::Complete
+    } else {
+        Ending::Recording
+    };
+    Ok((Source::new(file, ending), ends_whole))
+}
+
+impl Timeline for Streamed {
+    fn current(&mut self) -> Option<&ReplayMessage> {
+        if self.current.is_none() {
+            self.read_ahead();
+            self.current = self.ahead.pop().map(|Reverse(ahead)| ahead.message);
+        }
+        self.current.as_ref()
+    }
+
+    fn advance(&mut self) {
+        self.current = None;
+    }
+
+    /// From the file's start again (its end, if it can no longer be opened), then on to
+    /// `offset_ns`.
+    fn seek(&mut self, offset_ns: u64) {
+        if self.error.is_some() {
+            // It could not be read on: what follows would end there again.
+            self.current = None;
+            self.ahead.clear();
+            return;
+        }
+        match open_source(&self.path) {
+            Ok((source, ends_whole)) => {
+                self.source = source;
+                self.ends_whole = ends_whole;
+                self.source_ended = false;
+            }
+            Err(e) => {
+                self.error = Some(e);
+                self.source_ended = true;
+            }
+        }
+        self.decoder = Decoder::new(self.robot.as_deref());
+        self.ahead.clear();
+        self.read_to_ns = 0;
+        self.current = None;
+        while self.current().is_some_and(|m| m.offset_ns < offset_ns) {
+            self.advance();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::replay::{load, Loaded};
+    use super::super::{Recorder, Topic};
+    use super::*;
+    use std::sync::Arc;
+
+    /// The (robot, offset ms) of everything `timeline` plays from where it is.
+    fn played(timeline: &mut impl Timeline) -> Vec<(String, u64)> {
+        let mut out = Vec::new();
+        while let Some(m) = timeline.current() {
+            out.push((m.robot_id.to_string(), m.offset_ns / 1_000_000));
+            timeline.advance();
+        }
+        out
+    }
+
+    fn mission(dir: &Path) -> PathBuf {
+        let path = dir.join("m.mcap");
+        let recorder = Recorder::create(&path, 0, Arc::default()).unwrap();
+        let state = serde_json::to_vec(&proto::State::default()).unwrap();
+        // Receive times in ms, a few out of order, as the archive takes them in.
+        let arrivals = [
+            ("r1", 0),
+            ("r2", 10),
+            ("r1", 20),
+            ("r2", 5),
+            ("r1", 40),
+            ("r2", 30),
+            ("r1", 60),
+        ];
+        for (robot, ms) in arrivals {
+            let ns = ms * 1_000_000;
+            assert!(recorder.record_waiting(robot, Topic::State, ns, ns, state.clone()));
+        }
+        recorder
+            .record_waiting("r1", Topic::Commands, 1, 1, b"{}".to_vec())
+            .then_some(())
+            .unwrap();
+        recorder.finish().unwrap();
+        path
+    }
+
+    #[test]
+    fn a_streamed_mission_plays_what_a_loaded_one_does_in_the_same_order() {
+        let scratch = tempfile::tempdir().unwrap();
+        let path = mission(scratch.path());
+        for robot in [None, Some("r2")] {
+            let loaded = load(&path, robot, usize::MAX, Ending::Complete).unwrap();
+            let mut streamed = Streamed::open(&path, robot).unwrap();
+            assert!(streamed.ends_whole());
+            let want = played(&mut Loaded::new(&loaded));
+            assert_eq!(played(&mut streamed), want, "{robot:?}");
+            assert!(streamed.take_error().is_none());
+            // A seek goes back to the start and on to the offset.
+            streamed.seek(25_000_000);
+            let from_25: Vec<_> = want.iter().filter(|(_, ms)| *ms >= 25).cloned().collect();
+            assert_eq!(played(&mut streamed), from_25, "{robot:?}");
+        }
+        let times: Vec<u64> = played(&mut Streamed::open(&path, None).unwrap())
+            .into_iter()
+            .map(|(_, ms)| ms)
+            .collect();
+        assert_eq!(times, [0, 5, 10, 20, 30, 40, 60]);
+    }
+
+    #[test]
+    fn nothing_to_replay_is_an_error_when_opened() {
+        let scratch = tempfile::tempdir().unwrap();
+        let path = mission(scratch.path());
+        let error = Streamed::open(&path, Some("r9")).unwrap_err();
+        assert!(matches!(error, ArchiveError::Empty { .. }), "{error:?}");
+        let not_mcap = scratch.path().join("not.mcap");
+        std::fs::write(&not_mcap, b"hello").unwrap();
+        let error = Streamed::open(&not_mcap, None).unwrap_err();
+        assert!(matches!(error, ArchiveError::NotMcap(_)), "{error:?}");
+    }
+}
