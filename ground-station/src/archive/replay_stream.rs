@@ -37,6 +37,9 @@ pub struct Streamed {
     read: u64,
     source_ended: bool,
     current: Option<ReplayMessage>,
+    /// The offset the cursor was last sought to (the file's start once opened), until
+    /// it moves on: the same seek again is then nothing to do.
+    sought: Option<u64>,
     error: Option<ArchiveError>,
 }
 
@@ -94,6 +97,7 @@ impl Streamed {
             read: 0,
             source_ended: false,
             current: None,
+            sought: Some(0),
             error: None,
         };
         if streamed.current().is_none() {
@@ -189,11 +193,15 @@ impl Timeline for Streamed {
 
     fn advance(&mut self) {
         self.current = None;
+        self.sought = None;
     }
 
     /// From the file's start again (its end, if it can no longer be opened), then on to
     /// `offset_ns`.
     fn seek(&mut self, offset_ns: u64) {
+        if self.sought == Some(offset_ns) {
+            return;
+        }
         if self.error.is_some() {
             // It could not be read on: what follows would end there again.
             self.current = None;
@@ -218,6 +226,7 @@ impl Timeline for Streamed {
         while self.current().is_some_and(|m| m.offset_ns < offset_ns) {
             self.advance();
         }
+        self.sought = Some(offset_ns);
     }
 }
 
@@ -275,11 +284,18 @@ mod tests {
             let want = played(&mut Loaded::new(&loaded));
             assert_eq!(played(&mut streamed), want, "{robot:?}");
             assert!(streamed.take_error().is_none());
-            // A seek goes back to the start and on to the offset.
+            // A seek goes back to the start and on to the offset; the same again, with
+            // the cursor not moved, is where it is.
+            streamed.seek(25_000_000);
             streamed.seek(25_000_000);
             let from_25: Vec<_> = want.iter().filter(|(_, ms)| *ms >= 25).cloned().collect();
             assert_eq!(played(&mut streamed), from_25, "{robot:?}");
         }
+        // Back to the start once played: all again.
+        let mut again = Streamed::open(&path, None).unwrap();
+        let once = played(&mut again);
+        again.seek(0);
+        assert_eq!(played(&mut again), once);
         let times: Vec<u64> = played(&mut Streamed::open(&path, None).unwrap())
             .into_iter()
             .map(|(_, ms)| ms)
