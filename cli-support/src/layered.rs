@@ -240,10 +240,11 @@ fn blame_variable(error: clap::Error, command: &Command, argv: &[OsString]) -> L
         return LayerError::Flags(error);
     };
     let variable = env_name(&long);
+    let short = short_of(command, &long);
     let on_command_line = argv
         .iter()
         .skip(1)
-        .any(|token| is_flag_token(token, &long, short_of(command, &long)));
+        .any(|token| is_flag_token(token, &long, short));
     if on_command_line || std::env::var_os(&variable).is_none() {
         return LayerError::Flags(error);
     }
