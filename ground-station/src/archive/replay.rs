@@ -439,25 +439,38 @@ mod tests {
         assert_eq!(seen[..4], [20, 40, 20, 40], "{seen:?}");
     }
 
-    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-    async fn a_looped_replay_of_one_instant_goes_round_at_most_every_min_round() {
-        let one = messages(&[0]);
+    /// `messages` played on a task of their own; its control, the count of messages
+    /// sent so far, and the task.
+    fn spawn_counting(
+        messages: Vec<ReplayMessage>,
+        options: ReplayOptions,
+    ) -> (
+        Arc<ReplayControl>,
+        Arc<std::sync::atomic::AtomicU64>,
+        tokio::task::JoinHandle<u64>,
+    ) {
         let control = Arc::new(ReplayControl::default());
         let sent = Arc::new(std::sync::atomic::AtomicU64::new(0));
-        let options = ReplayOptions {
-            rate: 1.0,
-            looped: true,
-            start_offset: Duration::ZERO,
-        };
         let playing = {
             let (control, sent) = (control.clone(), sent.clone());
             tokio::spawn(async move {
-                play(&mut Loaded::new(&one), options, &control, |_| {
+                play(&mut Loaded::new(&messages), options, &control, |_| {
                     sent.fetch_add(1, Ordering::Relaxed);
                 })
                 .await
             })
         };
+        (control, sent, playing)
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_looped_replay_of_one_instant_goes_round_at_most_every_min_round() {
+        let options = ReplayOptions {
+            rate: 1.0,
+            looped: true,
+            start_offset: Duration::ZERO,
+        };
+        let (control, sent, playing) = spawn_counting(messages(&[0]), options);
         tokio::time::sleep(Duration::from_millis(200)).await;
         control.stop();
         let _ = tokio::time::timeout(Duration::from_secs(2), playing).await;
@@ -468,23 +481,12 @@ mod tests {
 
     #[tokio::test(flavor = "current_thread")]
     async fn a_replay_of_messages_all_due_lets_other_tasks_run_meanwhile() {
-        let all = messages(&vec![0; 10_000]);
-        let control = Arc::new(ReplayControl::default());
-        let sent = Arc::new(std::sync::atomic::AtomicU64::new(0));
         let options = ReplayOptions {
             rate: 1000.0,
             looped: false,
             start_offset: Duration::ZERO,
         };
-        let playing = {
-            let (control, sent) = (control.clone(), sent.clone());
-            tokio::spawn(async move {
-                play(&mut Loaded::new(&all), options, &control, |_| {
-                    sent.fetch_add(1, Ordering::Relaxed);
-                })
-                .await
-            })
-        };
+        let (_control, sent, playing) = spawn_counting(messages(&vec![0; 10_000]), options);
         // A task spawned after it, on the same one thread: it runs once the replay gives
         // the thread back.
         let beside = {
