@@ -48,13 +48,13 @@ impl EventOutbox {
     /// on its publisher (both by the robot's index); it ends, having sent everything
     /// posted, once every clone of the outbox is gone.
     pub(super) fn start(
-        publishers: Vec<RobotEvents>,
+        robots: Vec<RobotEvents>,
         metrics: Option<Arc<AgentMetrics>>,
     ) -> std::io::Result<(EventOutbox, std::thread::JoinHandle<()>)> {
         let (outbox, waiting) = EventOutbox::bounded(OUTBOX_CAPACITY, metrics);
         let sender = std::thread::Builder::new()
             .name("event-outbox".into())
-            .spawn(move || send_all(&publishers, &waiting))?;
+            .spawn(move || send_all(&robots, &waiting))?;
         Ok((outbox, sender))
     }
 
