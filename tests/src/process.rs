@@ -68,6 +68,62 @@ pub fn output_within(command: &mut std::process::Command, limit: Duration) -> st
     child.wait_with_output().unwrap()
 }
 
+/// Runs `command` to its end within `limit`, as [`output_within`] does, and gives the
+/// peak of its own resident set (KiB): its `VmHWM`, read every 2 ms while it runs.
+/// (`getrusage` of the children is the peak of every child the test program reaped,
+/// the other tests' stations and robots too.)
+#[allow(clippy::unwrap_used)]
+pub fn output_and_peak_kib(
+    command: &mut std::process::Command,
+    limit: Duration,
+) -> (std::process::Output, u64) {
+    use std::io::Read;
+    use std::process::Stdio;
+    let mut child = command
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Drained as it runs: a full pipe would hold the child up.
+    let drain = |mut pipe: Box<dyn Read + Send>| {
+        std::thread::spawn(move || {
+            let mut bytes = Vec::new();
+            let _ = pipe.read_to_end(&mut bytes);
+            bytes
+        })
+    };
+    let stdout = drain(Box::new(child.stdout.take().unwrap()));
+    let stderr = drain(Box::new(child.stderr.take().unwrap()));
+    let status_file = format!("/proc/{}/status", child.id());
+    let deadline = Instant::now() + limit;
+    let mut peak = 0;
+    let status = loop {
+        if let Ok(text) = std::fs::read_to_string(&status_file) {
+            let hwm = text
+                .lines()
+                .find_map(|l| l.strip_prefix("VmHWM:"))
+                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok());
+            peak = peak.max(hwm.unwrap_or(0));
+        }
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if Instant::now() >= deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("still running after {limit:?} ({command:?})");
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    let output = std::process::Output {
+        status,
+        stdout: stdout.join().unwrap(),
+        stderr: stderr.join().unwrap(),
+    };
+    (output, peak)
+}
+
 /// The lines a child writes to stderr, as they come (its stderr must be piped).
 #[allow(clippy::unwrap_used)]
 pub fn stderr_lines(child: &mut std::process::Child) -> std::sync::mpsc::Receiver<String> {

@@ -708,7 +708,10 @@ fn report_reads_a_large_mission_without_holding_it_in_memory() {
     drop(writer);
     assert!(std::fs::metadata(&path).unwrap().len() >= 256 * MIB as u64);
 
-    let output = station().arg("report").arg(&path).output().unwrap();
+    let (output, peak_kib) = vibrobot_tests::process::output_and_peak_kib(
+        station().arg("report").arg(&path),
+        Duration::from_secs(120),
+    );
     let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(
         output.status.success(),
@@ -716,15 +719,13 @@ fn report_reads_a_large_mission_without_holding_it_in_memory() {
         String::from_utf8_lossy(&output.stderr)
     );
     assert!(stdout.contains("r1"), "{stdout}");
-    // The largest resident set of any child this test binary has waited for: the
-    // report alone peaks at ~30 MiB, the others (stations, robots) at up to ~85 MiB;
-    // holding the file would take more than its 256 MiB.
-    let children =
-        nix::sys::resource::getrusage(nix::sys::resource::UsageWho::RUSAGE_CHILDREN).unwrap();
-    let peak_mib = children.max_rss() / 1024;
+    // The report's own peak (~30 MiB); holding the file would take more than its
+    // 256 MiB. (It was the peak of every child this test program had reaped, which the
+    // other tests' stations once took past the bound.)
+    let peak_mib = peak_kib / 1024;
     assert!(
-        peak_mib < 160,
-        "a child peaked at {peak_mib} MiB resident reading a 256 MiB mission"
+        (1..160).contains(&peak_mib),
+        "the report peaked at {peak_mib} MiB resident reading a 256 MiB mission"
     );
 }
 
@@ -840,29 +841,21 @@ fn mission_of_states(path: &std::path::Path, states: u64) {
     recorder.finish().unwrap();
 }
 
-/// The peak resident set (`VmHWM`, KiB) of `ground-station replay FILE` once it plays:
-/// by then it held, or not, the whole mission.
+/// The peak resident set (KiB) of `ground-station replay FILE --rate 1000`, played to
+/// its end.
 fn replay_peak_kib(file: &std::path::Path) -> u64 {
-    let mut child = Reaped(
+    let (output, peak) = vibrobot_tests::process::output_and_peak_kib(
         station()
             .arg("replay")
             .arg(file)
-            .args(["--rate", "1", "--no-multicast-scouting"])
-            .args(["--listen", "tcp/127.0.0.1:0"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap(),
+            .args(["--rate", "1000", "--no-multicast-scouting"])
+            .args(["--listen", "tcp/127.0.0.1:0"]),
+        Duration::from_secs(120),
     );
-    let lines = vibrobot_tests::process::stderr_lines(&mut child.0);
-    vibrobot_tests::process::line_with(&lines, "replaying", Duration::from_secs(60)).unwrap();
-    std::thread::sleep(Duration::from_millis(300));
-    let status = std::fs::read_to_string(format!("/proc/{}/status", child.0.id())).unwrap();
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmHWM:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
-        .unwrap()
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    assert!(stderr.contains("replayed"), "{stderr}");
+    peak
 }
 
 /// `replay` reads its mission as it plays it: 200,000 states more take it a few MiB
@@ -878,7 +871,7 @@ fn replay_plays_a_large_mission_without_holding_it_in_memory() {
     let base = replay_peak_kib(&small);
     let peak = replay_peak_kib(&large);
     assert!(
-        peak < base + 20 * 1024,
+        base > 0 && peak < base + 20 * 1024,
         "{peak} KiB replaying 201,000 states, {base} KiB replaying 1,000"
     );
 }
