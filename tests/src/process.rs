@@ -44,34 +44,14 @@ impl Drop for Reaped {
 /// Runs `command` to its end, as `Command::output` does, but kills it after `limit`: a
 /// program that should have refused its input and instead started must fail the test,
 /// not hang it.
-#[allow(clippy::unwrap_used)]
 pub fn output_within(command: &mut std::process::Command, limit: Duration) -> std::process::Output {
-    use std::process::Stdio;
-    let mut child = command
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let deadline = Instant::now() + limit;
-    while child.try_wait().unwrap().is_none() {
-        if Instant::now() >= deadline {
-            let _ = child.kill();
-            let out = child.wait_with_output().unwrap();
-            panic!(
-                "still running after {limit:?} ({command:?}): {}",
-                String::from_utf8_lossy(&out.stderr)
-            );
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.wait_with_output().unwrap()
+    output_and_peak_kib(command, limit).0
 }
 
-/// Runs `command` to its end within `limit`, as [`output_within`] does, and gives the
-/// peak of its own resident set (KiB): its `VmHWM`, read every 2 ms while it runs.
-/// (`getrusage` of the children is the peak of every child the test program reaped,
-/// the other tests' stations and robots too.)
+/// Runs `command` to its end within `limit`, killing it then (and failing the test), and
+/// gives what it wrote and the peak of its own resident set (KiB): its `VmHWM`, read
+/// every 2 ms while it runs. (`getrusage` of the children is the peak of every child
+/// the test program reaped, the other tests' stations and robots too.)
 #[allow(clippy::unwrap_used)]
 pub fn output_and_peak_kib(
     command: &mut std::process::Command,
@@ -112,7 +92,11 @@ pub fn output_and_peak_kib(
         if Instant::now() >= deadline {
             let _ = child.kill();
             let _ = child.wait();
-            panic!("still running after {limit:?} ({command:?})");
+            let stderr = stderr.join().unwrap();
+            panic!(
+                "still running after {limit:?} ({command:?}): {}",
+                String::from_utf8_lossy(&stderr)
+            );
         }
         std::thread::sleep(Duration::from_millis(2));
     };
