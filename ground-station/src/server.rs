@@ -40,6 +40,8 @@ pub struct StationOptions {
     /// How long the duplicate-id probe waits for a first Zenoh link before it listens
     /// (`link::LINK_WAIT`); zero where none is expected (a listening station, the demo).
     pub link_wait: Duration,
+    /// States and events all replays may hold together.
+    pub replay_messages: usize,
 }
 
 impl StationOptions {
@@ -60,6 +62,7 @@ impl StationOptions {
             tls: None,
             allowed_origins: Vec::new(),
             link_wait: crate::link::LINK_WAIT,
+            replay_messages: crate::api::MAX_HELD_REPLAY_MESSAGES,
         }
     }
 }
@@ -217,7 +220,7 @@ async fn start(
             },
         )),
         archive: archive.clone(),
-        replays: Arc::default(),
+        replays: Arc::new(api::Replays::holding_at_most(options.replay_messages)),
         allowed_origins: options.allowed_origins.clone().into(),
         foxglove: Arc::new(crate::foxglove::Hub::new(&options.station_id)),
         readiness: Arc::default(),

@@ -24,10 +24,19 @@ struct Running {
 }
 
 /// The station's replays.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct Replays {
     next_id: AtomicU64,
     running: Mutex<BTreeMap<u64, Running>>,
+    /// The messages all running replays may hold together, one permit a message: a
+    /// replay holds its permits until it ends.
+    held: Arc<tokio::sync::Semaphore>,
+}
+
+impl Default for Replays {
+    fn default() -> Self {
+        Replays::holding_at_most(MAX_HELD_MESSAGES)
+    }
 }
 
 #[derive(Debug, Serialize, utoipa::ToSchema)]
@@ -91,9 +100,13 @@ pub(crate) enum ReplayAction {
 pub const MAX_OFFSET_S: f64 = 366.0 * 86_400.0;
 /// Replays kept at once; finished ones make room.
 pub const MAX_REPLAYS: usize = 16;
-/// States and events one replay may hold (~230 bytes each: 230 MB, 16 replays 3.7 GB):
+/// States and events one replay may hold (~290 bytes each: 290 MB; all together at most
+/// [`MAX_HELD_MESSAGES`]):
 /// 5.5 hours of one robot at 50 Hz, 20 s of a thousand.
 pub const MAX_REPLAY_MESSAGES: usize = 1_000_000;
+/// States and events all replays may hold together (~290 bytes each: ~580 MB), so that
+/// 16 replays at their most cannot take 4.6 GB.
+pub const MAX_HELD_MESSAGES: usize = 2_000_000;
 
 /// An offset in seconds from outside: finite, zero or more, at most `MAX_OFFSET_S`.
 fn offset(field: &str, seconds: f64) -> Result<Duration, ApiError> {
@@ -120,6 +133,15 @@ fn view(id: u64, r: &Running) -> ReplayView {
 }
 
 impl Replays {
+    /// Replays that together hold at most `messages` states and events.
+    pub fn holding_at_most(messages: usize) -> Replays {
+        Replays {
+            next_id: AtomicU64::new(0),
+            running: Mutex::default(),
+            held: Arc::new(tokio::sync::Semaphore::new(messages)),
+        }
+    }
+
     fn running(&self) -> std::sync::MutexGuard<'_, BTreeMap<u64, Running>> {
         self.running.lock().unwrap_or_else(|p| p.into_inner())
     }
@@ -197,7 +219,7 @@ pub async fn list(State(app): State<AppState>) -> Json<Vec<ReplayView>> {
         (status = 404, description = "No archive (`no_archive`), or no such mission (`unknown_mission`)", body = crate::api::openapi::ErrorBody),
         (status = 413, description = "The body is over 4 KiB (`body_too_large`)", body = crate::api::openapi::ErrorBody),
         (status = 422, description = "A value out of range (`value_out_of_range`; a `start_offset_s` past the mission's end too), the file cannot be read (`unreadable_mission`), or it holds more than 1,000,000 states and events of the robots asked for (`mission_too_large`)", body = crate::api::openapi::ErrorBody),
-        (status = 429, description = "16 replays are running (`too_many_replays`)", body = crate::api::openapi::ErrorBody),
+        (status = 429, description = "16 replays are running (`too_many_replays`), or the running ones hold all but too few of the 2,000,000 states and events replays may hold together (`replays_full`)", body = crate::api::openapi::ErrorBody),
     )
 )]
 pub async fn start(
@@ -273,18 +295,40 @@ pub async fn start(
     } else {
         replay::Ending::Complete
     };
-    let messages = tokio::task::spawn_blocking(move || {
-        replay::load(&path, robot.as_deref(), MAX_REPLAY_MESSAGES, ending)
-    })
-    .await
-    .map_err(|e| {
+    let held = app.replays.held.clone();
+    let full = |room: usize| {
         ApiError::new(
-            StatusCode::INTERNAL_SERVER_ERROR,
-            "replay_error",
-            e.to_string(),
+            StatusCode::TOO_MANY_REQUESTS,
+            "replays_full",
+            format!(
+                "the running replays hold all but {room} of the states and events replays may hold together; stop one, or replay one robot"
+            ),
         )
-    })?
-    .map_err(not_replayable)?;
+    };
+    let room = held.available_permits().min(MAX_REPLAY_MESSAGES);
+    if room == 0 {
+        return Err(full(0));
+    }
+    let messages =
+        tokio::task::spawn_blocking(move || replay::load(&path, robot.as_deref(), room, ending))
+            .await
+            .map_err(|e| {
+                ApiError::new(
+                    StatusCode::INTERNAL_SERVER_ERROR,
+                    "replay_error",
+                    e.to_string(),
+                )
+            })?
+            .map_err(|e| match e {
+                // Too large for the room left, not for a replay: the others make it so.
+                ArchiveError::TooLarge { .. } if room < MAX_REPLAY_MESSAGES => full(room),
+                e => not_replayable(e),
+            })?;
+    // Taken for as long as it plays; another start may have taken the room meanwhile.
+    let permits = u32::try_from(messages.len())
+        .ok()
+        .and_then(|n| held.clone().try_acquire_many_owned(n).ok())
+        .ok_or_else(|| full(held.available_permits()))?;
     let span = replay::span(&messages);
     if start_offset > span {
         // The place is given back with `slot`.
@@ -333,6 +377,7 @@ pub async fn start(
         )
         .await;
         control.stop();
+        drop(permits);
     });
     Ok((StatusCode::CREATED, Json(shown)))
 }

@@ -303,3 +303,48 @@ async fn the_mission_being_recorded_replays_what_it_holds_so_far() {
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
 }
+
+/// The replays' messages together are bounded, not only each replay's: a second replay
+/// that would take the station past it is refused (429), until the first ends.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn replays_together_hold_at_most_their_budget() {
+    let folder = scratch_dir("gs-replay-budget");
+    let archive_dir = folder.path().to_path_buf();
+    let rig = Rig::start_with("t-budget", 1, move |o| {
+        o.archive_dir = Some(archive_dir);
+        o.replay_messages = 100;
+    })
+    .await;
+    rig.station.wait_online("r1").await;
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let (_, stopped) = post(&rig.http, &rig.url("/missions/current/stop"), "").await;
+    let name = stopped["name"].as_str().unwrap().to_owned();
+    let file = folder.path().join(&name);
+    let held = replay::load(&file, None, usize::MAX, replay::Ending::Complete)
+        .unwrap()
+        .len();
+    assert!(
+        (51..=100).contains(&held),
+        "{held} messages: one fits, two do not"
+    );
+    let looped = format!(r#"{{"mission":"{name}","loop":true}}"#);
+    let (status, first) = post(&rig.http, &rig.url("/replays"), &looped).await;
+    assert_eq!(status, StatusCode::CREATED, "{first}");
+    let (status, body) = post(&rig.http, &rig.url("/replays"), &looped).await;
+    assert_eq!(status, StatusCode::TOO_MANY_REQUESTS, "{body}");
+    assert_eq!(body["error"]["code"], "replays_full", "{body}");
+    // The first one's end gives its room back.
+    let id = first["id"].as_u64().unwrap();
+    let (status, _) = post(&rig.http, &rig.url(&format!("/replays/{id}/stop")), "").await;
+    assert_eq!(status, StatusCode::OK);
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let (status, body) = post(&rig.http, &rig.url("/replays"), &looped).await;
+        if status == StatusCode::CREATED {
+            break;
+        }
+        assert_eq!(body["error"]["code"], "replays_full", "{body}");
+        assert!(Instant::now() < deadline, "the room never came back");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
