@@ -37,7 +37,7 @@ pub enum Ending {
 }
 
 /// Reads the states and events of `path` (of `robot` only, if given), in time order; at
-/// most `max_messages` of them (a replay holds them all in memory, ~230 bytes each), or
+/// most `max_messages` of them (a replay holds them all in memory, ~290 bytes each), or
 /// [`ArchiveError::TooLarge`]. `ending` says whether a record cut short at the end is
 /// damage or the file's next chunk on its way.
 pub fn load(
@@ -47,33 +47,6 @@ pub fn load(
     ending: Ending,
 ) -> Result<Vec<ReplayMessage>, ArchiveError> {
     let file = MissionFile::open(path)?;
-    load_from(file, path, robot, max_messages, ending).map(|(messages, _)| messages)
-}
-
-/// [`load`] for a file from anywhere (the `replay` command's): read as closed if it ends
-/// whole, else as being recorded. Also says whether it was read whole (it ends whole and
-/// no record was cut short), for the warning that it was not.
-pub fn load_as_found(
-    path: &Path,
-    robot: Option<&str>,
-    max_messages: usize,
-) -> Result<(Vec<ReplayMessage>, bool), ArchiveError> {
-    let file = MissionFile::open(path)?;
-    let ending = if file.ends_whole() {
-        Ending::Complete
-    } else {
-        Ending::Recording
-    };
-    load_from(file, path, robot, max_messages, ending)
-}
-
-fn load_from(
-    file: MissionFile,
-    path: &Path,
-    robot: Option<&str>,
-    max_messages: usize,
-    ending: Ending,
-) -> Result<(Vec<ReplayMessage>, bool), ArchiveError> {
     let mut source = Source::new(file, ending);
     let mut decoder = Decoder::new(robot);
     let mut messages = Vec::new();
@@ -97,7 +70,7 @@ fn load_from(
             robot: robot.map(str::to_owned),
         });
     }
-    Ok((messages, source.read_whole()))
+    Ok(messages)
 }
 
 /// A mission file's messages, read as closed (a record cut short is damage) or as being
@@ -124,14 +97,6 @@ impl Source {
                 .next()
                 .map(|message| message.map_err(|e| ArchiveError::damaged(path, e))),
             Source::Recording(readable) => readable.next().map(Ok),
-        }
-    }
-
-    /// Whether it was read whole, once read (a closed file is, or it was an error).
-    pub(super) fn read_whole(&self) -> bool {
-        match self {
-            Source::Closed(_) => true,
-            Source::Recording(readable) => readable.read_whole(),
         }
     }
 }

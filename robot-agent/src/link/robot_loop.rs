@@ -142,29 +142,31 @@ mod tests {
         robot.states_published - before
     }
 
-    /// Robot `id`'s loop on a loopback session (kept alive by the loop's publishers).
-    fn robot_loop(id: &str) -> RobotLoop {
+    /// Robot `id`'s loop on a loopback session, with the session and the simulator,
+    /// which the test keeps for as long as it uses the loop.
+    fn robot_loop(id: &str) -> (RobotLoop, zenoh::Session, crate::backend::SimHandle) {
         let config = fleet_link::loopback::loopback_config(None, None).unwrap();
         let session = zenoh::open(config).wait().unwrap();
-        let (controller, _sim) = crate::sim_agent::sim_controller(Default::default()).unwrap();
+        let (controller, sim) = crate::sim_agent::sim_controller(Default::default()).unwrap();
         let watchdog = Watchdog::new(Duration::from_millis(500));
         let events = RobotEvents {
             robot_id: id.into(),
             publisher: session.declare_publisher("test/events").wait().unwrap(),
         };
         let (outbox, _sender) = EventOutbox::start(vec![events], None).unwrap();
-        RobotLoop::new(
+        let robot = RobotLoop::new(
             controller,
             Arc::new(Mutex::new(watchdog)),
             session.declare_publisher("test/state").wait().unwrap(),
             (outbox, 0),
             AgentOptions::new(id),
-        )
+        );
+        (robot, session, sim)
     }
 
     #[test]
     fn a_command_is_logged_under_the_robot_s_id() {
-        let mut robot = robot_loop("r7");
+        let (mut robot, _session, _sim) = robot_loop("r7");
         let (reply, answered) = tokio::sync::oneshot::channel();
         let command = proto::Command {
             command_id: 3,
@@ -185,7 +187,7 @@ mod tests {
 
     #[test]
     fn after_a_stall_telemetry_starts_afresh_at_its_rate() {
-        let mut robot = robot_loop("r1");
+        let (mut robot, _session, _sim) = robot_loop("r1");
         assert_eq!(states_between(&mut robot, 0, 1000), 50);
         // Two seconds without a tick (a suspended process, a starved machine): the
         // states missed are not sent in a burst, and the rate stays 50 Hz.
