@@ -109,7 +109,7 @@ pub struct State {
     // Appended in wave 2 (#15).
     /// Electrical power the motor draws, W (filtered; 0 at rest).
     pub electrical_power_w: f64,
-    /// Ground distance per electrical energy at the moment, m/J (0 at rest).
+    /// Ground distance per electrical energy at the moment, m/J (0 at rest: under 5 mW).
     pub metres_per_joule: f64,
     /// The goal of the drive under way, if it has one.
     pub goal: Option<Goal>,

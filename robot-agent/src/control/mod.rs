@@ -73,8 +73,9 @@ const CREEP_MIN_M_S: f64 = 0.008;
 const APPROACH_RAISE_PER_S: f64 = 0.15;
 /// At full speed the seeker starts once the phase is this close to its target.
 const SEEK_ENGAGE_RAD: f64 = 0.1;
-/// Electrical power below this is "at rest" for metres per joule.
-const MIN_POWER_W: f64 = 0.05;
+/// Electrical power below this is "at rest" for metres per joule: a parked robot draws
+/// about 0.1 mW, a goal creeping to its end about 50 mW (so 50 mW was too high).
+const MIN_POWER_W: f64 = 0.005;
 
 /// Why the controller refused an operator's command (the ack's reason).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

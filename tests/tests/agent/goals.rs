@@ -382,3 +382,27 @@ fn the_state_reports_electrical_power_and_metres_per_joule() {
         state.electrical_power_w
     );
 }
+
+#[test]
+fn metres_per_joule_is_reported_whenever_the_robot_moves_on_power() {
+    // A short goal creeps up to its end slowly, on a few tens of milliwatts: moving,
+    // the robot is not "at rest" however little it draws.
+    let mut rig = Rig::on("pv");
+    rig.command(drive_until(Direction::Forward, 0.8, Goal::DistanceM(0.05)))
+        .unwrap();
+    let mut moving_ticks = 0;
+    for _ in 0..600 {
+        rig.tick();
+        let state = rig.controller.state(0);
+        if state.chassis_velocity_m_s.abs() > 0.005 && state.electrical_power_w > 0.005 {
+            moving_ticks += 1;
+            assert!(
+                state.metres_per_joule > 0.0,
+                "0 m/J moving at {} m/s on {} W",
+                state.chassis_velocity_m_s,
+                state.electrical_power_w
+            );
+        }
+    }
+    assert!(moving_ticks > 100, "moved on {moving_ticks} ticks of 600");
+}
