@@ -133,7 +133,7 @@ pub fn response(
         sim.advance(h);
     }
     let start = *sim.state();
-    let (x_start, theta_start, t_start) = (start.x, start.theta, sim.time_s());
+    let (x_start, t_start) = (start.x, sim.time_s());
     let motor = sim.config().motor;
     let mut energy_j = 0.0;
     let mut rotor_turns = 0.0;
@@ -156,7 +156,6 @@ pub fn response(
     let end = *sim.state();
     let rolled = end.wheel_travel - start.wheel_travel;
     let skidded = end.skid_travel - start.skid_travel;
-    let _ = theta_start;
     let elapsed = sim.time_s() - t_start;
     let (amplitude, phase) = stroke.amplitude_phase();
     let (force_amplitude, _) = force.amplitude_phase();
