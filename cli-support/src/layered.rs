@@ -13,6 +13,7 @@
 //! after other subcommands are left to them. Any other key is an error naming the key,
 //! its line and the file.
 
+use crate::origins::{Origin, Origins};
 use clap::builder::ValueHint;
 use clap::error::{ContextKind, ContextValue};
 use clap::parser::ValueSource;
@@ -126,24 +127,41 @@ fn everywhere(command: Command, change: fn(Command) -> Command) -> Command {
 /// the `--config` file, if any, layered under the environment and the flags. A value
 /// that fails is blamed on where it came from: the file's line, or the variable.
 pub fn matches_from(command: &Command, argv: &[OsString]) -> Result<ArgMatches, LayerError> {
-    layered_matches(command, argv).map_err(|error| match error {
-        LayerError::Flags(error) => blame_variable(error, command, argv),
-        other => other,
-    })
+    Ok(matches_and_origins(command, argv)?.0)
 }
 
-fn layered_matches(command: &Command, argv: &[OsString]) -> Result<ArgMatches, LayerError> {
+/// [`matches_from`], and where each setting's value came from.
+pub fn matches_and_origins(
+    command: &Command,
+    argv: &[OsString],
+) -> Result<(ArgMatches, Origins), LayerError> {
+    let (matches, file) = layered_matches(command, argv).map_err(|error| match error {
+        LayerError::Flags(error) => blame_variable(error, command, argv),
+        other => other,
+    })?;
+    let mut origins = Origins::default();
+    record_origins(command, &matches, file.as_ref(), &mut origins);
+    Ok((matches, origins))
+}
+
+/// The config file and, by long flag name, the line of each of its keys that was used.
+type FileLines = (PathBuf, BTreeMap<String, usize>);
+
+fn layered_matches(
+    command: &Command,
+    argv: &[OsString],
+) -> Result<(ArgMatches, Option<FileLines>), LayerError> {
     let mut built = relaxed(command.clone());
     let first = match built.try_get_matches_from_mut(argv) {
         Ok(first) => first,
         // `--help`, `--version` or a mistake: said by the real command (its usage shows
         // what is required).
-        Err(_) => return Ok(command.clone().try_get_matches_from(argv)?),
+        Err(_) => return Ok((command.clone().try_get_matches_from(argv)?, None)),
     };
     built.build();
     let (path, leaf, leaf_matches) = leaf_of(&built, &first);
     let Some(config) = config_path(leaf_matches) else {
-        return Ok(command.clone().try_get_matches_from(argv)?);
+        return Ok((command.clone().try_get_matches_from(argv)?, None));
     };
     let text = std::fs::read_to_string(&config).map_err(|reason| LayerError::Read {
         path: config.clone(),
@@ -168,7 +186,7 @@ fn layered_matches(command: &Command, argv: &[OsString]) -> Result<ArgMatches, L
         }
     }
     if inserted.is_empty() {
-        return Ok(command.clone().try_get_matches_from(argv)?);
+        return Ok((command.clone().try_get_matches_from(argv)?, None));
     }
     let at = leaf_position(argv, &path);
     let layered: Vec<OsString> = argv[..=at]
@@ -177,10 +195,45 @@ fn layered_matches(command: &Command, argv: &[OsString]) -> Result<ArgMatches, L
         .chain(inserted)
         .chain(argv[at + 1..].iter().cloned())
         .collect();
-    command
+    let matches = command
         .clone()
         .try_get_matches_from(layered)
-        .map_err(|e| blame_file(e, &config, &origins))
+        .map_err(|e| blame_file(e, &config, &origins))?;
+    Ok((matches, Some((config, origins))))
+}
+
+/// Records where each setting of `command` (and of the subcommand run) that has a value
+/// got it: the file's keys went in as flags, so a flag's value is the file's when the
+/// file gave it.
+fn record_origins(
+    command: &Command,
+    matches: &ArgMatches,
+    file: Option<&FileLines>,
+    origins: &mut Origins,
+) {
+    for arg in settings(command) {
+        let Some(long) = arg.get_long() else { continue };
+        let origin = match matches.value_source(arg.get_id().as_str()) {
+            Some(ValueSource::EnvVariable) => Origin::Variable(env_name(long)),
+            Some(ValueSource::CommandLine) => {
+                match file.and_then(|(path, lines)| lines.get(long).map(|line| (path, *line))) {
+                    Some((path, line)) => Origin::File {
+                        path: path.clone(),
+                        line,
+                        key: config_key(long),
+                    },
+                    None => Origin::CommandLine,
+                }
+            }
+            _ => continue,
+        };
+        origins.insert(long, origin);
+    }
+    if let Some((name, sub_matches)) = matches.subcommand() {
+        if let Some(sub) = command.find_subcommand(name) {
+            record_origins(sub, sub_matches, file, origins);
+        }
+    }
 }
 
 /// The subcommand path being run, its command and its matches.

@@ -7,6 +7,7 @@
 //! - [`init_tracing`] (feature `logging`): logs through a writer thread
 //!   ([`log_writer`]), so that no thread waits for a stderr nobody reads;
 //!   [`run_async`] and [`shutdown_signal`] (feature `runtime`);
+//! - [`origins`]: where each setting's value came from, for [`blamed`] messages;
 //! - [`secret_file`]: warnings for secrets other users can read;
 //! - [`audit`]: for tests, proof that every flag is a config key and a variable.
 //!
@@ -19,6 +20,7 @@ pub mod layered;
 pub mod log_writer;
 #[cfg(feature = "logging")]
 mod logging;
+pub mod origins;
 #[cfg(feature = "runtime")]
 mod runtime;
 pub mod secret_file;
@@ -26,5 +28,6 @@ pub mod secret_file;
 pub use exit::parse_or_exit;
 #[cfg(feature = "logging")]
 pub use logging::{eprint_after_logs, init_tracing, log_lines_dropped};
+pub use origins::blamed;
 #[cfg(feature = "runtime")]
 pub use runtime::{run_async, shutdown_signal};

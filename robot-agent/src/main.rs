@@ -22,7 +22,8 @@ fn main() -> ExitCode {
     let setup = match Setup::from_cli(cli) {
         Ok(setup) => setup,
         Err(e) => {
-            cli_support::eprint_after_logs(&format!("robot-agent: error: {e:#}"));
+            let e = cli_support::blamed(&format!("{e:#}"));
+            cli_support::eprint_after_logs(&format!("robot-agent: error: {e}"));
             return ExitCode::from(2);
         }
     };

@@ -292,7 +292,28 @@ fn a_config_file_supplies_the_flags() {
         .args(["--config", config.to_str().unwrap()])
         .output()
         .unwrap();
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--telemetry-hz"));
+    // The range check runs after parsing, and still blames the file's line.
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "config file {}, line 3: key `telemetry_hz` must be above 0 and at most 1000, got 5000",
+            config.display()
+        )),
+        "{stderr}"
+    );
+    // And a variable's, the variable.
+    let out = agent_command()
+        .env("VIBROBOT_FAILSAFE_TIMEOUT_MS", "5")
+        .args(["--id", "cfg1", "--backend", "sim"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("error: environment variable VIBROBOT_FAILSAFE_TIMEOUT_MS must be 20"),
+        "{stderr}"
+    );
     // A variable's value that is not a number is said as the variable's.
     let out = agent_command()
         .env("VIBROBOT_TELEMETRY_HZ", "fifty")

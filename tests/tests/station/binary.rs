@@ -236,6 +236,52 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
     }
 }
 
+#[test]
+fn a_value_out_of_range_is_blamed_on_the_file_line_or_the_variable_it_came_from() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = write_file(
+        dir.path(),
+        "station.toml",
+        "[demo]\nrobots = 5000\n\n[replay]\nrate = 0\n",
+    );
+    let blamed = |args: &[&str], variable: Option<(&str, &str)>| {
+        let mut command = station();
+        command.args(args).arg("--config").arg(&config);
+        if let Some((name, value)) = variable {
+            command.env(name, value);
+        }
+        let out = command.output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        stderr
+    };
+    let file = config.display();
+    let said = blamed(&["demo"], None);
+    assert!(
+        said.contains(&format!(
+            "config file {file}, line 2: key `robots` must be between 1 and 1000, got 5000"
+        )),
+        "{said}"
+    );
+    let said = blamed(&["replay", "no-such.mcap"], None);
+    assert!(
+        said.contains(&format!(
+            "config file {file}, line 5: key `rate` must be a positive number, got 0"
+        )),
+        "{said}"
+    );
+    let said = blamed(&["demo"], Some(("VIBROBOT_ROBOTS", "0")));
+    assert!(
+        said.contains("environment variable VIBROBOT_ROBOTS must be between 1 and 1000, got 0"),
+        "{said}"
+    );
+    let said = blamed(&["demo", "--robots", "0"], None);
+    assert!(
+        said.contains("error: --robots must be between 1 and 1000, got 0"),
+        "{said}"
+    );
+}
+
 fn write_file(dir: &std::path::Path, name: &str, text: &str) -> std::path::PathBuf {
     let path = dir.join(name);
     std::fs::write(&path, text).unwrap();

@@ -53,6 +53,7 @@ pub fn replay_command(args: ReplayArgs) -> ExitCode {
     use ground_station::archive::replay::{self, Payload, ReplayControl, ReplayOptions, Timeline};
     use ground_station::archive::replay_stream;
     let fail = |e: String, code: u8| {
+        let e = cli_support::blamed(&e);
         cli_support::eprint_after_logs(&format!("ground-station: error: {e}"));
         ExitCode::from(code)
     };

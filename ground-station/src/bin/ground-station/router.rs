@@ -14,7 +14,8 @@ pub fn command(args: RouterArgs) -> ExitCode {
     match planned {
         Ok((config, acl)) => cli_support::run_async("ground-station", run(config, acl)),
         Err(e) => {
-            cli_support::eprint_after_logs(&format!("ground-station: error: {e:#}"));
+            let e = cli_support::blamed(&format!("{e:#}"));
+            cli_support::eprint_after_logs(&format!("ground-station: error: {e}"));
             ExitCode::from(2)
         }
     }

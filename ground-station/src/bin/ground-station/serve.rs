@@ -33,7 +33,8 @@ pub fn command(args: ServeArgs, demo: Option<Option<usize>>) -> ExitCode {
     match Plan::new(args, demo) {
         Ok(plan) => cli_support::run_async("ground-station", plan.run()),
         Err(e) => {
-            cli_support::eprint_after_logs(&format!("ground-station: error: {e:#}"));
+            let e = cli_support::blamed(&format!("{e:#}"));
+            cli_support::eprint_after_logs(&format!("ground-station: error: {e}"));
             ExitCode::from(2)
         }
     }

@@ -69,7 +69,10 @@ pub fn command(args: TeleopArgs) -> ExitCode {
     let options = match options(args) {
         Ok(options) => options,
         Err(e) => {
-            eprintln!("ground-station: error: {e}");
+            eprintln!(
+                "ground-station: error: {}",
+                cli_support::blamed(&e.to_string())
+            );
             return ExitCode::from(2);
         }
     };

@@ -31,7 +31,7 @@ fn main() -> ExitCode {
     match run(&cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(Failure::Input(message)) => {
-            eprintln!("vibrosim: error: {message}");
+            eprintln!("vibrosim: error: {}", cli_support::blamed(&message));
             ExitCode::from(2)
         }
         Err(Failure::Runtime(message)) => {
