@@ -473,6 +473,13 @@ impl Collector for Snapshot {
                     .current_index_bytes()
                     .map_or(0, |size| i64::try_from(size).unwrap_or(i64::MAX)),
             )?;
+            gauge(
+                &mut encoder,
+                "archive_stalled",
+                "1 while the mission being recorded cannot be written (a full disk): its messages are counted lost",
+                None,
+                i64::from(archive.stalled().is_some()),
+            )?;
         }
         Ok(())
     }

@@ -214,6 +214,7 @@ pub struct MarkerView {
         (status = 404, description = "No archive (`no_archive`), or no mission is being recorded (`no_current_mission`)", body = crate::api::openapi::ErrorBody),
         (status = 413, description = "The body is over 4 KiB (`body_too_large`)", body = crate::api::openapi::ErrorBody),
         (status = 422, description = "An empty, too long or control-character label (`value_out_of_range`)", body = crate::api::openapi::ErrorBody),
+        (status = 503, description = "The mission's file cannot be written now, a full disk say (`archive_stalled`; `/ready` says why)", body = crate::api::openapi::ErrorBody),
     )
 )]
 pub async fn mark(
@@ -239,6 +240,15 @@ pub async fn mark(
         ));
     }
     let archive = archive(&app)?.clone();
+    if let Some(reason) = archive.stalled() {
+        return Err(ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "archive_stalled",
+            format!(
+                "the mission's file cannot be written now ({reason}): the marker would be lost"
+            ),
+        ));
+    }
     let written = {
         let label = label.clone();
         // A split may follow the write: never on the async threads.

@@ -68,7 +68,9 @@ pub async fn ready(State(app): State<AppState>) -> (StatusCode, Json<ReadyView>)
         reasons.push("the Zenoh session is closed".to_owned());
     }
     if let Some(archive) = &app.archive {
-        if let Err(e) = archive.can_create_files() {
+        if let Some(reason) = archive.stalled() {
+            reasons.push(format!("the archive cannot write: {reason}"));
+        } else if let Err(e) = archive.can_create_files() {
             reasons.push(format!("the archive cannot write: {e}"));
         }
     }

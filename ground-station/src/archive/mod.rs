@@ -13,6 +13,7 @@ pub mod replay;
 pub mod replay_stream;
 pub mod report;
 pub mod schema;
+pub mod stall;
 mod summary;
 
 pub use error::ArchiveError;
@@ -27,7 +28,7 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
-use std::time::{SystemTime, UNIX_EPOCH};
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
 use tracing::{info, warn};
 
 pub fn unix_ns() -> u64 {
@@ -95,10 +96,19 @@ pub struct Split {
 /// each file's summary then ~22 MB.
 pub const INDEX_BUDGET_BYTES: u64 = 64 * 1024 * 1024;
 
+/// The mission being recorded, if any: its file, and whether writing it stalled.
+#[derive(Default)]
+struct Recording {
+    file: Option<Current>,
+    /// The mission goes on but nothing is written: the file failed (a full disk), or no
+    /// new one could be made. Messages are counted lost until a new file takes them.
+    stalled: Option<stall::Stalled>,
+}
+
 /// The archive directory and the mission being recorded, if any.
 pub struct Archive {
     dir: PathBuf,
-    current: Mutex<Option<Current>>,
+    current: Mutex<Recording>,
     split: Split,
     index_budget: u64,
     /// Files closed by a split, their summaries still being written: `finish` takes
@@ -140,7 +150,7 @@ impl Archive {
         }
         Ok(Archive {
             dir: dir.to_owned(),
-            current: Mutex::new(None),
+            current: Mutex::default(),
             split: Split::default(),
             index_budget: INDEX_BUDGET_BYTES,
             finishing: Mutex::default(),
@@ -176,17 +186,18 @@ impl Archive {
         }
     }
 
-    fn current(&self) -> std::sync::MutexGuard<'_, Option<Current>> {
+    fn current(&self) -> std::sync::MutexGuard<'_, Recording> {
         self.current.lock().unwrap_or_else(|p| p.into_inner())
     }
 
     /// Starts a new mission file, finishing the current one. Returns its name.
     pub fn start_mission(&self) -> Result<String, ArchiveError> {
         let mut current = self.current();
-        if let Some(old) = current.take() {
-            old.recorder.finish()?;
+        current.stalled = None;
+        if let Some(old) = current.file.take() {
+            finish_whole_or_failed(old)?;
         }
-        self.rotate(&mut current)
+        self.rotate(&mut current.file)
     }
 
     /// Closes the current file in the background (a split) and goes on in a new one.
@@ -194,9 +205,9 @@ impl Archive {
         if let Some(old) = current.take() {
             let mut finishing = self.finishing();
             finishing.retain(|f| !f.is_finished());
-            let name = old.name;
+            let name = old.name.clone();
             let finish = move || {
-                if let Err(e) = old.recorder.finish() {
+                if let Err(e) = finish_whole_or_failed(old) {
                     warn!(file = %name, "cannot finish the mission file: {e}");
                 }
             };
@@ -243,10 +254,16 @@ impl Archive {
 
     /// Finishes the current mission (a fully indexed file). Returns its name.
     pub fn stop_mission(&self) -> Result<Option<String>, ArchiveError> {
-        let stopped = match self.current().take() {
+        let file = {
+            let mut current = self.current();
+            current.stalled = None;
+            current.file.take()
+        };
+        let stopped = match file {
             Some(old) => {
-                old.recorder.finish()?;
-                Ok(Some(old.name))
+                let name = old.name.clone();
+                finish_whole_or_failed(old)?;
+                Ok(Some(name))
             }
             None => Ok(None),
         };
@@ -326,7 +343,14 @@ impl Archive {
     ) -> Option<String> {
         let (robot_id, json): (Arc<str>, Bytes) = (robot_id.into(), json.into());
         let mut guard = self.current();
-        let current = guard.as_mut()?;
+        let recording = &mut *guard;
+        self.unstall(recording);
+        let Some(current) = recording.file.as_mut() else {
+            if recording.stalled.is_some() {
+                self.totals.lost.fetch_add(1, Ordering::Relaxed);
+            }
+            return None;
+        };
         // Only a marker's caller wants the name: no allocation per state.
         let mission = if topic == Topic::Markers {
             current.name.clone()
@@ -359,12 +383,54 @@ impl Archive {
                 "the mission file's index reached its budget: the mission goes on in a new file"
             );
         }
-        if full || indexed >= self.index_budget {
-            if let Err(e) = self.split_now(&mut guard) {
-                warn!("cannot start the next mission file: {e}");
+        if recording.stalled.is_some() {
+            return Some(mission);
+        }
+        if let Some(reason) = current.recorder.failure() {
+            warn!(
+                file = %current.name,
+                "the mission's file stopped: {reason}; what comes is counted lost until a new file takes it (tried every {} s once {} MiB are free)",
+                stall::RETRY_EVERY.as_secs(),
+                stall::MIN_FREE_BYTES / (1024 * 1024)
+            );
+            recording.stalled = Some(stall::Stalled::new(reason.to_owned(), Instant::now()));
+        } else if full || indexed >= self.index_budget {
+            if let Err(e) = self.split_now(&mut recording.file) {
+                warn!(
+                    "cannot start the next mission file: {e}; tried again every {} s",
+                    stall::RETRY_EVERY.as_secs()
+                );
+                recording.stalled = Some(stall::Stalled::new(e.to_string(), Instant::now()));
             }
         }
         Some(mission)
+    }
+
+    /// A stalled mission goes on in a new file once the folder has room (looked at
+    /// every `RETRY_EVERY`; the failed file is finished in the background).
+    fn unstall(&self, recording: &mut Recording) {
+        let Some(stalled) = recording.stalled.as_mut() else {
+            return;
+        };
+        if !stalled.time_to_retry(Instant::now()) {
+            return;
+        }
+        if let Err(why) = stall::room_in(&self.dir) {
+            stalled.still(why);
+            return;
+        }
+        match self.split_now(&mut recording.file) {
+            Ok(name) => {
+                info!(file = %name, "the archive writes again: the mission goes on in a new file");
+                recording.stalled = None;
+            }
+            Err(e) => stalled.still(e.to_string()),
+        }
+    }
+
+    /// Why the mission being recorded is not being written, if it is not.
+    pub fn stalled(&self) -> Option<String> {
+        self.current().stalled.as_ref().map(stall::Stalled::reason)
     }
 
     /// The file of mission `name`: a regular file in the archive directory itself. A
@@ -397,7 +463,7 @@ impl Archive {
     pub fn summary(&self, name: &str) -> Option<MissionSummary> {
         let path = self.path(name)?;
         let size_bytes = std::fs::metadata(&path).map_or(0, |m| m.len());
-        if let Some(current) = self.current().as_ref().filter(|c| c.name == name) {
+        if let Some(current) = self.current().file.as_ref().filter(|c| c.name == name) {
             let stats = current.recorder.stats();
             return Some(MissionSummary {
                 name: name.to_owned(),
@@ -457,13 +523,28 @@ impl Archive {
     /// The estimate of the MCAP writer's index of the file being recorded.
     pub fn current_index_bytes(&self) -> Option<u64> {
         self.current()
+            .file
             .as_ref()
             .map(|c| c.recorder.stats().index_bytes.load(Ordering::Relaxed))
     }
 
     /// The name of the mission being recorded.
     pub fn current_name(&self) -> Option<String> {
-        self.current().as_ref().map(|c| c.name.clone())
+        self.current().file.as_ref().map(|c| c.name.clone())
+    }
+}
+
+/// Finishes `old`; a file that had already failed cannot be finished whole, and that
+/// was said when it failed (`Archive::open` repairs it at the next start).
+fn finish_whole_or_failed(old: Current) -> Result<(), ArchiveError> {
+    let failed = old.recorder.failure().is_some();
+    let name = old.name;
+    match old.recorder.finish() {
+        Err(e) if failed => {
+            warn!(file = %name, "the failed mission file is left as it is, without its index ({e}); the station's next start repairs it, as `ground-station recover` does");
+            Ok(())
+        }
+        other => other,
     }
 }
 

@@ -133,6 +133,9 @@ pub struct RecorderStats {
     /// What the MCAP writer holds in memory for this file's summary until it closes
     /// (`ChunkIndexBudget`); the file's own counter only.
     pub index_bytes: AtomicU64,
+    /// Why the file stopped being written (a full disk, say), with the system's cause;
+    /// the file's own only. Once set, the writer writes nothing more.
+    pub failure: std::sync::OnceLock<String>,
 }
 
 impl RecorderStats {
@@ -218,6 +221,11 @@ impl Recorder {
     /// This file's counters.
     pub fn stats(&self) -> &RecorderStats {
         &self.counters.file
+    }
+
+    /// Why this file stopped being written, if it did.
+    pub fn failure(&self) -> Option<&str> {
+        self.counters.file.failure.get().map(String::as_str)
     }
 
     /// Queues one message; a full queue loses it (counted, and logged every 1000th).
@@ -316,7 +324,7 @@ fn write_loop(
                     counters.written(job.json.len());
                 }
                 Err(e) => {
-                    warn!(file = %path.display(), "archive write failed, recording stops: {e}");
+                    fail(counters, path, "write", &e);
                     counters.lost();
                     failed = true;
                 }
@@ -331,7 +339,9 @@ fn write_loop(
             last_flush = Instant::now();
             if !failed {
                 if let Err(e) = writer.flush() {
-                    warn!(file = %path.display(), "archive flush failed: {e}");
+                    // The writer takes nothing more after a failed write.
+                    fail(counters, path, "flush", &e);
+                    failed = true;
                 }
                 index.chunk_closed();
                 counters
@@ -351,6 +361,26 @@ fn write_loop(
         .finish()
         .map(|_| ())
         .map_err(|e| ArchiveError::mcap(path, e))
+}
+
+/// Records why the file stopped (said once: the archive tries a new file later).
+fn fail(counters: &Counters, path: &Path, doing: &str, error: &mcap::McapError) {
+    let reason = with_causes(error);
+    warn!(file = %path.display(), "archive {doing} failed, this file takes nothing more: {reason}");
+    let _ = counters.file.failure.set(reason);
+}
+
+/// `error` and what caused it: the MCAP writer's "I/O error from writing" alone does not
+/// say "No space left on device".
+pub(crate) fn with_causes(error: &dyn std::error::Error) -> String {
+    let mut said = error.to_string();
+    let mut cause = error.source();
+    while let Some(e) = cause {
+        said.push_str(": ");
+        said.push_str(&e.to_string());
+        cause = e.source();
+    }
+    said
 }
 
 fn channel_for(

@@ -641,6 +641,107 @@ fn a_second_station_under_the_same_id_exits_at_once_and_leaves_no_mission() {
     );
 }
 
+/// A mission file that cannot grow (a full disk in the field; here a file size limit)
+/// used to stop the recording until the station restarted, `/ready` still "ready" and
+/// the log saying only "I/O error from writing". Now the archive stalls, says why, and
+/// goes on in a new file once there is room.
+#[cfg(unix)]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_mission_file_that_cannot_grow_stalls_the_archive_and_a_new_file_takes_over() {
+    let scratch = scratch_dir("gs-fsize");
+    let dir = scratch.path().join("missions");
+    let port = free_port();
+    let program = vibrobot_tests::bins::path("ground-station");
+    // Files of at most 400 blocks of 512 bytes; writing past that fails (EFBIG) rather
+    // than killing the station with SIGXFSZ.
+    let mut child = Reaped(
+        Command::new("sh")
+            .arg("-c")
+            .arg(format!(
+                "trap '' XFSZ; ulimit -f 400 && exec '{}' demo --robots 10 --bind 127.0.0.1:{port} --archive-dir '{}'",
+                program.display(),
+                dir.display()
+            ))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    wait_for_child_port(&mut child.0, port).unwrap();
+    let base = format!("http://127.0.0.1:{port}");
+    let token = std::fs::read_to_string(dir.join(".token")).unwrap();
+    let token = token.trim();
+    let http = reqwest::Client::new();
+    let metrics = |name: &'static str| {
+        let (http, url) = (http.clone(), format!("{base}/metrics"));
+        let token = token.to_owned();
+        async move {
+            let text = http
+                .get(url)
+                .bearer_auth(token)
+                .send()
+                .await
+                .unwrap()
+                .text()
+                .await
+                .unwrap();
+            vibrobot_tests::exposition_samples(&text)[name]
+        }
+    };
+    // The first file reaches the limit: not ready, and why.
+    let deadline = Instant::now() + Duration::from_secs(90);
+    let reasons = loop {
+        let (status, ready) = get_as(&http, &format!("{base}/api/v1/ready"), token).await;
+        let reasons = ready["reasons"].to_string();
+        // Not ready while it starts, too.
+        if status == reqwest::StatusCode::SERVICE_UNAVAILABLE && reasons.contains("archive") {
+            break reasons;
+        }
+        assert!(Instant::now() < deadline, "never stalled: {ready}");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
+    assert!(
+        reasons.contains("the archive cannot write") && reasons.contains("File too large"),
+        "{reasons}"
+    );
+    assert_eq!(metrics("vibrobot_archive_stalled").await, 1.0);
+    let (status, refused) = post_as(
+        &http,
+        &format!("{base}/api/v1/missions/current/markers"),
+        token,
+        r#"{"label":"lost"}"#,
+    )
+    .await;
+    assert_eq!(
+        status,
+        reqwest::StatusCode::SERVICE_UNAVAILABLE,
+        "{refused}"
+    );
+    assert_eq!(refused["error"]["code"], "archive_stalled");
+    // What comes meanwhile is counted lost; then a new file takes the mission on.
+    let written_at_stall = metrics("vibrobot_archive_messages_written_total").await;
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let files = std::fs::read_dir(&dir)
+            .unwrap()
+            .filter(|e| {
+                e.as_ref()
+                    .is_ok_and(|e| e.path().extension().is_some_and(|x| x == "mcap"))
+            })
+            .count();
+        let written = metrics("vibrobot_archive_messages_written_total").await;
+        if files >= 2 && written > written_at_stall {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no new file took over: {files} file(s), {written} written against {written_at_stall}"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    assert!(metrics("vibrobot_archive_messages_lost_total").await > 0.0);
+}
+
 /// 240 silent sockets under a 256-descriptor limit used to leave `accept` failing (too
 /// many open files) and the stop hanging while the robot drove.
 #[cfg(unix)]
