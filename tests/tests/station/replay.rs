@@ -316,7 +316,21 @@ async fn replays_together_hold_at_most_their_budget() {
     })
     .await;
     rig.station.wait_online("r1").await;
-    tokio::time::sleep(Duration::from_secs(1)).await;
+    // Stopped once it holds 60 messages: a slow machine's few more still fit.
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let (_, missions) = vibrobot_tests::station::get(&rig.http, &rig.url("/missions")).await;
+        let written = missions
+            .as_array()
+            .and_then(|all| all.iter().find(|m| m["recording"] == true))
+            .and_then(|m| m["messages"].as_u64())
+            .unwrap_or(0);
+        if written >= 60 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "{written} messages archived");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
     let (_, stopped) = post(&rig.http, &rig.url("/missions/current/stop"), "").await;
     let name = stopped["name"].as_str().unwrap().to_owned();
     let file = folder.path().join(&name);
