@@ -102,6 +102,9 @@ pub struct ServeArgs {
     /// Continue a mission in a new file after this many seconds
     #[arg(long, value_name = "S")]
     pub split_duration_s: Option<f64>,
+    /// Keep the archive's complete missions within this many GB: when a mission file starts, the oldest are deleted until the rest fit (the file being recorded comes on top) [default: nothing is deleted]
+    #[arg(long, value_name = "GB")]
+    pub archive_max_gb: Option<f64>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }

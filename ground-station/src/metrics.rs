@@ -473,6 +473,13 @@ impl Collector for Snapshot {
                     .current_index_bytes()
                     .map_or(0, |size| i64::try_from(size).unwrap_or(i64::MAX)),
             )?;
+            counter(
+                &mut encoder,
+                "archive_missions_deleted",
+                "Mission files deleted to keep the archive within --archive-max-gb",
+                None,
+                archive.missions_deleted(),
+            )?;
             gauge(
                 &mut encoder,
                 "archive_stalled",

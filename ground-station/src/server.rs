@@ -32,6 +32,8 @@ pub struct StationOptions {
     pub archive_dir: Option<std::path::PathBuf>,
     /// When to continue a mission in a new file.
     pub split: crate::archive::Split,
+    /// Keep the complete missions within this many bytes, deleting the oldest.
+    pub archive_max_bytes: Option<u64>,
     /// Serve HTTPS with this config instead of plain HTTP.
     pub tls: Option<Arc<rustls::ServerConfig>>,
     /// Browser origins (`https://ops.example.com`) allowed to open WebSockets besides
@@ -59,6 +61,7 @@ impl StationOptions {
             http: HttpLimits::default(),
             archive_dir: None,
             split: crate::archive::Split::default(),
+            archive_max_bytes: None,
             tls: None,
             allowed_origins: Vec::new(),
             link_wait: crate::link::LINK_WAIT,
@@ -183,9 +186,13 @@ async fn start(
         Some(dir) => {
             set_phase(phase, "opening the archive (repairing truncated missions)");
             let dir = dir.clone();
-            let split = options.split;
+            let (split, max_bytes) = (options.split, options.archive_max_bytes);
             let archive = tokio::task::spawn_blocking(move || {
                 let archive = Archive::open(&dir)?.with_split(split);
+                let archive = match max_bytes {
+                    Some(bytes) => archive.with_size_limit(bytes),
+                    None => archive,
+                };
                 archive.start_mission()?;
                 Ok::<_, crate::archive::ArchiveError>(archive)
             })

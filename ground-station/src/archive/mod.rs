@@ -12,6 +12,7 @@ pub mod recover;
 pub mod replay;
 pub mod replay_stream;
 pub mod report;
+pub mod retention;
 pub mod schema;
 pub mod stall;
 mod summary;
@@ -116,6 +117,8 @@ pub struct Archive {
     finishing: Mutex<Vec<std::thread::JoinHandle<()>>>,
     /// Written, lost and bytes over every file since the station started.
     totals: Arc<RecorderStats>,
+    /// `--archive-max-gb`: the oldest complete missions go when a file starts.
+    retention: Option<retention::Retention>,
 }
 
 impl std::fmt::Debug for Archive {
@@ -155,6 +158,7 @@ impl Archive {
             index_budget: INDEX_BUDGET_BYTES,
             finishing: Mutex::default(),
             totals: Arc::default(),
+            retention: None,
         })
     }
 
@@ -162,6 +166,20 @@ impl Archive {
     pub fn with_index_budget(mut self, bytes: u64) -> Archive {
         self.index_budget = bytes;
         self
+    }
+
+    /// Keeps the complete missions within `max_bytes`: each time a file starts, the
+    /// oldest go until the rest fit (`retention.rs`).
+    pub fn with_size_limit(mut self, max_bytes: u64) -> Archive {
+        self.retention = Some(retention::Retention::new(max_bytes));
+        self
+    }
+
+    /// Mission files deleted to keep the archive within its size, since start.
+    pub fn missions_deleted(&self) -> u64 {
+        self.retention
+            .as_ref()
+            .map_or(0, retention::Retention::deleted)
     }
 
     /// Splits missions into files of at most `split` (message bytes or duration).
@@ -242,6 +260,9 @@ impl Archive {
         }
         let recorder = Recorder::create(&self.dir.join(&name), started, self.totals.clone())?;
         info!(file = %self.dir.join(&name).display(), "recording a new mission");
+        if let Some(retention) = &self.retention {
+            retention.prune_in_background(&self.dir, &name);
+        }
         *current = Some(Current {
             name: name.clone(),
             recorder,
@@ -579,6 +600,60 @@ mod tests {
             );
             assert!(m.name.starts_with("mission-"));
         }
+    }
+
+    #[test]
+    fn the_oldest_complete_missions_go_to_keep_the_archive_within_its_size() {
+        let scratch = tempfile::tempdir().unwrap();
+        let dir = scratch.path().join("missions");
+        let unlimited = Archive::open(&dir).unwrap();
+        let state = proto::State::default();
+        for _ in 0..4 {
+            unlimited.start_mission().unwrap();
+            for i in 0..200u64 {
+                unlimited.record("r1", Topic::State, i, i, &state);
+            }
+            // Names sort by their start, to the millisecond.
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        unlimited.stop_mission().unwrap();
+        let before = unlimited.list();
+        assert_eq!(before.len(), 4);
+        drop(unlimited);
+        let mut by_age: Vec<(String, u64)> = before
+            .iter()
+            .map(|m| (m.name.clone(), m.size_bytes))
+            .collect();
+        by_age.sort();
+        // Room for the newest two.
+        let limit = by_age[2].1 + by_age[3].1;
+        let archive = Archive::open(&dir).unwrap().with_size_limit(limit);
+        let recording = archive.start_mission().unwrap();
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+        while archive.missions_deleted() < 2 {
+            assert!(std::time::Instant::now() < deadline, "nothing deleted");
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        let mut left: Vec<String> = archive.list().into_iter().map(|m| m.name).collect();
+        left.sort();
+        let mut expected = vec![by_age[2].0.clone(), by_age[3].0.clone(), recording];
+        expected.sort();
+        assert_eq!(left, expected);
+        // A limit below the newest mission alone leaves only the one being recorded.
+        archive.stop_mission().unwrap();
+        let small = Archive::open(&dir).unwrap().with_size_limit(1);
+        let last = small.start_mission().unwrap();
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+        while small.missions_deleted() < 3 {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "{} deleted",
+                small.missions_deleted()
+            );
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        let left: Vec<String> = small.list().into_iter().map(|m| m.name).collect();
+        assert_eq!(left, [last]);
     }
 
     #[test]

@@ -99,10 +99,18 @@ async fn demo_starts_serves_drives_and_stops_cleanly() {
 fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
     let port = free_port().to_string();
     let public = format!("0.0.0.0:{port}");
-    let cases: [(&[&str], &str); 22] = [
+    let cases: [(&[&str], &str); 24] = [
         (
             &["serve", "--split-duration-s", "1e300"],
             "--split-duration-s",
+        ),
+        (
+            &["serve", "--archive-max-gb", "0"],
+            "--archive-max-gb must be above 0",
+        ),
+        (
+            &["serve", "--archive-max-gb", "nan"],
+            "--archive-max-gb must be above 0",
         ),
         (&["serve", "--split-size-mb", "1e300"], "--split-size-mb"),
         (

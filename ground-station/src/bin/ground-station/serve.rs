@@ -13,6 +13,8 @@ use tracing::info;
 /// A mission file of a terabyte, or a year long, is past any use.
 const MAX_SPLIT_MB: f64 = 1e6;
 const MAX_SPLIT_S: f64 = 366.0 * 86_400.0;
+/// The largest archive limit taken: a petabyte (and `u64` bytes hold it).
+const MAX_ARCHIVE_GB: f64 = 1e6;
 
 /// The archive directory must be a directory this process can write in; said before
 /// anything starts (Zenoh included), in one line, exit code 2.
@@ -93,6 +95,8 @@ impl Plan {
             max_duration: within("split-duration-s", args.split_duration_s, MAX_SPLIT_S)?
                 .map(std::time::Duration::from_secs_f64),
         };
+        let archive_max_bytes = within("archive-max-gb", args.archive_max_gb, MAX_ARCHIVE_GB)?
+            .map(|gb| (gb * 1e9) as u64);
         let tls = match (&args.tls_cert, &args.tls_key) {
             (Some(cert), Some(key)) => Some(ground_station::tls::server_config(cert, key)?),
             (None, None) => None,
@@ -152,6 +156,7 @@ impl Plan {
             viewer_token,
             archive_dir: Some(archive_dir),
             split,
+            archive_max_bytes,
             tls,
             allowed_origins: args.allow_origin.clone(),
             ..StationOptions::new(station_id, token)
