@@ -26,7 +26,7 @@ fn a_bad_variable_is_refused_by_the_flags_own_check() {
     );
     let stderr = one_line_error(&output).unwrap();
     assert!(
-        stderr.contains("--backslip-limit must be above 0"),
+        stderr.contains("environment variable VIBROBOT_BACKSLIP_LIMIT must be above 0"),
         "{stderr}"
     );
 }

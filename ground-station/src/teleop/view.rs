@@ -301,6 +301,22 @@ mod tests {
         text
     }
 
+    #[test]
+    fn any_terminal_size_draws_without_a_panic() {
+        let mut console = known();
+        for help in [false, true] {
+            console.help = help;
+            for width in (0..=130).step_by(7) {
+                for height in (0..=40).step_by(3) {
+                    let mut terminal = Terminal::new(TestBackend::new(width, height)).unwrap();
+                    terminal
+                        .draw(|frame| draw(frame, &console, Duration::from_secs(10)))
+                        .unwrap();
+                }
+            }
+        }
+    }
+
     fn known() -> Console {
         let mut console = Console::new("http://station.local:8080", None, false);
         console.appeared("r1");

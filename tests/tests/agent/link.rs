@@ -688,7 +688,11 @@ async fn heartbeats_far_faster_than_their_rate_are_dropped_and_counted() {
 /// loop held up, one drive a second).
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn drives_queued_ahead_of_a_stop_are_not_carried_out() {
-    const STALL: Duration = Duration::from_millis(1500);
+    // Past the 1 s the first drive's query waits, so that the others reach the front
+    // behind the stop; the stop, sent to the loop then, is answered some 0.2 s later,
+    // well within its own 1 s (with 1.5 s, a loaded test machine once took over 1 s and
+    // the stop was answered "not in time").
+    const STALL: Duration = Duration::from_millis(1200);
     let agent = Agent::start("t-ahead", "a1").await;
     let mut station = Station::connect(&agent, "t-ahead", "gs").await;
     assert_eq!(
@@ -725,7 +729,11 @@ async fn drives_queued_ahead_of_a_stop_are_not_carried_out() {
         proto::decode::<Ack>(&reply.result().unwrap().payload().to_bytes()).unwrap()
     };
     let stop = ack_of(stop).await;
-    assert_eq!((stop.command_id, stop.result), (200, AckResult::Accepted));
+    assert_eq!(
+        (stop.command_id, stop.result),
+        (200, AckResult::Accepted),
+        "{stop:?}"
+    );
     let mut acks = Vec::new();
     for replies in drives {
         acks.push(ack_of(replies).await);
