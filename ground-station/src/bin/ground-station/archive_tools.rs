@@ -223,8 +223,11 @@ pub fn report_command(
                 r.robot_id, r.states, r.duration_s
             );
             println!(
-                "  distance {:.3} m (path {:.3} m), mean speed {:.4} m/s, max {:.4} m/s",
-                r.distance_m, r.path_length_m, r.mean_speed_m_s, r.max_speed_m_s
+                "  distance {} m (path {} m), mean speed {} m/s, max {} m/s",
+                fixed(r.distance_m, 3),
+                fixed(r.path_length_m, 3),
+                fixed(r.mean_speed_m_s, 4),
+                fixed(r.max_speed_m_s, 4)
             );
             if r.mean_drive_freq_hz > 0.0 {
                 println!(
@@ -253,4 +256,28 @@ pub fn report_command(
         }
     }
     ExitCode::SUCCESS
+}
+
+/// `value` to `decimals` places, without the sign of a value that rounds to zero: an
+/// idle robot's distance of -0.00001 m is "0.000", not "-0.000".
+fn fixed(value: f64, decimals: usize) -> String {
+    let text = format!("{value:.decimals$}");
+    match text.strip_prefix('-') {
+        Some(digits) if digits.chars().all(|c| c == '0' || c == '.') => digits.to_owned(),
+        _ => text,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::fixed;
+
+    #[test]
+    fn a_figure_that_rounds_to_zero_has_no_sign() {
+        assert_eq!(fixed(-0.00001, 3), "0.000");
+        assert_eq!(fixed(-0.0, 4), "0.0000");
+        assert_eq!(fixed(-0.0006, 3), "-0.001");
+        assert_eq!(fixed(1.23456, 3), "1.235");
+        assert_eq!(fixed(-2.5, 1), "-2.5");
+    }
 }
