@@ -42,8 +42,6 @@ pub struct StationOptions {
     /// How long the duplicate-id probe waits for a first Zenoh link before it listens
     /// (`link::LINK_WAIT`); zero where none is expected (a listening station, the demo).
     pub link_wait: Duration,
-    /// States and events all replays may hold together.
-    pub replay_messages: usize,
 }
 
 impl StationOptions {
@@ -65,7 +63,6 @@ impl StationOptions {
             tls: None,
             allowed_origins: Vec::new(),
             link_wait: crate::link::LINK_WAIT,
-            replay_messages: crate::api::MAX_HELD_REPLAY_MESSAGES,
         }
     }
 }
@@ -135,6 +132,7 @@ pub async fn run(
         }
     };
     let fleet = app.fleet.clone();
+    let replays = app.replays.clone();
     let _ = live.set(api::router(app));
     let scheme = if options.tls.is_some() {
         "https"
@@ -151,7 +149,10 @@ pub async fn run(
     }
     let served = http
         .await
-        .map_err(|e| ServeError::Http(std::io::Error::other(e.to_string())))?;
+        .map_err(|e| ServeError::Http(std::io::Error::other(e.to_string())));
+    // Their threads are not the runtime's: they are told to end.
+    replays.stop_all();
+    let served = served?;
     // A clean stop leaves a fully indexed file.
     if let Some(archive) = archive {
         if let Some(name) = archive.stop_mission()? {
@@ -227,7 +228,7 @@ async fn start(
             },
         )),
         archive: archive.clone(),
-        replays: Arc::new(api::Replays::holding_at_most(options.replay_messages)),
+        replays: Arc::default(),
         allowed_origins: options.allowed_origins.clone().into(),
         foxglove: Arc::new(crate::foxglove::Hub::new(&options.station_id)),
         readiness: Arc::default(),

@@ -17,10 +17,7 @@ pub(crate) mod ws;
 pub use auth::{constant_time_eq, read_token, station_token, Access, TokenError};
 pub use error::ApiError;
 pub use rate_limit::{BucketConfig, RateLimiter, TokenBucket};
-pub use replays::{
-    Replays, MAX_HELD_MESSAGES as MAX_HELD_REPLAY_MESSAGES, MAX_OFFSET_S as MAX_REPLAY_OFFSET_S,
-    MAX_REPLAYS, MAX_REPLAY_MESSAGES,
-};
+pub use replays::{Replays, MAX_OFFSET_S as MAX_REPLAY_OFFSET_S, MAX_READ_AHEAD, MAX_REPLAYS};
 pub use robots::AckView;
 
 use crate::archive::Archive;

@@ -1,10 +1,15 @@
 //! `/replays`: replay an archived mission into this station's fleet view, so WebSocket
 //! clients see it as if live. Replayed robots appear as `replay.{id}`; they have no
 //! presence on Zenoh, so they are never commandable.
+//!
+//! A replay reads its file as it plays (`archive::replay_stream`), on a thread of its
+//! own: a file may hold millions of messages, and a seek back reads the file again from
+//! its start, which must not hold up an async worker.
 
 use super::error::ApiError;
 use super::AppState;
-use crate::archive::replay::{self, Payload, ReplayControl, ReplayOptions};
+use crate::archive::replay::{self, Payload, ReplayControl, ReplayOptions, Timeline};
+use crate::archive::replay_stream::Streamed;
 use crate::archive::ArchiveError;
 use axum::body::Bytes;
 use axum::extract::{Path, State};
@@ -24,19 +29,10 @@ struct Running {
 }
 
 /// The station's replays.
-#[derive(Debug)]
+#[derive(Debug, Default)]
 pub struct Replays {
     next_id: AtomicU64,
     running: Mutex<BTreeMap<u64, Running>>,
-    /// The messages all running replays may hold together, one permit a message: a
-    /// replay holds its permits until it ends.
-    held: Arc<tokio::sync::Semaphore>,
-}
-
-impl Default for Replays {
-    fn default() -> Self {
-        Replays::holding_at_most(MAX_HELD_MESSAGES)
-    }
 }
 
 #[derive(Debug, Serialize, utoipa::ToSchema)]
@@ -100,13 +96,9 @@ pub(crate) enum ReplayAction {
 pub const MAX_OFFSET_S: f64 = 366.0 * 86_400.0;
 /// Replays kept at once; finished ones make room.
 pub const MAX_REPLAYS: usize = 16;
-/// States and events one replay may hold (~290 bytes each: 290 MB; all together at most
-/// [`MAX_HELD_MESSAGES`]):
-/// 5.5 hours of one robot at 50 Hz, 20 s of a thousand.
-pub const MAX_REPLAY_MESSAGES: usize = 1_000_000;
-/// States and events all replays may hold together (~290 bytes each: ~580 MB), so that
-/// 16 replays at their most cannot take 4.6 GB.
-pub const MAX_HELD_MESSAGES: usize = 2_000_000;
+/// States and events one replay reads ahead of the one it plays, at most (~290 bytes
+/// each: ~17 MB; 16 replays ~280 MB): a second and more of a thousand robots.
+pub const MAX_READ_AHEAD: usize = 60_000;
 
 /// An offset in seconds from outside: finite, zero or more, at most `MAX_OFFSET_S`.
 fn offset(field: &str, seconds: f64) -> Result<Duration, ApiError> {
@@ -133,12 +125,10 @@ fn view(id: u64, r: &Running) -> ReplayView {
 }
 
 impl Replays {
-    /// Replays that together hold at most `messages` states and events.
-    pub fn holding_at_most(messages: usize) -> Replays {
-        Replays {
-            next_id: AtomicU64::new(0),
-            running: Mutex::default(),
-            held: Arc::new(tokio::sync::Semaphore::new(messages)),
+    /// Stops every replay (the station is stopping): their threads end at once.
+    pub fn stop_all(&self) {
+        for replay in self.running().values() {
+            replay.control.stop();
         }
     }
 
@@ -170,11 +160,26 @@ impl Drop for Slot {
 
 /// Why a mission file cannot be replayed, as the client is told.
 fn not_replayable(e: ArchiveError) -> ApiError {
-    let code = match e {
-        ArchiveError::TooLarge { .. } => "mission_too_large",
-        _ => "unreadable_mission",
-    };
-    ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, code, e.to_string())
+    ApiError::new(
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "unreadable_mission",
+        e.to_string(),
+    )
+}
+
+fn internal(e: impl std::fmt::Display) -> ApiError {
+    ApiError::new(
+        StatusCode::INTERNAL_SERVER_ERROR,
+        "replay_error",
+        e.to_string(),
+    )
+}
+
+/// Why a replay cannot start where it was asked to.
+enum NotStarted {
+    Unreadable(ArchiveError),
+    /// Nothing at or after the start offset: how long the mission is.
+    PastTheEnd(Duration),
 }
 
 fn unknown(id: u64) -> ApiError {
@@ -218,8 +223,8 @@ pub async fn list(State(app): State<AppState>) -> Json<Vec<ReplayView>> {
         (status = 403, description = "A viewer token may not command (`viewer_token`)", body = crate::api::openapi::ErrorBody),
         (status = 404, description = "No archive (`no_archive`), or no such mission (`unknown_mission`)", body = crate::api::openapi::ErrorBody),
         (status = 413, description = "The body is over 4 KiB (`body_too_large`)", body = crate::api::openapi::ErrorBody),
-        (status = 422, description = "A value out of range (`value_out_of_range`; a `start_offset_s` past the mission's end too), the file cannot be read (`unreadable_mission`), or it holds more than 1,000,000 states and events of the robots asked for (`mission_too_large`)", body = crate::api::openapi::ErrorBody),
-        (status = 429, description = "16 replays are running (`too_many_replays`), or the running ones hold all but too few of the 2,000,000 states and events replays may hold together (`replays_full`)", body = crate::api::openapi::ErrorBody),
+        (status = 422, description = "A value out of range (`value_out_of_range`; a `start_offset_s` past the mission's end too), or the file cannot be read (`unreadable_mission`)", body = crate::api::openapi::ErrorBody),
+        (status = 429, description = "16 replays are running (`too_many_replays`)", body = crate::api::openapi::ErrorBody),
     )
 )]
 pub async fn start(
@@ -289,63 +294,37 @@ pub async fn start(
         id: Some(id),
     };
     let robot = body.robot.clone();
-    // The mission being recorded replays what it holds so far.
-    let ending = if archive.current_name().as_deref() == Some(body.mission.as_str()) {
-        replay::Ending::Recording
-    } else {
-        replay::Ending::Complete
-    };
-    let held = app.replays.held.clone();
-    let full = |room: usize| {
-        ApiError::new(
-            StatusCode::TOO_MANY_REQUESTS,
-            "replays_full",
-            format!(
-                "the running replays hold all but {room} of the states and events replays may hold together; stop one, or replay one robot"
-            ),
-        )
-    };
-    let room = held.available_permits().min(MAX_REPLAY_MESSAGES);
-    if room == 0 {
-        return Err(full(0));
-    }
-    let messages =
-        tokio::task::spawn_blocking(move || replay::load(&path, robot.as_deref(), room, ending))
-            .await
-            .map_err(|e| {
-                ApiError::new(
-                    StatusCode::INTERNAL_SERVER_ERROR,
-                    "replay_error",
-                    e.to_string(),
-                )
-            })?
-            .map_err(|e| match e {
-                // Too large for the room left, not for a replay: the others make it so.
-                ArchiveError::TooLarge { .. } if room < MAX_REPLAY_MESSAGES => full(room),
-                e => not_replayable(e),
-            })?;
-    // Taken for as long as it plays; another start may have taken the room meanwhile.
-    let permits = u32::try_from(messages.len())
-        .ok()
-        .and_then(|n| held.clone().try_acquire_many_owned(n).ok())
-        .ok_or_else(|| full(held.available_permits()))?;
-    let span = replay::span(&messages);
-    if start_offset > span {
+    // A mission still being recorded has no end yet: it replays what it holds so far.
+    // Opened, and read up to its start, off the async threads: the place is taken.
+    let start_ns = start_offset.as_nanos() as u64;
+    let opened = tokio::task::spawn_blocking(move || {
+        let mut timeline = Streamed::open_reading_ahead(&path, robot.as_deref(), MAX_READ_AHEAD)
+            .map_err(NotStarted::Unreadable)?;
+        timeline.seek(start_ns);
+        if timeline.current().is_none() {
+            return Err(match timeline.take_error() {
+                Some(e) => NotStarted::Unreadable(e),
+                None => NotStarted::PastTheEnd(timeline.read_to()),
+            });
+        }
+        Ok(timeline)
+    })
+    .await
+    .map_err(internal)?;
+    let mut timeline = match opened {
+        Ok(timeline) => timeline,
         // The place is given back with `slot`.
-        return Err(ApiError::out_of_range(
-            "start_offset_s",
-            format!(
-                "is past the end of the mission: {:.3} s, where it spans {:.3} s",
-                start_offset.as_secs_f64(),
-                span.as_secs_f64()
-            ),
-        ));
-    }
-    slot.keep();
-    control.mark_loaded();
-    let shown = ReplayView {
-        loading: control.is_loading(),
-        ..shown
+        Err(NotStarted::Unreadable(e)) => return Err(not_replayable(e)),
+        Err(NotStarted::PastTheEnd(span)) => {
+            return Err(ApiError::out_of_range(
+                "start_offset_s",
+                format!(
+                    "is past the end of the mission: {:.3} s, where it spans {:.3} s",
+                    start_offset.as_secs_f64(),
+                    span.as_secs_f64()
+                ),
+            ))
+        }
     };
     let options = ReplayOptions {
         rate,
@@ -353,32 +332,50 @@ pub async fn start(
         start_offset,
     };
     let fleet = app.fleet.clone();
-    tokio::spawn(async move {
-        replay::play(
-            &mut replay::Loaded::new(&messages),
-            options,
-            &control,
-            |m| {
-                let id = proto::keys::replayed_robot_id(&m.robot_id);
-                if !fleet.admit_replayed(&id) {
-                    return;
+    let playing = control.clone();
+    let play = move || {
+        let runtime = match tokio::runtime::Builder::new_current_thread()
+            .enable_time()
+            .build()
+        {
+            Ok(runtime) => runtime,
+            Err(e) => {
+                tracing::warn!("cannot run replay {id}: {e}");
+                playing.stop();
+                return;
+            }
+        };
+        runtime.block_on(replay::play(&mut timeline, options, &playing, |m| {
+            let id = proto::keys::replayed_robot_id(&m.robot_id);
+            if !fleet.admit_replayed(&id) {
+                return;
+            }
+            // Taken in now, as a robot's message would be.
+            let now = crate::archive::unix_ns();
+            match &m.payload {
+                Payload::State(state) => {
+                    fleet.update_state(&id, state.clone(), now);
                 }
-                // Taken in now, as a robot's message would be.
-                let now = crate::archive::unix_ns();
-                match &m.payload {
-                    Payload::State(state) => {
-                        fleet.update_state(&id, state.clone(), now);
-                    }
-                    Payload::Event(event) => {
-                        fleet.push_event(&id, event.clone(), now);
-                    }
+                Payload::Event(event) => {
+                    fleet.push_event(&id, event.clone(), now);
                 }
-            },
-        )
-        .await;
-        control.stop();
-        drop(permits);
-    });
+            }
+        }));
+        if let Some(e) = timeline.take_error() {
+            tracing::warn!("replay {id} ended early: {e}");
+        }
+        playing.stop();
+    };
+    std::thread::Builder::new()
+        .name(format!("replay-{id}"))
+        .spawn(play)
+        .map_err(internal)?;
+    slot.keep();
+    control.mark_loaded();
+    let shown = ReplayView {
+        loading: control.is_loading(),
+        ..shown
+    };
     Ok((StatusCode::CREATED, Json(shown)))
 }
 

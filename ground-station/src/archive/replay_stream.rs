@@ -1,7 +1,7 @@
-//! A mission replayed straight from its file (the `replay` command's), not held in
-//! memory: a file may hold millions of messages, and the command plays as soon as it
-//! has read the first. The station's replays hold theirs ([`super::replay::load`]),
-//! for they seek back and forth.
+//! A mission replayed straight from its file (the `replay` command's and the station's
+//! replays), not held in memory: a file may hold millions of messages, and a replay
+//! plays as soon as it has read the first. A seek back reads the file again from its
+//! start, so a timeline is played on a thread that may wait for the disk.
 //!
 //! A mission file is written in the order its messages arrived; the few that arrived
 //! out of time order (a command archived after the states beside it) are put back in
@@ -37,6 +37,8 @@ pub struct Streamed {
     read: u64,
     source_ended: bool,
     current: Option<ReplayMessage>,
+    /// At most this many read ahead.
+    max_ahead: usize,
     /// The offset the cursor was last sought to (the file's start once opened), until
     /// it moves on: the same seek again is then nothing to do.
     sought: Option<u64>,
@@ -85,6 +87,16 @@ impl Streamed {
     /// nothing to replay or is damaged before its first is an error now, not once
     /// playing.
     pub fn open(path: &Path, robot: Option<&str>) -> Result<Streamed, ArchiveError> {
+        Streamed::open_reading_ahead(path, robot, MAX_AHEAD)
+    }
+
+    /// [`Streamed::open`], reading at most `max_ahead` messages ahead (the station's
+    /// replays take less than the command: sixteen may run at once).
+    pub fn open_reading_ahead(
+        path: &Path,
+        robot: Option<&str>,
+        max_ahead: usize,
+    ) -> Result<Streamed, ArchiveError> {
         let (source, ends_whole) = open_source(path)?;
         let mut streamed = Streamed {
             path: path.to_owned(),
@@ -97,6 +109,7 @@ impl Streamed {
             read: 0,
             source_ended: false,
             current: None,
+            max_ahead: max_ahead.max(1),
             sought: Some(0),
             error: None,
         };
@@ -143,7 +156,7 @@ impl Streamed {
     /// Reads on until the earliest message read ahead is a window older than the
     /// latest, or the file ends.
     fn read_ahead(&mut self) {
-        while !self.source_ended && self.ahead.len() < MAX_AHEAD {
+        while !self.source_ended && self.ahead.len() < self.max_ahead {
             if let Some(Reverse(earliest)) = self.ahead.peek() {
                 if self.read_to_ns.saturating_sub(earliest.offset_ns) >= REORDER_WINDOW_NS {
                     return;

@@ -1016,6 +1016,75 @@ fn replay_peak_kib(file: &std::path::Path) -> u64 {
 /// `replay` reads its mission as it plays it: 200,000 states more take it a few MiB
 /// more, not the ~60 MiB of holding them all (it held them all, 477 MiB for a 1.7
 /// million-state mission, and began to play only once it had read them).
+/// The peak memory (MiB) of a demo station that replays, at 1000 times its speed, a
+/// mission of `states` it found in its archive.
+async fn station_replay_peak_mib(states: u64) -> f64 {
+    let scratch = scratch_dir("gs-station-replay-memory");
+    let dir = scratch.path().join("missions");
+    std::fs::create_dir_all(&dir).unwrap();
+    mission_of_states(&dir.join("large.mcap"), states);
+    let port = free_port();
+    let mut child = Reaped(
+        vibrobot_tests::station::demo_command(1, port, &dir)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    wait_for_child_port(&mut child.0, port).unwrap();
+    let base = format!("http://127.0.0.1:{port}/api/v1");
+    let token = std::fs::read_to_string(dir.join(".token")).unwrap();
+    let token = token.trim();
+    let http = reqwest::Client::new();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let replay = loop {
+        let (status, replay) = post_as(
+            &http,
+            &format!("{base}/replays"),
+            token,
+            r#"{"mission":"large.mcap","rate":1000}"#,
+        )
+        .await;
+        if status == reqwest::StatusCode::CREATED {
+            break replay;
+        }
+        // 503 while the station starts.
+        assert!(Instant::now() < deadline, "{status} {replay}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    let id = replay["id"].as_u64().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let (_, all) = get_as(&http, &format!("{base}/replays"), token).await;
+        let finished = all
+            .as_array()
+            .and_then(|all| all.iter().find(|r| r["id"] == id))
+            .is_some_and(|r| r["finished"] == true);
+        if finished {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "replay {id} never finished: {all}"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    vibrobot_tests::stats::memory_mib(&child.0.id().to_string(), "VmHWM:").unwrap()
+}
+
+/// A station's replay reads its mission as it plays. Until 2026-12-25 it held every
+/// state of it (~290 bytes each: 58 MB for these 201,000), so a thousand robots'
+/// mission of more than 20 s could not be replayed at all.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_station_replays_a_large_mission_without_holding_it_in_memory() {
+    let base = station_replay_peak_mib(1_000).await;
+    let peak = station_replay_peak_mib(201_000).await;
+    assert!(
+        base > 0.0 && peak < base + 20.0,
+        "{peak:.1} MiB replaying 201,000 states, {base:.1} MiB replaying 1,000"
+    );
+}
+
 #[test]
 fn replay_plays_a_large_mission_without_holding_it_in_memory() {
     let scratch = scratch_dir("gs-large-replay");
