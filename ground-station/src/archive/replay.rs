@@ -119,6 +119,13 @@ impl Decoder {
         }
     }
 
+    /// `message`'s offset, once the first message has been decoded and set the start;
+    /// whether it would be replayed or not (a seek passes over it either way).
+    pub(super) fn offset_once_started(&self, message: &mcap::Message<'_>) -> Option<u64> {
+        self.first
+            .map(|start| message.log_time.saturating_sub(start))
+    }
+
     pub(super) fn decode(&mut self, message: &mcap::Message<'_>) -> Option<ReplayMessage> {
         let (robot_id, topic) = Topic::parse(&message.channel.topic)?;
         // A file can come from anywhere: an id that is not an id (a `*` would publish

@@ -39,6 +39,9 @@ pub struct Streamed {
     current: Option<ReplayMessage>,
     /// At most this many read ahead.
     max_ahead: usize,
+    /// While seeking: messages before this offset are passed over undecoded (decoding
+    /// a state's JSON is most of the cost of reading past it).
+    skip_below_ns: u64,
     /// The offset the cursor was last sought to (the file's start once opened), until
     /// it moves on: the same seek again is then nothing to do.
     sought: Option<u64>,
@@ -110,6 +113,7 @@ impl Streamed {
             source_ended: false,
             current: None,
             max_ahead: max_ahead.max(1),
+            skip_below_ns: 0,
             sought: Some(0),
             error: None,
         };
@@ -169,6 +173,12 @@ impl Streamed {
                     self.source_ended = true;
                 }
                 Some(Ok(message)) => {
+                    if let Some(offset) = self.decoder.offset_once_started(&message) {
+                        if offset < self.skip_below_ns {
+                            self.read_to_ns = self.read_to_ns.max(offset);
+                            continue;
+                        }
+                    }
                     if let Some(message) = self.decoder.decode(&message) {
                         self.read_to_ns = self.read_to_ns.max(message.offset_ns);
                         self.read += 1;
@@ -181,6 +191,18 @@ impl Streamed {
                 }
             }
         }
+    }
+}
+
+impl Streamed {
+    /// The cursor on from here to the first message at or after `offset_ns`.
+    fn skip_to(&mut self, offset_ns: u64) {
+        self.skip_below_ns = offset_ns;
+        while self.current().is_some_and(|m| m.offset_ns < offset_ns) {
+            self.advance();
+        }
+        self.skip_below_ns = 0;
+        self.sought = Some(offset_ns);
     }
 }
 
@@ -209,10 +231,14 @@ impl Timeline for Streamed {
         self.sought = None;
     }
 
-    /// From the file's start again (its end, if it can no longer be opened), then on to
-    /// `offset_ns`.
+    /// On from here when `offset_ns` is ahead of the cursor; else from the file's start
+    /// again (its end, if it can no longer be opened), then on to `offset_ns`.
     fn seek(&mut self, offset_ns: u64) {
         if self.sought == Some(offset_ns) {
+            return;
+        }
+        if self.current().is_some_and(|m| m.offset_ns <= offset_ns) {
+            self.skip_to(offset_ns);
             return;
         }
         if self.error.is_some() {
@@ -236,10 +262,7 @@ impl Timeline for Streamed {
         self.ahead.clear();
         self.read_to_ns = 0;
         self.current = None;
-        while self.current().is_some_and(|m| m.offset_ns < offset_ns) {
-            self.advance();
-        }
-        self.sought = Some(offset_ns);
+        self.skip_to(offset_ns);
     }
 }
 
@@ -303,6 +326,15 @@ mod tests {
             streamed.seek(25_000_000);
             let from_25: Vec<_> = want.iter().filter(|(_, ms)| *ms >= 25).cloned().collect();
             assert_eq!(played(&mut streamed), from_25, "{robot:?}");
+            // Ahead of the cursor it reads on; behind it, from the start again.
+            let mut forth = Streamed::open(&path, robot).unwrap();
+            forth.seek(15_000_000);
+            forth.seek(35_000_000);
+            let from_35: Vec<_> = want.iter().filter(|(_, ms)| *ms >= 35).cloned().collect();
+            assert_eq!(played(&mut forth), from_35, "{robot:?}");
+            forth.seek(15_000_000);
+            let from_15: Vec<_> = want.iter().filter(|(_, ms)| *ms >= 15).cloned().collect();
+            assert_eq!(played(&mut forth), from_15, "{robot:?}");
         }
         // Back to the start once played: all again.
         let mut again = Streamed::open(&path, None).unwrap();
