@@ -649,6 +649,32 @@ fn a_second_station_under_the_same_id_exits_at_once_and_leaves_no_mission() {
     );
 }
 
+/// `demo` with `robots` on `port`, its missions in `dir`, started by `sh` after
+/// `limits` (`ulimit -n 256`, say), its stderr to `stderr`.
+#[cfg(unix)]
+fn demo_in_a_shell(
+    limits: &str,
+    robots: usize,
+    port: u16,
+    dir: &std::path::Path,
+    stderr: Stdio,
+) -> Reaped {
+    let program = vibrobot_tests::bins::path("ground-station");
+    Reaped(
+        Command::new("sh")
+            .arg("-c")
+            .arg(format!(
+                "{limits} && exec '{}' demo --robots {robots} --bind 127.0.0.1:{port} --archive-dir '{}'",
+                program.display(),
+                dir.display()
+            ))
+            .stdout(Stdio::null())
+            .stderr(stderr)
+            .spawn()
+            .unwrap(),
+    )
+}
+
 /// A mission file that cannot grow (a full disk in the field; here a file size limit)
 /// used to stop the recording until the station restarted, `/ready` still "ready" and
 /// the log saying only "I/O error from writing". Now the archive stalls, says why, and
@@ -659,22 +685,9 @@ async fn a_mission_file_that_cannot_grow_stalls_the_archive_and_a_new_file_takes
     let scratch = scratch_dir("gs-fsize");
     let dir = scratch.path().join("missions");
     let port = free_port();
-    let program = vibrobot_tests::bins::path("ground-station");
     // Files of at most 400 blocks of 512 bytes; writing past that fails (EFBIG) rather
     // than killing the station with SIGXFSZ.
-    let mut child = Reaped(
-        Command::new("sh")
-            .arg("-c")
-            .arg(format!(
-                "trap '' XFSZ; ulimit -f 400 && exec '{}' demo --robots 10 --bind 127.0.0.1:{port} --archive-dir '{}'",
-                program.display(),
-                dir.display()
-            ))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
+    let mut child = demo_in_a_shell("trap '' XFSZ; ulimit -f 400", 10, port, &dir, Stdio::null());
     wait_for_child_port(&mut child.0, port).unwrap();
     let base = format!("http://127.0.0.1:{port}");
     let token = std::fs::read_to_string(dir.join(".token")).unwrap();
@@ -758,20 +771,7 @@ async fn under_a_256_descriptor_limit_silent_sockets_cannot_hold_off_a_stop() {
     let scratch = scratch_dir("gs-fdlimit");
     let dir = scratch.path().join("missions");
     let port = free_port();
-    let program = vibrobot_tests::bins::path("ground-station");
-    let mut child = Reaped(
-        Command::new("sh")
-            .arg("-c")
-            .arg(format!(
-                "ulimit -n 256 && exec '{}' demo --robots 1 --bind 127.0.0.1:{port} --archive-dir '{}'",
-                program.display(),
-                dir.display()
-            ))
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap(),
-    );
+    let mut child = demo_in_a_shell("ulimit -n 256", 1, port, &dir, Stdio::piped());
     wait_for_child_port(&mut child.0, port).unwrap();
     let base = format!("http://127.0.0.1:{port}/api/v1");
     let token = std::fs::read_to_string(dir.join(".token")).unwrap();
