@@ -36,10 +36,11 @@ pub enum Ending {
     Recording,
 }
 
-/// Reads the states and events of `path` (of `robot` only, if given), in time order; at
-/// most `max_messages` of them (a replay holds them all in memory, ~290 bytes each), or
-/// [`ArchiveError::TooLarge`]. `ending` says whether a record cut short at the end is
-/// damage or the file's next chunk on its way.
+/// Reads the states and events of `path` (of `robot` only, if given), in time order,
+/// into memory (~290 bytes each; for tools and tests: the replays read as they play,
+/// `replay_stream`); at most `max_messages` of them, or [`ArchiveError::TooLarge`].
+/// `ending` says whether a record cut short at the end is damage or the file's next
+/// chunk on its way.
 pub fn load(
     path: &Path,
     robot: Option<&str>,
@@ -197,11 +198,6 @@ impl Timeline for Loaded<'_> {
     fn seek(&mut self, offset_ns: u64) {
         self.index = self.messages.partition_point(|m| m.offset_ns < offset_ns);
     }
-}
-
-/// How far into the mission `messages` (as [`load`] gives them) its last one is.
-pub fn span(messages: &[ReplayMessage]) -> Duration {
-    Duration::from_nanos(messages.last().map_or(0, |m| m.offset_ns))
 }
 
 /// Steers a running replay.
