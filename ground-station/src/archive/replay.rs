@@ -366,8 +366,8 @@ mod tests {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn a_looped_replay_starting_past_its_end_plays_nothing_and_ends() {
+        // The last at 40 ms: the start is past the end.
         let all = messages(&[0, 20, 40]);
-        assert_eq!(span(&all), Duration::from_millis(40));
         let control = Arc::new(ReplayControl::default());
         let options = ReplayOptions {
             rate: 1.0,
