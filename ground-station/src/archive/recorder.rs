@@ -372,7 +372,7 @@ fn fail(counters: &Counters, path: &Path, doing: &str, error: &mcap::McapError) 
 
 /// `error` and what caused it: the MCAP writer's "I/O error from writing" alone does not
 /// say "No space left on device".
-pub(crate) fn with_causes(error: &dyn std::error::Error) -> String {
+fn with_causes(error: &dyn std::error::Error) -> String {
     let mut said = error.to_string();
     let mut cause = error.source();
     while let Some(e) = cause {
