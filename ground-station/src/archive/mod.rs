@@ -437,7 +437,7 @@ impl Archive {
             return;
         }
         if let Err(why) = stall::room_in(&self.dir) {
-            stalled.still(why);
+            stalled.still_in_the_way(why);
             return;
         }
         match self.split_now(&mut recording.file) {
@@ -445,7 +445,7 @@ impl Archive {
                 info!(file = %name, "the archive writes again: the mission goes on in a new file");
                 recording.stalled = None;
             }
-            Err(e) => stalled.still(e.to_string()),
+            Err(e) => stalled.still_in_the_way(e.to_string()),
         }
     }
 

@@ -19,7 +19,7 @@ pub struct Stalled {
     /// What stopped the file: the system's own words (`No space left on device`).
     cause: String,
     /// Why the last look found no room for a new file, if it did not.
-    still: Option<String>,
+    in_the_way: Option<String>,
     last_try: Instant,
 }
 
@@ -27,22 +27,22 @@ impl Stalled {
     pub fn new(cause: String, now: Instant) -> Stalled {
         Stalled {
             cause,
-            still: None,
+            in_the_way: None,
             last_try: now,
         }
     }
 
     /// Why the mission is not being written, in words.
     pub fn reason(&self) -> String {
-        match &self.still {
-            Some(still) => format!("{}; {still}", self.cause),
+        match &self.in_the_way {
+            Some(in_the_way) => format!("{}; {in_the_way}", self.cause),
             None => self.cause.clone(),
         }
     }
 
     /// What the last look for room found in the way.
-    pub fn still(&mut self, why: String) {
-        self.still = Some(why);
+    pub fn still_in_the_way(&mut self, why: String) {
+        self.in_the_way = Some(why);
     }
 
     /// Whether to look for room now (at most every [`RETRY_EVERY`]); looking counts.
@@ -92,8 +92,8 @@ mod tests {
     fn the_reason_keeps_the_cause_and_adds_what_is_still_in_the_way() {
         let mut stalled = Stalled::new("No space left on device".into(), Instant::now());
         assert_eq!(stalled.reason(), "No space left on device");
-        stalled.still("1 MiB free".into());
-        stalled.still("2 MiB free".into());
+        stalled.still_in_the_way("1 MiB free".into());
+        stalled.still_in_the_way("2 MiB free".into());
         assert_eq!(stalled.reason(), "No space left on device; 2 MiB free");
     }
 
