@@ -73,9 +73,8 @@ pub fn prune(dir: &Path, max_bytes: u64, recording: &str) -> u64 {
                 deleted += 1;
                 info!(
                     file = %path.display(),
-                    size_mb = size / 1_000_000,
-                    "deleted the oldest mission: the archive keeps its complete missions within {} MB",
-                    max_bytes / 1_000_000
+                    size_bytes = size,
+                    "deleted the oldest mission: the archive keeps its complete missions within {max_bytes} bytes (--archive-max-gb)"
                 );
             }
             Err(e) => warn!(file = %path.display(), "cannot delete an old mission: {e}"),
