@@ -2,14 +2,16 @@
 //! clients see it as if live. Replayed robots appear as `replay.{id}`; they have no
 //! presence on Zenoh, so they are never commandable.
 //!
-//! A replay reads its file as it plays (`archive::replay_stream`), on a thread of its
-//! own: a file may hold millions of messages, and a seek back reads the file again from
-//! its start, which must not hold up an async worker.
+//! A replay reads its file as it plays, on a thread of its own: a file may hold
+//! millions of messages. A complete mission is read through its chunk index
+//! (`archive::replay_indexed`), one being recorded from its start
+//! (`archive::replay_stream`); either may wait for the disk, which must not hold up an
+//! async worker.
 
 use super::error::ApiError;
 use super::AppState;
 use crate::archive::replay::{self, Payload, ReplayControl, ReplayOptions, Timeline};
-use crate::archive::replay_stream::Streamed;
+use crate::archive::replay_indexed::Seekable;
 use crate::archive::ArchiveError;
 use axum::body::Bytes;
 use axum::extract::{Path, State};
@@ -298,13 +300,13 @@ pub async fn start(
     // Opened, and read up to its start, off the async threads: the place is taken.
     let start_ns = start_offset.as_nanos() as u64;
     let opened = tokio::task::spawn_blocking(move || {
-        let mut timeline = Streamed::open_reading_ahead(&path, robot.as_deref(), MAX_READ_AHEAD)
+        let mut timeline = Seekable::open(&path, robot.as_deref(), MAX_READ_AHEAD)
             .map_err(NotStarted::Unreadable)?;
         timeline.seek(start_ns);
         if timeline.current().is_none() {
             return Err(match timeline.take_error() {
                 Some(e) => NotStarted::Unreadable(e),
-                None => NotStarted::PastTheEnd(timeline.read_to()),
+                None => NotStarted::PastTheEnd(timeline.known_span()),
             });
         }
         Ok(timeline)

@@ -10,6 +10,7 @@ mod position;
 mod recorder;
 pub mod recover;
 pub mod replay;
+pub mod replay_indexed;
 pub mod replay_stream;
 pub mod report;
 pub mod retention;

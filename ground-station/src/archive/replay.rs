@@ -120,6 +120,20 @@ impl Decoder {
         }
     }
 
+    /// A decoder whose offsets count from `first` (a log time), as if it had decoded
+    /// that message already: a timeline read from the middle of its mission.
+    pub(super) fn starting_at(robot: Option<&str>, first: u64) -> Decoder {
+        Decoder {
+            first: Some(first),
+            ..Decoder::new(robot)
+        }
+    }
+
+    /// The log time offsets count from, once a message has been decoded.
+    pub(super) fn start(&self) -> Option<u64> {
+        self.first
+    }
+
     /// `message`'s offset, once the first message has been decoded and set the start;
     /// whether it would be replayed or not (a seek passes over it either way).
     pub(super) fn offset_once_started(&self, message: &mcap::Message<'_>) -> Option<u64> {

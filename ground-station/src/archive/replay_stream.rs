@@ -267,14 +267,14 @@ impl Timeline for Streamed {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::super::replay::{load, Loaded};
     use super::super::{Recorder, Topic};
     use super::*;
     use std::sync::Arc;
 
     /// The (robot, offset ms) of everything `timeline` plays from where it is.
-    fn played(timeline: &mut impl Timeline) -> Vec<(String, u64)> {
+    pub(in crate::archive) fn played(timeline: &mut impl Timeline) -> Vec<(String, u64)> {
         let mut out = Vec::new();
         while let Some(m) = timeline.current() {
             out.push((m.robot_id.to_string(), m.offset_ns / 1_000_000));
@@ -283,7 +283,8 @@ mod tests {
         out
     }
 
-    fn mission(dir: &Path) -> PathBuf {
+    /// A small mission whose states arrived a little out of time order.
+    pub(in crate::archive) fn mission(dir: &Path) -> PathBuf {
         let path = dir.join("m.mcap");
         let recorder = Recorder::create(&path, 0, Arc::default()).unwrap();
         let state = serde_json::to_vec(&proto::State::default()).unwrap();
