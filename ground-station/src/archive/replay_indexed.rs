@@ -9,7 +9,7 @@ use super::{ArchiveError, Topic};
 use mcap::sans_io::indexed_reader::{
     IndexedReadEvent, IndexedReader, IndexedReaderOptions, ReadOrder,
 };
-use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
+use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
 use std::borrow::Cow;
 use std::fs::File;
 use std::io::{Read, Seek, SeekFrom};
@@ -297,7 +297,11 @@ fn keep_only_the_channels_asked_for(summary: &mut mcap::Summary, robot: Option<&
 
 /// The file's summary, if it has one.
 fn read_summary(file: &mut File, path: &Path) -> Result<Option<mcap::Summary>, ArchiveError> {
-    let mut reader = SummaryReader::new();
+    // A file can come from anywhere: a record claiming a terabyte is an error, not an
+    // allocation.
+    let options = SummaryReaderOptions::default()
+        .with_record_length_limit(super::mission_file::MAX_RECORD_BYTES);
+    let mut reader = SummaryReader::new_with_options(options);
     while let Some(event) = reader.next_event() {
         match event {
             Ok(SummaryReadEvent::ReadRequest(need)) => {
