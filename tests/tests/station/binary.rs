@@ -1072,16 +1072,17 @@ async fn station_replay_peak_mib(states: u64) -> f64 {
     vibrobot_tests::stats::memory_mib(&child.0.id().to_string(), "VmHWM:").unwrap()
 }
 
-/// A station's replay reads its mission as it plays. Until 2026-12-25 it held every
-/// state of it (~290 bytes each: 58 MB for these 201,000), so a thousand robots'
-/// mission of more than 20 s could not be replayed at all.
+/// A station's replay reads its mission as it plays: three times the mission, about
+/// the same memory (the chunks read at once, not the mission). Until 2026-12-25 it held
+/// every state (~290 bytes each: 116 MB more for these 400,000 more), so a thousand
+/// robots' mission of more than 20 s could not be replayed at all.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_station_replays_a_large_mission_without_holding_it_in_memory() {
-    let base = station_replay_peak_mib(1_000).await;
-    let peak = station_replay_peak_mib(201_000).await;
+    let base = station_replay_peak_mib(201_000).await;
+    let peak = station_replay_peak_mib(601_000).await;
     assert!(
         base > 0.0 && peak < base + 20.0,
-        "{peak:.1} MiB replaying 201,000 states, {base:.1} MiB replaying 1,000"
+        "{peak:.1} MiB replaying 601,000 states, {base:.1} MiB replaying 201,000"
     );
 }
 
