@@ -18,6 +18,8 @@ pub const MAX_RECORD_BYTES: usize = 256 * 1024 * 1024;
 /// read for ever) that starts like MCAP.
 pub(crate) struct MissionFile {
     messages: mcap::io::MessageReader<BufReader<File>>,
+    /// The same file as `messages` reads (a second handle to it).
+    file: File,
     ends_whole: bool,
 }
 
@@ -28,7 +30,28 @@ impl MissionFile {
         if !metadata.is_file() {
             return Err(ArchiveError::NotAFile(path.to_owned()));
         }
-        let mut file = File::open(path).map_err(read_error)?;
+        MissionFile::over(File::open(path).map_err(read_error)?, path)
+    }
+
+    /// The mission file `opened` (named `path`) read again from its start, whether or
+    /// not it still has that name: a replay that seeks back goes on with the file it
+    /// opened, even if it was deleted (by `--archive-max-gb`) or replaced meanwhile.
+    pub(crate) fn reopen(opened: &File, path: &Path) -> Result<MissionFile, ArchiveError> {
+        let file = opened
+            .try_clone()
+            .map_err(|e| ArchiveError::io("read", path, e))?;
+        MissionFile::over(file, path)
+    }
+
+    /// The file read, for [`MissionFile::reopen`].
+    pub(crate) fn file(&self) -> &File {
+        &self.file
+    }
+
+    fn over(mut file: File, path: &Path) -> Result<MissionFile, ArchiveError> {
+        let read_error = |e| ArchiveError::io("read", path, e);
+        let metadata = file.metadata().map_err(read_error)?;
+        file.seek(SeekFrom::Start(0)).map_err(read_error)?;
         let mut start = [0u8; MAGIC.len()];
         if !read_fully(&mut file, &mut start).map_err(read_error)? || &start != MAGIC {
             return Err(ArchiveError::NotMcap(path.to_owned()));
@@ -38,6 +61,7 @@ impl MissionFile {
         let options = mcap::sans_io::LinearReaderOptions::default()
             .with_record_length_limit(MAX_RECORD_BYTES);
         Ok(MissionFile {
+            file: file.try_clone().map_err(read_error)?,
             messages: mcap::io::MessageReader::new_with_options(BufReader::new(file), options),
             ends_whole,
         })

@@ -1,7 +1,8 @@
 //! A mission replayed straight from its file (the `replay` command's and the station's
 //! replays), not held in memory: a file may hold millions of messages, and a replay
 //! plays as soon as it has read the first. A seek back reads the file again from its
-//! start, so a timeline is played on a thread that may wait for the disk.
+//! start (the file it opened, even if deleted since), so a timeline is played on a
+//! thread that may wait for the disk.
 //!
 //! A mission file is written in the order its messages arrived; the few that arrived
 //! out of time order (a command archived after the states beside it) are put back in
@@ -12,6 +13,7 @@ use super::replay::{Decoder, Ending, ReplayMessage, Source, Timeline};
 use super::ArchiveError;
 use std::cmp::{Ordering, Reverse};
 use std::collections::BinaryHeap;
+use std::fs::File;
 use std::path::{Path, PathBuf};
 
 /// How much mission time is read ahead of the message played, to put messages that
@@ -25,6 +27,8 @@ pub const MAX_AHEAD: usize = 200_000;
 /// A mission file's states and events (of one robot, if asked) read as they are played.
 pub struct Streamed {
     path: PathBuf,
+    /// The file opened, read again from its start by a seek back: its name may be gone.
+    opened: File,
     robot: Option<String>,
     source: Source,
     decoder: Decoder,
@@ -100,9 +104,10 @@ impl Streamed {
         robot: Option<&str>,
         max_ahead: usize,
     ) -> Result<Streamed, ArchiveError> {
-        let (source, ends_whole) = open_source(path)?;
+        let (source, ends_whole, opened) = open_source(path, None)?;
         let mut streamed = Streamed {
             path: path.to_owned(),
+            opened,
             robot: robot.map(str::to_owned),
             source,
             decoder: Decoder::new(robot),
@@ -206,15 +211,23 @@ impl Streamed {
     }
 }
 
-fn open_source(path: &Path) -> Result<(Source, bool), ArchiveError> {
-    let file = MissionFile::open(path)?;
+/// The file to read, and a handle to it to read it again from.
+fn open_source(path: &Path, opened: Option<&File>) -> Result<(Source, bool, File), ArchiveError> {
+    let file = match opened {
+        Some(opened) => MissionFile::reopen(opened, path)?,
+        None => MissionFile::open(path)?,
+    };
+    let handle = file
+        .file()
+        .try_clone()
+        .map_err(|e| ArchiveError::io("read", path, e))?;
     let ends_whole = file.ends_whole();
     let ending = if ends_whole {
         Ending::Complete
     } else {
         Ending::Recording
     };
-    Ok((Source::new(file, ending), ends_whole))
+    Ok((Source::new(file, ending), ends_whole, handle))
 }
 
 impl Timeline for Streamed {
@@ -232,7 +245,8 @@ impl Timeline for Streamed {
     }
 
     /// On from here when `offset_ns` is ahead of the cursor; else from the file's start
-    /// again (its end, if it can no longer be opened), then on to `offset_ns`.
+    /// again (the file opened, whatever has become of its name; its end, if it can no
+    /// longer be read), then on to `offset_ns`.
     fn seek(&mut self, offset_ns: u64) {
         if self.sought == Some(offset_ns) {
             return;
@@ -247,10 +261,11 @@ impl Timeline for Streamed {
             self.ahead.clear();
             return;
         }
-        match open_source(&self.path) {
-            Ok((source, ends_whole)) => {
+        match open_source(&self.path, Some(&self.opened)) {
+            Ok((source, ends_whole, opened)) => {
                 self.source = source;
                 self.ends_whole = ends_whole;
+                self.opened = opened;
                 self.source_ended = false;
             }
             Err(e) => {
@@ -347,6 +362,20 @@ pub(super) mod tests {
             .map(|(_, ms)| ms)
             .collect();
         assert_eq!(times, [0, 5, 10, 20, 30, 40, 60]);
+    }
+
+    #[test]
+    fn a_seek_back_plays_a_file_deleted_while_it_played() {
+        // `--archive-max-gb` (or anyone) may delete a mission a replay is playing: the
+        // replay keeps its file, and a seek back reads it from its start again.
+        let scratch = tempfile::tempdir().unwrap();
+        let path = mission(scratch.path());
+        let mut streamed = Streamed::open(&path, None).unwrap();
+        let all = played(&mut streamed);
+        std::fs::remove_file(&path).unwrap();
+        streamed.seek(0);
+        assert_eq!(played(&mut streamed), all);
+        assert!(streamed.take_error().is_none());
     }
 
     #[test]

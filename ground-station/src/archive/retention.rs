@@ -1,7 +1,9 @@
 //! `--archive-max-gb`: a station that records for days keeps its folder within a size.
-//! Each time a mission file starts, the oldest complete mission files are deleted until
-//! the complete ones together fit; the file being recorded comes on top. Off unless
-//! asked for: nothing is ever deleted by default.
+//! Each time a mission file starts, the oldest complete mission files (each with the
+//! original a recovery kept of it) are deleted until the complete ones together fit;
+//! the file being recorded comes on top. Off unless asked for: nothing is ever deleted
+//! by default. A replay keeps the file it opened, so deleting a mission it plays does
+//! not end it.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -68,7 +70,7 @@ pub fn prune(dir: &Path, max_bytes: u64, recording: &str) -> u64 {
     };
     let mut deleted = 0;
     for (path, size) in oldest_beyond(files, max_bytes) {
-        match std::fs::remove_file(&path) {
+        match delete_mission(&path) {
             Ok(()) => {
                 deleted += 1;
                 info!(
@@ -83,23 +85,54 @@ pub fn prune(dir: &Path, max_bytes: u64, recording: &str) -> u64 {
     deleted
 }
 
-/// The folder's complete mission files but `recording`, with their sizes. A file still
-/// being finished (a split's summary being written) is not complete yet, and stays.
+/// What a start-up keeps of a mission it recovered: `NAME.mcap.truncated`.
+const ORIGINAL_SUFFIX: &str = ".truncated";
+
+/// Deletes the mission file `path` and the original it was recovered from, if any;
+/// either may be gone already.
+fn delete_mission(path: &Path) -> std::io::Result<()> {
+    let mut original = path.as_os_str().to_owned();
+    original.push(ORIGINAL_SUFFIX);
+    for file in [path, Path::new(&original)] {
+        match std::fs::remove_file(file) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
+/// The folder's complete missions but `recording`, each as its `.mcap` path and the
+/// size of its files (the mission, and the original a recovery kept, which counts as
+/// the archive's too: an original whose mission is gone is a mission of its own). A
+/// file still being finished (a split's summary being written) is not complete yet,
+/// and stays.
 fn complete_missions(dir: &Path, recording: &str) -> std::io::Result<Vec<(PathBuf, u64)>> {
-    let mut files = Vec::new();
+    let mut missions = std::collections::BTreeMap::<String, (bool, u64)>::new();
     for entry in std::fs::read_dir(dir)?.flatten() {
         let name = entry.file_name();
         let Some(name) = name.to_str() else { continue };
-        if !super::valid_name(name) || name == recording {
+        let (mission, is_original) = match name.strip_suffix(ORIGINAL_SUFFIX) {
+            Some(mission) => (mission, true),
+            None => (name, false),
+        };
+        if !super::valid_name(mission) || mission == recording {
             continue;
         }
         let Ok(meta) = entry.metadata() else { continue };
-        let path = entry.path();
-        if meta.is_file() && super::recover::is_complete(&path).unwrap_or(false) {
-            files.push((path, meta.len()));
+        if !meta.is_file() {
+            continue;
         }
+        let complete = is_original || super::recover::is_complete(&entry.path()).unwrap_or(false);
+        let (all_complete, size) = missions.entry(mission.to_owned()).or_insert((true, 0));
+        *all_complete &= complete;
+        *size += meta.len();
     }
-    Ok(files)
+    Ok(missions
+        .into_iter()
+        .filter(|(_, (complete, _))| *complete)
+        .map(|(name, (_, size))| (dir.join(name), size))
+        .collect())
 }
 
 /// Of `files`, the oldest (their names sort by their start) to delete for the others to
@@ -127,6 +160,32 @@ mod tests {
             .iter()
             .map(|(name, size)| (PathBuf::from(name), *size))
             .collect()
+    }
+
+    #[test]
+    fn a_recovered_missions_original_counts_and_goes_with_it() {
+        let scratch = tempfile::tempdir().unwrap();
+        let dir = scratch.path();
+        let old = super::super::replay_stream::tests::mission(dir);
+        let old_name = "mission-20261225T010000Z-000.mcap";
+        std::fs::rename(&old, dir.join(old_name)).unwrap();
+        let new = super::super::replay_stream::tests::mission(dir);
+        std::fs::rename(&new, dir.join("mission-20261225T020000Z-000.mcap")).unwrap();
+        let mission_bytes = std::fs::metadata(dir.join(old_name)).unwrap().len();
+        // The original a start-up recovered the old one from (`Archive::open`).
+        let original = dir.join(format!("{old_name}.truncated"));
+        std::fs::write(&original, vec![0u8; 100_000]).unwrap();
+        // The two missions fit; with the original they do not.
+        assert_eq!(prune(dir, 2 * mission_bytes + 1_000, "none"), 1);
+        assert!(!dir.join(old_name).exists());
+        assert!(!original.exists());
+        assert!(dir.join("mission-20261225T020000Z-000.mcap").exists());
+        // An original whose mission is gone goes too, when it is the oldest.
+        let orphan = dir.join("mission-20261225T000000Z-000.mcap.truncated");
+        std::fs::write(&orphan, vec![0u8; 100_000]).unwrap();
+        assert_eq!(prune(dir, mission_bytes + 1_000, "none"), 1);
+        assert!(!orphan.exists());
+        assert!(dir.join("mission-20261225T020000Z-000.mcap").exists());
     }
 
     #[test]
