@@ -14,12 +14,19 @@ use std::borrow::Cow;
 use std::fs::File;
 use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
+use tracing::info;
+
+/// The largest summary section a replay reads (its chunk indexes are held while it
+/// plays): twice the index a station writes into one file at most
+/// (`INDEX_BUDGET_BYTES`); a larger one, another writer's, plays streamed.
+pub const MAX_SUMMARY_BYTES: u64 = 2 * super::INDEX_BUDGET_BYTES;
 
 /// A complete mission's states and events (of one robot, if asked), read chunk by chunk
 /// through the file's index.
 pub struct Indexed {
     path: PathBuf,
     file: File,
+    file_len: u64,
     summary: mcap::Summary,
     robot: Option<String>,
     /// The log time of the first message replayed: offsets count from it.
@@ -46,7 +53,30 @@ impl Indexed {
     /// `path` through its index; `Ok(None)` when it has none to go by (no summary, or
     /// no chunk index), for it to be streamed instead.
     pub fn open(path: &Path, robot: Option<&str>) -> Result<Option<Indexed>, ArchiveError> {
+        Indexed::open_within(path, robot, MAX_SUMMARY_BYTES)
+    }
+
+    /// [`Indexed::open`], streamed instead when the summary is over `max_summary_bytes`.
+    fn open_within(
+        path: &Path,
+        robot: Option<&str>,
+        max_summary_bytes: u64,
+    ) -> Result<Option<Indexed>, ArchiveError> {
         let mut file = File::open(path).map_err(|e| ArchiveError::io("read", path, e))?;
+        let read_error = |e| ArchiveError::io("read", path, e);
+        let file_len = file.metadata().map_err(read_error)?.len();
+        match summary_bytes(&mut file, file_len).map_err(read_error)? {
+            Some(bytes) if bytes <= max_summary_bytes => {}
+            Some(bytes) => {
+                info!(
+                    file = %path.display(),
+                    summary_bytes = bytes,
+                    "replayed streamed: its index is larger than a replay may hold ({max_summary_bytes} bytes)"
+                );
+                return Ok(None);
+            }
+            None => return Ok(None),
+        }
         let Some(mut summary) = read_summary(&mut file, path)? else {
             return Ok(None);
         };
@@ -61,6 +91,7 @@ impl Indexed {
         let mut indexed = Indexed {
             path: path.to_owned(),
             file,
+            file_len,
             summary,
             robot: robot.map(str::to_owned),
             first_log_time: 0,
@@ -110,6 +141,12 @@ impl Indexed {
             };
             match event {
                 IndexedReadEvent::ReadChunkRequest { offset, length } => {
+                    // Checked before the buffer is made: a summary may claim anything.
+                    if offset.saturating_add(length as u64) > self.file_len {
+                        let past_the_end = mcap::McapError::BadChunkStartOffset(offset);
+                        self.error = Some(ArchiveError::mcap(&self.path, past_the_end));
+                        return None;
+                    }
                     self.chunk.resize(length, 0);
                     let read = self
                         .file
@@ -295,6 +332,25 @@ fn keep_only_the_channels_asked_for(summary: &mut mcap::Summary, robot: Option<&
     }
 }
 
+/// How many bytes the file's summary section takes (from its footer), if it has one.
+fn summary_bytes(file: &mut File, file_len: u64) -> std::io::Result<Option<u64>> {
+    // The footer record (opcode 0x02, length 20: summary_start, summary_offset_start,
+    // crc) and the closing magic.
+    const FOOTER: u64 = 1 + 8 + 20 + 8;
+    let Some(footer_at) = file_len.checked_sub(FOOTER) else {
+        return Ok(None);
+    };
+    let mut footer = [0u8; FOOTER as usize];
+    file.seek(SeekFrom::Start(footer_at))?;
+    file.read_exact(&mut footer)?;
+    let (opcode, start) = (footer[0], &footer[9..17]);
+    let summary_start = u64::from_le_bytes(start.try_into().unwrap_or_default());
+    Ok(match (opcode, summary_start) {
+        (0x02, 1..) if summary_start <= footer_at => Some(footer_at - summary_start),
+        _ => None,
+    })
+}
+
 /// The file's summary, if it has one.
 fn read_summary(file: &mut File, path: &Path) -> Result<Option<mcap::Summary>, ArchiveError> {
     // A file can come from anywhere: a record claiming a terabyte is an error, not an
@@ -363,5 +419,83 @@ mod tests {
         let cut = scratch.path().join("cut.mcap");
         std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
         assert!(Indexed::open(&cut, None).unwrap().is_none());
+    }
+
+    /// `path`'s first chunk index made to claim `compressed_size` bytes: a file from
+    /// anywhere may say anything in its summary.
+    fn claim_chunk_size(path: &Path, compressed_size: u64) {
+        let mut bytes = std::fs::read(path).unwrap();
+        let u64_at = |b: &[u8], at: usize| u64::from_le_bytes(b[at..at + 8].try_into().unwrap());
+        let u32_at = |b: &[u8], at: usize| u32::from_le_bytes(b[at..at + 4].try_into().unwrap());
+        // The footer: opcode, length, summary_start, summary_offset_start, crc; magic.
+        let footer = bytes.len() - 8 - (1 + 8 + 20);
+        let mut at = u64_at(&bytes, footer + 9) as usize;
+        while bytes[at] != 0x08 {
+            at += 9 + u64_at(&bytes, at + 1) as usize;
+        }
+        // Past the times, the chunk's offset and length, then its message index offsets.
+        let offsets = at + 9 + 32;
+        let compression = offsets + 4 + u32_at(&bytes, offsets) as usize + 8;
+        let size = compression + 4 + u32_at(&bytes, compression) as usize;
+        bytes[size..size + 8].copy_from_slice(&compressed_size.to_le_bytes());
+        std::fs::write(path, bytes).unwrap();
+    }
+
+    #[test]
+    fn a_chunk_claimed_past_the_files_end_ends_the_replay_before_any_allocation() {
+        let scratch = tempfile::tempdir().unwrap();
+        let path = mission(scratch.path());
+        // Under the record limit, far over the file.
+        claim_chunk_size(&path, 200 * 1024 * 1024);
+        // The first chunk is read when opened, to find where the mission starts.
+        let error = match Indexed::open(&path, None) {
+            Err(error) => error,
+            Ok(Some(mut indexed)) => {
+                assert!(indexed.current().is_none());
+                indexed.take_error().unwrap()
+            }
+            Ok(None) => panic!("the index was not read"),
+        };
+        let said = error.to_string();
+        assert!(
+            matches!(
+                error,
+                ArchiveError::Mcap {
+                    source: mcap::McapError::BadChunkStartOffset(_),
+                    ..
+                }
+            ),
+            "{said}"
+        );
+        assert!(said.contains("out of file range"), "{said}");
+    }
+
+    #[test]
+    fn a_chunk_claiming_more_than_a_record_may_hold_is_refused_when_opened() {
+        let scratch = tempfile::tempdir().unwrap();
+        let path = mission(scratch.path());
+        claim_chunk_size(&path, 1 << 40);
+        let error = Indexed::open(&path, None).unwrap_err();
+        assert!(
+            matches!(
+                error,
+                ArchiveError::Mcap {
+                    source: mcap::McapError::ChunkTooLarge(_),
+                    ..
+                }
+            ),
+            "{error}"
+        );
+    }
+
+    #[test]
+    fn a_summary_over_the_limit_is_left_to_be_streamed() {
+        let scratch = tempfile::tempdir().unwrap();
+        let path = mission(scratch.path());
+        let indexed = Indexed::open_within(&path, None, 16).unwrap();
+        assert!(indexed.is_none());
+        assert!(Indexed::open_within(&path, None, MAX_SUMMARY_BYTES)
+            .unwrap()
+            .is_some());
     }
 }
