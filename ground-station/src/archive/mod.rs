@@ -130,6 +130,16 @@ impl std::fmt::Debug for Archive {
     }
 }
 
+/// Where a start-up keeps the original of a mission it recovered: `NAME.mcap.truncated`.
+fn original_of(mission: &Path) -> PathBuf {
+    let mut original = mission.as_os_str().to_owned();
+    original.push(ORIGINAL_SUFFIX);
+    PathBuf::from(original)
+}
+
+/// What [`original_of`] adds to a mission's name.
+const ORIGINAL_SUFFIX: &str = ".truncated";
+
 fn valid_name(name: &str) -> bool {
     name.ends_with(".mcap")
         && !name.starts_with('.')
@@ -193,7 +203,7 @@ impl Archive {
         let fixed = path.with_extension("recovering");
         match recover::recover(path, &fixed) {
             Ok(r) => {
-                let kept = path.with_extension("mcap.truncated");
+                let kept = original_of(path);
                 if std::fs::rename(path, &kept)
                     .and_then(|()| std::fs::rename(&fixed, path))
                     .is_ok()

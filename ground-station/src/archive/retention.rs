@@ -85,15 +85,10 @@ pub fn prune(dir: &Path, max_bytes: u64, recording: &str) -> u64 {
     deleted
 }
 
-/// What a start-up keeps of a mission it recovered: `NAME.mcap.truncated`.
-const ORIGINAL_SUFFIX: &str = ".truncated";
-
 /// Deletes the mission file `path` and the original it was recovered from, if any;
 /// either may be gone already.
 fn delete_mission(path: &Path) -> std::io::Result<()> {
-    let mut original = path.as_os_str().to_owned();
-    original.push(ORIGINAL_SUFFIX);
-    for file in [path, Path::new(&original)] {
+    for file in [path.to_owned(), super::original_of(path)] {
         match std::fs::remove_file(file) {
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
             _ => {}
@@ -112,7 +107,7 @@ fn complete_missions(dir: &Path, recording: &str) -> std::io::Result<Vec<(PathBu
     for entry in std::fs::read_dir(dir)?.flatten() {
         let name = entry.file_name();
         let Some(name) = name.to_str() else { continue };
-        let (mission, is_original) = match name.strip_suffix(ORIGINAL_SUFFIX) {
+        let (mission, is_original) = match name.strip_suffix(super::ORIGINAL_SUFFIX) {
             Some(mission) => (mission, true),
             None => (name, false),
         };
