@@ -242,8 +242,14 @@ impl ReplayControl {
     pub fn stop(&self) {
         self.stopped.store(true, Ordering::SeqCst);
     }
+    /// Plays on from `offset`, which is its position from now: a paused replay resumes
+    /// there (it counted its pace from the last message sent before, and so waited the
+    /// gap out after a seek ahead, or sent all at once after one back).
     pub fn seek(&self, offset: Duration) {
-        *self.seek_to_ns.lock().unwrap_or_else(|p| p.into_inner()) = Some(offset.as_nanos() as u64);
+        let offset_ns = offset.as_nanos() as u64;
+        let mut seek_to = self.seek_to_ns.lock().unwrap_or_else(|p| p.into_inner());
+        *seek_to = Some(offset_ns);
+        self.position_ns.store(offset_ns, Ordering::SeqCst);
     }
     pub fn is_paused(&self) -> bool {
         self.paused.load(Ordering::SeqCst)
@@ -251,7 +257,7 @@ impl ReplayControl {
     pub fn is_stopped(&self) -> bool {
         self.stopped.load(Ordering::SeqCst)
     }
-    /// Mission time of the last message sent.
+    /// Mission time of the last message sent, or of the last seek since.
     pub fn position(&self) -> Duration {
         Duration::from_nanos(self.position_ns.load(Ordering::SeqCst))
     }
@@ -298,6 +304,8 @@ pub async fn play(
             .take()
         {
             timeline.seek(seek);
+            // Again here: a message sent as the seek came may have overwritten it.
+            control.position_ns.store(seek, Ordering::SeqCst);
             anchor = (tokio::time::Instant::now(), seek);
         }
         if control.is_paused() {
@@ -478,5 +486,59 @@ mod tests {
         let seen_beside = beside.await.unwrap();
         assert_eq!(playing.await.unwrap(), 10_000);
         assert!(seen_beside < 10_000, "ran only after all {seen_beside}");
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_seek_while_paused_plays_from_its_offset_at_once_when_resumed() {
+        // A state every 10 s of mission time, 0 to 100 s.
+        let all = messages(&(0..=10).map(|i| i * 10_000).collect::<Vec<_>>());
+        let control = Arc::new(ReplayControl::default());
+        let options = ReplayOptions {
+            rate: 1.0,
+            looped: false,
+            start_offset: Duration::ZERO,
+        };
+        let seen = Arc::new(Mutex::new(Vec::new()));
+        let playing = {
+            let (control, seen) = (control.clone(), seen.clone());
+            tokio::spawn(async move {
+                play(&mut Loaded::new(&all), options, &control, |m| {
+                    let at = tokio::time::Instant::now();
+                    seen.lock().unwrap().push((at, m.offset_ns / 1_000_000_000));
+                })
+                .await
+            })
+        };
+        // It plays 0 s, then is paused 5 s in; sought ahead to 50 s, then back to 20 s
+        // (each shown as its position at once), each resumed a second later.
+        tokio::time::sleep(Duration::from_secs(5)).await;
+        control.pause();
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        control.seek(Duration::from_secs(50));
+        assert_eq!(control.position(), Duration::from_secs(50));
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        let resumed = tokio::time::Instant::now();
+        control.resume();
+        tokio::time::sleep(Duration::from_secs(15)).await;
+        control.pause();
+        control.seek(Duration::from_secs(20));
+        assert_eq!(control.position(), Duration::from_secs(20));
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        let resumed_back = tokio::time::Instant::now();
+        control.resume();
+        tokio::time::sleep(Duration::from_secs(15)).await;
+        control.stop();
+        playing.await.unwrap();
+        let seen = seen.lock().unwrap().clone();
+        let after = |from: tokio::time::Instant| -> Vec<(u64, u64)> {
+            seen.iter()
+                .filter(|(at, _)| *at >= from)
+                .map(|(at, offset)| ((*at - from).as_millis() as u64 / 100, *offset))
+                .take(2)
+                .collect()
+        };
+        // In tenths of a second after resuming: the offset sought at once, the next 10 s on.
+        assert_eq!(after(resumed), [(0, 50), (100, 60)], "{seen:?}");
+        assert_eq!(after(resumed_back), [(0, 20), (100, 30)], "{seen:?}");
     }
 }
