@@ -290,6 +290,8 @@ pub async fn play(
         // go back to the same nothing, again and again, never waiting).
         return 0;
     }
+    // Where it is, for a pause before the first message is sent to count its pace from.
+    control.position_ns.store(start_ns, Ordering::SeqCst);
     let mut anchor = (tokio::time::Instant::now(), start_ns);
     let mut round_started = anchor.0;
     let mut sent = 0;
@@ -320,6 +322,7 @@ pub async fn play(
                 // round again at once, for ever, never waiting.
                 tokio::time::sleep_until(round_started + MIN_ROUND).await;
                 timeline.seek(start_ns);
+                control.position_ns.store(start_ns, Ordering::SeqCst);
                 anchor = (tokio::time::Instant::now(), start_ns);
                 round_started = anchor.0;
                 continue;
@@ -540,5 +543,42 @@ mod tests {
         // In tenths of a second after resuming: the offset sought at once, the next 10 s on.
         assert_eq!(after(resumed), [(0, 50), (100, 60)], "{seen:?}");
         assert_eq!(after(resumed_back), [(0, 20), (100, 30)], "{seen:?}");
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_replay_paused_before_it_sends_plays_from_its_start_offset_when_resumed() {
+        let all = messages(&(0..=10).map(|i| i * 10_000).collect::<Vec<_>>());
+        let control = Arc::new(ReplayControl::default());
+        control.pause();
+        let options = ReplayOptions {
+            rate: 1.0,
+            looped: false,
+            start_offset: Duration::from_secs(50),
+        };
+        let first = Arc::new(Mutex::new(None));
+        let playing = {
+            let (control, first) = (control.clone(), first.clone());
+            tokio::spawn(async move {
+                play(&mut Loaded::new(&all), options, &control, |m| {
+                    let mut first = first.lock().unwrap();
+                    first.get_or_insert((tokio::time::Instant::now(), m.offset_ns));
+                })
+                .await
+            })
+        };
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        assert_eq!(control.position(), Duration::from_secs(50));
+        let resumed = tokio::time::Instant::now();
+        control.resume();
+        tokio::time::sleep(Duration::from_secs(5)).await;
+        control.stop();
+        playing.await.unwrap();
+        let (at, offset) = first.lock().unwrap().expect("nothing sent in 5 s");
+        assert_eq!(offset, 50_000_000_000);
+        assert!(
+            at - resumed < Duration::from_millis(100),
+            "{:?}",
+            at - resumed
+        );
     }
 }
