@@ -303,3 +303,51 @@ async fn the_mission_being_recorded_replays_what_it_holds_so_far() {
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
 }
+
+/// The nice value of each of this process's threads named `replay-*`.
+fn replay_threads_nice() -> Vec<(String, i64)> {
+    let mut found = Vec::new();
+    for task in std::fs::read_dir("/proc/self/task").unwrap().flatten() {
+        let comm = std::fs::read_to_string(task.path().join("comm")).unwrap_or_default();
+        if !comm.starts_with("replay-") {
+            continue;
+        }
+        let stat = std::fs::read_to_string(task.path().join("stat")).unwrap_or_default();
+        // After the command's closing parenthesis: state is field 3, nice field 19.
+        let Some(fields) = stat.rfind(')').map(|at| &stat[at + 2..]) else {
+            continue;
+        };
+        if let Some(nice) = fields.split_whitespace().nth(16) {
+            found.push((comm.trim().to_owned(), nice.parse().unwrap()));
+        }
+    }
+    found
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_station_replays_at_the_lowest_priority_so_that_live_work_comes_first() {
+    let (rig, file, _folder) = recorded_mission("t-nice", 2).await;
+    let name = file.file_name().unwrap().to_str().unwrap().to_owned();
+    let (status, started) = post(
+        &rig.http,
+        &rig.url("/replays"),
+        &format!(r#"{{"mission":"{name}","rate":1.0,"loop":true}}"#),
+    )
+    .await;
+    assert_eq!(status, StatusCode::CREATED, "{started}");
+    // Its thread starts as the answer comes; every replay thread of this process (other
+    // tests' too) runs at nice 19.
+    let deadline = Instant::now() + WAIT;
+    let threads = loop {
+        let threads = replay_threads_nice();
+        if !threads.is_empty() && threads.iter().all(|(_, nice)| *nice == 19) {
+            break threads;
+        }
+        assert!(Instant::now() < deadline, "replay threads: {threads:?}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    eprintln!("{threads:?}");
+    let id = started["id"].as_u64().unwrap();
+    let (status, _) = post(&rig.http, &rig.url(&format!("/replays/{id}/stop")), "").await;
+    assert_eq!(status, StatusCode::OK);
+}
