@@ -139,6 +139,34 @@ impl Default for Fleet {
 }
 
 /// Makes room for one more robot in a full table: the offline robot first, else none.
+/// Who vouches for the robot a message is of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Voucher {
+    /// Its presence token on Zenoh: a robot the fleet has seen.
+    Presence,
+    /// The station itself: a replayed robot, admitted when its first message comes.
+    Station,
+}
+
+/// [`Fleet::admit_replayed`] on the fleet's table, its lock held.
+fn admit_replayed(robots: &mut HashMap<CompactString, Robot>, robot_id: &str) -> bool {
+    if let Some(robot) = robots.get_mut(robot_id) {
+        robot.present = true;
+        return true;
+    }
+    let room = make_room(robots);
+    if room {
+        robots.insert(
+            robot_id.into(),
+            Robot {
+                present: true,
+                ..Robot::default()
+            },
+        );
+    }
+    room
+}
+
 fn make_room(robots: &mut HashMap<CompactString, Robot>) -> bool {
     if robots.len() < MAX_ROBOTS {
         return true;
@@ -187,27 +215,21 @@ impl Fleet {
     /// A replayed robot (`replay.{id}`): it has no presence on Zenoh, but the station
     /// itself vouches for it.
     pub fn admit_replayed(&self, robot_id: &str) -> bool {
-        let mut robots = self.robots();
-        if let Some(robot) = robots.get_mut(robot_id) {
-            robot.present = true;
-            return true;
-        }
-        let room = make_room(&mut robots);
-        if room {
-            robots.insert(
-                robot_id.into(),
-                Robot {
-                    present: true,
-                    ..Robot::default()
-                },
-            );
-        }
-        room
+        admit_replayed(&mut self.robots(), robot_id)
     }
 
-    /// Runs `update` on a robot that is in the fleet; counts the message refused if not.
-    fn with_known<R>(&self, robot_id: &str, update: impl FnOnce(&mut Robot) -> R) -> Option<R> {
+    /// Runs `update` on a robot that is in the fleet (or, vouched for by the station, is
+    /// admitted to it now, under the same lock); counts the message refused if not.
+    fn with_known<R>(
+        &self,
+        robot_id: &str,
+        voucher: Voucher,
+        update: impl FnOnce(&mut Robot) -> R,
+    ) -> Option<R> {
         let mut robots = self.robots();
+        if voucher == Voucher::Station {
+            admit_replayed(&mut robots, robot_id);
+        }
         match robots.get_mut(robot_id).filter(|r| r.present) {
             Some(robot) => Some(update(robot)),
             None => {
@@ -231,9 +253,30 @@ impl Fleet {
         state: State,
         received_ns: u64,
     ) -> Option<TakenState> {
+        self.take_state(robot_id, state, received_ns, Voucher::Presence)
+    }
+
+    /// [`Fleet::update_state`] for a replayed robot (`replay.{id}`), admitted to the
+    /// fleet by its first message (as [`Fleet::admit_replayed`]).
+    pub fn update_replayed_state(
+        &self,
+        robot_id: &str,
+        state: State,
+        received_ns: u64,
+    ) -> Option<TakenState> {
+        self.take_state(robot_id, state, received_ns, Voucher::Station)
+    }
+
+    fn take_state(
+        &self,
+        robot_id: &str,
+        state: State,
+        received_ns: u64,
+        voucher: Voucher,
+    ) -> Option<TakenState> {
         let mut json = Vec::with_capacity(STATE_JSON_CAPACITY);
         crate::state_json::write_state(&state, &mut json);
-        let shared_id = self.with_known(robot_id, |robot| {
+        let shared_id = self.with_known(robot_id, voucher, |robot| {
             robot.state = Some(state);
             robot.states_received += 1;
             robot.last_state_at = Some(Instant::now());
@@ -263,12 +306,32 @@ impl Fleet {
     /// and puts it on the live feed; returns its `foxglove.Log` (stamped with the
     /// robot's time) for the archive to record the same bytes, or `None` (and nothing
     /// kept) for an unknown id.
-    pub fn push_event(&self, robot_id: &str, mut event: Event, received_ns: u64) -> Option<Bytes> {
+    pub fn push_event(&self, robot_id: &str, event: Event, received_ns: u64) -> Option<Bytes> {
+        self.take_event(robot_id, event, received_ns, Voucher::Presence)
+    }
+
+    /// [`Fleet::push_event`] for a replayed robot, admitted by its first message.
+    pub fn push_replayed_event(
+        &self,
+        robot_id: &str,
+        event: Event,
+        received_ns: u64,
+    ) -> Option<Bytes> {
+        self.take_event(robot_id, event, received_ns, Voucher::Station)
+    }
+
+    fn take_event(
+        &self,
+        robot_id: &str,
+        mut event: Event,
+        received_ns: u64,
+        voucher: Voucher,
+    ) -> Option<Bytes> {
         truncate_message(&mut event.message);
         let (event_kind, event_level) = (event.kind, event.level);
         let own = serde_json::to_vec(&event);
         let log = Bytes::from(crate::archive::schema::event_as_log(robot_id, &event).to_string());
-        self.with_known(robot_id, |robot| {
+        self.with_known(robot_id, voucher, |robot| {
             if robot.events.len() == RECENT_EVENTS {
                 robot.events.pop_front();
             }
@@ -609,6 +672,31 @@ mod tests {
         assert!(fleet
             .update_state("replay.1.r1", State::default(), 1)
             .is_some());
+    }
+
+    #[test]
+    fn a_replayed_message_admits_its_robot_if_there_is_room() {
+        let fleet = Fleet::default();
+        // A live robot's message needs its presence; a replayed one's the station vouches for.
+        assert!(fleet.update_state("r1", State::default(), 1).is_none());
+        assert!(fleet
+            .update_replayed_state("replay.1.r1", State::default(), 1)
+            .is_some());
+        assert!(fleet
+            .push_replayed_event("replay.1.r2", event("hello"), 2)
+            .is_some());
+        assert_eq!(fleet.events("replay.1.r2").unwrap().len(), 1);
+        assert_eq!(fleet.refused(), 1);
+        for i in 0..MAX_ROBOTS {
+            fleet.set_online(&format!("r{i}"), true);
+        }
+        // No room (every place a robot online; the replayed ones made room for them):
+        // refused, and counted.
+        assert!(fleet
+            .update_replayed_state("replay.1.r3", State::default(), 3)
+            .is_none());
+        assert!(fleet.online("replay.1.r3").is_none());
+        assert_eq!(fleet.refused(), 2);
     }
 
     #[test]

@@ -350,17 +350,15 @@ pub async fn start(
         };
         runtime.block_on(replay::play(&mut timeline, options, &playing, |m| {
             let id = proto::keys::replayed_robot_id(&m.robot_id);
-            if !fleet.admit_replayed(&id) {
-                return;
-            }
-            // Taken in now, as a robot's message would be.
+            // Taken in now, as a robot's message would be; the robot is admitted to the
+            // fleet (if there is room) under the same lock.
             let now = crate::archive::unix_ns();
             match &m.payload {
                 Payload::State(state) => {
-                    fleet.update_state(&id, state.clone(), now);
+                    fleet.update_replayed_state(&id, state.clone(), now);
                 }
                 Payload::Event(event) => {
-                    fleet.push_event(&id, event.clone(), now);
+                    fleet.push_replayed_event(&id, event.clone(), now);
                 }
             }
         }));
