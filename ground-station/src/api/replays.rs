@@ -1,5 +1,5 @@
 //! `/replays`: replay an archived mission into this station's fleet view, so WebSocket
-//! clients see it as if live. Replayed robots appear as `replay.{id}`; they have no
+//! clients see it as if live. Replayed robots appear as `replay.{robot}` (`replay.r1`); they have no
 //! presence on Zenoh, so they are never commandable.
 //!
 //! A replay reads its file as it plays, on a thread of its own: a file may hold
@@ -219,7 +219,7 @@ pub async fn list(State(app): State<AppState>) -> Json<Vec<ReplayView>> {
     tag = "replays",
     request_body(content = StartBody),
     responses(
-        (status = 201, description = "The replay, started: its robots appear as replay.{id}", body = ReplayView),
+        (status = 201, description = "The replay, started: its robots appear as replay.{robot} (replay.r1)", body = ReplayView),
         (status = 400, description = "Not the expected JSON (`malformed_body`)", body = crate::api::openapi::ErrorBody),
         (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
         (status = 403, description = "A viewer token may not command (`viewer_token`)", body = crate::api::openapi::ErrorBody),
