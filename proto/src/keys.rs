@@ -95,6 +95,12 @@ pub fn is_valid_id(id: &str) -> bool {
             .all(|c| c.is_ascii_alphanumeric() || c == b'-' || c == b'_' || c == b'.')
 }
 
+/// Whether `id` names a robot of a station's view: a robot id, or a replayed robot's
+/// (`replay.` and a robot id, which may be longer than [`MAX_ID_LEN`] by the prefix).
+pub fn is_valid_view_id(id: &str) -> bool {
+    is_valid_id(id) || id.strip_prefix(REPLAY_PREFIX).is_some_and(is_valid_id)
+}
+
 /// The robot id in `NS/robots/{id}[/...]`, if it is a valid id.
 pub fn robot_id_in<'k>(ns: &str, key: &'k str) -> Option<&'k str> {
     let rest = key.strip_prefix(ns)?.strip_prefix("/robots/")?;
@@ -168,6 +174,14 @@ mod tests {
         }
         assert!(is_valid_id(&"x".repeat(MAX_ID_LEN)));
         assert!(!is_valid_id(&"x".repeat(MAX_ID_LEN + 1)));
+        // A replayed robot of the longest id is in a station's view as such.
+        let longest = "x".repeat(MAX_ID_LEN);
+        assert!(is_valid_view_id(&replayed_robot_id(&longest)));
+        assert!(is_valid_view_id(&longest));
+        assert!(!is_valid_view_id(&replayed_robot_id(&format!(
+            "{longest}x"
+        ))));
+        assert!(!is_valid_view_id(&format!("other.{longest}")));
     }
 
     #[test]

@@ -61,7 +61,7 @@ impl ApiError {
     /// No robot `id` is known. An id that no robot can have says so, and is quoted
     /// only in part: a path can carry kilobytes of it.
     pub fn unknown_robot(id: &str) -> Self {
-        let message = if proto::keys::is_valid_id(id) {
+        let message = if proto::keys::is_valid_view_id(id) {
             format!("no robot {id:?} has been seen")
         } else {
             format!(

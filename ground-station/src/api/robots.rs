@@ -159,7 +159,15 @@ impl RobotQuery {
             return Err(ApiError::malformed("the query string is not valid"));
         };
         let mut query = RobotQuery::default();
+        let mut given = Vec::with_capacity(ROBOT_QUERY_KEYS.len());
         for (key, value) in params {
+            // Given twice, one of the two would be lost without a word (as `/ws` says).
+            if given.contains(&key) {
+                return Err(ApiError::malformed(format!(
+                    "query parameter {key:?} is given twice"
+                )));
+            }
+            given.push(key.clone());
             match key.as_str() {
                 "online" => {
                     query.online = Some(match value.as_str() {
@@ -200,7 +208,7 @@ impl RobotQuery {
                     query.limit = Some(limit);
                 }
                 "after" => {
-                    if !proto::keys::is_valid_id(&value) {
+                    if !proto::keys::is_valid_view_id(&value) {
                         return Err(ApiError::out_of_range(
                             "after",
                             format!("must be a robot id: {}", proto::keys::ID_RULE),

@@ -53,7 +53,7 @@ fn parse_robots(text: &str) -> Result<Vec<String>, ApiError> {
             ),
         ));
     }
-    if let Some(bad) = ids.iter().find(|id| !proto::keys::is_valid_id(id)) {
+    if let Some(bad) = ids.iter().find(|id| !proto::keys::is_valid_view_id(id)) {
         return Err(ApiError::out_of_range(
             "robots",
             format!("{bad:?} is not a robot id: {}", proto::keys::ID_RULE),

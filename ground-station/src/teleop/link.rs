@@ -233,7 +233,8 @@ fn on_text(
                 let Some((robot, is_state)) = robot_of(topic) else {
                     continue;
                 };
-                if session.channels.len() >= 2 * MAX_ROBOTS || !proto::keys::is_valid_id(robot) {
+                if session.channels.len() >= 2 * MAX_ROBOTS || !proto::keys::is_valid_view_id(robot)
+                {
                     continue;
                 }
                 let Ok(id) = u32::try_from(id) else { continue };

@@ -63,6 +63,11 @@ async fn robots_are_filtered_paged_and_summed_up() {
     assert_eq!(ids(&list("?online=false").await.2), ["r3"]);
     assert_eq!(ids(&list("?online=true&mode=idle").await.2), ["r1"]);
     assert_eq!(ids(&list("?after=r1").await.2), ["r2", "r3"]);
+    // A replayed robot's id is `replay.` and a robot's: it may be 7 bytes longer.
+    let longest_replayed = proto::keys::replayed_robot_id(&"x".repeat(proto::keys::MAX_ID_LEN));
+    let (status, _, after_it) = list(&format!("?after={longest_replayed}")).await;
+    assert_eq!(status, StatusCode::OK, "{after_it}");
+    assert_eq!(ids(&after_it), Vec::<&str>::new());
     // Pages of two: a Link to the next page until the last.
     let (status, link, first) = list("?limit=2").await;
     assert_eq!(status, StatusCode::OK);
@@ -88,6 +93,13 @@ async fn robots_are_filtered_paged_and_summed_up() {
         ("?online=yes", StatusCode::UNPROCESSABLE_ENTITY, "online"),
         ("?after=a/b", StatusCode::UNPROCESSABLE_ENTITY, "after"),
         ("?colour=red", StatusCode::BAD_REQUEST, "colour"),
+        // Given twice, as `/ws` refuses it: the last one won, and the first was lost.
+        (
+            "?online=true&online=false",
+            StatusCode::BAD_REQUEST,
+            "online",
+        ),
+        ("?limit=1&limit=2", StatusCode::BAD_REQUEST, "limit"),
     ] {
         let (status, _, body) = list(query).await;
         assert_eq!(status, expected, "{query}: {body}");
@@ -142,7 +154,11 @@ async fn a_websocket_client_may_follow_only_the_robots_it_names() {
         }
     }
     assert_eq!(seen.into_iter().collect::<Vec<_>>(), ["r1", "r3"]);
-    for bad in ["?robots=", "?robots=a/b", "?robots=r1,*"] {
+    // The longest replayed robot's id may be followed (and then nothing is seen).
+    let longest_replayed = proto::keys::replayed_robot_id(&"x".repeat(proto::keys::MAX_ID_LEN));
+    open(&format!("?robots={longest_replayed}")).await.unwrap();
+    let too_long = format!("?robots={longest_replayed}x");
+    for bad in ["?robots=", "?robots=a/b", "?robots=r1,*", too_long.as_str()] {
         match open(bad).await {
             Err(tokio_tungstenite::tungstenite::Error::Http(response)) => {
                 assert_eq!(response.status(), 422, "{bad}")
