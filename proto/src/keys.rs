@@ -95,6 +95,18 @@ pub fn is_valid_id(id: &str) -> bool {
             .all(|c| c.is_ascii_alphanumeric() || c == b'-' || c == b'_' || c == b'.')
 }
 
+/// Why `id` may not be a robot's, if it may not: not a valid id, or one beginning
+/// with [`REPLAY_PREFIX`], a station's name for a replayed robot (which the fleet's stop
+/// and Foxglove's drives pass over).
+pub fn robot_id_refusal(id: &str) -> Option<String> {
+    if !is_valid_id(id) {
+        return Some(format!("must be {ID_RULE}"));
+    }
+    id.starts_with(REPLAY_PREFIX).then(|| {
+        format!("must not begin with {REPLAY_PREFIX:?}: a station names the robots it replays so")
+    })
+}
+
 /// Whether `id` names a robot of a station's view: a robot id, or a replayed robot's
 /// (`replay.` and a robot id, which may be longer than [`MAX_ID_LEN`] by the prefix).
 pub fn is_valid_view_id(id: &str) -> bool {
@@ -182,6 +194,11 @@ mod tests {
             "{longest}x"
         ))));
         assert!(!is_valid_view_id(&format!("other.{longest}")));
+        // A robot may not take a replayed robot's name.
+        assert_eq!(robot_id_refusal("r1"), None);
+        assert_eq!(robot_id_refusal("replayer"), None);
+        assert!(robot_id_refusal("replay.r1").unwrap().contains("replay."));
+        assert!(robot_id_refusal("a/b").unwrap().contains("ASCII"));
     }
 
     #[test]

@@ -102,10 +102,9 @@ pub fn load(path: &Path, max: usize) -> Result<Vec<Member>, FleetFileError> {
         for _ in 0..group.count {
             let id = format!("{prefix}{counter}");
             *counter += 1;
-            if !proto::keys::is_valid_id(&id) {
+            if let Some(why) = proto::keys::robot_id_refusal(&id) {
                 return Err(invalid(format!(
-                    "group {number} makes the id {id:?}, which must be {}",
-                    proto::keys::ID_RULE
+                    "group {number} makes the id {id:?}, which {why}"
                 )));
             }
             if !ids.insert(id.clone()) {
@@ -167,6 +166,10 @@ mod tests {
                 "cannot read",
             ),
             ("[[robots]]\ncount = 1\nprefix = \"a b\"\n", "must be"),
+            (
+                "[[robots]]\ncount = 1\nprefix = \"replay.\"\n",
+                "must not begin with \"replay.\"",
+            ),
             // x1..x11, then x1's first robot is x11 again.
             (
                 "[[robots]]\ncount = 11\nprefix = \"x\"\n[[robots]]\ncount = 1\nprefix = \"x1\"\n",

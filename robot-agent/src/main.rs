@@ -94,15 +94,14 @@ impl Setup {
         };
         if let Some(n) = cli.fleet {
             let last = fleet_id(&cli, n);
-            if !proto::keys::is_valid_id(&id) || !proto::keys::is_valid_id(&last) {
-                bail!(
-                    "--fleet-prefix makes ids such as {last:?}, which must be {}",
-                    proto::keys::ID_RULE
-                );
+            for made in [&id, &last] {
+                if let Some(why) = proto::keys::robot_id_refusal(made) {
+                    bail!("--fleet-prefix makes ids such as {made:?}, which {why}");
+                }
             }
         }
-        if !proto::keys::is_valid_id(&id) {
-            bail!("--id {id:?} must be {}", proto::keys::ID_RULE);
+        if let Some(why) = proto::keys::robot_id_refusal(&id) {
+            bail!("--id {id:?} {why}");
         }
         let file = match (&members, &cli.robot) {
             (Some(members), _) => members[0].robot.clone(),

@@ -115,8 +115,10 @@ async fn stop_every_online_robot(app: &AppState, client: &str) -> FleetStopped {
         .fleet
         .list()
         .into_iter()
-        // A replayed robot is a recording: nothing to stop.
-        .filter(|r| r.online && !r.id.starts_with(proto::keys::REPLAY_PREFIX))
+        // Online is a presence token on Zenoh, which a replayed robot (a recording:
+        // nothing to stop) never has; its id's prefix says nothing, for a live robot
+        // may carry it too (an agent from before `replay.` ids were refused).
+        .filter(|r| r.online)
         .map(|r| r.id)
         .collect();
     let client = format!("fleet stop {client}");

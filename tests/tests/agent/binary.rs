@@ -157,7 +157,7 @@ fn bad_input_is_one_line_and_exit_code_2() {
     let missing = dir.join("missing.toml");
     let unknown_key = dir.join("unknown-key.toml");
     std::fs::write(&unknown_key, "id = \"r1\"\n\nfrobnicate = 3\n").unwrap();
-    let cases: [(&[&str], &str); 19] = [
+    let cases: [(&[&str], &str); 21] = [
         (&["--backend", "serial", "--fleet", "3"], "--backend sim"),
         (
             &["--id", "r1", "--backend", "sim", "--realtime-priority", "0"],
@@ -194,6 +194,20 @@ fn bad_input_is_one_line_and_exit_code_2() {
         ),
         (&["--id", &"r".repeat(65), "--backend", "sim"], "--id"),
         (&["--id", "*", "--backend", "sim"], "--id"),
+        // A station's name for a replayed robot: the fleet's stop, and Foxglove's
+        // drives, would take a live one so named for a recording.
+        (&["--id", "replay.r1", "--backend", "sim"], "replay."),
+        (
+            &[
+                "--backend",
+                "sim",
+                "--fleet",
+                "2",
+                "--fleet-prefix",
+                "replay.r",
+            ],
+            "replay.",
+        ),
         (
             &["--config", unknown_key.to_str().unwrap()],
             "line 3: unknown key `frobnicate`",

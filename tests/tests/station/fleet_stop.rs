@@ -128,3 +128,39 @@ async fn requests_during_a_round_share_the_next_one() {
         answering.abort();
     }
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_live_robot_whose_id_looks_replayed_is_stopped_with_the_fleet() {
+    // The agent refuses such an id now; one from before it (or any peer the ACL lets
+    // announce it) is still a robot online, and the fleet's stop is for every one.
+    let rig = Rig::start("t-fleet-stop-prefix", 1).await;
+    let agent = robot_agent::sim_agent::SimAgent::spawn(
+        &rig.hub_endpoint,
+        &rig.ns,
+        "replay.live",
+        sim_backend::SimConfig::default(),
+    )
+    .await
+    .unwrap();
+    rig.station.wait_online("replay.live").await;
+    let (status, body) = post(&rig.http, &rig.url("/robots/replay.live/command"), FORWARD).await;
+    assert_eq!(status, StatusCode::OK, "{body}");
+    let deadline = Instant::now() + WAIT;
+    while agent.sim.lock().rotor_setpoint_hz() == 0.0 {
+        assert!(Instant::now() < deadline, "replay.live never drove");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let (status, stopped) = post(&rig.http, &rig.url("/fleet/stop"), "").await;
+    assert_eq!(status, StatusCode::OK, "{stopped}");
+    assert_eq!(
+        stopped["stopped"],
+        json!(["r1", "replay.live"]),
+        "{stopped}"
+    );
+    // Acked means applied at the robot's next tick.
+    let deadline = Instant::now() + Duration::from_secs(1);
+    while agent.sim.lock().rotor_setpoint_hz() != 0.0 {
+        assert!(Instant::now() < deadline, "replay.live drives on");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
