@@ -138,7 +138,6 @@ impl Default for Fleet {
     }
 }
 
-/// Makes room for one more robot in a full table: the offline robot first, else none.
 /// Who vouches for the robot a message is of.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Voucher {
@@ -167,6 +166,7 @@ fn admit_replayed(robots: &mut HashMap<CompactString, Robot>, robot_id: &str) ->
     room
 }
 
+/// Makes room for one more robot in a full table: the offline robot first, else none.
 fn make_room(robots: &mut HashMap<CompactString, Robot>) -> bool {
     if robots.len() < MAX_ROBOTS {
         return true;
@@ -212,7 +212,7 @@ impl Fleet {
         }
     }
 
-    /// A replayed robot (`replay.{id}`): it has no presence on Zenoh, but the station
+    /// A replayed robot (`replay.{robot}`): it has no presence on Zenoh, but the station
     /// itself vouches for it.
     pub fn admit_replayed(&self, robot_id: &str) -> bool {
         admit_replayed(&mut self.robots(), robot_id)
@@ -256,7 +256,7 @@ impl Fleet {
         self.take_state(robot_id, state, received_ns, Voucher::Presence)
     }
 
-    /// [`Fleet::update_state`] for a replayed robot (`replay.{id}`), admitted to the
+    /// [`Fleet::update_state`] for a replayed robot (`replay.{robot}`), admitted to the
     /// fleet by its first message (as [`Fleet::admit_replayed`]).
     pub fn update_replayed_state(
         &self,

@@ -64,7 +64,8 @@ pub fn replay_namespace(ns: &str) -> String {
     format!("{ns}/replay")
 }
 
-/// What a station calls a robot it replays from a mission: `replay.{id}` (interfaces §4).
+/// What a station calls a robot it replays from a mission: `replay.{robot}` (interfaces
+/// §4); no robot's id may begin so ([`robot_id_refusal`]).
 pub const REPLAY_PREFIX: &str = "replay.";
 
 /// The station's id for replayed robot `robot_id`.

@@ -1,6 +1,7 @@
 //! `/replays`: replay an archived mission into this station's fleet view, so WebSocket
-//! clients see it as if live. Replayed robots appear as `replay.{robot}` (`replay.r1`); they have no
-//! presence on Zenoh, so they are never commandable.
+//! clients see it as if live. Replayed robots appear as `replay.{robot}` (`replay.r1`);
+//! they have no presence on Zenoh, so they are never commandable. A replay's thread runs
+//! at nice 19, behind live work.
 //!
 //! A replay reads its file as it plays, on a thread of its own: a file may hold
 //! millions of messages. A complete mission is read through its chunk index
