@@ -159,6 +159,7 @@ mod tests {
 
     #[test]
     fn a_recovered_missions_original_counts_and_goes_with_it() {
+        use super::super::original_of;
         let scratch = tempfile::tempdir().unwrap();
         let dir = scratch.path();
         let old = super::super::replay_stream::tests::mission(dir);
@@ -181,6 +182,25 @@ mod tests {
         assert_eq!(prune(dir, mission_bytes + 1_000, "none"), 1);
         assert!(!orphan.exists());
         assert!(dir.join("mission-20261225T020000Z-000.mcap").exists());
+        // Never touched, whatever the limit: the mission being recorded (even when it
+        // looks whole), a file not named as a mission, and a mission still being
+        // finished (no end magic yet), original or not.
+        let recording = "mission-20261225T020000Z-000.mcap";
+        let not_a_mission = dir.join("a copy.mcap");
+        std::fs::copy(dir.join(recording), &not_a_mission).unwrap();
+        let finishing = dir.join("mission-20261225T000500Z-000.mcap");
+        let whole = std::fs::read(dir.join(recording)).unwrap();
+        std::fs::write(&finishing, &whole[..whole.len() - 8]).unwrap();
+        std::fs::write(original_of(&finishing), vec![0u8; 1_000]).unwrap();
+        assert_eq!(prune(dir, 0, recording), 0);
+        for kept in [
+            dir.join(recording),
+            not_a_mission,
+            finishing.clone(),
+            original_of(&finishing),
+        ] {
+            assert!(kept.exists(), "{} deleted", kept.display());
+        }
     }
 
     #[test]
