@@ -488,6 +488,16 @@ mod tests {
         );
     }
 
+    /// Where `path`'s footer is, and the summary start it gives (read here on their
+    /// own, not by the code under test).
+    fn footer_of(path: &Path) -> (usize, u64) {
+        let bytes = std::fs::read(path).unwrap();
+        let footer = bytes.len() - 8 - (1 + 8 + 20);
+        assert_eq!(bytes[footer], 0x02, "not a footer");
+        let start = u64::from_le_bytes(bytes[footer + 9..footer + 17].try_into().unwrap());
+        (footer, start)
+    }
+
     #[test]
     fn a_summary_over_the_limit_is_left_to_be_streamed() {
         let scratch = tempfile::tempdir().unwrap();
@@ -497,5 +507,26 @@ mod tests {
         assert!(Indexed::open_within(&path, None, MAX_SUMMARY_BYTES)
             .unwrap()
             .is_some());
+        // The summary section runs from its start to the footer: just within, and not.
+        let (footer, start) = footer_of(&path);
+        let summary = footer as u64 - start;
+        assert!(Indexed::open_within(&path, None, summary)
+            .unwrap()
+            .is_some());
+        assert!(Indexed::open_within(&path, None, summary - 1)
+            .unwrap()
+            .is_none());
+    }
+
+    #[test]
+    fn a_footer_placing_its_summary_past_itself_is_left_to_be_streamed() {
+        let scratch = tempfile::tempdir().unwrap();
+        let path = mission(scratch.path());
+        let (footer, _) = footer_of(&path);
+        let mut bytes = std::fs::read(&path).unwrap();
+        let past = (footer as u64 + 1).to_le_bytes();
+        bytes[footer + 9..footer + 17].copy_from_slice(&past);
+        std::fs::write(&path, bytes).unwrap();
+        assert!(Indexed::open(&path, None).unwrap().is_none());
     }
 }
