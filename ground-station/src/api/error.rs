@@ -187,6 +187,37 @@ pub async fn json_errors(response: Response) -> Response {
     json
 }
 
+/// The query string of `uri` as parameter → value, each of `known` at most once: an
+/// unknown parameter (`?robot=r1`) or one given twice would otherwise be dropped without
+/// a word, and give the whole fleet, or the other value. `takes` names the route.
+pub(crate) fn query_params(
+    uri: &axum::http::Uri,
+    known: &[&str],
+    takes: &str,
+) -> Result<std::collections::HashMap<String, String>, ApiError> {
+    let Ok(axum::extract::Query(pairs)) =
+        axum::extract::Query::<Vec<(String, String)>>::try_from_uri(uri)
+    else {
+        return Err(ApiError::malformed("the query string is not valid"));
+    };
+    let mut params = std::collections::HashMap::new();
+    for (key, value) in pairs {
+        if !known.contains(&key.as_str()) {
+            return Err(ApiError::malformed(format!(
+                "unknown query parameter {}; {takes} takes {}",
+                quoted_in_part(&key),
+                known.join(", ")
+            )));
+        }
+        if params.insert(key.clone(), value).is_some() {
+            return Err(ApiError::malformed(format!(
+                "query parameter {key:?} is given twice"
+            )));
+        }
+    }
+    Ok(params)
+}
+
 /// `text` quoted, cut after [`proto::keys::MAX_ID_LEN`] characters.
 pub(crate) fn quoted_in_part(text: &str) -> String {
     let mut chars = text.chars();

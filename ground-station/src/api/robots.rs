@@ -1,7 +1,7 @@
 //! `/robots` routes: the fleet, one robot, its events, and commands answered after the
 //! robot's ack.
 
-use super::error::{quoted_in_part, ApiError};
+use super::error::{query_params, quoted_in_part, ApiError};
 use super::AppState;
 use crate::archive::{unix_ns, CommandRecord};
 use crate::fleet::RobotView;
@@ -153,21 +153,9 @@ const ROBOT_QUERY_KEYS: [&str; 4] = ["online", "mode", "limit", "after"];
 impl RobotQuery {
     /// From `?online=&mode=&limit=&after=`; a mistake is a 400 or 422 that names it.
     pub fn parse(uri: &axum::http::Uri) -> Result<RobotQuery, ApiError> {
-        let Ok(axum::extract::Query(params)) =
-            axum::extract::Query::<Vec<(String, String)>>::try_from_uri(uri)
-        else {
-            return Err(ApiError::malformed("the query string is not valid"));
-        };
+        let params = query_params(uri, &ROBOT_QUERY_KEYS, "GET /robots")?;
         let mut query = RobotQuery::default();
-        let mut given = Vec::with_capacity(ROBOT_QUERY_KEYS.len());
         for (key, value) in params {
-            // Given twice, one of the two would be lost without a word (as `/ws` says).
-            if given.contains(&key) {
-                return Err(ApiError::malformed(format!(
-                    "query parameter {key:?} is given twice"
-                )));
-            }
-            given.push(key.clone());
             match key.as_str() {
                 "online" => {
                     query.online = Some(match value.as_str() {
@@ -216,12 +204,8 @@ impl RobotQuery {
                     }
                     query.after = Some(value);
                 }
-                other => {
-                    return Err(ApiError::malformed(format!(
-                        "unknown query parameter {other:?}; GET /robots takes {}",
-                        ROBOT_QUERY_KEYS.join(", ")
-                    )))
-                }
+                // `query_params` lets through only the keys above.
+                _ => {}
             }
         }
         Ok(query)

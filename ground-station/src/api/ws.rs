@@ -3,7 +3,7 @@
 //! frames (its own buffer overflows; nobody else is slowed) and is told how many.
 
 use super::auth::Access;
-use super::error::{quoted_in_part, ApiError};
+use super::error::{query_params, quoted_in_part, ApiError};
 use super::robots::{parse_drive_value, rate_limit, send};
 use super::stops::StopLane;
 use super::AppState;
@@ -12,13 +12,12 @@ use crate::http_server::Connection;
 use crate::metrics::{DropReason, Endpoint};
 use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
 use axum::extract::FromRequestParts;
-use axum::extract::{ConnectInfo, Path, Query, State};
+use axum::extract::{ConnectInfo, Path, State};
 use axum::http::request::Parts;
 use axum::http::HeaderMap;
 use axum::response::Response;
 use futures_util::{FutureExt, SinkExt, StreamExt};
 use proto::CommandKind;
-use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
@@ -66,26 +65,7 @@ impl<S: Send + Sync> FromRequestParts<S> for FeedQuery {
     type Rejection = ApiError;
 
     async fn from_request_parts(parts: &mut Parts, _: &S) -> Result<Self, ApiError> {
-        let Ok(Query(pairs)) = Query::<Vec<(String, String)>>::try_from_uri(&parts.uri) else {
-            return Err(ApiError::malformed("the query string is not valid"));
-        };
-        // A misspelt parameter (`?robot=r1`) would otherwise give the whole fleet, or
-        // every state, without a word.
-        let mut params = HashMap::new();
-        for (key, value) in pairs {
-            if !FEED_QUERY_KEYS.contains(&key.as_str()) {
-                return Err(ApiError::malformed(format!(
-                    "unknown query parameter {}; a feed takes {}",
-                    quoted_in_part(&key),
-                    FEED_QUERY_KEYS.join(", ")
-                )));
-            }
-            if params.insert(key.clone(), value).is_some() {
-                return Err(ApiError::malformed(format!(
-                    "query parameter {key:?} is given twice"
-                )));
-            }
-        }
+        let params = query_params(&parts.uri, &FEED_QUERY_KEYS, "a feed")?;
         let hz = params
             .get("hz")
             .map(|hz| {
