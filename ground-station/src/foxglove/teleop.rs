@@ -22,7 +22,8 @@ impl Target {
     pub fn of_topic(topic: &str) -> Option<Target> {
         let rest = topic.strip_prefix("/robots/")?;
         let (robot, leaf) = rest.split_once('/')?;
-        if !proto::keys::is_valid_id(robot) || robot.starts_with(proto::keys::REPLAY_PREFIX) {
+        // No robot has a replayed robot's name: there is nothing to drive there.
+        if proto::keys::robot_id_refusal(robot).is_some() {
             return None;
         }
         match leaf {
