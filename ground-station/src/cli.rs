@@ -93,7 +93,7 @@ pub struct ServeArgs {
     /// Web origin, besides the station's own, whose pages may open WebSockets (repeatable)
     #[arg(long, value_name = "ORIGIN")]
     pub allow_origin: Vec<String>,
-    /// This station's id on the network [default: gs-<random>]
+    /// This station's id on the network [default: "gs-" and 8 random hex digits]
     #[arg(long, value_name = "ID")]
     pub station_id: Option<String>,
     /// Continue a mission in a new file after this many MB of messages

@@ -2,7 +2,7 @@
 //! one registry per station (tests run several in one process). What handlers count as
 //! it happens (commands, clients, dropped frames) lives in [`StationMetrics`]; what can
 //! be read when Prometheus asks (the fleet, the archive, the ingest) is read then, by
-//! [`Snapshot`], so nothing is counted twice.
+//! a `Snapshot` collector, so nothing is counted twice.
 
 use crate::archive::Archive;
 use crate::fleet::Fleet;
