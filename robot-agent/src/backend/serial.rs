@@ -208,10 +208,15 @@ impl SerialBackend {
 
 impl Drop for SerialBackend {
     fn drop(&mut self) {
-        // Tell the board to stop before going away (best effort).
+        // Tell the board to stop before going away (best effort). The flag is set
+        // under the lock, so that the I/O thread, which looks at it under the lock
+        // before it waits, is either told or already waiting for the notification.
         self.seq = self.seq.wrapping_add(1);
-        send(&mut self.line.lock(), &HostMessage::Stop { seq: self.seq });
-        self.stop.store(true, Ordering::SeqCst);
+        {
+            let mut s = self.line.lock();
+            send(&mut s, &HostMessage::Stop { seq: self.seq });
+            self.stop.store(true, Ordering::SeqCst);
+        }
         self.line.changed.notify_all();
         if let Some(thread) = self.thread.take() {
             let _ = thread.join();
@@ -258,9 +263,20 @@ fn io_loop(path: &Path, baud: u32, line: &Line, stop: &AtomicBool) {
         if stop.load(Ordering::SeqCst) {
             return;
         }
-        std::thread::sleep(backoff);
+        rest(line, stop, backoff);
         backoff = (backoff * 2).min(BACKOFF_MAX);
     }
+}
+
+/// Waits `pause` before the next try, or until the backend is let go: a drop (the
+/// agent's exit) must not wait out a backoff of up to [`BACKOFF_MAX`].
+fn rest(line: &Line, stop: &AtomicBool, pause: Duration) {
+    let s = line.lock();
+    // Poisoned or not, the wait is over; the guard goes back at once.
+    drop(
+        line.changed
+            .wait_timeout_while(s, pause, |_| !stop.load(Ordering::SeqCst)),
+    );
 }
 
 /// Opens the line and shakes hands; on `Ok(true)` the line is handed to the control

@@ -267,6 +267,24 @@ fn a_device_that_is_not_there_never_connects_and_says_why() {
     assert!(fault.contains(&path.display().to_string()), "{fault}");
 }
 
+/// Letting go of a backend whose board is absent returns at once, wherever its
+/// reconnection's backoff is (the agent's Ctrl-C waited out up to 2 s of it). After
+/// 3.5 s of failed opens it is in its longest pause (2 s, from 3.1 s).
+#[test]
+fn a_backend_whose_board_is_absent_is_let_go_at_once_not_after_its_backoff() {
+    let path = std::env::temp_dir().join(format!("vibrobot-gone-{}.pty", std::process::id()));
+    let backend = SerialBackend::open(&path, 921_600);
+    std::thread::sleep(Duration::from_millis(3500));
+    assert!(!backend.health().connected);
+    let letting_go = Instant::now();
+    drop(backend);
+    let took = letting_go.elapsed();
+    assert!(
+        took < Duration::from_millis(750),
+        "letting go took {took:?}, the rest of a reconnection's backoff"
+    );
+}
+
 /// A device on `--device` that is not the board (say a GPS speaking NMEA, or a port
 /// with nothing behind it), under a controller for 1.5 s, long enough for the host to
 /// try twice: what its fault events say of it, and how many Hellos the device heard.
