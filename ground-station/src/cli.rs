@@ -39,6 +39,8 @@ pub enum Cmd {
     Replay(ReplayArgs),
     /// Summarise an archived mission: distance, speeds, frequencies, force, back-slip, failsafes
     Report {
+        /// The mission file (MCAP) to summarise
+        #[arg(value_name = "MISSION.mcap")]
         file: PathBuf,
         /// Also plot speed, drive frequency and stroke over time (first robot, or --robot)
         #[arg(long, value_name = "OUT.png")]
@@ -57,11 +59,17 @@ pub enum Cmd {
     /// Print the API's OpenAPI 3.1 document (as GET /api/v1/openapi.json serves it)
     Openapi,
     /// Print the Zenoh `access_control` section a fleet ACL file stands for (for zenohd)
-    Acl { file: PathBuf },
+    Acl {
+        /// The fleet ACL file (TOML; docs/deployment.md)
+        #[arg(value_name = "ACL.toml")]
+        file: PathBuf,
+    },
     /// Make a truncated mission file whole and indexed (exit 0 nothing lost, 3 some lost, 1 nothing recoverable)
     Recover {
+        /// The mission file (MCAP) to repair; it is left as it is
+        #[arg(value_name = "MISSION.mcap")]
         file: PathBuf,
-        /// Where to write the repaired file [default: FILE.recovered.mcap]
+        /// Where to write the repaired file [default: MISSION.recovered.mcap, beside it]
         #[arg(short = 'o', long = "output", value_name = "OUT.mcap")]
         output: Option<PathBuf>,
     },
@@ -142,6 +150,8 @@ pub struct RouterArgs {
 
 #[derive(Debug, Clone, Args)]
 pub struct ReplayArgs {
+    /// The mission file (MCAP) to republish
+    #[arg(value_name = "MISSION.mcap")]
     pub file: PathBuf,
     /// Playback speed: 2 is twice as fast as recorded
     #[arg(long, value_name = "R", default_value_t = 1.0)]

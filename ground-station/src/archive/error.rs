@@ -55,6 +55,13 @@ pub enum ArchiveError {
         limit: usize,
         robot: Option<String>,
     },
+    /// A recovery's output names the file it would read (itself, or through a link):
+    /// writing it would destroy the mission before it was read.
+    #[error(
+        "{} is the mission it reads; write the repaired copy elsewhere (-o OTHER.mcap)",
+        .0.display()
+    )]
+    OutputIsInput(PathBuf),
     /// The thread that writes a mission file ended without saying how.
     #[error("the archive writer thread {0}")]
     WriterThread(&'static str),

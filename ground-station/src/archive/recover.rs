@@ -19,6 +19,16 @@ pub struct Recovered {
     pub truncated: bool,
 }
 
+/// Whether `a` and `b` name one file (the same device and inode: a symlink or a hard
+/// link to it, or another spelling of its path). A `b` that does not exist is not `a`.
+fn same_file(a: &Path, b: &Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    match (std::fs::metadata(a), std::fs::metadata(b)) {
+        (Ok(a), Ok(b)) => (a.dev(), a.ino()) == (b.dev(), b.ino()),
+        _ => false,
+    }
+}
+
 /// Whether `path` ends like a complete MCAP file.
 pub fn is_complete(path: &Path) -> std::io::Result<bool> {
     let mut file = std::fs::File::open(path)?;
@@ -26,9 +36,13 @@ pub fn is_complete(path: &Path) -> std::io::Result<bool> {
     super::mission_file::ends_with_magic(&mut file, len)
 }
 
-/// Copies every readable message of `input` into a new indexed `output`.
+/// Copies every readable message of `input` into a new indexed `output`, which must
+/// not be `input` ([`ArchiveError::OutputIsInput`]).
 pub fn recover(input: &Path, output: &Path) -> Result<Recovered, ArchiveError> {
     let mut messages = Readable::new(MissionFile::open(input)?);
+    if same_file(input, output) {
+        return Err(ArchiveError::OutputIsInput(output.to_owned()));
+    }
     let file = std::fs::File::create(output).map_err(|e| ArchiveError::io("create", output, e))?;
     let written = |e| ArchiveError::mcap(output, e);
     let mut writer = mcap::WriteOptions::new()

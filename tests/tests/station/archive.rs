@@ -356,6 +356,88 @@ fn recover_reports_nothing_recoverable_with_exit_code_1() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("not an MCAP file"));
 }
 
+/// A mission of 400 states cut short (its first half), as a crash leaves one.
+fn a_cut_mission(path: &Path) {
+    let mut whole = Vec::new();
+    {
+        let mut writer = mcap::WriteOptions::new()
+            .compression(None)
+            .chunk_size(Some(4096))
+            .create(std::io::Cursor::new(&mut whole))
+            .unwrap();
+        let schema = writer
+            .add_schema("vibrobot.State", "jsonschema", b"{}")
+            .unwrap();
+        let channel = writer
+            .add_channel(schema, "/robots/r1/state", "json", &Default::default())
+            .unwrap();
+        for i in 0..400_u32 {
+            let time = u64::from(i) * 20_000_000;
+            let header = mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: i,
+                log_time: time,
+                publish_time: time,
+            };
+            let state = State {
+                seq: u64::from(i),
+                ..State::default()
+            };
+            writer
+                .write_to_known_channel(&header, &serde_json::to_vec(&state).unwrap())
+                .unwrap();
+        }
+        writer.finish().unwrap();
+    }
+    std::fs::write(path, &whole[..whole.len() / 2]).unwrap();
+}
+
+/// `recover FILE -o FILE` (or a link to it) made its output over its input: a cut
+/// mission of 200 states became 180 bytes and "nothing recoverable". It is refused
+/// (exit 2) and the input is left as it was; another output still works.
+#[test]
+fn recover_refuses_to_write_over_the_mission_it_reads() {
+    let folder = rig::scratch_dir("gs-archive-recover-onto-itself");
+    let dir = folder.path().to_path_buf();
+    std::fs::create_dir_all(&dir).unwrap();
+    let cut = dir.join("cut.mcap");
+    a_cut_mission(&cut);
+    let before = std::fs::read(&cut).unwrap();
+    std::os::unix::fs::symlink(&cut, dir.join("link.mcap")).unwrap();
+    std::fs::hard_link(&cut, dir.join("hard.mcap")).unwrap();
+    let recover = |output: &Path| {
+        Command::new(vibrobot_tests::bins::path("ground-station"))
+            .arg("recover")
+            .arg(&cut)
+            .arg("-o")
+            .arg(output)
+            .output()
+            .unwrap()
+    };
+    for output in [
+        cut.clone(),
+        dir.join(".").join("cut.mcap"),
+        dir.join("link.mcap"),
+        dir.join("hard.mcap"),
+    ] {
+        let out = recover(&output);
+        let said = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{}: {said}", output.display());
+        assert!(said.contains("is the mission it reads"), "{said}");
+        assert_eq!(std::fs::read(&cut).unwrap(), before, "{}", output.display());
+    }
+    let whole = dir.join("whole.mcap");
+    let out = recover(&whole);
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let states = read_mcap(&whole)["/robots/r1/state"].len();
+    assert!((100..400).contains(&states), "{states} states recovered");
+}
+
 /// `ground-station report FILE --json` plus `more`, as one JSON object.
 fn report_json(file: &Path, more: &[&std::ffi::OsStr]) -> serde_json::Value {
     let out = Command::new(vibrobot_tests::bins::path("ground-station"))

@@ -33,7 +33,10 @@ pub fn recover_command(file: &Path, output: Option<&Path>) -> ExitCode {
         }
         Err(e) => {
             eprintln!("ground-station: error: {e}");
-            ExitCode::from(1)
+            // A wrong command line is exit 2, as everywhere; the rest are mcap
+            // recover's "nothing recoverable".
+            let usage = matches!(e, ground_station::archive::ArchiveError::OutputIsInput(_));
+            ExitCode::from(if usage { 2 } else { 1 })
         }
     }
 }
