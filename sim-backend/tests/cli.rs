@@ -119,6 +119,48 @@ fn sweep_writes_csv_and_png() {
     assert_eq!(&bytes[1..4], b"PNG");
 }
 
+/// A plot or table that cannot be written is refused before the sweep, as input (exit
+/// 2, one line that says why); it was tried after it, and the drawing library's words
+/// printed with exit 1 (`ImageError(IoError(Os { code: 2, … }))`). A plot is a PNG: a
+/// file of another name is refused and left as it was.
+#[test]
+fn an_output_that_cannot_be_written_is_refused_as_input() {
+    let dir = scratch();
+    let precious = dir.path().join("mission.mcap");
+    std::fs::write(&precious, "keep me").unwrap();
+    let nowhere = dir.path().join("no-such-dir");
+    let cases = [
+        ("--plot", nowhere.join("speed.png"), "no directory"),
+        ("--plot", precious.clone(), "a plot is a PNG image"),
+        ("--plot", dir.path().to_owned(), "is a directory"),
+        ("--csv", nowhere.join("speed.csv"), "no directory"),
+        ("--csv", dir.path().to_owned(), "is a directory"),
+    ];
+    for (flag, path, needle) in cases {
+        let path = path.to_str().unwrap();
+        let args = [
+            "sweep",
+            "--from-hz",
+            "10",
+            "--to-hz",
+            "11",
+            "--step-hz",
+            "0.5",
+            "--quantity",
+            "speed",
+            flag,
+            path,
+        ];
+        let out = vibrosim(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{flag} {path}: {stderr}");
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
+        assert!(stderr.contains(needle) && stderr.contains(path), "{stderr}");
+        assert!(out.stdout.is_empty(), "refused before the sweep printed");
+    }
+    assert_eq!(std::fs::read_to_string(&precious).unwrap(), "keep me");
+}
+
 #[test]
 fn a_config_file_supplies_flags() {
     let dir = scratch();

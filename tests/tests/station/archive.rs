@@ -438,6 +438,37 @@ fn recover_refuses_to_write_over_the_mission_it_reads() {
     assert!((100..400).contains(&states), "{states} states recovered");
 }
 
+/// `report --plot` to a name it cannot draw to is refused before the mission is read
+/// (exit 2, one line): the mission itself named as the plot, a missing directory. They
+/// were found after, as the drawing library's words with exit 1.
+#[test]
+fn report_refuses_a_plot_it_cannot_write_and_leaves_the_mission() {
+    let folder = rig::scratch_dir("gs-archive-report-plot");
+    let dir = folder.path().to_path_buf();
+    std::fs::create_dir_all(&dir).unwrap();
+    let mission = dir.join("cut.mcap");
+    a_cut_mission(&mission);
+    let before = std::fs::read(&mission).unwrap();
+    for (plot, needle) in [
+        (mission.clone(), "a plot is a PNG image"),
+        (dir.join("nowhere").join("speed.png"), "no directory"),
+    ] {
+        let out = Command::new(vibrobot_tests::bins::path("ground-station"))
+            .arg("report")
+            .arg(&mission)
+            .arg("--plot")
+            .arg(&plot)
+            .output()
+            .unwrap();
+        let said = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{}: {said}", plot.display());
+        assert_eq!(said.trim_end().lines().count(), 1, "{said}");
+        assert!(said.contains(needle), "{said}");
+        assert!(out.stdout.is_empty());
+    }
+    assert_eq!(std::fs::read(&mission).unwrap(), before);
+}
+
 /// `ground-station report FILE --json` plus `more`, as one JSON object.
 fn report_json(file: &Path, more: &[&std::ffi::OsStr]) -> serde_json::Value {
     let out = Command::new(vibrobot_tests::bins::path("ground-station"))

@@ -182,6 +182,14 @@ pub fn report_command(
     json: bool,
 ) -> ExitCode {
     use ground_station::archive::report;
+    if let Some(out) = plot {
+        let refused =
+            cli_support::output_file::check(out, Some(cli_support::output_file::PNG_PLOT));
+        if let Err(e) = refused {
+            eprintln!("ground-station: error: {e}");
+            return ExitCode::from(2);
+        }
+    }
     let series_of = match (plot, robot) {
         (None, _) => report::SeriesOf::Nobody,
         (Some(_), Some(id)) => report::SeriesOf::Robot(id.to_owned()),

@@ -220,6 +220,13 @@ fn run_sweep(
         .ok_or_else(|| Failure::Input("--quantity is required: tow, speed or amplitude".into()))?
         .into();
     let freqs = frequency_grid(from, to, step).map_err(input)?;
+    use cli_support::output_file::{check, PNG_PLOT};
+    if let Some(path) = &args.plot {
+        check(path, Some(PNG_PLOT)).map_err(input)?;
+    }
+    if let Some(path) = &args.csv {
+        check(path, None).map_err(input)?;
+    }
     let bar = if freqs.len() >= 20 {
         let bar = ProgressBar::new(freqs.len() as u64);
         if let Ok(style) =
