@@ -67,17 +67,38 @@ impl StationOptions {
     }
 }
 
+/// Why the station could not start or serve. The variants that say their cause in
+/// their own message do not also give it as their `source`: a program printing the
+/// chain (`{:#}`) said it twice.
 #[derive(Debug, thiserror::Error)]
 pub enum ServeError {
     #[error(transparent)]
     Link(#[from] CommandError),
     #[error("HTTP server: {0}")]
-    Http(#[from] std::io::Error),
+    Http(std::io::Error),
     #[error("mission archive: {0}")]
-    Archive(#[from] crate::archive::ArchiveError),
+    Archive(crate::archive::ArchiveError),
     /// The blocking task that opens the archive did not finish (it panicked).
     #[error("opening the mission archive: {0}")]
-    OpeningArchive(#[from] tokio::task::JoinError),
+    OpeningArchive(tokio::task::JoinError),
+}
+
+impl From<std::io::Error> for ServeError {
+    fn from(e: std::io::Error) -> Self {
+        ServeError::Http(e)
+    }
+}
+
+impl From<crate::archive::ArchiveError> for ServeError {
+    fn from(e: crate::archive::ArchiveError) -> Self {
+        ServeError::Archive(e)
+    }
+}
+
+impl From<tokio::task::JoinError> for ServeError {
+    fn from(e: tokio::task::JoinError) -> Self {
+        ServeError::OpeningArchive(e)
+    }
 }
 
 /// A running station's shared parts, for tests and the demo.

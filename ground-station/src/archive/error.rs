@@ -55,6 +55,12 @@ pub enum ArchiveError {
         limit: usize,
         robot: Option<String>,
     },
+    /// Another archive holds the directory (`dir_lock.rs`).
+    #[error(
+        "the archive directory {} is in use by another station ({holder}); give each station its own --archive-dir",
+        dir.display()
+    )]
+    InUse { dir: PathBuf, holder: String },
     /// A recovery's output names the file it would read (itself, or through a link):
     /// writing it would destroy the mission before it was read.
     #[error(

@@ -3,6 +3,7 @@
 //! schemas (events as `foxglove.Log`); `log_time` is the station's receive time and
 //! `publish_time` the robot's, both in ns.
 
+mod dir_lock;
 mod error;
 mod index_budget;
 mod mission_file;
@@ -110,6 +111,8 @@ struct Recording {
 /// The archive directory and the mission being recorded, if any.
 pub struct Archive {
     dir: PathBuf,
+    /// This archive's hold on `dir`: one archive a directory (`dir_lock.rs`).
+    _lock: dir_lock::DirLock,
     current: Mutex<Recording>,
     split: Split,
     index_budget: u64,
@@ -150,9 +153,13 @@ fn valid_name(name: &str) -> bool {
 
 impl Archive {
     /// Opens `dir` (created if missing) and makes any truncated mission whole (the
-    /// original is kept as `NAME.mcap.truncated`).
+    /// original is kept as `NAME.mcap.truncated`); [`ArchiveError::InUse`] while another
+    /// archive holds it.
     pub fn open(dir: &Path) -> Result<Archive, ArchiveError> {
         std::fs::create_dir_all(dir).map_err(|e| ArchiveError::io("create", dir, e))?;
+        // Before anything is read: a mission another station is recording would look
+        // truncated.
+        let lock = dir_lock::lock(dir)?;
         let entries = std::fs::read_dir(dir).map_err(|e| ArchiveError::io("list", dir, e))?;
         for entry in entries.flatten() {
             let path = entry.path();
@@ -164,6 +171,7 @@ impl Archive {
         }
         Ok(Archive {
             dir: dir.to_owned(),
+            _lock: lock,
             current: Mutex::default(),
             split: Split::default(),
             index_budget: INDEX_BUDGET_BYTES,
@@ -584,6 +592,44 @@ fn finish_whole_or_failed(old: Current) -> Result<(), ArchiveError> {
 mod tests {
     use super::*;
 
+    /// A second station on the same directory took the first one's mission, being
+    /// recorded, for a truncated one: it renamed it `.truncated` (the first station
+    /// went on writing into that) and put a stale "recovered" copy in its place. The
+    /// directory is now held by one archive at a time.
+    #[test]
+    fn an_archive_directory_in_use_is_refused_and_its_mission_left_alone() {
+        let scratch = tempfile::tempdir().unwrap();
+        let dir = scratch.path().join("missions");
+        let first = Archive::open(&dir).unwrap();
+        let name = first.start_mission().unwrap();
+        let state = proto::State::default();
+        for i in 0..500u64 {
+            first.record("r1", Topic::State, i, i, &state);
+        }
+        let refused = Archive::open(&dir).unwrap_err();
+        assert!(
+            matches!(&refused, ArchiveError::InUse { dir: d, .. } if *d == dir),
+            "{refused:?}"
+        );
+        let said = refused.to_string();
+        assert!(said.contains("in use by another station"), "{said}");
+        assert!(
+            said.contains(&format!("process {}", std::process::id())),
+            "{said}"
+        );
+        assert!(dir.join(&name).exists());
+        assert!(
+            !original_of(&dir.join(&name)).exists(),
+            "taken for truncated"
+        );
+        first.stop_mission().unwrap();
+        assert!(recover::is_complete(&dir.join(&name)).unwrap());
+        drop(first);
+        // Once let go, the directory opens again.
+        let again = Archive::open(&dir).unwrap();
+        assert_eq!(again.list().len(), 1);
+    }
+
     #[test]
     fn missions_split_by_size_into_whole_files() {
         let scratch = tempfile::tempdir().unwrap();
@@ -652,6 +698,7 @@ mod tests {
         assert_eq!(left, expected);
         // A limit below the newest mission alone leaves only the one being recorded.
         archive.stop_mission().unwrap();
+        drop(archive);
         let small = Archive::open(&dir).unwrap().with_size_limit(1);
         let last = small.start_mission().unwrap();
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);

@@ -43,8 +43,16 @@ pub struct TeleopOptions {
 pub enum TeleopError {
     #[error("teleop needs a terminal: run it in one (over ssh: ssh -t)")]
     NoTerminal,
+    /// Its cause is in its message, and so not also its `source`: the program prints
+    /// the chain (`{:#}`), which said it twice.
     #[error("terminal: {0}")]
-    Terminal(#[from] std::io::Error),
+    Terminal(std::io::Error),
+}
+
+impl From<std::io::Error> for TeleopError {
+    fn from(e: std::io::Error) -> Self {
+        TeleopError::Terminal(e)
+    }
 }
 
 /// Raw mode and the alternate screen while it lives; the terminal as it was after.
@@ -326,6 +334,13 @@ mod tests {
     use super::*;
 
     const MS: fn(u64) -> Duration = Duration::from_millis;
+
+    /// As the program prints it (`{:#}`, the chain): the terminal's error once.
+    #[test]
+    fn a_terminal_error_is_said_once() {
+        let e = anyhow::Error::from(TeleopError::from(std::io::Error::other("it went away")));
+        assert_eq!(format!("{e:#}"), "terminal: it went away");
+    }
 
     fn driver() -> Driver {
         let options = TeleopOptions {

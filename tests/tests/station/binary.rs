@@ -649,6 +649,81 @@ fn a_second_station_under_the_same_id_exits_at_once_and_leaves_no_mission() {
     );
 }
 
+/// Two stations on one `--archive-dir`: the second took the first one's mission, being
+/// recorded, for a truncated one, renamed it `NAME.mcap.truncated` (which the first went
+/// on writing into) and put a stale copy under its name. It now exits at once, saying
+/// which process holds the directory, once; the first's mission is left to it.
+#[test]
+fn a_second_station_on_the_same_archive_directory_exits_and_leaves_the_mission() {
+    let scratch = scratch_dir("gs-same-archive");
+    let archive = scratch.path().join("missions");
+    let serve = |http_port: u16, id: &str| {
+        let mut command = station();
+        command
+            .args(["serve", "--station-id", id, "--namespace", id])
+            .args(["--bind", &format!("127.0.0.1:{http_port}")])
+            .arg("--archive-dir")
+            .arg(&archive)
+            .args(["--listen", "tcp/127.0.0.1:0", "--no-multicast-scouting"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+        command
+    };
+    let [first_port, second_port] = free_ports();
+    let mut first = Reaped(serve(first_port, "t-archive-first").spawn().unwrap());
+    wait_for_child_port(&mut first.0, first_port).unwrap();
+    let mission = || -> Vec<String> {
+        let mut names: Vec<String> = std::fs::read_dir(&archive)
+            .unwrap()
+            .filter_map(Result::ok)
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| n.contains(".mcap"))
+            .collect();
+        names.sort();
+        names
+    };
+    // The API answers (503 `starting`) before the archive is open.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while mission().is_empty() {
+        assert!(
+            Instant::now() < deadline,
+            "the first station never recorded"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let recording = mission();
+    assert_eq!(recording.len(), 1, "{recording:?}");
+    let mut second = serve(second_port, "t-archive-second").spawn().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(15);
+    let status = loop {
+        if let Some(status) = second.try_wait().unwrap() {
+            break Some(status);
+        }
+        if Instant::now() > deadline {
+            let _ = second.kill();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut second.stderr.take().unwrap(), &mut stderr).unwrap();
+    let status = status.unwrap_or_else(|| panic!("the second station kept running: {stderr}"));
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    let said = format!("in use by another station (process {})", first.0.id());
+    assert_eq!(stderr.matches(&said).count(), 1, "{stderr}");
+    assert_eq!(
+        mission(),
+        recording,
+        "the first station's mission was touched"
+    );
+    let _ = Command::new("kill")
+        .args(["-TERM", &first.0.id().to_string()])
+        .status();
+    let _ = first.0.wait();
+    let file = archive.join(&recording[0]);
+    assert!(ground_station::archive::recover::is_complete(&file).unwrap());
+}
+
 /// `demo` with `robots` on `port`, its missions in `dir`, started by `sh` after
 /// `limits` (`ulimit -n 256`, say), its stderr to `stderr`.
 #[cfg(unix)]
