@@ -42,6 +42,16 @@ pub fn read_token(path: &Path) -> Result<String, TokenError> {
             message: "the token must be at least 16 characters".into(),
         });
     }
+    // A header value carries no line break, and a bearer token no space: a token with
+    // one could never be presented, and every request would be refused.
+    if !token.bytes().all(|b| b.is_ascii_graphic()) {
+        return Err(TokenError {
+            path: path.to_owned(),
+            message: "the token must be one line of printable characters, no spaces \
+                      (ASCII letters, digits and punctuation)"
+                .into(),
+        });
+    }
     Ok(token)
 }
 

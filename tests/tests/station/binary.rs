@@ -99,6 +99,17 @@ async fn demo_starts_serves_drives_and_stops_cleanly() {
 fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
     let port = free_port().to_string();
     let public = format!("0.0.0.0:{port}");
+    // A good token, for the cases about something else (it is read before the archive
+    // folder is made).
+    let tokens = scratch_dir("gs-bad-invocations");
+    let good_token = tokens.path().join("token");
+    std::fs::write(&good_token, "a-long-random-secret-token-0123\n").unwrap();
+    std::fs::set_permissions(
+        &good_token,
+        std::os::unix::fs::PermissionsExt::from_mode(0o600),
+    )
+    .unwrap();
+    let good_token = good_token.to_str().unwrap();
     let cases: [(&[&str], &str); 24] = [
         (
             &["serve", "--split-duration-s", "1e300"],
@@ -121,7 +132,7 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
             &[
                 "serve",
                 "--token-file",
-                "/etc/hostname",
+                good_token,
                 "--archive-dir",
                 "/proc/vibrobot-missions",
             ],
@@ -197,7 +208,17 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
     // Refused input leaves nothing behind: no archive folder, no token file.
     let scratch = scratch_dir("gs-untouched");
     let untouched = scratch.path().join("missions");
-    for bad in [["--namespace", "a b"], ["--allow-origin", "evil"]] {
+    // (The last three made the folder, then refused.)
+    let same = scratch.path().join("same-token");
+    std::fs::write(&same, "one-token-for-everyone-0123\n").unwrap();
+    let same = same.to_str().unwrap();
+    for bad in [
+        &["--namespace", "a b"][..],
+        &["--allow-origin", "evil"],
+        &["--bind", &public],
+        &["--token-file", "/nonexistent/token"],
+        &["--token-file", same, "--viewer-token-file", same],
+    ] {
         let out = station()
             .arg("serve")
             .args(bad)
@@ -224,19 +245,49 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("is not a directory"), "{stderr}");
-    let same = scratch.path().join("same-token");
-    std::fs::write(&same, "one-token-for-everyone-0123\n").unwrap();
     let out = station()
         .arg("serve")
         .arg("--token-file")
-        .arg(&same)
+        .arg(same)
         .arg("--viewer-token-file")
-        .arg(&same)
+        .arg(same)
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("different one"), "{stderr}");
+    // A token no client can send (two lines, a space, a tab: a header value carries
+    // none of them) made a station that answered every request 401.
+    for (name, text) in [
+        ("two-lines", "a-long-random-secret-token\nits-second-line\n"),
+        ("a-space", "a-long-random secret-token\n"),
+        ("a-tab", "a-long-random\tsecret-token\n"),
+    ] {
+        let path = scratch.path().join(name);
+        std::fs::write(&path, text).unwrap();
+        for flag in ["--token-file", "--viewer-token-file"] {
+            let mut command = station();
+            // Should it start after all, on no fixed port and not in the test's folder.
+            command.args(["serve", "--bind", "127.0.0.1:0", "--archive-dir"]);
+            command
+                .arg(scratch.path().join("missions"))
+                .arg(flag)
+                .arg(&path);
+            if flag == "--viewer-token-file" {
+                command.arg("--token-file").arg(same);
+            }
+            let out = vibrobot_tests::process::output_within(
+                &mut command,
+                std::time::Duration::from_secs(20),
+            );
+            let stderr = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{flag} {name}: {stderr}");
+            assert!(
+                stderr.contains("one line of printable characters, no spaces"),
+                "{flag} {name}: {stderr}"
+            );
+        }
+    }
     let out = station().arg("--frobnicate").output().unwrap();
     assert_eq!(out.status.code(), Some(2));
     for flag in ["--help", "--version"] {

@@ -125,20 +125,31 @@ impl Plan {
             .as_deref()
             .map(read_token)
             .transpose()?;
-        // Last, as they may create the archive folder and the token file: bad input
-        // must leave nothing behind.
-        check_archive_dir(&archive_dir)?;
-        let (token, token_path) = match &args.token_file {
-            Some(path) => (read_token(path)?, path.clone()),
+        let given_token = match &args.token_file {
+            Some(path) => Some((read_token(path)?, path.clone())),
             None if !bind.ip().is_loopback() => bail!(
                 "--bind {bind} is reachable from other machines: give the API token explicitly with --token-file"
             ),
-            None => station_token(&archive_dir)?,
+            None => None,
         };
-        if viewer_token.as_deref() == Some(token.as_str()) {
+        let same_as_viewers = |token: &str| viewer_token.as_deref() == Some(token);
+        if given_token
+            .as_ref()
+            .is_some_and(|(t, _)| same_as_viewers(t))
+        {
             bail!(
                 "--viewer-token-file holds the station's own token; give viewers a different one"
             );
+        }
+        // Last, as they may create the archive folder and the token file: bad input
+        // must leave nothing behind.
+        check_archive_dir(&archive_dir)?;
+        let (token, token_path) = match given_token {
+            Some(given) => given,
+            None => station_token(&archive_dir)?,
+        };
+        if same_as_viewers(&token) {
+            bail!("--viewer-token-file holds the token the station made; give viewers another");
         }
         // Only a station that connects somewhere waits for its link before the duplicate
         // probe; one that only listens (and the demo, on its own network) would wait for
