@@ -155,11 +155,8 @@ impl FleetAcl {
             }
         }
         for id in self.robots.keys() {
-            if !proto::keys::is_valid_id(id) {
-                return Err(PolicyError(format!(
-                    "robot id {id:?} must be {}",
-                    proto::keys::ID_RULE
-                )));
+            if let Some(why) = proto::keys::robot_id_refusal(id) {
+                return Err(PolicyError(format!("robot id {id:?} {why}")));
             }
         }
         Ok(())
@@ -427,6 +424,19 @@ mod tests {
         let err = acl.check().unwrap_err().to_string();
         assert!(err.contains("both viewer and robot r1"), "{err}");
         assert!(FleetAcl::default().check().is_err());
+    }
+
+    /// As the agent refuses them (`proto::keys::robot_id_refusal`): a robot named
+    /// `replay.…` in the ACL was let through, for a robot that could never start.
+    #[test]
+    fn a_robot_id_no_agent_may_take_is_refused() {
+        for (id, why) in [("r/1", "ASCII"), ("replay.r1", "replay.")] {
+            let mut acl = fleet();
+            acl.robots.insert(id.to_owned(), "robot-x".to_owned());
+            let err = acl.check().unwrap_err().to_string();
+            assert!(err.contains(&format!("robot id {id:?} must")), "{err}");
+            assert!(err.contains(why), "{err}");
+        }
     }
 
     #[test]

@@ -97,8 +97,9 @@ pub fn is_valid_id(id: &str) -> bool {
 }
 
 /// Why `id` may not be a robot's, if it may not: not a valid id, or one beginning
-/// with [`REPLAY_PREFIX`], a station's name for a replayed robot (which the fleet's stop
-/// and Foxglove's drives pass over).
+/// with [`REPLAY_PREFIX`], a station's name for a replayed robot (which Foxglove's
+/// drives pass over). Asked wherever a robot id is given: the agent's `--id`,
+/// `--fleet-prefix` and fleet files, and the fleet ACL.
 pub fn robot_id_refusal(id: &str) -> Option<String> {
     if !is_valid_id(id) {
         return Some(format!("must be {ID_RULE}"));
