@@ -12,6 +12,7 @@ mod replays;
 pub(crate) mod robots;
 pub mod starting;
 pub(crate) mod stops;
+pub(crate) mod strict_json;
 pub(crate) mod ws;
 
 pub use auth::{constant_time_eq, read_token, station_token, Access, TokenError};

@@ -491,8 +491,11 @@ const DRIVE_KEYS: [&str; 3] = ["direction", "speed", "until"];
 /// missing, mistyped or unknown fields are 400; values out of range are 422 naming the
 /// field.
 pub fn parse_drive(body: &[u8]) -> Result<CommandKind, ApiError> {
-    let value: serde_json::Value = serde_json::from_slice(body)
-        .map_err(|e| ApiError::malformed(format!("the body is not JSON: {e}")))?;
+    use super::strict_json::{from_slice, StrictJsonError};
+    let value = from_slice(body).map_err(|e| match e {
+        StrictJsonError::NotJson(e) => ApiError::malformed(format!("the body is not JSON: {e}")),
+        twice @ StrictJsonError::KeyGivenTwice(_) => ApiError::malformed(twice.to_string()),
+    })?;
     parse_drive_value(&value, &[])
 }
 

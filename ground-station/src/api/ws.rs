@@ -409,8 +409,8 @@ fn check_client_message(
     text: &str,
     peer: &Peer,
 ) -> Result<(String, CommandKind), super::error::ApiError> {
-    let value: serde_json::Value =
-        serde_json::from_str(text).map_err(|e| ApiError::malformed(format!("not JSON: {e}")))?;
+    let value =
+        super::strict_json::from_str(text).map_err(|e| ApiError::malformed(e.to_string()))?;
     let stop = match value.get("type").and_then(|t| t.as_str()) {
         Some("command") => false,
         Some("stop") => true,

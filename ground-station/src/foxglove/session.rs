@@ -462,8 +462,8 @@ impl Client {
             return status(out, protocol::ERROR, why);
         };
         let kind = match &target {
-            Target::Command(_) => serde_json::from_slice::<serde_json::Value>(payload)
-                .map_err(|e| format!("not JSON: {e}"))
+            Target::Command(_) => crate::api::strict_json::from_slice(payload)
+                .map_err(|e| e.to_string())
                 .and_then(|value| parse_drive_value(&value, &[]).map_err(|e| e.message)),
             Target::CmdVel(_) => twist_command(payload).map_err(|e| e.to_string()),
         };

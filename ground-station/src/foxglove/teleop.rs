@@ -51,8 +51,8 @@ pub enum TwistError {
 
 /// `linear.x`'s sign is the direction, `|linear.x|` clamped to 1 the speed; 0 stops.
 pub fn twist_command(payload: &[u8]) -> Result<CommandKind, TwistError> {
-    let value: serde_json::Value =
-        serde_json::from_slice(payload).map_err(|e| TwistError::NotTwist(e.to_string()))?;
+    let value = crate::api::strict_json::from_slice(payload)
+        .map_err(|e| TwistError::NotTwist(e.to_string()))?;
     let x = value
         .get("linear")
         .and_then(|linear| linear.get("x"))
@@ -178,6 +178,15 @@ mod tests {
         assert!(twist("\"fast\"").is_err());
         assert!(twist_command(b"{}").is_err());
         assert!(twist_command(b"not json").is_err());
+    }
+
+    /// The panel's stop (x = 0) beside a drive in one message: which counts was the
+    /// parser's guess (the last).
+    #[test]
+    fn a_twist_naming_a_key_twice_is_refused() {
+        let twice = br#"{"linear":{"x":0,"x":0.8,"y":0,"z":0},"angular":{"x":0,"y":0,"z":0}}"#;
+        let refused = twist_command(twice).unwrap_err().to_string();
+        assert!(refused.contains("key \"x\" is given twice"), "{refused}");
     }
 
     #[test]

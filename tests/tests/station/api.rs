@@ -152,6 +152,19 @@ async fn bad_requests_get_the_contract_statuses_as_json() {
     assert_eq!(body["error"]["code"], "malformed_body");
     let message = body["error"]["message"].as_str().unwrap();
     assert!(message.contains("unknown field \"untill\""), "{message}");
+    // A key given twice is refused: the last counted, where a proxy or the client's own
+    // library may read the first ("forward" to it, "reverse" to the robot).
+    for twice in [
+        r#"{"direction":"forward","direction":"reverse","speed":0.3}"#,
+        r#"{"direction":"forward","speed":0.8,"speed":0.1}"#,
+        r#"{"direction":"forward","speed":0.3,"until":{"duration_s":1,"duration_s":60}}"#,
+    ] {
+        let (status, body) = post(http, &command, twice).await;
+        assert_eq!(status, StatusCode::BAD_REQUEST, "{twice}: {body}");
+        assert_eq!(body["error"]["code"], "malformed_body");
+        let message = body["error"]["message"].as_str().unwrap();
+        assert!(message.contains("is given twice"), "{message}");
+    }
     let huge = format!(
         r#"{{"direction":"forward","speed":0.5,"pad":"{}"}}"#,
         "x".repeat(10_000)
@@ -299,6 +312,9 @@ async fn a_robots_own_socket_refuses_messages_for_another_robot_or_with_unknown_
         r#"{"type":"command","robot_id":"r2","direction":"forward","speed":0.6}"#,
         r#"{"type":"command","direction":"forward","speed":0.6,"untill":{"duration_s":1}}"#,
         r#"{"type":"command","robot_id":7,"direction":"forward","speed":0.6}"#,
+        // Which of a key given twice counts is the reader's guess; none is made.
+        r#"{"type":"command","robot_id":"r1","direction":"reverse","direction":"forward","speed":0.6}"#,
+        r#"{"type":"command","robot_id":"r2","robot_id":"r1","direction":"forward","speed":0.6}"#,
     ];
     for message in refused {
         socket.send(Message::Text(message.into())).await.unwrap();

@@ -239,6 +239,22 @@ async fn a_published_command_drives_and_a_bad_one_is_an_error_that_changes_nothi
         status["message"].as_str().unwrap().contains("direction"),
         "{status}"
     );
+    // A key given twice: which counts is a guess the station does not make.
+    client
+        .publish(
+            1,
+            br#"{"direction":"reverse","direction":"forward","speed":0.5}"#,
+        )
+        .await;
+    let status = client.next_op("status").await;
+    assert_eq!(status["level"], 2, "{status}");
+    assert!(
+        status["message"]
+            .as_str()
+            .unwrap()
+            .contains("\"direction\" is given twice"),
+        "{status}"
+    );
     tokio::time::sleep(Duration::from_millis(300)).await;
     assert_eq!(state_of(&rig, "r1")["speed_setpoint"], 0.0);
     client
