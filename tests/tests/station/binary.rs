@@ -700,6 +700,32 @@ fn a_second_station_under_the_same_id_exits_at_once_and_leaves_no_mission() {
     );
 }
 
+/// A newcomer's `demo` on a port another program has: said so, with the flag that
+/// picks another (it said only "Address already in use").
+#[test]
+fn a_port_another_program_has_is_said_with_the_flag_to_choose_another() {
+    let scratch = scratch_dir("gs-port-taken");
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = taken.local_addr().unwrap().port();
+    let out = vibrobot_tests::process::output_within(
+        station()
+            .args([
+                "demo",
+                "--bind",
+                &format!("127.0.0.1:{port}"),
+                "--archive-dir",
+            ])
+            .arg(scratch.path().join("missions")),
+        Duration::from_secs(30),
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    let last = stderr.trim_end().lines().last().unwrap_or_default();
+    assert!(last.contains("another program has this port"), "{stderr}");
+    assert!(last.contains("--bind 127.0.0.1:PORT"), "{stderr}");
+    drop(taken);
+}
+
 /// Two stations on one `--archive-dir`: the second took the first one's mission, being
 /// recorded, for a truncated one, renamed it `NAME.mcap.truncated` (which the first went
 /// on writing into) and put a stale copy under its name. It now exits at once, saying

@@ -192,9 +192,16 @@ impl Plan {
                 self.options.http.max_connections
             );
         }
-        let listener = tokio::net::TcpListener::bind(self.bind)
-            .await
-            .with_context(|| format!("cannot listen on {}", self.bind))?;
+        let listener = match tokio::net::TcpListener::bind(self.bind).await {
+            Ok(listener) => listener,
+            // The first thing a newcomer's `demo` may meet: 8080 is a popular port.
+            Err(e) if e.kind() == std::io::ErrorKind::AddrInUse => anyhow::bail!(
+                "cannot listen on {}: another program has this port ({e}); choose another with --bind {}:PORT",
+                self.bind,
+                self.bind.ip()
+            ),
+            Err(e) => return Err(e).with_context(|| format!("cannot listen on {}", self.bind)),
+        };
         info!("API token in {}", self.token_path.display());
         let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let mut demo = None;
