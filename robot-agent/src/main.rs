@@ -135,6 +135,10 @@ impl Setup {
                 if baud < 460_800 {
                     bail!("--baud {baud} is too slow for 500 samples/s; use 460800 or more");
                 }
+                // FTDI's fastest (FT232H) is 12 Mbaud; a number past it is a typo.
+                if baud > 12_000_000 {
+                    bail!("--baud {baud} is faster than any serial adapter runs; the board's is 921600");
+                }
                 check_serial_device(device)?;
                 Box::new(SerialBackend::open(device, baud))
             }

@@ -157,8 +157,22 @@ fn bad_input_is_one_line_and_exit_code_2() {
     let missing = dir.join("missing.toml");
     let unknown_key = dir.join("unknown-key.toml");
     std::fs::write(&unknown_key, "id = \"r1\"\n\nfrobnicate = 3\n").unwrap();
-    let cases: [(&[&str], &str); 21] = [
+    let cases: [(&[&str], &str); 22] = [
         (&["--backend", "serial", "--fleet", "3"], "--backend sim"),
+        // Taken, and the serial library's refusal repeated as a board fault for ever.
+        (
+            &[
+                "--id",
+                "r1",
+                "--backend",
+                "serial",
+                "--device",
+                "/dev/ttyUSB0",
+                "--baud",
+                "99999999",
+            ],
+            "--baud 99999999 is faster than any serial adapter",
+        ),
         (
             &["--id", "r1", "--backend", "sim", "--realtime-priority", "0"],
             "--realtime-priority",
