@@ -50,6 +50,18 @@ impl ApiError {
         Self::new(StatusCode::BAD_REQUEST, "malformed_body", message)
     }
 
+    /// A body over [`super::BODY_LIMIT_BYTES`], whichever route it came to.
+    pub fn body_too_large() -> Self {
+        Self::new(
+            StatusCode::PAYLOAD_TOO_LARGE,
+            "body_too_large",
+            format!(
+                "the request body is over {} KiB",
+                super::BODY_LIMIT_BYTES / 1024
+            ),
+        )
+    }
+
     pub fn out_of_range(field: &str, message: impl Into<String>) -> Self {
         Self::new(
             StatusCode::UNPROCESSABLE_ENTITY,
@@ -155,6 +167,11 @@ pub async fn json_errors(response: Response) -> Response {
         .is_some_and(|v| v.starts_with("application/json"));
     if !(status.is_client_error() || status.is_server_error()) || is_json {
         return response;
+    }
+    // The body limit's refusal, from whichever extractor met it, as the API document
+    // and a command's answer give it.
+    if status == StatusCode::PAYLOAD_TOO_LARGE {
+        return ApiError::body_too_large().into_response();
     }
     let (parts, body) = response.into_parts();
     let text = axum::body::to_bytes(body, 2048)

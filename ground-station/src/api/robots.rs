@@ -474,11 +474,7 @@ pub fn rate_limit(
 
 fn body_error(rejection: BytesRejection) -> ApiError {
     if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
-        ApiError::new(
-            StatusCode::PAYLOAD_TOO_LARGE,
-            "body_too_large",
-            "the request body is too large",
-        )
+        ApiError::body_too_large()
     } else {
         ApiError::malformed(rejection.body_text())
     }

@@ -598,6 +598,22 @@ async fn markers_go_into_the_mission_file_and_the_report_lists_them() {
         let (status, error) = post(&rig.http, &url, body).await;
         assert_eq!(status, expected, "{body}: {error}");
     }
+    // Over the 4 KiB every body may have, the code the API document gives, as for a
+    // command (it was `payload_too_large`, in the HTTP library's words).
+    let huge = serde_json::json!({ "label": "x".repeat(5000) }).to_string();
+    for route in [
+        "/missions/current/markers",
+        "/replays",
+        "/robots/r1/command",
+    ] {
+        let (status, error) = post(&rig.http, &rig.url(route), &huge).await;
+        assert_eq!(status, StatusCode::PAYLOAD_TOO_LARGE, "{route}: {error}");
+        assert_eq!(error["error"]["code"], "body_too_large", "{route}: {error}");
+        assert_eq!(
+            error["error"]["message"], "the request body is over 4 KiB",
+            "{route}: {error}"
+        );
+    }
     let long = serde_json::json!({ "label": "x".repeat(257) }).to_string();
     let (status, error) = post(&rig.http, &url, &long).await;
     assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{error}");
