@@ -149,7 +149,9 @@ mod tests {
 
     #[test]
     fn what_is_not_json_is_said_so() {
-        for text in ["", "{", "{\"a\":}", "nan", "[1,]", "1e400"] {
+        // Nesting past serde_json's depth limit (128) is its syntax error, not ours.
+        let deep = "[".repeat(200);
+        for text in ["", "{", "{\"a\":}", "nan", "[1,]", "1e400", &deep] {
             let refused = from_str(text).unwrap_err();
             assert!(
                 matches!(refused, StrictJsonError::NotJson(_)),

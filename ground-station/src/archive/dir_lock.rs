@@ -18,13 +18,13 @@ pub const LOCK_FILE: &str = ".lock";
 
 /// The directory's lock, held until dropped.
 pub struct DirLock {
-    _held: Option<Flock<File>>,
+    held: Option<Flock<File>>,
 }
 
 impl std::fmt::Debug for DirLock {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("DirLock")
-            .field("held", &self._held.is_some())
+            .field("held", &self.held.is_some())
             .finish()
     }
 }
@@ -47,7 +47,7 @@ pub fn lock(dir: &Path) -> Result<DirLock, ArchiveError> {
                 .set_len(0)
                 .and_then(|()| held.rewind())
                 .and_then(|()| writeln!(held, "{}", std::process::id()));
-            Ok(DirLock { _held: Some(held) })
+            Ok(DirLock { held: Some(held) })
         }
         Err((mut file, Errno::EWOULDBLOCK)) => {
             let mut text = String::new();
@@ -66,7 +66,7 @@ pub fn lock(dir: &Path) -> Result<DirLock, ArchiveError> {
                 dir = %dir.display(),
                 "the archive directory cannot be locked ({errno}): nothing keeps a second station off it"
             );
-            Ok(DirLock { _held: None })
+            Ok(DirLock { held: None })
         }
         Err((_, errno)) => Err(ArchiveError::io("lock", &path, errno.into())),
     }

@@ -51,8 +51,12 @@ pub enum TwistError {
 
 /// `linear.x`'s sign is the direction, `|linear.x|` clamped to 1 the speed; 0 stops.
 pub fn twist_command(payload: &[u8]) -> Result<CommandKind, TwistError> {
-    let value = crate::api::strict_json::from_slice(payload)
-        .map_err(|e| TwistError::NotTwist(e.to_string()))?;
+    use crate::api::strict_json::{from_slice, StrictJsonError};
+    let value = from_slice(payload).map_err(|e| match e {
+        // The variant's message says "a Twist in JSON" already.
+        StrictJsonError::NotJson(e) => TwistError::NotTwist(e.to_string()),
+        twice @ StrictJsonError::KeyGivenTwice(_) => TwistError::NotTwist(twice.to_string()),
+    })?;
     let x = value
         .get("linear")
         .and_then(|linear| linear.get("x"))

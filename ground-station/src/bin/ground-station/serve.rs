@@ -195,11 +195,16 @@ impl Plan {
         let listener = match tokio::net::TcpListener::bind(self.bind).await {
             Ok(listener) => listener,
             // The first thing a newcomer's `demo` may meet: 8080 is a popular port.
-            Err(e) if e.kind() == std::io::ErrorKind::AddrInUse => anyhow::bail!(
-                "cannot listen on {}: another program has this port ({e}); choose another with --bind {}:PORT",
-                self.bind,
-                self.bind.ip()
-            ),
+            Err(e) if e.kind() == std::io::ErrorKind::AddrInUse => {
+                let host = match self.bind.ip() {
+                    std::net::IpAddr::V4(ip) => ip.to_string(),
+                    std::net::IpAddr::V6(ip) => format!("[{ip}]"),
+                };
+                anyhow::bail!(
+                    "cannot listen on {}: another program has this port ({e}); choose another with --bind {host}:PORT",
+                    self.bind
+                )
+            }
             Err(e) => return Err(e).with_context(|| format!("cannot listen on {}", self.bind)),
         };
         info!("API token in {}", self.token_path.display());
