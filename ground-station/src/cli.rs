@@ -45,7 +45,7 @@ pub enum Cmd {
         /// Also plot speed, drive frequency and stroke over time (first robot, or --robot)
         #[arg(long, value_name = "OUT.png")]
         plot: Option<PathBuf>,
-        /// Which robot to plot
+        /// Report (and plot) only this robot
         #[arg(long, value_name = "ID")]
         robot: Option<String>,
         /// Print one JSON object

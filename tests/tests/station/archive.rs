@@ -356,8 +356,13 @@ fn recover_reports_nothing_recoverable_with_exit_code_1() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("not an MCAP file"));
 }
 
-/// A mission of 400 states cut short (its first half), as a crash leaves one.
+/// A mission of 400 states of r1 cut short (its first half), as a crash leaves one.
 fn a_cut_mission(path: &Path) {
+    a_cut_mission_of(path, &["r1"]);
+}
+
+/// A mission of 400 states of each of `robots`, cut short (its first half).
+fn a_cut_mission_of(path: &Path, robots: &[&str]) {
     let mut whole = Vec::new();
     {
         let mut writer = mcap::WriteOptions::new()
@@ -368,24 +373,32 @@ fn a_cut_mission(path: &Path) {
         let schema = writer
             .add_schema("vibrobot.State", "jsonschema", b"{}")
             .unwrap();
-        let channel = writer
-            .add_channel(schema, "/robots/r1/state", "json", &Default::default())
-            .unwrap();
+        let channels: Vec<u16> = robots
+            .iter()
+            .map(|robot| {
+                let topic = format!("/robots/{robot}/state");
+                writer
+                    .add_channel(schema, &topic, "json", &Default::default())
+                    .unwrap()
+            })
+            .collect();
         for i in 0..400_u32 {
             let time = u64::from(i) * 20_000_000;
-            let header = mcap::records::MessageHeader {
-                channel_id: channel,
-                sequence: i,
-                log_time: time,
-                publish_time: time,
-            };
-            let state = State {
-                seq: u64::from(i),
-                ..State::default()
-            };
-            writer
-                .write_to_known_channel(&header, &serde_json::to_vec(&state).unwrap())
-                .unwrap();
+            for &channel_id in &channels {
+                let header = mcap::records::MessageHeader {
+                    channel_id,
+                    sequence: i,
+                    log_time: time,
+                    publish_time: time,
+                };
+                let state = State {
+                    seq: u64::from(i),
+                    ..State::default()
+                };
+                writer
+                    .write_to_known_channel(&header, &serde_json::to_vec(&state).unwrap())
+                    .unwrap();
+            }
         }
         writer.finish().unwrap();
     }
@@ -467,6 +480,48 @@ fn report_refuses_a_plot_it_cannot_write_and_leaves_the_mission() {
         assert!(out.stdout.is_empty());
     }
     assert_eq!(std::fs::read(&mission).unwrap(), before);
+}
+
+/// `report --robot ID` reports that robot alone, as `replay --robot` plays it alone;
+/// a robot the mission does not hold is said so (exit 2). Without `--plot` the flag was
+/// ignored: every robot reported, `--robot nosuch` as well.
+#[test]
+fn report_of_one_robot_reports_it_alone_and_refuses_one_not_there() {
+    let folder = rig::scratch_dir("gs-archive-report-robot");
+    let dir = folder.path().to_path_buf();
+    std::fs::create_dir_all(&dir).unwrap();
+    let mission = dir.join("cut.mcap");
+    a_cut_mission_of(&mission, &["r1", "r2"]);
+    let robot = |id: &str| {
+        Command::new(vibrobot_tests::bins::path("ground-station"))
+            .arg("report")
+            .arg(&mission)
+            .args(["--json", "--robot", id])
+            .output()
+            .unwrap()
+    };
+    let out = robot("r1");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let ids: Vec<&str> = summary["robots"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["robot_id"].as_str().unwrap())
+        .collect();
+    assert_eq!(ids, ["r1"], "{summary}");
+    let out = robot("r9");
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{said}");
+    assert!(
+        said.contains("holds no states or events of robot r9"),
+        "{said}"
+    );
+    assert!(out.stdout.is_empty());
 }
 
 /// `ground-station report FILE --json` plus `more`, as one JSON object.

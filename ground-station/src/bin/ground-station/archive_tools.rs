@@ -195,13 +195,24 @@ pub fn report_command(
         (Some(_), Some(id)) => report::SeriesOf::Robot(id.to_owned()),
         (Some(_), None) => report::SeriesOf::FirstRobot,
     };
-    let (summary, series) = match report::report(file, &series_of) {
+    let (mut summary, series) = match report::report(file, &series_of) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("ground-station: error: {e}");
             return ExitCode::from(2);
         }
     };
+    if let Some(id) = robot {
+        summary.robots.retain(|r| r.robot_id == id);
+        if summary.robots.is_empty() {
+            let none = ground_station::archive::ArchiveError::Empty {
+                path: file.to_owned(),
+                robot: Some(id.to_owned()),
+            };
+            eprintln!("ground-station: error: {none}");
+            return ExitCode::from(2);
+        }
+    }
     if !summary.complete {
         eprintln!("{}", not_whole_warning(file, "reports"));
     }
