@@ -616,6 +616,24 @@ fn the_deployment_guide_examples_are_understood() {
     assert!(stderr.contains("/etc/vibrobot/"), "{stderr}");
 }
 
+/// How `child` exited, if it did within `limit`; killed if not.
+fn exited_within(
+    child: &mut std::process::Child,
+    limit: Duration,
+) -> Option<std::process::ExitStatus> {
+    let deadline = Instant::now() + limit;
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return Some(status);
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
 #[test]
 fn a_second_station_under_the_same_id_exits_at_once_and_leaves_no_mission() {
     let scratch = scratch_dir("gs-dup-id");
@@ -666,17 +684,7 @@ fn a_second_station_under_the_same_id_exits_at_once_and_leaves_no_mission() {
         .spawn()
         .unwrap();
     // It gives up by itself; it must not sit there until someone presses Ctrl-C.
-    let deadline = Instant::now() + Duration::from_secs(15);
-    let status = loop {
-        if let Some(status) = second.try_wait().unwrap() {
-            break Some(status);
-        }
-        if Instant::now() > deadline {
-            let _ = second.kill();
-            break None;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let status = exited_within(&mut second, Duration::from_secs(15));
     let _ = first.kill();
     let _ = first.wait();
     let mut stderr = String::new();
@@ -771,17 +779,7 @@ fn a_second_station_on_the_same_archive_directory_exits_and_leaves_the_mission()
     let recording = mission();
     assert_eq!(recording.len(), 1, "{recording:?}");
     let mut second = serve(second_port, "t-archive-second").spawn().unwrap();
-    let deadline = Instant::now() + Duration::from_secs(15);
-    let status = loop {
-        if let Some(status) = second.try_wait().unwrap() {
-            break Some(status);
-        }
-        if Instant::now() > deadline {
-            let _ = second.kill();
-            break None;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let status = exited_within(&mut second, Duration::from_secs(15));
     let mut stderr = String::new();
     std::io::Read::read_to_string(&mut second.stderr.take().unwrap(), &mut stderr).unwrap();
     let status = status.unwrap_or_else(|| panic!("the second station kept running: {stderr}"));
