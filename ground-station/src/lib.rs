@@ -20,5 +20,6 @@ pub mod link;
 pub mod metrics;
 pub mod server;
 mod state_json;
+pub mod state_rate;
 pub mod teleop;
 pub mod tls;

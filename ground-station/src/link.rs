@@ -85,6 +85,8 @@ pub struct StationLink {
     duplicate_id_heartbeats: Arc<AtomicU64>,
     ingest_dropped: Arc<AtomicU64>,
     malformed: Arc<AtomicU64>,
+    /// Each live robot's cap on the states taken in (`state_rate.rs`).
+    state_rate: Arc<crate::state_rate::StateRate>,
     ingest: crate::ingest::IngestSender,
     _subscriptions: Vec<zenoh::pubsub::Subscriber<()>>,
     /// A declared querier per robot commanded (the fleet bounds them). A query on an
@@ -197,7 +199,9 @@ impl StationLink {
         // Undecodable states and events: garbage, or a robot on another version of the
         // wire (a reader refuses fields it does not know). Counted, so it shows.
         let malformed = Arc::new(AtomicU64::new(0));
+        let state_rate = Arc::new(crate::state_rate::StateRate::default());
         let (ns, to_ingest, bad) = (namespace.to_owned(), ingest.clone(), malformed.clone());
+        let capped = state_rate.clone();
         subscriptions.push(
             session
                 .declare_subscriber(keys::all_robots_state(namespace))
@@ -207,6 +211,10 @@ impl StationLink {
                     let Some(robot) = keys::robot_id_in(&ns, key) else {
                         return;
                     };
+                    // Before decoding: a flood costs as little as it can.
+                    if !capped.admit(robot, std::time::Instant::now()) {
+                        return;
+                    }
                     match proto::decode::<State>(&sample.payload().to_bytes()) {
                         Ok(state) => to_ingest.offer(Inbound::State {
                             robot: robot.into(),
@@ -309,6 +317,7 @@ impl StationLink {
             duplicate_id_heartbeats,
             ingest_dropped,
             malformed,
+            state_rate,
             ingest,
             _subscriptions: subscriptions,
             queriers: std::sync::Mutex::default(),
@@ -346,6 +355,12 @@ impl StationLink {
     /// States and events that could not be decoded, since start.
     pub fn malformed(&self) -> u64 {
         self.malformed.load(Ordering::Relaxed)
+    }
+
+    /// Live robots' states dropped for coming faster than any agent sends them, since
+    /// start (`state_rate.rs`).
+    pub fn states_over_rate(&self) -> u64 {
+        self.state_rate.dropped()
     }
 
     /// Messages the ingest queue has dropped since start.

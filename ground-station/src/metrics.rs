@@ -410,6 +410,13 @@ impl Collector for Snapshot {
         )?;
         counter(
             &mut encoder,
+            "states_over_rate",
+            "Live robots' states dropped before the ingest queue for coming faster than twice any agent's telemetry rate (2000/s)",
+            None,
+            sources.link.states_over_rate(),
+        )?;
+        counter(
+            &mut encoder,
             "ingest_dropped",
             "Messages dropped because the ingest queue was full",
             None,

@@ -33,6 +33,10 @@ pub use telemetry::{
     Heartbeat, Level, Mode, Refusal, State,
 };
 
+/// The most states a second an agent publishes (`--telemetry-hz` at most this); a
+/// station takes no more than twice it from one robot (interfaces §3).
+pub const MAX_TELEMETRY_HZ: f64 = 1000.0;
+
 /// Version of the message layouts in this crate. Bumped whenever a change is not
 /// append-only compatible; peers compare it during their handshake.
 pub const PROTOCOL_VERSION: u16 = 1;

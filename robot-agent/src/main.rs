@@ -159,8 +159,9 @@ impl Setup {
             _ => "sim",
         };
         let telemetry_hz = cli.telemetry_hz.unwrap_or(50.0);
-        if !(telemetry_hz.is_finite() && telemetry_hz > 0.0 && telemetry_hz <= 1000.0) {
-            bail!("--telemetry-hz must be above 0 and at most 1000, got {telemetry_hz}");
+        let max = proto::MAX_TELEMETRY_HZ;
+        if !(telemetry_hz.is_finite() && telemetry_hz > 0.0 && telemetry_hz <= max) {
+            bail!("--telemetry-hz must be above 0 and at most {max}, got {telemetry_hz}");
         }
         let failsafe_ms = cli.failsafe_timeout_ms.unwrap_or(500);
         // Above a minute the watchdog no longer guards a teleoperated robot: a lost link

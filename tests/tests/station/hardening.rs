@@ -697,3 +697,79 @@ async fn stops_for_a_robot_still_stopping_fold_into_one_more_and_each_is_answere
     );
     answering.abort();
 }
+
+/// The station's counter `name` (without `vibrobot_` and `_total`), 0 if absent.
+async fn station_counter(rig: &Rig, name: &str) -> f64 {
+    let url = rig.url("").replace("/api/v1", "/metrics");
+    let text = rig
+        .http
+        .get(url)
+        .bearer_auth(TOKEN)
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let samples = vibrobot_tests::exposition_samples(&text);
+    samples
+        .get(&format!("vibrobot_{name}_total"))
+        .copied()
+        .unwrap_or(0.0)
+}
+
+/// A robot flooding its own state key (the ACL lets a robot publish there) filled the
+/// ingest queue and crowded out every other robot's states: every one of its states
+/// went in. Past twice the fastest telemetry an agent sends, they are now dropped
+/// before the queue and counted, and the other robot is seen as before.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_robot_flooding_its_state_key_is_held_to_its_share_before_the_queue() {
+    const SENT: u64 = 20_000;
+    let rig = Rig::start("t-gs-flood", 1).await;
+    let publisher = rig
+        .hub
+        .declare_publisher(proto::keys::robot_state(&rig.ns, "flood"))
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .await
+        .unwrap();
+    let started = Instant::now();
+    for seq in 0..SENT {
+        let state = proto::State {
+            seq,
+            ..proto::State::default()
+        };
+        publisher.put(proto::encode(&state).unwrap()).await.unwrap();
+    }
+    let elapsed = started.elapsed().as_secs_f64();
+    // Every one arrives: taken in (and refused, the id has no presence token) or
+    // dropped for its rate.
+    let deadline = Instant::now() + WAIT;
+    let (taken, over) = loop {
+        let taken = station_counter(&rig, "messages_refused").await;
+        let over = station_counter(&rig, "states_over_rate").await;
+        if taken + over >= SENT as f64 || Instant::now() > deadline {
+            break (taken, over);
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    // The station took them in between the first put and now: a second's worth at
+    // once, then the rate, over at most that long.
+    let window = started.elapsed().as_secs_f64();
+    let share = ground_station::state_rate::MAX_STATES_PER_S * (1.0 + window);
+    eprintln!(
+        "{SENT} states put in {elapsed:.2} s, all in by {window:.2} s: {taken} taken in, {over} over the rate"
+    );
+    assert!(
+        share < SENT as f64,
+        "too slow ({window:.2} s) for the cap to show"
+    );
+    assert!(taken <= share, "{taken} of {SENT} taken in ({window:.2} s)");
+    assert_eq!(
+        taken + over,
+        SENT as f64,
+        "every state is taken in or counted"
+    );
+    let (status, r1) = get(&rig.http, &rig.url("/robots/r1")).await;
+    assert_eq!(status, StatusCode::OK);
+    assert_eq!(r1["online"], true, "{r1}");
+}
