@@ -157,6 +157,7 @@ impl StationLink {
         namespace: &str,
         station_id: &str,
         ack_timeout: Duration,
+        states_per_robot_s: f64,
         fleet: Arc<Fleet>,
         archive: Option<Arc<Archive>>,
     ) -> Result<StationLink, CommandError> {
@@ -199,7 +200,7 @@ impl StationLink {
         // Undecodable states and events: garbage, or a robot on another version of the
         // wire (a reader refuses fields it does not know). Counted, so it shows.
         let malformed = Arc::new(AtomicU64::new(0));
-        let state_rate = Arc::new(crate::state_rate::StateRate::default());
+        let state_rate = Arc::new(crate::state_rate::StateRate::new(states_per_robot_s));
         let (ns, to_ingest, bad) = (namespace.to_owned(), ingest.clone(), malformed.clone());
         let capped = state_rate.clone();
         subscriptions.push(

@@ -42,6 +42,9 @@ pub struct StationOptions {
     /// How long the duplicate-id probe waits for a first Zenoh link before it listens
     /// (`link::LINK_WAIT`); zero where none is expected (a listening station, the demo).
     pub link_wait: Duration,
+    /// The most states a second taken from one live robot (`state_rate.rs`; no flag:
+    /// tests that stand one robot in for a fleet's traffic raise it).
+    pub states_per_robot_s: f64,
 }
 
 impl StationOptions {
@@ -63,6 +66,7 @@ impl StationOptions {
             tls: None,
             allowed_origins: Vec::new(),
             link_wait: crate::link::LINK_WAIT,
+            states_per_robot_s: crate::state_rate::MAX_STATES_PER_S,
         }
     }
 }
@@ -229,6 +233,7 @@ async fn start(
         &options.namespace,
         &options.station_id,
         options.ack_timeout,
+        options.states_per_robot_s,
         fleet.clone(),
         archive.clone(),
     )

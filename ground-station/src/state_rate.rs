@@ -28,9 +28,9 @@ struct Allowance {
 impl Allowance {
     /// Tops the allowance up for the time since it was last, and spends one state if
     /// there is one.
-    fn take(&mut self, now: Instant) -> bool {
-        let earned = now.saturating_duration_since(self.at).as_secs_f64() * MAX_STATES_PER_S;
-        self.states = (self.states + earned).min(MAX_STATES_PER_S);
+    fn take(&mut self, now: Instant, per_s: f64) -> bool {
+        let earned = now.saturating_duration_since(self.at).as_secs_f64() * per_s;
+        self.states = (self.states + earned).min(per_s);
         self.at = now;
         if self.states >= 1.0 {
             self.states -= 1.0;
@@ -42,19 +42,37 @@ impl Allowance {
 }
 
 /// The per-robot caps, shared by the state subscriber's callbacks.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct StateRate {
+    /// States a second one robot may have taken in, and at once.
+    per_robot_s: f64,
     robots: Mutex<HashMap<CompactString, Allowance, foldhash::fast::RandomState>>,
     dropped: AtomicU64,
 }
 
+impl Default for StateRate {
+    fn default() -> StateRate {
+        StateRate::new(MAX_STATES_PER_S)
+    }
+}
+
 impl StateRate {
+    /// A cap of `per_robot_s` states a second (a station's is [`MAX_STATES_PER_S`];
+    /// tests that stand one robot in for a fleet's traffic raise it).
+    pub fn new(per_robot_s: f64) -> StateRate {
+        StateRate {
+            per_robot_s,
+            robots: Mutex::default(),
+            dropped: AtomicU64::new(0),
+        }
+    }
+
     /// Whether `robot`'s state arriving `now` is taken in; if not, it is counted.
     pub fn admit(&self, robot: &str, now: Instant) -> bool {
         let admitted = {
             let mut robots = self.robots.lock().unwrap_or_else(|p| p.into_inner());
             match robots.get_mut(robot) {
-                Some(allowance) => allowance.take(now),
+                Some(allowance) => allowance.take(now, self.per_robot_s),
                 // A robot's first state: a full second's worth, one of it spent (the
                 // key is copied only here, not for every state).
                 None => {
@@ -62,7 +80,7 @@ impl StateRate {
                         robots.clear();
                     }
                     let allowance = Allowance {
-                        states: MAX_STATES_PER_S - 1.0,
+                        states: self.per_robot_s - 1.0,
                         at: now,
                     };
                     robots.insert(robot.into(), allowance);

@@ -109,6 +109,13 @@ impl Rig {
         Rig::start_with(ns, robots, |_| {}).await
     }
 
+    /// A rig whose station takes a played robot's bursts whole (tens of thousands of
+    /// states a second from one robot, standing in for a fleet's traffic), past the cap
+    /// a station keeps on each robot (`ground_station::state_rate`).
+    pub async fn start_bursting(ns: &str, robots: usize) -> Rig {
+        Rig::start_with(ns, robots, |o| o.states_per_robot_s = 1e9).await
+    }
+
     pub async fn start_with(
         ns: &str,
         robots: usize,

@@ -400,7 +400,7 @@ async fn when_the_commanding_station_dies_the_robot_fails_safe_and_another_takes
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_slow_websocket_client_loses_frames_and_is_told_while_a_fast_one_gets_them_all() {
-    let rig = Rig::start("t-gs-slow", 1).await;
+    let rig = Rig::start_bursting("t-gs-slow", 1).await;
     let url = rig.url("/ws").replace("http://", "ws://");
     let connect = || async {
         let mut request = url.as_str().into_client_request().unwrap();

@@ -365,7 +365,7 @@ async fn a_viewer_may_subscribe_but_never_publish() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_client_that_never_reads_does_not_slow_a_fast_one_and_is_told_what_it_lost() {
-    let rig = Rig::start("t-fg-slow", 0).await;
+    let rig = Rig::start_bursting("t-fg-slow", 0).await;
     // A robot with a presence token whose states the test publishes itself, in a burst.
     let publisher_session = loopback_session(None, Some(&rig.hub_endpoint))
         .await
@@ -586,7 +586,7 @@ async fn hz_throttles_one_foxglove_client_and_not_another() {
 /// the robot when it goes silent.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_client_that_stops_reading_cannot_keep_a_cmd_vel_robot_driving() {
-    let rig = Rig::start("t-fg-deaf", 1).await;
+    let rig = Rig::start_bursting("t-fg-deaf", 1).await;
     let (_presence, publisher) = rig.played_robot("chatty").await;
     let mut client = client(&rig).await;
     client.next_op("serverInfo").await;
@@ -627,7 +627,7 @@ async fn a_client_that_stops_reading_cannot_keep_a_cmd_vel_robot_driving() {
 /// stop stops the robot. A session that waits on the full socket never reads it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_client_that_never_reads_can_still_stop_its_robot() {
-    let rig = Rig::start("t-fg-deafstop", 1).await;
+    let rig = Rig::start_bursting("t-fg-deafstop", 1).await;
     let (_presence, publisher) = rig.played_robot("chatty").await;
     let socket = tokio::net::TcpSocket::new_v4().unwrap();
     socket.set_recv_buffer_size(4096).unwrap();

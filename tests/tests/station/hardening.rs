@@ -509,7 +509,7 @@ async fn a_websocket_message_over_64_kib_ends_that_socket_and_no_other() {
 /// blocked on writing to that socket never would.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_websocket_client_that_never_reads_can_still_stop_its_robot() {
-    let rig = Rig::start("t-hard-wsdeaf", 1).await;
+    let rig = Rig::start_bursting("t-hard-wsdeaf", 1).await;
     let url = format!("{}/ws", rig.station.base.replacen("http://", "ws://", 1));
     let mut request = url.into_client_request().unwrap();
     request
@@ -725,7 +725,11 @@ async fn station_counter(rig: &Rig, name: &str) -> f64 {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_robot_flooding_its_state_key_is_held_to_its_share_before_the_queue() {
     const SENT: u64 = 20_000;
-    let rig = Rig::start("t-gs-flood", 1).await;
+    // The station's own cap, as `serve` and `demo` keep it.
+    let rig = Rig::start_with("t-gs-flood", 1, |o| {
+        o.states_per_robot_s = ground_station::state_rate::MAX_STATES_PER_S
+    })
+    .await;
     let publisher = rig
         .hub
         .declare_publisher(proto::keys::robot_state(&rig.ns, "flood"))
