@@ -700,17 +700,7 @@ async fn stops_for_a_robot_still_stopping_fold_into_one_more_and_each_is_answere
 
 /// The station's counter `name` (without `vibrobot_` and `_total`), 0 if absent.
 async fn station_counter(rig: &Rig, name: &str) -> f64 {
-    let url = rig.url("").replace("/api/v1", "/metrics");
-    let text = rig
-        .http
-        .get(url)
-        .bearer_auth(TOKEN)
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let (_, _, text) = crate::metrics::scrape(rig, Some(TOKEN)).await;
     let samples = vibrobot_tests::exposition_samples(&text);
     samples
         .get(&format!("vibrobot_{name}_total"))

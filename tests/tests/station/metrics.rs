@@ -13,7 +13,8 @@ const VIEWER: &str = "viewer-token-0123456789abcdef";
 
 use vibrobot_tests::exposition_samples as samples;
 
-async fn scrape(rig: &Rig, token: Option<&str>) -> (StatusCode, String, String) {
+/// `GET /metrics` with `token`: status, content type, text (also for `hardening`).
+pub(crate) async fn scrape(rig: &Rig, token: Option<&str>) -> (StatusCode, String, String) {
     let url = rig.url("").replace("/api/v1", "/metrics");
     let mut request = rig.http.get(url);
     if let Some(token) = token {
