@@ -6,6 +6,7 @@
 //! states past twice that (a second's worth at once, then that rate) are dropped here,
 //! in the subscriber's callback, before the queue, and counted.
 
+use crate::api::{BucketConfig, TokenBucket};
 use compact_str::CompactString;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -18,35 +19,12 @@ pub const MAX_STATES_PER_S: f64 = 2.0 * proto::MAX_TELEMETRY_HZ;
 /// then has its full second again), so it never grows with the ids an outsider makes.
 const MAX_FOLLOWED: usize = 2 * crate::fleet::MAX_ROBOTS;
 
-/// A robot's allowance: states it may still send now, and when it was last topped up.
-#[derive(Debug, Clone, Copy)]
-struct Allowance {
-    states: f64,
-    at: Instant,
-}
-
-impl Allowance {
-    /// Tops the allowance up for the time since it was last, and spends one state if
-    /// there is one.
-    fn take(&mut self, now: Instant, per_s: f64) -> bool {
-        let earned = now.saturating_duration_since(self.at).as_secs_f64() * per_s;
-        self.states = (self.states + earned).min(per_s);
-        self.at = now;
-        if self.states >= 1.0 {
-            self.states -= 1.0;
-            true
-        } else {
-            false
-        }
-    }
-}
-
 /// The per-robot caps, shared by the state subscriber's callbacks.
 #[derive(Debug)]
 pub struct StateRate {
-    /// States a second one robot may have taken in, and at once.
-    per_robot_s: f64,
-    robots: Mutex<HashMap<CompactString, Allowance, foldhash::fast::RandomState>>,
+    /// A robot's bucket: `per_robot_s` states a second, as many at once.
+    per_robot: BucketConfig,
+    robots: Mutex<HashMap<CompactString, TokenBucket, foldhash::fast::RandomState>>,
     dropped: AtomicU64,
 }
 
@@ -61,7 +39,10 @@ impl StateRate {
     /// tests that stand one robot in for a fleet's traffic raise it).
     pub fn new(per_robot_s: f64) -> StateRate {
         StateRate {
-            per_robot_s,
+            per_robot: BucketConfig {
+                per_second: per_robot_s,
+                burst: per_robot_s,
+            },
             robots: Mutex::default(),
             dropped: AtomicU64::new(0),
         }
@@ -72,19 +53,17 @@ impl StateRate {
         let admitted = {
             let mut robots = self.robots.lock().unwrap_or_else(|p| p.into_inner());
             match robots.get_mut(robot) {
-                Some(allowance) => allowance.take(now, self.per_robot_s),
-                // A robot's first state: a full second's worth, one of it spent (the
-                // key is copied only here, not for every state).
+                Some(bucket) => bucket.take(now),
+                // A robot's first state: a full bucket (the key is copied only here,
+                // not for every state).
                 None => {
                     if robots.len() >= MAX_FOLLOWED {
                         robots.clear();
                     }
-                    let allowance = Allowance {
-                        states: self.per_robot_s - 1.0,
-                        at: now,
-                    };
-                    robots.insert(robot.into(), allowance);
-                    true
+                    let mut bucket = self.per_robot.full_bucket();
+                    let taken = bucket.take(now);
+                    robots.insert(robot.into(), bucket);
+                    taken
                 }
             }
         };
