@@ -356,9 +356,14 @@ fn recover_reports_nothing_recoverable_with_exit_code_1() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("not an MCAP file"));
 }
 
-/// A mission of 400 states of r1 cut short (its first half), as a crash leaves one.
-fn a_cut_mission(path: &Path) {
-    a_cut_mission_of(path, &["r1"]);
+/// A scratch folder named after `name` holding `cut.mcap`: a mission of 400 states of
+/// each of `robots` cut short (its first half), as a crash leaves one.
+fn a_cut_mission_in(name: &str, robots: &[&str]) -> (tempfile::TempDir, PathBuf) {
+    let folder = rig::scratch_dir(name);
+    std::fs::create_dir_all(folder.path()).unwrap();
+    let path = folder.path().join("cut.mcap");
+    a_cut_mission_of(&path, robots);
+    (folder, path)
 }
 
 /// A mission of 400 states of each of `robots`, cut short (its first half).
@@ -406,15 +411,12 @@ fn a_cut_mission_of(path: &Path, robots: &[&str]) {
 }
 
 /// `recover FILE -o FILE` (or a link to it) made its output over its input: a cut
-/// mission of 200 states became 180 bytes and "nothing recoverable". It is refused
+/// mission of 2 MB became 180 bytes and "nothing recoverable". It is refused
 /// (exit 2) and the input is left as it was; another output still works.
 #[test]
 fn recover_refuses_to_write_over_the_mission_it_reads() {
-    let folder = rig::scratch_dir("gs-archive-recover-onto-itself");
+    let (folder, cut) = a_cut_mission_in("gs-archive-recover-onto-itself", &["r1"]);
     let dir = folder.path().to_path_buf();
-    std::fs::create_dir_all(&dir).unwrap();
-    let cut = dir.join("cut.mcap");
-    a_cut_mission(&cut);
     let before = std::fs::read(&cut).unwrap();
     std::os::unix::fs::symlink(&cut, dir.join("link.mcap")).unwrap();
     std::fs::hard_link(&cut, dir.join("hard.mcap")).unwrap();
@@ -456,11 +458,8 @@ fn recover_refuses_to_write_over_the_mission_it_reads() {
 /// were found after, as the drawing library's words with exit 1.
 #[test]
 fn report_refuses_a_plot_it_cannot_write_and_leaves_the_mission() {
-    let folder = rig::scratch_dir("gs-archive-report-plot");
+    let (folder, mission) = a_cut_mission_in("gs-archive-report-plot", &["r1"]);
     let dir = folder.path().to_path_buf();
-    std::fs::create_dir_all(&dir).unwrap();
-    let mission = dir.join("cut.mcap");
-    a_cut_mission(&mission);
     let before = std::fs::read(&mission).unwrap();
     for (plot, needle) in [
         (mission.clone(), "a plot is a PNG image"),
@@ -487,11 +486,7 @@ fn report_refuses_a_plot_it_cannot_write_and_leaves_the_mission() {
 /// ignored: every robot reported, `--robot nosuch` as well.
 #[test]
 fn report_of_one_robot_reports_it_alone_and_refuses_one_not_there() {
-    let folder = rig::scratch_dir("gs-archive-report-robot");
-    let dir = folder.path().to_path_buf();
-    std::fs::create_dir_all(&dir).unwrap();
-    let mission = dir.join("cut.mcap");
-    a_cut_mission_of(&mission, &["r1", "r2"]);
+    let (_folder, mission) = a_cut_mission_in("gs-archive-report-robot", &["r1", "r2"]);
     let robot = |id: &str| {
         Command::new(vibrobot_tests::bins::path("ground-station"))
             .arg("report")
