@@ -489,20 +489,39 @@ async fn a_fleet_pool_steps_each_robot_once_a_period() {
     session.close().await.unwrap();
 }
 
-/// Holds `agent`'s simulator for `stall` on a thread of its own, and returns once the
-/// control loop waits for it (past the loop's next tick): until then the loop ticks and
-/// answers nothing. Join the thread for the end of the stall.
-async fn hold_the_loop(agent: &Agent, stall: Duration) -> std::thread::JoinHandle<()> {
+/// Holds `agent`'s simulator for `stall` (or until released) on a thread of its own,
+/// and returns once the control loop waits for it (past the loop's next tick): until
+/// then the loop ticks and answers nothing.
+async fn hold_the_loop(agent: &Agent, stall: Duration) -> Held {
     let sim = agent.sim.clone();
     let (held, is_held) = std::sync::mpsc::channel();
-    let holder = std::thread::spawn(move || {
+    let (release, released) = std::sync::mpsc::channel::<()>();
+    let thread = std::thread::spawn(move || {
         let _sim = sim.lock();
         held.send(()).unwrap();
-        std::thread::sleep(stall);
+        let _ = released.recv_timeout(stall);
     });
     is_held.recv().unwrap();
     tokio::time::sleep(Duration::from_millis(50)).await;
-    holder
+    Held { thread, release }
+}
+
+/// A control loop held up by [`hold_the_loop`].
+struct Held {
+    thread: std::thread::JoinHandle<()>,
+    release: std::sync::mpsc::Sender<()>,
+}
+
+impl Held {
+    /// Lets the loop go now, before the end of its stall.
+    fn release(&self) {
+        let _ = self.release.send(());
+    }
+
+    /// Waits for the end of the stall (or of the release).
+    fn join(self) {
+        self.thread.join().unwrap();
+    }
 }
 
 /// Commands arriving faster than the robot answers them (here: its control loop held up
@@ -560,7 +579,7 @@ async fn commands_faster_than_the_robot_answers_do_not_stall_its_link() {
         .timeout(Duration::from_secs(30))
         .await
         .unwrap();
-    tokio::task::spawn_blocking(move || holder.join().unwrap())
+    tokio::task::spawn_blocking(move || holder.join())
         .await
         .unwrap();
     // A failsafe would come within a tick or two of the loop's return.
@@ -688,18 +707,19 @@ async fn heartbeats_far_faster_than_their_rate_are_dropped_and_counted() {
 /// loop held up, one drive a second).
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn drives_queued_ahead_of_a_stop_are_not_carried_out() {
-    // Past the 1 s the first drive's query waits, so that the others reach the front
-    // behind the stop; the stop, sent to the loop then, is answered some 0.2 s later,
-    // well within its own 1 s (with 1.5 s, a loaded test machine once took over 1 s and
-    // the stop was answered "not in time").
-    const STALL: Duration = Duration::from_millis(1200);
+    // The loop is let go once the drives are answered, so the stop, handed to the loop
+    // after them, meets a running loop. (A stall of fixed length lost the race on a
+    // loaded machine: the robot's task took in all eleven only after they had come, the
+    // stop went to the held loop at once and waited out its 1 s there.) The cap only
+    // bounds the test if the drives are not answered, as before the stop came first.
+    const MOST: Duration = Duration::from_secs(15);
     let agent = Agent::start("t-ahead", "a1").await;
     let mut station = Station::connect(&agent, "t-ahead", "gs").await;
     assert_eq!(
         station.command_when_ready("a1", drive(0.5)).await.result,
         AckResult::Accepted
     );
-    let holder = hold_the_loop(&agent, STALL).await;
+    let holder = hold_the_loop(&agent, MOST).await;
     let key = keys::robot_command("t-ahead", "a1", "gs");
     let send = |id: u64, kind: CommandKind| {
         let command = proto::Command {
@@ -728,17 +748,19 @@ async fn drives_queued_ahead_of_a_stop_are_not_carried_out() {
         let reply = timeout(WAIT, replies.recv_async()).await.unwrap().unwrap();
         proto::decode::<Ack>(&reply.result().unwrap().payload().to_bytes()).unwrap()
     };
+    let mut acks = Vec::new();
+    for replies in drives {
+        acks.push(ack_of(replies).await);
+    }
+    holder.release();
     let stop = ack_of(stop).await;
     assert_eq!(
         (stop.command_id, stop.result),
         (200, AckResult::Accepted),
         "{stop:?}"
     );
-    let mut acks = Vec::new();
-    for replies in drives {
-        acks.push(ack_of(replies).await);
-    }
-    // The first was in hand when the loop stalled; every later one waited behind the stop.
+    // The first was in hand when the loop stalled, unless the stop had come before the
+    // robot's task took it; every later one waited behind the stop. None moved the robot.
     for ack in &acks[1..] {
         assert_eq!(ack.result, AckResult::Rejected, "{ack:?}");
         assert_eq!(ack.refusal, Some(proto::Refusal::Stale), "{ack:?}");
@@ -747,7 +769,10 @@ async fn drives_queued_ahead_of_a_stop_are_not_carried_out() {
             "{ack:?}"
         );
     }
-    holder.join().unwrap();
+    assert_eq!(acks[0].result, AckResult::Rejected, "{:?}", acks[0]);
+    tokio::task::spawn_blocking(move || holder.join())
+        .await
+        .unwrap();
     // The stop had the last word: the motor is off, and stays off.
     let deadline = Instant::now() + WAIT;
     while agent.sim.lock().rotor_setpoint_hz() != 0.0 {
@@ -773,14 +798,16 @@ async fn a_drive_reported_as_not_answered_in_time_is_not_carried_out_later() {
             .result,
         AckResult::Accepted
     );
-    let holder = hold_the_loop(&agent, Duration::from_millis(1500)).await;
+    // Held until the drive is answered, however slowly the robot's task takes it up.
+    let holder = hold_the_loop(&agent, Duration::from_secs(15)).await;
     let ack = station.command("l1", drive(1.0)).await;
+    holder.release();
     assert_eq!(ack.result, AckResult::Rejected, "{ack:?}");
     assert!(
         ack.reason.as_deref().unwrap().contains("not carried out"),
         "{ack:?}"
     );
-    tokio::task::spawn_blocking(move || holder.join().unwrap())
+    tokio::task::spawn_blocking(move || holder.join())
         .await
         .unwrap();
     // The loop runs again; the robot stays put.
