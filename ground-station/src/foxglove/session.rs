@@ -357,7 +357,9 @@ impl Client {
             }
             ClientMessage::Unsubscribe { subscription_ids } => {
                 for id in subscription_ids {
-                    self.unsubscribe(id);
+                    if let Err(why) = self.unsubscribe(id) {
+                        status(out, protocol::WARNING, why.to_string())?;
+                    }
                 }
             }
             ClientMessage::Advertise { channels } => {
@@ -369,9 +371,18 @@ impl Client {
             }
             ClientMessage::Unadvertise { channel_ids } => {
                 for id in channel_ids {
-                    if let Some(Target::CmdVel(robot)) = self.publishing.remove(&id) {
-                        if self.cmd_vel.release(&robot) {
-                            self.dispatch(&robot, CommandKind::Stop);
+                    match self.publishing.remove(&id) {
+                        Some(Target::CmdVel(robot)) => {
+                            if self.cmd_vel.release(&robot) {
+                                self.dispatch(&robot, CommandKind::Stop);
+                            }
+                        }
+                        Some(Target::Command(_)) => {}
+                        None => {
+                            let why = format!(
+                                "channel {id} was not advertised by this client: nothing to unadvertise"
+                            );
+                            status(out, protocol::WARNING, why)?;
                         }
                     }
                 }
@@ -407,15 +418,18 @@ impl Client {
         Ok(())
     }
 
-    fn unsubscribe(&mut self, subscription: u32) {
+    fn unsubscribe(&mut self, subscription: u32) -> Result<(), Refused> {
         let Some(channel) = self.subscriptions.remove(&subscription) else {
-            return;
+            return Err(Refused(format!(
+                "subscription id {subscription} is not subscribed: nothing to unsubscribe"
+            )));
         };
         if let Some((robot, slot)) = self.channels.get(&channel) {
             if let Some(advertised) = self.robots.get_mut(robot) {
                 advertised.subscribed[*slot] = None;
             }
         }
+        Ok(())
     }
 
     fn accept_channel(&mut self, channel: protocol::ClientChannel) -> Result<(), Refused> {

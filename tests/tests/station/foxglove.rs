@@ -226,6 +226,48 @@ async fn subscribed_states_arrive_valid_against_their_schema_and_stop_on_unsubsc
     }
 }
 
+/// Unsubscribing a subscription id never given, or unadvertising a channel the client
+/// never advertised, is told back as a warning (a client out of step with the server
+/// learns so, as foxglove_bridge tells it) and changes nothing. Until 2026-12-25 both
+/// were passed over in silence.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn unsubscribing_or_unadvertising_what_was_never_given_is_a_warning_that_changes_nothing() {
+    let rig = Rig::start("t-fg-unknown-ids", 1).await;
+    let mut client = client(&rig).await;
+    let channel = client.channel("/robots/r1/state").await;
+    client
+        .send(json!({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": channel["id"]}]}))
+        .await;
+    client
+        .send(json!({"op": "unsubscribe", "subscriptionIds": [9]}))
+        .await;
+    let status = client.next_op("status").await;
+    assert_eq!(status["level"], 1, "{status}");
+    let message = status["message"].as_str().unwrap();
+    assert!(message.contains("subscription id 9"), "{status}");
+    client
+        .send(json!({"op": "unadvertise", "channelIds": [5]}))
+        .await;
+    let status = client.next_op("status").await;
+    assert_eq!(status["level"], 1, "{status}");
+    assert!(
+        status["message"].as_str().unwrap().contains("channel 5"),
+        "{status}"
+    );
+    // Subscription 7 still delivers.
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match client.next_within(left).await.expect("state data on 7") {
+            Incoming::Data { subscription, .. } => {
+                assert_eq!(subscription, 7);
+                break;
+            }
+            Incoming::Json(_) | Incoming::ServiceResponse { .. } => {}
+        }
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_published_command_drives_and_a_bad_one_is_an_error_that_changes_nothing() {
     let rig = Rig::start("t-fg-cmd", 1).await;
