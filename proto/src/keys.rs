@@ -85,6 +85,10 @@ pub const MAX_ID_LEN: usize = 64;
 /// What an id may be, in words for error messages.
 pub const ID_RULE: &str = "1 to 64 ASCII letters, digits, '-', '_' or '.'";
 
+/// What an id in a station's view may be ([`is_valid_view_id`]), in words.
+pub const VIEW_ID_RULE: &str =
+    "1 to 64 ASCII letters, digits, '-', '_' or '.', after `replay.` for a replayed robot";
+
 /// Whether `id` can be one chunk of a key expression: 1 to [`MAX_ID_LEN`] of ASCII
 /// letters, digits, `-`, `_` and `.`, so none of the characters Zenoh gives a meaning
 /// (`/`, `*`, `$`, `?`, `#`), no whitespace and nothing a terminal interprets.

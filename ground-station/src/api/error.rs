@@ -50,6 +50,11 @@ impl ApiError {
         Self::new(StatusCode::BAD_REQUEST, "malformed_body", message)
     }
 
+    /// A query string naming a parameter the route does not take, or one twice.
+    pub fn malformed_query(message: impl Into<String>) -> Self {
+        Self::new(StatusCode::BAD_REQUEST, "malformed_query", message)
+    }
+
     /// A body over [`super::BODY_LIMIT_BYTES`], whichever route it came to.
     pub fn body_too_large() -> Self {
         Self::new(
@@ -215,19 +220,19 @@ pub(crate) fn query_params(
     let Ok(axum::extract::Query(pairs)) =
         axum::extract::Query::<Vec<(String, String)>>::try_from_uri(uri)
     else {
-        return Err(ApiError::malformed("the query string is not valid"));
+        return Err(ApiError::malformed_query("the query string is not valid"));
     };
     let mut params = std::collections::HashMap::new();
     for (key, value) in pairs {
         if !known.contains(&key.as_str()) {
-            return Err(ApiError::malformed(format!(
+            return Err(ApiError::malformed_query(format!(
                 "unknown query parameter {}; {takes} takes {}",
                 quoted_in_part(&key),
                 known.join(", ")
             )));
         }
         if params.insert(key.clone(), value).is_some() {
-            return Err(ApiError::malformed(format!(
+            return Err(ApiError::malformed_query(format!(
                 "query parameter {key:?} is given twice"
             )));
         }

@@ -185,11 +185,12 @@ enum NotStarted {
     PastTheEnd(Duration),
 }
 
-fn unknown(id: u64) -> ApiError {
+/// No replay `id` (a number, or the text given where one should be).
+fn unknown(id: impl std::fmt::Display) -> ApiError {
     ApiError::new(
         StatusCode::NOT_FOUND,
         "unknown_replay",
-        format!("no replay {id}"),
+        format!("no replay {id}; GET /replays lists the replays by id"),
     )
 }
 
@@ -402,9 +403,13 @@ pub async fn start(
 )]
 pub async fn act(
     State(app): State<AppState>,
-    Path((id, action)): Path<(u64, String)>,
+    Path((id, action)): Path<(String, String)>,
     body: Bytes,
 ) -> Result<Json<ReplayView>, ApiError> {
+    // Taken as text, so that an id that is no number is refused in the API's words.
+    let id = id
+        .parse::<u64>()
+        .map_err(|_| unknown(super::error::quoted_in_part(&id)))?;
     let all = app.replays.running();
     let entry = all.get(&id).ok_or_else(|| unknown(id))?;
     match action.as_str() {

@@ -199,7 +199,7 @@ impl RobotQuery {
                     if !proto::keys::is_valid_view_id(&value) {
                         return Err(ApiError::out_of_range(
                             "after",
-                            format!("must be a robot id: {}", proto::keys::ID_RULE),
+                            format!("must be a robot id: {}", proto::keys::VIEW_ID_RULE),
                         ));
                     }
                     query.after = Some(value);
@@ -237,7 +237,7 @@ impl RobotQuery {
     responses(
         (status = 200, description = "The robots seen, sorted by id, filtered and paged", body = Vec<RobotView>,
             headers(("link" = String, description = "The next page, when there is one (RFC 8288, rel=\"next\")"))),
-        (status = 400, description = "An unknown query parameter (`malformed_body`)", body = crate::api::openapi::ErrorBody),
+        (status = 400, description = "An unknown query parameter, or one given twice (`malformed_query`)", body = crate::api::openapi::ErrorBody),
         (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
         (status = 422, description = "A filter out of range (`value_out_of_range`)", body = crate::api::openapi::ErrorBody),
     )

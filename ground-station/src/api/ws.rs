@@ -55,7 +55,7 @@ fn parse_robots(text: &str) -> Result<Vec<String>, ApiError> {
     if let Some(bad) = ids.iter().find(|id| !proto::keys::is_valid_view_id(id)) {
         return Err(ApiError::out_of_range(
             "robots",
-            format!("{bad:?} is not a robot id: {}", proto::keys::ID_RULE),
+            format!("{bad:?} is not a robot id: {}", proto::keys::VIEW_ID_RULE),
         ));
     }
     Ok(ids)
@@ -86,7 +86,7 @@ impl<S: Send + Sync> FromRequestParts<S> for FeedQuery {
     params(("hz" = Option<f64>, Query, description = "At most this many states per robot and second for this client, the latest winning (0 < hz <= 1000); events are never throttled"), ("robots" = Option<String>, Query, description = "Only these robots, comma-separated ids (r1,r7)"), ("access_token" = Option<String>, Query, description = "The token, for clients that cannot send headers")),
     responses(
         (status = 101, description = "A WebSocket of `{\"type\":\"state\"|\"event\",\"robot_id\",...}` frames; the client may send `{\"type\":\"command\",\"robot_id\",\"direction\",\"speed\"}` or `{\"type\":\"stop\",\"robot_id\"}` and gets `ack` or `error` frames"),
-        (status = 400, description = "Not a WebSocket handshake", body = crate::api::openapi::ErrorBody),
+        (status = 400, description = "Not a WebSocket handshake, or an unknown or repeated query parameter (`malformed_query`)", body = crate::api::openapi::ErrorBody),
         (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
         (status = 403, description = "A web page from a foreign origin (`forbidden_origin`)", body = crate::api::openapi::ErrorBody),
         (status = 422, description = "hz out of range (`value_out_of_range`)", body = crate::api::openapi::ErrorBody),
@@ -112,7 +112,7 @@ pub async fn all(
     params(("id" = String, Path, description = "The robot's id", example = "r1"), ("hz" = Option<f64>, Query, description = "At most this many states per robot and second for this client, the latest winning (0 < hz <= 1000); events are never throttled"), ("access_token" = Option<String>, Query, description = "The token, for clients that cannot send headers")),
     responses(
         (status = 101, description = "A WebSocket of this robot's state and event frames; commands need no robot_id"),
-        (status = 400, description = "Not a WebSocket handshake", body = crate::api::openapi::ErrorBody),
+        (status = 400, description = "Not a WebSocket handshake, or an unknown or repeated query parameter (`malformed_query`)", body = crate::api::openapi::ErrorBody),
         (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
         (status = 403, description = "A web page from a foreign origin (`forbidden_origin`)", body = crate::api::openapi::ErrorBody),
         (status = 422, description = "hz out of range (`value_out_of_range`)", body = crate::api::openapi::ErrorBody),

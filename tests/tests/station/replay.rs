@@ -271,6 +271,19 @@ async fn a_station_replays_into_its_websocket_view_and_the_replay_is_not_command
     )
     .await;
     assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY);
+    // A replay id that is not a number is a replay that does not exist, said in the
+    // API's words (until 2026-12-25: 400 `bad_request`, "Invalid URL: Cannot parse value
+    // at index 0 with value `abc` to a `u64`", axum's).
+    for id in ["abc", "99999999999999999999999", "-1"] {
+        let (status, body) = post(&rig.http, &rig.url(&format!("/replays/{id}/stop")), "").await;
+        assert_eq!(status, StatusCode::NOT_FOUND, "{id}: {body}");
+        assert_eq!(body["error"]["code"], "unknown_replay", "{id}: {body}");
+        let message = body["error"]["message"].as_str().unwrap();
+        assert!(
+            message.contains(id) && message.contains("GET /replays"),
+            "{body}"
+        );
+    }
     let _ = WAIT;
 }
 

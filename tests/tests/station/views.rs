@@ -107,7 +107,22 @@ async fn robots_are_filtered_paged_and_summed_up() {
             body["error"]["message"].as_str().unwrap().contains(field),
             "{query}: {body}"
         );
+        // A mistake in the query is not one in a body (a GET has none; until
+        // 2026-12-25 these said `malformed_body`).
+        if expected == StatusCode::BAD_REQUEST {
+            assert_eq!(body["error"]["code"], "malformed_query", "{query}: {body}");
+        }
     }
+    // `after` may name a replayed robot, and its refusal says so.
+    let (status, _, body) = list("?after=replay.a/b").await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{body}");
+    assert!(
+        body["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("replay."),
+        "{body}"
+    );
 
     let (status, summary) = get(&rig.http, &rig.url("/fleet/summary")).await;
     assert_eq!(status, StatusCode::OK);
@@ -170,7 +185,10 @@ async fn a_websocket_client_may_follow_only_the_robots_it_names() {
     for bad in ["?robot=r1", "?robots=r1&robots=r2", "?hz=5&hz=10"] {
         match open(bad).await {
             Err(tokio_tungstenite::tungstenite::Error::Http(response)) => {
-                assert_eq!(response.status(), 400, "{bad}")
+                assert_eq!(response.status(), 400, "{bad}");
+                let body: Value =
+                    serde_json::from_slice(response.body().as_deref().unwrap()).unwrap();
+                assert_eq!(body["error"]["code"], "malformed_query", "{bad}: {body}");
             }
             other => panic!("{bad}: {other:?}"),
         }
