@@ -356,6 +356,48 @@ fn recover_reports_nothing_recoverable_with_exit_code_1() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("not an MCAP file"));
 }
 
+/// A wrong command line is exit 2, as everywhere, and leaves no output: a mission that
+/// is not there, a directory for one, an output in a directory that does not exist or
+/// that is one. Until 2026-12-25 these were exit 1, `recover`'s "nothing recoverable",
+/// which a script could not tell from a mission with nothing in it.
+#[test]
+fn recover_given_no_mission_or_an_output_it_cannot_write_is_exit_2() {
+    let (folder, cut) = a_cut_mission_in("gs-archive-recover-usage", &["r1"]);
+    let dir = folder.path().to_path_buf();
+    let recover = |input: &Path, output: &Path| {
+        Command::new(vibrobot_tests::bins::path("ground-station"))
+            .arg("recover")
+            .arg(input)
+            .arg("-o")
+            .arg(output)
+            .output()
+            .unwrap()
+    };
+    let out_file = dir.join("out.mcap");
+    for (input, output, needle) in [
+        (dir.join("nosuch.mcap"), out_file.clone(), "No such file"),
+        (dir.clone(), out_file.clone(), "is not a regular file"),
+        (
+            cut.clone(),
+            dir.join("nowhere").join("out.mcap"),
+            "no directory",
+        ),
+        (cut.clone(), dir.clone(), "is a directory"),
+    ] {
+        let out = recover(&input, &output);
+        let said = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "{} -o {}: {said}",
+            input.display(),
+            output.display()
+        );
+        assert!(said.contains(needle), "{said}");
+        assert!(!out_file.exists(), "{said}");
+    }
+}
+
 /// A scratch folder named after `name` holding `cut.mcap`: a mission of 400 states of
 /// each of `robots` cut short (its first half), as a crash leaves one.
 fn a_cut_mission_in(name: &str, robots: &[&str]) -> (tempfile::TempDir, PathBuf) {

@@ -7,9 +7,14 @@ use tracing::info;
 
 /// `recover` runs before logging starts and exits with `mcap recover`'s codes.
 pub fn recover_command(file: &Path, output: Option<&Path>) -> ExitCode {
+    use ground_station::archive::ArchiveError;
     let output = output
         .map(Path::to_owned)
         .unwrap_or_else(|| file.with_extension("recovered.mcap"));
+    if let Err(e) = cli_support::output_file::check(&output, None) {
+        eprintln!("ground-station: error: {e}");
+        return ExitCode::from(2);
+    }
     match ground_station::archive::recover::recover(file, &output) {
         Ok(r) if r.messages == 0 && r.truncated => {
             eprintln!(
@@ -33,9 +38,13 @@ pub fn recover_command(file: &Path, output: Option<&Path>) -> ExitCode {
         }
         Err(e) => {
             eprintln!("ground-station: error: {e}");
-            // A wrong command line is exit 2, as everywhere; the rest are mcap
-            // recover's "nothing recoverable".
-            let usage = matches!(e, ground_station::archive::ArchiveError::OutputIsInput(_));
+            // A wrong command line (no such mission, not a file, the output onto it) is
+            // exit 2, as everywhere; the rest are mcap recover's "nothing recoverable".
+            let usage = match &e {
+                ArchiveError::OutputIsInput(_) | ArchiveError::NotAFile(_) => true,
+                ArchiveError::Io { path, .. } => path == file,
+                _ => false,
+            };
             ExitCode::from(if usage { 2 } else { 1 })
         }
     }
