@@ -9,7 +9,7 @@
 //!   [`run_async`] and [`shutdown_signal`] (feature `runtime`);
 //! - [`origins`]: where each setting's value came from, for [`blamed`] messages;
 //! - [`secret_file`]: warnings for secrets other users can read;
-//! - [`output_file`]: a file to write (`--plot`, `--csv`), checked before the work;
+//! - [`output_file`]: a file to write (`--plot`, `--csv`, `recover -o`), checked before the work;
 //! - [`audit`]: for tests, proof that every flag is a config key and a variable.
 //!
 //! A leaf crate: it must not depend on any other vibrobot crate.

@@ -1,4 +1,4 @@
-//! A file a program is told to write (`--plot OUT.png`, `--csv OUT.csv`), checked
+//! A file a program is told to write (`--plot OUT.png`, `--csv OUT.csv`, `-o OUT`), checked
 //! before any work: a sweep or a mission's report can take minutes, and a name that
 //! cannot be written is the user's input, said as such (exit 2), not found after.
 
