@@ -15,6 +15,11 @@ use std::f64::consts::TAU;
 /// 20 Hz. Accurate to better than 0.1 % on mean speed (see the step-halving test).
 pub const DEFAULT_MAX_STEP_S: f64 = 1e-3;
 
+/// The shortest integration step taken: 1 µs, a thousandth of the default. Smaller
+/// ones add nothing the step-halving test can see and make a second of simulated time
+/// hours of computing (1e-12 s: 10^12 steps).
+pub const MIN_MAX_STEP_S: f64 = 1e-6;
+
 /// Everything a simulation is built from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimConfig {
@@ -53,7 +58,12 @@ impl SimConfig {
         self.robot.validate()?;
         self.motor.validate()?;
         self.surface.validate()?;
-        positive("max_step_s", self.max_step_s)?;
+        if self.max_step_s.is_nan() || self.max_step_s < MIN_MAX_STEP_S {
+            return Err(ParamError::Inconsistent(format!(
+                "the integration step (--max-step-s) must be at least {MIN_MAX_STEP_S:e} s, got {}",
+                self.max_step_s
+            )));
+        }
         if !(self.slope_rad.is_finite() && self.slope_rad.abs() < std::f64::consts::FRAC_PI_2) {
             return Err(ParamError::Inconsistent(format!(
                 "slope {} rad is not an incline a robot can stand on",

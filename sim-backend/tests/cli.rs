@@ -205,7 +205,21 @@ fn bad_input_is_one_line_and_exit_code_2() {
     std::fs::write(&light, "[robot]\nchassis_mass_kg = 0.001\n").unwrap();
     let precious = dir.path().join("precious.txt");
     std::fs::write(&precious, "keep me").unwrap();
-    let cases: [(Vec<&str>, &str); 13] = [
+    let cases: [(Vec<&str>, &str); 16] = [
+        // A step this small never finished (the integration ran for hours), and a
+        // negative one was named by its config field, not its flag.
+        (
+            vec!["--max-step-s", "1e-12", "response", "--freq-hz", "12"],
+            "--max-step-s must be at least 1e-6 s, got 1e-12",
+        ),
+        (
+            vec!["--max-step-s", "-1", "response", "--freq-hz", "12"],
+            "--max-step-s must be at least 1e-6 s, got -1",
+        ),
+        (
+            vec!["--max-step-s", "NaN", "response", "--freq-hz", "12"],
+            "--max-step-s must be at least 1e-6 s, got NaN",
+        ),
         (
             vec![
                 "tow",
