@@ -1,5 +1,5 @@
-//! The smallest HTTP/1.1 server that Prometheus scrapes: `GET /metrics` and nothing
-//! else, one request per connection. The agent needs no web framework for it (an agent
+//! The smallest HTTP/1.1 server that Prometheus scrapes: `GET /metrics` (and `HEAD`)
+//! and nothing else, one request per connection. The agent needs no web framework for it (an agent
 //! build stays small), and every limit is explicit: the request head is at most 8 KiB and
 //! must arrive within 5 s, the answer must be taken within 10 s (a fleet's is megabytes:
 //! a scraper that stops reading would otherwise hold its place for ever), and at most 8
@@ -80,7 +80,7 @@ fn route(head: &[u8], metrics: &AgentMetrics) -> (&'static str, &'static str, St
     let path = target.split('?').next().unwrap_or("");
     let text = "text/plain; charset=utf-8";
     match (method, path) {
-        ("GET", "/metrics") => match metrics.encode() {
+        ("GET" | "HEAD", "/metrics") => match metrics.encode() {
             Ok(body) => ("200 OK", CONTENT_TYPE, body),
             Err(e) => (
                 "500 Internal Server Error",
@@ -91,7 +91,7 @@ fn route(head: &[u8], metrics: &AgentMetrics) -> (&'static str, &'static str, St
         (_, "/metrics") => (
             "405 Method Not Allowed",
             text,
-            "only GET /metrics\n".to_owned(),
+            "only GET (or HEAD) /metrics\n".to_owned(),
         ),
         _ => (
             "404 Not Found",
@@ -111,9 +111,21 @@ async fn answer(
         return stream.write_all(refusal.as_bytes()).await;
     };
     let (status, content_type, body) = route(&head, metrics);
+    // A 405 names the methods there are, as HTTP asks of it.
+    let allow = if status.starts_with("405") {
+        "allow: GET, HEAD\r\n"
+    } else {
+        ""
+    };
+    // HEAD has the GET's head, its length included, and no body.
+    let length = body.len();
+    let body = if head.starts_with(b"HEAD ") {
+        ""
+    } else {
+        &body
+    };
     let response = format!(
-        "HTTP/1.1 {status}\r\ncontent-type: {content_type}\r\ncontent-length: {}\r\nconnection: close\r\n\r\n{body}",
-        body.len()
+        "HTTP/1.1 {status}\r\ncontent-type: {content_type}\r\ncontent-length: {length}\r\n{allow}connection: close\r\n\r\n{body}"
     );
     let sent = async {
         stream.write_all(response.as_bytes()).await?;
@@ -177,6 +189,42 @@ mod tests {
         );
         assert!(response.contains("vibrobot_agent_odometry_meters{robot=\"r100\"} 0.0\n"));
         assert!(response.ends_with("# EOF\n"));
+    }
+
+    /// What the agent answers `request` with, whole.
+    async fn answered(request: &[u8]) -> String {
+        let metrics = AgentMetrics::new("r1");
+        let (mut client, agent) = tokio::io::duplex(64 * 1024);
+        client.write_all(request).await.unwrap();
+        answer(agent, &metrics, Duration::from_secs(10))
+            .await
+            .unwrap();
+        let mut response = String::new();
+        client.read_to_string(&mut response).await.unwrap();
+        response
+    }
+
+    /// HEAD is answered as GET is, without the body (HTTP asks it of every GET route;
+    /// `curl -I` and uptime checkers send it), and a 405 names the methods there are in
+    /// `Allow`, as HTTP asks. Until 2026-12-25 HEAD was a 405, and no 405 said `Allow`.
+    #[tokio::test]
+    async fn head_is_answered_as_get_without_the_body_and_a_405_says_allow() {
+        let get = answered(b"GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n").await;
+        let (get_head, body) = get.split_once("\r\n\r\n").unwrap();
+        let head = answered(b"HEAD /metrics HTTP/1.1\r\nHost: x\r\n\r\n").await;
+        assert!(head.starts_with("HTTP/1.1 200 OK\r\n"), "{head}");
+        assert!(head.ends_with("\r\n\r\n"), "a body after the head: {head}");
+        let length = |head: &str| {
+            head.lines()
+                .find_map(|l| l.strip_prefix("content-length: "))
+                .map(|n| n.trim().parse::<usize>().unwrap())
+        };
+        assert_eq!(length(get_head), Some(body.len()));
+        // The same length as the GET's body (the metrics are the same but for nothing).
+        assert_eq!(length(&head), Some(body.len()), "{head}");
+        let post = answered(b"POST /metrics HTTP/1.1\r\nHost: x\r\n\r\n").await;
+        assert!(post.starts_with("HTTP/1.1 405 "), "{post}");
+        assert!(post.contains("\r\nallow: GET, HEAD\r\n"), "{post}");
     }
 
     #[test]
