@@ -15,7 +15,7 @@ use std::io::{ErrorKind, Read, Write};
 use std::os::fd::{AsRawFd, OwnedFd};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{mpsc, Mutex};
+use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// Why the board cannot start or go on.
@@ -89,6 +89,22 @@ pub enum Port {
 struct Link {
     file: File,
     _slave: Option<OwnedFd>,
+    /// A pseudo-terminal's link and the device it names: taken away with the device
+    /// (at the end, and while unplugged, as a USB device's node goes), for the system
+    /// gives the device's number to the next terminal opened, which a link left behind
+    /// would lead an agent to.
+    pty_link: Option<(PathBuf, PathBuf)>,
+}
+
+impl Drop for Link {
+    fn drop(&mut self) {
+        if let Some((link, device)) = &self.pty_link {
+            // Only while it is still ours: another board may have taken the path over.
+            if std::fs::read_link(link).is_ok_and(|target| &target == device) {
+                let _ = std::fs::remove_file(link);
+            }
+        }
+    }
 }
 
 /// Something the board did, with a detail for people.
@@ -104,7 +120,7 @@ pub struct BoardEvent {
 /// Steers a running board from another thread.
 #[derive(Debug)]
 pub struct BoardControl {
-    stop: AtomicBool,
+    stop: Arc<AtomicBool>,
     unplug: AtomicBool,
     /// Send samples whose stroke and idler readings are NaN (CRC-valid frames).
     send_nan: AtomicBool,
@@ -117,7 +133,7 @@ impl BoardControl {
         let (tx, rx) = mpsc::channel();
         (
             BoardControl {
-                stop: AtomicBool::new(false),
+                stop: Arc::new(AtomicBool::new(false)),
                 unplug: AtomicBool::new(false),
                 send_nan: AtomicBool::new(false),
                 events: Mutex::new(Some(tx)),
@@ -129,6 +145,12 @@ impl BoardControl {
     /// Ends `run`.
     pub fn stop(&self) {
         self.stop.store(true, Ordering::SeqCst);
+    }
+
+    /// The flag [`BoardControl::stop`] sets, for a signal handler to set instead
+    /// (`signal_hook::flag::register`): `run` then ends as if stopped, its link taken away.
+    pub fn stop_flag(&self) -> Arc<AtomicBool> {
+        self.stop.clone()
     }
 
     /// Unplugs the board for a second (as `--disconnect-rate` does at random).
@@ -173,7 +195,11 @@ fn open(port: &Port) -> Result<Link, BoardError> {
                 .map_err(io_at("open", path))?;
             make_raw(&file)?;
             set_nonblocking(&file)?;
-            Ok(Link { file, _slave: None })
+            Ok(Link {
+                file,
+                _slave: None,
+                pty_link: None,
+            })
         }
         Port::Pty(link_path) => {
             let pty =
@@ -182,12 +208,13 @@ fn open(port: &Port) -> Result<Link, BoardError> {
             let device =
                 nix::unistd::ttyname(&pty.slave).map_err(terminal("name the pseudo-terminal"))?;
             relink(&device, link_path)?;
-            let file = File::from(pty.master);
-            set_nonblocking(&file)?;
-            Ok(Link {
-                file,
+            let link = Link {
+                file: File::from(pty.master),
                 _slave: Some(pty.slave),
-            })
+                pty_link: Some((link_path.clone(), device)),
+            };
+            set_nonblocking(&link.file)?;
+            Ok(link)
         }
     }
 }

@@ -341,3 +341,54 @@ fn help_and_version_succeed() {
         assert!(!out.stdout.is_empty());
     }
 }
+
+/// `vibrosim board --pty LINK` ended by Ctrl-C or a `kill` takes its link away: left
+/// behind, it pointed at a pseudo-terminal number the system gives the next terminal
+/// opened, and an agent started on LINK would write its frames into that. Until
+/// 2026-12-25 both signals ended the board where it was, the link left in place (and
+/// with the reader of its status lines gone, the next line panicked).
+#[test]
+fn a_board_ended_by_a_signal_takes_its_pty_link_away() {
+    use std::io::{BufRead, BufReader};
+    let dir = scratch();
+    for signal in ["-INT", "-TERM"] {
+        let link = dir.path().join(format!("board{signal}.pty"));
+        let mut board = Command::new(env!("CARGO_BIN_EXE_vibrosim"))
+            .args(["board", "--pty", link.to_str().unwrap()])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut ready = String::new();
+        BufReader::new(board.stdout.take().unwrap())
+            .read_line(&mut ready)
+            .unwrap();
+        assert!(ready.contains("ready"), "{ready}");
+        assert!(link.symlink_metadata().is_ok(), "no link while it runs");
+        Command::new("kill")
+            .args([signal, &board.id().to_string()])
+            .status()
+            .unwrap();
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+        let status = loop {
+            if let Some(status) = board.try_wait().unwrap() {
+                break status;
+            }
+            assert!(
+                std::time::Instant::now() < deadline,
+                "{signal}: still running"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        };
+        let mut stderr = String::new();
+        std::io::Read::read_to_string(&mut board.stderr.take().unwrap(), &mut stderr).unwrap();
+        assert!(status.success(), "{signal}: {status:?}: {stderr}");
+        assert!(
+            link.symlink_metadata().is_err(),
+            "{signal}: the link was left behind"
+        );
+        // Its status lines' reader gone (here, after the first), the board goes on and
+        // ends quietly: printing the rest panicked its printing thread.
+        assert!(!stderr.contains("panicked"), "{signal}: {stderr}");
+    }
+}

@@ -348,12 +348,20 @@ fn run_board(
         seed: args.seed,
     };
     let (control, events) = sim_backend::board::BoardControl::new();
+    // Ctrl-C and a `kill` end the board as a stop does, so that it takes its link away.
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, control.stop_flag())
+            .map_err(|e| Failure::Runtime(format!("cannot handle signal {signal}: {e}")))?;
+    }
     // Status lines as JSON, for scripts and tests.
     std::thread::spawn(move || {
+        let mut out = std::io::stdout();
         for event in events {
             let line = serde_json::json!({ "event": event.kind, "detail": event.detail });
-            println!("{line}");
-            let _ = std::io::stdout().flush();
+            // A reader gone (`| head -1`) ends the lines, not the board.
+            if writeln!(out, "{line}").and_then(|()| out.flush()).is_err() {
+                break;
+            }
         }
     });
     sim_backend::board::run(&port, config, faults, &control)
