@@ -312,6 +312,50 @@ pub fn run(
     })
 }
 
+/// Runs `program` with `args` as `program ARGS | true` does: its standard output a pipe
+/// whose reader has gone before it starts, so that every write to it fails. Its exit
+/// status and stderr (the program is killed after [`RUN_LIMIT`]).
+pub fn run_with_its_reader_gone(
+    program: &Path,
+    args: &[&str],
+) -> std::io::Result<(std::process::ExitStatus, String)> {
+    use std::io::Read;
+    // A pipe's writing end whose reader has gone: the stdin of a `true` that has ended
+    // (std's own pipe() needs a newer Rust than the workspace's).
+    let mut reader = std::process::Command::new("true")
+        .stdin(std::process::Stdio::piped())
+        .spawn()?;
+    let writer = reader.stdin.take();
+    reader.wait()?;
+    let writer = writer.ok_or_else(|| std::io::Error::other("no pipe to `true`"))?;
+    let mut child = std::process::Command::new(program)
+        .args(args)
+        .stdin(std::process::Stdio::null())
+        .stdout(writer)
+        .stderr(std::process::Stdio::piped())
+        .spawn()?;
+    let mut stderr = child.stderr.take();
+    let drained = std::thread::spawn(move || {
+        let mut text = String::new();
+        if let Some(pipe) = stderr.as_mut() {
+            let _ = pipe.read_to_string(&mut text);
+        }
+        text
+    });
+    let deadline = std::time::Instant::now() + RUN_LIMIT;
+    let status = loop {
+        if let Some(status) = child.try_wait()? {
+            break status;
+        }
+        if std::time::Instant::now() > deadline {
+            child.kill()?;
+            break child.wait()?;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    };
+    Ok((status, drained.join().unwrap_or_default()))
+}
+
 /// The stderr of a run that must have failed as bad input: exit code 2, one line.
 pub fn one_line_error(output: &std::process::Output) -> Result<String, String> {
     let stderr = String::from_utf8_lossy(&output.stderr).into_owned();

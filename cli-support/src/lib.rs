@@ -10,6 +10,7 @@
 //! - [`origins`]: where each setting's value came from, for [`blamed`] messages;
 //! - [`secret_file`]: warnings for secrets other users can read;
 //! - [`output_file`]: a file to write (`--plot`, `--csv`, `recover -o`), checked before the work;
+//! - [`stdout`]: [`outln!`], the programs' output, quiet when its reader has gone;
 //! - [`audit`]: for tests, proof that every flag is a config key and a variable.
 //!
 //! A leaf crate: it must not depend on any other vibrobot crate.
@@ -26,6 +27,7 @@ pub mod output_file;
 #[cfg(feature = "runtime")]
 mod runtime;
 pub mod secret_file;
+pub mod stdout;
 
 pub use exit::parse_or_exit;
 #[cfg(feature = "logging")]

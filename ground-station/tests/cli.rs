@@ -127,3 +127,15 @@ fn teleop_refuses_bad_flags_in_one_line_before_touching_the_terminal() {
     assert!(help.status.success());
     assert!(String::from_utf8_lossy(&help.stdout).contains("--latch"));
 }
+
+/// Output to a reader that has gone (`ground-station openapi | true`, `report M | head`)
+/// ends the output quietly, with the exit code the run had: `println!` panicked, a
+/// backtrace and exit 101.
+#[test]
+fn output_whose_reader_has_gone_ends_quietly() {
+    let program = Path::new(env!("CARGO_BIN_EXE_ground-station"));
+    let (status, stderr) =
+        cli_support::audit::run_with_its_reader_gone(program, &["openapi"]).unwrap();
+    assert_eq!(status.code(), Some(0), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

@@ -392,3 +392,32 @@ fn a_board_ended_by_a_signal_takes_its_pty_link_away() {
         assert!(!stderr.contains("panicked"), "{signal}: {stderr}");
     }
 }
+
+/// Output to a reader that has gone (`vibrosim table1 | true`, `sweep … | head -1`)
+/// ends the output quietly, exit 0: `println!` panicked, a backtrace and exit 101.
+#[test]
+fn output_whose_reader_has_gone_ends_quietly() {
+    let program = std::path::Path::new(env!("CARGO_BIN_EXE_vibrosim"));
+    for args in [
+        vec!["table1"],
+        vec!["response", "--freq-hz", "12"],
+        vec!["response", "--freq-hz", "12", "--json"],
+        vec![
+            "sweep",
+            "--quantity",
+            "speed",
+            "--from-hz",
+            "10",
+            "--to-hz",
+            "11",
+            "--step-hz",
+            "0.5",
+        ],
+        vec!["optimum", "--from-hz", "10", "--to-hz", "11"],
+    ] {
+        let (status, stderr) =
+            cli_support::audit::run_with_its_reader_gone(program, &args).unwrap();
+        assert_eq!(status.code(), Some(0), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+    }
+}

@@ -777,3 +777,21 @@ async fn markers_go_into_the_mission_file_and_the_report_lists_them() {
         "{text}"
     );
 }
+
+/// `report MISSION | true`: a reader gone ends the report quietly, with the run's exit
+/// code (it panicked, exit 101).
+#[test]
+fn a_report_whose_reader_has_gone_ends_quietly() {
+    let (_folder, mission) = a_cut_mission_in("gs-archive-report-unread", &["r1", "r2"]);
+    let program = vibrobot_tests::bins::path("ground-station");
+    for json in [false, true] {
+        let mut args = vec!["report", mission.to_str().unwrap()];
+        if json {
+            args.push("--json");
+        }
+        let (status, stderr) =
+            cli_support::audit::run_with_its_reader_gone(&program, &args).unwrap();
+        assert_eq!(status.code(), Some(0), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+    }
+}

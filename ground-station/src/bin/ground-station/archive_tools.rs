@@ -24,7 +24,7 @@ pub fn recover_command(file: &Path, output: Option<&Path>) -> ExitCode {
             ExitCode::from(1)
         }
         Ok(r) => {
-            println!(
+            cli_support::outln!(
                 "{} messages written to {}{}",
                 r.messages,
                 output.display(),
@@ -240,20 +240,22 @@ pub fn report_command(
     }
     if json {
         match serde_json::to_string(&summary) {
-            Ok(text) => println!("{text}"),
+            Ok(text) => cli_support::outln!("{text}"),
             Err(e) => {
                 eprintln!("ground-station: error: {e}");
                 return ExitCode::from(1);
             }
         }
     } else {
-        println!("{}", summary.file);
+        cli_support::outln!("{}", summary.file);
         for r in &summary.robots {
-            println!(
+            cli_support::outln!(
                 "robot {}: {} states over {:.1} s",
-                r.robot_id, r.states, r.duration_s
+                r.robot_id,
+                r.states,
+                r.duration_s
             );
-            println!(
+            cli_support::outln!(
                 "  distance {} m (path {} m), mean speed {} m/s, max {} m/s",
                 fixed(r.distance_m, 3),
                 fixed(r.path_length_m, 3),
@@ -261,28 +263,31 @@ pub fn report_command(
                 fixed(r.max_speed_m_s, 4)
             );
             if r.mean_drive_freq_hz > 0.0 {
-                println!(
+                cli_support::outln!(
                     "  drive {:.2} Hz vs natural {:.2} Hz (means while driving)",
-                    r.mean_drive_freq_hz, r.mean_natural_freq_hz
+                    r.mean_drive_freq_hz,
+                    r.mean_natural_freq_hz
                 );
             } else {
-                println!("  not driven");
+                cli_support::outln!("  not driven");
             }
-            println!(
+            cli_support::outln!(
                 "  peak transmitted force {:.2} N, back-slip mean {:.2} % max {:.2} %",
                 r.peak_transmitted_force_n,
                 100.0 * r.mean_backslip_ratio,
                 100.0 * r.max_backslip_ratio
             );
-            println!(
+            cli_support::outln!(
                 "  commands {}, failsafe events {}, fault events {}",
-                r.commands, r.failsafe_events, r.fault_events
+                r.commands,
+                r.failsafe_events,
+                r.fault_events
             );
         }
         if !summary.markers.is_empty() {
-            println!("markers:");
+            cli_support::outln!("markers:");
             for m in &summary.markers {
-                println!("  {:>9.3} s  {}  {}", m.mission_time_s, m.time, m.label);
+                cli_support::outln!("  {:>9.3} s  {}  {}", m.mission_time_s, m.time, m.label);
             }
         }
     }

@@ -79,25 +79,27 @@ pub fn print_welcome(bind: &SocketAddr, https: bool, token_path: &Path, robots: 
         "-H \"Authorization: Bearer $(cat {})\"",
         token_path.display()
     );
-    println!("vibrobot demo: ground station with {robots} simulated robot(s) r1..r{robots}");
-    println!("API token: {}", token_path.display());
+    cli_support::outln!(
+        "vibrobot demo: ground station with {robots} simulated robot(s) r1..r{robots}"
+    );
+    cli_support::outln!("API token: {}", token_path.display());
     if https {
-        println!("HTTPS: give curl the certificate's authority with --cacert CA.pem (a self-signed certificate is its own)");
+        cli_support::outln!("HTTPS: give curl the certificate's authority with --cacert CA.pem (a self-signed certificate is its own)");
     }
-    println!();
-    println!("  curl {base}/health");
-    println!("  curl {auth} {base}/robots");
-    println!("  curl {auth} -X POST {base}/robots/r1/command -H 'Content-Type: application/json' -d '{{\"direction\":\"forward\",\"speed\":0.8}}'");
-    println!("  curl {auth} {base}/robots/r1");
-    println!("  curl {auth} -X POST {base}/robots/r1/command -H 'Content-Type: application/json' -d '{{\"direction\":\"reverse\",\"speed\":0.5}}'");
-    println!("  curl {auth} -X POST {base}/robots/r1/stop");
-    println!("  curl {auth} -X POST {base}/fleet/stop          # every robot at once");
-    println!();
+    cli_support::outln!();
+    cli_support::outln!("  curl {base}/health");
+    cli_support::outln!("  curl {auth} {base}/robots");
+    cli_support::outln!("  curl {auth} -X POST {base}/robots/r1/command -H 'Content-Type: application/json' -d '{{\"direction\":\"forward\",\"speed\":0.8}}'");
+    cli_support::outln!("  curl {auth} {base}/robots/r1");
+    cli_support::outln!("  curl {auth} -X POST {base}/robots/r1/command -H 'Content-Type: application/json' -d '{{\"direction\":\"reverse\",\"speed\":0.5}}'");
+    cli_support::outln!("  curl {auth} -X POST {base}/robots/r1/stop");
+    cli_support::outln!("  curl {auth} -X POST {base}/fleet/stop          # every robot at once");
+    cli_support::outln!();
     let socket = if https { "wss" } else { "ws" };
-    println!(
+    cli_support::outln!(
         "Foxglove (Open connection, Foxglove WebSocket): {socket}://{bind}/api/v1/foxglove?access_token=TOKEN"
     );
-    println!("  with TOKEN from {}", token_path.display());
-    println!();
-    println!("Ctrl-C stops the robots, then the station.");
+    cli_support::outln!("  with TOKEN from {}", token_path.display());
+    cli_support::outln!();
+    cli_support::outln!("Ctrl-C stops the robots, then the station.");
 }

@@ -36,7 +36,7 @@ fn main() -> ExitCode {
         Cmd::Acl { file } => router::acl_command(&file),
         Cmd::Teleop(args) => teleop::command(args),
         Cmd::Openapi => {
-            println!("{}", ground_station::api::openapi::document_json());
+            cli_support::outln!("{}", ground_station::api::openapi::document_json());
             ExitCode::SUCCESS
         }
         Cmd::Replay(args) => {

@@ -27,7 +27,7 @@ pub fn acl_command(file: &Path) -> ExitCode {
             let section = serde_json::json!({ "access_control": acl.to_zenoh() });
             match serde_json::to_string_pretty(&section) {
                 Ok(text) => {
-                    println!("{text}");
+                    cli_support::outln!("{text}");
                     ExitCode::SUCCESS
                 }
                 Err(e) => {

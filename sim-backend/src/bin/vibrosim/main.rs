@@ -52,25 +52,25 @@ fn run(cli: &Cli) -> Result<(), Failure> {
             if json {
                 print_json(&r)
             } else {
-                println!(
+                cli_support::outln!(
                     "drive frequency      {:.4} Hz (ratio {:.4} to f_n = {:.4} Hz)",
                     r.freq_hz,
                     r.freq_ratio,
                     config.robot.natural_freq_hz()
                 );
-                println!("stroke amplitude     {:.6} m", r.relative_amplitude_m);
-                println!(
+                cli_support::outln!("stroke amplitude     {:.6} m", r.relative_amplitude_m);
+                cli_support::outln!(
                     "phase lag            {:.4} rad ({:.1}°)",
                     r.phase_lag_rad,
                     r.phase_lag_rad.to_degrees()
                 );
-                println!("transmitted force    {:.4} N", r.transmitted_force_n);
-                println!("mean speed           {:.5} m/s", r.mean_speed_m_s);
-                println!(
+                cli_support::outln!("transmitted force    {:.4} N", r.transmitted_force_n);
+                cli_support::outln!("mean speed           {:.5} m/s", r.mean_speed_m_s);
+                cli_support::outln!(
                     "back-slip            {:.2} % of distance rolled",
                     100.0 * r.backslip_ratio
                 );
-                println!("electrical power     {:.3} W", r.electrical_power_w);
+                cli_support::outln!("electrical power     {:.3} W", r.electrical_power_w);
                 Ok(())
             }
         }
@@ -80,9 +80,10 @@ fn run(cli: &Cli) -> Result<(), Failure> {
             if json {
                 print_json(&t)
             } else {
-                println!(
+                cli_support::outln!(
                     "towing force {:.4} N at {:.4} Hz",
-                    t.towing_force_n, t.freq_hz
+                    t.towing_force_n,
+                    t.freq_hz
                 );
                 Ok(())
             }
@@ -198,13 +199,13 @@ fn run_optimum(
     }
     match best {
         Some(o) => {
-            println!("best constant drive  {:.3} Hz (back-slip limit {:.1} %)", o.freq_hz, 100.0 * limit);
-            println!("mean speed           {:.5} m/s", o.mean_speed_m_s);
-            println!("back-slip            {:.2} % of distance rolled", 100.0 * o.backslip_ratio);
-            println!("electrical power     {:.3} W", o.electrical_power_w);
-            println!("metres per joule     {:.5} m/J", o.metres_per_joule);
+            cli_support::outln!("best constant drive  {:.3} Hz (back-slip limit {:.1} %)", o.freq_hz, 100.0 * limit);
+            cli_support::outln!("mean speed           {:.5} m/s", o.mean_speed_m_s);
+            cli_support::outln!("back-slip            {:.2} % of distance rolled", 100.0 * o.backslip_ratio);
+            cli_support::outln!("electrical power     {:.3} W", o.electrical_power_w);
+            cli_support::outln!("metres per joule     {:.5} m/J", o.metres_per_joule);
         }
-        None => println!(
+        None => cli_support::outln!(
             "no drive frequency moves the robot forward within {:.1} % back-slip: the load is too much for this ground",
             100.0 * limit
         ),
@@ -281,9 +282,9 @@ fn run_sweep(
             &serde_json::json!({ "quantity": quantity, "unit": quantity.unit(), "points": points }),
         )
     } else {
-        println!("freq_hz,{}", quantity.column());
+        cli_support::outln!("freq_hz,{}", quantity.column());
         for p in &points {
-            println!("{:.4},{:.6e}", p.freq_hz, p.value);
+            cli_support::outln!("{:.4},{:.6e}", p.freq_hz, p.value);
         }
         Ok(())
     }
@@ -374,12 +375,17 @@ fn run_table1(json: bool) -> Result<(), Failure> {
     if json {
         return print_json(&serde_json::json!({ "rows": rows, "rms_error_ratio": rms }));
     }
-    println!(
+    cli_support::outln!(
         "{:<8} {:>6} {:>8} {:>11} {:>12} {:>8}",
-        "surface", "config", "freq_hz", "measured_n", "simulated_n", "error"
+        "surface",
+        "config",
+        "freq_hz",
+        "measured_n",
+        "simulated_n",
+        "error"
     );
     for r in &rows {
-        println!(
+        cli_support::outln!(
             "{:<8} {:>6} {:>8.2} {:>11.2} {:>12.2} {:>7.1}%",
             r.surface,
             format!("{:?}", r.configuration),
@@ -389,14 +395,14 @@ fn run_table1(json: bool) -> Result<(), Failure> {
             100.0 * r.error_ratio
         );
     }
-    println!("RMS error {:.1}%", 100.0 * rms);
+    cli_support::outln!("RMS error {:.1}%", 100.0 * rms);
     Ok(())
 }
 
 fn print_json<T: serde::Serialize>(value: &T) -> Result<(), Failure> {
     let text = serde_json::to_string(value).map_err(|e| Failure::Runtime(e.to_string()))?;
-    let mut out = std::io::stdout().lock();
-    writeln!(out, "{text}").map_err(|e| Failure::Runtime(format!("cannot write output: {e}")))
+    cli_support::outln!("{text}");
+    Ok(())
 }
 
 cli_support::audit_program_test!(
