@@ -179,6 +179,42 @@ pub async fn download(
 /// Longest marker label (bytes).
 pub const MAX_MARKER_LABEL: usize = 256;
 
+/// Markers a station takes: a steady 10 a second, 50 at once. An operator marks a
+/// handful a minute; a script posting in a loop would otherwise fill the archive
+/// writer's queue, where states are dropped first.
+pub const MARKER_RATE: super::BucketConfig = super::BucketConfig {
+    per_second: 10.0,
+    burst: 50.0,
+};
+
+/// The station's marker bucket ([`MARKER_RATE`]): one mission file, one limit.
+#[derive(Debug)]
+pub struct MarkerLimit(std::sync::Mutex<super::TokenBucket>);
+
+impl Default for MarkerLimit {
+    fn default() -> Self {
+        MarkerLimit(std::sync::Mutex::new(MARKER_RATE.full_bucket()))
+    }
+}
+
+impl MarkerLimit {
+    /// Takes a marker's place now, or says why not (429 `rate_limited`).
+    fn take(&self) -> Result<(), ApiError> {
+        let mut bucket = self.0.lock().unwrap_or_else(|p| p.into_inner());
+        if bucket.take(std::time::Instant::now()) {
+            return Ok(());
+        }
+        Err(ApiError::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            crate::api::error::RATE_LIMITED,
+            format!(
+                "too many markers: a station takes {} a second ({} at once); slow down",
+                MARKER_RATE.per_second, MARKER_RATE.burst
+            ),
+        ))
+    }
+}
+
 /// What `POST /missions/current/markers` takes.
 #[derive(Debug, serde::Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -214,6 +250,7 @@ pub struct MarkerView {
         (status = 404, description = "No archive (`no_archive`), or no mission is being recorded (`no_current_mission`)", body = crate::api::openapi::ErrorBody),
         (status = 413, description = "The body is over 4 KiB (`body_too_large`)", body = crate::api::openapi::ErrorBody),
         (status = 422, description = "An empty, too long or control-character label (`value_out_of_range`)", body = crate::api::openapi::ErrorBody),
+        (status = 429, description = "Over 10 markers a second, 50 at once, for the station (`rate_limited`)", body = crate::api::openapi::ErrorBody, headers(("Retry-After" = u32, description = "Seconds until a marker may be posted again"))),
         (status = 503, description = "The mission's file cannot be written now, a full disk say (`archive_stalled`; `/ready` says why)", body = crate::api::openapi::ErrorBody),
     )
 )]
@@ -240,6 +277,7 @@ pub async fn mark(
         ));
     }
     let archive = archive(&app)?.clone();
+    app.marker_limit.take()?;
     if let Some(reason) = archive.stalled() {
         return Err(ApiError::new(
             StatusCode::SERVICE_UNAVAILABLE,

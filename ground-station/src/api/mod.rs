@@ -4,7 +4,7 @@ pub(crate) mod auth;
 pub(crate) mod error;
 pub(crate) mod fleet_stop;
 mod metrics;
-mod missions;
+pub(crate) mod missions;
 pub mod openapi;
 mod rate_limit;
 mod ready;
@@ -55,6 +55,8 @@ pub struct AppState {
     pub metrics: Arc<crate::metrics::StationMetrics>,
     /// The rounds of `POST /fleet/stop`.
     pub fleet_stops: Arc<fleet_stop::FleetStops>,
+    /// How fast markers are taken.
+    pub marker_limit: Arc<missions::MarkerLimit>,
 }
 
 /// `GET /health`.

@@ -660,6 +660,46 @@ async fn the_report_matches_the_recorded_data() {
     assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
 }
 
+/// Markers are an operator's marks: a script posting them in a loop is held to 10 a
+/// second (50 at once) for the station, 429 `rate_limited` past that, so that it cannot
+/// fill the archive writer's queue, where states are dropped first. Until 2026-12-25
+/// every one was taken, as fast as they came.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn markers_posted_in_a_loop_are_held_to_their_rate() {
+    let folder = rig::scratch_dir("gs-archive-marker-flood");
+    let archive_dir = folder.path().to_path_buf();
+    let rig = Rig::start_with("t-marker-flood", 1, move |o| {
+        o.archive_dir = Some(archive_dir);
+    })
+    .await;
+    let url = rig.url("/missions/current/markers");
+    let started = Instant::now();
+    let (mut taken, mut refused) = (0_u32, 0_u32);
+    for i in 0..300 {
+        let body = serde_json::json!({ "label": format!("mark {i}") }).to_string();
+        let (status, answer) = post(&rig.http, &url, &body).await;
+        match status {
+            StatusCode::CREATED => taken += 1,
+            StatusCode::TOO_MANY_REQUESTS => {
+                assert_eq!(answer["error"]["code"], "rate_limited", "{answer}");
+                refused += 1;
+            }
+            other => panic!("{other}: {answer}"),
+        }
+    }
+    let most = 50.0 + 10.0 * started.elapsed().as_secs_f64() + 1.0;
+    assert!(refused > 0, "all {taken} taken");
+    assert!(f64::from(taken) <= most, "{taken} taken, at most {most:.0}");
+    // A command on the same connection is not held up by the markers' limit.
+    let (status, ack) = post(
+        &rig.http,
+        &rig.url("/robots/r1/command"),
+        r#"{"direction":"forward","speed":0.3}"#,
+    )
+    .await;
+    assert_eq!(status, StatusCode::OK, "{ack}");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn markers_go_into_the_mission_file_and_the_report_lists_them() {
     let folder = rig::scratch_dir("gs-archive-markers");
