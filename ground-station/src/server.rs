@@ -260,7 +260,7 @@ async fn start(
         readiness: Arc::default(),
         metrics,
         fleet_stops: Arc::default(),
-        marker_limit: Arc::default(),
+        archive_limits: Arc::default(),
     };
     Ok((app, archive))
 }

@@ -66,6 +66,7 @@ pub async fn list(State(app): State<AppState>) -> Result<Json<Vec<MissionSummary
         (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
         (status = 403, description = "A viewer token may not command (`viewer_token`)", body = crate::api::openapi::ErrorBody),
         (status = 404, description = "This station records no missions (`no_archive`)", body = crate::api::openapi::ErrorBody),
+        (status = 429, description = "Over 1 mission started a second, 10 at once, for the station (`rate_limited`)", body = crate::api::openapi::ErrorBody, headers(("Retry-After" = u32, description = "Seconds until a mission may be started again"))),
         (status = 500, description = "The archive failed (`archive_error`)", body = crate::api::openapi::ErrorBody),
     )
 )]
@@ -73,6 +74,7 @@ pub async fn start(
     State(app): State<AppState>,
 ) -> Result<(StatusCode, Json<MissionSummary>), ApiError> {
     let archive = archive(&app)?.clone();
+    app.archive_limits.mission_starts.take()?;
     let summary = tokio::task::spawn_blocking(move || {
         let name = archive.start_mission().map_err(failed)?;
         archive
@@ -179,42 +181,6 @@ pub async fn download(
 /// Longest marker label (bytes).
 pub const MAX_MARKER_LABEL: usize = 256;
 
-/// Markers a station takes: a steady 10 a second, 50 at once. An operator marks a
-/// handful a minute; a script posting in a loop would otherwise fill the archive
-/// writer's queue, where states are dropped first.
-pub const MARKER_RATE: super::BucketConfig = super::BucketConfig {
-    per_second: 10.0,
-    burst: 50.0,
-};
-
-/// The station's marker bucket ([`MARKER_RATE`]): one mission file, one limit.
-#[derive(Debug)]
-pub struct MarkerLimit(std::sync::Mutex<super::TokenBucket>);
-
-impl Default for MarkerLimit {
-    fn default() -> Self {
-        MarkerLimit(std::sync::Mutex::new(MARKER_RATE.full_bucket()))
-    }
-}
-
-impl MarkerLimit {
-    /// Takes a marker's place now, or says why not (429 `rate_limited`).
-    fn take(&self) -> Result<(), ApiError> {
-        let mut bucket = self.0.lock().unwrap_or_else(|p| p.into_inner());
-        if bucket.take(std::time::Instant::now()) {
-            return Ok(());
-        }
-        Err(ApiError::new(
-            StatusCode::TOO_MANY_REQUESTS,
-            crate::api::error::RATE_LIMITED,
-            format!(
-                "too many markers: a station takes {} a second ({} at once); slow down",
-                MARKER_RATE.per_second, MARKER_RATE.burst
-            ),
-        ))
-    }
-}
-
 /// What `POST /missions/current/markers` takes.
 #[derive(Debug, serde::Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -277,7 +243,7 @@ pub async fn mark(
         ));
     }
     let archive = archive(&app)?.clone();
-    app.marker_limit.take()?;
+    app.archive_limits.markers.take()?;
     if let Some(reason) = archive.stalled() {
         return Err(ApiError::new(
             StatusCode::SERVICE_UNAVAILABLE,

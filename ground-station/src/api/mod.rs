@@ -1,10 +1,11 @@
 //! The REST and WebSocket API (interfaces §4), base `/api/v1`.
 
+mod archive_limits;
 pub(crate) mod auth;
 pub(crate) mod error;
 pub(crate) mod fleet_stop;
 mod metrics;
-pub(crate) mod missions;
+mod missions;
 pub mod openapi;
 mod rate_limit;
 mod ready;
@@ -55,8 +56,8 @@ pub struct AppState {
     pub metrics: Arc<crate::metrics::StationMetrics>,
     /// The rounds of `POST /fleet/stop`.
     pub fleet_stops: Arc<fleet_stop::FleetStops>,
-    /// How fast markers are taken.
-    pub marker_limit: Arc<missions::MarkerLimit>,
+    /// How fast markers and mission starts are taken.
+    pub archive_limits: Arc<archive_limits::ArchiveLimits>,
 }
 
 /// `GET /health`.

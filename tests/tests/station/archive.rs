@@ -660,12 +660,13 @@ async fn the_report_matches_the_recorded_data() {
     assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
 }
 
-/// Markers are an operator's marks: a script posting them in a loop is held to 10 a
-/// second (50 at once) for the station, 429 `rate_limited` past that, so that it cannot
-/// fill the archive writer's queue, where states are dropped first. Until 2026-12-25
-/// every one was taken, as fast as they came.
+/// Markers and mission starts are an operator's actions: a script posting them in a
+/// loop is held, for the station, to 10 markers a second (50 at once) and 1 mission
+/// start a second (10 at once), 429 `rate_limited` past that, so that it can neither fill
+/// the archive writer's queue, where states are dropped first, nor the archive with
+/// files (200 in 4 s by curl). Until 2026-12-25 every one was taken, as fast as it came.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-async fn markers_posted_in_a_loop_are_held_to_their_rate() {
+async fn markers_and_mission_starts_in_a_loop_are_held_to_their_rates() {
     let folder = rig::scratch_dir("gs-archive-marker-flood");
     let archive_dir = folder.path().to_path_buf();
     let rig = Rig::start_with("t-marker-flood", 1, move |o| {
@@ -690,6 +691,25 @@ async fn markers_posted_in_a_loop_are_held_to_their_rate() {
     let most = 50.0 + 10.0 * started.elapsed().as_secs_f64() + 1.0;
     assert!(refused > 0, "all {taken} taken");
     assert!(f64::from(taken) <= most, "{taken} taken, at most {most:.0}");
+    let started = Instant::now();
+    let (mut taken, mut refused) = (0_u32, 0_u32);
+    for _ in 0..40 {
+        let (status, answer) = post(&rig.http, &rig.url("/missions"), "").await;
+        match status {
+            StatusCode::CREATED => taken += 1,
+            StatusCode::TOO_MANY_REQUESTS => {
+                assert_eq!(answer["error"]["code"], "rate_limited", "{answer}");
+                refused += 1;
+            }
+            other => panic!("{other}: {answer}"),
+        }
+    }
+    let most = 10.0 + started.elapsed().as_secs_f64() + 1.0;
+    assert!(refused > 0, "all {taken} missions started");
+    assert!(
+        f64::from(taken) <= most,
+        "{taken} started, at most {most:.0}"
+    );
     // A command on the same connection is not held up by the markers' limit.
     let (status, ack) = post(
         &rig.http,
