@@ -153,7 +153,9 @@ pub async fn summary(
     tag = "missions",
     params(("name" = String, Path, description = "The mission file's name", example = "mission-20261215T101500Z-042.mcap")),
     responses(
-        (status = 200, description = "The MCAP file", content_type = "application/octet-stream"),
+        (status = 200, description = "The MCAP file (`Accept-Ranges: bytes`)", content_type = "application/octet-stream"),
+        (status = 206, description = "The part a `Range: bytes=FIRST-LAST` (or `FIRST-`, `-SUFFIX`) header asked for, with `Content-Range`: a download resumed (`curl -C -`)", content_type = "application/octet-stream"),
+        (status = 416, description = "The range begins past the file's end (`range_not_satisfiable`, `Content-Range: bytes */LENGTH`)", body = crate::api::openapi::ErrorBody),
         (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
         (status = 404, description = "No archive (`no_archive`), or no such mission (`unknown_mission`)", body = crate::api::openapi::ErrorBody),
         (status = 500, description = "The archive failed (`archive_error`)", body = crate::api::openapi::ErrorBody),
@@ -162,20 +164,57 @@ pub async fn summary(
 pub async fn download(
     State(app): State<AppState>,
     Path(name): Path<String>,
+    headers: axum::http::HeaderMap,
 ) -> Result<Response, ApiError> {
+    use super::byte_range::{wanted, Wanted};
+    use axum::response::IntoResponse;
+    use tokio::io::{AsyncReadExt, AsyncSeekExt};
     let path = archive(&app)?.path(&name).ok_or_else(|| unknown(&name))?;
-    let file = tokio::fs::File::open(&path).await.map_err(failed)?;
+    let mut file = tokio::fs::File::open(&path).await.map_err(failed)?;
+    // A mission being recorded grows: this answer is of the file as long as it is now.
     let length = file.metadata().await.map_err(failed)?.len();
-    let body = Body::from_stream(tokio_util::io::ReaderStream::with_capacity(file, 64 * 1024));
-    Response::builder()
+    let range = headers.get(header::RANGE).and_then(|v| v.to_str().ok());
+    let (status, first, last) = match wanted(range, length) {
+        Wanted::Whole => (StatusCode::OK, 0, length.checked_sub(1)),
+        Wanted::Part { first, last } => (StatusCode::PARTIAL_CONTENT, first, Some(last)),
+        Wanted::Unsatisfiable => {
+            let mut refused = ApiError::new(
+                StatusCode::RANGE_NOT_SATISFIABLE,
+                "range_not_satisfiable",
+                format!(
+                    "the mission is {length} bytes; {} asks for none of them",
+                    range.unwrap_or_default()
+                ),
+            )
+            .into_response();
+            if let Ok(value) = header::HeaderValue::from_str(&format!("bytes */{length}")) {
+                refused.headers_mut().insert(header::CONTENT_RANGE, value);
+            }
+            return Ok(refused);
+        }
+    };
+    let sent = last.map_or(0, |last| last - first + 1);
+    file.seek(std::io::SeekFrom::Start(first))
+        .await
+        .map_err(failed)?;
+    let part = file.take(sent);
+    let body = Body::from_stream(tokio_util::io::ReaderStream::with_capacity(part, 64 * 1024));
+    let mut answer = Response::builder()
+        .status(status)
         .header(header::CONTENT_TYPE, "application/octet-stream")
-        .header(header::CONTENT_LENGTH, length)
+        .header(header::CONTENT_LENGTH, sent)
+        .header(header::ACCEPT_RANGES, "bytes")
         .header(
             header::CONTENT_DISPOSITION,
             format!("attachment; filename=\"{name}\""),
-        )
-        .body(body)
-        .map_err(failed)
+        );
+    if let (StatusCode::PARTIAL_CONTENT, Some(last)) = (status, last) {
+        answer = answer.header(
+            header::CONTENT_RANGE,
+            format!("bytes {first}-{last}/{length}"),
+        );
+    }
+    answer.body(body).map_err(failed)
 }
 
 /// Longest marker label (bytes).

@@ -2,6 +2,7 @@
 
 mod archive_limits;
 pub(crate) mod auth;
+mod byte_range;
 pub(crate) mod error;
 pub(crate) mod fleet_stop;
 mod metrics;

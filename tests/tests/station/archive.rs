@@ -166,10 +166,45 @@ async fn the_archive_holds_exactly_what_was_published() {
         .await
         .unwrap();
     assert_eq!(download.status(), StatusCode::OK);
-    assert_eq!(
-        download.bytes().await.unwrap().len() as u64,
-        std::fs::metadata(dir.join(&name)).unwrap().len()
-    );
+    assert_eq!(download.headers()["accept-ranges"], "bytes");
+    let whole = std::fs::read(dir.join(&name)).unwrap();
+    assert_eq!(download.bytes().await.unwrap(), whole);
+    // A download cut off resumes where it stopped (`curl -C -`): one byte range, 206 with
+    // its `Content-Range`; one past the end is 416. Until 2026-12-25 each request got the
+    // whole file again.
+    let len = whole.len();
+    let ranged = |range: String| {
+        rig.http
+            .get(rig.url(&format!("/missions/{name}/mcap")))
+            .bearer_auth(rig::TOKEN)
+            .header("Range", range)
+            .send()
+    };
+    for (range, part) in [
+        ("bytes=10-19".to_owned(), 10..20),
+        (format!("bytes={}-", len / 2), len / 2..len),
+        ("bytes=-7".to_owned(), len - 7..len),
+        (format!("bytes=5-{}", len * 2), 5..len),
+    ] {
+        let answer = ranged(range.clone()).await.unwrap();
+        assert_eq!(answer.status(), StatusCode::PARTIAL_CONTENT, "{range}");
+        let content_range = answer.headers()["content-range"]
+            .to_str()
+            .unwrap()
+            .to_owned();
+        let expected = format!("bytes {}-{}/{len}", part.start, part.end - 1);
+        assert_eq!(content_range, expected, "{range}");
+        assert_eq!(answer.bytes().await.unwrap(), whole[part], "{range}");
+    }
+    let past = ranged(format!("bytes={len}-")).await.unwrap();
+    assert_eq!(past.status(), StatusCode::RANGE_NOT_SATISFIABLE);
+    assert_eq!(past.headers()["content-range"], format!("bytes */{len}"));
+    let error: serde_json::Value = past.json().await.unwrap();
+    assert_eq!(error["error"]["code"], "range_not_satisfiable", "{error}");
+    // Several ranges at once are answered with the whole file, as HTTP allows.
+    let several = ranged("bytes=0-1,5-6".to_owned()).await.unwrap();
+    assert_eq!(several.status(), StatusCode::OK);
+    assert_eq!(several.bytes().await.unwrap(), whole);
     let (status, _) = get(&rig.http, &rig.url("/missions/nope.mcap")).await;
     assert_eq!(status, StatusCode::NOT_FOUND);
     let (status, _) = get(&rig.http, &rig.url("/missions/..%2F..%2Fetc%2Fpasswd")).await;
