@@ -15,7 +15,8 @@ pub struct RobotReport {
     /// Net ground distance (odometry, forward positive).
     pub distance_m: f64,
     /// Distance travelled either way, counted in moves of at least
-    /// [`PATH_RESOLUTION_M`] (the odometry's noise is not a path).
+    /// [`PATH_RESOLUTION_M`] (the odometry's noise is not a path) and the last move
+    /// short of it: never shorter than `distance_m`.
     pub path_length_m: f64,
     pub mean_speed_m_s: f64,
     pub max_speed_m_s: f64,
@@ -265,7 +266,7 @@ fn marker_reports(mut markers: Vec<(u64, String)>, first_ns: u64) -> Vec<MarkerR
 pub const PATH_RESOLUTION_M: f64 = 1e-3;
 
 /// The distance travelled either way along the odometry: the moves of at least
-/// [`PATH_RESOLUTION_M`] from where the last one ended.
+/// [`PATH_RESOLUTION_M`] from where the last one ended, and the last one short of it.
 #[derive(Default)]
 struct PathLength {
     at: Option<f64>,
@@ -280,6 +281,12 @@ impl PathLength {
             self.length += moved;
             self.at = Some(x);
         }
+    }
+
+    /// The path to `last`, the final position: the counted moves and the one since
+    /// them, under the resolution, so that the path is never shorter than the distance.
+    fn to_the_end(&self, last: f64) -> f64 {
+        self.length + self.at.map_or(0.0, |at| (last - at).abs())
     }
 }
 
@@ -304,7 +311,7 @@ fn summarise(robot_id: &str, acc: Acc) -> (RobotReport, Series) {
         states: acc.states,
         duration_s,
         distance_m,
-        path_length_m: acc.path.length,
+        path_length_m: acc.path.to_the_end(last_odometry),
         mean_speed_m_s: if duration_s > 0.0 {
             distance_m / duration_s
         } else {
@@ -414,6 +421,35 @@ mod tests {
             "{}",
             moved.distance_m
         );
+    }
+
+    #[test]
+    fn the_path_is_never_shorter_than_the_distance() {
+        // 49.5 mm forward in steps of a tenth of a millimetre: until 2026-12-25 the last
+        // half millimetre, under the path's resolution, was left out, and the report
+        // said "distance 0.050 m (path 0.049 m)".
+        for end_mm in [49.5, 0.4, 1.0, 12.3] {
+            let mut acc = Acc::default();
+            let steps = (end_mm * 10.0_f64).round() as usize;
+            for i in 0..=steps {
+                acc.add(&proto::State {
+                    t_ns: i as u64 * 20_000_000,
+                    odometry_m: i as f64 * 1e-4,
+                    ..proto::State::default()
+                });
+            }
+            let (report, _) = summarise("r1", acc);
+            assert!(
+                report.path_length_m >= report.distance_m.abs() - 1e-12,
+                "{end_mm} mm: path {} < distance {}",
+                report.path_length_m,
+                report.distance_m
+            );
+            assert!(
+                (report.path_length_m - end_mm * 1e-3).abs() < 1e-9,
+                "{end_mm} mm"
+            );
+        }
     }
 
     #[test]
