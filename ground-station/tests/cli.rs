@@ -38,9 +38,28 @@ fn a_negative_number_is_a_value_out_of_range_not_an_unknown_argument() {
             ["replay", "x.mcap", "--start-offset-s", "-1"],
             "--start-offset-s must be between 0 and",
         ),
+        // Quoted as written, not in three hundred digits (until 2026-12-25).
+        (
+            ["replay", "x.mcap", "--start-offset-s", "1e300"],
+            "seconds, got 1e300",
+        ),
+        (
+            ["replay", "x.mcap", "--rate", "1e300"],
+            "--rate must be at most 1000, got 1e300",
+        ),
+        (
+            [
+                "serve",
+                "--split-duration-s",
+                "1e300",
+                "--no-multicast-scouting",
+            ],
+            "got 1e300",
+        ),
     ] {
         let stderr = one_line_error(&station(&args, &[])).unwrap();
         assert!(stderr.contains(words), "{args:?}: {stderr}");
+        assert!(stderr.len() < 200, "{args:?}: {stderr}");
     }
 }
 

@@ -111,7 +111,7 @@ impl Setup {
         file.validate(cli.surface.as_deref())?;
         if let Some(limit) = cli.backslip_limit {
             if !(limit > 0.0 && limit <= 1.0) {
-                bail!("--backslip-limit must be above 0 and at most 1 (a share of the distance rolled), got {limit}");
+                bail!("--backslip-limit must be above 0 and at most 1 (a share of the distance rolled), got {limit:?}");
             }
         }
         // The agent's settings on top of a robot's own description.
@@ -161,7 +161,7 @@ impl Setup {
         let telemetry_hz = cli.telemetry_hz.unwrap_or(50.0);
         let max = proto::MAX_TELEMETRY_HZ;
         if !(telemetry_hz.is_finite() && telemetry_hz > 0.0 && telemetry_hz <= max) {
-            bail!("--telemetry-hz must be above 0 and at most {max}, got {telemetry_hz}");
+            bail!("--telemetry-hz must be above 0 and at most {max}, got {telemetry_hz:?}");
         }
         let failsafe_ms = cli.failsafe_timeout_ms.unwrap_or(500);
         // Above a minute the watchdog no longer guards a teleoperated robot: a lost link

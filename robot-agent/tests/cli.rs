@@ -42,6 +42,23 @@ fn a_negative_number_is_a_value_out_of_range_not_an_unknown_argument() {
 }
 
 #[test]
+fn a_huge_number_is_quoted_as_written() {
+    // Until 2026-12-25 each printed the number's three hundred digits.
+    for (flag, needle) in [
+        (
+            "--backslip-limit",
+            "at most 1 (a share of the distance rolled), got 1e300",
+        ),
+        ("--telemetry-hz", "at most 1000, got 1e300"),
+    ] {
+        let output = agent(&["--id", "r1", "--backend", "sim", flag, "1e300"], &[]);
+        let stderr = one_line_error(&output).unwrap();
+        assert!(stderr.contains(needle), "{flag}: {stderr}");
+        assert!(stderr.len() < 200, "{flag}: {stderr}");
+    }
+}
+
+#[test]
 fn an_endpoint_that_cannot_be_reached_is_refused_at_start_in_a_sentence() {
     // From a config file, as a robot computer's agent.toml would give it.
     let (_dir, file) = agent_toml("connect = [\"tcp/10.0.0.1:74470\"]\n");

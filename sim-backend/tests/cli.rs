@@ -302,6 +302,27 @@ fn bad_input_is_one_line_and_exit_code_2() {
         assert!(!stderr.contains("panicked"));
     }
     assert_eq!(std::fs::read_to_string(&precious).unwrap(), "keep me");
+    // A huge number is quoted as it was written, not in its three hundred digits
+    // (until 2026-12-25 each of these printed them all).
+    for (args, needle) in [
+        (vec!["optimum", "--load-n", "1e300"], "got 1e300"),
+        (vec!["optimum", "--slope-deg", "-1e300"], "got -1e300"),
+        (vec!["optimum", "--backslip-limit", "1e300"], "got 1e300"),
+        (
+            vec!["board", "--pty", "/tmp/vb-none", "--drop-rate", "1e300"],
+            "got 1e300",
+        ),
+        (
+            vec!["board", "--pty", "/tmp/vb-none", "--stall-rate", "-1e300"],
+            "got -1e300",
+        ),
+    ] {
+        let out = vibrosim(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+        assert!(stderr.len() < 200, "{args:?}: {stderr}");
+    }
     // With a step that follows the light chassis, the figure is a number.
     let light = light.to_str().unwrap();
     let out = vibrosim(&[

@@ -110,7 +110,7 @@ fn offset(field: &str, seconds: f64) -> Result<Duration, ApiError> {
     } else {
         Err(ApiError::out_of_range(
             field,
-            format!("must be between 0 and {MAX_OFFSET_S} seconds, got {seconds}"),
+            format!("must be between 0 and {MAX_OFFSET_S} seconds, got {seconds:?}"),
         ))
     }
 }
@@ -244,7 +244,7 @@ pub async fn start(
     if !(rate.is_finite() && rate > 0.0 && rate <= 1000.0) {
         return Err(ApiError::out_of_range(
             "rate",
-            format!("must be above 0 and at most 1000, got {rate}"),
+            format!("must be above 0 and at most 1000, got {rate:?}"),
         ));
     }
     let start_offset = offset("start_offset_s", body.start_offset_s.unwrap_or(0.0))?;

@@ -7,7 +7,7 @@ use proto::{Direction, Goal};
 
 /// A goal from outside that is out of range; it names the field.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{field} must be above 0 and at most {max}, got {value}")]
+#[error("{field} must be above 0 and at most {max}, got {value:?}")]
 pub struct GoalOutOfRange {
     pub field: &'static str,
     pub value: f64,

@@ -219,6 +219,15 @@ async fn a_station_replays_into_its_websocket_view_and_the_replay_is_not_command
         message.starts_with("start_offset_s: is past the end of the mission"),
         "{body}"
     );
+    // A huge number is quoted as sent, not in its three hundred digits (until 2026-12-25).
+    for (field, huge) in [("rate", "1e300"), ("start_offset_s", "1e300")] {
+        let start = format!(r#"{{"mission":"{name}","{field}":{huge}}}"#);
+        let (status, body) = post(&rig.http, &rig.url("/replays"), &start).await;
+        assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{body}");
+        let message = body["error"]["message"].as_str().unwrap();
+        assert!(message.starts_with(&format!("{field}: must be")), "{body}");
+        assert!(message.ends_with("got 1e300"), "{body}");
+    }
     let (_, running) = vibrobot_tests::station::get(&rig.http, &rig.url("/replays")).await;
     assert_eq!(running.as_array().map(Vec::len), Some(0), "{running}");
     let id = start_replay(&rig, &name).await;

@@ -71,7 +71,7 @@ pub fn replay_command(args: ReplayArgs) -> ExitCode {
     };
     if !(args.rate.is_finite() && args.rate > 0.0) {
         return fail(
-            format!("--rate must be a positive number, got {}", args.rate),
+            format!("--rate must be a positive number, got {:?}", args.rate),
             2,
         );
     }
@@ -79,14 +79,17 @@ pub fn replay_command(args: ReplayArgs) -> ExitCode {
     if !(args.start_offset_s.is_finite() && (0.0..=max_offset).contains(&args.start_offset_s)) {
         return fail(
             format!(
-                "--start-offset-s must be between 0 and {max_offset} seconds, got {}",
+                "--start-offset-s must be between 0 and {max_offset} seconds, got {:?}",
                 args.start_offset_s
             ),
             2,
         );
     }
     if args.rate > 1000.0 {
-        return fail(format!("--rate must be at most 1000, got {}", args.rate), 2);
+        return fail(
+            format!("--rate must be at most 1000, got {:?}", args.rate),
+            2,
+        );
     }
     // A mission still being recorded (or cut short by a crash) has no end yet: it
     // replays what it holds, as the station's own replays of the current mission do.

@@ -85,7 +85,7 @@ impl Plan {
         // `Duration` and `u64` cannot hold every f64: bound before converting.
         let within = |name: &str, v: Option<f64>, max: f64| match v {
             Some(v) if !(v.is_finite() && v > 0.0 && v <= max) => {
-                bail!("--{name} must be above 0 and at most {max}, got {v}")
+                bail!("--{name} must be above 0 and at most {max}, got {v:?}")
             }
             _ => Ok(v),
         };

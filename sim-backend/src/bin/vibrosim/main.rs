@@ -142,7 +142,7 @@ fn sim_config(cli: &Cli) -> Result<SimConfig, Failure> {
             }
             Some(f) => {
                 return Err(Failure::Input(format!(
-                    "--load-n must be a drag between 0 and 1000 N, got {f}"
+                    "--load-n must be a drag between 0 and 1000 N, got {f:?}"
                 )))
             }
         },
@@ -151,7 +151,7 @@ fn sim_config(cli: &Cli) -> Result<SimConfig, Failure> {
             Some(a) if a.is_finite() && (-30.0..=30.0).contains(&a) => a.to_radians(),
             Some(a) => {
                 return Err(Failure::Input(format!(
-                    "--slope-deg must be between -30 and 30 degrees, got {a}"
+                    "--slope-deg must be between -30 and 30 degrees, got {a:?}"
                 )))
             }
         },
@@ -170,7 +170,7 @@ fn run_optimum(
     let limit = args.backslip_limit.unwrap_or(0.02);
     if !(limit.is_finite() && limit > 0.0 && limit <= 1.0) {
         return Err(Failure::Input(format!(
-            "--backslip-limit must be above 0 and at most 1 (a share of the distance rolled), got {limit}"
+            "--backslip-limit must be above 0 and at most 1 (a share of the distance rolled), got {limit:?}"
         )));
     }
     let freqs = frequency_grid(
@@ -317,7 +317,7 @@ fn run_board(
     ] {
         if !(0.0..=1.0).contains(&p) {
             return Err(Failure::Input(format!(
-                "{name} must be a probability between 0 and 1, got {p}"
+                "{name} must be a probability between 0 and 1, got {p:?}"
             )));
         }
     }
@@ -328,7 +328,7 @@ fn run_board(
     ] {
         if !(r.is_finite() && r >= 0.0) {
             return Err(Failure::Input(format!(
-                "{name} must be zero or a positive rate per second, got {r}"
+                "{name} must be zero or a positive rate per second, got {r:?}"
             )));
         }
     }
