@@ -303,8 +303,27 @@ fn bad_input_is_one_line_and_exit_code_2() {
     }
     assert_eq!(std::fs::read_to_string(&precious).unwrap(), "keep me");
     // A huge number is quoted as it was written, not in its three hundred digits
-    // (until 2026-12-25 each of these printed them all).
+    // (until 2026-12-25 each of these printed them all), and a grid too wide to count
+    // is too many points (it overflowed: a panic, exit 101).
     for (args, needle) in [
+        (
+            vec![
+                "sweep",
+                "--from-hz",
+                "5",
+                "--to-hz",
+                "1e300",
+                "--step-hz",
+                "1",
+                "--quantity",
+                "tow",
+            ],
+            "sweep points is too many",
+        ),
+        (
+            vec!["optimum", "--from-hz", "5", "--to-hz", "1e300"],
+            "sweep points is too many",
+        ),
         (vec!["optimum", "--load-n", "1e300"], "got 1e300"),
         (vec!["optimum", "--slope-deg", "-1e300"], "got -1e300"),
         (vec!["optimum", "--backslip-limit", "1e300"], "got 1e300"),

@@ -65,20 +65,52 @@ pub fn sweep(
     Ok(points)
 }
 
+/// Most frequencies one sweep visits.
+pub const MAX_SWEEP_POINTS: usize = 100_000;
+
 /// `from, from + step, …` up to `to` inclusive (within rounding).
 pub fn frequency_grid(from_hz: f64, to_hz: f64, step_hz: f64) -> Result<Vec<f64>, ParamError> {
     robot_model::params::positive("--from-hz", from_hz)?;
     robot_model::params::positive("--step-hz", step_hz)?;
     if !(to_hz.is_finite() && to_hz >= from_hz) {
         return Err(ParamError::Inconsistent(format!(
-            "--to-hz ({to_hz}) must not be below --from-hz ({from_hz})"
+            "--to-hz ({to_hz:?}) must not be below --from-hz ({from_hz:?})"
         )));
     }
-    let count = ((to_hz - from_hz) / step_hz + 1e-9).floor() as usize + 1;
-    if count > 100_000 {
+    // Counted as a float first: a range the integers cannot hold saturated, then
+    // overflowed when the last point was added.
+    let count = ((to_hz - from_hz) / step_hz + 1e-9).floor() + 1.0;
+    // NaN cannot come (both ends are finite, the step positive), but is refused too.
+    if count.is_nan() || count > MAX_SWEEP_POINTS as f64 {
+        let count = if count < 1e15 {
+            format!("{count:.0}")
+        } else {
+            format!("{count:e}")
+        };
         return Err(ParamError::Inconsistent(format!(
-            "{count} sweep points is too many; use a larger --step-hz"
+            "{count} sweep points is too many (at most {MAX_SWEEP_POINTS}); use a larger --step-hz"
         )));
     }
-    Ok((0..count).map(|i| from_hz + i as f64 * step_hz).collect())
+    Ok((0..count as usize)
+        .map(|i| from_hz + i as f64 * step_hz)
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_grid_holds_its_ends_and_refuses_more_points_than_it_can_count() {
+        let grid = frequency_grid(5.0, 6.0, 0.25).unwrap();
+        assert_eq!(grid, vec![5.0, 5.25, 5.5, 5.75, 6.0]);
+        assert_eq!(frequency_grid(5.0, 5.0, 1.0).unwrap(), vec![5.0]);
+        // Until 2026-12-25 the count overflowed (a panic; an empty grid in a release build).
+        for (to_hz, step_hz) in [(1e300, 1.0), (f64::MAX, 1e-300), (50.0, 1e-9)] {
+            let refused = frequency_grid(5.0, to_hz, step_hz).unwrap_err().to_string();
+            assert!(refused.contains("sweep points is too many"), "{refused}");
+        }
+        assert!(frequency_grid(5.0, 4.0, 1.0).is_err());
+        assert!(frequency_grid(5.0, f64::NAN, 1.0).is_err());
+    }
 }
