@@ -56,6 +56,26 @@ fn a_negative_number_is_a_value_out_of_range_not_an_unknown_argument() {
             ],
             "got 1e300",
         ),
+        // A split this small made a mission file of each state or two: 200 files in 4 s
+        // of one robot (until 2026-12-25).
+        (
+            [
+                "serve",
+                "--split-duration-s",
+                "0.001",
+                "--no-multicast-scouting",
+            ],
+            "--split-duration-s must be at least 1 and at most 31622400, got 0.001",
+        ),
+        (
+            [
+                "serve",
+                "--split-size-mb",
+                "0.000001",
+                "--no-multicast-scouting",
+            ],
+            "--split-size-mb must be at least 1 and at most 1000000, got 1e-6",
+        ),
     ] {
         let stderr = one_line_error(&station(&args, &[])).unwrap();
         assert!(stderr.contains(words), "{args:?}: {stderr}");

@@ -10,8 +10,11 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use tracing::info;
 
-/// A mission file of a terabyte, or a year long, is past any use.
+/// A mission file of a terabyte, or a year long, is past any use; one under a megabyte,
+/// or a second, is a file of a few states (a millisecond gave 200 files in 4 s).
+const MIN_SPLIT_MB: f64 = 1.0;
 const MAX_SPLIT_MB: f64 = 1e6;
+const MIN_SPLIT_S: f64 = 1.0;
 const MAX_SPLIT_S: f64 = 366.0 * 86_400.0;
 /// The largest archive limit taken: a petabyte (and `u64` bytes hold it).
 const MAX_ARCHIVE_GB: f64 = 1e6;
@@ -89,11 +92,27 @@ impl Plan {
             }
             _ => Ok(v),
         };
+        let from_to = |name: &str, v: Option<f64>, min: f64, max: f64| match v {
+            Some(v) if !(v.is_finite() && v >= min && v <= max) => {
+                bail!("--{name} must be at least {min} and at most {max}, got {v:?}")
+            }
+            _ => Ok(v),
+        };
         let split = ground_station::archive::Split {
-            max_bytes: within("split-size-mb", args.split_size_mb, MAX_SPLIT_MB)?
-                .map(|mb| (mb * 1e6) as u64),
-            max_duration: within("split-duration-s", args.split_duration_s, MAX_SPLIT_S)?
-                .map(std::time::Duration::from_secs_f64),
+            max_bytes: from_to(
+                "split-size-mb",
+                args.split_size_mb,
+                MIN_SPLIT_MB,
+                MAX_SPLIT_MB,
+            )?
+            .map(|mb| (mb * 1e6) as u64),
+            max_duration: from_to(
+                "split-duration-s",
+                args.split_duration_s,
+                MIN_SPLIT_S,
+                MAX_SPLIT_S,
+            )?
+            .map(std::time::Duration::from_secs_f64),
         };
         let archive_max_bytes = within("archive-max-gb", args.archive_max_gb, MAX_ARCHIVE_GB)?
             .map(|gb| (gb * 1e9) as u64);
