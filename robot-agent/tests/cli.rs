@@ -44,14 +44,20 @@ fn a_negative_number_is_a_value_out_of_range_not_an_unknown_argument() {
 #[test]
 fn a_huge_number_is_quoted_as_written() {
     // Until 2026-12-25 each printed the number's three hundred digits.
-    for (flag, needle) in [
+    for (flag, value, needle) in [
         (
             "--backslip-limit",
+            "1e300",
             "at most 1 (a share of the distance rolled), got 1e300",
         ),
-        ("--telemetry-hz", "at most 1000, got 1e300"),
+        ("--telemetry-hz", "1e300", "at most 1000, got 1e300"),
+        (
+            "--travel-limits",
+            "1e300,-1e300",
+            "the lower travel limit (1e300 m) must be below the upper one (-1e300 m)",
+        ),
     ] {
-        let output = agent(&["--id", "r1", "--backend", "sim", flag, "1e300"], &[]);
+        let output = agent(&["--id", "r1", "--backend", "sim", flag, value], &[]);
         let stderr = one_line_error(&output).unwrap();
         assert!(stderr.contains(needle), "{flag}: {stderr}");
         assert!(stderr.len() < 200, "{flag}: {stderr}");

@@ -11,9 +11,9 @@ const STOP_SHORT_M: f64 = 0.005;
 /// Limits that cannot fence a track.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum BadTravelLimits {
-    #[error("travel limits must be finite numbers of metres, got {0},{1}")]
+    #[error("travel limits must be finite numbers of metres, got {0:?},{1:?}")]
     NotFinite(f64, f64),
-    #[error("the lower travel limit ({0} m) must be below the upper one ({1} m)")]
+    #[error("the lower travel limit ({0:?} m) must be below the upper one ({1:?} m)")]
     Inverted(f64, f64),
 }
 
@@ -52,7 +52,7 @@ impl TravelLimits {
         let end = distance_m.map(|d| position_m + sign * d)?;
         let beyond = if sign > 0.0 { end > limit } else { end < limit };
         beyond.then(|| {
-            format!("driving to {end:.3} m would pass the {name} travel limit ({limit} m)")
+            format!("driving to {end:.3} m would pass the {name} travel limit ({limit:?} m)")
         })
     }
 
