@@ -119,6 +119,31 @@ fn no_current_mission() -> ApiError {
     )
 }
 
+/// The mission being recorded: what `POST /missions/current/stop` would close and
+/// `POST /missions/current/markers` marks.
+#[utoipa::path(
+    get,
+    path = "/missions/current",
+    operation_id = "current_mission",
+    tag = "missions",
+    responses(
+        (status = 200, description = "The mission being recorded (`\"recording\": true`)", body = MissionSummary),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+        (status = 404, description = "No archive (`no_archive`), or no mission is being recorded (`no_current_mission`)", body = crate::api::openapi::ErrorBody),
+    )
+)]
+pub async fn current(State(app): State<AppState>) -> Result<Json<MissionSummary>, ApiError> {
+    let archive = archive(&app)?.clone();
+    let found = tokio::task::spawn_blocking(move || {
+        archive
+            .current_name()
+            .and_then(|name| archive.summary(&name))
+    })
+    .await
+    .map_err(failed)?;
+    found.map(Json).ok_or_else(no_current_mission)
+}
+
 #[utoipa::path(
     get,
     path = "/missions/{name}",

@@ -129,6 +129,7 @@ fn routes(
         .routes(routes!(crate::foxglove::upgrade))
         .routes(routes!(missions::list, missions::start))
         .routes(routes!(missions::stop))
+        .routes(routes!(missions::current))
         .routes(routes!(missions::mark))
         .routes(routes!(missions::summary))
         .routes(routes!(missions::download))

@@ -77,10 +77,19 @@ async fn the_archive_holds_exactly_what_was_published() {
         let state: State = proto::decode(&sample.payload().to_bytes()).unwrap();
         seen.insert(state.seq, state);
     }
+    // The mission being recorded is `current`, as its stop and its markers say (until
+    // 2026-12-25 GET /missions/current was "no mission \"current\"").
+    let (status, current) = get(&rig.http, &rig.url("/missions/current")).await;
+    assert_eq!(status, StatusCode::OK, "{current}");
+    assert_eq!(current["recording"], true, "{current}");
     let (status, stopped) = post(&rig.http, &rig.url("/missions/current/stop"), "").await;
     assert_eq!(status, StatusCode::OK, "{stopped}");
     assert_eq!(stopped["recording"], false);
     let name = stopped["name"].as_str().unwrap().to_owned();
+    assert_eq!(current["name"], name.as_str());
+    let (status, none) = get(&rig.http, &rig.url("/missions/current")).await;
+    assert_eq!(status, StatusCode::NOT_FOUND, "{none}");
+    assert_eq!(none["error"]["code"], "no_current_mission", "{none}");
     assert!(stopped["robots"].as_array().unwrap().contains(&"r1".into()));
     assert_eq!(stopped["lost_messages"], 0);
 

@@ -460,9 +460,12 @@ async fn real_answers_are_documented_and_match_their_schemas() {
         .await;
     r.call(M::POST, markers, markers, t, Some(r#"{"name":"here"}"#))
         .await;
+    let current = "/api/v1/missions/current";
+    r.call(M::GET, current, current, t, None).await;
     let stop_mission = "/api/v1/missions/current/stop";
     r.call(M::POST, stop_mission, stop_mission, t, None).await;
     r.call(M::POST, stop_mission, stop_mission, t, None).await;
+    r.call(M::GET, current, current, t, None).await;
     r.call(M::POST, markers, markers, t, Some(r#"{"label":"late"}"#))
         .await;
     let mission = "/api/v1/missions/{name}";
