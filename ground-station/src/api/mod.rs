@@ -134,6 +134,7 @@ fn routes(
         .routes(routes!(missions::summary))
         .routes(routes!(missions::download))
         .routes(routes!(replays::list, replays::start))
+        .routes(routes!(replays::one))
         .routes(routes!(replays::act));
     let public = OpenApiRouter::new()
         .routes(routes!(health))

@@ -29,6 +29,9 @@ struct Running {
     mission: String,
     rate: f64,
     control: Arc<ReplayControl>,
+    /// How long the mission is, when its file is complete (indexed); one being recorded
+    /// grows, and a seek past what was read of it is not known to be past its end.
+    whole_span: Option<Duration>,
 }
 
 /// The station's replays.
@@ -185,6 +188,15 @@ enum NotStarted {
     PastTheEnd(Duration),
 }
 
+/// Why an offset is refused in a mission `span` long.
+fn past_the_end(offset: Duration, span: Duration) -> String {
+    format!(
+        "is past the end of the mission: {:.3} s, where it spans {:.3} s",
+        offset.as_secs_f64(),
+        span.as_secs_f64()
+    )
+}
+
 /// No replay `id` (a number, or the text given where one should be).
 fn unknown(id: impl std::fmt::Display) -> ApiError {
     ApiError::new(
@@ -212,6 +224,35 @@ pub async fn list(State(app): State<AppState>) -> Json<Vec<ReplayView>> {
             .map(|(id, r)| view(*id, r))
             .collect(),
     )
+}
+
+#[utoipa::path(
+    get,
+    path = "/replays/{id}",
+    operation_id = "replay",
+    tag = "replays",
+    params(("id" = u64, Path, description = "The replay's id")),
+    responses(
+        (status = 200, description = "The replay, running or finished", body = ReplayView),
+        (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
+        (status = 404, description = "No such replay (`unknown_replay`)", body = crate::api::openapi::ErrorBody),
+    )
+)]
+pub async fn one(
+    State(app): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Json<ReplayView>, ApiError> {
+    let id = replay_id(&id)?;
+    let all = app.replays.running();
+    let entry = all.get(&id).ok_or_else(|| unknown(id))?;
+    Ok(Json(view(id, entry)))
+}
+
+/// A replay's id from a path: text, so that one that is no number is refused in the
+/// API's words.
+fn replay_id(text: &str) -> Result<u64, ApiError> {
+    text.parse::<u64>()
+        .map_err(|_| unknown(super::error::quoted_in_part(text)))
 }
 
 #[utoipa::path(
@@ -276,6 +317,7 @@ pub async fn start(
         mission: body.mission.clone(),
         rate,
         control: control.clone(),
+        whole_span: None,
     };
     let shown = view(id, &entry);
     // The slot is taken before the file is read: a burst of starts reads it at most
@@ -322,14 +364,15 @@ pub async fn start(
         Err(NotStarted::PastTheEnd(span)) => {
             return Err(ApiError::out_of_range(
                 "start_offset_s",
-                format!(
-                    "is past the end of the mission: {:.3} s, where it spans {:.3} s",
-                    start_offset.as_secs_f64(),
-                    span.as_secs_f64()
-                ),
+                past_the_end(start_offset, span),
             ))
         }
     };
+    if let (Seekable::Indexed(indexed), Some(running)) =
+        (&timeline, app.replays.running().get_mut(&id))
+    {
+        running.whole_span = Some(indexed.span());
+    }
     let options = ReplayOptions {
         rate,
         looped: body.looped,
@@ -398,7 +441,7 @@ pub async fn start(
         (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
         (status = 403, description = "A viewer token may not command (`viewer_token`)", body = crate::api::openapi::ErrorBody),
         (status = 404, description = "No such replay (`unknown_replay`) or action (`not_found`)", body = crate::api::openapi::ErrorBody),
-        (status = 422, description = "offset_s out of range (`value_out_of_range`)", body = crate::api::openapi::ErrorBody),
+        (status = 422, description = "offset_s out of range (`value_out_of_range`), or past the end of a complete mission", body = crate::api::openapi::ErrorBody),
     )
 )]
 pub async fn act(
@@ -406,10 +449,7 @@ pub async fn act(
     Path((id, action)): Path<(String, String)>,
     body: Bytes,
 ) -> Result<Json<ReplayView>, ApiError> {
-    // Taken as text, so that an id that is no number is refused in the API's words.
-    let id = id
-        .parse::<u64>()
-        .map_err(|_| unknown(super::error::quoted_in_part(&id)))?;
+    let id = replay_id(&id)?;
     let all = app.replays.running();
     let entry = all.get(&id).ok_or_else(|| unknown(id))?;
     match action.as_str() {
@@ -420,7 +460,11 @@ pub async fn act(
             let seek: SeekBody = serde_json::from_slice(&body).map_err(|e| {
                 ApiError::malformed(format!("expected {{\"offset_s\": seconds}}: {e}"))
             })?;
-            entry.control.seek(offset("offset_s", seek.offset_s)?);
+            let to = offset("offset_s", seek.offset_s)?;
+            if let Some(span) = entry.whole_span.filter(|span| to > *span) {
+                return Err(ApiError::out_of_range("offset_s", past_the_end(to, span)));
+            }
+            entry.control.seek(to);
         }
         other => {
             return Err(ApiError::new(

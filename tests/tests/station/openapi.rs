@@ -517,6 +517,18 @@ async fn real_answers_are_documented_and_match_their_schemas() {
     r.call(M::GET, replays, replays, t, None).await;
     let act = "/api/v1/replays/{id}/{action}";
     let id = replay["id"].as_u64().unwrap();
+    let one = "/api/v1/replays/{id}";
+    r.call(M::GET, one, &format!("/api/v1/replays/{id}"), t, None)
+        .await;
+    r.call(M::GET, one, "/api/v1/replays/12345", t, None).await;
+    r.call(
+        M::POST,
+        act,
+        &format!("/api/v1/replays/{id}/seek"),
+        t,
+        Some(r#"{"offset_s":100000}"#),
+    )
+    .await;
     r.call(
         M::POST,
         act,

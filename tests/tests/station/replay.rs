@@ -250,6 +250,27 @@ async fn a_station_replays_into_its_websocket_view_and_the_replay_is_not_command
     )
     .await;
     assert_eq!(status, StatusCode::OK);
+    // A seek past the end of a complete mission is refused as a start there is, and the
+    // replay stays where it was (until 2026-12-25 it was taken, and ended the replay).
+    let (status, body) = post(
+        &rig.http,
+        &rig.url(&format!("/replays/{id}/seek")),
+        r#"{"offset_s":600}"#,
+    )
+    .await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{body}");
+    let message = body["error"]["message"].as_str().unwrap();
+    assert!(
+        message.starts_with("offset_s: is past the end of the mission"),
+        "{body}"
+    );
+    // One replay by its id, as the list shows it.
+    let (status, one) =
+        vibrobot_tests::station::get(&rig.http, &rig.url(&format!("/replays/{id}"))).await;
+    assert_eq!(status, StatusCode::OK, "{one}");
+    assert_eq!(one["id"], id, "{one}");
+    assert_eq!(one["position_s"], 0.5, "{one}");
+    assert_eq!(one["finished"], false, "{one}");
     let (status, _) = post(&rig.http, &rig.url(&format!("/replays/{id}/resume")), "").await;
     assert_eq!(status, StatusCode::OK);
     assert!(replay_frames(&mut socket, Duration::from_millis(500)).await > 10);
@@ -283,7 +304,11 @@ async fn a_station_replays_into_its_websocket_view_and_the_replay_is_not_command
     // A replay id that is not a number is a replay that does not exist, said in the
     // API's words (until 2026-12-25: 400 `bad_request`, "Invalid URL: Cannot parse value
     // at index 0 with value `abc` to a `u64`", axum's).
-    for id in ["abc", "99999999999999999999999", "-1"] {
+    for id in ["abc", "99999999999999999999999", "-1", "12345"] {
+        let (status, body) =
+            vibrobot_tests::station::get(&rig.http, &rig.url(&format!("/replays/{id}"))).await;
+        assert_eq!(status, StatusCode::NOT_FOUND, "{id}: {body}");
+        assert_eq!(body["error"]["code"], "unknown_replay", "{id}: {body}");
         let (status, body) = post(&rig.http, &rig.url(&format!("/replays/{id}/stop")), "").await;
         assert_eq!(status, StatusCode::NOT_FOUND, "{id}: {body}");
         assert_eq!(body["error"]["code"], "unknown_replay", "{id}: {body}");
