@@ -224,6 +224,9 @@ pub(crate) fn sized(upgrade: WebSocketUpgrade) -> WebSocketUpgrade {
         .max_frame_size(MAX_CLIENT_MESSAGE)
 }
 
+/// How long a closing socket's last frames are given to go out.
+const CLOSE_GRACE: Duration = Duration::from_secs(1);
+
 /// Close code of a client whose event lane overflowed (RFC 6455: try again later).
 pub(crate) const CLOSE_TOO_SLOW: u16 = 1013;
 pub(crate) const CLOSE_TOO_SLOW_REASON: &str =
@@ -259,11 +262,11 @@ async fn serve(
     let mut dropped: u64 = 0;
     let mut ping = tokio::time::interval(PING_EVERY);
     ping.tick().await;
-    loop {
+    'session: loop {
         tokio::select! {
             _ = ping.tick() => {
                 if sink.send(Message::Ping(Vec::new().into())).await.is_err() {
-                    return;
+                    break 'session;
                 }
             }
             next = feed.next() => {
@@ -284,12 +287,12 @@ async fn serve(
                             app.metrics.frames_dropped(Endpoint::WebSocket, DropReason::SlowClient, lost);
                             let close = CloseFrame { code: CLOSE_TOO_SLOW, reason: CLOSE_TOO_SLOW_REASON.into() };
                             let _ = sink.send(Message::Close(Some(close))).await;
-                            return;
+                            break 'session;
                         }
-                        Next::Closed => return,
+                        Next::Closed => break 'session,
                     };
                     if sink.feed(message).await.is_err() {
-                        return;
+                        break 'session;
                     }
                     batched += 1;
                     if batched < WRITE_BATCH {
@@ -299,18 +302,21 @@ async fn serve(
                     }
                 }
                 if sink.flush().await.is_err() {
-                    return;
+                    break 'session;
                 }
             }
             Some(reply) = replies.recv() => {
                 if sink.send(Message::Text(reply.into())).await.is_err() {
-                    return;
+                    break 'session;
                 }
             }
             // The client closed, or its socket failed.
-            _ = &mut reader => return,
+            _ = &mut reader => break 'session,
         }
     }
+    // A Close the client sent is answered (the library queues the answer; closing sends
+    // it), and one the station sent is finished; a deaf client is not waited for.
+    let _ = tokio::time::timeout(CLOSE_GRACE, sink.close()).await;
 }
 
 /// Reads the client's messages until it closes: each checked and rate-limited here,

@@ -304,6 +304,39 @@ async fn a_websocket_client_follows_the_state_and_commands() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_websocket_closed_by_its_client_is_closed_cleanly_both_ways() {
+    // RFC 6455 §5.5.1: a Close is answered with a Close. Until 2026-12-25 the station
+    // dropped the connection instead, and browsers reported 1006, "closed abnormally".
+    let rig = Rig::start("t-gs-ws-close", 1).await;
+    for path in ["/ws", "/robots/r1/ws"] {
+        let mut socket = rig.websocket(path).await;
+        let bye = tokio_tungstenite::tungstenite::protocol::CloseFrame {
+            code: tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode::Normal,
+            reason: "bye".into(),
+        };
+        socket.send(Message::Close(Some(bye))).await.unwrap();
+        let answer = tokio::time::timeout(Duration::from_secs(10), async {
+            loop {
+                match socket.next().await {
+                    Some(Ok(Message::Close(frame))) => break Ok(frame),
+                    Some(Ok(_)) => continue,
+                    Some(Err(e)) => break Err(e.to_string()),
+                    None => break Err("the connection ended without a Close".to_owned()),
+                }
+            }
+        })
+        .await
+        .unwrap_or_else(|_| panic!("{path}: no answer to the Close in 10 s"));
+        let frame = answer.unwrap_or_else(|e| panic!("{path}: {e}"));
+        assert_eq!(
+            frame.map(|f| u16::from(f.code)),
+            Some(1000),
+            "{path}: the Close is answered with its code"
+        );
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_robots_own_socket_refuses_messages_for_another_robot_or_with_unknown_keys() {
     let rig = Rig::start("t-gs-ws-own", 2).await;
     let mut socket = rig.websocket("/robots/r1/ws").await;
