@@ -1,4 +1,5 @@
-//! Agent cost: `cargo bench -p robot-agent --bench agent_loop`.
+//! Agent cost: `cargo build --release --bins && cargo bench -p vibrobot-tests --bench
+//! agent_loop`.
 //!
 //! One simulated robot in real time with the default 10 ms control period and 50 Hz
 //! telemetry over a real Zenoh session, driven by a station that beats at 10 Hz.

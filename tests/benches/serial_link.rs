@@ -1,4 +1,4 @@
-//! Serial link costs: `cargo bench -p robot-agent --bench serial_link`.
+//! Serial link costs: `cargo bench -p vibrobot-tests --bench serial_link`.
 //!
 //! 1. Frame codec: encode + decode of board `Sample` frames, frames per second.
 //! 2. Command round trip over a real pseudo-terminal to the emulated board: from writing

@@ -1,4 +1,5 @@
-//! Soak: `cargo bench -p ground-station --bench soak` (30 min by default).
+//! Soak: `cargo build --release --bins && cargo bench -p vibrobot-tests --bench soak`
+//! (30 min by default).
 //!
 //! `ground-station demo --robots 100` as its own process, a command a second to a
 //! random robot, one `/ws` viewer, a mission split every 5 min; then SIGTERM. Reports
