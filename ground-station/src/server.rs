@@ -134,6 +134,8 @@ pub async fn run(
     let (routes, live) = Routes::staged(api::starting::router(phase.clone()));
     // A start-up that fails stops the API it opened.
     let (abort, aborted) = tokio::sync::oneshot::channel::<()>();
+    let closing = Arc::new(api::closing::Closing::default());
+    let sockets_told = closing.clone();
     let http = tokio::spawn(crate::http_server::serve(
         listener,
         options.tls.clone(),
@@ -145,9 +147,10 @@ pub async fn run(
                 () = shutdown => {}
                 _ = aborted => {}
             }
+            sockets_told.begin();
         },
     ));
-    let started = start(session, &options, per_connection, &phase).await;
+    let started = start(session, &options, per_connection, &phase, closing.clone()).await;
     let (app, archive) = match started {
         Ok(started) => started,
         Err(e) => {
@@ -175,6 +178,8 @@ pub async fn run(
     let served = http
         .await
         .map_err(|e| ServeError::Http(std::io::Error::other(e.to_string())));
+    // The WebSocket sessions' Close frames go out before the process may end.
+    closing.sessions_ended().await;
     // Their threads are not the runtime's: they are told to end.
     replays.stop_all();
     let served = served?;
@@ -199,6 +204,7 @@ async fn start(
     options: &StationOptions,
     per_connection: BucketConfig,
     phase: &api::starting::Phase,
+    closing: Arc<api::closing::Closing>,
 ) -> Result<(AppState, Option<Arc<Archive>>), ServeError> {
     crate::link::refuse_duplicate_station_id(
         &session,
@@ -261,6 +267,7 @@ async fn start(
         metrics,
         fleet_stops: Arc::default(),
         archive_limits: Arc::default(),
+        closing,
     };
     Ok((app, archive))
 }

@@ -3,6 +3,7 @@
 mod archive_limits;
 pub(crate) mod auth;
 mod byte_range;
+pub(crate) mod closing;
 pub(crate) mod error;
 pub(crate) mod fleet_stop;
 mod metrics;
@@ -59,6 +60,8 @@ pub struct AppState {
     pub fleet_stops: Arc<fleet_stop::FleetStops>,
     /// How fast markers and mission starts are taken.
     pub archive_limits: Arc<archive_limits::ArchiveLimits>,
+    /// The station's stop, as its WebSocket sessions see it.
+    pub closing: Arc<closing::Closing>,
 }
 
 /// `GET /health`.

@@ -3,6 +3,7 @@
 //! frames (its own buffer overflows; nobody else is slowed) and is told how many.
 
 use super::auth::Access;
+use super::closing;
 use super::error::{query_params, quoted_in_part, ApiError};
 use super::robots::{parse_drive_value, rate_limit, send};
 use super::stops::StopLane;
@@ -260,10 +261,16 @@ async fn serve(
         replies_tx,
     )));
     let mut dropped: u64 = 0;
+    let mut stopping = app.closing.watch();
     let mut ping = tokio::time::interval(PING_EVERY);
     ping.tick().await;
     'session: loop {
         tokio::select! {
+            () = closing::stopped(&mut stopping) => {
+                let close = CloseFrame { code: closing::CLOSE_GOING_AWAY, reason: closing::CLOSE_GOING_AWAY_REASON.into() };
+                let _ = sink.send(Message::Close(Some(close))).await;
+                break 'session;
+            }
             _ = ping.tick() => {
                 if sink.send(Message::Ping(Vec::new().into())).await.is_err() {
                     break 'session;

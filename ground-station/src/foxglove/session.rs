@@ -9,6 +9,7 @@ use super::services;
 use super::teleop::{twist_command, CmdVelStreams, Target};
 use super::Hub;
 use crate::api::auth::Access;
+use crate::api::closing;
 use crate::api::robots::{parse_drive_value, rate_limit, send};
 use crate::api::stops::StopLane;
 pub(crate) use crate::api::ws::Peer;
@@ -89,6 +90,8 @@ pub async fn serve(app: AppState, socket: WebSocket, hz: Option<f64>, peer: Peer
     let (outcomes, mut outcome_rx) = mpsc::channel(COMMANDS_IN_FLIGHT + crate::fleet::MAX_ROBOTS);
     let (service_replies, mut service_reply_rx) = mpsc::channel(services::CALLS_WAITING);
     let hub = app.foxglove.clone();
+    // Held to the end: the station waits for it to go, the Close sent.
+    let mut stopping = app.closing.watch();
     let stops = {
         let outcomes = outcomes.clone();
         StopLane::new(
@@ -129,6 +132,10 @@ pub async fn serve(app: AppState, socket: WebSocket, hz: Option<f64>, peer: Peer
     ping.tick().await;
     let ended: Result<(), Gone> = 'session: loop {
         let step = tokio::select! {
+            () = closing::stopped(&mut stopping) => {
+                let close = CloseFrame { code: closing::CLOSE_GOING_AWAY, reason: closing::CLOSE_GOING_AWAY_REASON.into() };
+                break 'session out.send(Message::Close(Some(close)));
+            }
             // A slow client's states wait, and are thinned, in its feed's lane.
             next = feed.next(), if out.has_data_room() => {
                 // What is ready now is handled in this turn, not a turn per message.

@@ -337,6 +337,39 @@ async fn a_websocket_closed_by_its_client_is_closed_cleanly_both_ways() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_station_that_stops_closes_its_sockets_saying_so() {
+    // 1001, "going away": an operator's console can tell a station stopped from a link
+    // lost. Until 2026-12-25 the sockets were dropped (1006 at the client) on either.
+    let rig = Rig::start("t-gs-ws-going", 1).await;
+    let feed = rig.websocket("/ws").await;
+    let foxglove_request =
+        vibrobot_tests::foxglove::request(&rig.station.base, Some(TOKEN), "foxglove.sdk.v1");
+    let (foxglove, _) = tokio_tungstenite::connect_async(foxglove_request)
+        .await
+        .unwrap();
+    rig.station.kill().await;
+    for (name, mut socket) in [("/ws", feed), ("/foxglove", foxglove)] {
+        let closed = tokio::time::timeout(Duration::from_secs(10), async {
+            loop {
+                match socket.next().await {
+                    Some(Ok(Message::Close(frame))) => break Ok(frame),
+                    Some(Ok(_)) => continue,
+                    Some(Err(e)) => break Err(e.to_string()),
+                    None => break Err("the connection ended without a Close".to_owned()),
+                }
+            }
+        })
+        .await
+        .unwrap_or_else(|_| panic!("{name}: no Close in 10 s"));
+        let frame = closed
+            .unwrap_or_else(|e| panic!("{name}: {e}"))
+            .unwrap_or_else(|| panic!("{name}: a Close without a code"));
+        assert_eq!(u16::from(frame.code), 1001, "{name}: {frame:?}");
+        assert_eq!(frame.reason.as_str(), "the station is stopping", "{name}");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_robots_own_socket_refuses_messages_for_another_robot_or_with_unknown_keys() {
     let rig = Rig::start("t-gs-ws-own", 2).await;
     let mut socket = rig.websocket("/robots/r1/ws").await;
