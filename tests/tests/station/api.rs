@@ -303,6 +303,30 @@ async fn a_websocket_client_follows_the_state_and_commands() {
     assert!(refused.is_err());
 }
 
+/// The Close frame the server sends next on `socket` (others skipped); fails when the
+/// connection ends without one, or nothing comes within 10 s.
+async fn next_close<S>(
+    socket: &mut S,
+    name: &str,
+) -> Option<tokio_tungstenite::tungstenite::protocol::CloseFrame>
+where
+    S: futures_util::Stream<Item = Result<Message, tokio_tungstenite::tungstenite::Error>> + Unpin,
+{
+    let closed = tokio::time::timeout(Duration::from_secs(10), async {
+        loop {
+            match socket.next().await {
+                Some(Ok(Message::Close(frame))) => break Ok(frame),
+                Some(Ok(_)) => continue,
+                Some(Err(e)) => break Err(e.to_string()),
+                None => break Err("the connection ended without a Close".to_owned()),
+            }
+        }
+    })
+    .await
+    .unwrap_or_else(|_| panic!("{name}: no Close in 10 s"));
+    closed.unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_websocket_closed_by_its_client_is_closed_cleanly_both_ways() {
     // RFC 6455 §5.5.1: a Close is answered with a Close. Until 2026-12-25 the station
@@ -315,19 +339,7 @@ async fn a_websocket_closed_by_its_client_is_closed_cleanly_both_ways() {
             reason: "bye".into(),
         };
         socket.send(Message::Close(Some(bye))).await.unwrap();
-        let answer = tokio::time::timeout(Duration::from_secs(10), async {
-            loop {
-                match socket.next().await {
-                    Some(Ok(Message::Close(frame))) => break Ok(frame),
-                    Some(Ok(_)) => continue,
-                    Some(Err(e)) => break Err(e.to_string()),
-                    None => break Err("the connection ended without a Close".to_owned()),
-                }
-            }
-        })
-        .await
-        .unwrap_or_else(|_| panic!("{path}: no answer to the Close in 10 s"));
-        let frame = answer.unwrap_or_else(|e| panic!("{path}: {e}"));
+        let frame = next_close(&mut socket, path).await;
         assert_eq!(
             frame.map(|f| u16::from(f.code)),
             Some(1000),
@@ -349,20 +361,8 @@ async fn a_station_that_stops_closes_its_sockets_saying_so() {
         .unwrap();
     rig.station.kill().await;
     for (name, mut socket) in [("/ws", feed), ("/foxglove", foxglove)] {
-        let closed = tokio::time::timeout(Duration::from_secs(10), async {
-            loop {
-                match socket.next().await {
-                    Some(Ok(Message::Close(frame))) => break Ok(frame),
-                    Some(Ok(_)) => continue,
-                    Some(Err(e)) => break Err(e.to_string()),
-                    None => break Err("the connection ended without a Close".to_owned()),
-                }
-            }
-        })
-        .await
-        .unwrap_or_else(|_| panic!("{name}: no Close in 10 s"));
-        let frame = closed
-            .unwrap_or_else(|e| panic!("{name}: {e}"))
+        let frame = next_close(&mut socket, name)
+            .await
             .unwrap_or_else(|| panic!("{name}: a Close without a code"));
         assert_eq!(u16::from(frame.code), 1001, "{name}: {frame:?}");
         assert_eq!(frame.reason.as_str(), "the station is stopping", "{name}");
