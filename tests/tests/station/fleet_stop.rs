@@ -11,9 +11,14 @@ const FORWARD: &str = r#"{"direction":"forward","speed":0.8}"#;
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn one_request_stops_every_online_robot_and_says_which_did_not_answer() {
     let mut rig = Rig::start_with("t-fleet-stop", 3, |o| {
-        // Even past every command the buckets allow, the fleet's stop goes.
+        // Even past every command the buckets allow, the fleet's stop goes. The token's
+        // bucket is the one emptied: a client's pool may open a second connection, with
+        // a bucket of its own, when the first is not back from its last answer yet (it
+        // did, under load, and the fourth drive was taken).
         o.command_burst = 3.0;
         o.commands_per_s = 0.001;
+        o.token_command_burst = 3.0;
+        o.token_commands_per_s = 0.001;
     })
     .await;
     for id in ["r1", "r2", "r3"] {
