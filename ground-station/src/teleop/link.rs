@@ -360,8 +360,10 @@ async fn session(
                     }
                     Message::Binary(data) => tell.extend(on_binary(&session, &data)),
                     Message::Close(frame) => {
-                        let why = frame.map(|f| f.reason.to_string()).unwrap_or_default();
-                        return Err(LinkError::Protocol(format!("the station closed the connection {why}")));
+                        return Err(match frame.map(|f| f.reason.to_string()).filter(|why| !why.is_empty()) {
+                            Some(why) => LinkError::Protocol(format!("the station closed the connection: {why}")),
+                            None => LinkError::Closed,
+                        });
                     }
                     _ => {}
                 }

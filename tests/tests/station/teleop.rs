@@ -201,6 +201,22 @@ async fn a_viewer_token_watches_and_cannot_drive() {
     );
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_station_that_stops_is_said_so_not_shown_as_a_lost_link() {
+    let scratch = scratch_dir("gs-teleop-going");
+    let rig = Rig::start("t-teleop-going", 1).await;
+    let token_file = scratch.path().join("token");
+    std::fs::write(&token_file, TOKEN).unwrap();
+    let console = Console::start(&rig, &token_file);
+    console.wait_for("robot r1").await;
+    rig.station.kill().await;
+    // Until 2026-12-25 the socket was dropped: "WebSocket protocol error: Connection
+    // reset without closing handshake", as a cut cable would be.
+    console
+        .wait_for("the station closed the connection: the station is stopping")
+        .await;
+}
+
 /// `K`: the whole fleet's stop from the console (the station's `/fleet/stop` service),
 /// while robots the console does not drive are driving, and what the station answered.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
