@@ -268,7 +268,8 @@ async fn serve(
         tokio::select! {
             () = closing::stopped(&mut stopping) => {
                 let close = CloseFrame { code: closing::CLOSE_GOING_AWAY, reason: closing::CLOSE_GOING_AWAY_REASON.into() };
-                let _ = sink.send(Message::Close(Some(close))).await;
+                // A client that does not read is not waited for.
+                let _ = tokio::time::timeout(CLOSE_GRACE, sink.send(Message::Close(Some(close)))).await;
                 break 'session;
             }
             _ = ping.tick() => {
