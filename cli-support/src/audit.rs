@@ -294,22 +294,29 @@ pub fn run(
             .take()
             .map(|p| Box::new(p) as Box<dyn Read + Send>),
     );
-    let deadline = std::time::Instant::now() + RUN_LIMIT;
-    let status = loop {
-        if let Some(status) = child.try_wait()? {
-            break status;
-        }
-        if std::time::Instant::now() > deadline {
-            child.kill()?;
-            break child.wait()?;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    };
+    let status = wait_at_most_the_run_limit(&mut child)?;
     Ok(std::process::Output {
         status,
         stdout: stdout.join().unwrap_or_default(),
         stderr: stderr.join().unwrap_or_default(),
     })
+}
+
+/// `child`'s exit status, killed first when it runs past [`RUN_LIMIT`].
+fn wait_at_most_the_run_limit(
+    child: &mut std::process::Child,
+) -> std::io::Result<std::process::ExitStatus> {
+    let deadline = std::time::Instant::now() + RUN_LIMIT;
+    loop {
+        if let Some(status) = child.try_wait()? {
+            return Ok(status);
+        }
+        if std::time::Instant::now() > deadline {
+            child.kill()?;
+            return child.wait();
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
 }
 
 /// Runs `program` with `args` as `program ARGS | true` does: its standard output a pipe
@@ -342,17 +349,7 @@ pub fn run_with_its_reader_gone(
         }
         text
     });
-    let deadline = std::time::Instant::now() + RUN_LIMIT;
-    let status = loop {
-        if let Some(status) = child.try_wait()? {
-            break status;
-        }
-        if std::time::Instant::now() > deadline {
-            child.kill()?;
-            break child.wait()?;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    };
+    let status = wait_at_most_the_run_limit(&mut child)?;
     Ok((status, drained.join().unwrap_or_default()))
 }
 

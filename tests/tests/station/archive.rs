@@ -709,6 +709,28 @@ async fn the_report_matches_the_recorded_data() {
 /// start a second (10 at once), 429 `rate_limited` past that, so that it can neither fill
 /// the archive writer's queue, where states are dropped first, nor the archive with
 /// files (200 in 4 s by curl). Until 2026-12-25 every one was taken, as fast as it came.
+/// Posts each of `bodies` to `url` in turn: how many were created (201) and how many
+/// refused as `rate_limited` (429); any other answer fails.
+async fn created_and_rate_limited(
+    rig: &Rig,
+    url: &str,
+    bodies: impl Iterator<Item = String>,
+) -> (u32, u32) {
+    let (mut taken, mut refused) = (0_u32, 0_u32);
+    for body in bodies {
+        let (status, answer) = post(&rig.http, url, &body).await;
+        match status {
+            StatusCode::CREATED => taken += 1,
+            StatusCode::TOO_MANY_REQUESTS => {
+                assert_eq!(answer["error"]["code"], "rate_limited", "{answer}");
+                refused += 1;
+            }
+            other => panic!("{other}: {answer}"),
+        }
+    }
+    (taken, refused)
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn markers_and_mission_starts_in_a_loop_are_held_to_their_rates() {
     let folder = rig::scratch_dir("gs-archive-marker-flood");
@@ -719,35 +741,14 @@ async fn markers_and_mission_starts_in_a_loop_are_held_to_their_rates() {
     .await;
     let url = rig.url("/missions/current/markers");
     let started = Instant::now();
-    let (mut taken, mut refused) = (0_u32, 0_u32);
-    for i in 0..300 {
-        let body = serde_json::json!({ "label": format!("mark {i}") }).to_string();
-        let (status, answer) = post(&rig.http, &url, &body).await;
-        match status {
-            StatusCode::CREATED => taken += 1,
-            StatusCode::TOO_MANY_REQUESTS => {
-                assert_eq!(answer["error"]["code"], "rate_limited", "{answer}");
-                refused += 1;
-            }
-            other => panic!("{other}: {answer}"),
-        }
-    }
+    let marks = (0..300).map(|i| serde_json::json!({ "label": format!("mark {i}") }).to_string());
+    let (taken, refused) = created_and_rate_limited(&rig, &url, marks).await;
     let most = 50.0 + 10.0 * started.elapsed().as_secs_f64() + 1.0;
     assert!(refused > 0, "all {taken} taken");
     assert!(f64::from(taken) <= most, "{taken} taken, at most {most:.0}");
     let started = Instant::now();
-    let (mut taken, mut refused) = (0_u32, 0_u32);
-    for _ in 0..40 {
-        let (status, answer) = post(&rig.http, &rig.url("/missions"), "").await;
-        match status {
-            StatusCode::CREATED => taken += 1,
-            StatusCode::TOO_MANY_REQUESTS => {
-                assert_eq!(answer["error"]["code"], "rate_limited", "{answer}");
-                refused += 1;
-            }
-            other => panic!("{other}: {answer}"),
-        }
-    }
+    let starts = std::iter::repeat_n(String::new(), 40);
+    let (taken, refused) = created_and_rate_limited(&rig, &rig.url("/missions"), starts).await;
     let most = 10.0 + started.elapsed().as_secs_f64() + 1.0;
     assert!(refused > 0, "all {taken} missions started");
     assert!(
