@@ -60,7 +60,7 @@ impl SimConfig {
         self.surface.validate()?;
         if self.max_step_s.is_nan() || self.max_step_s < MIN_MAX_STEP_S {
             return Err(ParamError::Inconsistent(format!(
-                "the integration step (--max-step-s) must be at least {MIN_MAX_STEP_S:e} s, got {:?}",
+                "--max-step-s must be at least {MIN_MAX_STEP_S:e} s, got {:?} (the integration step)",
                 self.max_step_s
             )));
         }

@@ -122,16 +122,11 @@ fn sim_config(cli: &Cli) -> Result<SimConfig, Failure> {
             .map(MotorKind::from)
             .unwrap_or(MotorKind::Ideal),
         sensors: file.sensors,
-        max_step_s: match cli.common.max_step_s {
-            None => sim_backend::sim::DEFAULT_MAX_STEP_S,
-            Some(s) if s >= sim_backend::sim::MIN_MAX_STEP_S => s,
-            Some(s) => {
-                return Err(Failure::Input(format!(
-                    "--max-step-s must be at least {:e} s, got {s:?}",
-                    sim_backend::sim::MIN_MAX_STEP_S
-                )))
-            }
-        },
+        // Its range is `SimConfig::validate`'s, below.
+        max_step_s: cli
+            .common
+            .max_step_s
+            .unwrap_or(sim_backend::sim::DEFAULT_MAX_STEP_S),
         ..SimConfig::default()
     };
     let config = SimConfig {
