@@ -86,36 +86,35 @@ impl Plan {
             );
         }
         // `Duration` and `u64` cannot hold every f64: bound before converting.
-        let within = |name: &str, v: Option<f64>, max: f64| match v {
-            Some(v) if !(v.is_finite() && v > 0.0 && v <= max) => {
-                bail!("--{name} must be above 0 and at most {max}, got {v:?}")
-            }
-            _ => Ok(v),
-        };
-        let from_to = |name: &str, v: Option<f64>, min: f64, max: f64| match v {
-            Some(v) if !(v.is_finite() && v >= min && v <= max) => {
-                bail!("--{name} must be at least {min} and at most {max}, got {v:?}")
+        // `least`: the smallest value taken; `None`, anything above 0.
+        let within = |name: &str, v: Option<f64>, least: Option<f64>, max: f64| match v {
+            Some(v)
+                if !(v.is_finite() && v <= max && least.map_or(v > 0.0, |least| v >= least)) =>
+            {
+                let from = least.map_or("above 0".to_owned(), |least| format!("at least {least}"));
+                bail!("--{name} must be {from} and at most {max}, got {v:?}")
             }
             _ => Ok(v),
         };
         let split = ground_station::archive::Split {
-            max_bytes: from_to(
+            max_bytes: within(
                 "split-size-mb",
                 args.split_size_mb,
-                MIN_SPLIT_MB,
+                Some(MIN_SPLIT_MB),
                 MAX_SPLIT_MB,
             )?
             .map(|mb| (mb * 1e6) as u64),
-            max_duration: from_to(
+            max_duration: within(
                 "split-duration-s",
                 args.split_duration_s,
-                MIN_SPLIT_S,
+                Some(MIN_SPLIT_S),
                 MAX_SPLIT_S,
             )?
             .map(std::time::Duration::from_secs_f64),
         };
-        let archive_max_bytes = within("archive-max-gb", args.archive_max_gb, MAX_ARCHIVE_GB)?
-            .map(|gb| (gb * 1e9) as u64);
+        let archive_max_bytes =
+            within("archive-max-gb", args.archive_max_gb, None, MAX_ARCHIVE_GB)?
+                .map(|gb| (gb * 1e9) as u64);
         let tls = match (&args.tls_cert, &args.tls_key) {
             (Some(cert), Some(key)) => Some(ground_station::tls::server_config(cert, key)?),
             (None, None) => None,
