@@ -12,6 +12,10 @@ use tokio::sync::watch;
 pub const CLOSE_GOING_AWAY: u16 = 1001;
 pub const CLOSE_GOING_AWAY_REASON: &str = "the station is stopping";
 
+/// How long a closing session's last frames (a Close among them) are given to go out:
+/// a client that does not read is not waited for.
+pub const CLOSE_GRACE: Duration = Duration::from_secs(1);
+
 /// How long the station waits for its sessions to have said so.
 const SESSIONS_GRACE: Duration = Duration::from_secs(2);
 

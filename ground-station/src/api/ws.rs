@@ -225,9 +225,6 @@ pub(crate) fn sized(upgrade: WebSocketUpgrade) -> WebSocketUpgrade {
         .max_frame_size(MAX_CLIENT_MESSAGE)
 }
 
-/// How long a closing socket's last frames are given to go out.
-const CLOSE_GRACE: Duration = Duration::from_secs(1);
-
 /// Close code of a client whose event lane overflowed (RFC 6455: try again later).
 pub(crate) const CLOSE_TOO_SLOW: u16 = 1013;
 pub(crate) const CLOSE_TOO_SLOW_REASON: &str =
@@ -269,7 +266,7 @@ async fn serve(
             () = closing::stopped(&mut stopping) => {
                 let close = CloseFrame { code: closing::CLOSE_GOING_AWAY, reason: closing::CLOSE_GOING_AWAY_REASON.into() };
                 // A client that does not read is not waited for.
-                let _ = tokio::time::timeout(CLOSE_GRACE, sink.send(Message::Close(Some(close)))).await;
+                let _ = tokio::time::timeout(closing::CLOSE_GRACE, sink.send(Message::Close(Some(close)))).await;
                 break 'session;
             }
             _ = ping.tick() => {
@@ -324,7 +321,7 @@ async fn serve(
     }
     // A Close the client sent is answered (the library queues the answer; closing sends
     // it), and one the station sent is finished; a deaf client is not waited for.
-    let _ = tokio::time::timeout(CLOSE_GRACE, sink.close()).await;
+    let _ = tokio::time::timeout(closing::CLOSE_GRACE, sink.close()).await;
 }
 
 /// Reads the client's messages until it closes: each checked and rate-limited here,

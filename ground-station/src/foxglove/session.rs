@@ -32,8 +32,6 @@ const MAX_SUBSCRIPTIONS: usize = 4 * crate::fleet::MAX_ROBOTS;
 const MAX_CLIENT_CHANNELS: usize = 2 * crate::fleet::MAX_ROBOTS;
 /// Feed frames handled at most per turn of the session loop.
 const FEED_BATCH: usize = 64;
-/// How long a closing session's last messages may take to go out.
-const CLOSE_GRACE: Duration = Duration::from_secs(1);
 /// How often the client's channels are brought up to date with the fleet, and the
 /// cmd_vel deadman checked.
 const TICK: Duration = Duration::from_millis(100);
@@ -190,7 +188,7 @@ pub async fn serve(app: AppState, socket: WebSocket, hz: Option<f64>, peer: Peer
     }
     // What is queued (a close) goes out if the client reads; a deaf one is not waited for.
     drop(out);
-    let _ = tokio::time::timeout(CLOSE_GRACE, writer).await;
+    let _ = tokio::time::timeout(closing::CLOSE_GRACE, writer).await;
 }
 
 fn status(out: &Outgoing, level: u8, message: String) -> Result<(), Gone> {
