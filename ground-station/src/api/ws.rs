@@ -185,6 +185,28 @@ impl<S: Send + Sync> FromRequestParts<S> for Peer {
 /// closes sockets whose client is gone.
 pub(crate) const PING_EVERY: Duration = Duration::from_secs(15);
 
+/// How long a write to a client's socket (`/ws`, Foxglove) may wait for the client to
+/// take what it holds. A client that takes nothing for this long (a peer gone without a
+/// word, a program stuck) is let go: its session, feed and place among the clients were
+/// held for as long as the TCP connection lived. A slow client is not: its states are
+/// thinned in its feed, and what it is sent it takes, if slowly.
+pub const WRITE_STALL: Duration = Duration::from_secs(10);
+
+/// Whether `write` (a feed, a flush, a send) to `client` ended well within
+/// [`WRITE_STALL`]; a client let go for taking nothing is logged.
+pub(crate) async fn written<E>(
+    client: SocketAddr,
+    write: impl std::future::Future<Output = Result<(), E>>,
+) -> bool {
+    match tokio::time::timeout(WRITE_STALL, write).await {
+        Ok(result) => result.is_ok(),
+        Err(_) => {
+            tracing::info!(%client, "WebSocket client took nothing for {} s: let go", WRITE_STALL.as_secs());
+            false
+        }
+    }
+}
+
 /// Drives a WebSocket client may have waiting for their acks at once; more are answered
 /// with an error rather than queued (stops never are: `stops.rs`).
 pub(crate) const COMMANDS_IN_FLIGHT: usize = 8;
@@ -246,6 +268,7 @@ async fn serve(
         app.metrics.clone(),
         Endpoint::WebSocket,
     );
+    let client = peer.client;
     let (replies_tx, mut replies) = mpsc::channel::<String>(REPLIES_WAITING);
     // The client's messages are read on a task of their own: a client that stops
     // reading fills its socket, the writes below wait for it, and its stop must still
@@ -270,7 +293,7 @@ async fn serve(
                 break 'session;
             }
             _ = ping.tick() => {
-                if sink.send(Message::Ping(Vec::new().into())).await.is_err() {
+                if !written(client, sink.send(Message::Ping(Vec::new().into()))).await {
                     break 'session;
                 }
             }
@@ -291,12 +314,13 @@ async fn serve(
                         Next::EventsOverflowed(lost) => {
                             app.metrics.frames_dropped(Endpoint::WebSocket, DropReason::SlowClient, lost);
                             let close = CloseFrame { code: CLOSE_TOO_SLOW, reason: CLOSE_TOO_SLOW_REASON.into() };
-                            let _ = sink.send(Message::Close(Some(close))).await;
+                            // Its socket is full by now: a client that does not read is not waited for.
+                            let _ = tokio::time::timeout(closing::CLOSE_GRACE, sink.send(Message::Close(Some(close)))).await;
                             break 'session;
                         }
                         Next::Closed => break 'session,
                     };
-                    if sink.feed(message).await.is_err() {
+                    if !written(client, sink.feed(message)).await {
                         break 'session;
                     }
                     batched += 1;
@@ -306,12 +330,12 @@ async fn serve(
                         next = feed.next().now_or_never();
                     }
                 }
-                if sink.flush().await.is_err() {
+                if !written(client, sink.flush()).await {
                     break 'session;
                 }
             }
             Some(reply) = replies.recv() => {
-                if sink.send(Message::Text(reply.into())).await.is_err() {
+                if !written(client, sink.send(Message::Text(reply.into()))).await {
                     break 'session;
                 }
             }

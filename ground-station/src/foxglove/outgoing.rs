@@ -11,9 +11,10 @@
 //! places are for what must not be dropped: advertisements, statuses, pings, a close.
 //! A client that fills those as well is so far behind that its session ends.
 
-use crate::api::ws::WRITE_BATCH;
+use crate::api::ws::{written, WRITE_BATCH};
 use axum::extract::ws::Message;
 use futures_util::{Sink, SinkExt};
+use std::net::SocketAddr;
 use std::sync::Arc;
 use tokio::sync::mpsc::{self, error::TrySendError};
 use tokio::sync::Notify;
@@ -46,13 +47,14 @@ pub type Writer = AbortOnDropHandle<()>;
 impl Outgoing {
     /// Starts the writer on `sink`. It ends when the sink fails or when the `Outgoing`
     /// is dropped and everything queued is written.
-    pub fn start<S>(sink: S) -> (Outgoing, Writer)
+    pub fn start<S>(sink: S, client: SocketAddr) -> (Outgoing, Writer)
     where
         S: Sink<Message> + Unpin + Send + 'static,
     {
         let (queue, waiting) = mpsc::channel(DATA_ROOM + CONTROL_RESERVE);
         let room = Arc::new(Notify::new());
-        let writer = AbortOnDropHandle::new(tokio::spawn(write(sink, waiting, room.clone())));
+        let writer =
+            AbortOnDropHandle::new(tokio::spawn(write(sink, waiting, room.clone(), client)));
         (Outgoing { queue, room }, writer)
     }
 
@@ -98,19 +100,23 @@ impl Outgoing {
     }
 }
 
-async fn write<S>(mut sink: S, mut waiting: mpsc::Receiver<Message>, room: Arc<Notify>)
-where
+async fn write<S>(
+    mut sink: S,
+    mut waiting: mpsc::Receiver<Message>,
+    room: Arc<Notify>,
+    client: SocketAddr,
+) where
     S: Sink<Message> + Unpin,
 {
     let mut batch = Vec::with_capacity(WRITE_BATCH);
     while waiting.recv_many(&mut batch, WRITE_BATCH).await > 0 {
         room.notify_one();
         for message in batch.drain(..) {
-            if sink.feed(message).await.is_err() {
+            if !written(client, sink.feed(message)).await {
                 return;
             }
         }
-        if sink.flush().await.is_err() {
+        if !written(client, sink.flush()).await {
             return;
         }
     }
@@ -123,6 +129,9 @@ mod tests {
     use futures_util::StreamExt;
     use std::pin::Pin;
     use std::task::{Context, Poll};
+
+    const CLIENT: SocketAddr =
+        SocketAddr::new(std::net::IpAddr::V4(std::net::Ipv4Addr::LOCALHOST), 9);
 
     fn text(n: usize) -> Message {
         Message::Text(n.to_string().into())
@@ -150,7 +159,7 @@ mod tests {
     #[tokio::test]
     async fn everything_arrives_in_the_order_it_was_queued() {
         let (sink, mut written) = futures_channel_like();
-        let (outgoing, writer) = Outgoing::start(sink);
+        let (outgoing, writer) = Outgoing::start(sink, CLIENT);
         for n in 0..300 {
             if n % 3 == 0 {
                 outgoing.send(text(n)).unwrap();
@@ -171,7 +180,7 @@ mod tests {
 
     #[tokio::test]
     async fn a_deaf_clients_data_is_refused_and_its_control_kept_until_the_reserve_is_full() {
-        let (outgoing, _writer) = Outgoing::start(Deaf);
+        let (outgoing, _writer) = Outgoing::start(Deaf, CLIENT);
         let offered = (0..DATA_ROOM + 500)
             .filter(|n| outgoing.offer(text(*n)).unwrap())
             .count();
@@ -199,7 +208,7 @@ mod tests {
     #[tokio::test]
     async fn a_full_data_room_is_told_when_the_writer_makes_room() {
         let (sink, mut written) = futures_channel_like();
-        let (outgoing, _writer) = Outgoing::start(sink);
+        let (outgoing, _writer) = Outgoing::start(sink, CLIENT);
         while outgoing.offer(text(0)).unwrap() {}
         assert!(!outgoing.has_data_room());
         let timeout = std::time::Duration::from_secs(5);
@@ -214,13 +223,29 @@ mod tests {
     async fn a_failed_socket_ends_the_writer_and_the_session_hears_of_it() {
         let (sink, written) = futures_channel_like();
         drop(written);
-        let (outgoing, _writer) = Outgoing::start(sink);
+        let (outgoing, _writer) = Outgoing::start(sink, CLIENT);
         outgoing.send(text(1)).unwrap();
         tokio::time::timeout(std::time::Duration::from_secs(5), outgoing.closed())
             .await
             .expect("the session was not told");
         assert!(matches!(outgoing.send(text(2)), Err(Gone::Closed)));
         assert!(matches!(outgoing.offer(text(3)), Err(Gone::Closed)));
+    }
+
+    /// A deaf client is let go after a write has waited `WRITE_STALL`, and not before:
+    /// the session hears that its writer has ended and ends too. It had waited until its
+    /// control reserve filled, at a ping each 15 s four hours and more.
+    #[tokio::test(start_paused = true)]
+    async fn a_client_that_takes_nothing_for_the_write_stall_is_let_go() {
+        let (outgoing, _writer) = Outgoing::start(Deaf, CLIENT);
+        outgoing.send(text(1)).unwrap();
+        let before = crate::api::WRITE_STALL - std::time::Duration::from_millis(100);
+        let waited = tokio::time::timeout(before, outgoing.closed()).await;
+        assert!(waited.is_err(), "let go before the write stall");
+        tokio::time::timeout(std::time::Duration::from_secs(1), outgoing.closed())
+            .await
+            .expect("a deaf client is still written to");
+        assert!(matches!(outgoing.send(text(2)), Err(Gone::Closed)));
     }
 
     /// A sink into an unbounded channel, and the channel's other end.

@@ -75,7 +75,7 @@ struct Client {
 
 pub async fn serve(app: AppState, socket: WebSocket, hz: Option<f64>, peer: Peer) {
     let (sink, mut stream) = socket.split();
-    let (out, writer) = Outgoing::start(sink);
+    let (out, writer) = Outgoing::start(sink, peer.client);
     let _counted = app.metrics.client(Endpoint::Foxglove);
     let mut feed = ClientFeed::new(
         &app.fleet,

@@ -542,6 +542,44 @@ async fn a_websocket_client_that_never_reads_can_still_stop_its_robot() {
     .await;
 }
 
+/// A client that takes nothing more (a peer gone without a word, a stuck program) is let
+/// go once a write has waited `WRITE_STALL` for it: its session, with its feed and its
+/// place among the clients, was held as long as the TCP connection lived — for a peer
+/// that reads nothing but keeps its connection up, for ever.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_websocket_client_that_takes_nothing_more_is_let_go() {
+    let rig = Rig::start_bursting("t-hard-wsstall", 1).await;
+    let url = format!("{}/ws", rig.station.base.replacen("http://", "ws://", 1));
+    let mut request = url.into_client_request().unwrap();
+    request
+        .headers_mut()
+        .insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
+    let socket = tokio::net::TcpSocket::new_v4().unwrap();
+    socket.set_recv_buffer_size(4096).unwrap();
+    let stream = socket.connect(rig.station.handle.local_addr).await.unwrap();
+    let (_deaf, _) = tokio_tungstenite::client_async(request, stream)
+        .await
+        .unwrap();
+    let clients = || async {
+        let (_, _, text) = super::metrics::scrape(&rig, Some(TOKEN)).await;
+        vibrobot_tests::exposition_samples(&text)["vibrobot_websocket_clients"]
+    };
+    assert_eq!(clients().await, 1.0);
+    // States until the deaf client's socket is surely full.
+    let (_presence, publisher) = rig.played_robot("chatty").await;
+    vibrobot_tests::station::publish_burst(&publisher, 20_000).await;
+    let stalled = Instant::now();
+    let deadline = stalled + ground_station::api::WRITE_STALL + WAIT;
+    while clients().await != 0.0 {
+        assert!(
+            Instant::now() < deadline,
+            "a client that took nothing for {:?} is still served",
+            stalled.elapsed()
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
 /// "Stop all" from one socket: a stop to each of 100 robots at once, each slow to ack,
 /// reaches every one of them, on `/ws` and on Foxglove's endpoint alike. Until
 /// 2026-12-23 a socket held at most 64 stops waiting for their acks and refused the
