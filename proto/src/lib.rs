@@ -33,8 +33,9 @@ pub use telemetry::{
     Heartbeat, Level, Mode, Refusal, State,
 };
 
-/// The most states a second an agent publishes (`--telemetry-hz` at most this); a
-/// station takes no more than twice it from one robot (interfaces §3).
+/// The most states a second a robot may publish (the `robot-agent` program, a state
+/// each 10 ms control period, sends at most 100); a station takes no more than twice
+/// it from one robot (interfaces §3).
 pub const MAX_TELEMETRY_HZ: f64 = 1000.0;
 
 /// Version of the message layouts in this crate. Bumped whenever a change is not

@@ -67,7 +67,7 @@ pub struct Cli {
     /// Stop the motor when the commanding station is silent this long, 20 to 60000 [default: 500]
     #[arg(long, value_name = "N")]
     pub failsafe_timeout_ms: Option<u64>,
-    /// State messages per second [default: 50]
+    /// State messages per second, 0.1 to 100 (one each control period at most) [default: 50]
     #[arg(long, value_name = "N")]
     pub telemetry_hz: Option<f64>,
     /// Back-slip, as a share of the distance rolled, above which the controller eases the

@@ -159,9 +159,17 @@ impl Setup {
             _ => "sim",
         };
         let telemetry_hz = cli.telemetry_hz.unwrap_or(50.0);
-        let max = proto::MAX_TELEMETRY_HZ;
-        if !(telemetry_hz.is_finite() && telemetry_hz > 0.0 && telemetry_hz <= max) {
-            bail!("--telemetry-hz must be above 0 and at most {max}, got {telemetry_hz:?}");
+        // A state leaves at most once a control period: a faster rate would not be kept.
+        let period = robot_agent::link::CONTROL_PERIOD;
+        let (min, max) = (
+            robot_agent::link::MIN_TELEMETRY_HZ,
+            1.0 / period.as_secs_f64(),
+        );
+        if !(min..=max).contains(&telemetry_hz) {
+            bail!(
+                "--telemetry-hz must be {min} to {max} (a state each {} ms control period at most), got {telemetry_hz:?}",
+                period.as_millis()
+            );
         }
         let failsafe_ms = cli.failsafe_timeout_ms.unwrap_or(500);
         // Above a minute the watchdog no longer guards a teleoperated robot: a lost link

@@ -41,6 +41,22 @@ fn a_negative_number_is_a_value_out_of_range_not_an_unknown_argument() {
     );
 }
 
+/// A state leaves at most once a control period (10 ms), and the loop's schedule has a
+/// floor of one every 10 s: until 2026-12-25 `--telemetry-hz 500` ran at 100 and 0.01 at
+/// 0.1, both without a word.
+#[test]
+fn a_telemetry_rate_the_agent_cannot_keep_is_refused() {
+    for (value, needle) in [
+        ("500", "--telemetry-hz must be 0.1 to 100 (a state each 10 ms control period at most), got 500.0"),
+        ("0.01", "--telemetry-hz must be 0.1 to 100 (a state each 10 ms control period at most), got 0.01"),
+    ] {
+        let output = agent(&["--id", "r1", "--backend", "sim", "--telemetry-hz", value], &[]);
+        assert_eq!(output.status.code(), Some(2), "{value}: {output:?}");
+        let stderr = one_line_error(&output).unwrap();
+        assert!(stderr.contains(needle), "{value}: {stderr}");
+    }
+}
+
 #[test]
 fn a_huge_number_is_quoted_as_written() {
     // Until 2026-12-25 each printed the number's three hundred digits.
@@ -50,7 +66,7 @@ fn a_huge_number_is_quoted_as_written() {
             "1e300",
             "at most 1 (a share of the distance rolled), got 1e300",
         ),
-        ("--telemetry-hz", "1e300", "at most 1000, got 1e300"),
+        ("--telemetry-hz", "1e300", "at most), got 1e300"),
         (
             "--travel-limits",
             "1e300,-1e300",

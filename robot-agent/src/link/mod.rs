@@ -30,6 +30,12 @@ use tokio::sync::oneshot;
 use tracing::{debug, info, warn};
 use zenoh::Wait;
 
+/// The control period of the agent as a program runs it.
+pub const CONTROL_PERIOD: Duration = Duration::from_millis(10);
+
+/// The slowest telemetry the loop schedules: a state at least every 10 s.
+pub const MIN_TELEMETRY_HZ: f64 = 0.1;
+
 /// How the agent runs.
 #[derive(Debug, Clone)]
 pub struct AgentOptions {
@@ -56,7 +62,7 @@ impl AgentOptions {
             namespace: keys::DEFAULT_NAMESPACE.to_owned(),
             telemetry_hz: 50.0,
             failsafe_timeout: Duration::from_millis(500),
-            control_period: Duration::from_millis(10),
+            control_period: CONTROL_PERIOD,
             lateness_samples: 0,
             metrics: None,
             realtime_priority: None,

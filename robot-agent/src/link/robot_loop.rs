@@ -32,7 +32,9 @@ impl RobotLoop {
         (events, index): (EventOutbox, usize),
         options: AgentOptions,
     ) -> RobotLoop {
-        let telemetry_period = Duration::from_secs_f64(1.0 / options.telemetry_hz.max(0.1));
+        // The program refuses a slower rate (`main.rs`); a library caller gets the floor.
+        let hz = options.telemetry_hz.max(super::MIN_TELEMETRY_HZ);
+        let telemetry_period = Duration::from_secs_f64(1.0 / hz);
         RobotLoop {
             controller,
             watchdog,

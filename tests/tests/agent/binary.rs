@@ -325,7 +325,7 @@ fn a_config_file_supplies_the_flags() {
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(
         stderr.contains(&format!(
-            "config file {}, line 3: key `telemetry_hz` must be above 0 and at most 1000, got 5000",
+            "config file {}, line 3: key `telemetry_hz` must be 0.1 to 100 (a state each 10 ms control period at most), got 5000",
             config.display()
         )),
         "{stderr}"
