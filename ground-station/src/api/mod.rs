@@ -8,6 +8,7 @@ pub(crate) mod error;
 pub(crate) mod fleet_stop;
 mod metrics;
 mod missions;
+mod no_query;
 pub mod openapi;
 mod rate_limit;
 mod ready;
@@ -118,32 +119,41 @@ async fn not_found() -> ApiError {
 fn routes(
     guard: impl Fn(OpenApiRouter<AppState>) -> OpenApiRouter<AppState>,
 ) -> OpenApiRouter<AppState> {
-    let protected = OpenApiRouter::new()
-        .routes(routes!(network))
-        .routes(routes!(robots::list))
-        .routes(routes!(robots::summary))
-        .routes(routes!(fleet_stop::stop_fleet))
-        .routes(routes!(robots::get))
-        .routes(routes!(robots::events))
-        .routes(routes!(robots::command))
-        .routes(routes!(robots::stop))
-        .routes(routes!(robots::zero))
-        .routes(routes!(ws::robot))
-        .routes(routes!(ws::all))
-        .routes(routes!(crate::foxglove::upgrade))
-        .routes(routes!(missions::list, missions::start))
-        .routes(routes!(missions::stop))
-        .routes(routes!(missions::current))
-        .routes(routes!(missions::mark))
-        .routes(routes!(missions::summary))
-        .routes(routes!(missions::download))
-        .routes(routes!(replays::list, replays::start))
-        .routes(routes!(replays::one))
-        .routes(routes!(replays::act));
-    let public = OpenApiRouter::new()
-        .routes(routes!(health))
-        .routes(routes!(ready::ready))
-        .routes(routes!(openapi::document));
+    let takes_no_query = |routes: OpenApiRouter<AppState>| {
+        routes.route_layer(axum::middleware::from_fn(no_query::refuse_query))
+    };
+    let protected = takes_no_query(
+        OpenApiRouter::new()
+            .routes(routes!(network))
+            .routes(routes!(robots::summary))
+            .routes(routes!(robots::get))
+            .routes(routes!(robots::events))
+            .routes(routes!(robots::zero))
+            .routes(routes!(missions::list, missions::start))
+            .routes(routes!(missions::stop))
+            .routes(routes!(missions::current))
+            .routes(routes!(missions::mark))
+            .routes(routes!(missions::summary))
+            .routes(routes!(missions::download))
+            .routes(routes!(replays::list, replays::start))
+            .routes(routes!(replays::one))
+            .routes(routes!(replays::act)),
+    )
+    // Filters and feeds check their own query; stops never refuse for one, and the
+    // command route refuses one for anything but a stop.
+    .routes(routes!(robots::list))
+    .routes(routes!(ws::robot))
+    .routes(routes!(ws::all))
+    .routes(routes!(crate::foxglove::upgrade))
+    .routes(routes!(fleet_stop::stop_fleet))
+    .routes(routes!(robots::stop))
+    .routes(routes!(robots::command));
+    let public = takes_no_query(
+        OpenApiRouter::new()
+            .routes(routes!(health))
+            .routes(routes!(ready::ready))
+            .routes(routes!(openapi::document)),
+    );
     // Prometheus' own path, beside the API: a scrape_config needs only the host.
     let scrape = OpenApiRouter::new().routes(routes!(metrics::scrape));
     OpenApiRouter::with_openapi(openapi::ApiDoc::openapi())

@@ -10,8 +10,8 @@ use crate::link::CommandError;
 use crate::metrics::CommandOutcome;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
-use axum::extract::{ConnectInfo, Path, State};
-use axum::http::StatusCode;
+use axum::extract::{ConnectInfo, MatchedPath, Path, State};
+use axum::http::{Method, StatusCode, Uri};
 use axum::Extension;
 use axum::Json;
 use proto::{AckResult, CommandKind, Direction, Event};
@@ -390,10 +390,17 @@ pub async fn command(
     Path(id): Path<String>,
     ConnectInfo(client): ConnectInfo<SocketAddr>,
     Extension(connection): Extension<Arc<Connection>>,
+    (method, uri, route): (Method, Uri, MatchedPath),
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Json<AckView>, ApiError> {
     let body = body.map_err(body_error)?;
     let kind = parse_drive(&body)?;
+    // A drive's query would be dropped without a word; a stop is carried out all the same.
+    if !kind.is_stop() {
+        if let Some(refusal) = super::no_query::refusal(&method, &uri, Some(&route)) {
+            return Err(refusal);
+        }
+    }
     rate_limit(&app, &connection, kind)?;
     send(&app, &id, kind, &client.to_string()).await.map(Json)
 }

@@ -194,3 +194,76 @@ async fn a_websocket_client_may_follow_only_the_robots_it_names() {
         }
     }
 }
+
+/// A route that takes no query parameter refuses one rather than drop it: until
+/// 2026-12-25 `GET /robots/r1/events?limit=2` gave every event and `GET
+/// /missions?robot=r1` every mission, as if filtered. A stop is never refused for its
+/// query: it is carried out, the query unread.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_route_that_takes_no_query_refuses_one_and_a_stop_never_does() {
+    let rig = Rig::start("t-views-noquery", 1).await;
+    for (method, path) in [
+        ("GET", "/robots/r1/events?limit=2"),
+        ("GET", "/robots/r1?fields=mode"),
+        ("GET", "/missions?robot=r1"),
+        ("GET", "/fleet/summary?online=true"),
+        ("GET", "/health?verbose"),
+        ("POST", "/robots/r1/zero?to=1.5"),
+    ] {
+        let url = rig.url(path);
+        let (status, body) = if method == "GET" {
+            get(&rig.http, &url).await
+        } else {
+            post(&rig.http, &url, "").await
+        };
+        assert_eq!(status, StatusCode::BAD_REQUEST, "{path}: {body}");
+        assert_eq!(body["error"]["code"], "malformed_query", "{path}: {body}");
+        let message = body["error"]["message"].as_str().unwrap();
+        let route = path.split('?').next().unwrap().replace("r1", "{id}");
+        assert!(
+            message.contains(&format!(
+                "{method} /api/v1{route} takes no query parameters"
+            )),
+            "{path}: {message}"
+        );
+    }
+    // A drive with a query is not carried out; a stop with one is.
+    let sim = rig.agents[0].sim.clone();
+    let (status, body) = post(
+        &rig.http,
+        &rig.url("/robots/r1/command?dry_run=true"),
+        r#"{"direction":"forward","speed":0.6}"#,
+    )
+    .await;
+    assert_eq!(status, StatusCode::BAD_REQUEST, "{body}");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert_eq!(
+        sim.lock().rotor_setpoint_hz(),
+        0.0,
+        "the refused drive drove"
+    );
+    let (status, body) = post(
+        &rig.http,
+        &rig.url("/robots/r1/command"),
+        r#"{"direction":"forward","speed":0.6}"#,
+    )
+    .await;
+    assert_eq!(status, StatusCode::OK, "{body}");
+    wait_until("r1 driving", WAIT, || sim.lock().rotor_setpoint_hz() > 0.0).await;
+    for path in ["/robots/r1/stop?now=1", "/fleet/stop?all"] {
+        let (status, body) = post(&rig.http, &rig.url(path), "").await;
+        assert_eq!(status, StatusCode::OK, "{path}: {body}");
+    }
+    let (status, body) = post(
+        &rig.http,
+        &rig.url("/robots/r1/command?why=enough"),
+        r#"{"direction":"forward","speed":0}"#,
+    )
+    .await;
+    assert_eq!(
+        status,
+        StatusCode::OK,
+        "a stop as a drive at speed 0: {body}"
+    );
+    wait_until("r1 stopped", WAIT, || sim.lock().rotor_setpoint_hz() == 0.0).await;
+}

@@ -1,0 +1,31 @@
+//! A route that takes no query parameter refuses one: dropped without a word,
+//! `?limit=2` or `?robot=r1` would read as a filter applied. Routes that take some
+//! check their own (`error::query_params`); a stop is never refused for its query.
+
+use super::error::{quoted_in_part, ApiError};
+use axum::extract::{MatchedPath, Request};
+use axum::http::{Method, Uri};
+use axum::middleware::Next;
+use axum::response::{IntoResponse, Response};
+
+/// Middleware for the routes that take no query parameter.
+pub(crate) async fn refuse_query(request: Request, next: Next) -> Response {
+    let route = request.extensions().get::<MatchedPath>();
+    match refusal(request.method(), request.uri(), route) {
+        Some(error) => error.into_response(),
+        None => next.run(request).await,
+    }
+}
+
+/// The 400 for a query on `method` `route` (the path matched, else the request's), if
+/// `uri` has one.
+pub(crate) fn refusal(method: &Method, uri: &Uri, route: Option<&MatchedPath>) -> Option<ApiError> {
+    let query = uri.query().filter(|q| !q.is_empty())?;
+    let first = query.split('&').next().unwrap_or(query);
+    let name = first.split('=').next().unwrap_or(first);
+    let route = route.map_or(uri.path(), MatchedPath::as_str);
+    Some(ApiError::malformed_query(format!(
+        "{method} {route} takes no query parameters, got {}",
+        quoted_in_part(name)
+    )))
+}
