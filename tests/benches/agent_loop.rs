@@ -1,5 +1,6 @@
-//! Agent cost: `cargo build --release --bins && cargo bench -p vibrobot-tests --bench
-//! agent_loop`.
+//! Agent cost: `cargo build --release --bins && cargo build --profile deploy -p robot-agent
+//! && cargo bench -p vibrobot-tests --bench agent_loop` (without the deploy build, the
+//! program is measured as the release build made it, and the bench says so).
 //!
 //! One simulated robot in real time with the default 10 ms control period and 50 Hz
 //! telemetry over a real Zenoh session, driven by a station that beats at 10 Hz.
@@ -170,7 +171,8 @@ async fn the_agent_program(seconds: f64, backend: Backend) {
     let board = (backend == Backend::Serial).then(|| start_board(&pty));
     // Its log, for the tick lateness it reports when it stops.
     let mut log = tempfile::tempfile().unwrap();
-    let mut command = std::process::Command::new(vibrobot_tests::bins::path("robot-agent"));
+    let (program, built) = vibrobot_tests::bins::deployed("robot-agent");
+    let mut command = std::process::Command::new(program);
     command.args(["--id", "footprint", "--listen", &endpoint]);
     match backend {
         Backend::Sim => command.args(["--backend", "sim"]),
@@ -207,7 +209,7 @@ async fn the_agent_program(seconds: f64, backend: Backend) {
     drop(board);
     station.close().await.unwrap();
     println!(
-        "robot-agent program, {}, driving, 50 Hz telemetry, {seconds:.0} s",
+        "robot-agent program ({built}), {}, driving, 50 Hz telemetry, {seconds:.0} s",
         match backend {
             Backend::Sim => "sim backend",
             Backend::Serial => "serial backend to a vibrosim board on a pty",

@@ -29,3 +29,17 @@ pub fn path(name: &str) -> PathBuf {
     );
     program
 }
+
+/// Program `name` as a robot computer runs it: built with the `deploy` profile
+/// (`target/deploy/<name>`) when that build exists, else this build's; and which it is.
+pub fn deployed(name: &str) -> (PathBuf, &'static str) {
+    let deploy = profile_dir().parent().map(|target| {
+        target
+            .join("deploy")
+            .join(format!("{name}{}", std::env::consts::EXE_SUFFIX))
+    });
+    match deploy {
+        Some(program) if program.is_file() => (program, "deploy profile"),
+        _ => (path(name), "this build's profile, not deploy's"),
+    }
+}
