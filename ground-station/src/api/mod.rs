@@ -119,7 +119,8 @@ async fn not_found() -> ApiError {
 fn routes(
     guard: impl Fn(OpenApiRouter<AppState>) -> OpenApiRouter<AppState>,
 ) -> OpenApiRouter<AppState> {
-    let takes_no_query = |routes: OpenApiRouter<AppState>| {
+    let takes_no_query = |mut routes: OpenApiRouter<AppState>| {
+        no_query::document(routes.get_openapi_mut());
         routes.route_layer(axum::middleware::from_fn(no_query::refuse_query))
     };
     let protected = takes_no_query(

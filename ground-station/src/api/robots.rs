@@ -373,7 +373,7 @@ pub async fn events(
     request_body(content = DriveBody, description = "Where and how fast"),
     responses(
         (status = 200, description = "The robot's ack (it may reject, saying why)", body = AckView),
-        (status = 400, description = "Not JSON, or a field missing or mistyped (`malformed_body`)", body = crate::api::openapi::ErrorBody),
+        (status = 400, description = "Not JSON, or a field missing or mistyped (`malformed_body`); or a drive with a query parameter, which this route takes none of (`malformed_query`; a stop is carried out whatever its query)", body = crate::api::openapi::ErrorBody),
         (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
         (status = 403, description = "A viewer token may not command (`viewer_token`)", body = crate::api::openapi::ErrorBody),
         (status = 404, description = "No robot with this id has been seen (`unknown_robot`)", body = crate::api::openapi::ErrorBody),

@@ -406,6 +406,11 @@ async fn real_answers_are_documented_and_match_their_schemas() {
         .await;
     r.call(M::GET, events, "/api/v1/robots/nobody/events", t, None)
         .await;
+    // A query on a route that takes none: 400, and the document says so.
+    let (status, _) = r
+        .call(M::GET, events, "/api/v1/robots/r1/events?limit=2", t, None)
+        .await;
+    assert_eq!(status, StatusCode::BAD_REQUEST);
     let stop = "/api/v1/robots/{id}/stop";
     r.call(M::POST, stop, "/api/v1/robots/r1/stop", t, None)
         .await;
