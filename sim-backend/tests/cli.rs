@@ -304,7 +304,8 @@ fn bad_input_is_one_line_and_exit_code_2() {
     assert_eq!(std::fs::read_to_string(&precious).unwrap(), "keep me");
     // A huge number is quoted as it was written, not in its three hundred digits
     // (until 2026-12-25 each of these printed them all), and a grid too wide to count
-    // is too many points (it overflowed: a panic, exit 101).
+    // is too many points (it overflowed: a panic, exit 101); one past the analyses' top
+    // says so as its flag.
     for (args, needle) in [
         (
             vec![
@@ -312,9 +313,9 @@ fn bad_input_is_one_line_and_exit_code_2() {
                 "--from-hz",
                 "5",
                 "--to-hz",
-                "1e300",
+                "500",
                 "--step-hz",
-                "1",
+                "1e-300",
                 "--quantity",
                 "tow",
             ],
@@ -322,7 +323,7 @@ fn bad_input_is_one_line_and_exit_code_2() {
         ),
         (
             vec!["optimum", "--from-hz", "5", "--to-hz", "1e300"],
-            "sweep points is too many",
+            "--to-hz must be between 0.1 and 500, got 1e300",
         ),
         (vec!["optimum", "--load-n", "1e300"], "got 1e300"),
         (vec!["optimum", "--slope-deg", "-1e300"], "got -1e300"),
@@ -370,6 +371,60 @@ fn bad_input_is_one_line_and_exit_code_2() {
             .lines()
             .count(),
         1
+    );
+}
+
+/// A frequency out of range is said as the flag (or variable) that gave it: until
+/// 2026-12-25 every one read "drive frequency (Hz) must be …", and a sweep's `--to-hz
+/// 900` as its grid's point, "got 510.0".
+#[test]
+fn a_frequency_out_of_range_is_said_as_its_flag() {
+    let range = "must be between 0.1 and 500";
+    for (args, needle) in [
+        (
+            vec!["response", "--freq-hz", "0"],
+            format!("--freq-hz {range}, got 0.0"),
+        ),
+        (
+            vec!["tow", "--freq-hz", "600"],
+            format!("--freq-hz {range}, got 600.0"),
+        ),
+        (
+            vec![
+                "sweep",
+                "--quantity",
+                "speed",
+                "--from-hz",
+                "10",
+                "--to-hz",
+                "900",
+                "--step-hz",
+                "100",
+            ],
+            format!("--to-hz {range}, got 900.0"),
+        ),
+        (
+            vec!["optimum", "--from-hz", "0.01"],
+            format!("--from-hz {range}, got 0.01"),
+        ),
+    ] {
+        let out = vibrosim(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(&needle), "{args:?}: {stderr}");
+    }
+    let out = Command::new(env!("CARGO_BIN_EXE_vibrosim"))
+        .arg("response")
+        .env("VIBROBOT_FREQ_HZ", "0")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "environment variable VIBROBOT_FREQ_HZ {range}, got 0.0"
+        )),
+        "{stderr}"
     );
 }
 

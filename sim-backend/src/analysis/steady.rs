@@ -102,11 +102,17 @@ pub const MIN_DRIVE_FREQ_HZ: f64 = 0.1;
 pub const MAX_DRIVE_FREQ_HZ: f64 = 500.0;
 
 fn check_frequency(freq_hz: f64) -> Result<(), ParamError> {
-    if freq_hz.is_finite() && (MIN_DRIVE_FREQ_HZ..=MAX_DRIVE_FREQ_HZ).contains(&freq_hz) {
-        Ok(())
+    drive_frequency("drive frequency (Hz)", freq_hz).map(|_| ())
+}
+
+/// `freq_hz` if the analyses accept it, else its refusal, said as `name` (a program's
+/// flag: `--freq-hz`).
+pub fn drive_frequency(name: &'static str, freq_hz: f64) -> Result<f64, ParamError> {
+    if (MIN_DRIVE_FREQ_HZ..=MAX_DRIVE_FREQ_HZ).contains(&freq_hz) {
+        Ok(freq_hz)
     } else {
         Err(ParamError::OutOfRange {
-            name: "drive frequency (Hz)",
+            name,
             value: freq_hz,
             min: MIN_DRIVE_FREQ_HZ,
             max: MAX_DRIVE_FREQ_HZ,

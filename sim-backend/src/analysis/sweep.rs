@@ -1,6 +1,6 @@
 //! Frequency sweeps of one steady-state quantity.
 
-use super::steady::{response, tow, MeasureOptions};
+use super::steady::{drive_frequency, response, tow, MeasureOptions, MAX_DRIVE_FREQ_HZ};
 use crate::sim::SimConfig;
 use robot_model::ParamError;
 use serde::{Deserialize, Serialize};
@@ -70,8 +70,12 @@ pub const MAX_SWEEP_POINTS: usize = 100_000;
 
 /// `from, from + step, …` up to `to` inclusive (within rounding).
 pub fn frequency_grid(from_hz: f64, to_hz: f64, step_hz: f64) -> Result<Vec<f64>, ParamError> {
-    robot_model::params::positive("--from-hz", from_hz)?;
+    drive_frequency("--from-hz", from_hz)?;
     robot_model::params::positive("--step-hz", step_hz)?;
+    // Past the top, as the flag: the grid's first point beyond it would be said instead.
+    if to_hz > MAX_DRIVE_FREQ_HZ {
+        drive_frequency("--to-hz", to_hz)?;
+    }
     if !(to_hz.is_finite() && to_hz >= from_hz) {
         return Err(ParamError::Inconsistent(format!(
             "--to-hz ({to_hz:?}) must not be below --from-hz ({from_hz:?})"
@@ -106,9 +110,17 @@ mod tests {
         assert_eq!(grid, vec![5.0, 5.25, 5.5, 5.75, 6.0]);
         assert_eq!(frequency_grid(5.0, 5.0, 1.0).unwrap(), vec![5.0]);
         // Until 2026-12-25 the count overflowed (a panic; an empty grid in a release build).
-        for (to_hz, step_hz) in [(1e300, 1.0), (f64::MAX, 1e-300), (50.0, 1e-9)] {
+        for (to_hz, step_hz) in [(500.0, 1e-300), (50.0, 1e-9)] {
             let refused = frequency_grid(5.0, to_hz, step_hz).unwrap_err().to_string();
             assert!(refused.contains("sweep points is too many"), "{refused}");
+        }
+        // Past the analyses' range, said as the flag and its range, not as a grid point.
+        for (from_hz, to_hz, flag) in [(5.0, 1e300, "--to-hz"), (0.01, 5.0, "--from-hz")] {
+            let refused = frequency_grid(from_hz, to_hz, 1.0).unwrap_err().to_string();
+            assert!(
+                refused.starts_with(&format!("{flag} must be between 0.1 and 500")),
+                "{refused}"
+            );
         }
         assert!(frequency_grid(5.0, 4.0, 1.0).is_err());
         assert!(frequency_grid(5.0, f64::NAN, 1.0).is_err());

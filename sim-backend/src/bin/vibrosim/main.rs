@@ -5,6 +5,7 @@ mod cli;
 use cli::{Cli, Command, SweepArgs};
 use indicatif::{ProgressBar, ProgressStyle};
 use robot_model::RobotFile;
+use sim_backend::analysis::steady::drive_frequency;
 use sim_backend::analysis::sweep::frequency_grid;
 use sim_backend::analysis::{response, sweep, tow, MeasureOptions, Quantity, SweepPoint};
 use sim_backend::{table1, MotorKind, SimConfig};
@@ -48,6 +49,7 @@ fn run(cli: &Cli) -> Result<(), Failure> {
     match &cli.command {
         Command::Response(args) => {
             let freq = required(args.freq_hz, "--freq-hz")?;
+            let freq = drive_frequency("--freq-hz", freq).map_err(input)?;
             let r = response(&config, freq, args.hold_chassis, &options).map_err(input)?;
             if json {
                 print_json(&r)
@@ -76,6 +78,7 @@ fn run(cli: &Cli) -> Result<(), Failure> {
         }
         Command::Tow(args) => {
             let freq = required(args.freq_hz, "--freq-hz")?;
+            let freq = drive_frequency("--freq-hz", freq).map_err(input)?;
             let t = tow(&config, freq, &options).map_err(input)?;
             if json {
                 print_json(&t)
