@@ -110,7 +110,17 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
     )
     .unwrap();
     let good_token = good_token.to_str().unwrap();
-    let cases: [(&[&str], &str); 24] = [
+    let short_token = tokens.path().join("short");
+    std::fs::write(&short_token, "short\n").unwrap();
+    std::fs::set_permissions(
+        &short_token,
+        std::os::unix::fs::PermissionsExt::from_mode(0o600),
+    )
+    .unwrap();
+    let short_token = short_token.to_str().unwrap();
+    let short_said =
+        format!("--viewer-token-file {short_token}: the token must be at least 16 characters");
+    let cases: [(&[&str], &str); 25] = [
         (
             &["serve", "--split-duration-s", "1e300"],
             "--split-duration-s",
@@ -139,10 +149,12 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
             "--archive-dir",
         ),
         (&["serve", "--bind", &public], "--token-file"),
+        // Said as the flag: the path alone did not say it was the token's.
         (
             &["serve", "--token-file", "/nonexistent/token"],
-            "/nonexistent/token",
+            "--token-file /nonexistent/token: No such file",
         ),
+        (&["serve", "--viewer-token-file", short_token], &short_said),
         (&["demo", "--robots", "0"], "--robots"),
         (&["serve", "--namespace", "a b"], "namespace"),
         (&["replay", "no-such-mission.mcap"], "cannot read"),

@@ -138,13 +138,17 @@ impl Plan {
             }
             (None, Some(acl)) => Some(crate::router::plan(&args.zenoh, Some(acl))?.0),
         };
+        // Said as the flag: a path alone does not say whose token it was to hold.
+        let token_of = |flag: &str, path: &std::path::Path| {
+            read_token(path).map_err(|e| anyhow::anyhow!("{flag} {e}"))
+        };
         let viewer_token = args
             .viewer_token_file
             .as_deref()
-            .map(read_token)
+            .map(|path| token_of("--viewer-token-file", path))
             .transpose()?;
         let given_token = match &args.token_file {
-            Some(path) => Some((read_token(path)?, path.clone())),
+            Some(path) => Some((token_of("--token-file", path)?, path.clone())),
             None if !bind.ip().is_loopback() => bail!(
                 "--bind {bind} is reachable from other machines: give the API token explicitly with --token-file"
             ),
