@@ -102,22 +102,15 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
     // A good token, for the cases about something else (it is read before the archive
     // folder is made).
     let tokens = scratch_dir("gs-bad-invocations");
-    let good_token = tokens.path().join("token");
-    std::fs::write(&good_token, "a-long-random-secret-token-0123\n").unwrap();
-    std::fs::set_permissions(
-        &good_token,
-        std::os::unix::fs::PermissionsExt::from_mode(0o600),
-    )
-    .unwrap();
-    let good_token = good_token.to_str().unwrap();
-    let short_token = tokens.path().join("short");
-    std::fs::write(&short_token, "short\n").unwrap();
-    std::fs::set_permissions(
-        &short_token,
-        std::os::unix::fs::PermissionsExt::from_mode(0o600),
-    )
-    .unwrap();
-    let short_token = short_token.to_str().unwrap();
+    let token_file = |name: &str, token: &str| {
+        let path = tokens.path().join(name);
+        std::fs::write(&path, format!("{token}\n")).unwrap();
+        std::fs::set_permissions(&path, std::os::unix::fs::PermissionsExt::from_mode(0o600))
+            .unwrap();
+        path.to_str().unwrap().to_owned()
+    };
+    let good_token = &token_file("token", "a-long-random-secret-token-0123");
+    let short_token = &token_file("short", "short");
     let short_said =
         format!("--viewer-token-file {short_token}: the token must be at least 16 characters");
     let cases: [(&[&str], &str); 25] = [

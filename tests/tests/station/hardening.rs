@@ -504,12 +504,8 @@ async fn a_websocket_message_over_64_kib_ends_that_socket_and_no_other() {
     assert_eq!(answered["type"], "ack", "{answered}");
 }
 
-/// A client that stops reading (a frozen browser tab, a phone gone under a bridge)
-/// fills its socket with states; the station must still read its stop. A serve loop
-/// blocked on writing to that socket never would.
-#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-async fn a_websocket_client_that_never_reads_can_still_stop_its_robot() {
-    let rig = Rig::start_bursting("t-hard-wsdeaf", 1).await;
+/// A `/ws` client whose socket buffers next to nothing, for a test not to read from.
+async fn deaf_websocket(rig: &Rig) -> tokio_tungstenite::WebSocketStream<tokio::net::TcpStream> {
     let url = format!("{}/ws", rig.station.base.replacen("http://", "ws://", 1));
     let mut request = url.into_client_request().unwrap();
     request
@@ -518,9 +514,19 @@ async fn a_websocket_client_that_never_reads_can_still_stop_its_robot() {
     let socket = tokio::net::TcpSocket::new_v4().unwrap();
     socket.set_recv_buffer_size(4096).unwrap();
     let stream = socket.connect(rig.station.handle.local_addr).await.unwrap();
-    let (mut deaf, _) = tokio_tungstenite::client_async(request, stream)
+    tokio_tungstenite::client_async(request, stream)
         .await
-        .unwrap();
+        .unwrap()
+        .0
+}
+
+/// A client that stops reading (a frozen browser tab, a phone gone under a bridge)
+/// fills its socket with states; the station must still read its stop. A serve loop
+/// blocked on writing to that socket never would.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_websocket_client_that_never_reads_can_still_stop_its_robot() {
+    let rig = Rig::start_bursting("t-hard-wsdeaf", 1).await;
+    let mut deaf = deaf_websocket(&rig).await;
     let drive = r#"{"type":"command","robot_id":"r1","direction":"forward","speed":0.6}"#;
     deaf.send(Message::Text(drive.into())).await.unwrap();
     let sim = rig.agents[0].sim.clone();
@@ -549,17 +555,7 @@ async fn a_websocket_client_that_never_reads_can_still_stop_its_robot() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_websocket_client_that_takes_nothing_more_is_let_go() {
     let rig = Rig::start_bursting("t-hard-wsstall", 1).await;
-    let url = format!("{}/ws", rig.station.base.replacen("http://", "ws://", 1));
-    let mut request = url.into_client_request().unwrap();
-    request
-        .headers_mut()
-        .insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
-    let socket = tokio::net::TcpSocket::new_v4().unwrap();
-    socket.set_recv_buffer_size(4096).unwrap();
-    let stream = socket.connect(rig.station.handle.local_addr).await.unwrap();
-    let (_deaf, _) = tokio_tungstenite::client_async(request, stream)
-        .await
-        .unwrap();
+    let _deaf = deaf_websocket(&rig).await;
     let clients = || async {
         let (_, _, text) = super::metrics::scrape(&rig, Some(TOKEN)).await;
         vibrobot_tests::exposition_samples(&text)["vibrobot_websocket_clients"]
