@@ -24,7 +24,7 @@ pub use error::ApiError;
 pub use rate_limit::{BucketConfig, RateLimiter, TokenBucket};
 pub use replays::{Replays, MAX_OFFSET_S as MAX_REPLAY_OFFSET_S, MAX_READ_AHEAD, MAX_REPLAYS};
 pub use robots::AckView;
-pub use ws::WRITE_STALL;
+pub use ws::{write_limit, WRITE_STALL};
 
 use crate::archive::Archive;
 use crate::fleet::Fleet;

@@ -185,23 +185,48 @@ impl<S: Send + Sync> FromRequestParts<S> for Peer {
 /// closes sockets whose client is gone.
 pub(crate) const PING_EVERY: Duration = Duration::from_secs(15);
 
-/// How long a write to a client's socket (`/ws`, Foxglove) may wait for the client to
-/// take what it holds. A client that takes nothing for this long (a peer gone without a
-/// word, a program stuck) is let go: its session, feed and place among the clients were
-/// held for as long as the TCP connection lived. A slow client is not: its states are
-/// thinned in its feed, and what it is sent it takes, if slowly.
+/// How long a write to a client's socket (`/ws`, Foxglove) may wait for the client
+/// beyond the time its bytes take at [`SLOWEST_CLIENT_BYTES_PER_S`]. A client that takes
+/// nothing for that long (a peer gone without a word, a program stuck) is let go: its
+/// session, feed and place among the clients were held for as long as the TCP
+/// connection lived. A slow client is not: its states are thinned in its feed, and what
+/// it is sent (a fleet's Foxglove advertisement is megabytes) it may take slowly.
 pub const WRITE_STALL: Duration = Duration::from_secs(10);
 
-/// Whether `write` (a feed, a flush, a send) to `client` ended well within
-/// [`WRITE_STALL`]; a client let go for taking nothing is logged.
+/// The slowest a client may take what it is sent and be served: 16 KiB/s.
+pub const SLOWEST_CLIENT_BYTES_PER_S: f64 = 16.0 * 1024.0;
+
+/// What the socket's writer (tungstenite) buffers before a write waits for the client:
+/// a write may have that much to push out besides its own bytes.
+const SOCKET_WRITE_BUFFER: usize = 128 * 1024;
+
+/// How long a write of `bytes` may wait for the client.
+pub fn write_limit(bytes: usize) -> Duration {
+    let pushed = (bytes + SOCKET_WRITE_BUFFER) as f64;
+    WRITE_STALL + Duration::from_secs_f64(pushed / SLOWEST_CLIENT_BYTES_PER_S)
+}
+
+/// The bytes of `message` a write puts on the socket (its payload).
+pub(crate) fn message_bytes(message: &Message) -> usize {
+    match message {
+        Message::Text(text) => text.len(),
+        Message::Binary(data) | Message::Ping(data) | Message::Pong(data) => data.len(),
+        Message::Close(frame) => frame.as_ref().map_or(0, |f| f.reason.len()),
+    }
+}
+
+/// Whether `write` (a feed, a flush, a send) of `bytes` to `client` ended well within
+/// [`write_limit`]; a client let go for taking nothing is logged.
 pub(crate) async fn written<E>(
     client: SocketAddr,
+    bytes: usize,
     write: impl std::future::Future<Output = Result<(), E>>,
 ) -> bool {
-    match tokio::time::timeout(WRITE_STALL, write).await {
+    let limit = write_limit(bytes);
+    match tokio::time::timeout(limit, write).await {
         Ok(result) => result.is_ok(),
         Err(_) => {
-            tracing::info!(%client, "WebSocket client took nothing for {} s: let go", WRITE_STALL.as_secs());
+            tracing::info!(%client, "WebSocket client did not take {bytes} bytes within {} s: let go", limit.as_secs());
             false
         }
     }
@@ -293,7 +318,7 @@ async fn serve(
                 break 'session;
             }
             _ = ping.tick() => {
-                if !written(client, sink.send(Message::Ping(Vec::new().into()))).await {
+                if !written(client, 0, sink.send(Message::Ping(Vec::new().into()))).await {
                     break 'session;
                 }
             }
@@ -302,7 +327,7 @@ async fn serve(
                 // per frame: per-frame writes were a third of the station's CPU at
                 // 50,000 states/s with one viewer.
                 let mut next = Some(next);
-                let mut batched = 0;
+                let (mut batched, mut batch_bytes) = (0, 0);
                 while let Some(item) = next.take() {
                     let message = match item {
                         Next::Frame(frame) => Message::Text(frame.json),
@@ -320,7 +345,9 @@ async fn serve(
                         }
                         Next::Closed => break 'session,
                     };
-                    if !written(client, sink.feed(message)).await {
+                    let bytes = message_bytes(&message);
+                    batch_bytes += bytes;
+                    if !written(client, bytes, sink.feed(message)).await {
                         break 'session;
                     }
                     batched += 1;
@@ -330,12 +357,12 @@ async fn serve(
                         next = feed.next().now_or_never();
                     }
                 }
-                if !written(client, sink.flush()).await {
+                if !written(client, batch_bytes, sink.flush()).await {
                     break 'session;
                 }
             }
             Some(reply) = replies.recv() => {
-                if !written(client, sink.send(Message::Text(reply.into()))).await {
+                if !written(client, reply.len(), sink.send(Message::Text(reply.into()))).await {
                     break 'session;
                 }
             }

@@ -11,7 +11,7 @@
 //! places are for what must not be dropped: advertisements, statuses, pings, a close.
 //! A client that fills those as well is so far behind that its session ends.
 
-use crate::api::ws::{written, WRITE_BATCH};
+use crate::api::ws::{message_bytes, written, WRITE_BATCH};
 use axum::extract::ws::Message;
 use futures_util::{Sink, SinkExt};
 use std::net::SocketAddr;
@@ -111,12 +111,15 @@ async fn write<S>(
     let mut batch = Vec::with_capacity(WRITE_BATCH);
     while waiting.recv_many(&mut batch, WRITE_BATCH).await > 0 {
         room.notify_one();
+        let mut batch_bytes = 0;
         for message in batch.drain(..) {
-            if !written(client, sink.feed(message)).await {
+            let bytes = message_bytes(&message);
+            batch_bytes += bytes;
+            if !written(client, bytes, sink.feed(message)).await {
                 return;
             }
         }
-        if !written(client, sink.flush()).await {
+        if !written(client, batch_bytes, sink.flush()).await {
             return;
         }
     }
@@ -240,12 +243,88 @@ mod tests {
         let (outgoing, _writer) = Outgoing::start(Deaf, CLIENT);
         outgoing.send(text(1)).unwrap();
         let before = crate::api::WRITE_STALL - std::time::Duration::from_millis(100);
+        let limit = crate::api::ws::write_limit(1);
         let waited = tokio::time::timeout(before, outgoing.closed()).await;
         assert!(waited.is_err(), "let go before the write stall");
-        tokio::time::timeout(std::time::Duration::from_secs(1), outgoing.closed())
-            .await
-            .expect("a deaf client is still written to");
+        tokio::time::timeout(
+            limit - before + std::time::Duration::from_secs(1),
+            outgoing.closed(),
+        )
+        .await
+        .expect("a deaf client is still written to");
         assert!(matches!(outgoing.send(text(2)), Err(Gone::Closed)));
+    }
+
+    /// A client on a slow link that takes `bytes_per_s`: each flush takes what was fed
+    /// at that rate.
+    struct Slow {
+        bytes_per_s: f64,
+        fed: usize,
+        taking: Option<Pin<Box<tokio::time::Sleep>>>,
+        flushed: Arc<std::sync::atomic::AtomicUsize>,
+    }
+
+    impl Sink<Message> for Slow {
+        type Error = std::io::Error;
+        fn poll_ready(self: Pin<&mut Self>, _: &mut Context<'_>) -> Poll<Result<(), Self::Error>> {
+            Poll::Ready(Ok(()))
+        }
+        fn start_send(mut self: Pin<&mut Self>, message: Message) -> Result<(), Self::Error> {
+            self.fed += message.into_data().len();
+            Ok(())
+        }
+        fn poll_flush(
+            mut self: Pin<&mut Self>,
+            cx: &mut Context<'_>,
+        ) -> Poll<Result<(), Self::Error>> {
+            if self.fed == 0 {
+                return Poll::Ready(Ok(()));
+            }
+            let seconds = self.fed as f64 / self.bytes_per_s;
+            let taking = self.taking.get_or_insert_with(|| {
+                Box::pin(tokio::time::sleep(std::time::Duration::from_secs_f64(
+                    seconds,
+                )))
+            });
+            std::task::ready!(std::future::Future::poll(taking.as_mut(), cx));
+            self.taking = None;
+            let fed = std::mem::take(&mut self.fed);
+            self.flushed
+                .fetch_add(fed, std::sync::atomic::Ordering::Relaxed);
+            Poll::Ready(Ok(()))
+        }
+        fn poll_close(self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<Result<(), Self::Error>> {
+            self.poll_flush(cx)
+        }
+    }
+
+    /// A large message (a fleet's advertisement is megabytes) to a client on a slow link
+    /// that takes it, if slowly, is written, not cut at the write stall: until
+    /// 2026-12-25, for an hour, 2 MB at 100 kB/s (20 s) ended the session at 10 s.
+    #[tokio::test(start_paused = true)]
+    async fn a_large_message_to_a_slow_client_is_written_not_cut() {
+        let flushed = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+        let slow = Slow {
+            bytes_per_s: 100_000.0,
+            fed: 0,
+            taking: None,
+            flushed: flushed.clone(),
+        };
+        let (outgoing, _writer) = Outgoing::start(slow, CLIENT);
+        let large = "x".repeat(2_000_000);
+        outgoing.send(Message::Text(large.into())).unwrap();
+        outgoing.send(text(1)).unwrap();
+        let waited =
+            tokio::time::timeout(std::time::Duration::from_secs(60), outgoing.closed()).await;
+        assert!(
+            waited.is_err(),
+            "a slow client taking a large message was cut"
+        );
+        assert_eq!(
+            flushed.load(std::sync::atomic::Ordering::Relaxed),
+            2_000_001,
+            "not everything was written"
+        );
     }
 
     /// A sink into an unbounded channel, and the channel's other end.

@@ -549,7 +549,8 @@ async fn a_websocket_client_that_never_reads_can_still_stop_its_robot() {
 }
 
 /// A client that takes nothing more (a peer gone without a word, a stuck program) is let
-/// go once a write has waited `WRITE_STALL` for it: its session, with its feed and its
+/// go once a write has waited `WRITE_STALL` (and its bytes' time at the slowest rate
+/// served) for it: its session, with its feed and its
 /// place among the clients, was held as long as the TCP connection lived — for a peer
 /// that reads nothing but keeps its connection up, for ever.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
@@ -565,7 +566,8 @@ async fn a_websocket_client_that_takes_nothing_more_is_let_go() {
     let (_presence, publisher) = rig.played_robot("chatty").await;
     vibrobot_tests::station::publish_burst(&publisher, 20_000).await;
     let stalled = Instant::now();
-    let deadline = stalled + ground_station::api::WRITE_STALL + WAIT;
+    // A write of a batch (at most 256 states, well under 1 MiB) may wait this long.
+    let deadline = stalled + ground_station::api::write_limit(1 << 20) + WAIT;
     while clients().await != 0.0 {
         assert!(
             Instant::now() < deadline,
