@@ -3,9 +3,10 @@
 use super::error::ApiError;
 use super::AppState;
 use crate::archive::{Archive, MissionSummary};
-use axum::body::Body;
-use axum::extract::{Path, State};
-use axum::http::{header, StatusCode};
+use axum::body::{Body, Bytes};
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{MatchedPath, Path, State};
+use axum::http::{header, Method, StatusCode};
 use axum::response::Response;
 use axum::Json;
 use std::sync::Arc;
@@ -62,6 +63,7 @@ pub async fn list(State(app): State<AppState>) -> Result<Json<Vec<MissionSummary
     operation_id = "start_mission",
     tag = "missions",
     responses(
+        (status = 400, description = "A body, which this route takes none of (`malformed_body`; an empty body or `{}` is none)", body = crate::api::openapi::ErrorBody),
         (status = 201, description = "The new mission, recording", body = MissionSummary),
         (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
         (status = 403, description = "A viewer token may not command (`viewer_token`)", body = crate::api::openapi::ErrorBody),
@@ -72,7 +74,10 @@ pub async fn list(State(app): State<AppState>) -> Result<Json<Vec<MissionSummary
 )]
 pub async fn start(
     State(app): State<AppState>,
+    (method, route): (Method, MatchedPath),
+    body: Result<Bytes, BytesRejection>,
 ) -> Result<(StatusCode, Json<MissionSummary>), ApiError> {
+    super::unasked::no_body(&method, &route, body)?;
     let archive = archive(&app)?.clone();
     app.archive_limits.mission_starts.take()?;
     let summary = tokio::task::spawn_blocking(move || {
@@ -92,6 +97,7 @@ pub async fn start(
     operation_id = "stop_mission",
     tag = "missions",
     responses(
+        (status = 400, description = "A body, which this route takes none of (`malformed_body`; an empty body or `{}` is none)", body = crate::api::openapi::ErrorBody),
         (status = 200, description = "The mission just closed (a fully indexed file)", body = MissionSummary),
         (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
         (status = 403, description = "A viewer token may not command (`viewer_token`)", body = crate::api::openapi::ErrorBody),
@@ -99,7 +105,12 @@ pub async fn start(
         (status = 500, description = "The archive failed (`archive_error`)", body = crate::api::openapi::ErrorBody),
     )
 )]
-pub async fn stop(State(app): State<AppState>) -> Result<Json<MissionSummary>, ApiError> {
+pub async fn stop(
+    State(app): State<AppState>,
+    (method, route): (Method, MatchedPath),
+    body: Result<Bytes, BytesRejection>,
+) -> Result<Json<MissionSummary>, ApiError> {
+    super::unasked::no_body(&method, &route, body)?;
     let archive = archive(&app)?.clone();
     let summary = tokio::task::spawn_blocking(move || {
         let name = archive.stop_mission()?;

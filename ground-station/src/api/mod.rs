@@ -8,7 +8,6 @@ pub(crate) mod error;
 pub(crate) mod fleet_stop;
 mod metrics;
 mod missions;
-mod no_query;
 pub mod openapi;
 mod rate_limit;
 mod ready;
@@ -17,6 +16,7 @@ pub(crate) mod robots;
 pub mod starting;
 pub(crate) mod stops;
 pub(crate) mod strict_json;
+mod unasked;
 pub(crate) mod ws;
 
 pub use auth::{constant_time_eq, read_token, station_token, Access, TokenError};
@@ -120,8 +120,8 @@ fn routes(
     guard: impl Fn(OpenApiRouter<AppState>) -> OpenApiRouter<AppState>,
 ) -> OpenApiRouter<AppState> {
     let takes_no_query = |mut routes: OpenApiRouter<AppState>| {
-        no_query::document(routes.get_openapi_mut());
-        routes.route_layer(axum::middleware::from_fn(no_query::refuse_query))
+        unasked::document(routes.get_openapi_mut());
+        routes.route_layer(axum::middleware::from_fn(unasked::refuse_query))
     };
     let protected = takes_no_query(
         OpenApiRouter::new()

@@ -397,7 +397,7 @@ pub async fn command(
     let kind = parse_drive(&body)?;
     // A drive's query would be dropped without a word; a stop is carried out all the same.
     if !kind.is_stop() {
-        if let Some(refusal) = super::no_query::refusal(&method, &uri, Some(&route)) {
+        if let Some(refusal) = super::unasked::refusal(&method, &uri, Some(&route)) {
             return Err(refusal);
         }
     }
@@ -440,6 +440,7 @@ pub async fn stop(
     tag = "robots",
     params(("id" = String, Path, description = "The robot's id", example = "r1")),
     responses(
+        (status = 400, description = "A body, which this route takes none of (`malformed_body`; an empty body or `{}` is none)", body = crate::api::openapi::ErrorBody),
         (status = 200, description = "The robot's ack", body = AckView),
         (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
         (status = 403, description = "A viewer token may not command (`viewer_token`)", body = crate::api::openapi::ErrorBody),
@@ -455,7 +456,10 @@ pub async fn zero(
     Path(id): Path<String>,
     ConnectInfo(client): ConnectInfo<SocketAddr>,
     Extension(connection): Extension<Arc<Connection>>,
+    (method, route): (Method, MatchedPath),
+    body: Result<Bytes, BytesRejection>,
 ) -> Result<Json<AckView>, ApiError> {
+    super::unasked::no_body(&method, &route, body)?;
     let kind = CommandKind::ZeroPosition;
     rate_limit(&app, &connection, kind)?;
     send(&app, &id, kind, &client.to_string()).await.map(Json)
@@ -479,7 +483,7 @@ pub fn rate_limit(
     }
 }
 
-fn body_error(rejection: BytesRejection) -> ApiError {
+pub(crate) fn body_error(rejection: BytesRejection) -> ApiError {
     if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
         ApiError::body_too_large()
     } else {

@@ -267,3 +267,51 @@ async fn a_route_that_takes_no_query_refuses_one_and_a_stop_never_does() {
     );
     wait_until("r1 stopped", WAIT, || sim.lock().rotor_setpoint_hz() == 0.0).await;
 }
+
+/// A route that takes no body refuses one rather than drop it: until 2026-12-25 `POST
+/// /missions {"name":"gravel"}` started a mission named by its time, and `POST
+/// /robots/r1/zero {"position_m":1.5}` made here position 0. An empty body, or `{}`, is
+/// no body.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_route_that_takes_no_body_refuses_one() {
+    let scratch = vibrobot_tests::station::scratch_dir("gs-nobody");
+    let dir = scratch.path().join("missions");
+    let rig = Rig::start_with("t-views-nobody", 1, move |o| o.archive_dir = Some(dir)).await;
+    let missions = || async {
+        let (status, body) = get(&rig.http, &rig.url("/missions")).await;
+        assert_eq!(status, StatusCode::OK, "{body}");
+        body.as_array().unwrap().len()
+    };
+    let before = missions().await;
+    for (path, body) in [
+        ("/missions", r#"{"name":"gravel"}"#),
+        ("/missions/current/stop", r#"{"keep":true}"#),
+        ("/robots/r1/zero", r#"{"position_m":1.5}"#),
+        ("/missions", "gravel"),
+    ] {
+        let (status, answer) = post(&rig.http, &rig.url(path), body).await;
+        assert_eq!(status, StatusCode::BAD_REQUEST, "{path}: {answer}");
+        assert_eq!(
+            answer["error"]["code"], "malformed_body",
+            "{path}: {answer}"
+        );
+        let message = answer["error"]["message"].as_str().unwrap();
+        let route = path.replace("r1", "{id}");
+        assert!(
+            message.contains(&format!("POST /api/v1{route} takes no body")),
+            "{path}: {message}"
+        );
+    }
+    assert_eq!(
+        missions().await,
+        before,
+        "a refused start started a mission"
+    );
+    for body in ["", "{}", " { } \n"] {
+        let (status, answer) = post(&rig.http, &rig.url("/missions"), body).await;
+        assert_eq!(status, StatusCode::CREATED, "{body:?}: {answer}");
+        let (status, answer) = post(&rig.http, &rig.url("/robots/r1/zero"), body).await;
+        assert_eq!(status, StatusCode::OK, "{body:?}: {answer}");
+    }
+    assert_eq!(missions().await, before + 3);
+}

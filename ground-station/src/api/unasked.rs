@@ -1,8 +1,11 @@
-//! A route that takes no query parameter refuses one: dropped without a word,
-//! `?limit=2` or `?robot=r1` would read as a filter applied. Routes that take some
-//! check their own (`error::query_params`); a stop is never refused for its query.
+//! What a route was not asked to take, it refuses: dropped without a word, a query
+//! (`?limit=2`, `?robot=r1`) would read as a filter applied, and a body (`{"name":…}`
+//! to a mission's start) as a wish granted. Routes that take a query check their own
+//! (`error::query_params`); a stop is never refused for its query or its body.
 
 use super::error::{quoted_in_part, ApiError};
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
 use axum::extract::{MatchedPath, Request};
 use axum::http::{Method, Uri};
 use axum::middleware::Next;
@@ -61,4 +64,27 @@ pub(crate) fn document(openapi: &mut utoipa::openapi::OpenApi) {
             }
         }
     }
+}
+
+/// Nothing, or the 400 for a body on `method` `route`, which takes none: an empty or
+/// blank body, or `{}`, is none.
+pub(crate) fn no_body(
+    method: &Method,
+    route: &MatchedPath,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<(), ApiError> {
+    let body = body.map_err(super::robots::body_error)?;
+    let text = body.trim_ascii();
+    let empty_object = || {
+        serde_json::from_slice::<serde_json::Map<String, serde_json::Value>>(text)
+            .is_ok_and(|object| object.is_empty())
+    };
+    if text.is_empty() || empty_object() {
+        return Ok(());
+    }
+    Err(ApiError::malformed(format!(
+        "{method} {} takes no body, got {} bytes",
+        route.as_str(),
+        body.len()
+    )))
 }
