@@ -21,11 +21,12 @@ fn archive(app: &AppState) -> Result<&Arc<Archive>, ApiError> {
     })
 }
 
-fn unknown(name: &str) -> ApiError {
+/// The 404 of a name that is no mission, quoted in part (names come from outside).
+pub(crate) fn unknown(name: &str) -> ApiError {
     ApiError::new(
         StatusCode::NOT_FOUND,
         "unknown_mission",
-        format!("no mission {name:?}"),
+        format!("no mission {}", super::error::quoted_in_part(name)),
     )
 }
 

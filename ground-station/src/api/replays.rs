@@ -304,13 +304,9 @@ pub async fn start(
             "this station records no missions",
         )
     })?;
-    let path = archive.path(&body.mission).ok_or_else(|| {
-        ApiError::new(
-            StatusCode::NOT_FOUND,
-            "unknown_mission",
-            format!("no mission {:?}", body.mission),
-        )
-    })?;
+    let path = archive
+        .path(&body.mission)
+        .ok_or_else(|| super::missions::unknown(&body.mission))?;
     let control = Arc::new(ReplayControl::default());
     let id = app.replays.next_id.fetch_add(1, Ordering::Relaxed) + 1;
     let entry = Running {

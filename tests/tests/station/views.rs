@@ -315,3 +315,27 @@ async fn a_route_that_takes_no_body_refuses_one() {
     }
     assert_eq!(missions().await, before + 3);
 }
+
+/// A name that is no mission is quoted in part in its 404, as ids are: until 2026-12-25
+/// a 300-character name came back whole, in the route's error and in a replay's.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn an_unknown_mission_is_quoted_in_part() {
+    let scratch = vibrobot_tests::station::scratch_dir("gs-longname");
+    let dir = scratch.path().join("missions");
+    let rig = Rig::start_with("t-views-longname", 1, move |o| o.archive_dir = Some(dir)).await;
+    let long = "a".repeat(300);
+    let (status, from_route) = get(&rig.http, &rig.url(&format!("/missions/{long}"))).await;
+    assert_eq!(status, StatusCode::NOT_FOUND, "{from_route}");
+    let (status, from_replay) = post(
+        &rig.http,
+        &rig.url("/replays"),
+        &serde_json::json!({ "mission": long }).to_string(),
+    )
+    .await;
+    assert_eq!(status, StatusCode::NOT_FOUND, "{from_replay}");
+    for answer in [from_route, from_replay] {
+        assert_eq!(answer["error"]["code"], "unknown_mission", "{answer}");
+        let message = answer["error"]["message"].as_str().unwrap();
+        assert!(message.len() < 100 && message.ends_with('…'), "{message}");
+    }
+}
