@@ -1,6 +1,7 @@
 //! `vibrosim` as a user runs it: real processes, real files.
 #![allow(clippy::unwrap_used)]
 
+use std::path::Path;
 use std::process::{Command, Output};
 
 fn vibrosim(args: &[&str]) -> Output {
@@ -379,53 +380,39 @@ fn bad_input_is_one_line_and_exit_code_2() {
 /// 900` as its grid's point, "got 510.0".
 #[test]
 fn a_frequency_out_of_range_is_said_as_its_flag() {
+    use cli_support::audit::{one_line_error, run};
     let range = "must be between 0.1 and 500";
-    for (args, needle) in [
+    let sweep_to_900 = [
+        "sweep",
+        "--quantity",
+        "speed",
+        "--from-hz",
+        "10",
+        "--to-hz",
+        "900",
+        "--step-hz",
+        "100",
+    ];
+    let variable = "environment variable VIBROBOT_FREQ_HZ";
+    for (args, env, said, got) in [
         (
-            vec!["response", "--freq-hz", "0"],
-            format!("--freq-hz {range}, got 0.0"),
+            &["response", "--freq-hz", "0"][..],
+            &[][..],
+            "--freq-hz",
+            "0.0",
         ),
-        (
-            vec!["tow", "--freq-hz", "600"],
-            format!("--freq-hz {range}, got 600.0"),
-        ),
-        (
-            vec![
-                "sweep",
-                "--quantity",
-                "speed",
-                "--from-hz",
-                "10",
-                "--to-hz",
-                "900",
-                "--step-hz",
-                "100",
-            ],
-            format!("--to-hz {range}, got 900.0"),
-        ),
-        (
-            vec!["optimum", "--from-hz", "0.01"],
-            format!("--from-hz {range}, got 0.01"),
-        ),
+        (&["tow", "--freq-hz", "600"], &[], "--freq-hz", "600.0"),
+        (&sweep_to_900, &[], "--to-hz", "900.0"),
+        (&["optimum", "--from-hz", "0.01"], &[], "--from-hz", "0.01"),
+        (&["response"], &[("VIBROBOT_FREQ_HZ", "0")], variable, "0.0"),
     ] {
-        let out = vibrosim(&args);
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
-        assert!(stderr.contains(&needle), "{args:?}: {stderr}");
+        let output = run(Path::new(env!("CARGO_BIN_EXE_vibrosim")), args, env).unwrap();
+        let stderr = one_line_error(&output).unwrap_or_else(|e| panic!("{args:?}: {e}"));
+        assert!(
+            stderr.contains(&format!("{said} {range}, got {got}")),
+            "{args:?}: {stderr}"
+        );
     }
-    let out = Command::new(env!("CARGO_BIN_EXE_vibrosim"))
-        .arg("response")
-        .env("VIBROBOT_FREQ_HZ", "0")
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
-    assert!(
-        stderr.contains(&format!(
-            "environment variable VIBROBOT_FREQ_HZ {range}, got 0.0"
-        )),
-        "{stderr}"
-    );
 }
 
 #[test]
