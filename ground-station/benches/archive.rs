@@ -119,7 +119,7 @@ fn main() {
     let archive_dir = dir.join("archive");
     let _ = std::fs::remove_dir_all(&archive_dir);
     let archive = Archive::open(&archive_dir).unwrap();
-    let name = archive.start_mission().unwrap();
+    let name = archive.start_mission(None).unwrap();
     let started = Instant::now();
     let recorder_path = archive_dir.join(&name);
     let _ = &recorder_path;

@@ -113,6 +113,9 @@ pub struct ServeArgs {
     /// Keep the archive's complete missions within this many GB: when a mission file starts, the oldest are deleted until the rest fit (the file being recorded comes on top) [default: nothing is deleted]
     #[arg(long, value_name = "GB")]
     pub archive_max_gb: Option<f64>,
+    /// What to call the mission recorded from start (its file names carry it; POST /missions {"label"} names the next): ASCII letters, digits, - and _
+    #[arg(long, value_name = "LABEL")]
+    pub mission_label: Option<String>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }

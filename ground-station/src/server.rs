@@ -34,6 +34,8 @@ pub struct StationOptions {
     pub split: crate::archive::Split,
     /// Keep the complete missions within this many bytes, deleting the oldest.
     pub archive_max_bytes: Option<u64>,
+    /// The label of the mission recorded from start (`--mission-label`).
+    pub mission_label: Option<crate::archive::MissionLabel>,
     /// Serve HTTPS with this config instead of plain HTTP.
     pub tls: Option<Arc<rustls::ServerConfig>>,
     /// Browser origins (`https://ops.example.com`) allowed to open WebSockets besides
@@ -63,6 +65,7 @@ impl StationOptions {
             archive_dir: None,
             split: crate::archive::Split::default(),
             archive_max_bytes: None,
+            mission_label: None,
             tls: None,
             allowed_origins: Vec::new(),
             link_wait: crate::link::LINK_WAIT,
@@ -219,13 +222,14 @@ async fn start(
             set_phase(phase, "opening the archive (repairing truncated missions)");
             let dir = dir.clone();
             let (split, max_bytes) = (options.split, options.archive_max_bytes);
+            let label = options.mission_label.clone();
             let archive = tokio::task::spawn_blocking(move || {
                 let archive = Archive::open(&dir)?.with_split(split);
                 let archive = match max_bytes {
                     Some(bytes) => archive.with_size_limit(bytes),
                     None => archive,
                 };
-                archive.start_mission()?;
+                archive.start_mission(label)?;
                 Ok::<_, crate::archive::ArchiveError>(archive)
             })
             .await??;

@@ -57,32 +57,70 @@ pub async fn list(State(app): State<AppState>) -> Result<Json<Vec<MissionSummary
     Ok(Json(list))
 }
 
+/// What `POST /missions` may take: nothing, `{}`, or a label for the new mission.
+#[derive(Debug, serde::Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+#[schema(example = json!({"label": "gravel-run-3"}))]
+pub(crate) struct StartBody {
+    /// What to call the mission: 1 to 64 ASCII letters, digits, `-` and `_`. Its file
+    /// names carry it (`mission-20261215T101500Z-042-gravel-run-3.mcap`), every file
+    /// of a split mission alike.
+    label: Option<String>,
+}
+
+/// The label a `POST /missions` body asks for, if any: an empty or blank body, and
+/// `null`, are none.
+fn label_asked(
+    body: Result<Bytes, BytesRejection>,
+) -> Result<Option<crate::archive::MissionLabel>, ApiError> {
+    let body = body.map_err(super::robots::body_error)?;
+    let text = body.trim_ascii();
+    let asked: Option<StartBody> = if text.is_empty() {
+        None
+    } else {
+        serde_json::from_slice(text).map_err(|e| {
+            ApiError::malformed(format!(
+                "expected nothing, {{}} or {{\"label\": text}}: {e}"
+            ))
+        })?
+    };
+    asked
+        .and_then(|asked| asked.label)
+        .map(|label| {
+            crate::archive::MissionLabel::parse(&label)
+                .map_err(|e| ApiError::out_of_range("label", e.to_string()))
+        })
+        .transpose()
+}
+
 /// Closes the current mission (if any) and starts a new file.
 #[utoipa::path(
     post,
     path = "/missions",
     operation_id = "start_mission",
     tag = "missions",
+    request_body(content = Option<StartBody>, description = "Optional: a label for the new mission"),
     responses(
-        (status = 400, description = "A body, which this route takes none of (`malformed_body`; an empty body or `{}` is none)", body = crate::api::openapi::ErrorBody),
+        (status = 400, description = "Not nothing, `{}` or `{\"label\"}` (`malformed_body`)", body = crate::api::openapi::ErrorBody),
         (status = 201, description = "The new mission, recording", body = MissionSummary),
         (status = 401, description = "No or a wrong token", body = crate::api::openapi::ErrorBody),
         (status = 403, description = "A viewer token may not command (`viewer_token`)", body = crate::api::openapi::ErrorBody),
         (status = 404, description = "This station records no missions (`no_archive`)", body = crate::api::openapi::ErrorBody),
+        (status = 413, description = "The body is over 4 KiB (`body_too_large`)", body = crate::api::openapi::ErrorBody),
+        (status = 422, description = "A label that is empty, over 64 characters, or holds other than ASCII letters, digits, `-` and `_` (`value_out_of_range`)", body = crate::api::openapi::ErrorBody),
         (status = 429, description = "Over 1 mission started a second, 10 at once, for the station (`rate_limited`)", body = crate::api::openapi::ErrorBody, headers(("Retry-After" = u32, description = "Seconds until a mission may be started again"))),
         (status = 500, description = "The archive failed (`archive_error`)", body = crate::api::openapi::ErrorBody),
     )
 )]
 pub async fn start(
     State(app): State<AppState>,
-    (method, route): (Method, MatchedPath),
     body: Result<Bytes, BytesRejection>,
 ) -> Result<(StatusCode, Json<MissionSummary>), ApiError> {
-    super::unasked::no_body(&method, &route, body)?;
+    let label = label_asked(body)?;
     let archive = archive(&app)?.clone();
     app.archive_limits.mission_starts.take()?;
     let summary = tokio::task::spawn_blocking(move || {
-        let name = archive.start_mission().map_err(failed)?;
+        let name = archive.start_mission(label).map_err(failed)?;
         archive
             .summary(&name)
             .ok_or_else(|| failed("the new mission vanished"))

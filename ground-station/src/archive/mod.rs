@@ -6,6 +6,7 @@
 mod dir_lock;
 mod error;
 mod index_budget;
+mod label;
 mod mission_file;
 mod position;
 mod recorder;
@@ -20,6 +21,7 @@ pub mod stall;
 mod summary;
 
 pub use error::ArchiveError;
+pub use label::{label_of, LabelError, MissionLabel, MAX_LABEL_CHARS};
 pub use recorder::{Recorder, RecorderStats, Topic, CHUNK_BYTES, FLUSH_EVERY};
 pub use schema::CommandRecord;
 
@@ -74,6 +76,9 @@ pub struct MissionSummary {
     pub messages: u64,
     /// Messages the recorder had to drop (a full queue or a failed write).
     pub lost_messages: u64,
+    /// What the operator called the mission when starting it (`POST /missions
+    /// {"label"}`), read from its file name; `null` for one not labelled.
+    pub label: Option<String>,
 }
 
 struct Current {
@@ -106,6 +111,8 @@ struct Recording {
     /// The mission goes on but nothing is written: the file failed (a full disk), or no
     /// new one could be made. Messages are counted lost until a new file takes them.
     stalled: Option<stall::Stalled>,
+    /// The mission's label, which every file it goes on in carries.
+    label: Option<MissionLabel>,
 }
 
 /// The archive directory and the mission being recorded, if any.
@@ -227,18 +234,25 @@ impl Archive {
         self.current.lock().unwrap_or_else(|p| p.into_inner())
     }
 
-    /// Starts a new mission file, finishing the current one. Returns its name.
-    pub fn start_mission(&self) -> Result<String, ArchiveError> {
+    /// Starts a new mission file, finishing the current one; `label` names the new
+    /// mission and each file it goes on in. Returns the file's name.
+    pub fn start_mission(&self, label: Option<MissionLabel>) -> Result<String, ArchiveError> {
         let mut current = self.current();
         current.stalled = None;
+        current.label = label;
         if let Some(old) = current.file.take() {
             finish_whole_or_failed(old)?;
         }
-        self.rotate(&mut current.file)
+        let recording = &mut *current;
+        self.rotate(&mut recording.file, recording.label.as_ref())
     }
 
     /// Closes the current file in the background (a split) and goes on in a new one.
-    fn split_now(&self, current: &mut Option<Current>) -> Result<String, ArchiveError> {
+    fn split_now(
+        &self,
+        current: &mut Option<Current>,
+        label: Option<&MissionLabel>,
+    ) -> Result<String, ArchiveError> {
         if let Some(old) = current.take() {
             let mut finishing = self.finishing();
             finishing.retain(|f| !f.is_finished());
@@ -258,24 +272,28 @@ impl Archive {
                 Err(e) => warn!("cannot start a thread to finish the mission file: {e}"),
             }
         }
-        self.rotate(current)
+        self.rotate(current, label)
     }
 
     fn finishing(&self) -> std::sync::MutexGuard<'_, Vec<std::thread::JoinHandle<()>>> {
         self.finishing.lock().unwrap_or_else(|p| p.into_inner())
     }
 
-    /// Starts a new file; `current` must be empty.
-    fn rotate(&self, current: &mut Option<Current>) -> Result<String, ArchiveError> {
+    /// Starts a new file of the mission `label`; `current` must be empty.
+    fn rotate(
+        &self,
+        current: &mut Option<Current>,
+        label: Option<&MissionLabel>,
+    ) -> Result<String, ArchiveError> {
         let started = unix_ns();
         let stamp = rfc3339(started).replace([':', '-'], "");
         // Milliseconds too, so that names sort by start even when a split follows fast.
         let millis = started / 1_000_000 % 1000;
-        let mut name = format!("mission-{stamp}-{millis:03}.mcap");
+        let mut name = label::file_name(&stamp, &format!("{millis:03}"), label);
         let mut n = 1;
         while self.dir.join(&name).exists() {
             n += 1;
-            name = format!("mission-{stamp}-{n}.mcap");
+            name = label::file_name(&stamp, &n.to_string(), label);
         }
         let recorder = Recorder::create(&self.dir.join(&name), started, self.totals.clone())?;
         info!(file = %self.dir.join(&name).display(), "recording a new mission");
@@ -297,6 +315,7 @@ impl Archive {
         let file = {
             let mut current = self.current();
             current.stalled = None;
+            current.label = None;
             current.file.take()
         };
         let stopped = match file {
@@ -435,7 +454,7 @@ impl Archive {
             );
             recording.stalled = Some(stall::Stalled::new(reason.to_owned(), Instant::now()));
         } else if full || indexed >= self.index_budget {
-            if let Err(e) = self.split_now(&mut recording.file) {
+            if let Err(e) = self.split_now(&mut recording.file, recording.label.as_ref()) {
                 warn!(
                     "cannot start the next mission file: {e}; tried again every {} s",
                     stall::RETRY_EVERY.as_secs()
@@ -459,7 +478,7 @@ impl Archive {
             stalled.still_in_the_way(why);
             return;
         }
-        match self.split_now(&mut recording.file) {
+        match self.split_now(&mut recording.file, recording.label.as_ref()) {
             Ok(name) => {
                 info!(file = %name, "the archive writes again: the mission goes on in a new file");
                 recording.stalled = None;
@@ -520,6 +539,7 @@ impl Archive {
                 recording: true,
                 messages: stats.written.load(Ordering::Relaxed),
                 lost_messages: stats.lost.load(Ordering::Relaxed),
+                label: label_of(name).map(str::to_owned),
             });
         }
         let (stats, robots) = summary::read(&path).unwrap_or_default();
@@ -540,6 +560,7 @@ impl Archive {
             recording: false,
             messages,
             lost_messages: 0,
+            label: label_of(name).map(str::to_owned),
         })
     }
 
@@ -601,7 +622,7 @@ mod tests {
         let scratch = tempfile::tempdir().unwrap();
         let dir = scratch.path().join("missions");
         let first = Archive::open(&dir).unwrap();
-        let name = first.start_mission().unwrap();
+        let name = first.start_mission(None).unwrap();
         let state = proto::State::default();
         for i in 0..500u64 {
             first.record("r1", Topic::State, i, i, &state);
@@ -639,7 +660,7 @@ mod tests {
             max_duration: None,
         };
         let archive = Archive::open(&dir).unwrap().with_split(split);
-        archive.start_mission().unwrap();
+        archive.start_mission(None).unwrap();
         let state = proto::State::default();
         for i in 0..2000u64 {
             archive.record("r1", Topic::State, 1_000 + i, i, &state);
@@ -659,6 +680,52 @@ mod tests {
         }
     }
 
+    /// A labelled mission split into files: each carries the label, the next mission
+    /// (started without one) none, and a stop forgets it.
+    #[test]
+    fn every_file_of_a_labelled_mission_carries_its_label() {
+        let scratch = tempfile::tempdir().unwrap();
+        let dir = scratch.path().join("missions");
+        let split = Split {
+            max_bytes: Some(40_000),
+            max_duration: None,
+        };
+        let archive = Archive::open(&dir).unwrap().with_split(split);
+        let gravel = MissionLabel::parse("gravel-3").unwrap();
+        let first = archive.start_mission(Some(gravel)).unwrap();
+        assert!(first.ends_with("-gravel-3.mcap"), "{first}");
+        let state = proto::State::default();
+        for i in 0..2000u64 {
+            archive.record("r1", Topic::State, 1_000 + i, i, &state);
+        }
+        let current = archive.current_name().unwrap();
+        assert_eq!(
+            archive.summary(&current).unwrap().label.as_deref(),
+            Some("gravel-3")
+        );
+        let unlabelled = archive.start_mission(None).unwrap();
+        archive.record("r1", Topic::State, 5_000, 5_000, &state);
+        archive.stop_mission().unwrap();
+        let missions = archive.list();
+        assert!(missions.len() >= 4, "{} files", missions.len());
+        for m in &missions {
+            let expected = (m.name != unlabelled).then_some("gravel-3");
+            assert_eq!(m.label.as_deref(), expected, "{}", m.name);
+        }
+        let labelled: u64 = missions
+            .iter()
+            .filter(|m| m.label.is_some())
+            .map(|m| m.messages)
+            .sum();
+        assert_eq!(labelled, 2000);
+        archive
+            .start_mission(Some(MissionLabel::parse("tarmac").unwrap()))
+            .unwrap();
+        archive.stop_mission().unwrap();
+        assert!(archive.stop_mission().unwrap().is_none());
+        assert_eq!(archive.current().label, None, "a stop keeps the label");
+    }
+
     #[test]
     fn the_oldest_complete_missions_go_to_keep_the_archive_within_its_size() {
         let scratch = tempfile::tempdir().unwrap();
@@ -666,7 +733,7 @@ mod tests {
         let unlimited = Archive::open(&dir).unwrap();
         let state = proto::State::default();
         for _ in 0..4 {
-            unlimited.start_mission().unwrap();
+            unlimited.start_mission(None).unwrap();
             for i in 0..200u64 {
                 unlimited.record("r1", Topic::State, i, i, &state);
             }
@@ -685,7 +752,7 @@ mod tests {
         // Room for the newest two.
         let limit = by_age[2].1 + by_age[3].1;
         let archive = Archive::open(&dir).unwrap().with_size_limit(limit);
-        let recording = archive.start_mission().unwrap();
+        let recording = archive.start_mission(None).unwrap();
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
         while archive.missions_deleted() < 2 {
             assert!(std::time::Instant::now() < deadline, "nothing deleted");
@@ -700,7 +767,7 @@ mod tests {
         archive.stop_mission().unwrap();
         drop(archive);
         let small = Archive::open(&dir).unwrap().with_size_limit(1);
-        let last = small.start_mission().unwrap();
+        let last = small.start_mission(None).unwrap();
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
         while small.missions_deleted() < 3 {
             assert!(
@@ -720,7 +787,7 @@ mod tests {
         let dir = scratch.path().join("missions");
         // 50 robots a chunk: ~1 kB of index each, so the fourth chunk starts a new file.
         let archive = Archive::open(&dir).unwrap().with_index_budget(3_000);
-        archive.start_mission().unwrap();
+        archive.start_mission(None).unwrap();
         let state = proto::State::default();
         for round in 0..6u64 {
             for robot in 0..50 {

@@ -765,6 +765,126 @@ async fn markers_and_mission_starts_in_a_loop_are_held_to_their_rates() {
     assert_eq!(status, StatusCode::OK, "{ack}");
 }
 
+/// `POST /missions {"label":"gravel-3"}` names the mission, as `ros2 bag record -o` a
+/// bag: its file is `mission-…-gravel-3.mcap` and listings say `"label"`. A label that
+/// would not make a plain file name is refused and starts nothing. Until 2026-12-25 a
+/// mission could only be named by its start time.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_mission_started_with_a_label_carries_it() {
+    let folder = rig::scratch_dir("gs-archive-label");
+    let dir = folder.path().to_path_buf();
+    let archive_dir = dir.clone();
+    let rig = Rig::start_with("t-mission-label", 1, move |o| {
+        o.archive_dir = Some(archive_dir);
+        o.mission_label = Some(ground_station::archive::MissionLabel::parse("from-start").unwrap());
+    })
+    .await;
+    let files = || {
+        let mut names: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .filter_map(|e| e.unwrap().file_name().into_string().ok())
+            .filter(|n| n.ends_with(".mcap"))
+            .collect();
+        names.sort();
+        names
+    };
+    let before = files();
+    // `--mission-label`: the mission recorded from start.
+    assert!(
+        before.len() == 1 && before[0].ends_with("-from-start.mcap"),
+        "{before:?}"
+    );
+    for (body, status, code, says) in [
+        (
+            r#"{"label":"gravel run"}"#,
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "value_out_of_range",
+            "got ' '",
+        ),
+        (
+            r#"{"label":"../up"}"#,
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "value_out_of_range",
+            "got '.'",
+        ),
+        (
+            r#"{"label":""}"#,
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "value_out_of_range",
+            "1 to 64",
+        ),
+        (
+            r#"{"name":"gravel"}"#,
+            StatusCode::BAD_REQUEST,
+            "malformed_body",
+            "expected `label`",
+        ),
+        (
+            r#"{"label":7}"#,
+            StatusCode::BAD_REQUEST,
+            "malformed_body",
+            "a string",
+        ),
+        (
+            "gravel",
+            StatusCode::BAD_REQUEST,
+            "malformed_body",
+            "{\"label\": text}",
+        ),
+    ] {
+        let (got, answer) = post(&rig.http, &rig.url("/missions"), body).await;
+        assert_eq!(got, status, "{body}: {answer}");
+        assert_eq!(answer["error"]["code"], code, "{body}: {answer}");
+        let message = answer["error"]["message"].as_str().unwrap();
+        assert!(message.contains(says), "{body}: {message}");
+    }
+    assert_eq!(files(), before, "a refused start started a mission");
+
+    let (status, started) = post(&rig.http, &rig.url("/missions"), r#"{"label":"gravel-3"}"#).await;
+    assert_eq!(status, StatusCode::CREATED, "{started}");
+    assert_eq!(started["label"], "gravel-3", "{started}");
+    let name = started["name"].as_str().unwrap().to_owned();
+    assert!(
+        name.starts_with("mission-") && name.ends_with("-gravel-3.mcap"),
+        "{name}"
+    );
+    assert!(files().contains(&name), "{name} not in {:?}", files());
+    let (status, current) = get(&rig.http, &rig.url("/missions/current")).await;
+    assert_eq!(status, StatusCode::OK, "{current}");
+    assert_eq!(
+        (current["name"].as_str(), current["label"].as_str()),
+        (Some(&*name), Some("gravel-3"))
+    );
+
+    // The next mission, started without one, has none; the labelled one keeps its own.
+    tokio::time::sleep(Duration::from_millis(1100)).await;
+    for body in ["{}", "null", r#"{"label":null}"#, ""] {
+        let (status, next) = post(&rig.http, &rig.url("/missions"), body).await;
+        assert_eq!(status, StatusCode::CREATED, "{body}: {next}");
+        assert!(next["label"].is_null(), "{body}: {next}");
+    }
+    let (status, list) = get(&rig.http, &rig.url("/missions")).await;
+    assert_eq!(status, StatusCode::OK, "{list}");
+    let labelled: Vec<&serde_json::Value> = list
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|m| !m["label"].is_null())
+        .collect();
+    let labels: Vec<(&str, &str)> = labelled
+        .iter()
+        .map(|m| (m["name"].as_str().unwrap(), m["label"].as_str().unwrap()))
+        .collect();
+    assert_eq!(
+        labels,
+        [(&*name, "gravel-3"), (&*before[0], "from-start")],
+        "newest first: {list}"
+    );
+    let (status, summary) = get(&rig.http, &rig.url(&format!("/missions/{name}"))).await;
+    assert_eq!(status, StatusCode::OK, "{summary}");
+    assert_eq!(summary["label"], "gravel-3", "{summary}");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn markers_go_into_the_mission_file_and_the_report_lists_them() {
     let folder = rig::scratch_dir("gs-archive-markers");

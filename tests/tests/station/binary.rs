@@ -113,7 +113,15 @@ fn unsafe_or_bad_invocations_are_one_line_and_exit_code_2() {
     let short_token = &token_file("short", "short");
     let short_said =
         format!("--viewer-token-file {short_token}: the token must be at least 16 characters");
-    let cases: [(&[&str], &str); 25] = [
+    let cases: [(&[&str], &str); 27] = [
+        (
+            &["serve", "--mission-label", "gravel run"],
+            "--mission-label \"gravel run\" may hold only ASCII letters",
+        ),
+        (
+            &["demo", "--mission-label", ""],
+            "--mission-label \"\" must be 1 to 64",
+        ),
         (
             &["serve", "--split-duration-s", "1e300"],
             "--split-duration-s",

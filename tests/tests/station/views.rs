@@ -269,9 +269,8 @@ async fn a_route_that_takes_no_query_refuses_one_and_a_stop_never_does() {
 }
 
 /// A route that takes no body refuses one rather than drop it: until 2026-12-25 `POST
-/// /missions {"name":"gravel"}` started a mission named by its time, and `POST
-/// /robots/r1/zero {"position_m":1.5}` made here position 0. An empty body, or `{}`, is
-/// no body.
+/// /missions/current/stop {"keep":true}` stopped the mission, and `POST /robots/r1/zero
+/// {"position_m":1.5}` made here position 0. An empty body, or `{}`, is no body.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_route_that_takes_no_body_refuses_one() {
     let scratch = vibrobot_tests::station::scratch_dir("gs-nobody");
@@ -284,10 +283,9 @@ async fn a_route_that_takes_no_body_refuses_one() {
     };
     let before = missions().await;
     for (path, body) in [
-        ("/missions", r#"{"name":"gravel"}"#),
         ("/missions/current/stop", r#"{"keep":true}"#),
         ("/robots/r1/zero", r#"{"position_m":1.5}"#),
-        ("/missions", "gravel"),
+        ("/robots/r1/zero", "here"),
     ] {
         let (status, answer) = post(&rig.http, &rig.url(path), body).await;
         assert_eq!(status, StatusCode::BAD_REQUEST, "{path}: {answer}");
@@ -305,7 +303,7 @@ async fn a_route_that_takes_no_body_refuses_one() {
     assert_eq!(
         missions().await,
         before,
-        "a refused start started a mission"
+        "a refused call changed the missions"
     );
     for body in ["", "{}", " { } \n"] {
         let (status, answer) = post(&rig.http, &rig.url("/missions"), body).await;

@@ -115,6 +115,14 @@ impl Plan {
         let archive_max_bytes =
             within("archive-max-gb", args.archive_max_gb, None, MAX_ARCHIVE_GB)?
                 .map(|gb| (gb * 1e9) as u64);
+        let mission_label = args
+            .mission_label
+            .as_deref()
+            .map(|label| {
+                ground_station::archive::MissionLabel::parse(label)
+                    .map_err(|e| anyhow::anyhow!("--mission-label {label:?} {e}"))
+            })
+            .transpose()?;
         let tls = match (&args.tls_cert, &args.tls_key) {
             (Some(cert), Some(key)) => Some(ground_station::tls::server_config(cert, key)?),
             (None, None) => None,
@@ -190,6 +198,7 @@ impl Plan {
             archive_dir: Some(archive_dir),
             split,
             archive_max_bytes,
+            mission_label,
             tls,
             allowed_origins: args.allow_origin.clone(),
             ..StationOptions::new(station_id, token)
