@@ -651,20 +651,30 @@ mod tests {
         assert_eq!(again.list().len(), 1);
     }
 
-    #[test]
-    fn missions_split_by_size_into_whole_files() {
-        let scratch = tempfile::tempdir().unwrap();
-        let dir = scratch.path().join("missions");
+    /// An archive in `dir` that splits missions every 40 kB of messages.
+    fn split_by_size(dir: &Path) -> Archive {
         let split = Split {
             max_bytes: Some(40_000),
             max_duration: None,
         };
-        let archive = Archive::open(&dir).unwrap().with_split(split);
-        archive.start_mission(None).unwrap();
+        Archive::open(dir).unwrap().with_split(split)
+    }
+
+    /// Records 2000 states of r1: several files of [`split_by_size`].
+    fn record_2000_states(archive: &Archive) {
         let state = proto::State::default();
         for i in 0..2000u64 {
             archive.record("r1", Topic::State, 1_000 + i, i, &state);
         }
+    }
+
+    #[test]
+    fn missions_split_by_size_into_whole_files() {
+        let scratch = tempfile::tempdir().unwrap();
+        let dir = scratch.path().join("missions");
+        let archive = split_by_size(&dir);
+        archive.start_mission(None).unwrap();
+        record_2000_states(&archive);
         archive.stop_mission().unwrap();
         let missions = archive.list();
         assert!(missions.len() >= 3, "{} files", missions.len());
@@ -685,26 +695,18 @@ mod tests {
     #[test]
     fn every_file_of_a_labelled_mission_carries_its_label() {
         let scratch = tempfile::tempdir().unwrap();
-        let dir = scratch.path().join("missions");
-        let split = Split {
-            max_bytes: Some(40_000),
-            max_duration: None,
-        };
-        let archive = Archive::open(&dir).unwrap().with_split(split);
+        let archive = split_by_size(&scratch.path().join("missions"));
         let gravel = MissionLabel::parse("gravel-3").unwrap();
         let first = archive.start_mission(Some(gravel)).unwrap();
         assert!(first.ends_with("-gravel-3.mcap"), "{first}");
-        let state = proto::State::default();
-        for i in 0..2000u64 {
-            archive.record("r1", Topic::State, 1_000 + i, i, &state);
-        }
+        record_2000_states(&archive);
         let current = archive.current_name().unwrap();
         assert_eq!(
             archive.summary(&current).unwrap().label.as_deref(),
             Some("gravel-3")
         );
         let unlabelled = archive.start_mission(None).unwrap();
-        archive.record("r1", Topic::State, 5_000, 5_000, &state);
+        archive.record("r1", Topic::State, 5_000, 5_000, &proto::State::default());
         archive.stop_mission().unwrap();
         let missions = archive.list();
         assert!(missions.len() >= 4, "{} files", missions.len());
