@@ -39,6 +39,11 @@ pub fn station_id_in_command<'k>(ns: &str, robot_id: &str, key: &'k str) -> Opti
     is_valid_id(id).then_some(id)
 }
 
+/// `NS/robots/{id}/info`: the agent's queryable answering a `RobotInfo`.
+pub fn robot_info(ns: &str, robot_id: &str) -> String {
+    format!("{ns}/robots/{robot_id}/info")
+}
+
 /// `NS/robots/{id}`: the agent's liveliness token.
 pub fn robot_presence(ns: &str, robot_id: &str) -> String {
     format!("{ns}/robots/{robot_id}")
@@ -145,6 +150,7 @@ mod tests {
         assert_eq!(robot_events("ns", "r1"), "ns/robots/r1/events");
         assert_eq!(robot_command("ns", "r1", "gs"), "ns/robots/r1/cmd/gs");
         assert_eq!(robot_commands("ns", "r1"), "ns/robots/r1/cmd/*");
+        assert_eq!(robot_info("ns", "r1"), "ns/robots/r1/info");
         assert_eq!(
             station_id_in_command("ns", "r1", "ns/robots/r1/cmd/gs-a"),
             Some("gs-a")

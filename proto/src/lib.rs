@@ -21,12 +21,14 @@ mod actuator;
 mod codec;
 pub mod frame;
 pub mod keys;
+mod robot_info;
 mod sensor;
 pub mod serial;
 mod telemetry;
 
 pub use actuator::{ActuatorCommand, ClutchMode};
 pub use codec::{decode, encode, DecodeError, EncodeError};
+pub use robot_info::{RobotDescription, RobotInfo, MAX_INFO_TEXT};
 pub use sensor::{ImplausibleSample, SensorSample};
 pub use telemetry::{
     Ack, AckResult, BackendKind, Command, CommandKind, Direction, Event, EventKind, Goal,

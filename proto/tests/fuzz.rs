@@ -6,7 +6,9 @@
 use proptest::prelude::*;
 use proto::frame::{encode_frame, FrameDecoder, MAX_FRAME};
 use proto::serial::{BoardMessage, HostMessage};
-use proto::{decode, Ack, ActuatorCommand, Command, Event, Heartbeat, SensorSample, State};
+use proto::{
+    decode, Ack, ActuatorCommand, Command, Event, Heartbeat, RobotInfo, SensorSample, State,
+};
 
 /// Decodes `bytes` as every Zenoh payload and serial message type.
 fn decode_everything(bytes: &[u8]) {
@@ -15,6 +17,7 @@ fn decode_everything(bytes: &[u8]) {
     let _ = decode::<Command>(bytes);
     let _ = decode::<Ack>(bytes);
     let _ = decode::<Heartbeat>(bytes);
+    let _ = decode::<RobotInfo>(bytes).map(|info| info.is_plausible());
     let _ = decode::<SensorSample>(bytes);
     let _ = decode::<ActuatorCommand>(bytes);
     let _ = decode::<HostMessage>(bytes);

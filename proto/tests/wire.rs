@@ -196,3 +196,103 @@ fn event_kinds_keep_their_indices_and_new_ones_come_last() {
     }
     assert!(decode::<EventKind>(&[12]).is_err());
 }
+
+fn robot_info(surface: Option<&str>, limits: Option<(f64, f64)>) -> proto::RobotInfo {
+    proto::RobotInfo {
+        agent_version: "0.1.0".into(),
+        protocol_version: 1,
+        backend: proto::BackendKind::Serial,
+        surface: surface.map(Into::into),
+        control_period_s: 0.01,
+        telemetry_hz: 50.0,
+        failsafe_timeout_s: 0.5,
+        backslip_limit: 0.02,
+        travel_limits_m: limits,
+        robot: proto::RobotDescription {
+            eccentric_mass_kg: 0.12,
+            eccentricity_m: 0.0125,
+            oscillating_mass_kg: 1.0,
+            chassis_mass_kg: 1.5,
+            spring_stiffness_n_m: 7195.0,
+            damping_ratio: 0.1,
+            motor_max_speed_hz: 60.0,
+            motor_max_power_w: 40.0,
+        },
+    }
+}
+
+/// The info answer's layout: its fields in order, `f64`s as 8 little-endian bytes.
+#[test]
+fn robot_info_golden_bytes() {
+    let info = robot_info(None, Some((-0.5, 2.0)));
+    let bytes = encode(&info).unwrap();
+    let mut expected = vec![0x05, b'0', b'.', b'1', b'.', b'0']; // agent_version
+    expected.push(0x01); // protocol_version 1 (varint)
+    expected.push(0x01); // BackendKind::Serial
+    expected.push(0x00); // surface: None
+    for x in [0.01, 50.0, 0.5, 0.02] {
+        expected.extend(f64::to_le_bytes(x));
+    }
+    expected.push(0x01); // travel_limits_m: Some
+    #[rustfmt::skip]
+    expected.extend([
+        0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0xE0, 0xBF, // -0.5
+        0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x40, //  2.0
+    ]);
+    for x in [0.12, 0.0125, 1.0, 1.5, 7195.0, 0.1, 60.0, 40.0] {
+        expected.extend(f64::to_le_bytes(x));
+    }
+    assert_eq!(bytes, expected);
+    assert_eq!(decode::<proto::RobotInfo>(&bytes).unwrap(), info);
+}
+
+#[test]
+fn robot_info_that_a_station_would_not_show_is_implausible() {
+    assert!(robot_info(Some("pv"), None).is_plausible());
+    let mut long = robot_info(None, None);
+    long.agent_version = "9".repeat(proto::MAX_INFO_TEXT + 1);
+    let mut control = robot_info(Some("pv\u{1b}[2J"), None);
+    let mut nan = robot_info(None, None);
+    nan.robot.spring_stiffness_n_m = f64::NAN;
+    let backwards = robot_info(None, Some((2.0, -0.5)));
+    let infinite = robot_info(None, Some((f64::NEG_INFINITY, 1.0)));
+    for bad in [&long, &control, &nan, &backwards, &infinite] {
+        assert!(!bad.is_plausible(), "{bad:?}");
+    }
+    control.surface = Some("tarmac".into());
+    assert!(control.is_plausible());
+}
+
+proptest! {
+    #[test]
+    fn robot_info_round_trips(
+        version in "[ -~]{0,64}",
+        surface in proptest::option::of("[a-z]{1,12}"),
+        numbers in proptest::array::uniform12(-1e9f64..1e9),
+        limits in proptest::option::of((-1e3f64..0.0, 0.0f64..1e3)),
+        protocol_version in any::<u16>(),
+    ) {
+        let info = proto::RobotInfo {
+            agent_version: version,
+            protocol_version,
+            backend: proto::BackendKind::Sim,
+            surface,
+            control_period_s: numbers[0],
+            telemetry_hz: numbers[1],
+            failsafe_timeout_s: numbers[2],
+            backslip_limit: numbers[3],
+            travel_limits_m: limits,
+            robot: proto::RobotDescription {
+                eccentric_mass_kg: numbers[4],
+                eccentricity_m: numbers[5],
+                oscillating_mass_kg: numbers[6],
+                chassis_mass_kg: numbers[7],
+                spring_stiffness_n_m: numbers[8],
+                damping_ratio: numbers[9],
+                motor_max_speed_hz: numbers[10],
+                motor_max_power_w: numbers[11],
+            },
+        };
+        prop_assert_eq!(decode::<proto::RobotInfo>(&encode(&info).unwrap()).unwrap(), info);
+    }
+}
