@@ -212,6 +212,13 @@ impl FleetAcl {
                 "ingress",
                 vec![format!("{ns}/robots/*/cmd/*")],
             ),
+            // Asking a robot about itself changes nothing: stations and viewers may.
+            rule(
+                "fleet-info",
+                &["query"],
+                "ingress",
+                vec![proto::keys::robot_info(ns, "*")],
+            ),
             rule(
                 "station-publish",
                 &["put", "liveliness_token"],
@@ -256,14 +263,14 @@ impl FleetAcl {
             ));
             policies.push(json!({
                 "id": subject,
-                "rules": ["see-fleet", "station-watch", command, publish],
+                "rules": ["see-fleet", "station-watch", "fleet-info", command, publish],
                 "subjects": [subject],
             }));
         }
         if !station_subjects.is_empty() {
             policies.push(json!({
                 "id": "stations",
-                "rules": ["see-fleet", "station-watch", "station-command", "station-publish"],
+                "rules": ["see-fleet", "station-watch", "fleet-info", "station-command", "station-publish"],
                 "subjects": station_subjects,
             }));
         }
@@ -276,7 +283,7 @@ impl FleetAcl {
         if !viewer_subjects.is_empty() {
             policies.push(json!({
                 "id": "viewers",
-                "rules": ["see-fleet", "station-watch"],
+                "rules": ["see-fleet", "station-watch", "fleet-info"],
                 "subjects": viewer_subjects,
             }));
         }
@@ -296,7 +303,10 @@ impl FleetAcl {
                 &format!("{rule_id}-answer"),
                 &["declare_queryable", "reply"],
                 "ingress",
-                own(proto::keys::robot_commands(ns, id)),
+                vec![
+                    proto::keys::robot_commands(ns, id),
+                    proto::keys::robot_info(ns, id),
+                ],
             ));
             rules.push(rule(
                 &format!("{rule_id}-presence"),
@@ -374,13 +384,25 @@ mod tests {
             json!(["vibrobot/robots/r1/state", "vibrobot/robots/r1/events"])
         );
         assert_eq!(publish["flows"], json!(["ingress"]));
-        let command_rules: Vec<&str> = rules
+        let query_rules: Vec<(&str, &Value)> = rules
             .iter()
             .filter(|r| r["messages"].as_array().unwrap().contains(&json!("query")))
             .filter(|r| r["flows"] == json!(["ingress"]))
-            .map(|r| r["id"].as_str().unwrap())
+            .map(|r| (r["id"].as_str().unwrap(), &r["key_exprs"]))
             .collect();
-        assert_eq!(command_rules, ["station-command"]);
+        let (commands, info) = (
+            json!(["vibrobot/robots/*/cmd/*"]),
+            json!(["vibrobot/robots/*/info"]),
+        );
+        assert_eq!(
+            query_rules,
+            [("station-command", &commands), ("fleet-info", &info)]
+        );
+        let answer = rules.iter().find(|r| r["id"] == "robot-r1-answer").unwrap();
+        assert_eq!(
+            answer["key_exprs"],
+            json!(["vibrobot/robots/r1/cmd/*", "vibrobot/robots/r1/info"])
+        );
     }
 
     #[test]
@@ -477,7 +499,11 @@ mod tests {
         };
         let policy = fleet().to_zenoh();
         let viewers = entry(&policy, "policies", "viewers");
-        assert_eq!(viewers["rules"], json!(["see-fleet", "station-watch"]));
+        // Watching, and asking robots about themselves: never commanding.
+        assert_eq!(
+            viewers["rules"],
+            json!(["see-fleet", "station-watch", "fleet-info"])
+        );
         assert_eq!(viewers["subjects"], json!(["viewer-0"]));
         let subject = entry(&policy, "subjects", "viewer-0");
         assert_eq!(subject["usernames"], json!(["dashboard"]));

@@ -18,6 +18,7 @@ pub mod http_server;
 pub mod ingest;
 pub mod link;
 pub mod metrics;
+pub mod robot_info;
 pub mod server;
 mod state_json;
 pub mod state_rate;

@@ -412,6 +412,14 @@ impl StationLink {
         self.queriers.lock().unwrap_or_else(|p| p.into_inner())
     }
 
+    /// What robot `robot_id` says about itself, within the ack timeout.
+    pub async fn robot_info(
+        &self,
+        robot_id: &str,
+    ) -> Result<proto::RobotInfo, crate::robot_info::InfoError> {
+        crate::robot_info::ask(&self.session, &self.namespace, robot_id, self.ack_timeout).await
+    }
+
     pub async fn command(&self, robot_id: &str, kind: CommandKind) -> Result<Ack, CommandError> {
         let command = Command {
             command_id: self.next_command_id.fetch_add(1, Ordering::Relaxed),

@@ -28,7 +28,7 @@ mod telemetry;
 
 pub use actuator::{ActuatorCommand, ClutchMode};
 pub use codec::{decode, encode, DecodeError, EncodeError};
-pub use robot_info::{RobotDescription, RobotInfo, MAX_INFO_TEXT};
+pub use robot_info::{RobotDescription, RobotInfo, SurfaceFriction, TravelLimits, MAX_INFO_TEXT};
 pub use sensor::{ImplausibleSample, SensorSample};
 pub use telemetry::{
     Ack, AckResult, BackendKind, Command, CommandKind, Direction, Event, EventKind, Goal,

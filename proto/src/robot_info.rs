@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::BackendKind;
 
-/// The longest `agent_version` or `surface` a station takes from a robot.
+/// The longest `agent_version` a station takes from a robot.
 pub const MAX_INFO_TEXT: usize = 64;
 
 /// A robot's answer to an info query.
@@ -20,9 +20,9 @@ pub struct RobotInfo {
     /// The protocol version the agent speaks ([`crate::PROTOCOL_VERSION`]).
     pub protocol_version: u16,
     pub backend: BackendKind,
-    /// The simulated ground (`pv`, `tarmac`, `cement`); `None` on a motor board, which
-    /// drives on whatever ground it is on.
-    pub surface: Option<String>,
+    /// The friction of the simulated ground; `None` on a motor board, which drives on
+    /// whatever ground it is on.
+    pub simulated_surface: Option<SurfaceFriction>,
     /// The control loop's period, in seconds.
     pub control_period_s: f64,
     /// States a second the agent publishes.
@@ -33,8 +33,8 @@ pub struct RobotInfo {
     /// The back-slip, as a share of the distance rolled, above which the controller
     /// eases the drive.
     pub backslip_limit: f64,
-    /// The fence along the track, metres from the position's zero: (min, max).
-    pub travel_limits_m: Option<(f64, f64)>,
+    /// The fence along the track, metres from the position's zero.
+    pub travel_limits: Option<TravelLimits>,
     /// The robot's description (robot.toml) the controller models it by.
     pub robot: RobotDescription,
 }
@@ -59,12 +59,35 @@ pub struct RobotDescription {
     pub motor_max_power_w: f64,
 }
 
+/// A fence along the track, metres from the position's zero (the start, or the last
+/// zeroing).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct TravelLimits {
+    pub min_m: f64,
+    pub max_m: f64,
+}
+
+/// Friction between wheels and ground (robot.toml's `[surface]`, or its preset).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct SurfaceFriction {
+    /// μs: holds a locked wheel up to μs·N.
+    pub mu_static: f64,
+    /// μk: a sliding wheel is braked by μk·N.
+    pub mu_kinetic: f64,
+    /// μr: a rolling wheel is braked by μr·N.
+    pub mu_rolling: f64,
+}
+
 impl RobotInfo {
     /// Every number finite and every text within [`MAX_INFO_TEXT`] and printable: a
     /// station shows what passes, and says a robot's answer is malformed otherwise.
     pub fn is_plausible(&self) -> bool {
-        let text_ok = |t: &str| t.len() <= MAX_INFO_TEXT && !t.chars().any(char::is_control);
         let r = &self.robot;
+        let friction = self
+            .simulated_surface
+            .map_or([0.0; 3], |s| [s.mu_static, s.mu_kinetic, s.mu_rolling]);
         let numbers = [
             self.control_period_s,
             self.telemetry_hz,
@@ -80,11 +103,12 @@ impl RobotInfo {
             r.motor_max_power_w,
         ];
         let limits_ok = self
-            .travel_limits_m
-            .is_none_or(|(min, max)| min.is_finite() && max.is_finite() && min < max);
-        text_ok(&self.agent_version)
-            && self.surface.as_deref().is_none_or(text_ok)
-            && numbers.iter().all(|n| n.is_finite())
+            .travel_limits
+            .is_none_or(|l| l.min_m.is_finite() && l.max_m.is_finite() && l.min_m < l.max_m);
+        let version = &self.agent_version;
+        version.len() <= MAX_INFO_TEXT
+            && !version.chars().any(char::is_control)
+            && numbers.iter().chain(&friction).all(|n| n.is_finite())
             && limits_ok
     }
 }

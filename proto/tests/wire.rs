@@ -197,17 +197,21 @@ fn event_kinds_keep_their_indices_and_new_ones_come_last() {
     assert!(decode::<EventKind>(&[12]).is_err());
 }
 
-fn robot_info(surface: Option<&str>, limits: Option<(f64, f64)>) -> proto::RobotInfo {
+fn robot_info(surface: Option<f64>, limits: Option<(f64, f64)>) -> proto::RobotInfo {
     proto::RobotInfo {
         agent_version: "0.1.0".into(),
         protocol_version: 1,
         backend: proto::BackendKind::Serial,
-        surface: surface.map(Into::into),
+        simulated_surface: surface.map(|mu| proto::SurfaceFriction {
+            mu_static: mu,
+            mu_kinetic: mu / 2.0,
+            mu_rolling: mu / 100.0,
+        }),
         control_period_s: 0.01,
         telemetry_hz: 50.0,
         failsafe_timeout_s: 0.5,
         backslip_limit: 0.02,
-        travel_limits_m: limits,
+        travel_limits: limits.map(|(min_m, max_m)| proto::TravelLimits { min_m, max_m }),
         robot: proto::RobotDescription {
             eccentric_mass_kg: 0.12,
             eccentricity_m: 0.0125,
@@ -229,11 +233,11 @@ fn robot_info_golden_bytes() {
     let mut expected = vec![0x05, b'0', b'.', b'1', b'.', b'0']; // agent_version
     expected.push(0x01); // protocol_version 1 (varint)
     expected.push(0x01); // BackendKind::Serial
-    expected.push(0x00); // surface: None
+    expected.push(0x00); // simulated_surface: None
     for x in [0.01, 50.0, 0.5, 0.02] {
         expected.extend(f64::to_le_bytes(x));
     }
-    expected.push(0x01); // travel_limits_m: Some
+    expected.push(0x01); // travel_limits: Some
     #[rustfmt::skip]
     expected.extend([
         0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0xE0, 0xBF, // -0.5
@@ -248,18 +252,20 @@ fn robot_info_golden_bytes() {
 
 #[test]
 fn robot_info_that_a_station_would_not_show_is_implausible() {
-    assert!(robot_info(Some("pv"), None).is_plausible());
+    assert!(robot_info(Some(0.9), Some((-0.5, 2.0))).is_plausible());
     let mut long = robot_info(None, None);
     long.agent_version = "9".repeat(proto::MAX_INFO_TEXT + 1);
-    let mut control = robot_info(Some("pv\u{1b}[2J"), None);
+    let mut control = robot_info(None, None);
+    control.agent_version = "0.1\u{1b}[2J".into();
     let mut nan = robot_info(None, None);
     nan.robot.spring_stiffness_n_m = f64::NAN;
+    let slippery_nan = robot_info(Some(f64::NAN), None);
     let backwards = robot_info(None, Some((2.0, -0.5)));
     let infinite = robot_info(None, Some((f64::NEG_INFINITY, 1.0)));
-    for bad in [&long, &control, &nan, &backwards, &infinite] {
+    for bad in [&long, &control, &nan, &slippery_nan, &backwards, &infinite] {
         assert!(!bad.is_plausible(), "{bad:?}");
     }
-    control.surface = Some("tarmac".into());
+    control.agent_version = "0.1.0".into();
     assert!(control.is_plausible());
 }
 
@@ -267,7 +273,7 @@ proptest! {
     #[test]
     fn robot_info_round_trips(
         version in "[ -~]{0,64}",
-        surface in proptest::option::of("[a-z]{1,12}"),
+        surface in proptest::option::of(proptest::array::uniform3(0.0f64..10.0)),
         numbers in proptest::array::uniform12(-1e9f64..1e9),
         limits in proptest::option::of((-1e3f64..0.0, 0.0f64..1e3)),
         protocol_version in any::<u16>(),
@@ -276,12 +282,16 @@ proptest! {
             agent_version: version,
             protocol_version,
             backend: proto::BackendKind::Sim,
-            surface,
+            simulated_surface: surface.map(|[mu_static, mu_kinetic, mu_rolling]| proto::SurfaceFriction {
+                mu_static,
+                mu_kinetic,
+                mu_rolling,
+            }),
             control_period_s: numbers[0],
             telemetry_hz: numbers[1],
             failsafe_timeout_s: numbers[2],
             backslip_limit: numbers[3],
-            travel_limits_m: limits,
+            travel_limits: limits.map(|(min_m, max_m)| proto::TravelLimits { min_m, max_m }),
             robot: proto::RobotDescription {
                 eccentric_mass_kg: numbers[4],
                 eccentricity_m: numbers[5],

@@ -195,6 +195,11 @@ impl Setup {
             failsafe_timeout: Duration::from_millis(failsafe_ms),
             metrics,
             realtime_priority: cli.realtime_priority,
+            about: Some(link::RobotAbout::of(
+                &file.robot,
+                &file.motor,
+                sim_config.as_ref().map(|sim| &sim.surface),
+            )),
             ..AgentOptions::new(id)
         };
         let zenoh = cli.zenoh.to_config()?;
@@ -209,9 +214,11 @@ impl Setup {
                 ..SimConfig::default()
             };
             config.sensors.seed = config.sensors.seed.wrapping_add(i as u64);
+            let about = link::RobotAbout::of(&config.robot, &config.motor, Some(&config.surface));
             let backend = Box::new(SimBackend::new(Simulator::new(config)?));
             let options = AgentOptions {
                 robot_id: member.id.clone(),
+                about: Some(about),
                 ..options.clone()
             };
             others.push((Controller::new(backend, tuned(&member.robot)), options));

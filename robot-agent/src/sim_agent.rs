@@ -38,6 +38,11 @@ pub fn sim_controller(config: SimConfig) -> Result<(Controller, SimHandle), Demo
     Ok((Controller::new(Box::new(backend), tuning), sim))
 }
 
+/// What a simulated robot of `config` says about itself.
+fn about(config: &SimConfig) -> link::RobotAbout {
+    link::RobotAbout::of(&config.robot, &config.motor, Some(&config.surface))
+}
+
 impl SimAgent {
     /// Starts agent `id` as a Zenoh client of the router at `endpoint` (loopback).
     pub async fn spawn_client(
@@ -83,6 +88,10 @@ impl SimAgent {
         options: AgentOptions,
         config: SimConfig,
     ) -> Result<SimAgent, DemoError> {
+        let options = AgentOptions {
+            about: options.about.or_else(|| Some(about(&config))),
+            ..options
+        };
         let (controller, sim) = sim_controller(config)?;
         let id = options.robot_id.clone();
         let (stop, stopped) = oneshot::channel::<()>();
@@ -139,11 +148,12 @@ impl SimFleet {
         for (i, id) in ids.iter().enumerate() {
             let mut config = config.clone();
             config.sensors.seed = config.sensors.seed.wrapping_add(i as u64);
-            let (controller, sim) = sim_controller(config)?;
             let options = AgentOptions {
                 namespace: namespace.to_owned(),
+                about: Some(about(&config)),
                 ..AgentOptions::new(id.clone())
             };
+            let (controller, sim) = sim_controller(config)?;
             robots.push((controller, options));
             sims.push(sim);
         }

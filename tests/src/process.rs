@@ -34,6 +34,26 @@ pub fn wait_for_child_port(child: &mut std::process::Child, port: u16) -> Result
 #[derive(Debug)]
 pub struct Reaped(pub std::process::Child);
 
+impl Reaped {
+    /// Sends the program SIGTERM, as systemd's stop does.
+    #[allow(clippy::unwrap_used)]
+    pub fn terminate(&self) {
+        let status = std::process::Command::new("kill")
+            .args(["-TERM", &self.0.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(status.success(), "kill -TERM {}: {status}", self.0.id());
+    }
+
+    /// SIGTERM, and the program exits 0.
+    #[allow(clippy::unwrap_used)]
+    pub fn stops_cleanly(mut self) {
+        self.terminate();
+        let exit = self.0.wait().unwrap();
+        assert!(exit.success(), "{exit}");
+    }
+}
+
 impl Drop for Reaped {
     fn drop(&mut self) {
         let _ = self.0.kill();

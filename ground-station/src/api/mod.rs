@@ -6,6 +6,7 @@ mod byte_range;
 pub(crate) mod closing;
 pub(crate) mod error;
 pub(crate) mod fleet_stop;
+mod info;
 mod metrics;
 mod missions;
 pub mod openapi;
@@ -129,6 +130,7 @@ fn routes(
             .routes(routes!(robots::summary))
             .routes(routes!(robots::get))
             .routes(routes!(robots::events))
+            .routes(routes!(info::info))
             .routes(routes!(robots::zero))
             .routes(routes!(missions::list, missions::start))
             .routes(routes!(missions::stop))

@@ -248,6 +248,16 @@ impl Controller {
         self.config.travel_limits = limits;
     }
 
+    /// The settings the controller runs by.
+    pub fn config(&self) -> &ControllerConfig {
+        &self.config
+    }
+
+    /// Which backend the controller drives.
+    pub fn backend_kind(&self) -> proto::BackendKind {
+        self.backend.kind()
+    }
+
     /// The goal being driven to, if any.
     pub fn goal(&self) -> Option<ActiveGoal> {
         self.goal

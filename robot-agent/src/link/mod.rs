@@ -6,6 +6,7 @@ mod command_inbox;
 mod duty;
 mod event_outbox;
 mod heartbeat_gate;
+pub mod info;
 mod lateness;
 pub mod realtime;
 mod robot_loop;
@@ -14,6 +15,7 @@ mod station_clock;
 mod timer_slack;
 mod watchdog;
 
+pub use info::RobotAbout;
 pub use lateness::LatenessHistogram;
 pub use station_clock::StationClocks;
 pub use watchdog::Watchdog;
@@ -53,6 +55,9 @@ pub struct AgentOptions {
     /// `SCHED_FIFO` priority for the control thread (`--realtime-priority`); `None`: the
     /// normal scheduler.
     pub realtime_priority: Option<u8>,
+    /// The robot's description, which its info queryable answers with the agent's
+    /// settings (`info.rs`); `None` declares no info queryable.
+    pub about: Option<RobotAbout>,
 }
 
 impl AgentOptions {
@@ -66,6 +71,7 @@ impl AgentOptions {
             lateness_samples: 0,
             metrics: None,
             realtime_priority: None,
+            about: None,
         }
     }
 }
@@ -226,6 +232,8 @@ async fn refuse_taken_ids(
 /// What one robot holds on Zenoh while it runs.
 struct Declared {
     queries: tokio::task::JoinHandle<()>,
+    /// Answers info queries (holding the queryable) while the robot runs.
+    info: Option<tokio::task::JoinHandle<()>>,
     /// Hands each command query to `queries` (held: dropping it withdraws it).
     _queryable: zenoh::query::Queryable<()>,
     token: zenoh::liveliness::LivelinessToken,
@@ -361,6 +369,13 @@ pub async fn run_robots(
             .callback(move |query| inbox.offer(query))
             .await
             .map_err(zenoh_error)?;
+        let info = match &options.about {
+            Some(about) => {
+                let answer = info::describe(about, &controller, &options);
+                Some(info::declare(&session, &ns, &id, &answer).await?)
+            }
+            None => None,
+        };
         let token = session
             .liveliness()
             .declare_token(keys::robot_presence(&ns, &id))
@@ -385,6 +400,7 @@ pub async fn run_robots(
         ));
         declared.push(Declared {
             queries,
+            info,
             _queryable: queryable,
             token,
         });
@@ -465,6 +481,9 @@ pub async fn run_robots(
     drop(heartbeats);
     for robot in declared {
         robot.queries.abort();
+        if let Some(info) = robot.info {
+            info.abort();
+        }
         if let Err(e) = robot.token.undeclare().await {
             warn!("could not withdraw a liveliness token: {e}");
         }

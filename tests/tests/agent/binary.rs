@@ -135,11 +135,7 @@ async fn a_stderr_nobody_reads_does_not_hold_up_commands_or_the_stop() {
     // exits cleanly. (4096 lines wait: the writer's own test sees what a longer stall drops.)
     child.0.stderr = Some(stderr);
     let lines = vibrobot_tests::process::stderr_lines(&mut child.0);
-    let status = Command::new("kill")
-        .args(["-TERM", &child.0.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
+    child.terminate();
     let line = |text| vibrobot_tests::process::line_with(&lines, text, WAIT).unwrap();
     line("id=301");
     line("command Stop accepted");
@@ -738,11 +734,7 @@ async fn a_fleet_process_runs_robots_that_each_answer_and_fail_safe_on_their_own
     // Every tick of the three robots, in one histogram for the process.
     assert!(m["vibrobot_agent_tick_lateness_seconds_count"] > 30.0);
     // The process stops: every robot's motor, then every presence token.
-    let status = Command::new("kill")
-        .args(["-TERM", &child.0.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
+    child.terminate();
     let deadline = Instant::now() + WAIT;
     while ["r1", "r2", "r3"]
         .iter()
@@ -780,7 +772,7 @@ async fn a_fleet_file_runs_groups_of_different_robots_under_their_own_ids() {
     let ns = "t-agent-fleet-file";
     let fleet = fleet.to_str().unwrap();
     // A fleet takes --realtime-priority (refused until 2026-12-24).
-    let (mut child, endpoint) = listening_agent(&[
+    let (child, endpoint) = listening_agent(&[
         "--backend",
         "sim",
         "--namespace",
@@ -801,6 +793,22 @@ async fn a_fleet_file_runs_groups_of_different_robots_under_their_own_ids() {
         )
         .await;
         assert_eq!(status, 200, "{robot}: {ack}");
+    }
+    // Each says what it is: its own robot.toml and ground.
+    for (robot, mass, ground) in [("a1", 1.0, "pv"), ("b1", 1.6, "tarmac")] {
+        let (status, info) =
+            vibrobot_tests::station::get(&http, &format!("{}/robots/{robot}/info", station.base))
+                .await;
+        assert_eq!(status, 200, "{robot}: {info}");
+        assert_eq!(
+            info["robot"]["oscillating_mass_kg"], mass,
+            "{robot}: {info}"
+        );
+        let mu = robot_model::surface::preset(ground).unwrap().mu_static;
+        assert_eq!(
+            info["simulated_surface"]["mu_static"], mu,
+            "{robot}: {info}"
+        );
     }
     // Each robot identifies its own resonance: the heavier B's free-free mode is lower.
     let natural = |robot: &str| {
@@ -838,12 +846,7 @@ async fn a_fleet_file_runs_groups_of_different_robots_under_their_own_ids() {
         policies.iter().all(|p| *p == expected),
         "policies {policies:?}, allowed: {allowed}"
     );
-    let status = Command::new("kill")
-        .args(["-TERM", &child.0.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
-    assert!(child.0.wait().unwrap().success());
+    child.stops_cleanly();
 }
 
 /// The scheduling policy (0 normal, 1 FIFO) of each of process `pid`'s threads whose
@@ -946,4 +949,78 @@ async fn the_log_says_when_the_link_comes_and_goes_and_which_name_does_not_resol
     hub.close().await.unwrap();
     let lost = vibrobot_tests::process::line_with(&lines, "lost every Zenoh link", WAIT).unwrap();
     assert!(lost.contains("WARN") && lost.contains(&router), "{lost}");
+}
+
+/// The program answers `NS/robots/{id}/info` with what it was started as: its flags and
+/// its robot.toml, on its own key, to a query for every robot too.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_agent_says_what_it_was_started_as_when_asked() {
+    let ns = "t-agent-info";
+    let table1_b = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/table1-b.toml");
+    let (child, endpoint) = listening_agent(&[
+        "--id",
+        "info1",
+        "--backend",
+        "sim",
+        "--namespace",
+        ns,
+        "--robot",
+        table1_b,
+        "--surface",
+        "tarmac",
+        "--travel-limits=-0.5,2.0",
+        "--telemetry-hz",
+        "20",
+        "--failsafe-timeout-ms",
+        "800",
+        "--backslip-limit",
+        "0.05",
+    ]);
+    let asker = vibrobot_tests::agent::session(None, Some(&endpoint)).await;
+    // The queryable is declared with the presence token: wait for the robot to be there.
+    let deadline = Instant::now() + WAIT;
+    let (key, info) = loop {
+        let replies = asker
+            .get(keys::robot_info(ns, "*"))
+            .timeout(Duration::from_millis(500))
+            .await
+            .unwrap();
+        if let Ok(reply) = replies.recv_async().await {
+            let sample = reply.result().unwrap();
+            let info = proto::decode::<proto::RobotInfo>(&sample.payload().to_bytes()).unwrap();
+            break (sample.key_expr().as_str().to_owned(), info);
+        }
+        assert!(Instant::now() < deadline, "no info answer");
+    };
+    assert_eq!(key, keys::robot_info(ns, "info1"));
+    assert!(info.is_plausible(), "{info:?}");
+    assert_eq!(info.agent_version, env!("CARGO_PKG_VERSION"));
+    assert_eq!(info.backend, proto::BackendKind::Sim);
+    assert_eq!(
+        (
+            info.telemetry_hz,
+            info.failsafe_timeout_s,
+            info.backslip_limit,
+            info.control_period_s
+        ),
+        (20.0, 0.8, 0.05, 0.01)
+    );
+    assert_eq!(
+        info.travel_limits,
+        Some(proto::TravelLimits {
+            min_m: -0.5,
+            max_m: 2.0
+        })
+    );
+    let b: robot_model::RobotFile =
+        robot_model::RobotFile::load(std::path::Path::new(table1_b)).unwrap();
+    assert_eq!(info.robot.oscillating_mass_kg, b.robot.oscillating_mass_kg);
+    assert_eq!(info.robot.chassis_mass_kg, b.robot.chassis_mass_kg);
+    assert_eq!(info.robot.motor_max_power_w, b.motor.max_power_w);
+    let tarmac = robot_model::surface::preset("tarmac").unwrap();
+    assert_eq!(
+        info.simulated_surface.map(|s| s.mu_static),
+        Some(tarmac.mu_static)
+    );
+    child.stops_cleanly();
 }

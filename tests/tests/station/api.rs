@@ -863,3 +863,93 @@ async fn ready_is_503_while_the_station_starts_then_200() {
         .unwrap()
         .unwrap();
 }
+
+/// `GET /robots/{id}/info` asks the robot there and then: its agent's version, backend
+/// and settings, and the robot.toml numbers it models its robot by. A robot that does not
+/// answer is 504, one whose answer holds what no robot has is 502, an offline one 503:
+/// never an answer the robot did not give.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_robot_says_what_it_is_when_asked() {
+    let rig = Rig::start("t-gs-info", 1).await;
+    let (status, info) = get(&rig.http, &rig.url("/robots/r1/info")).await;
+    assert_eq!(status, StatusCode::OK, "{info}");
+    let table1_a = sim_backend::SimConfig::default();
+    assert_eq!(info["backend"], "sim", "{info}");
+    assert_eq!(info["protocol_version"], proto::PROTOCOL_VERSION, "{info}");
+    assert!(
+        !info["agent_version"].as_str().unwrap().is_empty(),
+        "{info}"
+    );
+    let expected = [
+        (
+            "/robot/oscillating_mass_kg",
+            table1_a.robot.oscillating_mass_kg,
+        ),
+        (
+            "/robot/spring_stiffness_n_m",
+            table1_a.robot.spring_stiffness_n_m,
+        ),
+        ("/robot/eccentricity_m", table1_a.robot.eccentricity_m),
+        ("/robot/motor_max_speed_hz", table1_a.motor.max_speed_hz),
+        ("/simulated_surface/mu_static", table1_a.surface.mu_static),
+        ("/control_period_s", 0.01),
+        ("/telemetry_hz", 50.0),
+        ("/failsafe_timeout_s", 0.5),
+    ];
+    for (field, value) in expected {
+        assert_eq!(
+            info.pointer(field).and_then(Value::as_f64),
+            Some(value),
+            "{field}: {info}"
+        );
+    }
+    assert!(info["travel_limits"].is_null(), "{info}");
+
+    // A robot with no info to give (played here: an agent from before the info) is 504,
+    // after the ack timeout, not a made-up answer.
+    let (old_presence, _states) = rig.played_robot("old").await;
+    let (status, error) = get(&rig.http, &rig.url("/robots/old/info")).await;
+    assert_eq!(status, StatusCode::GATEWAY_TIMEOUT, "{error}");
+    assert_eq!(error["error"]["code"], "no_answer", "{error}");
+
+    // An answer that is not info, or info no robot has, is 502 and shown to nobody.
+    let (_forger, _states) = rig.played_robot("forger").await;
+    let queryable = rig
+        .hub
+        .declare_queryable(proto::keys::robot_info(&rig.ns, "forger"))
+        .await
+        .unwrap();
+    let answers: Vec<Vec<u8>> = {
+        let mut nan: proto::RobotInfo = serde_json::from_value(info.clone()).unwrap();
+        nan.robot.damping_ratio = f64::NAN;
+        vec![b"\x05garbage".to_vec(), proto::encode(&nan).unwrap()]
+    };
+    let key = proto::keys::robot_info(&rig.ns, "forger");
+    let answering = tokio::spawn(async move {
+        for answer in answers {
+            let query = queryable.recv_async().await.unwrap();
+            query.reply(&key, answer).await.unwrap();
+        }
+    });
+    for _ in 0..2 {
+        let (status, error) = get(&rig.http, &rig.url("/robots/forger/info")).await;
+        assert_eq!(status, StatusCode::BAD_GATEWAY, "{error}");
+        assert_eq!(error["error"]["code"], "bad_answer", "{error}");
+    }
+    answering.await.unwrap();
+
+    let (status, error) = get(&rig.http, &rig.url("/robots/nobody/info")).await;
+    assert_eq!(status, StatusCode::NOT_FOUND, "{error}");
+    assert_eq!(error["error"]["code"], "unknown_robot", "{error}");
+    drop(old_presence);
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let (status, error) = get(&rig.http, &rig.url("/robots/old/info")).await;
+        if status == StatusCode::SERVICE_UNAVAILABLE {
+            assert_eq!(error["error"]["code"], "robot_offline", "{error}");
+            break;
+        }
+        assert!(Instant::now() < deadline, "{status}: {error}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}

@@ -406,6 +406,11 @@ async fn real_answers_are_documented_and_match_their_schemas() {
         .await;
     r.call(M::GET, events, "/api/v1/robots/nobody/events", t, None)
         .await;
+    let info = "/api/v1/robots/{id}/info";
+    r.call(M::GET, info, "/api/v1/robots/r1/info", t, None)
+        .await;
+    r.call(M::GET, info, "/api/v1/robots/nobody/info", t, None)
+        .await;
     // A query on a route that takes none: 400, and the document says so.
     let (status, _) = r
         .call(M::GET, events, "/api/v1/robots/r1/events?limit=2", t, None)

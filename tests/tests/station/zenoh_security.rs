@@ -299,6 +299,28 @@ async fn only_stations_command_and_robots_publish_only_themselves() {
         replies.recv_async().await.is_err(),
         "r1 answered robot-r2's command"
     );
+    // Station and viewer may ask r1 about itself, and only r1 answers for r1: robot-r2's
+    // forged answer never reaches them.
+    let (status, genuine) = get(&http, &format!("{}/robots/r1/info", station.base)).await;
+    assert_eq!(status, 200, "{genuine}");
+    let mut forged_info: proto::RobotInfo = serde_json::from_value(genuine.clone()).unwrap();
+    forged_info.agent_version = "forged".into();
+    let forged_answer = proto::encode(&forged_info).unwrap();
+    let forger_key = proto::keys::robot_info(ns, "r1");
+    let _forger = impostor
+        .declare_queryable(proto::keys::robot_info(ns, "r1"))
+        .callback(move |query| {
+            let _ = zenoh::Wait::wait(query.reply(&forger_key, forged_answer.clone()));
+        })
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    for base in [&station.base, &viewer.base] {
+        for _ in 0..3 {
+            let (status, info) = get(&http, &format!("{base}/robots/r1/info")).await;
+            assert_eq!((status.as_u16(), &info), (200, &genuine), "{base}");
+        }
+    }
     let forged = State {
         seq: u64::MAX,
         ..State::default()
