@@ -53,6 +53,12 @@ pub enum Inbound {
         robot: CompactString,
         online: bool,
     },
+    /// What a robot said about itself when it came online, for the archive only.
+    Info {
+        robot: CompactString,
+        received_ns: u64,
+        info: Box<proto::RobotInfo>,
+    },
     /// A command this station sent and what came of it, for the archive only.
     Command {
         robot: CompactString,
@@ -96,9 +102,10 @@ impl IngestSender {
     pub fn offer(&self, message: Inbound) {
         let queued = match message {
             Inbound::State { .. } => self.queue.push(message, false),
-            Inbound::Event { .. } | Inbound::Presence { .. } | Inbound::Command { .. } => {
-                self.queue.push_beyond(message, INGEST_RESERVE)
-            }
+            Inbound::Event { .. }
+            | Inbound::Presence { .. }
+            | Inbound::Command { .. }
+            | Inbound::Info { .. } => self.queue.push_beyond(message, INGEST_RESERVE),
         };
         match queued {
             Ok(()) | Err(PushError::Closed(_)) => {}
@@ -149,7 +156,21 @@ fn run(queue: &BatchQueue<Inbound>, fleet: &Fleet, archive: Option<&Archive>) {
 /// token), the mission.
 pub fn apply(message: Inbound, fleet: &Fleet, archive: Option<&Archive>) {
     match message {
-        Inbound::Presence { robot, online } => fleet.set_online(&robot, online),
+        Inbound::Presence { robot, online } => {
+            if let (false, Some(archive)) = (online, archive) {
+                archive.forget_info(&robot);
+            }
+            fleet.set_online(&robot, online);
+        }
+        Inbound::Info {
+            robot,
+            received_ns,
+            info,
+        } => {
+            if let Some(archive) = archive {
+                archive.record_info(&robot, received_ns, &info);
+            }
+        }
         Inbound::State {
             robot,
             received_ns,

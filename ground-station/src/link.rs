@@ -194,6 +194,7 @@ impl StationLink {
                 .await
                 .map_err(z)?,
         );
+        let archiving = archive.is_some();
         // The callbacks decode and hand over; the ingest thread does the rest.
         let (ingest, ingest_dropped) =
             crate::ingest::start(fleet, archive).map_err(CommandError::Ingest)?;
@@ -258,6 +259,15 @@ impl StationLink {
         );
         let (ns, to_ingest) = (namespace.to_owned(), ingest.clone());
         let declarer = crate::declared_keys::KeyDeclarer::start(session.clone(), namespace);
+        // What robots say about themselves goes into the archive only.
+        let collector = archiving.then(|| {
+            crate::robot_info::InfoCollector::start(
+                session.clone(),
+                namespace,
+                ack_timeout,
+                ingest.clone(),
+            )
+        });
         subscriptions.push(
             session
                 .liveliness()
@@ -269,10 +279,14 @@ impl StationLink {
                         if online {
                             declarer.offer(robot);
                         }
+                        // Presence first: the info it brings follows the robot's arrival.
                         to_ingest.offer(Inbound::Presence {
                             robot: robot.into(),
                             online,
                         });
+                        if let (true, Some(collector)) = (online, &collector) {
+                            collector.offer(robot);
+                        }
                     }
                 })
                 .await

@@ -54,3 +54,82 @@ pub async fn ask(
         None => InfoError::NoAnswer(robot_id.to_owned(), timeout.as_millis()),
     })
 }
+
+/// Robots waiting to be asked; one that comes online past this is not asked until it
+/// comes online again (its states are archived all the same).
+const WAITING: usize = 4096;
+/// Questions out at once: a fleet of a thousand coming online is asked 32 at a time.
+const ASKING: usize = 32;
+
+/// Asks each robot that comes online about itself, for the archive (each mission file
+/// then says which robots made it, as PX4's logs start with the vehicle's parameters).
+/// The presence callback hands robots over without waiting; one task asks them.
+#[derive(Debug, Clone)]
+pub struct InfoCollector {
+    tx: tokio::sync::mpsc::Sender<String>,
+}
+
+impl InfoCollector {
+    /// Starts the asking task on the current runtime; the answers go to `ingest`. It
+    /// ends when every [`InfoCollector`] is dropped.
+    pub fn start(
+        session: zenoh::Session,
+        namespace: &str,
+        timeout: Duration,
+        ingest: crate::ingest::IngestSender,
+    ) -> InfoCollector {
+        let (tx, rx) = tokio::sync::mpsc::channel(WAITING);
+        let asker = Asker {
+            session,
+            namespace: namespace.to_owned(),
+            timeout,
+            ingest,
+        };
+        tokio::spawn(asker.ask_each(rx));
+        InfoCollector { tx }
+    }
+
+    /// Offers a robot that has come online; never waits.
+    pub fn offer(&self, robot_id: &str) {
+        if self.tx.try_send(robot_id.to_owned()).is_err() {
+            tracing::debug!(robot = %robot_id, "too many robots wait to be asked about themselves: this one is not");
+        }
+    }
+}
+
+#[derive(Clone)]
+struct Asker {
+    session: zenoh::Session,
+    namespace: String,
+    timeout: Duration,
+    ingest: crate::ingest::IngestSender,
+}
+
+impl Asker {
+    async fn ask_each(self, mut robots: tokio::sync::mpsc::Receiver<String>) {
+        let asking = std::sync::Arc::new(tokio::sync::Semaphore::new(ASKING));
+        while let Some(robot) = robots.recv().await {
+            let Ok(permit) = asking.clone().acquire_owned().await else {
+                return;
+            };
+            let asker = self.clone();
+            tokio::spawn(async move {
+                let _asking = permit;
+                asker.ask_one(robot).await;
+            });
+        }
+    }
+
+    async fn ask_one(&self, robot: String) {
+        match ask(&self.session, &self.namespace, &robot, self.timeout).await {
+            Ok(info) => self.ingest.offer(crate::ingest::Inbound::Info {
+                robot: robot.as_str().into(),
+                received_ns: crate::archive::unix_ns(),
+                info: Box::new(info),
+            }),
+            // An agent from before the info: nothing to record.
+            Err(e @ InfoError::NoAnswer(..)) => tracing::debug!("{e}"),
+            Err(e) => warn!("{e}"),
+        }
+    }
+}

@@ -13,6 +13,7 @@ pub const MAX_INFO_TEXT: usize = 64;
 
 /// A robot's answer to an info query.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct RobotInfo {
     /// The `robot-agent` program's version (its Cargo package version).
@@ -41,6 +42,7 @@ pub struct RobotInfo {
 
 /// The numbers of robot.toml a controller models its robot by (paper, Table 1).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct RobotDescription {
     /// m: each eccentric mass.
@@ -62,6 +64,7 @@ pub struct RobotDescription {
 /// A fence along the track, metres from the position's zero (the start, or the last
 /// zeroing).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct TravelLimits {
     pub min_m: f64,
@@ -70,6 +73,7 @@ pub struct TravelLimits {
 
 /// Friction between wheels and ground (robot.toml's `[surface]`, or its preset).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct SurfaceFriction {
     /// μs: holds a locked wheel up to μs·N.

@@ -27,7 +27,7 @@ pub use schema::CommandRecord;
 
 use bytes::Bytes;
 use compact_str::CompactString;
-use foldhash::HashSet;
+use foldhash::{HashMap, HashSet};
 use serde::Serialize;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -130,6 +130,10 @@ pub struct Archive {
     totals: Arc<RecorderStats>,
     /// `--archive-max-gb`: the oldest complete missions go when a file starts.
     retention: Option<retention::Retention>,
+    /// What each robot online said about itself, as JSON: written again at the start
+    /// of every file, so that each file says which robots made it (at most
+    /// `fleet::MAX_ROBOTS`).
+    infos: Mutex<HashMap<CompactString, Bytes>>,
 }
 
 impl std::fmt::Debug for Archive {
@@ -185,6 +189,7 @@ impl Archive {
             finishing: Mutex::default(),
             totals: Arc::default(),
             retention: None,
+            infos: Mutex::default(),
         })
     }
 
@@ -297,13 +302,25 @@ impl Archive {
         }
         let recorder = Recorder::create(&self.dir.join(&name), started, self.totals.clone())?;
         info!(file = %self.dir.join(&name).display(), "recording a new mission");
+        // Each file says which robots made it, as if they had just come online.
+        let mut robots = HashSet::default();
+        for (robot, json) in self.infos().iter() {
+            recorder.record(
+                Arc::from(robot.as_str()),
+                Topic::Info,
+                started,
+                started,
+                json.clone(),
+            );
+            robots.insert(robot.clone());
+        }
         if let Some(retention) = &self.retention {
             retention.prune_in_background(&self.dir, &name);
         }
         *current = Some(Current {
             name: name.clone(),
             recorder,
-            robots: HashSet::default(),
+            robots,
             started: std::time::Instant::now(),
             bytes: 0,
         });
@@ -376,6 +393,31 @@ impl Archive {
         json: Vec<u8>,
     ) {
         self.record_json(robot_id, topic, log_time, publish_time, json, true);
+    }
+
+    /// Records what `robot_id` said about itself (`/robots/{id}/info`), and remembers it
+    /// for each file that follows until [`Archive::forget_info`].
+    pub fn record_info(&self, robot_id: &str, received_ns: u64, info: &proto::RobotInfo) {
+        let json = match serde_json::to_vec(info) {
+            Ok(json) => Bytes::from(json),
+            Err(e) => return warn!("cannot encode a robot's info: {e}"),
+        };
+        {
+            let mut infos = self.infos();
+            if infos.len() < crate::fleet::MAX_ROBOTS || infos.contains_key(robot_id) {
+                infos.insert(CompactString::from(robot_id), json.clone());
+            }
+        }
+        self.record_json(robot_id, Topic::Info, received_ns, received_ns, json, false);
+    }
+
+    /// `robot_id` has gone: the files that follow do not say it made them.
+    pub fn forget_info(&self, robot_id: &str) {
+        self.infos().remove(robot_id);
+    }
+
+    fn infos(&self) -> std::sync::MutexGuard<'_, HashMap<CompactString, Bytes>> {
+        self.infos.lock().unwrap_or_else(|p| p.into_inner())
     }
 
     /// Writes an operator's marker (a `foxglove.Log` on `/markers`, stamped now) into

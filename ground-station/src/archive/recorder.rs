@@ -48,7 +48,13 @@ pub enum Topic {
     Commands,
     /// `/markers`: the operators' marks in the mission, of no robot (its id is "").
     Markers,
+    /// `/robots/{id}/info`: what the robot said about itself (`RobotInfo`) when it came
+    /// online, and again at the start of each file while it stays.
+    Info,
 }
+
+/// How many topics there are: a robot's channel ids, one place each.
+const TOPICS: usize = 5;
 
 /// The markers' channel.
 pub const MARKERS_TOPIC: &str = "/markers";
@@ -69,6 +75,7 @@ impl Topic {
             Topic::Events => "events",
             Topic::Commands => "commands",
             Topic::Markers => "markers",
+            Topic::Info => "info",
         }
     }
 
@@ -79,7 +86,7 @@ impl Topic {
             return Some(("", Topic::Markers));
         }
         let (robot, suffix) = topic.strip_prefix("/robots/")?.split_once('/')?;
-        let kind = [Topic::State, Topic::Events, Topic::Commands]
+        let kind = [Topic::State, Topic::Events, Topic::Commands, Topic::Info]
             .into_iter()
             .find(|t| t.suffix() == suffix)?;
         Some((robot, kind))
@@ -119,7 +126,9 @@ impl Job {
 fn enqueue(queue: &BatchQueue<Job>, job: Job) -> Result<(), PushError<Job>> {
     match job.topic {
         Topic::State => queue.push(job, false),
-        Topic::Events | Topic::Commands | Topic::Markers => queue.push_beyond(job, RESERVE),
+        Topic::Events | Topic::Commands | Topic::Markers | Topic::Info => {
+            queue.push_beyond(job, RESERVE)
+        }
     }
 }
 
@@ -288,7 +297,7 @@ fn write_loop(
     counters: &Counters,
     path: &Path,
 ) -> Result<(), ArchiveError> {
-    let mut channels: HashMap<Arc<str>, [Option<u16>; 4]> = HashMap::default();
+    let mut channels: HashMap<Arc<str>, [Option<u16>; TOPICS]> = HashMap::default();
     let mut schemas: BTreeMap<&'static str, u16> = BTreeMap::new();
     let mut sequence: u32 = 0;
     let mut index = ChunkIndexBudget::new();
@@ -385,7 +394,7 @@ fn with_causes(error: &dyn std::error::Error) -> String {
 
 fn channel_for(
     writer: &mut mcap::Writer<ArchiveFile>,
-    channels: &mut HashMap<Arc<str>, [Option<u16>; 4]>,
+    channels: &mut HashMap<Arc<str>, [Option<u16>; TOPICS]>,
     schemas: &mut BTreeMap<&'static str, u16>,
     job: &Job,
 ) -> Result<u16, mcap::McapError> {
@@ -398,6 +407,7 @@ fn channel_for(
         Topic::State => ("vibrobot.State", schema::state_schema),
         Topic::Events | Topic::Markers => ("foxglove.Log", schema::foxglove_log_schema),
         Topic::Commands => ("vibrobot.CommandRecord", schema::command_schema),
+        Topic::Info => ("vibrobot.RobotInfo", schema::robot_info_schema),
     };
     // One schema record per schema, whichever channels share it.
     let schema_id = match schemas.get(name) {
@@ -423,7 +433,7 @@ mod topic_tests {
 
     #[test]
     fn topic_names_parse_back() {
-        for topic in [Topic::State, Topic::Events, Topic::Commands] {
+        for topic in [Topic::State, Topic::Events, Topic::Commands, Topic::Info] {
             assert_eq!(Topic::parse(&topic.name("r1")), Some(("r1", topic)));
         }
         assert_eq!(

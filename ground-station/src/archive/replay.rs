@@ -152,7 +152,7 @@ impl Decoder {
             return None;
         }
         let payload = match topic {
-            Topic::Commands | Topic::Markers => return None,
+            Topic::Commands | Topic::Markers | Topic::Info => return None,
             Topic::State => Payload::State(serde_json::from_slice::<State>(&message.data).ok()?),
             Topic::Events => {
                 let log: serde_json::Value =

@@ -29,6 +29,10 @@ pub struct RobotReport {
     pub failsafe_events: u64,
     pub fault_events: u64,
     pub commands: u64,
+    /// What the robot last said about itself in the mission (`/robots/{id}/info`): its
+    /// agent's version and settings and its robot.toml; `null` if it said nothing (an
+    /// agent from before 2026-12-25, or a mission recorded before).
+    pub info: Option<proto::RobotInfo>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -93,6 +97,7 @@ struct Acc {
     failsafe: u64,
     fault: u64,
     commands: u64,
+    info: Option<proto::RobotInfo>,
 }
 
 impl Acc {
@@ -220,6 +225,15 @@ pub fn report(
                 }
             }
             super::Topic::Commands => acc.commands += 1,
+            // Checked as the station checked it when it came: a file may be anyone's.
+            super::Topic::Info => {
+                if let Some(info) = serde_json::from_slice::<proto::RobotInfo>(&message.data)
+                    .ok()
+                    .filter(proto::RobotInfo::is_plausible)
+                {
+                    acc.info = Some(info);
+                }
+            }
             super::Topic::Markers => {}
         }
     }
@@ -326,6 +340,7 @@ fn summarise(robot_id: &str, acc: Acc) -> (RobotReport, Series) {
         failsafe_events: acc.failsafe,
         fault_events: acc.fault,
         commands: acc.commands,
+        info: acc.info,
     };
     (report, acc.series)
 }

@@ -26,6 +26,10 @@ pub fn state_schema() -> Vec<u8> {
     serde_json::to_vec(&schemars::schema_for!(proto::State)).unwrap_or_default()
 }
 
+pub fn robot_info_schema() -> Vec<u8> {
+    serde_json::to_vec(&schemars::schema_for!(proto::RobotInfo)).unwrap_or_default()
+}
+
 pub fn command_schema() -> Vec<u8> {
     serde_json::to_vec(&schemars::schema_for!(CommandRecord)).unwrap_or_default()
 }

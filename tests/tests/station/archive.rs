@@ -1020,3 +1020,116 @@ fn a_report_whose_reader_has_gone_ends_quietly() {
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
     }
 }
+
+/// Each mission file says which robots made it, as PX4's logs open with the vehicle's
+/// parameters: what each robot online said about itself (`/robots/{id}/info`,
+/// `vibrobot.RobotInfo`), when it came and again at the start of each file while it
+/// stays; one gone is not in the files after. Standard readers take it, and `report`
+/// shows it. Until 2026-12-25 a mission did not say what robot made it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn each_mission_file_says_which_robots_made_it() {
+    let folder = rig::scratch_dir("gs-archive-info");
+    let dir = folder.path().to_path_buf();
+    let archive_dir = dir.clone();
+    let rig = Rig::start_with("t-archive-info", 1, move |o| {
+        o.archive_dir = Some(archive_dir);
+    })
+    .await;
+    // A robot played here that answers with a heavier frame, and then goes.
+    let (visitor, _states) = rig.played_robot("visitor").await;
+    let (status, r1_info) = get(&rig.http, &rig.url("/robots/r1/info")).await;
+    assert_eq!(status, StatusCode::OK, "{r1_info}");
+    let mut heavier: proto::RobotInfo = serde_json::from_value(r1_info.clone()).unwrap();
+    heavier.robot.oscillating_mass_kg = 1.6;
+    let answer = proto::encode(&heavier).unwrap();
+    let key = proto::keys::robot_info(&rig.ns, "visitor");
+    let _answering = rig
+        .hub
+        .declare_queryable(key.clone())
+        .callback(move |query| {
+            let _ = zenoh::Wait::wait(query.reply(&key, answer.clone()));
+        })
+        .await
+        .unwrap();
+    // The station asked the visitor when it came, before it answered: it comes again.
+    drop(visitor);
+    let (visitor, _states) = rig.played_robot("visitor").await;
+    let in_file = |name: &str, robot: &str| {
+        read_mcap(&dir.join(name))
+            .remove(&format!("/robots/{robot}/info"))
+            .unwrap_or_default()
+    };
+    // The visitor publishes nothing else: once the mission counts it, its info is in.
+    let deadline = Instant::now() + WAIT;
+    let first = loop {
+        let (status, current) = get(&rig.http, &rig.url("/missions/current")).await;
+        assert_eq!(status, StatusCode::OK, "{current}");
+        if current["robots"]
+            .as_array()
+            .unwrap()
+            .contains(&"visitor".into())
+        {
+            break current["name"].as_str().unwrap().to_owned();
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the visitor's info never came: {current}"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    // A split: the new file starts with both robots' info.
+    let (status, second) = post(&rig.http, &rig.url("/missions"), "").await;
+    assert_eq!(status, StatusCode::CREATED, "{second}");
+    let second = second["name"].as_str().unwrap().to_owned();
+    drop(visitor);
+    wait_until_offline(&rig, "visitor").await;
+    tokio::time::sleep(Duration::from_millis(1100)).await;
+    let (status, third) = post(&rig.http, &rig.url("/missions"), "").await;
+    assert_eq!(status, StatusCode::CREATED, "{third}");
+    let third = third["name"].as_str().unwrap().to_owned();
+    let (status, _) = post(&rig.http, &rig.url("/missions/current/stop"), "").await;
+    assert_eq!(status, StatusCode::OK);
+    for name in [&first, &second, &third] {
+        let r1 = in_file(name, "r1");
+        assert!(!r1.is_empty(), "{name} does not say r1 made it");
+        assert_eq!(r1[0].2, r1_info, "{name}");
+        let checked = read_mcap_in_python(&dir.join(name));
+        assert_eq!(
+            checked["schemas"]["/robots/r1/info"], "vibrobot.RobotInfo",
+            "{checked}"
+        );
+    }
+    for name in [&first, &second] {
+        let visitor = in_file(name, "visitor");
+        assert_eq!(
+            visitor.last().unwrap().2["robot"]["oscillating_mass_kg"],
+            1.6,
+            "{name}"
+        );
+    }
+    assert!(
+        in_file(&third, "visitor").is_empty(),
+        "{third} says the gone visitor made it"
+    );
+    let report = report_json(&dir.join(&second), &[]);
+    let robots = report["robots"].as_array().unwrap();
+    let reported = |id: &str| robots.iter().find(|r| r["robot_id"] == id).unwrap()["info"].clone();
+    assert_eq!(reported("r1"), r1_info, "{report}");
+    assert_eq!(
+        reported("visitor")["robot"]["oscillating_mass_kg"],
+        1.6,
+        "{report}"
+    );
+}
+
+async fn wait_until_offline(rig: &Rig, robot: &str) {
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let (_, view) = get(&rig.http, &rig.url(&format!("/robots/{robot}"))).await;
+        if view["online"] == false {
+            return;
+        }
+        assert!(Instant::now() < deadline, "{robot} still online: {view}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}

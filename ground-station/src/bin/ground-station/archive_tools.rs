@@ -286,6 +286,19 @@ pub fn report_command(
                 r.failsafe_events,
                 r.fault_events
             );
+            if let Some(info) = &r.info {
+                let robot = &info.robot;
+                cli_support::outln!(
+                    "  robot-agent {} ({} backend): M {} kg, chassis {} kg, m·e {} kg·m, k {} N/m, ζ {}",
+                    info.agent_version,
+                    format!("{:?}", info.backend).to_lowercase(),
+                    robot.oscillating_mass_kg,
+                    robot.chassis_mass_kg,
+                    robot.eccentric_mass_kg * robot.eccentricity_m,
+                    robot.spring_stiffness_n_m,
+                    robot.damping_ratio
+                );
+            }
         }
         if !summary.markers.is_empty() {
             cli_support::outln!("markers:");
