@@ -159,9 +159,29 @@ fn routes(
     );
     // Prometheus' own path, beside the API: a scrape_config needs only the host.
     let scrape = OpenApiRouter::new().routes(routes!(metrics::scrape));
-    OpenApiRouter::with_openapi(openapi::ApiDoc::openapi())
+    let mut every = OpenApiRouter::with_openapi(openapi::ApiDoc::openapi())
         .nest("/api/v1", public.merge(guard(protected)))
-        .merge(guard(scrape))
+        .merge(guard(scrape));
+    // `router` puts `error::enforce_request_limits` in front of every route.
+    let document = every.get_openapi_mut();
+    openapi::add_refusal(
+        document,
+        "414",
+        &format!(
+            "a request target over {} KiB (`uri_too_long`)",
+            error::MAX_URI_BYTES / 1024
+        ),
+    );
+    openapi::add_refusal(
+        document,
+        "431",
+        &format!(
+            "over {} headers, or over {} KiB of them (`headers_too_large`)",
+            error::MAX_HEADERS,
+            error::MAX_HEADER_BYTES / 1024
+        ),
+    );
+    every
 }
 
 /// The OpenAPI 3.1 document of every route [`router`] serves.

@@ -67,6 +67,39 @@ pub struct ErrorDetail {
     pub message: String,
 }
 
+/// Says on every operation of `openapi` that it is answered `status` (an
+/// [`ErrorBody`]) for what `said` says: added to the operation's own `status` if it has
+/// one. For refusals that layers make, whichever route they come to.
+pub(crate) fn add_refusal(openapi: &mut utoipa::openapi::OpenApi, status: &str, said: &str) {
+    use utoipa::openapi::{Content, Ref, RefOr, Response};
+    for item in openapi.paths.paths.values_mut() {
+        let operations = [
+            &mut item.get,
+            &mut item.put,
+            &mut item.post,
+            &mut item.delete,
+            &mut item.patch,
+        ];
+        for operation in operations.into_iter().flatten() {
+            let responses = &mut operation.responses.responses;
+            match responses.get_mut(status) {
+                Some(RefOr::T(response)) => {
+                    response.description = format!("{}; or {said}", response.description);
+                }
+                Some(RefOr::Ref(_)) => {}
+                None => {
+                    let mut response = Response::new(format!("Refused: {said}"));
+                    let error = Ref::from_schema_name("ErrorBody");
+                    response
+                        .content
+                        .insert("application/json".to_owned(), Content::new(Some(error)));
+                    responses.insert(status.to_owned(), RefOr::T(response));
+                }
+            }
+        }
+    }
+}
+
 /// The document, built once per process (it is the same for every station).
 pub fn document_json() -> &'static str {
     static DOCUMENT: std::sync::OnceLock<String> = std::sync::OnceLock::new();

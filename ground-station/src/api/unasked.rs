@@ -36,34 +36,11 @@ pub(crate) fn refusal(method: &Method, uri: &Uri, route: Option<&MatchedPath>) -
 /// Says in the OpenAPI document, on every operation of `openapi`, that a query
 /// parameter is a 400 `malformed_query`: added to the operation's 400 if it has one.
 pub(crate) fn document(openapi: &mut utoipa::openapi::OpenApi) {
-    use utoipa::openapi::{Content, Ref, RefOr, Response};
-    const SAID: &str = "a query parameter, which this route takes none of (`malformed_query`)";
-    for item in openapi.paths.paths.values_mut() {
-        let operations = [
-            &mut item.get,
-            &mut item.put,
-            &mut item.post,
-            &mut item.delete,
-            &mut item.patch,
-        ];
-        for operation in operations.into_iter().flatten() {
-            let responses = &mut operation.responses.responses;
-            match responses.get_mut("400") {
-                Some(RefOr::T(response)) => {
-                    response.description = format!("{}; or {SAID}", response.description);
-                }
-                Some(RefOr::Ref(_)) => {}
-                None => {
-                    let mut response = Response::new(format!("Refused: {SAID}"));
-                    let error = Ref::from_schema_name("ErrorBody");
-                    response
-                        .content
-                        .insert("application/json".to_owned(), Content::new(Some(error)));
-                    responses.insert("400".to_owned(), RefOr::T(response));
-                }
-            }
-        }
-    }
+    super::openapi::add_refusal(
+        openapi,
+        "400",
+        "a query parameter, which this route takes none of (`malformed_query`)",
+    );
 }
 
 /// Nothing, or the 400 for a body on `method` `route`, which takes none: an empty or

@@ -190,6 +190,8 @@ async fn the_document_is_valid_openapi_3_1_and_names_exactly_the_served_routes()
 struct Recorder<'r> {
     rig: &'r Rig,
     exchanges: Vec<Value>,
+    /// Headers of no meaning sent with each call besides its own (0: none).
+    crowd: usize,
 }
 
 impl Recorder<'_> {
@@ -210,6 +212,9 @@ impl Recorder<'_> {
             .request(method.clone(), format!("{base}{concrete}"));
         if let Some(token) = token {
             request = request.bearer_auth(token);
+        }
+        for i in 0..self.crowd {
+            request = request.header(format!("x-crowd-{i}"), "1");
         }
         let sent: Value = body
             .and_then(|b| serde_json::from_str(b).ok())
@@ -282,9 +287,20 @@ async fn real_answers_are_documented_and_match_their_schemas() {
     let mut r = Recorder {
         rig: &rig,
         exchanges: Vec::new(),
+        crowd: 0,
     };
     let t = Some(TOKEN);
     let drive = Some(r#"{"direction":"forward","speed":0.4}"#);
+    // Refused by the layer in front of every route: the document says so on each.
+    let far = format!("/api/v1/robots/{}", "a".repeat(9000));
+    let (status, _) = r.call(M::GET, "/api/v1/robots/{id}", &far, t, None).await;
+    assert_eq!(status, StatusCode::URI_TOO_LONG);
+    r.crowd = 120;
+    let (status, _) = r
+        .call(M::POST, "/api/v1/missions", "/api/v1/missions", t, None)
+        .await;
+    assert_eq!(status, StatusCode::REQUEST_HEADER_FIELDS_TOO_LARGE);
+    r.crowd = 0;
     r.call(M::GET, "/api/v1/health", "/api/v1/health", None, None)
         .await;
     r.call(M::GET, "/api/v1/ready", "/api/v1/ready", None, None)
