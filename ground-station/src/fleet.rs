@@ -85,6 +85,17 @@ struct Robot {
     last_state_at: Option<Instant>,
     /// The id as frames and the archive share it (made at the first state).
     shared_id: Option<Arc<str>>,
+    /// What the robot last said about itself (asked when it came online).
+    agent: Option<AgentLabels>,
+}
+
+/// What `/metrics` says of a robot's agent (`vibrobot_robot_info`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AgentLabels {
+    pub agent_version: String,
+    pub protocol_version: u16,
+    /// `sim` or `serial`.
+    pub backend: &'static str,
 }
 
 /// A state the fleet took: the robot's shared id and the state's JSON, encoded once for
@@ -112,6 +123,8 @@ pub struct RobotCounts {
     pub error_events: ErrorCounts,
     /// Since the robot's last state; `None` before its first.
     pub state_age: Option<Duration>,
+    /// What its agent said of itself, if it did.
+    pub agent: Option<AgentLabels>,
 }
 
 /// The fleet registry. Cheap to share; every method takes `&self`.
@@ -195,6 +208,20 @@ impl Fleet {
     }
 
     /// A presence token appeared (`true`) or went away. Only valid ids get here.
+    /// Notes what robot `robot_id`, already in the fleet, said about itself.
+    pub fn set_info(&self, robot_id: &str, info: &proto::RobotInfo) {
+        if let Some(robot) = self.robots().get_mut(robot_id) {
+            robot.agent = Some(AgentLabels {
+                agent_version: info.agent_version.clone(),
+                protocol_version: info.protocol_version,
+                backend: match info.backend {
+                    proto::BackendKind::Sim => "sim",
+                    proto::BackendKind::Serial => "serial",
+                },
+            });
+        }
+    }
+
     pub fn set_online(&self, robot_id: &str, online: bool) {
         let mut robots = self.robots();
         if let Some(robot) = robots.get_mut(robot_id) {
@@ -433,6 +460,7 @@ impl Fleet {
                 events_received: r.events_received,
                 error_events: r.error_events,
                 state_age: r.last_state_at.map(|at| now.duration_since(at)),
+                agent: r.agent.clone(),
             })
             .collect::<Vec<_>>();
         counts.sort_unstable_by(|a, b| a.id.cmp(&b.id));

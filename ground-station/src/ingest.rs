@@ -53,7 +53,8 @@ pub enum Inbound {
         robot: CompactString,
         online: bool,
     },
-    /// What a robot said about itself when it came online, for the archive only.
+    /// What a robot said about itself when it came online: for `/metrics` and the
+    /// archive.
     Info {
         robot: CompactString,
         received_ns: u64,
@@ -167,6 +168,7 @@ pub fn apply(message: Inbound, fleet: &Fleet, archive: Option<&Archive>) {
             received_ns,
             info,
         } => {
+            fleet.set_info(&robot, &info);
             if let Some(archive) = archive {
                 archive.record_info(&robot, received_ns, &info);
             }

@@ -194,7 +194,6 @@ impl StationLink {
                 .await
                 .map_err(z)?,
         );
-        let archiving = archive.is_some();
         // The callbacks decode and hand over; the ingest thread does the rest.
         let (ingest, ingest_dropped) =
             crate::ingest::start(fleet, archive).map_err(CommandError::Ingest)?;
@@ -259,15 +258,13 @@ impl StationLink {
         );
         let (ns, to_ingest) = (namespace.to_owned(), ingest.clone());
         let declarer = crate::declared_keys::KeyDeclarer::start(session.clone(), namespace);
-        // What robots say about themselves goes into the archive only.
-        let collector = archiving.then(|| {
-            crate::robot_info::InfoCollector::start(
-                session.clone(),
-                namespace,
-                ack_timeout,
-                ingest.clone(),
-            )
-        });
+        // What robots say about themselves, for `/metrics` and the archive.
+        let collector = crate::robot_info::InfoCollector::start(
+            session.clone(),
+            namespace,
+            ack_timeout,
+            ingest.clone(),
+        );
         subscriptions.push(
             session
                 .liveliness()
@@ -284,7 +281,7 @@ impl StationLink {
                             robot: robot.into(),
                             online,
                         });
-                        if let (true, Some(collector)) = (online, &collector) {
+                        if online {
                             collector.offer(robot);
                         }
                     }

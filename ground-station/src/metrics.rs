@@ -338,6 +338,28 @@ impl Collector for Snapshot {
             }
         }
         {
+            // What each robot's agent said of itself: which versions a fleet runs, before
+            // an upgrade (stations and agents go together).
+            let mut family = encoder.encode_descriptor(
+                "robot",
+                "The robot's agent: its version, protocol and backend (robots that said)",
+                None,
+                MetricType::Info,
+            )?;
+            for robot in &robots {
+                if let Some(agent) = &robot.agent {
+                    let protocol = agent.protocol_version.to_string();
+                    let labels = [
+                        ("robot", robot.id.as_str()),
+                        ("agent_version", agent.agent_version.as_str()),
+                        ("protocol_version", protocol.as_str()),
+                        ("backend", agent.backend),
+                    ];
+                    family.encode_info(&labels)?;
+                }
+            }
+        }
+        {
             let mut family = encoder.encode_descriptor(
                 "robot_states_received",
                 "States received per robot",

@@ -119,6 +119,7 @@ async fn the_scraped_counters_read_exactly_what_happened() {
         ("vibrobot_command_latency_seconds", "histogram"),
         ("vibrobot_robots_online", "gauge"),
         ("vibrobot_build", "info"),
+        ("vibrobot_robot", "info"),
     ] {
         assert_eq!(
             parsed.families.get(family).map(String::as_str),
@@ -143,6 +144,15 @@ async fn the_scraped_counters_read_exactly_what_happened() {
     assert_eq!(value("vibrobot_robots_known"), 2.0);
     assert_eq!(value(r#"vibrobot_robot_online{robot="r1"}"#), 1.0);
     assert_eq!(value(r#"vibrobot_robot_online{robot="r2"}"#), 0.0);
+    // Which agent each robot runs, as it said when it came online (r2's stays known).
+    for robot in ["r1", "r2"] {
+        let info = format!(
+            r#"vibrobot_robot_info{{robot="{robot}",agent_version="{}",protocol_version="{}",backend="sim"}}"#,
+            env!("CARGO_PKG_VERSION"),
+            proto::PROTOCOL_VERSION
+        );
+        assert_eq!(value(&info), 1.0);
+    }
     let r1_states = value(r#"vibrobot_robot_states_received_total{robot="r1"}"#);
     assert!(
         (before as f64..=after as f64).contains(&r1_states),
