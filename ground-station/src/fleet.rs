@@ -86,7 +86,7 @@ struct Robot {
     /// The id as frames and the archive share it (made at the first state).
     shared_id: Option<Arc<str>>,
     /// What the robot last said about itself (asked when it came online).
-    agent: Option<AgentLabels>,
+    info: Option<Arc<proto::RobotInfo>>,
 }
 
 /// What `/metrics` says of a robot's agent (`vibrobot_robot_info`).
@@ -96,6 +96,24 @@ pub struct AgentLabels {
     pub protocol_version: u16,
     /// `sim` or `serial`.
     pub backend: &'static str,
+}
+
+impl AgentLabels {
+    fn of(info: &proto::RobotInfo) -> AgentLabels {
+        AgentLabels {
+            agent_version: info.agent_version.clone(),
+            protocol_version: info.protocol_version,
+            backend: backend_name(info.backend),
+        }
+    }
+}
+
+/// A backend as the wire names it.
+pub fn backend_name(backend: proto::BackendKind) -> &'static str {
+    match backend {
+        proto::BackendKind::Sim => "sim",
+        proto::BackendKind::Serial => "serial",
+    }
 }
 
 /// A state the fleet took: the robot's shared id and the state's JSON, encoded once for
@@ -211,15 +229,19 @@ impl Fleet {
     /// Notes what robot `robot_id`, already in the fleet, said about itself.
     pub fn set_info(&self, robot_id: &str, info: &proto::RobotInfo) {
         if let Some(robot) = self.robots().get_mut(robot_id) {
-            robot.agent = Some(AgentLabels {
-                agent_version: info.agent_version.clone(),
-                protocol_version: info.protocol_version,
-                backend: match info.backend {
-                    proto::BackendKind::Sim => "sim",
-                    proto::BackendKind::Serial => "serial",
-                },
-            });
+            robot.info = Some(Arc::new(info.clone()));
         }
+    }
+
+    /// What each robot that said it is, said, sorted by id.
+    pub fn infos(&self) -> Vec<(String, Arc<proto::RobotInfo>)> {
+        let mut infos: Vec<(String, Arc<proto::RobotInfo>)> = self
+            .robots()
+            .iter()
+            .filter_map(|(id, r)| r.info.clone().map(|info| (id.to_string(), info)))
+            .collect();
+        infos.sort_unstable_by(|a, b| a.0.cmp(&b.0));
+        infos
     }
 
     pub fn set_online(&self, robot_id: &str, online: bool) {
@@ -460,7 +482,7 @@ impl Fleet {
                 events_received: r.events_received,
                 error_events: r.error_events,
                 state_age: r.last_state_at.map(|at| now.duration_since(at)),
-                agent: r.agent.clone(),
+                agent: r.info.as_deref().map(AgentLabels::of),
             })
             .collect::<Vec<_>>();
         counts.sort_unstable_by(|a, b| a.id.cmp(&b.id));

@@ -13,6 +13,7 @@
 //   {"done": true, …}                       the robot drove 5 mm forward, then stopped
 //   {"service": …}                          the /fleet/stop service as advertised
 //   {"serviceResponse": …, "callId": N}     what calling it answered (std_srvs Trigger)
+//   {"parameterValues": {parameters, id}}   every parameter, asked once states flow
 // and exits 0; on any protocol error, schema violation or timeout it prints
 // {"error": "…"} and exits 1.
 
@@ -56,8 +57,10 @@ client.on("error", fail);
 client.on("close", (event) => {
   if (phase !== "done") fail(`closed: ${event.code} ${event.reason}`);
 });
+let capabilities = [];
 client.on("serverInfo", (info) => {
   say({ serverInfo: info });
+  capabilities = info.capabilities;
   if (!info.capabilities.includes("clientPublish")) fail("no clientPublish capability");
   twistChannel = client.advertise({
     topic: `/robots/${robot}/cmd_vel`,
@@ -71,6 +74,7 @@ client.on("advertiseServices", (services) => {
     if (service.name === "/fleet/stop") fleetStop = service;
   }
 });
+client.on("parameterValues", ({ parameters, id }) => say({ parameterValues: { parameters, id } }));
 client.on("serviceCallFailure", (failure) => fail(`service call failed: ${failure.message}`));
 client.on("serviceCallResponse", ({ serviceId, callId, encoding, data }) => {
   if (serviceId !== fleetStop.id || encoding !== "json") fail(`response ${serviceId} in ${encoding}`);
@@ -131,6 +135,8 @@ client.on("message", ({ subscriptionId, timestamp, data }) => {
     twistTimer = setInterval(() => publishTwist(0.6), 100);
   }
   if (states === 3) odometryAtStart = state.odometry_m;
+  // As Foxglove's Parameters panel asks, when the server has the capability.
+  if (states === 3 && capabilities.includes("parameters")) client.getParameters([], "every");
   // Driven: forward, and 5 mm along the ground.
   const driven = state.direction === "forward" && state.odometry_m > odometryAtStart + 0.005;
   if (phase === "forward" && odometryAtStart !== null && driven) {

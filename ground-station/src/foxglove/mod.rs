@@ -11,6 +11,7 @@
 
 mod channels;
 mod outgoing;
+mod parameters;
 pub mod protocol;
 mod services;
 mod session;

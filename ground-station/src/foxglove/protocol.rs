@@ -50,6 +50,12 @@ pub enum ServerMessage<'a> {
         call_id: u32,
         message: String,
     },
+    ParameterValues {
+        parameters: Vec<super::parameters::Parameter>,
+        /// The request's id, when it gave one.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        id: Option<String>,
+    },
 }
 
 impl ServerMessage<'_> {
@@ -111,6 +117,23 @@ pub enum ClientMessage {
     Unadvertise {
         channel_ids: Vec<u32>,
     },
+    #[serde(rename_all = "camelCase")]
+    GetParameters {
+        parameter_names: Vec<String>,
+        #[serde(default)]
+        id: Option<String>,
+    },
+    SetParameters {
+        parameters: Vec<ParameterToSet>,
+        #[serde(default)]
+        id: Option<String>,
+    },
+}
+
+/// A parameter a client would set: only its name is read (they are read-only here).
+#[derive(Debug, Clone, Deserialize)]
+pub struct ParameterToSet {
+    pub name: String,
 }
 
 #[derive(Debug, Clone, Copy, Deserialize)]

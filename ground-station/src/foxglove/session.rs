@@ -191,6 +191,15 @@ pub async fn serve(app: AppState, socket: WebSocket, hz: Option<f64>, peer: Peer
     let _ = tokio::time::timeout(closing::CLOSE_GRACE, writer).await;
 }
 
+fn parameter_values(
+    out: &Outgoing,
+    parameters: Vec<super::parameters::Parameter>,
+    id: Option<String>,
+) -> Result<(), Gone> {
+    let text = ServerMessage::ParameterValues { parameters, id }.to_text();
+    out.send(Message::Text(text.into()))
+}
+
 fn status(out: &Outgoing, level: u8, message: String) -> Result<(), Gone> {
     let text = ServerMessage::Status { level, message }.to_text();
     out.send(Message::Text(text.into()))
@@ -198,7 +207,7 @@ fn status(out: &Outgoing, level: u8, message: String) -> Result<(), Gone> {
 
 impl Client {
     fn greet(&mut self, out: &Outgoing) -> Result<(), Gone> {
-        let capabilities: &[&str] = &["clientPublish", "services"];
+        let capabilities: &[&str] = &["clientPublish", "services", "parameters"];
         let info = ServerMessage::ServerInfo {
             name: &self.hub.name,
             capabilities,
@@ -348,7 +357,7 @@ impl Client {
         let message = match serde_json::from_str::<ClientMessage>(text) {
             Ok(message) => message,
             Err(e) => {
-                let why = format!("not a message this server takes ({e}); it supports subscribe, unsubscribe, advertise and unadvertise");
+                let why = format!("not a message this server takes ({e}); it supports subscribe, unsubscribe, advertise, unadvertise, getParameters and setParameters");
                 return status(out, protocol::ERROR, why);
             }
         };
@@ -372,6 +381,27 @@ impl Client {
                     if let Err(why) = self.accept_channel(channel) {
                         status(out, protocol::ERROR, why.to_string())?;
                     }
+                }
+            }
+            ClientMessage::GetParameters {
+                parameter_names,
+                id,
+            } => {
+                let parameters = super::parameters::values(&self.app.fleet, &parameter_names);
+                parameter_values(out, parameters, id)?;
+            }
+            ClientMessage::SetParameters { parameters, id } => {
+                let why = "the parameters are what each robot said about itself (its flags and robot.toml): read-only here".to_owned();
+                status(out, protocol::ERROR, why)?;
+                // Answered with the values as they are, as a refused set is.
+                if id.is_some() {
+                    let names: Vec<String> = parameters.into_iter().map(|p| p.name).collect();
+                    let current = if names.is_empty() {
+                        Vec::new()
+                    } else {
+                        super::parameters::values(&self.app.fleet, &names)
+                    };
+                    parameter_values(out, current, id)?;
                 }
             }
             ClientMessage::Unadvertise { channel_ids } => {

@@ -798,3 +798,54 @@ async fn the_fleet_stop_service_stops_every_robot_and_says_what_it_cannot_do() {
         "{failure}"
     );
 }
+
+/// Foxglove's parameters are what each robot said about itself, read-only: asked by
+/// name they come back with the request's id, an unknown name is left out, and a set is
+/// an error answered with the values as they are, changing nothing.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn parameters_are_what_robots_said_and_cannot_be_set() {
+    let rig = Rig::start("t-fg-parameters", 1).await;
+    let mut client = client(&rig).await;
+    let info = client.next_op("serverInfo").await;
+    assert!(
+        info["capabilities"]
+            .as_array()
+            .unwrap()
+            .contains(&json!("parameters")),
+        "{info}"
+    );
+    let telemetry = "/robots/r1.telemetry_hz";
+    let deadline = Instant::now() + WAIT;
+    // The station asks r1 when it comes online; its answer may still be on its way.
+    let answered = loop {
+        client
+            .send(json!({"op": "getParameters", "parameterNames": [telemetry, "/robots/r9.telemetry_hz"], "id": "ask"}))
+            .await;
+        let values = client.next_op("parameterValues").await;
+        assert_eq!(values["id"], "ask", "{values}");
+        if !values["parameters"].as_array().unwrap().is_empty() {
+            break values;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "r1's parameters never came: {values}"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert_eq!(
+        answered["parameters"],
+        json!([{"name": telemetry, "value": 50.0, "type": "float64"}])
+    );
+    client
+        .send(json!({"op": "setParameters", "parameters": [{"name": telemetry, "value": 5.0, "type": "float64"}], "id": "set"}))
+        .await;
+    let status = client.next_op("status").await;
+    assert_eq!(status["level"], 2, "{status}");
+    assert!(
+        status["message"].as_str().unwrap().contains("read-only"),
+        "{status}"
+    );
+    let values = client.next_op("parameterValues").await;
+    assert_eq!(values["id"], "set", "{values}");
+    assert_eq!(values["parameters"][0]["value"], 50.0, "{values}");
+}

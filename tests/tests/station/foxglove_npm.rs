@@ -100,4 +100,24 @@ async fn foxglove_s_own_client_library_watches_drives_and_stops_a_robot() {
     let state = rig.station.handle.fleet.get("r1").unwrap().state.unwrap();
     assert!(state.odometry_m > 0.005, "odometry {}", state.odometry_m);
     assert_eq!(state.direction, proto::Direction::None);
+    // What r1 said about itself, as the Parameters panel lists a node's parameters.
+    let answers = found(&lines, "parameterValues");
+    assert_eq!(answers.len(), 1, "{lines:?}");
+    assert_eq!(answers[0]["id"], "every");
+    let parameters = answers[0]["parameters"].as_array().unwrap();
+    let parameter = |name: &str| {
+        parameters
+            .iter()
+            .find(|p| p["name"] == name)
+            .unwrap_or_else(|| panic!("no {name} in {parameters:?}"))
+    };
+    let mass = parameter("/robots/r1.robot.oscillating_mass_kg");
+    let table1_a = sim_backend::SimConfig::default();
+    assert_eq!(mass["value"], table1_a.robot.oscillating_mass_kg);
+    assert_eq!(mass["type"], "float64");
+    assert_eq!(parameter("/robots/r1.backend")["value"], "sim");
+    assert_eq!(
+        parameter("/robots/r1.agent_version")["value"],
+        env!("CARGO_PKG_VERSION")
+    );
 }
