@@ -169,7 +169,9 @@ pub fn apply(message: Inbound, fleet: &Fleet, archive: Option<&Archive>) {
             info,
         } => {
             fleet.set_info(&robot, &info);
-            if let Some(archive) = archive {
+            // An answer that comes after its robot left would name it in files it is
+            // not in.
+            if let (Some(true), Some(archive)) = (fleet.online(&robot), archive) {
                 archive.record_info(&robot, received_ns, &info);
             }
         }
@@ -358,5 +360,66 @@ mod tests {
         );
         apply(state("r1"), &fleet, None);
         assert_eq!(fleet.states_received("r1"), 1);
+    }
+}
+
+#[cfg(test)]
+mod info_tests {
+    use super::*;
+
+    fn info_of(robot: &str) -> Inbound {
+        Inbound::Info {
+            robot: robot.into(),
+            received_ns: 1,
+            info: Box::new(crate::robot_info::example()),
+        }
+    }
+
+    /// The info topics of a finished mission file.
+    fn info_topics(path: &std::path::Path) -> Vec<String> {
+        let bytes = std::fs::read(path).unwrap();
+        let mut topics: Vec<String> = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| m.unwrap().channel.topic.clone())
+            .filter(|t| t.ends_with("/info"))
+            .collect();
+        topics.dedup();
+        topics
+    }
+
+    /// An answer that comes after its robot has left is not taken for a robot present:
+    /// the files that follow do not name it. One that stays is named in each.
+    #[test]
+    fn an_answer_after_its_robot_left_names_it_in_no_file() {
+        let scratch = tempfile::tempdir().unwrap();
+        let archive = Arc::new(Archive::open(scratch.path()).unwrap());
+        archive.start_mission(None).unwrap();
+        let fleet = Fleet::default();
+        for message in [
+            presence_of("stays", true),
+            info_of("stays"),
+            presence_of("leaves", true),
+            presence_of("leaves", false),
+            info_of("leaves"),
+        ] {
+            apply(message, &fleet, Some(&archive));
+        }
+        let next = archive.start_mission(None).unwrap();
+        archive.stop_mission().unwrap();
+        assert_eq!(
+            info_topics(&scratch.path().join(next)),
+            ["/robots/stays/info"]
+        );
+        assert!(
+            fleet.counts().iter().all(|r| r.agent.is_some()),
+            "the fleet keeps both"
+        );
+    }
+
+    fn presence_of(robot: &str, online: bool) -> Inbound {
+        Inbound::Presence {
+            robot: robot.into(),
+            online,
+        }
     }
 }

@@ -133,3 +133,29 @@ impl Asker {
         }
     }
 }
+
+/// A robot's answer as a test might get it: Table 1's robot A on a motor board.
+#[cfg(test)]
+pub(crate) fn example() -> RobotInfo {
+    RobotInfo {
+        agent_version: "0.1.0".into(),
+        protocol_version: 1,
+        backend: proto::BackendKind::Serial,
+        simulated_surface: None,
+        control_period_s: 0.01,
+        telemetry_hz: 50.0,
+        failsafe_timeout_s: 0.5,
+        backslip_limit: 0.02,
+        travel_limits: None,
+        robot: proto::RobotDescription {
+            eccentric_mass_kg: 0.12,
+            eccentricity_m: 0.0125,
+            oscillating_mass_kg: 1.0,
+            chassis_mass_kg: 1.5,
+            spring_stiffness_n_m: 7195.0,
+            damping_ratio: 0.1,
+            motor_max_speed_hz: 60.0,
+            motor_max_power_w: 40.0,
+        },
+    }
+}

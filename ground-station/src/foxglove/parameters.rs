@@ -87,28 +87,12 @@ mod tests {
 
     fn info() -> RobotInfo {
         RobotInfo {
-            agent_version: "0.1.0".into(),
-            protocol_version: 1,
             backend: proto::BackendKind::Sim,
-            simulated_surface: None,
-            control_period_s: 0.01,
-            telemetry_hz: 50.0,
-            failsafe_timeout_s: 0.5,
-            backslip_limit: 0.02,
             travel_limits: Some(proto::TravelLimits {
                 min_m: -0.5,
                 max_m: 2.0,
             }),
-            robot: proto::RobotDescription {
-                eccentric_mass_kg: 0.12,
-                eccentricity_m: 0.0125,
-                oscillating_mass_kg: 1.0,
-                chassis_mass_kg: 1.5,
-                spring_stiffness_n_m: 7195.0,
-                damping_ratio: 0.1,
-                motor_max_speed_hz: 60.0,
-                motor_max_power_w: 40.0,
-            },
+            ..crate::robot_info::example()
         }
     }
 
