@@ -27,6 +27,8 @@ pub struct Robot {
     /// (console time, chassis speed m/s, drive frequency Hz), oldest first.
     pub history: VecDeque<(Duration, f64, f64)>,
     pub events: VecDeque<Event>,
+    /// Its agent in one line, as it told the station.
+    pub about: Option<String>,
 }
 
 /// The station link as the console shows it.
@@ -108,6 +110,13 @@ impl Console {
         }
         r.state = Some(state);
         r.state_at = Some(now);
+    }
+
+    /// What `robot`'s agent is, in one line.
+    pub fn about(&mut self, robot: &str, line: String) {
+        if let Some(r) = self.robots.get_mut(robot) {
+            r.about = Some(line);
+        }
     }
 
     pub fn event(&mut self, robot: &str, event: Event) {

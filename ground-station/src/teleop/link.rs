@@ -18,6 +18,9 @@ use tokio::sync::mpsc;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use tokio_tungstenite::tungstenite::Message;
 
+/// How often robots not yet described are asked about (`about.rs`).
+const ASK_ABOUT_EVERY: Duration = Duration::from_secs(1);
+
 /// What the console asks of the link.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Outgoing {
@@ -43,6 +46,8 @@ pub enum Incoming {
     Event(String, Event),
     /// A `status` from the station (a refused command, a slow client).
     Status(String),
+    /// A robot's agent in one line, as it told the station (`about.rs`).
+    About(String, String),
 }
 
 /// Where and how to reach the station.
@@ -190,6 +195,10 @@ struct Session {
     /// The station's `/fleet/stop` service id, once advertised.
     fleet_stop: Option<u32>,
     next_id: u32,
+    /// The station answers `getParameters` (its `parameters` capability).
+    parameters: bool,
+    /// Robots whose agent is still to be shown.
+    about: super::about::Wanted,
 }
 
 impl Session {
@@ -219,6 +228,9 @@ fn on_text(
         .map_err(|e| LinkError::Protocol(format!("unreadable message from the station: {e}")))?;
     match value["op"].as_str() {
         Some("serverInfo") => {
+            session.parameters = value["capabilities"]
+                .as_array()
+                .is_some_and(|c| c.contains(&serde_json::json!("parameters")));
             let may_drive = value["metadata"]["access"] != "viewer";
             to_console.push(Incoming::Up { may_drive });
             Ok(None)
@@ -245,6 +257,7 @@ fn on_text(
                     .insert(subscription, (robot.to_owned(), is_state));
                 subscriptions.push(serde_json::json!({"id": subscription, "channelId": id}));
                 if is_state {
+                    session.about.appeared(robot);
                     to_console.push(Incoming::Appeared(robot.to_owned()));
                 }
             }
@@ -262,6 +275,7 @@ fn on_text(
                         .subscriptions
                         .retain(|_, (r, s)| !(*r == robot && *s == is_state));
                     if is_state {
+                        session.about.left(&robot);
                         to_console.push(Incoming::Left(robot));
                     }
                 }
@@ -277,6 +291,15 @@ fn on_text(
             let services = value["services"].as_array().into_iter().flatten();
             for service in services.filter(|s| s["name"] == FLEET_STOP) {
                 session.fleet_stop = service["id"].as_u64().and_then(|id| u32::try_from(id).ok());
+            }
+            Ok(None)
+        }
+        Some("parameterValues") if value["id"] == super::about::ASKED => {
+            let parameters = value["parameters"]
+                .as_array()
+                .map_or(&[][..], Vec::as_slice);
+            for (robot, line) in session.about.answered(parameters) {
+                to_console.push(Incoming::About(robot, line));
             }
             Ok(None)
         }
@@ -343,8 +366,14 @@ async fn session(
 ) -> Result<(), LinkError> {
     let mut socket = connect(target).await?;
     let mut session = Session::default();
+    let mut asking = tokio::time::interval(ASK_ABOUT_EVERY);
     loop {
         tokio::select! {
+            _ = asking.tick() => {
+                if let Some(question) = session.about.question().filter(|_| session.parameters) {
+                    socket.send(Message::Text(question.into())).await.map_err(|e| LinkError::Protocol(e.to_string()))?;
+                }
+            }
             message = socket.next() => {
                 let message = match message {
                     Some(Ok(message)) => message,

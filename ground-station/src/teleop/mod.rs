@@ -7,6 +7,7 @@
 //! (drawing it), [`link`] (the station's Foxglove endpoint); this module runs them in a
 //! terminal and always gives the terminal back (on quit, an error, SIGTERM or a panic).
 
+mod about;
 pub mod console;
 pub mod keys;
 pub mod link;
@@ -228,6 +229,7 @@ impl Driver {
             Incoming::State(robot, state) => console.state(&robot, *state, now),
             Incoming::Event(robot, event) => console.event(&robot, event),
             Incoming::Status(message) => console.notice = Some(message),
+            Incoming::About(robot, line) => console.about(&robot, line),
         }
     }
 }

@@ -102,6 +102,10 @@ fn numbers(robot: &Robot, now: Duration) -> Vec<Line<'static>> {
             format!("{:.2} N", s.transmitted_force_n),
         ),
         row("state age", age),
+        row(
+            "robot-agent",
+            robot.about.clone().unwrap_or_else(|| "…".to_owned()),
+        ),
     ]
 }
 
@@ -152,7 +156,7 @@ pub fn draw(frame: &mut Frame, console: &Console, now: Duration) {
         .direction(Axis::Vertical)
         .constraints([
             Constraint::Length(1),
-            Constraint::Length(11),
+            Constraint::Length(12),
             Constraint::Min(3),
             Constraint::Length(1),
             Constraint::Length(1),
