@@ -1075,7 +1075,8 @@ fn a_station_alone_says_which_endpoints_it_is_still_trying() {
 }
 
 /// The `curl` lines `demo` prints for a newcomer to paste work as printed: each answers
-/// 200 (health, the list, drives, a robot's state, its stop, the fleet's stop).
+/// 200 (health, the list, drives, a robot's state and info, its stop, the fleet's stop),
+/// or 201 (a mission started).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_curl_commands_the_demo_prints_work_as_printed() {
     use std::io::BufRead;
@@ -1105,7 +1106,7 @@ async fn the_curl_commands_the_demo_prints_work_as_printed() {
             commands.push(command.to_owned());
         }
     }
-    assert!(commands.len() >= 6, "{commands:?}");
+    assert!(commands.len() >= 8, "{commands:?}");
     let base = format!("http://127.0.0.1:{port}/api/v1");
     let http = reqwest::Client::new();
     let deadline = Instant::now() + Duration::from_secs(20);
@@ -1138,8 +1139,19 @@ async fn the_curl_commands_the_demo_prints_work_as_printed() {
             .output()
             .unwrap();
         let status = String::from_utf8_lossy(&output.stdout);
-        assert_eq!(status, "200", "curl {command}");
+        let expected = if command.contains("/api/v1/missions") {
+            "201"
+        } else {
+            "200"
+        };
+        assert_eq!(status, expected, "curl {command}");
     }
+    let labelled = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.unwrap().file_name().into_string().ok())
+        .filter(|n| n.ends_with("-gravel-3.mcap"))
+        .count();
+    assert_eq!(labelled, 1, "the printed mission start named no file");
 }
 
 /// A mission of `states` states of r1, 1 ms apart, as the station writes them.

@@ -128,7 +128,10 @@ async fn keys_drive_the_robot_release_stops_it_and_quitting_stops_it_first() {
     console.wait_for("driving enabled").await;
     console.wait_for("robot r1").await;
     // Which agent drives it, as r1 told the station (Table 1's robot A, simulated).
-    let agent = format!("robot-agent       {} (sim), M 1 kg", env!("CARGO_PKG_VERSION"));
+    let agent = format!(
+        "robot-agent       {} (sim), M 1 kg",
+        env!("CARGO_PKG_VERSION")
+    );
     console.wait_for(&agent).await;
 
     // Held: the robot drives at the console's 50 %.

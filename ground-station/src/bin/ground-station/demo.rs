@@ -91,9 +91,11 @@ pub fn print_welcome(bind: &SocketAddr, https: bool, token_path: &Path, robots: 
     cli_support::outln!("  curl {auth} {base}/robots");
     cli_support::outln!("  curl {auth} -X POST {base}/robots/r1/command -H 'Content-Type: application/json' -d '{{\"direction\":\"forward\",\"speed\":0.8}}'");
     cli_support::outln!("  curl {auth} {base}/robots/r1");
+    cli_support::outln!("  curl {auth} {base}/robots/r1/info          # asked of the robot: its agent, settings, robot.toml");
     cli_support::outln!("  curl {auth} -X POST {base}/robots/r1/command -H 'Content-Type: application/json' -d '{{\"direction\":\"reverse\",\"speed\":0.5}}'");
     cli_support::outln!("  curl {auth} -X POST {base}/robots/r1/stop");
     cli_support::outln!("  curl {auth} -X POST {base}/fleet/stop          # every robot at once");
+    cli_support::outln!("  curl {auth} -X POST {base}/missions -d '{{\"label\":\"gravel-3\"}}'   # a new mission file, named");
     cli_support::outln!();
     let socket = if https { "wss" } else { "ws" };
     cli_support::outln!(
