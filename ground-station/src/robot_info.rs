@@ -60,13 +60,19 @@ pub async fn ask(
 const WAITING: usize = 4096;
 /// Questions out at once: a fleet of a thousand coming online is asked 32 at a time.
 const ASKING: usize = 32;
+/// A robot that did not answer is asked again after these (its answer may have been
+/// lost on a link coming up; an agent from before the info never answers).
+const ASK_AGAIN_AFTER: [Duration; 2] = [Duration::from_secs(5), Duration::from_secs(30)];
+
+/// A robot to ask, and how many times it was asked before.
+type Asking = (String, usize);
 
 /// Asks each robot that comes online about itself, for the archive (each mission file
 /// then says which robots made it, as PX4's logs start with the vehicle's parameters).
 /// The presence callback hands robots over without waiting; one task asks them.
 #[derive(Debug, Clone)]
 pub struct InfoCollector {
-    tx: tokio::sync::mpsc::Sender<String>,
+    tx: tokio::sync::mpsc::Sender<Asking>,
 }
 
 impl InfoCollector {
@@ -84,6 +90,8 @@ impl InfoCollector {
             namespace: namespace.to_owned(),
             timeout,
             ingest,
+            // Weak: the task ends once every collector is gone, retries or not.
+            again: tx.downgrade(),
         };
         tokio::spawn(asker.ask_each(rx));
         InfoCollector { tx }
@@ -91,7 +99,7 @@ impl InfoCollector {
 
     /// Offers a robot that has come online; never waits.
     pub fn offer(&self, robot_id: &str) {
-        if self.tx.try_send(robot_id.to_owned()).is_err() {
+        if self.tx.try_send((robot_id.to_owned(), 0)).is_err() {
             tracing::debug!(robot = %robot_id, "too many robots wait to be asked about themselves: this one is not");
         }
     }
@@ -103,10 +111,11 @@ struct Asker {
     namespace: String,
     timeout: Duration,
     ingest: crate::ingest::IngestSender,
+    again: tokio::sync::mpsc::WeakSender<Asking>,
 }
 
 impl Asker {
-    async fn ask_each(self, mut robots: tokio::sync::mpsc::Receiver<String>) {
+    async fn ask_each(self, mut robots: tokio::sync::mpsc::Receiver<Asking>) {
         let asking = std::sync::Arc::new(tokio::sync::Semaphore::new(ASKING));
         while let Some(robot) = robots.recv().await {
             let Ok(permit) = asking.clone().acquire_owned().await else {
@@ -120,17 +129,34 @@ impl Asker {
         }
     }
 
-    async fn ask_one(&self, robot: String) {
+    async fn ask_one(&self, (robot, asked_before): Asking) {
         match ask(&self.session, &self.namespace, &robot, self.timeout).await {
             Ok(info) => self.ingest.offer(crate::ingest::Inbound::Info {
                 robot: robot.as_str().into(),
                 received_ns: crate::archive::unix_ns(),
                 info: Box::new(info),
             }),
-            // An agent from before the info: nothing to record.
-            Err(e @ InfoError::NoAnswer(..)) => tracing::debug!("{e}"),
+            Err(e @ InfoError::NoAnswer(..)) => {
+                tracing::debug!("{e}");
+                self.ask_again_later(robot, asked_before);
+            }
             Err(e) => warn!("{e}"),
         }
+    }
+
+    /// Offers `robot` again after its wait, if it has one left; the wait holds no place
+    /// among those asking.
+    fn ask_again_later(&self, robot: String, asked_before: usize) {
+        let Some(&wait) = ASK_AGAIN_AFTER.get(asked_before) else {
+            return;
+        };
+        let again = self.again.clone();
+        tokio::spawn(async move {
+            tokio::time::sleep(wait).await;
+            if let Some(again) = again.upgrade() {
+                let _ = again.try_send((robot, asked_before + 1));
+            }
+        });
     }
 }
 

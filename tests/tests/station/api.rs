@@ -953,3 +953,40 @@ async fn a_robot_says_what_it_is_when_asked() {
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
 }
+
+/// A robot that did not answer when it came online (its answer lost on a link coming
+/// up) is asked again a few seconds later, and its agent shows once it answers: until
+/// 2026-12-25 (the day the station began to ask) it was asked only when it came online.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_robot_that_did_not_answer_at_first_is_asked_again() {
+    let rig = Rig::start("t-gs-info-again", 1).await;
+    let (status, info) = get(&rig.http, &rig.url("/robots/r1/info")).await;
+    assert_eq!(status, StatusCode::OK, "{info}");
+    let (_presence, _states) = rig.played_robot("late").await;
+    let knows = |robot: &str| {
+        rig.station
+            .handle
+            .fleet
+            .counts()
+            .iter()
+            .any(|r| r.id == robot && r.agent.is_some())
+    };
+    // Past the first question's timeout (the ack timeout, 1 s): unanswered.
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    assert!(!knows("late"));
+    let answer = proto::encode(&serde_json::from_value::<proto::RobotInfo>(info).unwrap()).unwrap();
+    let key = proto::keys::robot_info(&rig.ns, "late");
+    let _answering = rig
+        .hub
+        .declare_queryable(key.clone())
+        .callback(move |query| {
+            let _ = zenoh::Wait::wait(query.reply(&key, answer.clone()));
+        })
+        .await
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(15);
+    while !knows("late") {
+        assert!(Instant::now() < deadline, "the station never asked again");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
