@@ -165,6 +165,19 @@ impl Rig {
         (token, publisher)
     }
 
+    /// Robot `id`'s info queryable, played on the hub: it answers every question with
+    /// `answer` (encoded as given, so a test may give bytes no robot would), while held.
+    pub async fn answering_info(&self, id: &str, answer: Vec<u8>) -> zenoh::query::Queryable<()> {
+        let key = proto::keys::robot_info(&self.ns, id);
+        self.hub
+            .declare_queryable(key.clone())
+            .callback(move |query| {
+                let _ = zenoh::Wait::wait(query.reply(&key, answer.clone()));
+            })
+            .await
+            .unwrap()
+    }
+
     /// Robot `id`'s presence token, declared on the hub (the station then sees it online).
     async fn presence(&self, id: &str) -> zenoh::liveliness::LivelinessToken {
         self.hub

@@ -975,15 +975,7 @@ async fn a_robot_that_did_not_answer_at_first_is_asked_again() {
     tokio::time::sleep(Duration::from_millis(1500)).await;
     assert!(!knows("late"));
     let answer = proto::encode(&serde_json::from_value::<proto::RobotInfo>(info).unwrap()).unwrap();
-    let key = proto::keys::robot_info(&rig.ns, "late");
-    let _answering = rig
-        .hub
-        .declare_queryable(key.clone())
-        .callback(move |query| {
-            let _ = zenoh::Wait::wait(query.reply(&key, answer.clone()));
-        })
-        .await
-        .unwrap();
+    let _answering = rig.answering_info("late", answer).await;
     let deadline = Instant::now() + Duration::from_secs(15);
     while !knows("late") {
         assert!(Instant::now() < deadline, "the station never asked again");

@@ -1041,16 +1041,9 @@ async fn each_mission_file_says_which_robots_made_it() {
     assert_eq!(status, StatusCode::OK, "{r1_info}");
     let mut heavier: proto::RobotInfo = serde_json::from_value(r1_info.clone()).unwrap();
     heavier.robot.oscillating_mass_kg = 1.6;
-    let answer = proto::encode(&heavier).unwrap();
-    let key = proto::keys::robot_info(&rig.ns, "visitor");
     let _answering = rig
-        .hub
-        .declare_queryable(key.clone())
-        .callback(move |query| {
-            let _ = zenoh::Wait::wait(query.reply(&key, answer.clone()));
-        })
-        .await
-        .unwrap();
+        .answering_info("visitor", proto::encode(&heavier).unwrap())
+        .await;
     // The station asked the visitor when it came, before it answered: it comes again.
     drop(visitor);
     let (visitor, _states) = rig.played_robot("visitor").await;
