@@ -103,16 +103,8 @@ impl AgentLabels {
         AgentLabels {
             agent_version: info.agent_version.clone(),
             protocol_version: info.protocol_version,
-            backend: backend_name(info.backend),
+            backend: info.backend.name(),
         }
-    }
-}
-
-/// A backend as the wire names it.
-pub fn backend_name(backend: proto::BackendKind) -> &'static str {
-    match backend {
-        proto::BackendKind::Sim => "sim",
-        proto::BackendKind::Serial => "serial",
     }
 }
 

@@ -67,8 +67,9 @@ const ASK_AGAIN_AFTER: [Duration; 2] = [Duration::from_secs(5), Duration::from_s
 /// A robot to ask, and how many times it was asked before.
 type Asking = (String, usize);
 
-/// Asks each robot that comes online about itself, for the archive (each mission file
-/// then says which robots made it, as PX4's logs start with the vehicle's parameters).
+/// Asks each robot that comes online about itself, for `/metrics`, Foxglove's
+/// parameters and the archive (each mission file then says which robots made it, as
+/// PX4's logs start with the vehicle's parameters).
 /// The presence callback hands robots over without waiting; one task asks them.
 #[derive(Debug, Clone)]
 pub struct InfoCollector {

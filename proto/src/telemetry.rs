@@ -71,6 +71,16 @@ pub enum BackendKind {
     Serial,
 }
 
+impl BackendKind {
+    /// The backend's name on the wire (as serde writes it), for labels and messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            BackendKind::Sim => "sim",
+            BackendKind::Serial => "serial",
+        }
+    }
+}
+
 /// The agent's periodic state, published at `--telemetry-hz`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
@@ -356,6 +366,14 @@ mod mode_tests {
         let mut names: alloc::vec::Vec<&str> = Mode::ALL.iter().map(|m| m.name()).collect();
         names.dedup();
         assert_eq!(names.len(), 6);
+    }
+
+    #[test]
+    fn every_backend_is_named_as_serde_writes_it() {
+        for backend in [super::BackendKind::Sim, super::BackendKind::Serial] {
+            let serde = serde_json::to_value(backend).unwrap();
+            assert_eq!(serde.as_str(), Some(backend.name()));
+        }
     }
 }
 

@@ -41,7 +41,7 @@ pub fn of_robot(id: &str, info: &RobotInfo) -> Vec<Parameter> {
             value: json!(info.protocol_version),
             kind: None,
         },
-        text("backend", crate::fleet::backend_name(info.backend)),
+        text("backend", info.backend.name()),
         real("control_period_s", info.control_period_s),
         real("telemetry_hz", info.telemetry_hz),
         real("failsafe_timeout_s", info.failsafe_timeout_s),

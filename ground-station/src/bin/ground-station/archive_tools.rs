@@ -291,7 +291,7 @@ pub fn report_command(
                 cli_support::outln!(
                     "  robot-agent {} ({} backend): M {} kg, chassis {} kg, m·e {} kg·m, k {} N/m, ζ {}",
                     info.agent_version,
-                    format!("{:?}", info.backend).to_lowercase(),
+                    info.backend.name(),
                     robot.oscillating_mass_kg,
                     robot.chassis_mass_kg,
                     robot.eccentric_mass_kg * robot.eccentricity_m,
